@@ -1,0 +1,106 @@
+"""Feedback-linearising controller with state reconstruction (Secs. 3, 4.2, 4.3).
+
+The controller owns the dynamic-extension states zeta (= u1) and eta.  It is a sampled-data block:
+``compute`` evaluates the control law from its inputs at t_k; ``advance`` integrates zeta, eta
+exactly over the step with the held ubar1 (zeta+ = zeta + h eta + h^2/2 ubar1, eta+ = eta + h ubar1).
+
+Two modes of measurement:
+- ``"true"``: the input is the plant's 12-state vector; the outer loop uses Phi(x) (eq. (4)).
+- ``"estimated"``: the input is the differentiator's 14 estimates z; theta, phi, p, q, r come from
+  the state reconstruction of Sec. 4.2.
+
+Until ``hold_until`` (typically T_max) the controller may hold a safe hover mode (Sec. 4.1 suggests a
+safe mode while the differentiator converges): ubar = 0, so u = [zeta, 0, 0, 0] with zeta = m g,
+and v = 0, which is the exact top derivative of every output in hover.  The reconstructed
+outputs read 0 while holding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .linearization import (
+    check_domain,
+    control_law,
+    extend_state,
+    lie_derivatives,
+    outer_loop,
+    pole_placement_gains,
+)
+from .params import QuadrotorParams
+from .reconstruction import reconstruct
+
+MODES = ("true", "estimated")
+
+
+@dataclass(frozen=True)
+class FLGains:
+    """Outer-loop gains K1..K6 (Sec. 4.3); ``from_poles`` builds them by pole placement."""
+
+    K: tuple[float, ...] = (16.0, 32.0, 24.0, 8.0, 4.0, 4.0)
+
+    @classmethod
+    def from_poles(cls, poles4=(-2.0,) * 4, poles2=(-2.0,) * 2) -> FLGains:
+        return cls(tuple(float(k) for k in pole_placement_gains(poles4, poles2)))
+
+
+@dataclass
+class FLController:
+    """The observer-based controller of Fig. 3, without the observer."""
+
+    params: QuadrotorParams = field(default_factory=QuadrotorParams)
+    gains: FLGains = field(default_factory=FLGains)
+    mode: str = "estimated"
+    hold_until: float = 0.0
+    zeta0: float | None = None
+    eta0: float = 0.0
+    zeta_min: float = 1e-3
+    cos_min: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"controller mode must be one of {MODES}, got {self.mode!r}")
+        self.zeta = self.params.hover_thrust if self.zeta0 is None else float(self.zeta0)
+        self.eta = float(self.eta0)
+        self.ubar = [0.0] * 4
+        self.u = [self.zeta, 0.0, 0.0, 0.0]
+        self.v = [0.0] * 4
+        self.recon = [0.0] * 5
+        self.holding = False
+
+    def compute(self, t: float, meas, ref) -> None:
+        """Evaluate eq. (7) with the outer loop of Sec. 4.3 at time t.
+
+        ``meas``: plant state (12) in "true" mode, differentiator estimates (14) in "estimated" mode;
+        ``ref``: the 18 reference values of ``trajectory.REFERENCE_NAMES``.
+        Raises ``SingularityError`` outside the domain where Delta is invertible.
+        """
+        p = self.params
+        self.holding = t < self.hold_until
+        if self.holding:  # the estimates may still be peaking: no reconstruction, no law
+            self.ubar = [0.0] * 4
+            self.v = [0.0] * 4
+            self.recon = [0.0] * 5
+        else:
+            if self.mode == "true":
+                x14 = extend_state(meas, self.zeta, self.eta)
+                recon = (x14[4], x14[5], x14[11], x14[12], x14[13])
+            else:
+                recon = reconstruct(meas, self.zeta, self.eta, p)
+                th, ph, pr, qr, rr = recon
+                x14 = [meas[0], meas[4], meas[8], meas[12], th, ph, meas[1], meas[5], meas[9],
+                       self.zeta, self.eta, pr, qr, rr]  # fmt: skip
+            self.recon = list(recon)
+            check_domain(x14, p, self.zeta_min, self.cos_min)
+            phi, b, _ = lie_derivatives(x14, p)
+            v = outer_loop(phi if self.mode == "true" else meas, ref, self.gains.K)
+            self.ubar = control_law(x14, b, v, p)
+            self.v = v
+        self.u = [self.zeta, float(self.ubar[1]), float(self.ubar[2]), float(self.ubar[3])]
+
+    def advance(self, h: float) -> None:
+        """Integrate the dynamic extension zeta' = eta, eta' = ubar1 exactly over h."""
+        ub1 = float(self.ubar[0])
+        self.zeta += h * self.eta + 0.5 * h * h * ub1
+        self.eta += h * ub1
+        self.u[0] = self.zeta  # u1 = zeta: the thrust for the next step is the state at its start

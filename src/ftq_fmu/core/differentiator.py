@@ -1,0 +1,232 @@
+"""Fixed-time differentiator of Sec. 4.1, eq. (12), one per output channel.
+
+For a chain of m integrators with scalar output y (m = 4 for X, Y, Z and m = 2 for psi):
+
+    dz/dt = A z + B v + G(sigma),   sigma = y - C z,                                   (12)
+    G(sigma)_i = 1/2 L_i (|sigma|^(1 - rt_i) + |sigma|^(1 + rt_i)) sign(sigma),
+    rt_i = i mu / (1 + (m - 1) mu),
+
+which is the observer convention ``1/2 (D_rt(|sigma|^-1) + D_rt(|sigma|)) L sigma``: sub-linear near
+sigma = 0 (finite-time convergence), super-linear far from it (uniform in the initial error).  The
+model term B v drives the top derivative with the controller's virtual input v, since after
+linearisation y^(m) = b(z) + Delta(z) ubar = v.  With ``linear=True`` the exponents are zero and the
+same L gives the linear high-gain observer dz/dt = A z + B v + L sigma.
+
+The settling-time bound for gains certified by the LMIs of Theorem 4.1 is
+T_max = 2 (1 + (m - 1) mu) / (alpha mu)  (2.65 s for m = 4, mu = 0.02, alpha = 40).
+
+The measured y and v are held constant over a communication step (zero-order hold) and the
+observer is integrated with ``substeps`` internal steps of one of ``METHODS``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from math import comb, copysign
+
+from .trajectory import derivative_names
+
+METHODS = ("rk4", "implicit_euler")
+CHANNELS = ("X", "Y", "Z", "psi")
+CHANNEL_ORDERS = (4, 4, 4, 2)
+ESTIMATE_NAMES = tuple(
+    n for ch, m in zip(CHANNELS, CHANNEL_ORDERS) for n in derivative_names(f"{ch}_hat", m - 1)
+)
+
+
+def settling_time_bound(m: int, mu: float, alpha: float) -> float:
+    """T_max = 2 (1 + (m - 1) mu) / (alpha mu) of Theorem 4.1."""
+    return 2.0 * (1.0 + (m - 1) * mu) / (alpha * mu)
+
+
+def homogeneity_exponents(m: int, mu: float) -> tuple[float, ...]:
+    """rt_i = i mu / (1 + (m - 1) mu), i = 1..m (Sec. 4.1)."""
+    return tuple(i * mu / (1.0 + (m - 1) * mu) for i in range(1, m + 1))
+
+
+def injection(sigma: float, gains, exponents) -> list[float]:
+    """Output injection of eq. (12): entry i is 1/2 L_i (|s|^(1-rt_i) + |s|^(1+rt_i)) sign(s)."""
+    a = abs(sigma)
+    if a == 0.0:
+        return [0.0] * len(gains)
+    return [
+        copysign(0.5 * li * (a ** (1.0 - ri) + a ** (1.0 + ri)), sigma) for li, ri in zip(gains, exponents)
+    ]
+
+
+def pole_placement_gains(m: int, omega: float) -> tuple[float, ...]:
+    """L_i = binom(m, i) omega^i: A - L C has all m eigenvalues at -omega (used at |sigma| = 1)."""
+    return tuple(comb(m, i) * omega**i for i in range(1, m + 1))
+
+
+class ChainDifferentiator:
+    """Eq. (12) for one chain of m integrators; ``z`` holds [y, y', ..., y^(m-1)] estimates."""
+
+    def __init__(
+        self,
+        gains,
+        mu: float,
+        z0=None,
+        method: str = "rk4",
+        substeps: int = 1,
+        linear: bool = False,
+    ) -> None:
+        self.gains = tuple(float(g) for g in gains)
+        self.m = len(self.gains)
+        if self.m < 1:
+            raise ValueError("differentiator needs at least one gain")
+        if not all(g > 0 for g in self.gains):
+            raise ValueError(f"differentiator gains must be positive, got {self.gains}")
+        if not 0.0 < mu < 1.0:
+            raise ValueError(f"differentiator mu must lie in (0, 1), got {mu!r}")
+        if method not in METHODS:
+            raise ValueError(f"differentiator method must be one of {METHODS}, got {method!r}")
+        if int(substeps) < 1:
+            raise ValueError(f"differentiator substeps must be >= 1, got {substeps!r}")
+        self.mu = float(mu)
+        self.method = method
+        self.substeps = int(substeps)
+        self.linear = bool(linear)
+        self.exponents = (0.0,) * self.m if linear else homogeneity_exponents(self.m, mu)
+        self.z = [0.0] * self.m if z0 is None else [float(v) for v in z0]
+        if len(self.z) != self.m:
+            raise ValueError(f"differentiator initial estimate needs {self.m} entries")
+
+    def rhs(self, z, y: float, v: float) -> list[float]:
+        """dz/dt of eq. (12) with y and v held."""
+        g = injection(y - z[0], self.gains, self.exponents)
+        m = self.m
+        return [(z[i + 1] if i + 1 < m else v) + g[i] for i in range(m)]
+
+    def step(self, y: float, v: float, h: float) -> None:
+        """Advance the estimate over one communication step h with y and v held (ZOH)."""
+        dt = h / self.substeps
+        if self.method == "rk4":
+            for _ in range(self.substeps):
+                self._rk4(y, v, dt)
+        else:
+            for _ in range(self.substeps):
+                self._implicit_euler(y, v, dt)
+
+    def _rk4(self, y: float, v: float, dt: float) -> None:
+        z, m, f = self.z, self.m, self.rhs
+        k1 = f(z, y, v)
+        k2 = f([z[i] + 0.5 * dt * k1[i] for i in range(m)], y, v)
+        k3 = f([z[i] + 0.5 * dt * k2[i] for i in range(m)], y, v)
+        k4 = f([z[i] + dt * k3[i] for i in range(m)], y, v)
+        self.z = [z[i] + dt / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(m)]
+
+    def _implicit_euler(self, y: float, v: float, dt: float) -> None:
+        """Backward Euler z+ = z + dt (A z+ + B v + G(y - z1+)), solved exactly.
+
+        Back-substituting the chain gives z1+ = c + sum_i dt^i G_i(s) with
+        c = sum_j dt^(j-1) z_j + dt^m v and s = y - z1+, so s solves the scalar, strictly increasing
+        equation s + sum_i dt^i G_i(s) = y - c.  Its root lies between 0 and w = y - c; it is found by
+        safeguarded Newton iteration.  The scheme is unconditionally stable for the injection term.
+        """
+        z, m = self.z, self.m
+        c = sum(dt**j * z[j] for j in range(m)) + dt**m * v
+        w = y - c
+        coeffs = [dt ** (i + 1) * 0.5 * self.gains[i] for i in range(m)]
+        s = copysign(_solve_magnitude(abs(w), coeffs, self.exponents), w)
+        g = injection(s, self.gains, self.exponents)
+        new = [0.0] * m
+        top = v
+        for i in range(m - 1, -1, -1):
+            new[i] = z[i] + dt * (top + g[i])
+            top = new[i]
+        self.z = new
+
+
+def _solve_magnitude(target: float, coeffs, exponents) -> float:
+    """Root a in [0, target] of a + sum_i c_i (a^(1-r_i) + a^(1+r_i)) = target."""
+    if target == 0.0:
+        return 0.0
+    lo, hi = 0.0, target
+    a = target / (1.0 + 2.0 * sum(coeffs))  # exact when all exponents are zero
+    for _ in range(100):
+        phi = a - target
+        dphi = 1.0
+        for ci, ri in zip(coeffs, exponents):
+            p1, p2 = a ** (1.0 - ri), a ** (1.0 + ri)
+            phi += ci * (p1 + p2)
+            dphi += ci * ((1.0 - ri) * p1 + (1.0 + ri) * p2) / a
+        if phi > 0.0:
+            hi = a
+        else:
+            lo = a
+        nxt = a - phi / dphi
+        if abs(nxt - a) <= 4e-16 * a:
+            return nxt
+        if not lo < nxt < hi:
+            nxt = 0.5 * (lo + hi)
+            if hi - lo <= 4e-16 * hi:
+                return nxt
+        a = nxt
+    return a
+
+
+@dataclass(frozen=True)
+class DifferentiatorGains:
+    """Gains of the four channel differentiators: L4 for X, Y, Z (m = 4), L2 for psi (m = 2).
+
+    ``alpha`` is the parameter of Theorem 4.1 the gains were tuned for; it only sets T_max.
+    The default gains are pole placement at |sigma| = 1 with all poles at -12 rad/s, chosen so that
+    the error from the paper's initial differentiation errors falls below 1e-4 before T_max
+    (tests/test_differentiator.py); the LMI tuner replaces them with certified gains.
+    """
+
+    L4: tuple[float, ...] = pole_placement_gains(4, 12.0)
+    L2: tuple[float, ...] = pole_placement_gains(2, 12.0)
+    mu: float = 0.02
+    alpha: float = 40.0
+
+    @property
+    def t_max(self) -> float:
+        """The larger of the channels' T_max (the m = 4 channels)."""
+        return max(settling_time_bound(m, self.mu, self.alpha) for m in (len(self.L4), len(self.L2)))
+
+
+class FixedTimeDifferentiator:
+    """Four channel differentiators: X, Y, Z (m = 4) and psi (m = 2); 14 estimates in all.
+
+    ``z`` is ordered as Phi(x) of eq. (4): [X, X', X'', X''', Y.., Z.., psi, psi'].
+    """
+
+    def __init__(
+        self,
+        gains: DifferentiatorGains | None = None,
+        z0=None,
+        method: str = "rk4",
+        substeps: int = 1,
+        linear: bool = False,
+    ) -> None:
+        self.gains = gains or DifferentiatorGains()
+        z0 = [0.0] * 14 if z0 is None else [float(v) for v in z0]
+        if len(z0) != 14:
+            raise ValueError(f"differentiator initial estimate needs 14 entries, got {len(z0)}")
+        offsets = (0, 4, 8, 12)
+        self.channels = [
+            ChainDifferentiator(
+                self.gains.L4 if m == 4 else self.gains.L2,
+                self.gains.mu,
+                z0[o : o + m],
+                method,
+                substeps,
+                linear,
+            )
+            for o, m in zip(offsets, CHANNEL_ORDERS)
+        ]
+
+    @property
+    def z(self) -> list[float]:
+        return [v for ch in self.channels for v in ch.z]
+
+    @property
+    def t_max(self) -> float:
+        return self.gains.t_max
+
+    def step(self, y, v, h: float) -> None:
+        """Advance all channels over h; y = measured [X, Y, Z, psi], v = virtual inputs (4)."""
+        for ch, yi, vi in zip(self.channels, y, v):
+            ch.step(float(yi), float(vi), h)

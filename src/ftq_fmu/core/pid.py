@@ -1,0 +1,72 @@
+"""Hierarchical PID baseline of Sec. 5.1 (valid only in the small-angle zone, < 20 degrees).
+
+Outer loop: PD on X, Y (with the reference's acceleration as feed-forward) gives commanded
+accelerations a_x, a_y; a small-angle attitude planner turns them into theta_d, phi_d, clamped to
++-20 degrees. Altitude: PD on Z with u1 = m (g - a_z) (z axis down).  Inner loop: PID on the
+phi, theta, psi errors with the derivative acting on the body rates p, q, r.
+
+Small-angle model (z down, u1 ~ m g): X'' ~ -g (theta C psi + phi S psi),
+Y'' ~ -g (theta S psi - phi C psi).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from math import cos, radians, sin
+
+from .params import QuadrotorParams
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    kp_xy: float = 1.0
+    kd_xy: float = 2.0
+    kp_z: float = 4.0
+    kd_z: float = 4.0
+    kp_att: float = 36.0
+    ki_att: float = 2.0
+    kd_att: float = 12.0
+    kp_yaw: float = 16.0
+    ki_yaw: float = 1.0
+    kd_yaw: float = 8.0
+    max_tilt_deg: float = 20.0
+
+
+@dataclass
+class PIDController:
+    """Same plant-facing interface as ``FLController``: ``compute(t, x12, ref)``, ``advance(h)``."""
+
+    params: QuadrotorParams = field(default_factory=QuadrotorParams)
+    gains: PIDGains = field(default_factory=PIDGains)
+
+    def __post_init__(self) -> None:
+        self.integral = [0.0, 0.0, 0.0]  # phi, theta, psi error integrals
+        self._err = [0.0, 0.0, 0.0]
+        self.u = [self.params.hover_thrust, 0.0, 0.0, 0.0]
+        self.attitude_cmd = [0.0, 0.0]  # theta_d, phi_d
+
+    def compute(self, t: float, x, ref) -> None:
+        p, k = self.params, self.gains
+        X, Y, Z, psi, th, ph, vx, vy, vz, pr, qr, rr = x[:12]
+        ax = ref[2] - k.kd_xy * (vx - ref[1]) - k.kp_xy * (X - ref[0])
+        ay = ref[7] - k.kd_xy * (vy - ref[6]) - k.kp_xy * (Y - ref[5])
+        az = ref[12] - k.kd_z * (vz - ref[11]) - k.kp_z * (Z - ref[10])
+        sps, cps = sin(psi), cos(psi)
+        lim = radians(k.max_tilt_deg)
+        th_d = max(-lim, min(lim, -(ax * cps + ay * sps) / p.g))
+        ph_d = max(-lim, min(lim, -(ax * sps - ay * cps) / p.g))
+        self.attitude_cmd = [th_d, ph_d]
+        e = [ph_d - ph, th_d - th, ref[15] - psi]
+        self._err = e
+        i = self.integral
+        s = p.d
+        self.u = [
+            p.m * (p.g - az),
+            p.Ix / s * (k.kp_att * e[0] + k.ki_att * i[0] - k.kd_att * pr),
+            p.Iy / s * (k.kp_att * e[1] + k.ki_att * i[1] - k.kd_att * qr),
+            p.Iz / s * (k.kp_yaw * e[2] + k.ki_yaw * i[2] - k.kd_yaw * (rr - ref[16])),
+        ]
+
+    def advance(self, h: float) -> None:
+        """Integrate the attitude error integrals over h (held errors)."""
+        self.integral = [self.integral[j] + h * self._err[j] for j in range(3)]

@@ -1,0 +1,114 @@
+"""Quadrotor rigid body, eq. (1) of the paper, with the conventions of CONVENTIONS.md.
+
+State (12): ``[X, Y, Z, psi, theta, phi, Vx, Vy, Vz, p, q, r]`` in an inertial frame with z down.
+Inputs: thrust and torque commands ``u = [u1, u2, u3, u4]`` and the aerodynamic disturbances
+``dist = [Fx, Fy, Fz, Mp, Mq, Mr]`` of Remark 2.1.  Measured output ``y = [X, Y, Z, psi]`` with
+optional bounded uniform noise (Sec. 3, eq. (2)).
+"""
+
+from __future__ import annotations
+
+from math import cos, sin, tan
+
+import numpy as np
+
+from .params import QuadrotorParams
+
+STATE_NAMES = ("X", "Y", "Z", "psi", "theta", "phi", "Vx", "Vy", "Vz", "p", "q", "r")
+INPUT_NAMES = ("u1", "u2", "u3", "u4")
+DISTURBANCE_NAMES = ("Fx", "Fy", "Fz", "Mp", "Mq", "Mr")
+OUTPUT_NAMES = ("X", "Y", "Z", "psi")
+
+
+def rigid_body_rhs(x, u, dist, params: QuadrotorParams) -> list[float]:
+    """Right-hand side of eq. (1).
+
+    dP/dt = V;  m dV/dt = m g e3 - u1 R e3 + [Fx, Fy, Fz];  [psi', theta', phi'] = W omega;
+    J domega/dt = -omega x J omega + d [u2, u3, u4] + [Mp, Mq, Mr],
+    with R = Rz(psi) Ry(theta) Rx(phi) and W as printed in Sec. 2.
+    """
+    _, _, _, psi, th, ph, vx, vy, vz, p, q, r = x
+    u1, u2, u3, u4 = u
+    fx, fy, fz, mp, mq, mr = dist
+    m, d, g, ix, iy, iz = params.m, params.d, params.g, params.Ix, params.Iy, params.Iz
+    sps, cps = sin(psi), cos(psi)
+    sth, cth = sin(th), cos(th)
+    sph, cph = sin(ph), cos(ph)
+    a = u1 / m
+    return [
+        vx,
+        vy,
+        vz,
+        (sph * q + cph * r) / cth,
+        cph * q - sph * r,
+        p + (q * sph + r * cph) * tan(th),
+        -a * (cps * sth * cph + sph * sps) + fx / m,
+        -a * (sps * sth * cph - cps * sph) + fy / m,
+        g - a * cph * cth + fz / m,
+        ((iy - iz) * q * r + d * u2 + mp) / ix,
+        ((iz - ix) * p * r + d * u3 + mq) / iy,
+        ((ix - iy) * p * q + d * u4 + mr) / iz,
+    ]
+
+
+def rk4_step(rhs, x: list[float], h: float, substeps: int) -> list[float]:
+    """Advance dx/dt = rhs(x) by h with ``substeps`` classical Runge-Kutta 4 steps."""
+    dt = h / substeps
+    half, sixth = 0.5 * dt, dt / 6.0
+    for _ in range(substeps):
+        k1 = rhs(x)
+        k2 = rhs([a + half * k for a, k in zip(x, k1)])
+        k3 = rhs([a + half * k for a, k in zip(x, k2)])
+        k4 = rhs([a + dt * k for a, k in zip(x, k3)])
+        x = [a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+    return x
+
+
+class Plant:
+    """The quadrotor advanced over communication steps with inputs held constant (ZOH).
+
+    ``noise_amplitude`` a > 0 adds noise drawn uniformly from [-a, a] to each measured output,
+    redrawn at every communication point from ``numpy.random.default_rng(noise_seed)``, so a run
+    is reproducible.
+    """
+
+    def __init__(
+        self,
+        params: QuadrotorParams | None = None,
+        x0=None,
+        substeps: int = 1,
+        noise_amplitude: float = 0.0,
+        noise_seed: int = 0,
+    ) -> None:
+        self.params = params or QuadrotorParams()
+        if int(substeps) < 1:
+            raise ValueError(f"Plant substeps must be >= 1, got {substeps!r}")
+        if not noise_amplitude >= 0:
+            raise ValueError(f"Plant noise_amplitude must be >= 0, got {noise_amplitude!r}")
+        self.substeps = int(substeps)
+        self.noise_amplitude = float(noise_amplitude)
+        self._rng = np.random.default_rng(int(noise_seed))
+        x0 = [0.0] * 12 if x0 is None else [float(v) for v in x0]
+        if len(x0) != 12:
+            raise ValueError(f"Plant initial state needs 12 entries {STATE_NAMES}, got {len(x0)}")
+        self.x = x0
+        self.y = self._measure()
+
+    def _measure(self) -> list[float]:
+        y = self.x[:4]
+        if self.noise_amplitude > 0.0:
+            n = self._rng.uniform(-self.noise_amplitude, self.noise_amplitude, 4)
+            y = [y[i] + float(n[i]) for i in range(4)]
+        return y
+
+    def step(self, u, dist, h: float) -> None:
+        """Advance the state by h with u (4) and dist (6) held, then sample the output."""
+        u = [float(v) for v in u]
+        dist = [float(v) for v in dist]
+        params = self.params
+
+        def rhs(x):
+            return rigid_body_rhs(x, u, dist, params)
+
+        self.x = rk4_step(rhs, self.x, h, self.substeps)
+        self.y = self._measure()

@@ -1,0 +1,155 @@
+"""Reference trajectories with derivatives up to order 4 (Sec. 5).
+
+Each scalar trajectory maps t to ``(s, s', s'', s''', s'''')``.  A ``Reference`` combines four of them
+into the 18 values the outer loop of Sec. 4.3 needs:
+``[X_d..X_d^(4), Y_d..Y_d^(4), Z_d..Z_d^(4), psi_d, psi_d', psi_d'']``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from math import cos, pi, sin
+
+
+def derivative_names(base: str, order: int) -> list[str]:
+    """``[base, dbase, d2base, ...]`` up to the given derivative order."""
+    return [base] + [f"d{base}" if k == 1 else f"d{k}{base}" for k in range(1, order + 1)]
+
+
+REFERENCE_NAMES = tuple(
+    n for ch, order in (("X", 4), ("Y", 4), ("Z", 4), ("psi", 2)) for n in derivative_names(f"{ch}_d", order)
+)
+
+# s(tau) = 126 tau^5 - 420 tau^6 + 540 tau^7 - 315 tau^8 + 70 tau^9 (CONVENTIONS.md)
+_SMOOTHSTEP = (0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0)
+
+
+def _derivative_tables(coeffs, order: int = 4) -> tuple[tuple[float, ...], ...]:
+    """Coefficients (highest power first) of a polynomial and its first ``order`` derivatives."""
+    tables, c = [], list(coeffs)
+    for _ in range(order + 1):
+        tables.append(tuple(reversed(c)))
+        c = [k * c[k] for k in range(1, len(c))] or [0.0]
+    return tuple(tables)
+
+
+_SMOOTHSTEP_TABLES = _derivative_tables(_SMOOTHSTEP)
+
+
+def _horner(tables, tau: float) -> list[float]:
+    out = []
+    for table in tables:
+        acc = 0.0
+        for a in table:
+            acc = acc * tau + a
+        out.append(acc)
+    return out
+
+
+@dataclass(frozen=True)
+class Constant:
+    """Hover / set point: s(t) = value, all derivatives zero."""
+
+    value: float = 0.0
+
+    def __call__(self, t: float) -> tuple[float, ...]:
+        return (self.value, 0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Smoothstep:
+    """The paper's reference: from ``start`` to ``end`` in ``duration`` seconds starting at ``t0``.
+
+    9th-order smoothstep, C^4 (derivatives 1..4 vanish at both ends), held constant outside.
+    """
+
+    start: float = 0.0
+    end: float = 1.0
+    duration: float = 30.0
+    t0: float = 0.0
+
+    def __call__(self, t: float) -> tuple[float, ...]:
+        tau = (t - self.t0) / self.duration
+        if tau <= 0.0:
+            return (self.start, 0.0, 0.0, 0.0, 0.0)
+        if tau >= 1.0:
+            return (self.end, 0.0, 0.0, 0.0, 0.0)
+        amp = self.end - self.start
+        vals = _horner(_SMOOTHSTEP_TABLES, tau)
+        return tuple((self.start if k == 0 else 0.0) + amp * vals[k] / self.duration**k for k in range(5))
+
+
+@dataclass(frozen=True)
+class Sinusoid:
+    """s(t) = offset + amplitude * sin(2 pi t / period + phase): C-infinity.
+
+    Two sinusoids a quarter period apart make a circle; periods T and T/2 a figure-eight.
+    """
+
+    amplitude: float = 1.0
+    period: float = 20.0
+    phase: float = 0.0
+    offset: float = 0.0
+
+    def __call__(self, t: float) -> tuple[float, ...]:
+        w = 2.0 * pi / self.period
+        a = w * t + self.phase
+        s, c = sin(a), cos(a)
+        amp = self.amplitude
+        return (
+            self.offset + amp * s,
+            amp * w * c,
+            -amp * w**2 * s,
+            -amp * w**3 * c,
+            amp * w**4 * s,
+        )
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Four scalar trajectories for X, Y, Z and psi."""
+
+    x: object = field(default_factory=Smoothstep)
+    y: object = field(default_factory=Smoothstep)
+    z: object = field(default_factory=Smoothstep)
+    psi: object = field(default_factory=Smoothstep)
+
+    def __call__(self, t: float) -> list[float]:
+        sx = self.x(t)
+        sy = sx if self.y is self.x else self.y(t)
+        sz = sx if self.z is self.x else self.z(t)
+        spsi = sx if self.psi is self.x else self.psi(t)
+        return [*sx, *sy, *sz, *spsi[:3]]
+
+
+def paper_reference() -> Reference:
+    """Sec. 5: the same smoothstep 0 -> 1 in 30 s on X, Y, Z and psi (evaluated once per call)."""
+    s = Smoothstep()
+    return Reference(s, s, s, s)
+
+
+def hover_reference(x: float = 0.0, y: float = 0.0, z: float = 0.0, psi: float = 0.0) -> Reference:
+    return Reference(Constant(x), Constant(y), Constant(z), Constant(psi))
+
+
+def circle_reference(radius: float = 1.0, period: float = 20.0, altitude: float = 0.0) -> Reference:
+    """Horizontal circle through the origin's neighbourhood: X = R cos, Y = R sin, Z, psi constant."""
+    return Reference(
+        Sinusoid(radius, period, phase=pi / 2),
+        Sinusoid(radius, period),
+        Constant(altitude),
+        Constant(0.0),
+    )
+
+
+def figure_eight_reference(size: float = 1.0, period: float = 20.0) -> Reference:
+    """Lemniscate of Gerono: X = a sin(w t), Y = (a/2) sin(2 w t)."""
+    return Reference(Sinusoid(size, period), Sinusoid(size / 2, period / 2), Constant(0.0), Constant(0.0))
+
+
+TRAJECTORIES = {
+    "smoothstep": paper_reference,
+    "hover": hover_reference,
+    "circle": circle_reference,
+    "figure_eight": figure_eight_reference,
+}

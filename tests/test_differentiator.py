@@ -1,0 +1,109 @@
+"""Sec. 4.1: the fixed-time differentiator (12) alone, on known signals."""
+
+import numpy as np
+import pytest
+
+from ftq_fmu.core.differentiator import (
+    ChainDifferentiator,
+    DifferentiatorGains,
+    FixedTimeDifferentiator,
+    homogeneity_exponents,
+    injection,
+    settling_time_bound,
+)
+from ftq_fmu.core.trajectory import Sinusoid, Smoothstep
+
+
+def test_tmax_of_the_paper():
+    assert settling_time_bound(4, 0.02, 40.0) == pytest.approx(2.65)
+    assert DifferentiatorGains().t_max == pytest.approx(2.65)
+    assert homogeneity_exponents(4, 0.02)[-1] == pytest.approx(0.08 / 1.06)
+
+
+def test_injection_is_bi_limit_homogeneous():
+    L, r = (2.0, 3.0), homogeneity_exponents(2, 0.2)
+    g = injection(-4.0, L, r)
+    assert g[0] == pytest.approx(-0.5 * 2.0 * (4.0 ** (1 - r[0]) + 4.0 ** (1 + r[0])))
+    assert injection(0.0, L, r) == [0.0, 0.0]
+    assert injection(1.0, L, r) == pytest.approx(list(L))  # D(1) = I: the linear gain at |sigma| = 1
+
+
+def run_alone(signal, m, z0_error, method, h, substeps=1, t_end=10.0, linear=False, gains=None):
+    default = DifferentiatorGains()
+    gains = gains or (default.L4 if m == 4 else default.L2)
+    d = ChainDifferentiator(gains, 0.02, None, method, substeps, linear)
+    s0 = signal(0.0)
+    d.z = [s0[0] + z0_error, *s0[1:m]]
+    n = round(t_end / h)
+    t = np.arange(n + 1) * h
+    err = np.empty(n + 1)
+    for k in range(n + 1):
+        s = signal(float(t[k]))
+        err[k] = max(abs(d.z[i] - s[i]) for i in range(m))
+        d.step(s[0], s[m], h)
+    return t, err
+
+
+@pytest.mark.parametrize("method", ["rk4", "implicit_euler"])
+@pytest.mark.parametrize("signal", [Smoothstep(0.0, 1.0, 8.0), Sinusoid(0.5, 10.0)])
+@pytest.mark.parametrize("m,z0_error", [(4, 1.0), (2, 0.1)])
+def test_converges_within_tmax_and_stays(method, signal, m, z0_error):
+    """From the paper's initial errors (1 m on X, Y; 0.1 rad on psi) the error is < 1e-4 by T_max.
+
+    h = 0.1 ms: the measurement is held over a step, so the estimate lags by O(h) (next test)."""
+    t, err = run_alone(signal, m, z0_error, method, 1e-4, t_end=6.0)
+    t_max = settling_time_bound(m, 0.02, 40.0)
+    assert err[0] >= z0_error
+    assert np.max(err[t >= t_max]) < 1e-4
+
+
+def test_zero_order_hold_lag_shrinks_with_h():
+    sig = Sinusoid(0.5, 10.0)
+    errs = [
+        np.max(run_alone(sig, 4, 0.0, "rk4", h, t_end=6.0)[1][round(4.0 / h) :]) for h in (1e-3, 5e-4, 2.5e-4)
+    ]
+    assert errs[0] > 1e-4  # at the default 1 ms step the lag is visible on this fast signal
+    assert errs[0] / errs[1] > 1.8 and errs[1] / errs[2] > 1.8
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_implicit_euler_is_stable_where_rk4_diverges():
+    sig = Smoothstep(0.0, 1.0, 8.0)
+    big = tuple(v * 5.0 ** (i + 1) for i, v in enumerate(DifferentiatorGains().L4))  # poles at -60
+    try:
+        _, e_rk4 = run_alone(sig, 4, 1.0, "rk4", 5e-2, t_end=5.0, gains=big)
+    except OverflowError:
+        e_rk4 = np.array([np.inf])
+    _, e_imp = run_alone(sig, 4, 1.0, "implicit_euler", 5e-2, t_end=5.0, gains=big)
+    assert not np.all(np.isfinite(e_rk4)) or e_rk4[-1] > 1e3
+    assert np.max(e_imp[-20:]) < 0.05  # bounded: only the O(h) lag of a 50 ms step remains
+
+
+def test_implicit_step_solves_backward_euler_exactly():
+    d = ChainDifferentiator((40.0, 600.0, 4000.0, 1e4), 0.02, [0.3, -1.0, 2.0, 5.0], "implicit_euler")
+    z, y, v, h = list(d.z), 1.2, 0.7, 0.01
+    d.step(y, v, h)
+    zn = np.array(d.z)
+    residual = zn - np.array(z) - h * np.array(d.rhs(list(zn), y, v))
+    assert np.max(np.abs(residual)) < 1e-12
+
+
+def test_fixed_time_versus_linear_for_large_errors():
+    """The bi-limit injection settles large initial errors faster than the linear observer."""
+    sig = Smoothstep(0.0, 1.0, 8.0)
+
+    def settle(linear, e0):
+        t, err = run_alone(sig, 4, e0, "implicit_euler", 1e-3, linear=linear, t_end=8.0)
+        return t[np.nonzero(err > 1e-3)[0][-1]]
+
+    assert settle(False, 1e4) < settle(True, 1e4)
+
+
+def test_four_channels_layout():
+    d = FixedTimeDifferentiator(z0=list(range(14)))
+    assert [len(c.z) for c in d.channels] == [4, 4, 4, 2]
+    assert d.z == list(map(float, range(14)))
+    with pytest.raises(ValueError):
+        FixedTimeDifferentiator(z0=[0.0] * 13)
+    with pytest.raises(ValueError, match="method"):
+        FixedTimeDifferentiator(method="euler")
