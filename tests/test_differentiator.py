@@ -59,9 +59,7 @@ def test_converges_within_tmax_and_stays(method, signal, m, z0_error):
 
 def test_zero_order_hold_lag_shrinks_with_h():
     sig = Sinusoid(0.5, 10.0)
-    errs = [
-        np.max(run_alone(sig, 4, 0.0, "rk4", h, t_end=6.0)[1][round(4.0 / h) :]) for h in (1e-3, 5e-4, 2.5e-4)
-    ]
+    errs = [np.max(run_alone(sig, 4, 0.0, "rk4", h, t_end=6.0)[1][round(4.0 / h) :]) for h in (1e-3, 5e-4, 2.5e-4)]
     assert errs[0] > 1e-4  # at the default 1 ms step the lag is visible on this fast signal
     assert errs[0] / errs[1] > 1.8 and errs[1] / errs[2] > 1.8
 

@@ -46,9 +46,9 @@ def test_output_derivatives_match_finite_differences():
         xdot = extended_rhs(x, ubar, PARAMS)
         eps = 1e-5
         xp, xm = np.array(x) + eps * xdot, np.array(x) - eps * xdot
-        dphi = (
-            np.array(lie_derivatives(list(xp), PARAMS)[0]) - np.array(lie_derivatives(list(xm), PARAMS)[0])
-        ) / (2 * eps)
+        dphi = (np.array(lie_derivatives(list(xp), PARAMS)[0]) - np.array(lie_derivatives(list(xm), PARAMS)[0])) / (
+            2 * eps
+        )
         top = np.array(b) + np.array(delta) @ ubar
         fd_top = dphi[[3, 7, 11, 13]]
         worst_top = max(worst_top, np.max(np.abs(fd_top - top) / (1.0 + np.abs(top))))

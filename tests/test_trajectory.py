@@ -13,9 +13,7 @@ from ftq_fmu.core.trajectory import (
 )
 
 
-@pytest.mark.parametrize(
-    "traj", [Smoothstep(), Smoothstep(-2.0, 3.0, 7.0, 1.0), Sinusoid(0.7, 9.0, 0.3, 0.1)]
-)
+@pytest.mark.parametrize("traj", [Smoothstep(), Smoothstep(-2.0, 3.0, 7.0, 1.0), Sinusoid(0.7, 9.0, 0.3, 0.1)])
 def test_derivatives_match_finite_differences(traj):
     eps = 1e-4
     for t in np.linspace(0.3, 29.7, 25):

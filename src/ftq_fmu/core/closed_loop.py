@@ -17,13 +17,12 @@ At t_0 the controller's outputs come from its inputs at t_0 (the initialisation 
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
+from ..timeseries import TimeSeries
 from .controller import FLController, FLGains
 from .differentiator import ESTIMATE_NAMES, DifferentiatorGains, FixedTimeDifferentiator
 from .params import QuadrotorParams
@@ -93,31 +92,7 @@ def column_names(cfg: LoopConfig) -> list[str]:
     return cols
 
 
-@dataclass
-class LoopResult:
-    """Named time series: ``result["plant.X"]`` is a numpy array over ``result.time``."""
-
-    columns: list[str]
-    data: np.ndarray
-    error: Exception | None = None
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        try:
-            return self.data[:, self.columns.index(name)]
-        except ValueError:
-            raise KeyError(f"no column {name!r}; columns are {self.columns}") from None
-
-    @property
-    def time(self) -> np.ndarray:
-        return self["time"]
-
-    def to_csv(self, path: str | Path) -> Path:
-        path = Path(path)
-        with path.open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(self.columns)
-            w.writerows((repr(float(v)) for v in row) for row in self.data)
-        return path
+LoopResult = TimeSeries  # named time series of a monolithic run
 
 
 class ClosedLoopError(RuntimeError):
@@ -137,9 +112,7 @@ def build_blocks(cfg: LoopConfig):
         raise ValueError(f"controller must be 'fl' or 'pid', got {cfg.controller!r}")
     diff = None
     if cfg.mode == "estimated":
-        diff = FixedTimeDifferentiator(
-            cfg.diff_gains, cfg.z0, cfg.diff_method, cfg.diff_substeps, cfg.diff_linear
-        )
+        diff = FixedTimeDifferentiator(cfg.diff_gains, cfg.z0, cfg.diff_method, cfg.diff_substeps, cfg.diff_linear)
     hold = cfg.hold_until
     if hold is None:
         hold = diff.t_max if diff is not None else 0.0

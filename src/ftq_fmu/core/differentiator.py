@@ -29,9 +29,7 @@ from .trajectory import derivative_names
 METHODS = ("rk4", "implicit_euler")
 CHANNELS = ("X", "Y", "Z", "psi")
 CHANNEL_ORDERS = (4, 4, 4, 2)
-ESTIMATE_NAMES = tuple(
-    n for ch, m in zip(CHANNELS, CHANNEL_ORDERS) for n in derivative_names(f"{ch}_hat", m - 1)
-)
+ESTIMATE_NAMES = tuple(n for ch, m in zip(CHANNELS, CHANNEL_ORDERS) for n in derivative_names(f"{ch}_hat", m - 1))
 
 
 def settling_time_bound(m: int, mu: float, alpha: float) -> float:
@@ -49,9 +47,7 @@ def injection(sigma: float, gains, exponents) -> list[float]:
     a = abs(sigma)
     if a == 0.0:
         return [0.0] * len(gains)
-    return [
-        copysign(0.5 * li * (a ** (1.0 - ri) + a ** (1.0 + ri)), sigma) for li, ri in zip(gains, exponents)
-    ]
+    return [copysign(0.5 * li * (a ** (1.0 - ri) + a ** (1.0 + ri)), sigma) for li, ri in zip(gains, exponents)]
 
 
 def pole_placement_gains(m: int, omega: float) -> tuple[float, ...]:

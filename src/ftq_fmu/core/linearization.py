@@ -19,9 +19,7 @@ EXTENDED_STATE_NAMES = (
 #: Relative degrees of the outputs X, Y, Z, psi (Sec. 3.2.1): 4 + 4 + 4 + 2 = 14, no zero dynamics.
 RELATIVE_DEGREES = (4, 4, 4, 2)
 #: Names of Phi(x), eq. (4): each output and its derivatives up to order r_i - 1.
-PHI_NAMES = tuple(
-    n for ch, r in zip(("X", "Y", "Z", "psi"), RELATIVE_DEGREES) for n in derivative_names(ch, r - 1)
-)
+PHI_NAMES = tuple(n for ch, r in zip(("X", "Y", "Z", "psi"), RELATIVE_DEGREES) for n in derivative_names(ch, r - 1))
 
 
 def extend_state(x12, zeta: float, eta: float) -> list[float]:
@@ -110,9 +108,7 @@ def check_domain(x14, params: QuadrotorParams, zeta_min: float, cos_min: float) 
         )
     for name, angle in (("phi", ph), ("theta", th)):
         if not abs(cos(angle)) > cos_min:
-            raise SingularityError(
-                f"{name} = {angle:.6g} rad is at the singularity |{name}| = pi/2", name, angle
-            )
+            raise SingularityError(f"{name} = {angle:.6g} rad is at the singularity |{name}| = pi/2", name, angle)
 
 
 def control_law(x14, b, v, params: QuadrotorParams) -> list[float]:

@@ -16,9 +16,7 @@ RECONSTRUCTED_NAMES = ("theta", "phi", "p", "q", "r")
 
 def _asin_checked(value: float, name: str) -> float:
     if not abs(value) < 1.0:
-        raise SingularityError(
-            f"state reconstruction: sin({name}) = {value:.6g} is outside (-1, 1)", name, value
-        )
+        raise SingularityError(f"state reconstruction: sin({name}) = {value:.6g} is outside (-1, 1)", name, value)
     return asin(value)
 
 

@@ -153,3 +153,35 @@ TRAJECTORIES = {
     "circle": circle_reference,
     "figure_eight": figure_eight_reference,
 }
+
+
+def make_reference(
+    kind: str = "smoothstep",
+    start=(0.0, 0.0, 0.0, 0.0),
+    end=(1.0, 1.0, 1.0, 1.0),
+    duration: float = 30.0,
+    t_begin: float = 0.0,
+    radius: float = 1.0,
+    period: float = 20.0,
+) -> Reference:
+    """Build a reference from flat parameters (as the Reference FMU and the SSP carry them).
+
+    smoothstep: each channel from ``start[i]`` to ``end[i]`` in ``duration`` s from ``t_begin``;
+    hover: held at ``end``; circle / figure_eight: ``radius`` and ``period``, at Z = end[2],
+    psi = end[3].
+    """
+    if kind == "smoothstep":
+        if duration <= 0:
+            raise ValueError(f"smoothstep duration must be > 0, got {duration!r}")
+        chans = [Smoothstep(a, b, duration, t_begin) for a, b in zip(start, end)]
+        if len(set(chans)) == 1:  # the paper's case: one trajectory, evaluated once
+            chans = [chans[0]] * 4
+        return Reference(*chans)
+    if kind == "hover":
+        return hover_reference(*end)
+    if kind in ("circle", "figure_eight"):
+        if period <= 0:
+            raise ValueError(f"{kind} period must be > 0, got {period!r}")
+        base = circle_reference(radius, period) if kind == "circle" else figure_eight_reference(radius, period)
+        return Reference(base.x, base.y, Constant(end[2]), Constant(end[3]))
+    raise ValueError(f"unknown trajectory {kind!r}; choose one of {sorted(TRAJECTORIES)}")

@@ -1,0 +1,139 @@
+"""One FMU instance: extraction, instantiation with a capturing logger, guarded FMI calls.
+
+Every FMI call goes through ``call``: a failing status becomes an ``FmuError`` naming the
+component, the call and the time, with the messages the FMU logged; after ``fmi2Fatal`` (or an
+exception the FMU raised) no further call reaches that instance, not even ``freeInstance``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import tempfile
+from pathlib import Path
+
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2Real,
+    fmi2ValueReference,
+)
+
+from ..errors import FmuError, SspError
+from ..ssp.archive import safe_extract
+
+_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+_libc = ctypes.CDLL(None)
+_libc.calloc.restype = ctypes.c_void_p
+_libc.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
+_libc.free.argtypes = [ctypes.c_void_p]
+
+
+class Slave:
+    """An FMI 2.0 co-simulation FMU instance named after its SSP component."""
+
+    def __init__(self, name: str, fmu_path: Path, source_label: str) -> None:
+        self.name = name
+        self.fmu_path = Path(fmu_path)
+        self.source_label = source_label
+        self.log: list[str] = []
+        self.fmu: FMU2Slave | None = None
+        self.instantiated = False
+        self.initialized = False
+        self.dead = False  # fatal: no further calls
+        self.time: float | None = None
+        self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"ftq_fmu_{name}_"))
+        try:
+            safe_extract(self.fmu_path, self.unzip_dir, source_label)
+            try:
+                self.md = read_model_description(str(self.unzip_dir / "modelDescription.xml"))
+            except Exception as exc:  # noqa: BLE001 - fmpy raises several types
+                raise SspError(f"component {name!r}: invalid modelDescription.xml: {exc}", source_label) from None
+            if self.md.coSimulation is None:
+                raise SspError(f"component {name!r}: the FMU does not support co-simulation", source_label)
+            if not self.md.fmiVersion.startswith("2."):
+                raise SspError(f"component {name!r}: FMI {self.md.fmiVersion} is not supported (2.0 only)",
+                               source_label)  # fmt: skip
+            self.variables = {v.name: v for v in self.md.modelVariables}
+        except BaseException:
+            self.cleanup_files()
+            raise
+
+    # -- lifecycle -----------------------------------------------------------------------------
+    def _logger(self, component, instance, status, category, message):
+        text = message.decode("utf-8", "replace") if message else ""
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        self.log.append(f"[{label}] {text}")
+
+    def instantiate(self) -> None:
+        try:
+            self.fmu = FMU2Slave(
+                guid=self.md.guid,
+                unzipDirectory=str(self.unzip_dir),
+                modelIdentifier=self.md.coSimulation.modelIdentifier,
+                instanceName=self.name,
+            )
+        except Exception as exc:  # noqa: BLE001
+            raise FmuError(self.name, "loading the shared library", None, str(exc)) from None
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(self._logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(_libc.calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(_libc.free)
+        try:
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(ctypes.byref(cb))
+        except Exception:  # noqa: BLE001 - the proxy only formats printf-style messages
+            pass
+        self._callbacks = cb  # keep alive as long as the instance
+        self.call("fmi2Instantiate", lambda: self.fmu.instantiate(callbacks=cb, loggingOn=True))
+        self.instantiated = True
+
+    def call(self, what: str, fn, time: float | None = None):
+        """Run one FMI call; turn a failing status or exception into FmuError."""
+        if self.dead:
+            raise FmuError(self.name, what, time, "refused: the FMU reported a fatal error earlier", self.log)
+        try:
+            return fn()
+        except FMICallException as exc:
+            if exc.status >= 4:
+                self.dead = True
+            detail = f"status {_STATUS[exc.status] if exc.status < len(_STATUS) else exc.status}"
+        except Exception as exc:  # noqa: BLE001 - fmpy raises plain Exception on instantiate
+            self.dead = True
+            detail = f"{type(exc).__name__}: {exc}"
+        errors = [m for m in self.log if not m.startswith("[ok]")]
+        if errors:
+            detail += f"; the FMU said: {errors[-1] if len(errors) == 1 else errors[-2]}"
+        raise FmuError(self.name, what, time, detail, self.log)
+
+    def close(self) -> None:
+        """terminate + freeInstance where allowed; never raises."""
+        if self.fmu is not None and self.instantiated and not self.dead:
+            try:
+                if self.initialized:
+                    self.fmu.terminate()
+            except Exception:  # noqa: BLE001
+                pass
+            try:
+                self.fmu.freeInstance()
+            except Exception:  # noqa: BLE001
+                pass
+        self.instantiated = self.initialized = False
+        self.fmu = None
+        self.cleanup_files()
+
+    def cleanup_files(self) -> None:
+        shutil.rmtree(self.unzip_dir, ignore_errors=True)
+
+    # -- batched real access -------------------------------------------------------------------
+    def real_access(self, vrs: list[int], buffer, offset: int):
+        """(vr array, n, pointer into ``buffer`` at ``offset``) for repeated fmi2Get/SetReal."""
+        arr = (fmi2ValueReference * len(vrs))(*vrs)
+        ptr = ctypes.cast(ctypes.c_void_p(buffer.ctypes.data + 8 * offset), ctypes.POINTER(fmi2Real))
+        return arr, len(vrs), ptr

@@ -1,0 +1,1 @@
+"""pythonfmu adapters over the numerical core and the build that packages them as FMUs."""

@@ -1,0 +1,210 @@
+"""Adapter layer shared by the ftq-fmu pythonfmu slaves.
+
+Bundled into every FMU inside that FMU's own core package (``ftqcore_<fmu>._slave_base``), so two
+FMUs never share a module name.  It holds no model equations: a slave declares its variables and
+implements ``build`` (create the core objects from the parameters), ``publish_initial`` (the
+outputs at the start time) and ``step``.
+
+Behaviour every slave inherits:
+- values live in one list indexed by value reference; ``get_real``/``set_real`` are overridden to
+  index it directly (one Python call per batch);
+- in initialization mode, reading an output recomputes it from the current parameters and inputs,
+  so a master can exchange initial values until they are consistent;
+- every exception from the core is caught, logged with status error (naming the slave, the call
+  and the time) and turned into a discard of the step; the slave never raises into pythonfmu,
+  whose C layer would report fmi2Fatal.
+- ``modelDescription.xml`` carries units, ``<UnitDefinitions>``, and ``<InitialUnknowns>``
+  (pythonfmu writes neither).
+"""
+
+from __future__ import annotations
+
+import math
+import traceback
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Status
+
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+_CASTS = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+
+
+class AdapterSlave(Fmi2Slave):
+    """Base class: declare variables with ``parameter``/``input``/``output``; override the hooks."""
+
+    author = "ftq-fmu"
+    license = "MIT"
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self._x: list = []
+        self._type: list[str] = []
+        self._vr: dict[str, int] = {}
+        self._units: dict[str, str] = {}
+        self._outputs: list[int] = []
+        self._output_set: set[int] = set()
+        self._dirty = True
+        self._initializing = False
+        self._failed: str | None = None
+        self.start_time = 0.0
+        self.time = 0.0
+
+    # -- declaration -------------------------------------------------------------------------
+    def _declare(self, name, start, type_, unit, description, **kw) -> int:
+        vr = len(self._x)
+        self._x.append(_CASTS[type_](start))
+        self._type.append(type_)
+        self._vr[name] = vr
+        if unit:
+            self._units[name] = unit
+
+        def getter(vr=vr):
+            if self._initializing and self._dirty and vr in self._output_set:
+                self._refresh()
+            return self._x[vr]
+
+        def setter(value, vr=vr):
+            self._x[vr] = value
+            self._dirty = True
+
+        var = _TYPES[type_](name, description=description, getter=getter, setter=setter, **kw)
+        self.register_variable(var)
+        assert var.value_reference == vr
+        return vr
+
+    def parameter(self, name, start, unit="", description="", type_="Real") -> int:
+        return self._declare(
+            name, start, type_, unit, description,
+            causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+        )  # fmt: skip
+
+    def input(self, name, start=0.0, unit="", description="") -> int:
+        return self._declare(
+            name, start, "Real", unit, description,
+            causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+        )  # fmt: skip
+
+    def output(self, name, unit="", description="", type_="Real") -> int:
+        vr = self._declare(
+            name, 0.0 if type_ == "Real" else 0, type_, unit, description,
+            causality=Fmi2Causality.output,
+            variability=Fmi2Variability.continuous if type_ == "Real" else Fmi2Variability.discrete,
+            initial=Fmi2Initial.calculated,
+        )  # fmt: skip
+        self._outputs.append(vr)
+        self._output_set = set(self._outputs)
+        return vr
+
+    # -- value access for subclasses -----------------------------------------------------------
+    def values(self, vrs) -> list:
+        x = self._x
+        return [x[i] for i in vrs]
+
+    def value(self, name: str):
+        return self._x[self._vr[name]]
+
+    def write(self, vrs, values) -> None:
+        x = self._x
+        for i, v in zip(vrs, values):
+            x[i] = v
+
+    def vrs(self, names) -> list[int]:
+        return [self._vr[n] for n in names]
+
+    # -- hooks ---------------------------------------------------------------------------------
+    def build(self) -> None:
+        """Create the core objects from the current parameter values."""
+
+    def publish_initial(self) -> None:
+        """Write the outputs at the start time (may use the current inputs)."""
+
+    def step(self, t: float, h: float) -> None:
+        """Advance the core objects from t to t + h and write the outputs."""
+        raise NotImplementedError
+
+    # -- FMI callbacks -------------------------------------------------------------------------
+    def _fail(self, call: str, exc: BaseException) -> None:
+        msg = f"{self.instance_name}: {call} at t = {self.time:.9g} s failed: {type(exc).__name__}: {exc}"
+        if self._failed is None:
+            self._failed = msg
+        self.log(msg, Fmi2Status.error)
+        self.log("".join(traceback.format_exception(exc)), Fmi2Status.error, "logAll")
+
+    def _refresh(self) -> None:
+        self._dirty = False
+        try:
+            self.build()
+            self.publish_initial()
+        except Exception as exc:  # noqa: BLE001 - reported through the FMI logger
+            self._fail("initialisation", exc)
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.start_time = self.time = float(start_time)
+
+    def enter_initialization_mode(self):
+        self._initializing = True
+        self._dirty = True
+
+    def exit_initialization_mode(self):
+        self._initializing = False
+        self._refresh()
+
+    def do_step(self, current_time, step_size):
+        if self._failed is not None:
+            self.log(f"{self.instance_name}: refusing doStep after an earlier error: {self._failed}",
+                     Fmi2Status.error)  # fmt: skip
+            return False
+        self.time = float(current_time)
+        try:
+            self.step(self.time, float(step_size))
+            bad = [i for i in self._outputs if self._type[i] == "Real" and not math.isfinite(self._x[i])]
+            if bad:
+                names = [n for n, i in self._vr.items() if i in bad]
+                raise FloatingPointError(f"non-finite outputs {names}")
+        except Exception as exc:  # noqa: BLE001
+            self._fail(f"doStep({current_time:.9g}, {step_size:.9g})", exc)
+            return False
+        self.time = float(current_time) + float(step_size)
+        return True
+
+    def get_real(self, vrs):
+        if self._initializing and self._dirty:
+            self._refresh()
+        x, t = self._x, self._type
+        for vr in vrs:
+            if t[vr] != "Real":
+                raise TypeError(f"variable with valueReference={vr} is not of type Real")
+        return [x[vr] for vr in vrs]
+
+    def set_real(self, vrs, values):
+        x, t = self._x, self._type
+        for vr, v in zip(vrs, values):
+            if t[vr] != "Real":
+                raise TypeError(f"variable with valueReference={vr} is not of type Real")
+            x[vr] = v
+        self._dirty = True
+
+    # -- model description ------------------------------------------------------------------------
+    def to_xml(self, model_options=None) -> Element:
+        root = super().to_xml(model_options or {})
+        if self._units:
+            units = Element("UnitDefinitions")
+            for u in sorted(set(self._units.values())):
+                SubElement(units, "Unit", name=u)
+            root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
+        for sv in root.find("ModelVariables"):
+            name = sv.get("name")
+            real = sv.find("Real")
+            if real is not None and name in self._units:
+                real.set("unit", self._units[name])
+        structure = root.find("ModelStructure")
+        outputs = structure.find("Outputs")
+        if outputs is not None:
+            # outputs are computed in doStep from the state: no direct feedthrough from inputs
+            for unknown in outputs:
+                unknown.set("dependencies", "")
+            initial = SubElement(structure, "InitialUnknowns")
+            for unknown in outputs:
+                SubElement(initial, "Unknown", index=unknown.get("index"))
+        return root

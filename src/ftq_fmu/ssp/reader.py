@@ -1,0 +1,228 @@
+"""Read an SSP: an ``.ssp`` archive or a folder holding ``SystemStructure.ssd``.
+
+``open_package`` gives the folder (extracting an archive safely into a temporary folder that is
+removed afterwards); ``load_system`` parses and checks the SSD and its parameter sets without
+looking inside the FMUs.  Checks made here: XML well-formedness (no DTDs), the SSP 1.0 XSDs,
+duplicate component names, component sources that exist in the package, connections between
+declared connectors of existing components with compatible kinds and types, inputs connected at
+most once, parameter values of the declared type that are finite.
+"""
+
+from __future__ import annotations
+
+import math
+from contextlib import contextmanager
+from pathlib import Path
+
+from ..errors import SspError
+from .archive import extracted
+from .model import NS, SSC_NS, SSV_NS, Component, Connection, Connector, DefaultExperiment, Parameter, System
+from .xmlsafe import parse_file, validate
+
+SSD_NAME = "SystemStructure.ssd"
+SOURCE_KINDS = ("output", "inout", "parameter", "calculatedParameter")
+SINK_KINDS = ("input", "inout", "parameter")
+
+
+@contextmanager
+def open_package(path: str | Path):
+    """Yield the folder of an SSP given as an archive or as a folder."""
+    path = Path(path)
+    if not path.exists():
+        raise SspError("no such file or folder", str(path))
+    if path.is_dir():
+        yield path
+        return
+    with extracted(path, prefix="ftq_ssp_") as root:
+        yield root
+
+
+def _line(el) -> int | None:
+    return getattr(el, "sourceline", None)
+
+
+def _float(text: str | None, what: str, where: str) -> float:
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        raise SspError(f"{what} = {text!r} is not a number", where) from None
+    if not math.isfinite(value):
+        raise SspError(f"{what} = {text!r} is not finite", where)
+    return value
+
+
+def parse_value(type_: str, text: str | None, where: str):
+    """The Python value of an ssv value attribute of the given SSP type."""
+    if type_ == "Real":
+        return _float(text, "value", where)
+    if type_ in ("Integer", "Enumeration"):
+        try:
+            return int(text)
+        except (TypeError, ValueError):
+            raise SspError(f"{type_} value {text!r} is not an integer", where) from None
+    if type_ == "Boolean":
+        if text in ("true", "1"):
+            return True
+        if text in ("false", "0"):
+            return False
+        raise SspError(f"Boolean value {text!r} is not true/false", where)
+    if text is None:
+        raise SspError("String parameter has no value", where)
+    return text
+
+
+def read_parameter_set(root_el, label: str) -> list[Parameter]:
+    """Parameters of an ``ssv:ParameterSet`` element (already schema-validated)."""
+    out = []
+    for p in root_el.iterfind("ssv:Parameters/ssv:Parameter", NS):
+        name = p.get("name")
+        where = f"{label}:{_line(p)} (ssv:Parameter {name!r})"
+        typed = [c for c in p if isinstance(c.tag, str) and c.tag.startswith(f"{{{SSV_NS}}}")]
+        if len(typed) != 1:
+            raise SspError("parameter needs exactly one typed value", where)
+        type_ = typed[0].tag.split("}")[1]
+        out.append(Parameter(name, type_, parse_value(type_, typed[0].get("value"), where), where))
+    return out
+
+
+def read_ssv(path: Path, label: str) -> list[Parameter]:
+    tree = parse_file(path, label)
+    validate(tree, "ssv", label)
+    return read_parameter_set(tree.getroot(), label)
+
+
+def _bindings(owner, root: Path, ssd_label: str) -> list[tuple[str, Parameter]]:
+    """(prefixed name, parameter) of the ParameterBindings of a component or system, in order."""
+    out = []
+    for b in owner.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+        prefix = b.get("prefix", "")
+        where = f"{ssd_label}:{_line(b)}"
+        btype = b.get("type", "application/x-ssp-parameter-set")
+        if btype != "application/x-ssp-parameter-set":
+            raise SspError(f"unsupported parameter binding type {btype!r}", where)
+        if b.find("ssd:ParameterMapping", NS) is not None:
+            raise SspError("ParameterMapping is not supported; bind names directly", where)
+        src = b.get("source")
+        inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+        if src:
+            path = (root / src).resolve()
+            if root.resolve() not in path.parents:
+                raise SspError(f"parameter source {src!r} lies outside the package", where)
+            if not path.is_file():
+                raise SspError(f"parameter source {src!r} not found in the package", where)
+            params = read_ssv(path, src)
+        elif inline is not None:
+            params = read_parameter_set(inline, f"{ssd_label} (inline ParameterValues at line {_line(b)})")
+        else:
+            raise SspError("ParameterBinding has neither a source nor inline ParameterValues", where)
+        out.extend((prefix + p.name, p) for p in params)
+    return out
+
+
+def _connector(el, label: str) -> Connector:
+    types = [c.tag.split("}")[1] for c in el if isinstance(c.tag, str) and c.tag.startswith(f"{{{SSC_NS}}}")]
+    return Connector(el.get("name"), el.get("kind"), types[0] if types else None, _line(el))
+
+
+def _experiment(root_el, label: str) -> DefaultExperiment:
+    de = root_el.find("ssd:DefaultExperiment", NS)
+    if de is None:
+        return DefaultExperiment()
+    where = f"{label}:{_line(de)} (ssd:DefaultExperiment)"
+    start = _float(de.get("startTime", "0"), "startTime", where)
+    stop = _float(de.get("stopTime"), "stopTime", where) if de.get("stopTime") is not None else None
+    step = None
+    for fs in de.iterfind(
+        "ssd:Annotations/ssc:Annotation[@type='com.opensimulationplatform']/osp:Algorithm/osp:FixedStepAlgorithm", NS
+    ):
+        step = _float(fs.get("baseStepSize"), "baseStepSize", f"{label}:{_line(fs)} (osp:FixedStepAlgorithm)")
+    return DefaultExperiment(start, stop, step)
+
+
+def load_system(root: str | Path, ssd_name: str = SSD_NAME) -> System:
+    """Parse and check the SSD in the package folder ``root``."""
+    root = Path(root)
+    label = ssd_name
+    path = root / ssd_name
+    if not path.is_file():
+        raise SspError(f"no {ssd_name} at the root of the package", str(root))
+    tree = parse_file(path, label)
+    validate(tree, "ssd", label)
+    top = tree.getroot()
+    sys_el = top.find("ssd:System", NS)
+    components: dict[str, Component] = {}
+    for el in sys_el.iterfind("ssd:Elements/*", NS):
+        tag = el.tag.split("}")[1]
+        where = f"{label}:{_line(el)}"
+        if tag != "Component":
+            raise SspError(f"nested ssd:{tag} elements are not supported", where)
+        name = el.get("name")
+        if name in components:
+            raise SspError(f"duplicate component name {name!r}", where)
+        ctype = el.get("type", "application/x-fmu-sharedlibrary")
+        if ctype != "application/x-fmu-sharedlibrary":
+            raise SspError(f"component {name!r} has unsupported type {ctype!r}", where)
+        src = el.get("source")
+        fmu = (root / src).resolve()
+        if root.resolve() not in fmu.parents:
+            raise SspError(f"component {name!r}: source {src!r} lies outside the package", where)
+        if not fmu.is_file():
+            raise SspError(f"component {name!r}: source {src!r} not found in the package", where)
+        comp = Component(name, src, fmu, line=_line(el))
+        for c in el.iterfind("ssd:Connectors/ssd:Connector", NS):
+            conn = _connector(c, label)
+            if conn.name in comp.connectors:
+                raise SspError(f"component {name!r}: duplicate connector {conn.name!r}", f"{label}:{conn.line}")
+            comp.connectors[conn.name] = conn
+        for pname, p in _bindings(el, root, label):
+            comp.parameters[pname] = p  # later bindings take priority (SSP 1.0, 5.3.3)
+        components[name] = comp
+    for pname, p in _bindings(sys_el, root, label):
+        cname, _, var = pname.partition(".")
+        if cname not in components or not var:
+            raise SspError(f"system-level parameter {pname!r} names no component (use prefix 'name.')", p.source)
+        components[cname].parameters[var] = p
+    connections = _connections(sys_el, components, label)
+    return System(sys_el.get("name"), path, components, connections, _experiment(top, label))
+
+
+def _connections(sys_el, components, label) -> list[Connection]:
+    out: list[Connection] = []
+    sinks: dict[tuple[str, str], Connection] = {}
+    for el in sys_el.iterfind("ssd:Connections/ssd:Connection", NS):
+        where = f"{label}:{_line(el)}"
+        ends = []
+        for side in ("start", "end"):
+            cname, conn = el.get(f"{side}Element"), el.get(f"{side}Connector")
+            if cname is None:
+                raise SspError(f"connection to a system connector {conn!r} is not supported", where)
+            if cname not in components:
+                raise SspError(f"connection names unknown component {cname!r}", where)
+            c = components[cname].connectors.get(conn)
+            if c is None:
+                raise SspError(f"component {cname!r} has no connector {conn!r} (declare it in ssd:Connectors)", where)
+            ends.append(c)
+        start, end = ends
+        if start.kind not in SOURCE_KINDS:
+            raise SspError(f"connection starts at {start.kind} connector {el.get('startElement')}.{start.name}", where)
+        if end.kind not in SINK_KINDS:
+            raise SspError(f"connection ends at {end.kind} connector {el.get('endElement')}.{end.name}", where)
+        if start.type and end.type and start.type != end.type:
+            raise SspError(f"type mismatch: {start.type} {start.name} -> {end.type} {end.name}", where)
+        factor, offset = 1.0, 0.0
+        for t in el:
+            if not isinstance(t.tag, str) or not t.tag.startswith(f"{{{SSC_NS}}}"):
+                continue
+            kind = t.tag.split("}")[1]
+            if kind != "LinearTransformation":
+                raise SspError(f"transformation ssc:{kind} is not supported", where)
+            factor = _float(t.get("factor", "1"), "factor", where)
+            offset = _float(t.get("offset", "0"), "offset", where)
+        conn = Connection(el.get("startElement"), start.name, el.get("endElement"), end.name, factor, offset,
+                          _line(el))  # fmt: skip
+        key = (conn.end_element, conn.end_connector)
+        if key in sinks:
+            raise SspError(f"input {key[0]}.{key[1]} is connected twice (also at line {sinks[key].line})", where)
+        sinks[key] = conn
+        out.append(conn)
+    return out

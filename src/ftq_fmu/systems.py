@@ -1,0 +1,258 @@
+"""The project's SSP systems: sources under ``ssp/`` and their ``.ssp`` archives.
+
+Sources (committed, human-editable): ``ssp/systems/<name>.ssd`` and ``ssp/parameters/*.ssv``.
+``write_sources`` regenerates them from the definitions below (tests check they are current);
+``build_system`` packages ``<name>.ssp`` with the FMUs it needs, rebuilding what is stale;
+``ensure_system`` is what ``master/run.py`` calls before it opens one of these archives.
+
+Systems:
+- ``system``: reference, plant, differentiator, controller - the paper's observer-based loop (Fig. 3);
+- ``system_true``: the FL controller fed with the plant's true state (no differentiator);
+- ``system_pid``: the hierarchical PID baseline of Sec. 5.1 as ``controller``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import zipfile
+from dataclasses import asdict, fields
+from pathlib import Path
+
+from .core.closed_loop import PAPER_INITIAL_ESTIMATE
+from .core.controller import FLGains
+from .core.differentiator import ESTIMATE_NAMES, DifferentiatorGains
+from .core.params import QuadrotorParams
+from .core.pid import PIDGains
+from .core.plant import INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES
+from .core.trajectory import REFERENCE_NAMES
+from .errors import SspError
+from .fmu.build import SPECS, built_hash, default_fmu_dir
+from .fmu.build import build as build_fmus
+from .ssp.writer import ComponentSpec, SystemSpec, ssd_document, ssv_document, write_archive
+
+REPO = Path(__file__).resolve().parents[2]
+SSP_DIR = REPO / "ssp"
+BUILD_HASH = "resources/ftq_build_hash.txt"
+_R = "Real"
+
+
+def _reals(names) -> dict[str, str]:
+    return {n: _R for n in names}
+
+
+def parameter_sets() -> dict[str, dict]:
+    """Default parameter sets (paper values, Sec. 5), one .ssv each."""
+    model = asdict(QuadrotorParams())
+    gains = DifferentiatorGains()
+    plant = {**model, **{f"{n}0": 0.0 for n in STATE_NAMES}, "substeps": 1, "noise_amplitude": 0.0,
+             "noise_seed": 0}  # fmt: skip
+    diff = {**{f"L[{i}]": v for i, v in enumerate(gains.L4, 1)},
+            **{f"L_psi[{i}]": v for i, v in enumerate(gains.L2, 1)},
+            "mu": gains.mu, "alpha": gains.alpha, "substeps": 1, "method": "rk4", "linear": False,
+            **{f"{n}0": float(v) for n, v in zip(ESTIMATE_NAMES, PAPER_INITIAL_ESTIMATE)}}  # fmt: skip
+    ctrl = {**model, **{f"K[{i}]": k for i, k in enumerate(FLGains().K, 1)}, "mode": "estimated",
+            "hold_until": gains.t_max, "zeta0": 0.0, "eta0": 0.0, "zeta_min": 1e-3}  # fmt: skip
+    ref = {"trajectory": "smoothstep", **{f"{c}_start": 0.0 for c in ("X", "Y", "Z", "psi")},
+           **{f"{c}_end": 1.0 for c in ("X", "Y", "Z", "psi")}, "duration": 30.0, "t_begin": 0.0}  # fmt: skip
+    pid = {**model, **{f.name: float(getattr(PIDGains(), f.name)) for f in fields(PIDGains)}}
+    return {
+        "plant.ssv": plant,
+        "differentiator.ssv": diff,
+        "controller.ssv": ctrl,
+        "controller_true.ssv": {"mode": "true", "hold_until": 0.0},
+        "reference.ssv": ref,
+        "pid.ssv": pid,
+    }
+
+
+def _reference() -> ComponentSpec:
+    return ComponentSpec("reference", "FtqReference.fmu", outputs=_reals(REFERENCE_NAMES),
+                         parameter_sets=["reference.ssv"])  # fmt: skip
+
+
+def _plant(state_out: bool) -> ComponentSpec:
+    outs = _reals(f"{n}_meas" for n in OUTPUT_NAMES)
+    if state_out:
+        outs.update(_reals(STATE_NAMES))
+    return ComponentSpec("plant", "FtqPlant.fmu", inputs=_reals(INPUT_NAMES), outputs=outs,
+                         parameter_sets=["plant.ssv"])  # fmt: skip
+
+
+def _wire(a: str, b: str, names, names_b=None) -> list[tuple[str, str, str, str]]:
+    return [(a, n, b, m) for n, m in zip(names, names_b or names)]
+
+
+def system_specs() -> dict[str, SystemSpec]:
+    u = list(INPUT_NAMES)
+    v = [f"v{i}" for i in range(1, 5)]
+    meas = [f"{n}_meas" for n in OUTPUT_NAMES]
+    fl_outputs = _reals(u + v + [f"{n}_hat" for n in ("theta", "phi", "p", "q", "r")] + ["zeta", "eta"])
+    main = SystemSpec(
+        "system",
+        [
+            _reference(),
+            _plant(state_out=False),
+            ComponentSpec(
+                "differentiator",
+                "FtqDifferentiator.fmu",
+                inputs=_reals(meas + v),
+                outputs=_reals(ESTIMATE_NAMES),
+                parameter_sets=["differentiator.ssv"],
+            ),
+            ComponentSpec(
+                "controller",
+                "FtqController.fmu",
+                inputs=_reals([*ESTIMATE_NAMES, *REFERENCE_NAMES]),
+                outputs=fl_outputs,
+                parameter_sets=["controller.ssv"],
+            ),
+        ],  # fmt: skip
+        _wire("reference", "controller", REFERENCE_NAMES)
+        + _wire("plant", "differentiator", meas)
+        + _wire("differentiator", "controller", ESTIMATE_NAMES)
+        + _wire("controller", "plant", u)
+        + _wire("controller", "differentiator", v),
+        description="Quadrotor with fixed-time differentiator and feedback-linearising controller (paper Fig. 3)",
+    )
+    true_state = SystemSpec(
+        "system_true",
+        [
+            _reference(),
+            _plant(state_out=True),
+            ComponentSpec(
+                "controller",
+                "FtqController.fmu",
+                inputs=_reals([*STATE_NAMES, *REFERENCE_NAMES]),
+                outputs=fl_outputs,
+                parameter_sets=["controller.ssv", "controller_true.ssv"],
+            ),
+        ],  # fmt: skip
+        _wire("reference", "controller", REFERENCE_NAMES)
+        + _wire("plant", "controller", STATE_NAMES)
+        + _wire("controller", "plant", u),
+        description="Feedback-linearising controller with the plant's true state",
+    )
+    pid = SystemSpec(
+        "system_pid",
+        [
+            _reference(),
+            _plant(state_out=True),
+            ComponentSpec(
+                "controller",
+                "FtqPid.fmu",
+                inputs=_reals([*STATE_NAMES, *REFERENCE_NAMES]),
+                outputs=_reals(u + ["theta_d", "phi_d"]),
+                parameter_sets=["pid.ssv"],
+            ),
+        ],  # fmt: skip
+        _wire("reference", "controller", REFERENCE_NAMES)
+        + _wire("plant", "controller", STATE_NAMES)
+        + _wire("controller", "plant", u),
+        description="Hierarchical PID baseline (paper Sec. 5.1)",
+    )
+    return {s.name: s for s in (main, true_state, pid)}
+
+
+def generated_sources() -> dict[Path, bytes]:
+    out = {SSP_DIR / "systems" / f"{name}.ssd": ssd_document(spec) for name, spec in system_specs().items()}
+    for fname, params in parameter_sets().items():
+        out[SSP_DIR / "parameters" / fname] = ssv_document(fname.removesuffix(".ssv"), params)
+    return out
+
+
+def write_sources() -> list[Path]:
+    """(Re)write ``ssp/systems/*.ssd`` and ``ssp/parameters/*.ssv`` from the definitions above."""
+    written = []
+    for path, data in generated_sources().items():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(data)
+        written.append(path)
+    return written
+
+
+def _ssd_resources(ssd: Path) -> tuple[list[str], list[str]]:
+    """(FMU file names, SSV file names) an SSD source refers to under resources/."""
+    from .ssp.model import NS
+    from .ssp.xmlsafe import parse_file
+
+    tree = parse_file(ssd)
+    fmus = [c.get("source").removeprefix("resources/") for c in tree.iterfind(".//ssd:Component", NS)]
+    ssvs = [b.get("source").removeprefix("resources/") for b in tree.iterfind(".//ssd:ParameterBinding", NS)
+            if b.get("source")]  # fmt: skip
+    return list(dict.fromkeys(fmus)), list(dict.fromkeys(ssvs))
+
+
+def known_system(archive: Path) -> str | None:
+    """The source name of an archive this project builds (``system.ssp`` or ``ssp/<name>.ssp``)."""
+    archive = Path(archive).resolve()
+    name = archive.stem
+    ssd = SSP_DIR / "systems" / f"{name}.ssd"
+    if ssd.is_file() and archive.parent in (REPO, SSP_DIR):
+        return name
+    return None
+
+
+def _archive_hash(name: str, fmu_dir: Path) -> str:
+    ssd = SSP_DIR / "systems" / f"{name}.ssd"
+    fmus, ssvs = _ssd_resources(ssd)
+    h = hashlib.sha256(ssd.read_bytes())
+    for s in ssvs:
+        h.update((SSP_DIR / "parameters" / s).read_bytes())
+    for f in fmus:
+        h.update((built_hash(fmu_dir / f) or "missing").encode())
+    return h.hexdigest()
+
+
+def build_system(name: str, dest: Path | None = None, fmu_dir: Path | None = None, force: bool = False) -> Path:
+    """Package ``ssp/systems/<name>.ssd`` with its parameter sets and FMUs into an .ssp archive."""
+    ssd = SSP_DIR / "systems" / f"{name}.ssd"
+    if not ssd.is_file():
+        raise SspError(f"no system source {ssd.name} in {ssd.parent}")
+    fmu_dir = Path(fmu_dir or default_fmu_dir())
+    dest = Path(dest or (REPO / f"{name}.ssp" if name == "system" else SSP_DIR / f"{name}.ssp"))
+    fmus, ssvs = _ssd_resources(ssd)
+    by_file = {s.filename: s.name for s in SPECS.values()}
+    build_fmus([by_file[f] for f in fmus if f in by_file], fmu_dir)
+    digest = _archive_hash(name, fmu_dir)
+    if not force and dest.is_file():
+        try:
+            with zipfile.ZipFile(dest) as zf:
+                if zf.read(BUILD_HASH).decode().strip() == digest:
+                    return dest
+        except (KeyError, OSError, zipfile.BadZipFile):
+            pass
+    resources = {f: fmu_dir / f for f in fmus}
+    resources.update({s: SSP_DIR / "parameters" / s for s in ssvs})
+    missing = [str(p) for p in resources.values() if not p.is_file()]
+    if missing:
+        raise SspError(f"cannot package {name}.ssp: missing {missing}")
+    return write_archive(dest, ssd, resources, {BUILD_HASH: digest.encode()})
+
+
+def ensure_system(archive: str | Path) -> Path:
+    """Build ``archive`` if it is one of this project's systems and is missing or stale."""
+    archive = Path(archive)
+    name = known_system(archive)
+    if name is not None:
+        return build_system(name, dest=archive)
+    return archive
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(description="Write the SSP sources and build the .ssp archives.")
+    ap.add_argument("names", nargs="*", help=f"systems (default all: {', '.join(system_specs())})")
+    ap.add_argument("--sources", action="store_true", help="regenerate ssp/systems and ssp/parameters first")
+    ap.add_argument("--force", action="store_true")
+    a = ap.parse_args(argv)
+    if a.sources:
+        for p in write_sources():
+            print(p)
+    for name in a.names or list(system_specs()):
+        print(build_system(name, force=a.force))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
