@@ -219,20 +219,17 @@ class Execution:
             self.set_ops[name] = s.real_access(vrs, self.U, a)
 
     def get_outputs(self, name: str, t: float | None) -> None:
-        s = self.slaves[name]
         arr, n, ptr = self.get_ops[name]
         if n:
-            s.call("fmi2GetReal", lambda: s.fmu.fmi2GetReal(s.fmu.component, arr, n, ptr), t)
+            self.slaves[name].fast_call("fmi2GetReal", t, arr, n, ptr)
 
     def set_inputs(self, name: str, t: float | None) -> None:
-        s = self.slaves[name]
         arr, n, ptr = self.set_ops[name]
         if n:
-            s.call("fmi2SetReal", lambda: s.fmu.fmi2SetReal(s.fmu.component, arr, n, ptr), t)
+            self.slaves[name].fast_call("fmi2SetReal", t, arr, n, ptr)
 
     def do_step(self, name: str, t: float, h: float) -> None:
-        s = self.slaves[name]
-        s.call("fmi2DoStep", lambda: s.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h), t)
+        self.slaves[name].fast_call("fmi2DoStep", t, t, h, 1)
 
     def apply_manipulators(self, k: int, t: float) -> None:
         for m in self.manipulators:

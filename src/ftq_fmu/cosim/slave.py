@@ -93,6 +93,7 @@ class Slave:
         self._callbacks = cb  # keep alive as long as the instance
         self.call("fmi2Instantiate", lambda: self.fmu.instantiate(callbacks=cb, loggingOn=True))
         self.instantiated = True
+        self.bind_fast_calls()
 
     def call(self, what: str, fn, time: float | None = None):
         """Run one FMI call; turn a failing status or exception into FmuError."""
@@ -111,6 +112,17 @@ class Slave:
         if errors:
             detail += f"; the FMU said: {errors[-1] if len(errors) == 1 else errors[-2]}"
         raise FmuError(self.name, what, time, detail, self.log)
+
+    def bind_fast_calls(self) -> None:
+        """Raw ctypes entry points for the per-step calls (status checked here, not by fmpy)."""
+        # the function objects fmpy typed (argtypes, restype) when it loaded the library
+        self._raw = {f: getattr(self.fmu.dll, f) for f in ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep")}
+
+    def fast_call(self, fname: str, t, *args) -> None:
+        """fmi2GetReal / fmi2SetReal / fmi2DoStep without fmpy's wrapper; errors as in ``call``."""
+        status = self._raw[fname](self.fmu.component, *args) if not self.dead else 5
+        if status > 1:
+            self.call(fname, lambda: _raise_status(fname, status), t)
 
     def close(self) -> None:
         """terminate + freeInstance where allowed; never raises."""
@@ -137,3 +149,7 @@ class Slave:
         arr = (fmi2ValueReference * len(vrs))(*vrs)
         ptr = ctypes.cast(ctypes.c_void_p(buffer.ctypes.data + 8 * offset), ctypes.POINTER(fmi2Real))
         return arr, len(vrs), ptr
+
+
+def _raise_status(fname: str, status: int):
+    raise FMICallException(fname, status)

@@ -44,6 +44,8 @@ class AdapterSlave(Fmi2Slave):
         self._units: dict[str, str] = {}
         self._outputs: list[int] = []
         self._output_set: set[int] = set()
+        self._real_outputs: list[int] = []
+        self._real_vrs: set[int] = set()
         self._dirty = True
         self._initializing = False
         self._failed: str | None = None
@@ -55,6 +57,8 @@ class AdapterSlave(Fmi2Slave):
         vr = len(self._x)
         self._x.append(_CASTS[type_](start))
         self._type.append(type_)
+        if type_ == "Real":
+            self._real_vrs.add(vr)
         self._vr[name] = vr
         if unit:
             self._units[name] = unit
@@ -94,6 +98,7 @@ class AdapterSlave(Fmi2Slave):
         )  # fmt: skip
         self._outputs.append(vr)
         self._output_set = set(self._outputs)
+        self._real_outputs = [i for i in self._outputs if self._type[i] == "Real"]
         return vr
 
     # -- value access for subclasses -----------------------------------------------------------
@@ -158,10 +163,11 @@ class AdapterSlave(Fmi2Slave):
         self.time = float(current_time)
         try:
             self.step(self.time, float(step_size))
-            bad = [i for i in self._outputs if self._type[i] == "Real" and not math.isfinite(self._x[i])]
-            if bad:
-                names = [n for n, i in self._vr.items() if i in bad]
-                raise FloatingPointError(f"non-finite outputs {names}")
+            x = self._x
+            if not math.isfinite(math.fsum([x[i] for i in self._real_outputs])):  # one check in the common case
+                bad = [n for n, i in self._vr.items() if i in self._real_outputs and not math.isfinite(x[i])]
+                if bad:
+                    raise FloatingPointError(f"non-finite outputs {bad}")
         except Exception as exc:  # noqa: BLE001
             self._fail(f"doStep({current_time:.9g}, {step_size:.9g})", exc)
             return False
@@ -171,17 +177,16 @@ class AdapterSlave(Fmi2Slave):
     def get_real(self, vrs):
         if self._initializing and self._dirty:
             self._refresh()
-        x, t = self._x, self._type
-        for vr in vrs:
-            if t[vr] != "Real":
-                raise TypeError(f"variable with valueReference={vr} is not of type Real")
+        if not self._real_vrs.issuperset(vrs):
+            raise TypeError(f"valueReferences {sorted(set(vrs) - self._real_vrs)} are not of type Real")
+        x = self._x
         return [x[vr] for vr in vrs]
 
     def set_real(self, vrs, values):
-        x, t = self._x, self._type
+        if not self._real_vrs.issuperset(vrs):
+            raise TypeError(f"valueReferences {sorted(set(vrs) - self._real_vrs)} are not of type Real")
+        x = self._x
         for vr, v in zip(vrs, values):
-            if t[vr] != "Real":
-                raise TypeError(f"variable with valueReference={vr} is not of type Real")
             x[vr] = v
         self._dirty = True
 
