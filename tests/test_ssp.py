@@ -33,7 +33,7 @@ def archives():
 
 
 def test_archive_layout(archives):
-    for name, path in archives.items():
+    for path in archives.values():
         names = zipfile.ZipFile(path).namelist()
         assert "SystemStructure.ssd" in names
         assert all(n == "SystemStructure.ssd" or n.startswith("resources/") for n in names)
