@@ -15,9 +15,10 @@ from ftq_fmu.core.trajectory import hover_reference
 from ftq_fmu.cosim.algorithm import gauss_seidel_order
 from ftq_fmu.cosim.manipulators import ScheduledOverride
 from ftq_fmu.ssp.archive import safe_extract
-from ftq_fmu.systems import REPO, build_system, system_specs
+from ftq_fmu.systems import REPO, build_system, system_specs, tuned_differentiator
 
 T10 = 10.0
+TUNED = tuned_differentiator()
 
 
 @pytest.fixture(scope="module")
@@ -28,13 +29,14 @@ def archives():
 def compare(cosim, mono):
     shared = [c for c in mono.columns[1:] if c in cosim.results]
     assert len(shared) >= 30
-    return max(float(np.max(np.abs(cosim[c] - mono[c]))) for c in shared)
+    # relative to the column's scale: the tuned differentiator's d3X_hat peaks near 1e7 during T_max
+    return max(float(np.max(np.abs(cosim[c] - mono[c])) / (1.0 + np.max(np.abs(mono[c])))) for c in shared)
 
 
 @pytest.mark.parametrize(
     "name,cfg",
     [
-        ("system", LoopConfig(t_end=T10)),
+        ("system", LoopConfig(t_end=T10, diff_gains=TUNED[0], diff_method=TUNED[1])),
         ("system_true", LoopConfig(mode="true", t_end=T10)),
         ("system_pid", LoopConfig(controller="pid", t_end=T10)),
     ],

@@ -7,6 +7,7 @@ from fmpy.ssp.ssd import read_ssd, read_ssv
 from lxml import etree
 
 from ftq_fmu.ssp.reader import load_system, open_package
+from ftq_fmu.ssp.reader import read_ssv as _read_ssv
 from ftq_fmu.ssp.xmlsafe import schema_errors
 from ftq_fmu.systems import SSP_DIR, build_system, generated_sources, system_specs
 
@@ -47,6 +48,11 @@ def test_default_system_structure(archives):
     assert list(sys_.components) == ["reference", "plant", "differentiator", "controller"]
     assert sys_.experiment.stop_time == 40.0 and sys_.experiment.step_size == 0.001
     assert sys_.components["differentiator"].parameters["X_hat0"].value == 1.0
+    # the differentiator's parameter set is the one the LMI tuner writes its gains into
+    tuned = {p.name: p.value for p in read_ssv_params(SSP_DIR / "parameters" / "differentiator.ssv")}
+    for name in ("L[1]", "L[4]", "L_psi[2]", "method"):
+        assert sys_.components["differentiator"].parameters[name].value == tuned[name]
+    assert tuned["method"] == "implicit_euler" and tuned["L[4]"] > 1e9
     assert sys_.components["controller"].parameters["mode"].value == "estimated"
     assert len(sys_.connections) == 18 + 4 + 14 + 4 + 4
 
@@ -62,3 +68,7 @@ def test_rebuild_only_when_stale(archives):
     path = archives["system"]
     mtime = path.stat().st_mtime_ns
     assert build_system("system") == path and path.stat().st_mtime_ns == mtime
+
+
+def read_ssv_params(path):
+    return _read_ssv(path, str(path))

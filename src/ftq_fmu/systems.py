@@ -33,6 +33,9 @@ from .ssp.writer import ComponentSpec, SystemSpec, ssd_document, ssv_document, w
 REPO = Path(__file__).resolve().parents[2]
 SSP_DIR = REPO / "ssp"
 BUILD_HASH = "resources/ftq_build_hash.txt"
+#: the differentiator's parameter set; the LMI tuner writes its gains into it:
+#: ``ftq-tune --m all --mu 0.02 --alpha 40 --ssv ssp/parameters/differentiator.ssv`` (other entries kept)
+TUNED_SSV = "differentiator.ssv"
 _R = "Real"
 
 
@@ -57,7 +60,7 @@ def parameter_sets() -> dict[str, dict]:
     pid = {**model, **{f.name: float(getattr(PIDGains(), f.name)) for f in fields(PIDGains)}}
     return {
         "plant.ssv": plant,
-        "differentiator.ssv": diff,
+        "differentiator_defaults.ssv": diff,
         "controller.ssv": ctrl,
         "controller_true.ssv": {"mode": "true", "hold_until": 0.0},
         "reference.ssv": ref,
@@ -97,7 +100,7 @@ def system_specs() -> dict[str, SystemSpec]:
                 "FtqDifferentiator.fmu",
                 inputs=_reals(meas + v),
                 outputs=_reals(ESTIMATE_NAMES),
-                parameter_sets=["differentiator.ssv"],
+                parameter_sets=[TUNED_SSV],
             ),
             ComponentSpec(
                 "controller",
@@ -154,6 +157,8 @@ def system_specs() -> dict[str, SystemSpec]:
 
 
 def generated_sources() -> dict[Path, bytes]:
+    """The SSDs and the parameter sets this module defines.  ``differentiator.ssv`` is not among them:
+    the tuner maintains it (``differentiator_defaults.ssv`` holds the untuned start values)."""
     out = {SSP_DIR / "systems" / f"{name}.ssd": ssd_document(spec) for name, spec in system_specs().items()}
     for fname, params in parameter_sets().items():
         out[SSP_DIR / "parameters" / fname] = ssv_document(fname.removesuffix(".ssv"), params)
@@ -227,6 +232,22 @@ def build_system(name: str, dest: Path | None = None, fmu_dir: Path | None = Non
     if missing:
         raise SspError(f"cannot package {name}.ssp: missing {missing}")
     return write_archive(dest, ssd, resources, {BUILD_HASH: digest.encode()})
+
+
+def tuned_differentiator(path: Path | None = None):
+    """(DifferentiatorGains, method) of the tuner's parameter set, as the default system binds it."""
+    from .ssp.reader import read_ssv
+
+    path = Path(path or SSP_DIR / "parameters" / TUNED_SSV)
+    p = {x.name: x.value for x in read_ssv(path, str(path))}
+    default = DifferentiatorGains()
+    gains = DifferentiatorGains(
+        tuple(p.get(f"L[{i}]", v) for i, v in enumerate(default.L4, 1)),
+        tuple(p.get(f"L_psi[{i}]", v) for i, v in enumerate(default.L2, 1)),
+        p.get("mu", default.mu),
+        p.get("alpha", default.alpha),
+    )
+    return gains, p.get("method", "rk4")
 
 
 def ensure_system(archive: str | Path) -> Path:

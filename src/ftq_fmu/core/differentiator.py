@@ -136,8 +136,8 @@ class ChainDifferentiator:
 
 def _solve_magnitude(target: float, coeffs, exponents) -> float:
     """Root a in [0, target] of a + sum_i c_i (a^(1-r_i) + a^(1+r_i)) = target."""
-    if target == 0.0:
-        return 0.0
+    if target < 1e-250:  # below any meaningful error (and a^(-r) would underflow): linear root
+        return target / (1.0 + 2.0 * sum(coeffs))
     lo, hi = 0.0, target
     a = target / (1.0 + 2.0 * sum(coeffs))  # exact when all exponents are zero
     for _ in range(100):

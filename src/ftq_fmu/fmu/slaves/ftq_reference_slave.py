@@ -38,4 +38,8 @@ class FtqReference(AdapterSlave):
         self.write(self.r_vr, self.ref(self.start_time))
 
     def step(self, t, h):
-        self.write(self.r_vr, self.ref(t + h))
+        # a fixed-step master's next point is t0 + (k + 1) h exactly; t + h can differ in the last bit
+        n = (t + h - self.start_time) / h
+        k = round(n)
+        t_next = self.start_time + k * h if abs(n - k) < 1e-9 else t + h
+        self.write(self.r_vr, self.ref(t_next))

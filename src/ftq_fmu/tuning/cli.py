@@ -1,0 +1,96 @@
+"""``ftq-tune``: certified differentiator gains and T_max, as JSON and as an SSV parameter set.
+
+    ftq-tune --m 4 --mu 0.02 --alpha 40 --json out.json [--ssv out.ssv]
+    ftq-tune --m all --tmax 2.65 --ssv ssp/parameters/differentiator_tuned.ssv
+
+``--m all`` tunes both channels of the differentiator FMU (X, Y, Z: m = 4; psi: m = 2) with the
+same alpha.  Exit codes: 0 certified, 1 no certified gain found, 2 bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+from .tuner import TuningError, ssv_parameters, tune
+
+#: the integration scheme the tuned (stiff) gains need at h = 1 ms; see DERIVATION.md
+TUNED_METHOD = "implicit_euler"
+
+
+def write_ssv(path: Path, results) -> Path:
+    """Write the tuned entries into the differentiator's parameter set ``path``.
+
+    An existing set keeps its other parameters (initial estimates, sub-steps, ...) in order; the
+    gains, mu, alpha and the integration method are replaced or added.
+    """
+    from ..ssp.reader import read_ssv
+    from ..ssp.writer import ssv_document
+
+    params: dict = {}
+    if path.exists():
+        params = {p.name: p.value for p in read_ssv(path, str(path))}
+    params.update(ssv_parameters(results))
+    params["method"] = TUNED_METHOD
+    path.write_bytes(ssv_document(path.stem, params))
+    return path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="ftq-tune", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--m", default="4", help="chain length: 4, 2 or all (default 4)")
+    ap.add_argument("--mu", type=float, default=0.02, help="homogeneity parameter mu in (0, 1)")
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--alpha", type=float, help="alpha of Theorem 4.1 (default 40)")
+    g.add_argument("--tmax", type=float, help="settling-time bound T_max [s] instead of alpha (for m = 4)")
+    ap.add_argument("--json", type=Path, help="write the result(s) as JSON")
+    ap.add_argument("--ssv", type=Path, help="write an SSV parameter set for the differentiator FMU")
+    ap.add_argument("--solver", default="CLARABEL")
+    ap.add_argument("--quiet", action="store_true")
+    try:
+        a = ap.parse_args(argv)
+    except SystemExit as exc:
+        return 2 if exc.code else 0
+    if a.m not in ("4", "2", "all"):
+        print(f"error: --m must be 4, 2 or all, got {a.m!r}", file=sys.stderr)
+        return 2
+    ms = [4, 2] if a.m == "all" else [int(a.m)]
+    alpha = a.alpha if a.alpha is not None or a.tmax is not None else 40.0
+    if a.tmax is not None:
+        from .lmi import Chain
+
+        if not a.tmax > 0:
+            print(f"error: --tmax must be > 0, got {a.tmax}", file=sys.stderr)
+            return 2
+        alpha = Chain(max(ms), a.mu).alpha_for(a.tmax)  # the slowest channel sets T_max
+    say = (lambda msg: None) if a.quiet else (lambda msg: print(msg, file=sys.stderr))
+    results = []
+    try:
+        for m in ms:
+            r = tune(m=m, mu=a.mu, alpha=alpha, solver=a.solver, progress=say)
+            results.append(r)
+            if not a.quiet:
+                print(f"m={m}: L = {[float(f'{v:.6g}') for v in r.L]}, T_max = {r.T_max:.4g} s, check margin "
+                      f"{r.margin:.3g} on {r.check_grid[0]}x{r.check_grid[1]} (solve {r.solve_grid[0]}x"
+                      f"{r.solve_grid[1]}), {r.solver}, {r.time_s:.1f} s")  # fmt: skip
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except TuningError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    if a.json:
+        data = asdict(results[0]) if len(results) == 1 else [asdict(r) for r in results]
+        a.json.write_text(json.dumps(data, indent=2) + "\n")
+    if a.ssv:
+        write_ssv(a.ssv, results)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

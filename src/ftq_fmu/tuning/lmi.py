@@ -1,0 +1,152 @@
+"""Matrix inequalities for tuning the fixed-time differentiator of Sec. 4.1 (see DERIVATION.md).
+
+The error of one channel, e = z - z_hat, obeys (13) without disturbance or noise:
+
+    de/dt = A e - G(C e),  G_i(s) = 1/2 L_i (|s|^(1 - rt_i) + |s|^(1 + rt_i)) sign(s),  rt_i = i nu,
+
+with nu = mu / (1 + (m - 1) mu), A the m-chain and C = e_1^T.  Two formulations live here:
+
+- ``literal_conditions``: Theorem 4.1 (14)-(16) with Proposition 4.1 (18)-(22) as printed, with
+  the transcription fixed (P A + A^T P; Y a row, L = -P^{-1} Y^T), for a report on feasibility;
+- the corrected formulation: an implicit Lyapunov function Q(V, e) = e^T D(V^-1) P D(V^-1) e - 1
+  with the weights of the 0-limit (V <= 1) and of the infinity-limit (V >= 1).  On each slice
+  |eps_1| = lambda of the unit P-ellipsoid the injection is exactly the diagonal gain
+  K(lambda, gamma) L (gamma = V^2 or V^-2 in (0, 1]); the slice constraint enters by the S-procedure,
+  M(lambda, gamma) + tau (C^T C - lambda^2 P) <= 0, which is lossless for one quadratic equality.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+PIECES = (0, 1)  # 0: the 0-limit (V <= 1), 1: the infinity-limit (V >= 1)
+
+
+@dataclass(frozen=True)
+class Chain:
+    """A chain of m integrators observed through its first state, with homogeneity parameter mu."""
+
+    m: int
+    mu: float
+
+    def __post_init__(self) -> None:
+        if self.m < 1:
+            raise ValueError(f"m must be >= 1, got {self.m}")
+        if not 0.0 < self.mu < 1.0:
+            raise ValueError(f"mu must lie in (0, 1), got {self.mu}")
+
+    @cached_property
+    def nu(self) -> float:
+        """The homogeneity degree nu = mu / (1 + (m - 1) mu); rt_i = i nu."""
+        return self.mu / (1.0 + (self.m - 1) * self.mu)
+
+    @cached_property
+    def idx(self) -> np.ndarray:
+        return np.arange(1, self.m + 1, dtype=float)
+
+    @cached_property
+    def A(self) -> np.ndarray:
+        return np.diag(np.ones(self.m - 1), 1)
+
+    @cached_property
+    def C(self) -> np.ndarray:
+        c = np.zeros((1, self.m))
+        c[0, 0] = 1.0
+        return c
+
+    @cached_property
+    def CC(self) -> np.ndarray:
+        return self.C.T @ self.C
+
+    @cached_property
+    def rt(self) -> np.ndarray:
+        return self.idx * self.nu
+
+    def H(self, piece: int) -> np.ndarray:
+        """Dilation weights: 0-limit r_1 = 1 - (i - 1) nu, infinity-limit r_2 = 1 + (i - 1) nu (paper's H_i)."""
+        sign = -1.0 if piece == 0 else 1.0
+        return np.diag(1.0 + sign * (self.idx - 1.0) * self.nu)
+
+    def K(self, piece: int, lam, gam) -> np.ndarray:
+        """Diagonal of the injection gain on the slice |eps_1| = lam (arrays broadcast; last axis i).
+
+        0-limit: 1/2 (lam^-rt + (gam lam)^rt); infinity-limit: 1/2 ((gam / lam)^rt + lam^rt).
+        """
+        lam = np.asarray(lam, dtype=float)[..., None]
+        gam = np.asarray(gam, dtype=float)[..., None]
+        rt = self.rt
+        if piece == 0:
+            return 0.5 * (lam ** (-rt) + (gam * lam) ** rt)
+        return 0.5 * ((gam / lam) ** rt + lam**rt)
+
+    def settling_bound(self, alpha: float) -> float:
+        """T_max = 2 (1 + (m - 1) mu) / (alpha mu) = 2 / (alpha nu)."""
+        return 2.0 / (alpha * self.nu)
+
+    def alpha_for(self, t_max: float) -> float:
+        return 2.0 / (t_max * self.nu)
+
+
+def slice_matrices(chain: Chain, P: np.ndarray, L: np.ndarray, alpha: float, piece: int, lam, gam):
+    """M(lam, gam) = P F + F^T P + alpha (H P + P H) with F = A - K L C, and N = C^T C - lam^2 P."""
+    lam = np.asarray(lam, dtype=float)
+    k = chain.K(piece, lam, gam)  # (..., m)
+    KL = k * L  # (..., m)
+    F = chain.A - KL[..., :, None] * chain.C[0][None, :]
+    H = chain.H(piece)
+    M = P @ F + np.swapaxes(F, -1, -2) @ P + alpha * (H @ P + P @ H)
+    N = chain.CC - (lam**2)[..., None, None] * P
+    return M, N
+
+
+def _inv_sqrt(P: np.ndarray) -> np.ndarray:
+    w, V = np.linalg.eigh(P)
+    return V @ np.diag(w**-0.5) @ V.T
+
+
+def slice_margins(chain: Chain, P, L, alpha, piece: int, lam, gam, iters: int = 60) -> np.ndarray:
+    """Exact S-procedure margin on each slice: -min_tau lambda_max(P^-1/2 (M + tau N) P^-1/2).
+
+    Positive means e^T M e < 0 on the slice (the ILF decreases at least at rate alpha there).  The
+    minimisation over tau (a convex function of tau) runs for all points at once, by golden-section
+    search in u with tau = sinh(u) (|tau| up to 1e15).
+    """
+    M, N = slice_matrices(chain, P, L, alpha, piece, lam, gam)
+    S = _inv_sqrt(P)
+    Mn, Nn = S @ M @ S, S @ N @ S
+    Mn, Nn = 0.5 * (Mn + np.swapaxes(Mn, -1, -2)), 0.5 * (Nn + np.swapaxes(Nn, -1, -2))
+
+    def f(u):
+        return np.linalg.eigvalsh(Mn + np.sinh(u)[..., None, None] * Nn)[..., -1]
+
+    shape = Mn.shape[:-2]
+    a, b = np.full(shape, -35.0), np.full(shape, 35.0)
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    for _ in range(iters):
+        c, d = b - g * (b - a), a + g * (b - a)
+        fc, fd = f(c), f(d)
+        left = fc < fd  # the minimum of a unimodal function lies in [a, d] or in [c, b]
+        b = np.where(left, d, b)
+        a = np.where(left, a, c)
+    return -np.minimum(fc, fd)
+
+
+def limit_margins(chain: Chain, P, alpha) -> list[float]:
+    """The lambda -> 0 limit of each piece: the slice tends to eps_1 = 0, where the injection vanishes
+    (lam K(lam) -> 0 because m nu < 1), leaving E^T (P A + A^T P + alpha (H P + P H)) E < 0."""
+    E = np.eye(chain.m)[:, 1:]
+    out = []
+    for piece in PIECES:
+        H = chain.H(piece)
+        Mb = E.T @ (P @ chain.A + chain.A.T @ P + alpha * (H @ P + P @ H)) @ E
+        S = _inv_sqrt(E.T @ P @ E)
+        out.append(float(-np.linalg.eigvalsh(S @ Mb @ S)[-1]))
+    return out
+
+
+def lambda_max(P) -> float:
+    """The largest |eps_1| on the unit ellipsoid eps^T P eps = 1: sqrt((P^-1)_11)."""
+    return float(np.sqrt(np.linalg.inv(P)[0, 0]))
