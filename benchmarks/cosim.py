@@ -36,7 +36,11 @@ def main() -> None:
 
     ssp = build_system("system")
     n = round(a.t_end / 1e-3)
-    mono = per_step(lambda: simulate(LoopConfig(t_end=a.t_end)), n, a.repeat)
+    from ftq_fmu.systems import tuned_differentiator
+
+    gains, method = tuned_differentiator()
+    cfg = dict(diff_gains=gains, diff_method=method)
+    mono = per_step(lambda: simulate(LoopConfig(t_end=a.t_end, **cfg)), n, a.repeat)
     ours_total = per_step(lambda: ftq_fmu.run(ssp, stop=a.t_end), n, a.repeat)
     loop = []
     per_step(lambda: loop.append(ftq_fmu.run(ssp, stop=a.t_end).wall_time), n, a.repeat)
@@ -46,7 +50,7 @@ def main() -> None:
     print(f"co-simulation, init + stepping : {ours_loop:8.1f} us/step  ratio {ours_loop / mono:5.2f}")
 
     m = round(a.t_overhead / 1e-3)
-    mono_s = per_step(lambda: simulate(LoopConfig(t_end=a.t_overhead)), m, a.repeat)
+    mono_s = per_step(lambda: simulate(LoopConfig(t_end=a.t_overhead, **cfg)), m, a.repeat)
     ours = per_step(lambda: ftq_fmu.run(ssp, stop=a.t_overhead), m, a.repeat)
 
     from fmpy.ssp.simulation import simulate_ssp
@@ -54,8 +58,9 @@ def main() -> None:
     fmpy_s = per_step(lambda: simulate_ssp(str(ssp), stop_time=a.t_overhead, step_size=1e-3), m, 1)
     print(f"\nmaster overhead per macro step over {a.t_overhead:g} s (wall/step - monolithic {mono_s:.1f} us):")
     print(f"  ours (fmpy FMU2Slave, Jacobi) : {ours - mono_s:8.1f} us")
+    r_fmpy = (ours - mono_s) / (fmpy_s - mono_s)
     print(
-        f"  fmpy simulate_ssp             : {fmpy_s - mono_s:8.1f} us   ratio ours/fmpy {(ours - mono_s) / (fmpy_s - mono_s):5.2f} (target <= 0.5)"
+        f"  fmpy simulate_ssp             : {fmpy_s - mono_s:8.1f} us   ratio ours/fmpy {r_fmpy:5.2f} (target <= 0.5)"
     )
     try:
         from libcosimpy.CosimExecution import CosimExecution
@@ -68,8 +73,9 @@ def main() -> None:
             ex.step(m)
 
         lib_s = per_step(lib, m, 1)
+        r_lib = (ours - mono_s) / (lib_s - mono_s)
         print(
-            f"  libcosim (libcosimpy)         : {lib_s - mono_s:8.1f} us   ratio ours/libcosim {(ours - mono_s) / (lib_s - mono_s):5.2f} (target <= 0.2)"
+            f"  libcosim (libcosimpy)         : {lib_s - mono_s:8.1f} us   ratio ours/libcosim {r_lib:5.2f} (target <= 0.2)"
         )
     except ImportError:
         print("  libcosim: libcosimpy not installed (pip install -e '.[test]')")

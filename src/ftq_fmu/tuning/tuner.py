@@ -196,7 +196,7 @@ def tune(
         L, P = initial_guess(chain, omega=omega0 * alpha0)
         t = -np.inf
 
-        def solver_for(P):  # the grid follows the tip lambda_max(P), which step B cannot push outwards
+        def solver_for(P, n=n):  # the grid follows the tip lambda_max(P), which step B cannot push outwards
             lam_hi = lambda_max(P)
             return _Solver(chain, alpha0, *_grid(n, lam_hi), lam_hi, solver)
 

@@ -1,0 +1,150 @@
+"""The LMI tuner: T_max, the dense check, independent verification by simulation, CLI and SSV."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from ftq_fmu.core.differentiator import homogeneity_exponents, injection, settling_time_bound
+from ftq_fmu.ssp.reader import read_ssv
+from ftq_fmu.systems import SSP_DIR
+from ftq_fmu.tuning.lmi import Chain, lambda_max, limit_margins, slice_margins
+from ftq_fmu.tuning.tuner import TuningError, dense_check, tune
+
+
+@pytest.fixture(scope="module")
+def tuned4():
+    return tune(m=4, mu=0.02, alpha=40.0)
+
+
+@pytest.fixture(scope="module")
+def tuned2():
+    return tune(m=2, mu=0.02, alpha=40.0)
+
+
+def test_tmax_of_the_paper(tuned4):
+    assert tuned4.T_max == pytest.approx(2.65)
+    assert settling_time_bound(4, 0.02, 40.0) == pytest.approx(2.65)
+    assert tune(m=2, mu=0.02, alpha=None, t_max=2.55).alpha == pytest.approx(40.0)
+
+
+def test_dense_check_passes_on_a_10x_grid(tuned4, tuned2):
+    for r in (tuned4, tuned2):
+        assert r.feasible and r.margin > 0
+        assert r.check_grid[0] >= 10 * r.solve_grid[0] and r.check_grid[1] >= 10 * r.solve_grid[1]
+        assert all(v > 0 for v in r.L)
+        # re-check independently here, at the target alpha, on a different (denser in lambda) grid
+        chain = Chain(r.m, r.mu)
+        P, L = np.array(r.P), np.array(r.L)
+        assert np.all(np.linalg.eigvalsh(P) > 0)
+        assert dense_check(chain, P, L, r.alpha, 300, 40) > 0
+        assert min(limit_margins(chain, P, r.alpha)) > 0
+
+
+def test_dense_check_detects_a_bad_gain(tuned4):
+    chain = Chain(4, 0.02)
+    P, L = np.array(tuned4.P), np.array(tuned4.L) * np.array([1, 1, 1, 1e-3])
+    assert dense_check(chain, P, L, tuned4.alpha, 100, 20) < 0
+
+
+def error_rhs(L, rt, linear):
+    exps = (0.0,) * len(L) if linear else rt
+
+    def f(t, e):
+        g = injection(e[0], L, exps)
+        return [(e[i + 1] if i + 1 < len(e) else 0.0) - g[i] for i in range(len(e))]
+
+    return f
+
+
+def settle(L, rt, e0, t_end, linear=False):
+    """Settling time: the last time the error norm is >= 1e-6 (stiff solver, tight tolerances)."""
+    sol = solve_ivp(error_rhs(L, rt, linear), (0.0, t_end), e0, method="LSODA", rtol=1e-9, atol=1e-13,
+                    dense_output=True)  # fmt: skip
+    t = np.linspace(0.0, t_end, 20001)
+    n = np.linalg.norm(sol.sol(t), axis=0)
+    bad = np.nonzero(n >= 1e-6)[0]
+    return t[bad[-1] + 1] if len(bad) and bad[-1] + 1 < len(t) else (0.0 if not len(bad) else np.inf)
+
+
+@pytest.mark.parametrize("which", ["tuned4", "tuned2"])
+def test_simulated_settling_is_within_tmax(which, request):
+    r = request.getfixturevalue(which)
+    rt = homogeneity_exponents(r.m, r.mu)
+    rng = np.random.default_rng(7)
+    norms = np.geomspace(1e-3, 1e6, 50)
+    times = []
+    for nrm in norms:
+        d = rng.normal(size=r.m)
+        times.append(settle(r.L, rt, nrm * d / np.linalg.norm(d), 1.5 * r.T_max))
+    assert max(times) <= r.T_max, (max(times), r.T_max)
+
+
+def test_linear_observer_settling_grows_with_the_error(tuned4):
+    rt = homogeneity_exponents(4, 0.02)
+    d = np.array([1.0, -0.5, 0.3, 0.2]) / np.linalg.norm([1.0, -0.5, 0.3, 0.2])
+    lin = [settle(tuned4.L, rt, s * d, 10.0, linear=True) for s in (1e-2, 1e2, 1e6)]
+    assert lin[0] < lin[1] < lin[2]
+
+
+def test_committed_parameter_set_holds_the_tuned_gains(tuned4, tuned2):
+    path = SSP_DIR / "parameters" / "differentiator.ssv"
+    p = {x.name: x.value for x in read_ssv(path, str(path))}
+    np.testing.assert_allclose([p[f"L[{i}]"] for i in range(1, 5)], tuned4.L, rtol=1e-6)
+    np.testing.assert_allclose([p[f"L_psi[{i}]"] for i in range(1, 3)], tuned2.L, rtol=1e-6)
+    assert p["mu"] == 0.02 and p["alpha"] == 40.0 and p["method"] == "implicit_euler"
+
+
+def test_scaling_invariance(tuned4):
+    chain = Chain(4, 0.02)
+    s = 4.0  # alpha -> alpha / s, L_j -> L_j / s^j, P -> S P S
+    j = np.arange(1, 5)
+    L = np.array(tuned4.L) / s**j
+    S = np.diag(s ** (j - 1.0))
+    P = S @ np.array(tuned4.P) @ S
+    assert lambda_max(P) == pytest.approx(tuned4.lambda_max)
+    a = slice_margins(chain, np.array(tuned4.P), np.array(tuned4.L), 40.0, 0, 0.5, 0.3)
+    b = slice_margins(chain, P, L, 10.0, 0, 0.5, 0.3)
+    assert a == pytest.approx(s * b, rel=1e-6)
+
+
+def test_cli_json_and_errors(tmp_path):
+    out = tmp_path / "r.json"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ftq_fmu.tuning.cli",
+            "--m",
+            "2",
+            "--mu",
+            "0.02",
+            "--alpha",
+            "40",
+            "--json",
+            str(out),
+            "--ssv",
+            str(tmp_path / "d.ssv"),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(out.read_text())
+    assert {"m", "mu", "alpha", "T_max", "L", "P", "feasible", "solver", "time_s"} <= set(data)
+    assert "phase" in proc.stderr  # progress lines
+    p = {x.name: x.value for x in read_ssv(tmp_path / "d.ssv", "d.ssv")}
+    assert p["L_psi[1]"] == data["L"][0]
+    for bad in (["--m", "3"], ["--mu", "1.5"], ["--tmax", "-1"], ["--alpha", "x"]):
+        proc = subprocess.run([sys.executable, "-m", "ftq_fmu.tuning.cli", *bad], capture_output=True, text=True)
+        assert proc.returncode == 2 and "error" in proc.stderr.lower(), bad
+
+
+def test_bad_arguments():
+    with pytest.raises(TuningError):
+        tune(m=4, alpha=None, t_max=None)
+    with pytest.raises(ValueError):
+        tune(m=4, mu=0.0)
