@@ -74,9 +74,7 @@ def main() -> None:
 
         lib_s = per_step(lib, m, 1)
         r_lib = (ours - mono_s) / (lib_s - mono_s)
-        print(
-            f"  libcosim (libcosimpy) : {lib_s - mono_s:8.1f} us   ratio ours/libcosim {r_lib:5.2f} (target <= 0.2)"
-        )
+        print(f"  libcosim (libcosimpy) : {lib_s - mono_s:8.1f} us   ratio ours/libcosim {r_lib:5.2f} (target <= 0.2)")
     except ImportError:
         print("  libcosim: libcosimpy not installed (pip install -e '.[test]')")
 

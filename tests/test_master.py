@@ -4,7 +4,6 @@ import json
 import subprocess
 import sys
 import tempfile
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -189,14 +188,16 @@ def test_override_option_and_parameter_set(archives):
     assert res["reference.X_d"][-1] == 1.0 and res["plant.Y"][-1] < -1e-3  # pushed towards -Y
 
 
-def test_ssd_folder_input_and_temp_cleanup(archives, tmp_path):
+def test_ssd_folder_input_and_temp_cleanup(archives, tmp_path, monkeypatch):
     folder = tmp_path / "system"
     safe_extract(archives["system"], folder)
-    before = set(Path(tempfile.gettempdir()).glob("ftq_*"))
+    private = tmp_path / "tmp"
+    private.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(private))
     a = ftq_fmu.run(folder, stop=1.0, build=False)
     b = ftq_fmu.run(archives["system"], stop=1.0)
     assert np.array_equal(a.results.data, b.results.data)
-    assert set(Path(tempfile.gettempdir()).glob("ftq_*")) <= before
+    assert list(private.iterdir()) == []
 
 
 def test_linear_transformation_on_a_connection(archives, tmp_path):

@@ -43,12 +43,14 @@ def run(
     overrides: list[ScheduledOverride] | None = None,
     progress: bool = False,
     build: bool = True,
+    strict_inputs: bool = False,
 ) -> RunResult:
     """Run the SSP (archive or folder) and return its results and summary metrics.
 
     ``parameters`` maps ``component.variable`` to values applied after the SSV bindings; ``output``
     writes the recorded outputs as CSV (also when the run fails, up to the failure); ``build``
-    (re)builds this project's own archives and FMUs when missing or stale.
+    (re)builds this project's own archives and FMUs when missing or stale; inputs that nothing feeds
+    keep their start values (listed in ``unconnected_inputs``) unless ``strict_inputs`` makes that an error.
     Raises ``SspError`` for bad input and ``FmuError`` when an FMU fails; a failing run's
     partial results are in ``exc.partial`` (a ``TimeSeries``).
     """
@@ -63,7 +65,7 @@ def run(
     with open_package(ssp) as root:
         system = load_system(root)
         ex = Execution(system, start=start, stop=stop, step=step, algorithm=algorithm, parameters=parameters,
-                       observers=observers, manipulators=manipulators)  # fmt: skip
+                       observers=observers, manipulators=manipulators, strict_inputs=strict_inputs)  # fmt: skip
         try:
             ex.run()
         except Exception as exc:

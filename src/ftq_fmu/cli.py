@@ -52,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="hold an input at V for T0 <= t < T1 (repeatable)")  # fmt: skip
     ap.add_argument("--plot", type=Path, help="write a PNG of tracking, estimation and attitude")
     ap.add_argument("--no-build", action="store_true", help="do not (re)build this project's FMUs and archives")
+    ap.add_argument("--strict-inputs", action="store_true", help="make unconnected inputs an error (default: warn)")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--quiet", "-q", action="store_true")
     return ap
@@ -69,7 +70,7 @@ def run_main(argv=None) -> int:
             variables=[v.strip() for v in args.variables.split(",")] if args.variables else None,
             decimation=args.decimation, scenario=args.scenario,
             overrides=[_parse_override(o) for o in args.override or []],
-            progress=not (args.no_progress or args.quiet), build=not args.no_build,
+            progress=not (args.no_progress or args.quiet), build=not args.no_build, strict_inputs=args.strict_inputs,
         )  # fmt: skip
     except FtqError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -86,6 +87,10 @@ def run_main(argv=None) -> int:
               f"time; results in {out}")  # fmt: skip
         for line in res.metrics.lines():
             print(line)
+        if res.unconnected_inputs:
+            print(f"warning: {len(res.unconnected_inputs)} inputs are not connected and keep their start values: "
+                  f"{', '.join(res.unconnected_inputs[:8])}{' ...' if len(res.unconnected_inputs) > 8 else ''}",
+                  file=sys.stderr)  # fmt: skip
     if args.plot:
         from .plots import plot_run
 

@@ -28,6 +28,7 @@ class JacobiAlgorithm:
         t1 = t + h
         for name in self.names:
             ex.get_outputs(name, t1)
+        ex.check_finite(t1)
 
 
 def gauss_seidel_order(components: list[str], connections) -> list[str]:
@@ -70,6 +71,7 @@ class GaussSeidelAlgorithm:
             ex.set_inputs(name, t)
             ex.do_step(name, t, h)
             ex.get_outputs(name, t1)
+        ex.check_finite(t1)
 
 
 ALGORITHMS = {"jacobi": JacobiAlgorithm, "gauss-seidel": GaussSeidelAlgorithm, "gauss_seidel": GaussSeidelAlgorithm}

@@ -28,8 +28,9 @@ from ..ssp.model import System
 from .algorithm import JacobiAlgorithm, make_algorithm
 from .slave import Slave
 
+# FMI 2.0 has no inout causality: an inout connector on an FMU component is always a mismatch
 _KIND_TO_CAUSALITY = {"input": "input", "output": "output", "parameter": "parameter",
-                      "calculatedParameter": "calculatedParameter", "inout": None}  # fmt: skip
+                      "calculatedParameter": "calculatedParameter", "inout": "inout"}  # fmt: skip
 
 
 @dataclass
@@ -55,6 +56,7 @@ class Execution:
         parameters: dict[str, object] | None = None,
         observers=(),
         manipulators=(),
+        strict_inputs: bool = False,
     ) -> None:
         self.system = system
         exp = system.experiment
@@ -76,6 +78,7 @@ class Execution:
         self.extra_parameters = dict(parameters or {})
         self.observers = list(observers)
         self.manipulators = list(manipulators)
+        self.strict_inputs = strict_inputs
         self.slaves: dict[str, Slave] = {}
         self.time = self.t0
         self.step_index = 0
@@ -119,6 +122,7 @@ class Execution:
             self.extra_parameters[key] = coerce(var, value, f"--set {key}")
             self._check_parameter(self.slaves[cname], vname, var.type, self.extra_parameters[key], f"--set {key}")
         self._layout()
+        self._check_inputs()
 
     @staticmethod
     def _check_parameter(slave: Slave, name: str, type_: str, value, where: str) -> None:
@@ -133,6 +137,12 @@ class Execution:
             raise SspError(f"{slave.name}.{name} is {var.type} but the binding gives {type_}", where)
         if type_ == "Real" and not math.isfinite(value):
             raise SspError(f"{slave.name}.{name} = {value!r} is not finite", where)
+
+    def _check_inputs(self) -> None:
+        """Policy for inputs no connection or manipulator feeds: they keep their start values; with
+        ``strict_inputs`` that is an error naming them."""
+        if self.strict_inputs and self.unconnected_inputs:
+            raise SspError(f"unconnected inputs (strict): {self.unconnected_inputs}", self.system.ssd_path.name)
 
     def _layout(self) -> None:
         """Y: every Real output of every component; U: connected and manipulated Real inputs."""
@@ -230,6 +240,15 @@ class Execution:
 
     def do_step(self, name: str, t: float, h: float) -> None:
         self.slaves[name].fast_call("fmi2DoStep", t, t, h, 1)
+
+    def check_finite(self, t: float) -> None:
+        """Stop with an FmuError naming the component and outputs if any output is NaN or infinite."""
+        if np.isfinite(self.Y.sum()) or np.all(np.isfinite(self.Y)):
+            return
+        for name, (a, b, _) in self.out_slices.items():
+            bad = [k for k, i in self.out_index.items() if a <= i < b and not np.isfinite(self.Y[i])]
+            if bad:
+                raise FmuError(name, "fmi2GetReal", t, f"non-finite output(s) {bad}", self.slaves[name].log)
 
     def apply_manipulators(self, k: int, t: float) -> None:
         for m in self.manipulators:

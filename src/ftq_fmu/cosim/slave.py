@@ -8,6 +8,7 @@ exception the FMU raised) no further call reaches that instance, not even ``free
 from __future__ import annotations
 
 import ctypes
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -46,6 +47,7 @@ class Slave:
         self.instantiated = False
         self.initialized = False
         self.dead = False  # fatal: no further calls
+        self.errored = False
         self.time: float | None = None
         self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"ftq_fmu_{name}_"))
         try:
@@ -71,6 +73,7 @@ class Slave:
         self.log.append(f"[{label}] {text}")
 
     def instantiate(self) -> None:
+        cwd = os.getcwd()
         try:
             self.fmu = FMU2Slave(
                 guid=self.md.guid,
@@ -80,6 +83,8 @@ class Slave:
             )
         except Exception as exc:  # noqa: BLE001
             raise FmuError(self.name, "loading the shared library", None, str(exc)) from None
+        finally:
+            os.chdir(cwd)  # fmpy changes into binaries/ and does not change back when loading fails
         cb = fmi2CallbackFunctions()
         cb.logger = fmi2CallbackLoggerTYPE(self._logger)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(_libc.calloc)
@@ -103,7 +108,9 @@ class Slave:
             return fn()
         except FMICallException as exc:
             if exc.status >= 4:
-                self.dead = True
+                self.dead = True  # fmi2Fatal: no further call, not even freeInstance
+            elif exc.status == 3:
+                self.errored = True  # fmi2Error: only freeInstance is allowed
             detail = f"status {_STATUS[exc.status] if exc.status < len(_STATUS) else exc.status}"
         except Exception as exc:  # noqa: BLE001 - fmpy raises plain Exception on instantiate
             self.dead = True
@@ -128,7 +135,7 @@ class Slave:
         """terminate + freeInstance where allowed; never raises."""
         if self.fmu is not None and self.instantiated and not self.dead:
             try:
-                if self.initialized:
+                if self.initialized and not self.errored:
                     self.fmu.terminate()
             except Exception:  # noqa: BLE001
                 pass
