@@ -57,6 +57,7 @@ class Execution:
         observers=(),
         manipulators=(),
         strict_inputs: bool = False,
+        fmu_cache=None,
     ) -> None:
         self.system = system
         exp = system.experiment
@@ -79,6 +80,7 @@ class Execution:
         self.observers = list(observers)
         self.manipulators = list(manipulators)
         self.strict_inputs = strict_inputs
+        self.fmu_cache = fmu_cache
         self.slaves: dict[str, Slave] = {}
         self.time = self.t0
         self.step_index = 0
@@ -95,7 +97,7 @@ class Execution:
         label = sys_.ssd_path.name
         for comp in sys_.components.values():
             where = f"{label}:{comp.line} (component {comp.name!r}, {comp.source})"
-            slave = Slave(comp.name, comp.fmu_path, where)
+            slave = Slave(comp.name, comp.fmu_path, where, self.fmu_cache)
             self.slaves[comp.name] = slave
             for conn in comp.connectors.values():
                 var = slave.variables.get(conn.name)

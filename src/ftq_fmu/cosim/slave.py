@@ -38,7 +38,7 @@ _libc.free.argtypes = [ctypes.c_void_p]
 class Slave:
     """An FMI 2.0 co-simulation FMU instance named after its SSP component."""
 
-    def __init__(self, name: str, fmu_path: Path, source_label: str) -> None:
+    def __init__(self, name: str, fmu_path: Path, source_label: str, cache: FmuCache | None = None) -> None:
         self.name = name
         self.fmu_path = Path(fmu_path)
         self.source_label = source_label
@@ -49,25 +49,21 @@ class Slave:
         self.dead = False  # fatal: no further calls
         self.errored = False
         self.time: float | None = None
+        self.cache = cache
+        if cache is not None:
+            self.unzip_dir, self.md = cache.get(self.fmu_path, name, source_label)
+            self.variables = {v.name: v for v in self.md.modelVariables}
+            return
         self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"ftq_fmu_{name}_"))
         try:
-            safe_extract(self.fmu_path, self.unzip_dir, source_label)
-            try:
-                self.md = read_model_description(str(self.unzip_dir / "modelDescription.xml"))
-            except Exception as exc:  # noqa: BLE001 - fmpy raises several types
-                raise SspError(f"component {name!r}: invalid modelDescription.xml: {exc}", source_label) from None
-            if self.md.coSimulation is None:
-                raise SspError(f"component {name!r}: the FMU does not support co-simulation", source_label)
-            if not self.md.fmiVersion.startswith("2."):
-                raise SspError(f"component {name!r}: FMI {self.md.fmiVersion} is not supported (2.0 only)",
-                               source_label)  # fmt: skip
+            self.md = extract_and_read(self.fmu_path, self.unzip_dir, name, source_label)
             self.variables = {v.name: v for v in self.md.modelVariables}
         except BaseException:
             self.cleanup_files()
             raise
 
     # -- lifecycle -----------------------------------------------------------------------------
-    def _logger(self, component, instance, status, category, message):
+    def _record(self, status: int, message: bytes | None) -> None:
         text = message.decode("utf-8", "replace") if message else ""
         label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
         self.log.append(f"[{label}] {text}")
@@ -85,18 +81,8 @@ class Slave:
             raise FmuError(self.name, "loading the shared library", None, str(exc)) from None
         finally:
             os.chdir(cwd)  # fmpy changes into binaries/ and does not change back when loading fails
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(self._logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(_libc.calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(_libc.free)
-        try:
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(ctypes.byref(cb))
-        except Exception:  # noqa: BLE001 - the proxy only formats printf-style messages
-            pass
-        self._callbacks = cb  # keep alive as long as the instance
-        self.call("fmi2Instantiate", lambda: self.fmu.instantiate(callbacks=cb, loggingOn=True))
+        _ROUTES[self.name] = self
+        self.call("fmi2Instantiate", lambda: self.fmu.instantiate(callbacks=_CALLBACKS, loggingOn=True))
         self.instantiated = True
         self.bind_fast_calls()
 
@@ -115,9 +101,9 @@ class Slave:
         except Exception as exc:  # noqa: BLE001 - fmpy raises plain Exception on instantiate
             self.dead = True
             detail = f"{type(exc).__name__}: {exc}"
-        errors = [m for m in self.log if not m.startswith("[ok]")]
-        if errors:
-            detail += f"; the FMU said: {errors[-1] if len(errors) == 1 else errors[-2]}"
+        errors = [m for m in self.log if not m.startswith("[ok]") and "Traceback (most recent call last)" not in m]
+        if errors:  # the first complaint names the cause; later ones are consequences
+            detail += f"; the FMU said: {errors[0]}"
         raise FmuError(self.name, what, time, detail, self.log)
 
     def bind_fast_calls(self) -> None:
@@ -133,6 +119,8 @@ class Slave:
 
     def close(self) -> None:
         """terminate + freeInstance where allowed; never raises."""
+        if _ROUTES.get(self.name) is self:
+            _ROUTES.pop(self.name, None)
         if self.fmu is not None and self.instantiated and not self.dead:
             try:
                 if self.initialized and not self.errored:
@@ -148,7 +136,8 @@ class Slave:
         self.cleanup_files()
 
     def cleanup_files(self) -> None:
-        shutil.rmtree(self.unzip_dir, ignore_errors=True)
+        if self.cache is None:  # a cache owns (and later removes) its folders
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)
 
     # -- batched real access -------------------------------------------------------------------
     def real_access(self, vrs: list[int], buffer, offset: int):
@@ -160,3 +149,61 @@ class Slave:
 
 def _raise_status(fname: str, status: int):
     raise FMICallException(fname, status)
+
+
+def extract_and_read(fmu_path: Path, dest: Path, name: str, label: str):
+    """Safely extract an FMU and read its model description (FMI 2.0 co-simulation only)."""
+    safe_extract(fmu_path, dest, label)
+    try:
+        md = read_model_description(str(dest / "modelDescription.xml"))
+    except Exception as exc:  # noqa: BLE001 - fmpy raises several types
+        raise SspError(f"component {name!r}: invalid modelDescription.xml: {exc}", label) from None
+    if md.coSimulation is None:
+        raise SspError(f"component {name!r}: the FMU does not support co-simulation", label)
+    if not md.fmiVersion.startswith("2."):
+        raise SspError(f"component {name!r}: FMI {md.fmiVersion} is not supported (2.0 only)", label)
+    return md
+
+
+class FmuCache:
+    """Extracted FMUs kept for repeated runs (one extraction per FMU file per process)."""
+
+    def __init__(self) -> None:
+        self.root = Path(tempfile.mkdtemp(prefix="ftq_fmucache_"))
+        self.entries: dict[tuple, tuple[Path, object]] = {}
+
+    def get(self, fmu_path: Path, name: str, label: str):
+        st = fmu_path.stat()
+        key = (str(fmu_path.resolve()), st.st_size, st.st_mtime_ns)
+        if key not in self.entries:
+            dest = self.root / f"{len(self.entries)}_{fmu_path.stem}"
+            self.entries[key] = (dest, extract_and_read(fmu_path, dest, name, label))
+        return self.entries[key]
+
+    def close(self) -> None:
+        shutil.rmtree(self.root, ignore_errors=True)
+        self.entries.clear()
+
+
+# One logger for every instance: fmpy's printf-formatting proxy keeps a single Python callback per
+# process, and the FMI 2 logger receives the componentEnvironment, not the instance, so messages are
+# routed by instance name (the SSP component name; one live instance per name in a process).
+_ROUTES: dict[str, Slave] = {}
+
+
+def _route(environment, instance_name, status, category, message):
+    slave = _ROUTES.get(instance_name.decode("utf-8", "replace")) if instance_name else None
+    if slave is not None:
+        slave._record(status, message)
+
+
+_CALLBACKS = fmi2CallbackFunctions()
+_CALLBACKS.logger = fmi2CallbackLoggerTYPE(_route)
+_CALLBACKS.allocateMemory = fmi2CallbackAllocateMemoryTYPE(_libc.calloc)
+_CALLBACKS.freeMemory = fmi2CallbackFreeMemoryTYPE(_libc.free)
+try:
+    from fmpy.logging import addLoggerProxy
+
+    addLoggerProxy(ctypes.byref(_CALLBACKS))
+except Exception:  # noqa: BLE001 - without the proxy, messages arrive unformatted
+    pass

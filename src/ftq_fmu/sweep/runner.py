@@ -1,0 +1,109 @@
+"""Run one case of a sweep: the function every executor calls (picklable, top level).
+
+Each worker process keeps, for its lifetime, the extracted SSP package, the parsed system and the
+extracted FMUs (``FmuCache``), so a case costs instantiation and stepping only.  FMU instances are
+not reused through ``fmi2Reset``: pythonfmu slaves do not implement a reset that restores their
+initial state, so a fresh instance per case is the safe choice.
+"""
+
+from __future__ import annotations
+
+import atexit
+import math
+import shutil
+import tempfile
+import time
+from functools import lru_cache
+from pathlib import Path
+
+from ..errors import FtqError
+
+METRICS = (
+    ["rms_X", "rms_Y", "rms_Z", "rms_psi", "max_X", "max_Y", "max_Z", "max_psi"]
+    + ["settle_X", "settle_Y", "settle_Z", "settle_psi", "T_max", "settle_ratio", "max_theta_deg", "max_phi_deg"]
+    + ["passed", "sim_time"]
+)  # fmt: skip
+
+_WORKER: dict = {}
+
+
+def _worker_state(ssp: str):
+    """(system, fmu cache) of this process for ``ssp``; extracted once."""
+    from ..cosim.slave import FmuCache
+    from ..ssp.archive import safe_extract
+    from ..ssp.reader import load_system
+
+    key = str(Path(ssp).resolve())
+    if key not in _WORKER:
+        path = Path(ssp)
+        if path.is_dir():
+            root = path
+        else:
+            root = Path(tempfile.mkdtemp(prefix="ftq_sweep_"))
+            safe_extract(path, root)
+            atexit.register(shutil.rmtree, root, True)
+        cache = FmuCache()
+        atexit.register(cache.close)
+        _WORKER[key] = (load_system(root), cache)
+    return _WORKER[key]
+
+
+@lru_cache(maxsize=64)
+def _unit_gains(m: int, mu: float):
+    from ..tuning.tuner import tune
+
+    return tune(m=m, mu=mu, alpha=1.0)
+
+
+def tuned_parameters(mu: float, alpha: float) -> dict:
+    """Differentiator gains for (mu, alpha): one LMI solve per mu, scaled to alpha (L_j alpha^j)."""
+    out = {"differentiator.mu": mu, "differentiator.alpha": alpha, "differentiator.method": "implicit_euler"}
+    for m, key in ((4, "L"), (2, "L_psi")):
+        r = _unit_gains(m, float(mu))
+        for j, v in enumerate(r.L, 1):
+            out[f"differentiator.{key}[{j}]"] = v * alpha**j
+    return out
+
+
+def run_case(spec: dict, case_id: str, params: dict, out_dir: str | None = None) -> dict:
+    """Run one case and return its row: status, error, wall time, the parameters and the metrics."""
+    from ..cosim.execution import Execution
+    from ..cosim.observers import Recorder
+    from ..metrics import run_metrics
+
+    t0 = time.perf_counter()
+    row: dict = {"case": case_id, **params}
+    try:
+        system, cache = _worker_state(spec["base_path"])
+        fmu_params = {k: v for k, v in params.items() if k not in ("step", "stop")}
+        if spec.get("tune_gains"):
+            mu = fmu_params.get("differentiator.mu", 0.02)
+            alpha = fmu_params.get("differentiator.alpha", 40.0)
+            fmu_params = {**tuned_parameters(mu, alpha), **fmu_params}
+        step = params.get("step", spec.get("step"))
+        stop = params.get("stop", spec.get("stop"))
+        path = Path(out_dir) / "cases" / f"{case_id}.csv" if out_dir and spec.get("timeseries") else None
+        rec = Recorder(path=path)
+        ex = Execution(system, stop=stop, step=step, parameters=fmu_params, observers=[rec], fmu_cache=cache)
+        ex.run()
+        m = run_metrics(rec.result, spec.get("t_from"))
+        for ch in ("X", "Y", "Z", "psi"):
+            row[f"rms_{ch}"] = m.rms.get(ch, math.nan)
+            row[f"max_{ch}"] = m.max_error.get(ch, math.nan)
+            row[f"settle_{ch}"] = m.settling.get(ch, math.nan)
+        row["T_max"] = m.t_max if m.t_max is not None else math.nan
+        settles = [v for v in m.settling.values() if math.isfinite(v)]
+        row["settle_ratio"] = max(settles) / m.t_max if settles and m.t_max else math.nan
+        row["max_theta_deg"] = math.degrees(m.max_theta) if m.max_theta is not None else math.nan
+        row["max_phi_deg"] = math.degrees(m.max_phi) if m.max_phi is not None else math.nan
+        rms = [v for v in m.rms.values()]
+        row["passed"] = bool(rms) and all(math.isfinite(v) and v <= spec.get("pass_rms", 1e-3) for v in rms)
+        row["sim_time"] = float(rec.result.time[-1])
+        row["status"] = "ok"
+        row["error"] = ""
+    except FtqError as exc:
+        row.update(status="failed", error=str(exc).replace("\n", " ")[:500], passed=False)
+    except Exception as exc:  # noqa: BLE001 - a case never stops the sweep
+        row.update(status="failed", error=f"{type(exc).__name__}: {exc}"[:500], passed=False)
+    row["wall_s"] = round(time.perf_counter() - t0, 4)
+    return row

@@ -1,0 +1,143 @@
+"""Sweep specification: a base SSP, parameters to vary, what to keep per case.
+
+TOML (or JSON) file, e.g. ``sweeps/smoke.toml``::
+
+    base = "system.ssp"          # relative to the repository root or to the spec file
+    stop = 5.0                   # optional overrides of the DefaultExperiment
+    step = 0.001
+    combine = "grid"             # grid: cartesian product; zip: parameters side by side
+    seed = 1                     # for random parameters
+    timeseries = false           # also keep each case's time series (DIR/cases/<id>.csv)
+    t_from = 7.65                # metrics window start (default T_max + 5 s)
+    pass_rms = 1e-3              # pass/fail: every RMS tracking error <= pass_rms
+    tune_gains = false           # true: differentiator gains from the LMI tuner for each (mu, alpha)
+
+    [parameters]
+    "plant.noise_seed" = { random = { low = 0, high = 1000, n = 8, integer = true } }
+    "differentiator.substeps" = { values = [1, 2] }
+    "step" = { grid = { start = 0.001, stop = 0.004, num = 4 } }   # "step": the communication step
+
+Case ids are stable: ``c0000``, ``c0001``, ... in the order the cases are generated.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FtqError
+
+SPECIAL = ("step", "stop")
+
+
+class SweepSpecError(FtqError):
+    exit_code = 2
+
+
+@dataclass(frozen=True)
+class Case:
+    id: str
+    params: dict
+
+
+@dataclass
+class SweepSpec:
+    base: str
+    parameters: dict = field(default_factory=dict)
+    combine: str = "grid"
+    seed: int = 0
+    stop: float | None = None
+    step: float | None = None
+    timeseries: bool = False
+    t_from: float | None = None
+    pass_rms: float = 1e-3
+    tune_gains: bool = False
+    name: str = "sweep"
+    root: str = "."
+
+    def base_path(self) -> Path:
+        """The base SSP: absolute, or next to the spec file, or (e.g. ``system.ssp``) in the repository."""
+        from ..systems import REPO, known_system
+
+        p = Path(self.base)
+        if p.is_absolute():
+            return p
+        if (Path(self.root) / p).exists():
+            return Path(self.root) / p
+        if (REPO / p).exists() or known_system(REPO / p):
+            return REPO / p
+        return Path(self.root) / p
+
+    def values(self) -> dict[str, list]:
+        rng = np.random.default_rng(self.seed)
+        out = {}
+        for name, desc in self.parameters.items():
+            if not isinstance(desc, dict) or len(desc) != 1:
+                raise SweepSpecError(f"parameter {name!r}: give exactly one of values/grid/random")
+            kind, arg = next(iter(desc.items()))
+            if kind == "values":
+                vals = list(arg)
+            elif kind == "grid":
+                num = int(arg["num"])
+                space = np.geomspace if arg.get("log") else np.linspace
+                vals = [float(v) for v in space(float(arg["start"]), float(arg["stop"]), num)]
+            elif kind == "random":
+                n, lo, hi = int(arg["n"]), arg["low"], arg["high"]
+                if arg.get("integer"):
+                    vals = [int(v) for v in rng.integers(int(lo), int(hi), n)]
+                else:
+                    vals = [float(v) for v in rng.uniform(float(lo), float(hi), n)]
+            else:
+                raise SweepSpecError(f"parameter {name!r}: unknown kind {kind!r} (values, grid, random)")
+            if not vals:
+                raise SweepSpecError(f"parameter {name!r} has no values")
+            if name not in SPECIAL and "." not in name:
+                raise SweepSpecError(f"parameter {name!r} must be component.variable, step or stop")
+            out[name] = vals
+        return out
+
+    def cases(self) -> list[Case]:
+        vals = self.values()
+        names = list(vals)
+        if self.combine == "grid":
+            combos = list(itertools.product(*(vals[n] for n in names))) if names else [()]
+        elif self.combine == "zip":
+            lengths = {len(v) for v in vals.values()}
+            if len(lengths) > 1:
+                raise SweepSpecError(f"combine = 'zip' needs equally long value lists, got {sorted(lengths)}")
+            combos = list(zip(*(vals[n] for n in names)))
+        else:
+            raise SweepSpecError(f"combine must be 'grid' or 'zip', got {self.combine!r}")
+        return [Case(f"c{i:04d}", dict(zip(names, c))) for i, c in enumerate(combos)]
+
+    def to_dict(self) -> dict:
+        from dataclasses import asdict
+
+        return asdict(self)
+
+
+def load_spec(path: str | Path) -> SweepSpec:
+    path = Path(path)
+    try:
+        text = path.read_text()
+        if path.suffix == ".json":
+            data = json.loads(text)
+        else:
+            import tomllib
+
+            data = tomllib.loads(text)
+    except (OSError, ValueError) as exc:
+        raise SweepSpecError(f"{path}: cannot read sweep specification: {exc}") from None
+    known = set(SweepSpec.__dataclass_fields__) - {"root"}
+    unknown = set(data) - known
+    if unknown or "base" not in data:
+        raise SweepSpecError(f"{path}: unknown keys {sorted(unknown)}" if unknown else f"{path}: 'base' is required")
+    spec = SweepSpec(**data, root=str(path.parent))
+    if spec.name == "sweep":
+        spec.name = path.stem
+    spec.cases()  # validate now
+    return spec

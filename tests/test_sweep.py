@@ -1,0 +1,108 @@
+"""Sweeps: identical metrics on every executor, resume after a kill, failures recorded."""
+
+import subprocess
+import sys
+import time
+
+import pytest
+
+from ftq_fmu.sweep.cli import run_sweep
+from ftq_fmu.sweep.spec import SweepSpec, SweepSpecError, load_spec
+from ftq_fmu.systems import REPO
+
+METRIC_KEYS = ["status", "rms_X", "rms_psi", "settle_X", "settle_psi", "max_theta_deg", "passed"]
+
+
+def small(**kw):
+    base = dict(base="ssp/system_true.ssp", stop=1.5, t_from=1.0,
+                parameters={"plant.X0": {"values": [0.1, 0.2]}, "plant.Y0": {"values": [0.0, 0.3]},
+                            "plant.noise_amplitude": {"values": [1e-3]}})  # fmt: skip
+    base.update(kw)
+    return SweepSpec(**base, root=str(REPO))
+
+
+def metrics(store):
+    return {r["case"]: {k: r[k] for k in METRIC_KEYS} for r in store.rows()}
+
+
+def test_same_metrics_on_every_executor(tmp_path):
+    spec = small()
+    serial = metrics(run_sweep(spec, tmp_path / "serial", "serial", progress=False))
+    procs = metrics(run_sweep(spec, tmp_path / "procs", "process", workers=2, progress=False))
+    pytest.importorskip("distributed")
+    dask = metrics(run_sweep(spec, tmp_path / "dask", "dask", workers=2, progress=False))
+    assert len(serial) == 4 and all(v["status"] == "ok" for v in serial.values())
+    assert serial == procs == dask
+    assert len({(v["rms_X"], v["max_theta_deg"]) for v in serial.values()}) == 4  # the cases really differ
+
+
+def test_kill_and_resume_recomputes_nothing(tmp_path):
+    spec_file = tmp_path / "resume.toml"
+    spec_file.write_text(f'base = "{REPO / "ssp" / "system_true.ssp"}"\nstop = 2.0\n'
+                         '[parameters]\n"plant.X0" = { grid = { start = 0.0, stop = 0.5, num = 6 } }\n')  # fmt: skip
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "ftq_fmu.sweep.cli", str(spec_file), "--out", str(out),
+                             "--executor", "serial", "--quiet", "--no-plot"])  # fmt: skip
+    metrics_csv = out / "metrics.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if metrics_csv.exists() and len(metrics_csv.read_text().splitlines()) >= 3:  # header + 2 cases
+            break
+        time.sleep(0.05)
+    proc.kill()
+    proc.wait()
+    rows_before = [line for line in metrics_csv.read_text().splitlines()[1:] if line]
+    assert 2 <= len(rows_before) < 6
+    store = run_sweep(load_spec(spec_file), out, "serial", progress=False)
+    rows_after = [line for line in metrics_csv.read_text().splitlines()[1:] if line]
+    assert rows_after[: len(rows_before)] == rows_before  # finished cases kept, not recomputed
+    assert sorted(r["case"] for r in store.rows()) == [f"c{i:04d}" for i in range(6)]  # each exactly once
+
+
+def test_failing_case_is_recorded_and_the_rest_completes(tmp_path):
+    spec = small(parameters={"plant.substeps": {"values": [1, 0, 2]}})
+    store = run_sweep(spec, tmp_path / "fail", "process", workers=2, progress=False)
+    rows = {r["case"]: r for r in store.rows()}
+    assert len(rows) == 3
+    assert rows["c0001"]["status"] == "failed" and "plant" in rows["c0001"]["error"]
+    assert "substeps" in rows["c0001"]["error"]
+    assert rows["c0000"]["status"] == rows["c0002"]["status"] == "ok"
+
+
+def test_spec_errors_and_cli(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('base = "system.ssp"\n[parameters]\n"nodot" = { values = [1] }\n')
+    with pytest.raises(SweepSpecError, match="component.variable"):
+        load_spec(bad)
+    proc = subprocess.run([sys.executable, "-m", "ftq_fmu.sweep.cli", str(bad)], capture_output=True, text=True)
+    assert proc.returncode == 2 and "component.variable" in proc.stderr
+    spec = load_spec(REPO / "sweeps" / "noise_mc.toml")
+    cases = spec.cases()
+    assert len(cases) == 16 and len({c.params["plant.noise_seed"] for c in cases}) == 16
+    assert [c.params for c in cases] == [c.params for c in load_spec(REPO / "sweeps" / "noise_mc.toml").cases()]
+
+
+def test_example_sweeps_parse():
+    sizes = {p.stem: len(load_spec(p).cases()) for p in (REPO / "sweeps").glob("*.toml")}
+    assert sizes["smoke"] == 4 and sizes["alpha_mu"] == 9 and sizes["h_substeps"] == 12
+
+
+def test_cli_runs_smoke_with_plots(tmp_path):
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ftq_fmu.sweep.cli",
+            str(REPO / "sweeps" / "smoke.toml"),
+            "--out",
+            str(tmp_path / "s"),
+            "--workers",
+            "2",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "s" / "metrics.csv").exists() and (tmp_path / "s" / "rms_X.png").stat().st_size > 5000
+    assert len((tmp_path / "s" / "metrics.csv").read_text().splitlines()) == 5
