@@ -32,6 +32,9 @@ CHANNEL_ORDERS = (4, 4, 4, 2)
 ESTIMATE_NAMES = tuple(n for ch, m in zip(CHANNELS, CHANNEL_ORDERS) for n in derivative_names(f"{ch}_hat", m - 1))
 
 
+ESTIMATE_UNITS = ("m", "m/s", "m/s2", "m/s3") * 3 + ("rad", "rad/s")
+
+
 def settling_time_bound(m: int, mu: float, alpha: float) -> float:
     """T_max = 2 (1 + (m - 1) mu) / (alpha mu) of Theorem 4.1."""
     return 2.0 * (1.0 + (m - 1) * mu) / (alpha * mu)

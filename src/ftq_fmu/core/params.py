@@ -34,6 +34,17 @@ class QuadrotorParams:
         return (self.m, self.d, self.g, self.Ix, self.Iy, self.Iz)
 
 
+#: (name, unit, description) of each model parameter, in the order of ``as_tuple``
+PARAMETER_INFO = (
+    ("m", "kg", "mass"),
+    ("d", "m", "arm length: torques are d*[u2, u3, u4]"),
+    ("g", "m/s2", "gravity (z axis down)"),
+    ("Ix", "kg.m2", "inertia about x"),
+    ("Iy", "kg.m2", "inertia about y"),
+    ("Iz", "kg.m2", "inertia about z"),
+)
+
+
 class SingularityError(ArithmeticError):
     """The feedback-linearising controller left its domain of validity.
 

@@ -18,6 +18,7 @@ STATE_NAMES = ("X", "Y", "Z", "psi", "theta", "phi", "Vx", "Vy", "Vz", "p", "q",
 INPUT_NAMES = ("u1", "u2", "u3", "u4")
 DISTURBANCE_NAMES = ("Fx", "Fy", "Fz", "Mp", "Mq", "Mr")
 OUTPUT_NAMES = ("X", "Y", "Z", "psi")
+STATE_UNITS = ("m", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
 
 
 def rigid_body_rhs(x, u, dist, params: QuadrotorParams) -> list[float]:

@@ -21,6 +21,8 @@ REFERENCE_NAMES = tuple(
 )
 
 # s(tau) = 126 tau^5 - 420 tau^6 + 540 tau^7 - 315 tau^8 + 70 tau^9 (CONVENTIONS.md)
+REFERENCE_UNITS = ("m", "m/s", "m/s2", "m/s3", "m/s4") * 3 + ("rad", "rad/s", "rad/s2")
+
 _SMOOTHSTEP = (0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0)
 
 

@@ -11,11 +11,11 @@ A scenario file (JSON or TOML) lists overrides of Real inputs::
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..config import load_mapping
 from ..errors import SspError
 
 _EPS = 1e-9
@@ -56,13 +56,7 @@ def load_scenario(path: str | Path) -> list[ScheduledOverride]:
     """Read the overrides of a JSON or TOML scenario file."""
     path = Path(path)
     try:
-        text = path.read_text()
-        if path.suffix == ".toml":
-            import tomllib
-
-            data = tomllib.loads(text)
-        else:
-            data = json.loads(text)
+        data = load_mapping(path)
     except (OSError, ValueError) as exc:
         raise SspError(f"cannot read scenario: {exc}", str(path)) from None
     entries = data.get("override", data.get("overrides", []))

@@ -23,12 +23,12 @@ Case ids are stable: ``c0000``, ``c0001``, ... in the order the cases are genera
 from __future__ import annotations
 
 import itertools
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..config import load_mapping
 from ..errors import FtqError
 
 SPECIAL = ("step", "stop")
@@ -123,13 +123,7 @@ class SweepSpec:
 def load_spec(path: str | Path) -> SweepSpec:
     path = Path(path)
     try:
-        text = path.read_text()
-        if path.suffix == ".json":
-            data = json.loads(text)
-        else:
-            import tomllib
-
-            data = tomllib.loads(text)
+        data = load_mapping(path)
     except (OSError, ValueError) as exc:
         raise SweepSpecError(f"{path}: cannot read sweep specification: {exc}") from None
     known = set(SweepSpec.__dataclass_fields__) - {"root"}

@@ -2,17 +2,11 @@
 
 from ftqcore_controller._slave_base import AdapterSlave
 from ftqcore_controller.controller import FLController, FLGains
-from ftqcore_controller.differentiator import ESTIMATE_NAMES
-from ftqcore_controller.params import QuadrotorParams
-from ftqcore_controller.plant import STATE_NAMES
+from ftqcore_controller.differentiator import ESTIMATE_NAMES, ESTIMATE_UNITS
+from ftqcore_controller.params import PARAMETER_INFO, QuadrotorParams
+from ftqcore_controller.plant import STATE_NAMES, STATE_UNITS
 from ftqcore_controller.reconstruction import RECONSTRUCTED_NAMES
-from ftqcore_controller.trajectory import REFERENCE_NAMES
-
-EST_UNITS = ("m", "m/s", "m/s2", "m/s3") * 3 + ("rad", "rad/s")
-REF_UNITS = ("m", "m/s", "m/s2", "m/s3", "m/s4") * 3 + ("rad", "rad/s", "rad/s2")
-STATE_UNITS = ("m", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
-PARAMS = (("m", 2.0, "kg"), ("d", 0.1, "m"), ("g", 9.81, "m/s2"),
-          ("Ix", 1.2416, "kg.m2"), ("Iy", 1.2416, "kg.m2"), ("Iz", 1.2416, "kg.m2"))  # fmt: skip
+from ftqcore_controller.trajectory import REFERENCE_NAMES, REFERENCE_UNITS
 
 
 class FtqController(AdapterSlave):
@@ -22,8 +16,8 @@ class FtqController(AdapterSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        for name, start, unit in PARAMS:
-            self.parameter(name, start, unit, f"model parameter {name}")
+        for (name, unit, desc), start in zip(PARAMETER_INFO, QuadrotorParams().as_tuple()):
+            self.parameter(name, start, unit, f"model parameter: {desc}")
         for i, k in enumerate(FLGains().K, 1):
             self.parameter(f"K[{i}]", k, "", f"outer-loop gain K{i} (Sec. 4.3)")
         self.parameter("mode", "estimated", "", "estimated: use X_hat..; true: use the plant state X..r",
@@ -33,8 +27,8 @@ class FtqController(AdapterSlave):
         self.parameter("eta0", 0.0, "N/s", "initial eta = d zeta / dt")
         self.parameter("zeta_min", 1e-3, "N", "singularity guard: zeta <= zeta_min stops the run")
         self.z_vr = [self.input(n, 0.0, u, f"estimate {n} (estimated mode)")
-                     for n, u in zip(ESTIMATE_NAMES, EST_UNITS)]  # fmt: skip
-        self.r_vr = [self.input(n, 0.0, u, f"reference {n}") for n, u in zip(REFERENCE_NAMES, REF_UNITS)]
+                     for n, u in zip(ESTIMATE_NAMES, ESTIMATE_UNITS)]  # fmt: skip
+        self.r_vr = [self.input(n, 0.0, u, f"reference {n}") for n, u in zip(REFERENCE_NAMES, REFERENCE_UNITS)]
         self.x_vr = [self.input(n, 0.0, u, f"plant state {n} (true mode only)")
                      for n, u in zip(STATE_NAMES, STATE_UNITS)]  # fmt: skip
         self.u_vr = [self.output(f"u{i}", "N", f"command u{i}") for i in range(1, 5)]
@@ -50,7 +44,7 @@ class FtqController(AdapterSlave):
         self.ctrl = None
 
     def build(self):
-        params = QuadrotorParams(*(self.value(p[0]) for p in PARAMS))
+        params = QuadrotorParams(*(self.value(p[0]) for p in PARAMETER_INFO))
         zeta0 = self.value("zeta0")
         self.ctrl = FLController(
             params, FLGains(tuple(self.value(f"K[{i}]") for i in range(1, 7))), self.value("mode"),

@@ -3,11 +3,11 @@
 from ftqcore_differentiator._slave_base import AdapterSlave
 from ftqcore_differentiator.differentiator import (
     ESTIMATE_NAMES,
+    ESTIMATE_UNITS,
     DifferentiatorGains,
     FixedTimeDifferentiator,
 )
 
-EST_UNITS = ("m", "m/s", "m/s2", "m/s3") * 3 + ("rad", "rad/s")
 DEFAULT = DifferentiatorGains()
 
 
@@ -27,13 +27,13 @@ class FtqDifferentiator(AdapterSlave):
         self.parameter("substeps", 1, "", "integration sub-steps per communication step", "Integer")
         self.parameter("method", "rk4", "", "integration scheme: rk4 or implicit_euler", "String")
         self.parameter("linear", False, "", "linear high-gain observer (exponents zero)", "Boolean")
-        for n, u in zip(ESTIMATE_NAMES, EST_UNITS):
+        for n, u in zip(ESTIMATE_NAMES, ESTIMATE_UNITS):
             self.parameter(f"{n}0", 0.0, u, f"initial estimate of {n}")
         self.y_vr = [self.input(f"{n}_meas", 0.0, u, f"measured {n}")
                      for n, u in zip(("X", "Y", "Z", "psi"), ("m", "m", "m", "rad"))]  # fmt: skip
         self.v_vr = [self.input(f"v{i}", 0.0, u, f"virtual input v{i}: model of the top derivative")
                      for i, u in zip(range(1, 5), ("m/s4", "m/s4", "m/s4", "rad/s2"))]  # fmt: skip
-        self.z_vr = [self.output(n, u, f"estimate {n}") for n, u in zip(ESTIMATE_NAMES, EST_UNITS)]
+        self.z_vr = [self.output(n, u, f"estimate {n}") for n, u in zip(ESTIMATE_NAMES, ESTIMATE_UNITS)]
         self.tmax_vr = self.output("T_max", "s", "settling-time bound 2(1+(m-1)mu)/(alpha mu)")
         self.diff = None
 

@@ -3,15 +3,10 @@
 from dataclasses import fields
 
 from ftqcore_pid._slave_base import AdapterSlave
-from ftqcore_pid.params import QuadrotorParams
+from ftqcore_pid.params import PARAMETER_INFO, QuadrotorParams
 from ftqcore_pid.pid import PIDController, PIDGains
-from ftqcore_pid.plant import STATE_NAMES
-from ftqcore_pid.trajectory import REFERENCE_NAMES
-
-REF_UNITS = ("m", "m/s", "m/s2", "m/s3", "m/s4") * 3 + ("rad", "rad/s", "rad/s2")
-STATE_UNITS = ("m", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
-PARAMS = (("m", 2.0, "kg"), ("d", 0.1, "m"), ("g", 9.81, "m/s2"),
-          ("Ix", 1.2416, "kg.m2"), ("Iy", 1.2416, "kg.m2"), ("Iz", 1.2416, "kg.m2"))  # fmt: skip
+from ftqcore_pid.plant import STATE_NAMES, STATE_UNITS
+from ftqcore_pid.trajectory import REFERENCE_NAMES, REFERENCE_UNITS
 
 
 class FtqPid(AdapterSlave):
@@ -21,20 +16,20 @@ class FtqPid(AdapterSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        for name, start, unit in PARAMS:
-            self.parameter(name, start, unit, f"model parameter {name}")
+        for (name, unit, desc), start in zip(PARAMETER_INFO, QuadrotorParams().as_tuple()):
+            self.parameter(name, start, unit, f"model parameter: {desc}")
         self.gain_names = [f.name for f in fields(PIDGains)]
         for f in fields(PIDGains):
             self.parameter(f.name, f.default, "deg" if f.name.endswith("deg") else "", f"PID gain {f.name}")
         self.x_vr = [self.input(n, 0.0, u, f"plant state {n}") for n, u in zip(STATE_NAMES, STATE_UNITS)]
-        self.r_vr = [self.input(n, 0.0, u, f"reference {n}") for n, u in zip(REFERENCE_NAMES, REF_UNITS)]
+        self.r_vr = [self.input(n, 0.0, u, f"reference {n}") for n, u in zip(REFERENCE_NAMES, REFERENCE_UNITS)]
         self.u_vr = [self.output(f"u{i}", "N", f"command u{i}") for i in range(1, 5)]
         self.att_vr = [self.output("theta_d", "rad", "commanded pitch"),
                        self.output("phi_d", "rad", "commanded roll")]  # fmt: skip
         self.pid = None
 
     def build(self):
-        params = QuadrotorParams(*(self.value(p[0]) for p in PARAMS))
+        params = QuadrotorParams(*(self.value(p[0]) for p in PARAMETER_INFO))
         self.pid = PIDController(params, PIDGains(*(self.value(n) for n in self.gain_names)))
 
     def _publish(self):

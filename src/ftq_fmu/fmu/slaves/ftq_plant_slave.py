@@ -1,13 +1,8 @@
 """FMU adapter: the quadrotor rigid body of eq. (1) (``ftq_fmu.core.plant``)."""
 
 from ftqcore_plant._slave_base import AdapterSlave
-from ftqcore_plant.params import QuadrotorParams
-from ftqcore_plant.plant import DISTURBANCE_NAMES, INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES, Plant
-
-STATE_UNITS = ("m", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
-PARAMS = (("m", 2.0, "kg", "mass"), ("d", 0.1, "m", "arm length: torques are d*[u2, u3, u4]"),
-          ("g", 9.81, "m/s2", "gravity (z axis down)"), ("Ix", 1.2416, "kg.m2", "inertia about x"),
-          ("Iy", 1.2416, "kg.m2", "inertia about y"), ("Iz", 1.2416, "kg.m2", "inertia about z"))  # fmt: skip
+from ftqcore_plant.params import PARAMETER_INFO, QuadrotorParams
+from ftqcore_plant.plant import DISTURBANCE_NAMES, INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES, STATE_UNITS, Plant
 
 
 class FtqPlant(AdapterSlave):
@@ -17,7 +12,7 @@ class FtqPlant(AdapterSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        for name, start, unit, desc in PARAMS:
+        for (name, unit, desc), start in zip(PARAMETER_INFO, QuadrotorParams().as_tuple()):
             self.parameter(name, start, unit, desc)
         for name, unit in zip(STATE_NAMES, STATE_UNITS):
             self.parameter(f"{name}0", 0.0, unit, f"initial {name}")
@@ -35,7 +30,7 @@ class FtqPlant(AdapterSlave):
         self.plant = None
 
     def build(self):
-        params = QuadrotorParams(*(self.value(p[0]) for p in PARAMS))
+        params = QuadrotorParams(*(self.value(p[0]) for p in PARAMETER_INFO))
         x0 = [self.value(f"{n}0") for n in STATE_NAMES]
         self.plant = Plant(params, x0, self.value("substeps"), self.value("noise_amplitude"),
                            self.value("noise_seed"))  # fmt: skip

@@ -1,9 +1,8 @@
 """FMU adapter: reference trajectories with derivatives to order 4 (``ftq_fmu.core.trajectory``)."""
 
 from ftqcore_reference._slave_base import AdapterSlave
-from ftqcore_reference.trajectory import REFERENCE_NAMES, make_reference
+from ftqcore_reference.trajectory import REFERENCE_NAMES, REFERENCE_UNITS, make_reference
 
-REF_UNITS = ("m", "m/s", "m/s2", "m/s3", "m/s4") * 3 + ("rad", "rad/s", "rad/s2")
 CHANNELS = (("X", "m"), ("Y", "m"), ("Z", "m"), ("psi", "rad"))
 
 
@@ -23,7 +22,7 @@ class FtqReference(AdapterSlave):
         self.parameter("t_begin", 0.0, "s", "smoothstep start time")
         self.parameter("radius", 1.0, "m", "circle radius / figure-eight size")
         self.parameter("period", 20.0, "s", "circle / figure-eight period")
-        self.r_vr = [self.output(n, u, f"reference {n}") for n, u in zip(REFERENCE_NAMES, REF_UNITS)]
+        self.r_vr = [self.output(n, u, f"reference {n}") for n, u in zip(REFERENCE_NAMES, REFERENCE_UNITS)]
         self.ref = None
 
     def build(self):
