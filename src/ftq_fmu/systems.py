@@ -8,7 +8,8 @@ Sources (committed, human-editable): ``ssp/systems/<name>.ssd`` and ``ssp/parame
 Systems:
 - ``system``: reference, plant, differentiator, controller - the paper's observer-based loop (Fig. 3);
 - ``system_true``: the FL controller fed with the plant's true state (no differentiator);
-- ``system_pid``: the hierarchical PID baseline of Sec. 5.1 as ``controller``.
+- ``system_pid``: the hierarchical PID baseline of Sec. 5.1 as ``controller``;
+- ``system_noise``: ``system`` with measurement noise 0.001 and the untuned gains (Figs. 8-12).
 """
 
 from __future__ import annotations
@@ -62,7 +63,8 @@ def parameter_sets() -> dict[str, dict]:
         "plant.ssv": plant,
         "differentiator_defaults.ssv": diff,
         "controller.ssv": ctrl,
-        "controller_true.ssv": {"mode": "true", "hold_until": 0.0},
+        "controller_true.ssv": {**ctrl, "mode": "true", "hold_until": 0.0},
+        "plant_noise.ssv": {**plant, "noise_amplitude": 1e-3, "noise_seed": 1},
         "reference.ssv": ref,
         "pid.ssv": pid,
     }
@@ -73,12 +75,12 @@ def _reference() -> ComponentSpec:
                          parameter_sets=["reference.ssv"])  # fmt: skip
 
 
-def _plant(state_out: bool) -> ComponentSpec:
+def _plant(state_out: bool, ssv: str = "plant.ssv") -> ComponentSpec:
     outs = _reals(f"{n}_meas" for n in OUTPUT_NAMES)
     if state_out:
         outs.update(_reals(STATE_NAMES))
     return ComponentSpec("plant", "FtqPlant.fmu", inputs=_reals(INPUT_NAMES), outputs=outs,
-                         parameter_sets=["plant.ssv"])  # fmt: skip
+                         parameter_sets=[ssv])  # fmt: skip
 
 
 def _wire(a: str, b: str, names, names_b=None) -> list[tuple[str, str, str, str]]:
@@ -86,6 +88,24 @@ def _wire(a: str, b: str, names, names_b=None) -> list[tuple[str, str, str, str]
 
 
 def system_specs() -> dict[str, SystemSpec]:
+    specs = _base_specs()
+    main = specs["system"]
+    # Figs. 8-12: measurement noise 0.001 (seeded) on the differentiator's inputs.  The certified
+    # gains (L1 ~ 4.9e3) amplify noise beyond the reconstruction's domain, so this scenario uses the
+    # untuned pole-placement gains (all poles at -12 rad/s) of differentiator_defaults.ssv.
+    comps = [_plant(False, "plant_noise.ssv") if c.name == "plant" else c for c in main.components]
+    comps = [ComponentSpec(c.name, c.fmu, c.inputs, c.outputs, ["differentiator_defaults.ssv"])
+             if c.name == "differentiator" else c for c in comps]  # fmt: skip
+    specs["system_noise"] = SystemSpec(
+        "system_noise",
+        comps,
+        main.connections,
+        description="The paper's loop with measurement noise 0.001 (Figs. 8-12)",
+    )
+    return specs
+
+
+def _base_specs() -> dict[str, SystemSpec]:
     u = list(INPUT_NAMES)
     v = [f"v{i}" for i in range(1, 5)]
     meas = [f"{n}_meas" for n in OUTPUT_NAMES]
@@ -127,7 +147,7 @@ def system_specs() -> dict[str, SystemSpec]:
                 "FtqController.fmu",
                 inputs=_reals([*STATE_NAMES, *REFERENCE_NAMES]),
                 outputs=fl_outputs,
-                parameter_sets=["controller.ssv", "controller_true.ssv"],
+                parameter_sets=["controller_true.ssv"],
             ),
         ],  # fmt: skip
         _wire("reference", "controller", REFERENCE_NAMES)

@@ -164,7 +164,11 @@ class AdapterSlave(Fmi2Slave):
         try:
             self.step(self.time, float(step_size))
             x = self._x
-            if not math.isfinite(math.fsum([x[i] for i in self._real_outputs])):  # one check in the common case
+            try:  # one check in the common case
+                total = math.fsum([x[i] for i in self._real_outputs])
+            except (ValueError, OverflowError):  # inf - inf, or an overflow
+                total = math.inf
+            if not math.isfinite(total):
                 bad = [n for n, i in self._vr.items() if i in self._real_outputs and not math.isfinite(x[i])]
                 if bad:
                     raise FloatingPointError(f"non-finite outputs {bad}")

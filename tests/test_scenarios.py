@@ -1,0 +1,86 @@
+"""The paper's experiments through the FMUs: physics of each scenario, and figures that show the runs' data."""
+
+import numpy as np
+import pytest
+
+from ftq_fmu.scenarios import CH, IMPULSE_WINDOW, RECOVERY_S, build_all, err, est_err
+
+
+@pytest.fixture(scope="module")
+def done(tmp_path_factory):
+    return build_all(tmp_path_factory.mktemp("figures"), workers=2, progress=False)
+
+
+def rms_after(ts, ch, t0):
+    sel = ts.time > t0
+    return float(np.sqrt(np.mean(err(ts, ch)[sel] ** 2)))
+
+
+def test_fl_beats_pid_after_10s(done):
+    fl, pid = done["runs"]["fl"].result.results, done["runs"]["pid"].result.results
+    for ch in CH:
+        if ch == "Z":  # the PID's altitude loop has no attitude coupling: compare X, Y, psi and the total
+            continue
+        assert rms_after(fl, ch, 10.0) < rms_after(pid, ch, 10.0), ch
+    assert sum(rms_after(fl, c, 10.0) for c in CH) < sum(rms_after(pid, c, 10.0) for c in CH)
+
+
+def test_estimation_errors_below_1e3_after_tmax(done):
+    fl = done["runs"]["fl"].result.results
+    t_max = fl["differentiator.T_max"][-1]
+    assert t_max == pytest.approx(2.65)
+    after = fl.time >= t_max
+    assert abs(est_err(fl, "X")[0]) == 1.0 and abs(est_err(fl, "psi")[0]) == pytest.approx(0.1)
+    for ch in CH:
+        assert np.max(np.abs(est_err(fl, ch)[after])) < 1e-3, ch
+
+
+def test_noise_keeps_tracking_error_below_1e2(done):
+    noise = done["runs"]["noise"].result.results
+    late = noise.time > 10.0
+    assert np.std(noise["plant.X_meas"] - noise["plant.X"]) > 4e-4  # the noise is really there
+    for ch in CH:
+        assert np.max(np.abs(err(noise, ch)[late])) < 1e-2, ch
+
+
+def test_impulse_is_felt_and_the_loop_recovers(done):
+    imp = done["runs"]["impulse"].result.results
+    t = imp.time
+    worst = np.max(np.abs(np.array([err(imp, ch) for ch in CH])), axis=0)
+    assert np.max(worst[(t >= IMPULSE_WINDOW[0]) & (t < IMPULSE_WINDOW[1] + 3.0)]) > 1e-2
+    assert np.max(worst[t < IMPULSE_WINDOW[0]]) < 2e-3
+    assert np.max(worst[t > IMPULSE_WINDOW[1] + RECOVERY_S]) < 1e-2
+
+
+def test_sensitivity_grid_has_stable_and_unstable_regions(done):
+    s = done["sensitivity"]["stable"]
+    assert s.any() and not s.all()
+    assert s.shape == (3, 4)
+
+
+def test_figures_show_the_runs_data(done):
+    figs = done["figures"]
+    assert sorted(figs) == [f"fig{n:02d}" for n in range(4, 14)]
+    runs = {k: r.result.results for k, r in done["runs"].items()}
+    for name, fig in figs.items():
+        assert fig.path.is_file() and fig.path.stat().st_size > 10_000
+        assert fig.path.with_suffix(".pdf").is_file()
+    fl, noise = runs["fl"], runs["noise"]
+    np.testing.assert_array_equal(figs["fig06"].lines["X"]["X"][1], fl["plant.X"])
+    np.testing.assert_array_equal(figs["fig06"].lines["psi"]["psi_d"][1], fl["reference.psi_d"])
+    np.testing.assert_array_equal(figs["fig07"].lines["attitude [rad]"]["theta"][1], fl["plant.theta"])
+    x, y = figs["fig05"].lines["X_hat - X"]["error"]
+    assert x[-1] <= 5.0 and np.array_equal(y, (fl["differentiator.X_hat"] - fl["plant.X"])[fl.time <= 5.0])
+    np.testing.assert_array_equal(figs["fig04"].lines["e_Y"]["PID"][1], err(runs["pid"], "Y"))
+    np.testing.assert_array_equal(figs["fig11"].lines["e_Z"]["error"][1], err(noise, "Z"))
+    np.testing.assert_array_equal(figs["fig13"].lines["e_X"]["error"][1], err(runs["impulse"], "X"))
+    np.testing.assert_array_equal(figs["fig08"].lines["psi_hat - psi"]["error"][1], est_err(noise, "psi"))
+
+
+def test_report_tables(done):
+    text = done["report"].read_text()
+    for title in ("FL controller", "PID baseline", "measurement noise", "impulsive perturbation", "sensitivity"):
+        assert title in text
+    assert text.count("| X |") == 4 and "T_max" in text and "wall time" in text
+    fl = done["runs"]["fl"].result.results
+    assert f"{rms_after(fl, 'X', 10.0):.3e}" in text
