@@ -62,7 +62,7 @@ def test_figures_show_the_runs_data(done):
     figs = done["figures"]
     assert sorted(figs) == [f"fig{n:02d}" for n in range(4, 14)]
     runs = {k: r.result.results for k, r in done["runs"].items()}
-    for name, fig in figs.items():
+    for fig in figs.values():
         assert fig.path.is_file() and fig.path.stat().st_size > 10_000
         assert fig.path.with_suffix(".pdf").is_file()
     fl, noise = runs["fl"], runs["noise"]
