@@ -35,8 +35,22 @@ def main() -> None:
             ok = sum(r["status"] == "ok" for r in store.rows())
             rates[label] = n / wall
             print(f"{label:15s}: {wall:7.2f} s for {n} cases ({ok} ok): {rates[label]:.3f} cases/s")
+        # threads, for the record: pythonfmu slaves run Python under the GIL, so they serialise
+        from concurrent.futures import ThreadPoolExecutor
+
+        from ftq_fmu.sweep.runner import run_case
+        from ftq_fmu.systems import ensure_system
+
+        sd = {**spec.to_dict(), "base_path": str(ensure_system(spec.base_path()))}
+        t0 = time.perf_counter()
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            rows = list(pool.map(lambda c: run_case(sd, c.id, c.params, None), spec.cases()))
+        wall = time.perf_counter() - t0
+        rates["2 threads"] = n / wall
+        ok = sum(r["status"] == "ok" for r in rows)
+        print(f"{'2 threads':15s}: {wall:7.2f} s for {n} cases ({ok} ok): {rates['2 threads']:.3f} cases/s")
         base = rates["serial"]
-        for label in ("2 processes", "dask 2 workers"):
+        for label in ("2 processes", "dask 2 workers", "2 threads"):
             print(f"speed-up {label:15s}: {rates[label] / base:.2f}x (target >= 1.8x)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

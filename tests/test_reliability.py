@@ -264,6 +264,15 @@ def test_fault_in_initialisation(tmp_path, faulty_fmu):
     assert info.value.component == "bad" and info.value.exit_code == 3
 
 
+def test_instantiation_rejected(tmp_path, faulty_fmu):
+    """An FMU that refuses fmi2Instantiate (what a GUID mismatch does in FMUs that check it)."""
+    d = faulty_system(tmp_path, faulty_fmu)
+    env = {**__import__("os").environ, "FTQ_FAULTY_REJECT": "1"}
+    proc = subprocess.run([*RUN, str(d), "--no-progress"], capture_output=True, text=True, env=env)
+    assert proc.returncode == 3, proc.stderr
+    assert "FMU 'src': fmi2Instantiate failed" in proc.stderr
+
+
 def test_broken_binary(tmp_path, faulty_fmu):
     broken = tmp_path / "FtqFaulty.fmu"
     with zipfile.ZipFile(faulty_fmu) as src, zipfile.ZipFile(broken, "w") as dst:

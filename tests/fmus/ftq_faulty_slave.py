@@ -2,10 +2,13 @@
 
 It integrates x' = u and outputs y = x.  From time ``fail_at`` on, doStep misbehaves according to
 ``fault``: 0 none, 1 return False (fmi2Discard), 2 raise (the C layer reports an error), 3 output NaN.
-``fail_in_init`` = true makes exitInitializationMode raise.
+``fail_in_init`` = true makes exitInitializationMode raise.  With the environment variable
+``FTQ_FAULTY_REJECT`` set, the constructor raises, as an FMU that rejects the host's GUID does in
+fmi2Instantiate (pythonfmu itself does not check GUIDs).
 """
 
 import math
+import os
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
@@ -17,6 +20,8 @@ class FtqFaulty(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        if os.environ.get("FTQ_FAULTY_REJECT") and kwargs.get("instance_name") != "dummyInstance":
+            raise RuntimeError("GUID mismatch: this FMU rejects the instance")
         self.u = 1.0
         self.y = 0.0
         self.fail_at = 1e9
