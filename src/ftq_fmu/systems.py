@@ -83,6 +83,15 @@ def _plant(state_out: bool, ssv: str = "plant.ssv") -> ComponentSpec:
                          parameter_sets=[ssv])  # fmt: skip
 
 
+def _state_feedback(name: str, fmu: str, outputs: dict, ssv: str, description: str) -> SystemSpec:
+    """reference -> controller <- plant state; controller -> plant (no differentiator)."""
+    ctrl = ComponentSpec("controller", fmu, inputs=_reals([*STATE_NAMES, *REFERENCE_NAMES]), outputs=outputs,
+                         parameter_sets=[ssv])  # fmt: skip
+    wiring = (_wire("reference", "controller", REFERENCE_NAMES) + _wire("plant", "controller", STATE_NAMES)
+              + _wire("controller", "plant", list(INPUT_NAMES)))  # fmt: skip
+    return SystemSpec(name, [_reference(), _plant(state_out=True), ctrl], wiring, description=description)
+
+
 def _wire(a: str, b: str, names, names_b=None) -> list[tuple[str, str, str, str]]:
     return [(a, n, b, m) for n, m in zip(names, names_b or names)]
 
@@ -137,42 +146,10 @@ def _base_specs() -> dict[str, SystemSpec]:
         + _wire("controller", "differentiator", v),
         description="Quadrotor with fixed-time differentiator and feedback-linearising controller (paper Fig. 3)",
     )
-    true_state = SystemSpec(
-        "system_true",
-        [
-            _reference(),
-            _plant(state_out=True),
-            ComponentSpec(
-                "controller",
-                "FtqController.fmu",
-                inputs=_reals([*STATE_NAMES, *REFERENCE_NAMES]),
-                outputs=fl_outputs,
-                parameter_sets=["controller_true.ssv"],
-            ),
-        ],  # fmt: skip
-        _wire("reference", "controller", REFERENCE_NAMES)
-        + _wire("plant", "controller", STATE_NAMES)
-        + _wire("controller", "plant", u),
-        description="Feedback-linearising controller with the plant's true state",
-    )
-    pid = SystemSpec(
-        "system_pid",
-        [
-            _reference(),
-            _plant(state_out=True),
-            ComponentSpec(
-                "controller",
-                "FtqPid.fmu",
-                inputs=_reals([*STATE_NAMES, *REFERENCE_NAMES]),
-                outputs=_reals(u + ["theta_d", "phi_d"]),
-                parameter_sets=["pid.ssv"],
-            ),
-        ],  # fmt: skip
-        _wire("reference", "controller", REFERENCE_NAMES)
-        + _wire("plant", "controller", STATE_NAMES)
-        + _wire("controller", "plant", u),
-        description="Hierarchical PID baseline (paper Sec. 5.1)",
-    )
+    true_state = _state_feedback("system_true", "FtqController.fmu", fl_outputs, "controller_true.ssv",
+                                 "Feedback-linearising controller with the plant's true state")  # fmt: skip
+    pid = _state_feedback("system_pid", "FtqPid.fmu", _reals(u + ["theta_d", "phi_d"]), "pid.ssv",
+                          "Hierarchical PID baseline (paper Sec. 5.1)")  # fmt: skip
     return {s.name: s for s in (main, true_state, pid)}
 
 
