@@ -80,8 +80,6 @@ def run_metrics(ts: TimeSeries, t_from: float | None = None, tol: float = 1e-3) 
         if est is not None and y is not None:
             err = np.abs(est - y)
             dest, dtrue = _col(ts, f"differentiator.d{ch}_hat"), _col(ts, f"plant.{rate}") if rate else None
-            if ch == "psi":
-                dtrue = None
             if dest is not None and dtrue is not None:
                 err = np.maximum(err, np.abs(dest - dtrue))
             m.settling[ch] = settling_time(t, err, tol)

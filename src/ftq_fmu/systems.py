@@ -194,9 +194,7 @@ def known_system(archive: Path) -> str | None:
     return None
 
 
-def _archive_hash(name: str, fmu_dir: Path) -> str:
-    ssd = SSP_DIR / "systems" / f"{name}.ssd"
-    fmus, ssvs = _ssd_resources(ssd)
+def _archive_hash(ssd: Path, fmus: list[str], ssvs: list[str], fmu_dir: Path) -> str:
     h = hashlib.sha256(ssd.read_bytes())
     for s in ssvs:
         h.update((SSP_DIR / "parameters" / s).read_bytes())
@@ -215,7 +213,7 @@ def build_system(name: str, dest: Path | None = None, fmu_dir: Path | None = Non
     fmus, ssvs = _ssd_resources(ssd)
     by_file = {s.filename: s.name for s in SPECS.values()}
     build_fmus([by_file[f] for f in fmus if f in by_file], fmu_dir)
-    digest = _archive_hash(name, fmu_dir)
+    digest = _archive_hash(ssd, fmus, ssvs, fmu_dir)
     if not force and dest.is_file():
         try:
             with zipfile.ZipFile(dest) as zf:

@@ -19,28 +19,17 @@ from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import FmuError, FtqError, SspError
+from ..errors import FmuError, SspError
 from ..ssp.model import System
-from .algorithm import JacobiAlgorithm, make_algorithm
+from .algorithm import make_algorithm
 from .slave import Slave
 
 # FMI 2.0 has no inout causality: an inout connector on an FMU component is always a mismatch
 _KIND_TO_CAUSALITY = {"input": "input", "output": "output", "parameter": "parameter",
                       "calculatedParameter": "calculatedParameter", "inout": "inout"}  # fmt: skip
-
-
-@dataclass
-class Link:
-    """A resolved connection: U[dst] = factor * Y[src] + offset."""
-
-    src: int
-    dst: int
-    factor: float
-    offset: float
 
 
 class Execution:
@@ -191,16 +180,13 @@ class Execution:
             cname, _, vname = key.partition(".")
             start = self.slaves[cname].variables[vname].start
             starts[j] = float(start) if start is not None else 0.0
-        links = []
-        for c in self.system.connections:
-            links.append(Link(self.out_index[f"{c.start_element}.{c.start_connector}"],
-                              self.in_index[f"{c.end_element}.{c.end_connector}"], c.factor, c.offset))  # fmt: skip
-        self.links = links
+        # U[dst] = factor * Y[src] + offset, one entry per connection
+        conns = self.system.connections
+        self.src = np.array([self.out_index[f"{c.start_element}.{c.start_connector}"] for c in conns], dtype=np.intp)
+        self.dst = np.array([self.in_index[f"{c.end_element}.{c.end_connector}"] for c in conns], dtype=np.intp)
+        self.factor = np.array([c.factor for c in conns])
+        self.offset = np.array([c.offset for c in conns])
         fed = np.zeros(m, dtype=bool)
-        self.src = np.array([lk.src for lk in links], dtype=np.intp)
-        self.dst = np.array([lk.dst for lk in links], dtype=np.intp)
-        self.factor = np.array([lk.factor for lk in links])
-        self.offset = np.array([lk.offset for lk in links])
         fed[self.dst] = True
         self.identity = bool(np.all(self.factor == 1.0) and np.all(self.offset == 0.0))
         for j, v in starts.items():
@@ -373,6 +359,3 @@ def coerce(var, value, where: str):
         return value
     except ValueError:
         raise SspError(f"{value!r} is not a valid {var.type}", where) from None
-
-
-__all__ = ["Execution", "FmuError", "FtqError", "JacobiAlgorithm", "simulate_system"]

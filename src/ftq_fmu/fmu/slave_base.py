@@ -43,7 +43,6 @@ class AdapterSlave(Fmi2Slave):
         self._vr: dict[str, int] = {}
         self._units: dict[str, str] = {}
         self._outputs: list[int] = []
-        self._output_set: set[int] = set()
         self._real_outputs: list[int] = []
         self._real_vrs: set[int] = set()
         self._dirty = True
@@ -63,9 +62,7 @@ class AdapterSlave(Fmi2Slave):
         if unit:
             self._units[name] = unit
 
-        def getter(vr=vr):
-            if self._initializing and self._dirty and vr in self._output_set:
-                self._refresh()
+        def getter(vr=vr):  # used by pythonfmu for start values; getReal goes through get_real
             return self._x[vr]
 
         def setter(value, vr=vr):
@@ -97,9 +94,18 @@ class AdapterSlave(Fmi2Slave):
             initial=Fmi2Initial.calculated,
         )  # fmt: skip
         self._outputs.append(vr)
-        self._output_set = set(self._outputs)
         self._real_outputs = [i for i in self._outputs if self._type[i] == "Real"]
         return vr
+
+    def model_parameters(self, info, defaults) -> None:
+        """Declare the rigid-body parameters: ``info`` = (name, unit, description), ``defaults`` values."""
+        self._model_names = [name for name, _, _ in info]
+        for (name, unit, desc), start in zip(info, defaults):
+            self.parameter(name, start, unit, desc)
+
+    def model_values(self) -> list[float]:
+        """The current values of the parameters declared by ``model_parameters``, in order."""
+        return [self._x[self._vr[n]] for n in self._model_names]
 
     # -- value access for subclasses -----------------------------------------------------------
     def values(self, vrs) -> list:

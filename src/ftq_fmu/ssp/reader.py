@@ -37,6 +37,16 @@ def open_package(path: str | Path):
         yield root
 
 
+def _inside(root: Path, rel: str, what: str, where: str) -> Path:
+    """``root/rel`` if it is an existing file inside the package, else SspError naming ``what``."""
+    path = (root / rel).resolve()
+    if root.resolve() not in path.parents:
+        raise SspError(f"{what} {rel!r} lies outside the package", where)
+    if not path.is_file():
+        raise SspError(f"{what} {rel!r} not found in the package", where)
+    return path
+
+
 def _line(el) -> int | None:
     return getattr(el, "sourceline", None)
 
@@ -105,12 +115,7 @@ def _bindings(owner, root: Path, ssd_label: str) -> list[tuple[str, Parameter]]:
         src = b.get("source")
         inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
         if src:
-            path = (root / src).resolve()
-            if root.resolve() not in path.parents:
-                raise SspError(f"parameter source {src!r} lies outside the package", where)
-            if not path.is_file():
-                raise SspError(f"parameter source {src!r} not found in the package", where)
-            params = read_ssv(path, src)
+            params = read_ssv(_inside(root, src, "parameter source", where), src)
         elif inline is not None:
             params = read_parameter_set(inline, f"{ssd_label} (inline ParameterValues at line {_line(b)})")
         else:
@@ -163,11 +168,7 @@ def load_system(root: str | Path, ssd_name: str = SSD_NAME) -> System:
         if ctype != "application/x-fmu-sharedlibrary":
             raise SspError(f"component {name!r} has unsupported type {ctype!r}", where)
         src = el.get("source")
-        fmu = (root / src).resolve()
-        if root.resolve() not in fmu.parents:
-            raise SspError(f"component {name!r}: source {src!r} lies outside the package", where)
-        if not fmu.is_file():
-            raise SspError(f"component {name!r}: source {src!r} not found in the package", where)
+        fmu = _inside(root, src, f"component {name!r}: source", where)
         comp = Component(name, src, fmu, line=_line(el))
         for c in el.iterfind("ssd:Connectors/ssd:Connector", NS):
             conn = _connector(c, label)

@@ -16,8 +16,7 @@ class FtqController(AdapterSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        for (name, unit, desc), start in zip(PARAMETER_INFO, QuadrotorParams().as_tuple()):
-            self.parameter(name, start, unit, f"model parameter: {desc}")
+        self.model_parameters(PARAMETER_INFO, QuadrotorParams().as_tuple())
         for i, k in enumerate(FLGains().K, 1):
             self.parameter(f"K[{i}]", k, "", f"outer-loop gain K{i} (Sec. 4.3)")
         self.parameter("mode", "estimated", "", "estimated: use X_hat..; true: use the plant state X..r",
@@ -44,7 +43,7 @@ class FtqController(AdapterSlave):
         self.ctrl = None
 
     def build(self):
-        params = QuadrotorParams(*(self.value(p[0]) for p in PARAMETER_INFO))
+        params = QuadrotorParams(*self.model_values())
         zeta0 = self.value("zeta0")
         self.ctrl = FLController(
             params, FLGains(tuple(self.value(f"K[{i}]") for i in range(1, 7))), self.value("mode"),

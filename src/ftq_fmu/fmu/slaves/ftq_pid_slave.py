@@ -16,8 +16,7 @@ class FtqPid(AdapterSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        for (name, unit, desc), start in zip(PARAMETER_INFO, QuadrotorParams().as_tuple()):
-            self.parameter(name, start, unit, f"model parameter: {desc}")
+        self.model_parameters(PARAMETER_INFO, QuadrotorParams().as_tuple())
         self.gain_names = [f.name for f in fields(PIDGains)]
         for f in fields(PIDGains):
             self.parameter(f.name, f.default, "deg" if f.name.endswith("deg") else "", f"PID gain {f.name}")
@@ -29,7 +28,7 @@ class FtqPid(AdapterSlave):
         self.pid = None
 
     def build(self):
-        params = QuadrotorParams(*(self.value(p[0]) for p in PARAMETER_INFO))
+        params = QuadrotorParams(*self.model_values())
         self.pid = PIDController(params, PIDGains(*(self.value(n) for n in self.gain_names)))
 
     def _publish(self):

@@ -12,8 +12,7 @@ class FtqPlant(AdapterSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        for (name, unit, desc), start in zip(PARAMETER_INFO, QuadrotorParams().as_tuple()):
-            self.parameter(name, start, unit, desc)
+        self.model_parameters(PARAMETER_INFO, QuadrotorParams().as_tuple())
         for name, unit in zip(STATE_NAMES, STATE_UNITS):
             self.parameter(f"{name}0", 0.0, unit, f"initial {name}")
         self.parameter("substeps", 1, "", "RK4 sub-steps per communication step", "Integer")
@@ -30,7 +29,7 @@ class FtqPlant(AdapterSlave):
         self.plant = None
 
     def build(self):
-        params = QuadrotorParams(*(self.value(p[0]) for p in PARAMETER_INFO))
+        params = QuadrotorParams(*self.model_values())
         x0 = [self.value(f"{n}0") for n in STATE_NAMES]
         self.plant = Plant(params, x0, self.value("substeps"), self.value("noise_amplitude"),
                            self.value("noise_seed"))  # fmt: skip
