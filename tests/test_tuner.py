@@ -12,7 +12,9 @@ from ftq_fmu.core.differentiator import homogeneity_exponents, injection, settli
 from ftq_fmu.ssp.reader import read_ssv
 from ftq_fmu.systems import SSP_DIR
 from ftq_fmu.tuning.lmi import Chain, lambda_max, limit_margins, slice_margins
-from ftq_fmu.tuning.tuner import TuningError, dense_check, tune
+from ftq_fmu.tuning import certificate
+from ftq_fmu.tuning.noise import simulated_top_estimate_noise
+from ftq_fmu.tuning.tuner import TuningError, check_gammas, dense_check, tune
 
 
 @pytest.fixture(scope="module")
@@ -90,12 +92,28 @@ def test_linear_observer_settling_grows_with_the_error(tuned4):
     assert lin[0] < lin[1] < lin[2]
 
 
-def test_committed_parameter_set_holds_the_tuned_gains(tuned4, tuned2):
-    path = SSP_DIR / "parameters" / "differentiator.ssv"
-    p = {x.name: x.value for x in read_ssv(path, str(path))}
-    np.testing.assert_allclose([p[f"L[{i}]"] for i in range(1, 5)], tuned4.L, rtol=1e-6)
-    np.testing.assert_allclose([p[f"L_psi[{i}]"] for i in range(1, 3)], tuned2.L, rtol=1e-6)
-    assert p["mu"] == 0.02 and p["alpha"] == 40.0 and p["method"] == "implicit_euler"
+def test_fresh_tune_is_certified_and_close_to_the_committed_one(tuned4, tuned2):
+    """A fresh solve differs by CPU and solver build: compare margins and the noise figure, not digits."""
+    for r in (tuned4, tuned2):
+        committed = certificate.read(certificate.path_for(SSP_DIR / "parameters" / "differentiator.ssv", r.m))
+        assert r.margin > 0 and committed["margin"] > 0
+        assert r.noise_rms == pytest.approx(committed["noise_rms"], rel=0.5)
+
+
+def test_noise_figure_meets_the_target_and_matches_a_simulation(tuned4):
+    """Target (issue 12): RMS jerk-estimate noise <= 110 m/s^3 for uniform noise 1e-3 at 1 ms (926 before)."""
+    assert tuned4.noise_rms <= 110.0
+    assert tuned4.noise_figure == pytest.approx(tuned4.noise_rms, rel=0.15)  # linearisation vs nonlinear run
+    old = [4889.687492134582, 2146017.368898746, 267768848.9072774, 9745682451.40799]
+    assert simulated_top_estimate_noise(old, 0.02) > 8 * tuned4.noise_rms
+
+
+def test_check_samples_every_decade_of_gamma():
+    """gamma^rt goes from 0 to ~0.9 on gamma in (0, 0.02): the check must sample there, down to 1e-24."""
+    g = check_gammas(Chain(4, 0.02), 160)
+    assert g[0] == 0.0 and g.max() == 1.0
+    decades = np.floor(np.log10(g[g > 0]))
+    assert set(range(-24, 0)) <= set(decades.astype(int).tolist())
 
 
 def test_scaling_invariance(tuned4):
@@ -135,9 +153,12 @@ def test_cli_json_and_errors(tmp_path):
     assert proc.returncode == 0, proc.stderr
     data = json.loads(out.read_text())
     assert {"m", "mu", "alpha", "T_max", "L", "P", "feasible", "solver", "time_s"} <= set(data)
-    assert "phase" in proc.stderr  # progress lines
+    assert "certified after" in proc.stderr  # progress lines
+    assert "RMS of the top estimate" in proc.stdout
     p = {x.name: x.value for x in read_ssv(tmp_path / "d.ssv", "d.ssv")}
     assert p["L_psi[1]"] == data["L"][0]
+    cert = json.loads((tmp_path / "d.m2.cert.json").read_text())  # the certificate next to the set
+    assert cert["L"] == data["L"] and cert["margin"] > 0 and cert["method"] == "implicit_euler"
     for bad in (["--m", "3"], ["--mu", "1.5"], ["--tmax", "-1"], ["--alpha", "x"]):
         proc = subprocess.run([sys.executable, "-m", "ftq_fmu.tuning.cli", *bad], capture_output=True, text=True)
         assert proc.returncode == 2 and "error" in proc.stderr.lower(), bad

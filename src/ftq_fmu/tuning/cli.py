@@ -15,10 +15,10 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
+from . import certificate
+from .certificate import TUNED_METHOD
 from .tuner import TuningError, ssv_parameters, tune
 
-#: the integration scheme the tuned (stiff) gains need at h = 1 ms; see DERIVATION.md
-TUNED_METHOD = "implicit_euler"
 
 
 def write_ssv(path: Path, results) -> Path:
@@ -36,6 +36,8 @@ def write_ssv(path: Path, results) -> Path:
     params.update(ssv_parameters(results))
     params["method"] = TUNED_METHOD
     path.write_bytes(ssv_document(path.stem, params))
+    for r in results:  # each chain's certificate next to the set
+        certificate.write(certificate.from_result(r), certificate.path_for(path, r.m))
     return path
 
 
@@ -51,6 +53,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, help="write the result(s) as JSON")
     ap.add_argument("--ssv", type=Path, help="write an SSV parameter set for the differentiator FMU")
     ap.add_argument("--solver", default="CLARABEL")
+    ap.add_argument("--noise", type=float, default=1e-3, help="noise amplitude for the noise figure (default 1e-3)")
+    ap.add_argument("--h", type=float, default=1e-3, help="communication step for the noise figure (default 1e-3 s)")
     ap.add_argument("--quiet", action="store_true")
     try:
         a = ap.parse_args(argv)
@@ -72,12 +76,16 @@ def main(argv=None) -> int:
     results = []
     try:
         for m in ms:
-            r = tune(m=m, mu=a.mu, alpha=alpha, solver=a.solver, progress=say)
+            r = tune(m=m, mu=a.mu, alpha=alpha, solver=a.solver, noise_amplitude=a.noise, h=a.h, progress=say)
             results.append(r)
             if not a.quiet:
-                print(f"m={m}: L = {[float(f'{v:.6g}') for v in r.L]}, T_max = {r.T_max:.4g} s, check margin "
-                      f"{r.margin:.3g} on {r.check_grid[0]}x{r.check_grid[1]} (solve {r.solve_grid[0]}x"
-                      f"{r.solve_grid[1]}), {r.solver}, {r.time_s:.1f} s")  # fmt: skip
+                print(
+                    f"m={m}: L = {[float(f'{v:.6g}') for v in r.L]}, T_max = {r.T_max:.4g} s, check margin "
+                    f"{r.margin:.3g} ({r.margin / r.alpha:.1%} of alpha) on {r.check_grid[0]}x{r.check_grid[1]} "
+                    f"({r.solve_points} solve points), noise: RMS of the top estimate {r.noise_rms:.4g} "
+                    f"(linearised {r.noise_figure:.4g}) for uniform noise {r.noise_amplitude:g} every {r.h:g} s, "
+                    f"{r.time_s:.1f} s"
+                )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -107,7 +107,7 @@ def _inv_sqrt(P: np.ndarray) -> np.ndarray:
     return V @ np.diag(w**-0.5) @ V.T
 
 
-def slice_margins(chain: Chain, P, L, alpha, piece: int, lam, gam, iters: int = 60) -> np.ndarray:
+def slice_margins(chain: Chain, P, L, alpha, piece: int, lam, gam, iters: int = 48) -> np.ndarray:
     """Exact S-procedure margin on each slice: -min_tau lambda_max(P^-1/2 (M + tau N) P^-1/2).
 
     Positive means e^T M e < 0 on the slice (the ILF decreases at least at rate alpha there).  The

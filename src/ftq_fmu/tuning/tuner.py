@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from .lmi import PIECES, Chain, lambda_max, limit_margins, slice_margins
+from .noise import simulated_top_estimate_noise, top_estimate_noise
+from .sdp import LmiProblem
 
 
 class TuningError(RuntimeError):
@@ -46,6 +48,12 @@ class TuneResult:
     check_grid: list[int]
     iterations: list[dict] = field(default_factory=list)
     lambda_max: float = 0.0
+    solve_points: int = 0
+    omega: float = 0.0  # the pole-placement member: L_j = binom(m, j) omega^j
+    noise_amplitude: float = 1e-3
+    h: float = 1e-3
+    noise_figure: float = 0.0  # linearised RMS of the top estimate (noise.top_estimate_noise)
+    noise_rms: float = 0.0  # the same, measured on the nonlinear differentiator
 
     def to_json(self, path: str | Path) -> Path:
         path = Path(path)
@@ -57,13 +65,24 @@ class TuneResult:
         return cls(**json.loads(Path(path).read_text()))
 
 
-def _grid(n: int, lam_hi: float, lam_lo: float = 1e-6):
-    """n lambda points: log-spaced on [lam_lo, 0.9 lam_hi] and four near the tip lam_hi of the
-    ellipsoid, where the slices shrink to a point; n // 2 gamma points on [0, 1]."""
-    tip = lam_hi * np.array([0.95, 0.99, 0.999, 1.0])
-    lams = np.concatenate([np.geomspace(lam_lo, 0.9 * lam_hi, max(2, n - len(tip))), tip])
-    gams = np.linspace(0.0, 1.0, max(2, n // 2))
-    return lams, gams
+def gamma_points(chain: Chain, n: int) -> np.ndarray:
+    """n values of gamma in [0, 1], uniform in s = gamma^nu (the injection sees gamma only through
+    gamma^rt_i = s^i), so gamma = 0 and every decade of gamma down to far below 1e-24 are covered:
+    s = 0.35 is already gamma = 1e-24 for mu = 0.02."""
+    return np.linspace(0.0, 1.0, max(2, n)) ** (1.0 / chain.nu)
+
+
+def check_gammas(chain: Chain, n: int, gamma_lo: float = 1e-24) -> np.ndarray:
+    """The check's gamma points: n uniform in gamma^nu, n log-spaced on [gamma_lo, 1], and 0."""
+    return np.unique(np.concatenate([[0.0], gamma_points(chain, n), np.geomspace(gamma_lo, 1.0, max(2, n // 2))]))
+
+
+def _grid(chain: Chain, n: int, lam_lo: float = 1e-6) -> list[tuple[int, float, float]]:
+    """The starting solve grid, (piece, lambda / lambda_max, gamma): n lambdas, log-spaced on
+    [lam_lo, 0.9] and four near the tip of the ellipsoid, where the slices shrink to a point, times
+    n gammas uniform in gamma^nu, for both pieces."""
+    lams = np.concatenate([np.geomspace(lam_lo, 0.9, max(2, n - 4)), [0.95, 0.99, 0.999, 1.0]])
+    return [(p, float(lam), float(g)) for p in PIECES for lam in lams for g in gamma_points(chain, n)]
 
 
 def _sym(M):
@@ -71,70 +90,97 @@ def _sym(M):
 
 
 class _Solver:
-    """The two convex sub-problems of the alternating solve (cvxpy)."""
+    """The two convex sub-problems of the alternating solve, as LMIs for Clarabel (sdp.py).
 
-    def __init__(self, chain: Chain, alpha: float, lams, gams, lam_hi: float, solver: str):
+    On each point (piece, lambda, gamma): M = P F + F^T P + alpha (H P + P H) + tau (C^T C - lambda^2 P)
+    with F = A - K(lambda, gamma) L C must satisfy M <= -t P_ref.  M is affine in (L, tau) for fixed P
+    (step A) and in P for fixed (L, tau) (step B).
+    """
+
+    def __init__(self, chain: Chain, alpha: float, points, lam_hi: float, solver: str = "CLARABEL"):
+        """``points``: (piece, lambda / lam_hi, gamma) triples; the lambdas follow the tip lam_hi."""
         self.chain, self.alpha, self.solver, self.lam_hi = chain, alpha, solver, lam_hi
-        self.points = [(p, lam, gam) for p in PIECES for lam in lams for gam in gams]
-        self.K = {pt: chain.K(pt[0], pt[1], pt[2]) for pt in self.points}
+        self.points = [(p, rel * lam_hi, gam) for p, rel, gam in points]
+        self.K = [chain.K(p, lam, gam) for p, lam, gam in self.points]
 
-    def _constraints(self, P, L, taus, t, norm, cp):
-        ch, a = self.chain, self.alpha
-        cons = []
-        for j, pt in enumerate(self.points):
-            piece, lam, _ = pt
-            H = ch.H(piece)
-            if isinstance(L, np.ndarray):
-                F = ch.A - np.outer(self.K[pt] * L, ch.C[0])
-            else:
-                F = ch.A - cp.reshape(cp.multiply(self.K[pt], L), (ch.m, 1), order="F") @ ch.C
-            M = P @ F + F.T @ P + a * (H @ P + P @ H) + taus[j] * (ch.CC - lam * lam * P)
-            cons.append(_sym(M) << -t * norm)
-        if isinstance(P, np.ndarray):  # the lambda -> 0 limits do not involve L
-            return cons
-        E = np.eye(ch.m)[:, 1:]
-        for piece in PIECES:
-            H = ch.H(piece)
-            cons.append(_sym(E.T @ (P @ ch.A + ch.A.T @ P + a * (H @ P + P @ H)) @ E) << -t * (E.T @ norm @ E))
-        return cons
+    def _M0(self, P, piece):
+        ch = self.chain
+        H = ch.H(piece)
+        return P @ ch.A + ch.A.T @ P + self.alpha * (H @ P + P @ H)
 
-    def step_gain(self, P, t_req=None, weights=None, t_cap: float = 10.0):
-        """(A) P fixed: maximise t up to t_cap (or, with t_req, minimise the weighted gain at margin t_req)."""
-        import cvxpy as cp
-
-        m = self.chain.m
-        L, taus = cp.Variable(m), cp.Variable(len(self.points))
-        t = cp.Variable() if t_req is None else t_req
-        cons = self._constraints(P, L, taus, t, P, cp) + [L >= 0]
+    def step_gain(self, P, t_req=None, weights=None, t_cap: float = 10.0, lower=None, upper=None):
+        """(A) P fixed: maximise t up to t_cap (or, with t_req, minimise the weighted gain at margin
+        t_req, each gain at least ``lower``).  Variables x = [L (m), tau (points), t]."""
+        ch, m, n = self.chain, self.chain.m, len(self.points)
+        nv = m + n + 1
+        prob = LmiProblem(nv)
+        e1 = ch.C[0]
+        for j, (piece, lam, _) in enumerate(self.points):
+            F = np.zeros((nv, m, m))
+            for i in range(m):  # d/dL_i of P F + F^T P: -K_i (P e_i e1^T + e1 e_i^T P)
+                G = -self.K[j][i] * np.outer(P[:, i], e1)
+                F[i] = G + G.T
+            F[m + j] = ch.CC - lam * lam * P
+            F[-1] = P
+            prob.nsd(self._M0(P, piece), F)
+        lo = np.zeros(m) if lower is None else np.asarray(lower, float)
+        for i in range(m):
+            prob.le(-np.eye(nv)[i], -lo[i])
+            if upper is not None:
+                prob.le(np.eye(nv)[i], upper[i])
+        c = np.zeros(nv)
         if t_req is None:
-            prob = cp.Problem(cp.Maximize(t), cons + [t <= t_cap])
+            prob.le(np.eye(nv)[-1], t_cap)
+            c[-1] = -1.0
         else:
-            prob = cp.Problem(cp.Minimize(weights @ L), cons)
-        try:
-            prob.solve(solver=self.solver)
-        except cp.error.SolverError:
-            return None, None, -np.inf, "solver_error"
-        if L.value is None:
-            return None, None, -np.inf, prob.status
-        return np.array(L.value), np.array(taus.value), float(t.value if t_req is None else t_req), prob.status
+            prob.eq(np.eye(nv)[-1], t_req)
+            c[:m] = weights
+        x, st = prob.solve(c)
+        if x is None:
+            return None, None, -np.inf, st
+        return x[:m], x[m : m + n], float(x[-1]), "optimal"
 
     def step_lyapunov(self, L, taus, P_prev):
-        """(B) L and tau fixed: an LMI in P, maximising t (normalised by the previous P)."""
-        import cvxpy as cp
+        """(B) L and tau fixed: an LMI in P, maximising t (normalised by the previous P).
+        Variables x = [P's upper triangle, t]."""
+        ch, m = self.chain, self.chain.m
+        iu, ju = np.triu_indices(m)
+        basis = np.zeros((len(iu), m, m))
+        basis[np.arange(len(iu)), iu, ju] = 1.0
+        basis[np.arange(len(iu)), ju, iu] = 1.0
+        nv = len(iu) + 1
+        prob = LmiProblem(nv)
+        zero = np.zeros((m, m))
 
-        ch = self.chain
-        P, t = cp.Variable((ch.m, ch.m), symmetric=True), cp.Variable()
-        cons = self._constraints(P, L, taus, t, P_prev, cp)
-        cons += [P >> ch.CC / self.lam_hi**2, cp.trace(P) == float(np.trace(P_prev)), t <= 10.0]
-        cons += [_sym(ch.H(p) @ P + P @ ch.H(p)) >> 1e-6 * P_prev for p in PIECES]
-        prob = cp.Problem(cp.Maximize(t), cons)
-        try:
-            prob.solve(solver=self.solver)
-        except cp.error.SolverError:
-            return None, -np.inf, "solver_error"
-        if P.value is None:
-            return None, -np.inf, prob.status
-        return _sym(np.array(P.value)), float(t.value), prob.status
+        def affine(fn, ref):  # F0 = fn(0), F_k = fn(E_k) - fn(0), and t ref
+            f0 = fn(zero)
+            return f0, np.concatenate([np.array([fn(E) - f0 for E in basis]), ref[None]])
+
+        for j, (piece, lam, _) in enumerate(self.points):
+            F = ch.A - np.outer(self.K[j] * L, ch.C[0])
+            H = ch.H(piece)
+
+            def M(P, F=F, H=H, tau=taus[j], lam=lam):
+                return P @ F + F.T @ P + self.alpha * (H @ P + P @ H) + tau * (ch.CC - lam * lam * P)
+
+            prob.nsd(*affine(M, P_prev))
+        E = np.eye(m)[:, 1:]
+        for piece in PIECES:  # the lambda -> 0 limits
+            prob.nsd(*affine(lambda P, piece=piece: E.T @ self._M0(P, piece) @ E, E.T @ P_prev @ E))
+            H = ch.H(piece)
+            prob.nsd(*affine(lambda P, H=H: 1e-6 * P_prev - (H @ P + P @ H), zero))
+        prob.nsd(*affine(lambda P: ch.CC / self.lam_hi**2 - P, zero))
+        prob.eq(np.append([np.trace(Ek) for Ek in basis], 0.0), float(np.trace(P_prev)))
+        prob.le(np.eye(nv)[-1], 10.0)
+        c = np.zeros(nv)
+        c[-1] = -1.0
+        x, st = prob.solve(c)
+        if x is None:
+            return None, -np.inf, st
+        P = np.zeros((m, m))
+        P[iu, ju] = x[:-1]
+        P[ju, iu] = x[:-1]
+        return P, float(x[-1]), "optimal"
 
 
 def initial_guess(chain: Chain, omega: float):
@@ -149,16 +195,30 @@ def initial_guess(chain: Chain, omega: float):
     return L, _sym(P / P[0, 0])
 
 
-def dense_check(chain: Chain, P, L, alpha, n_lam: int, n_gam: int, lam_lo: float = 1e-8) -> float:
-    """The smallest exact slice margin on an n_lam x n_gam grid per piece, and the lambda -> 0 limits."""
+def dense_check(chain: Chain, P, L, alpha, n_lam: int, n_gam: int, lam_lo: float = 1e-24, worst: int = 0):
+    """The smallest exact slice margin per piece on n_lam lambdas (log-spaced from lam_lo lambda_max to
+    lambda_max) x ``check_gammas`` (uniform in gamma^nu, log-spaced down to 1e-24, and 0), and the
+    lambda -> 0 limits.  With ``worst = k`` it also returns the k worst points of each piece as
+    (piece, lambda / lambda_max, gamma) triples (the exchange step of the tuner)."""
     lam_hi = lambda_max(P)
-    lams = np.geomspace(lam_lo, lam_hi, n_lam)
-    gams = np.linspace(0.0, 1.0, n_gam)
-    LL, GG = np.meshgrid(lams, gams, indexing="ij")
-    worst = min(limit_margins(chain, P, alpha))
+    lams = np.geomspace(lam_lo * lam_hi, lam_hi, n_lam)
+    LL, GG = np.meshgrid(lams, check_gammas(chain, n_gam), indexing="ij")
+    low = min(limit_margins(chain, P, alpha))
+    points = []
     for piece in PIECES:
-        worst = min(worst, float(np.min(slice_margins(chain, P, L, alpha, piece, LL, GG))))
-    return worst
+        mg = slice_margins(chain, P, L, alpha, piece, LL, GG).ravel()
+        low = min(low, float(mg.min()))
+        for i in np.argsort(mg)[:worst]:
+            if mg[i] <= 0:
+                points.append((piece, float(LL.flat[i] / lam_hi), float(GG.flat[i])))
+    return (low, points) if worst else low
+
+
+def _scaled(L, P, s: float):
+    """alpha0 -> alpha = s alpha0: L_j -> L_j s^j, P -> S P S with S = diag(s^-(j-1)) (DERIVATION.md 5)."""
+    j = np.arange(1, len(L) + 1)
+    S = np.diag(s ** -(j - 1.0))
+    return np.asarray(L) * s**j, S @ np.asarray(P) @ S
 
 
 def tune(
@@ -167,13 +227,29 @@ def tune(
     alpha: float | None = 40.0,
     t_max: float | None = None,
     n_start: int = 10,
-    n_max: int = 40,
-    t_req: float = 0.05,
+    rounds: int = 6,
+    per_round: int = 12,
+    check: tuple[int, int] = (160, 160),
+    coarse: tuple[int, int] = (40, 40),
+    t_req: float = 0.02,
     solver: str = "CLARABEL",
-    omega0: float = 2.0,
+    omegas: tuple[float, ...] = tuple(8.0 * 0.88**k for k in range(16)),
+    noise_amplitude: float = 1e-3,
+    h: float = 1e-3,
     progress=None,
 ) -> TuneResult:
-    """Certified gains for the m-chain differentiator with settling time T_max = 2 / (alpha nu)."""
+    """Certified gains for the m-chain differentiator with settling time T_max = 2 / (alpha nu).
+
+    At the reference scale alpha0 = 1 the gains are searched along the pole-placement family
+    L_j(omega) = binom(m, j) omega^j, from the fastest ``omegas`` down: each is certified by
+    alternating the two LMIs with L fixed (the multipliers tau, then P), checked on a coarse grid
+    whose failures refine the solve grid (the exchange step of Algorithm 1).  The noise figure of
+    the gains at the target alpha (RMS of the top estimate for uniform noise of ``noise_amplitude``
+    redrawn every ``h``, noise.py) falls with omega, so the slowest certified omega is the
+    noise-optimal member; the search stops at the first omega that cannot be certified (the floor).
+    The winner must pass the dense check (``check``), or the grid is refined and the search resumes
+    from the next faster omega.
+    """
     if (alpha is None) == (t_max is None):
         raise TuningError("give exactly one of alpha and t_max")
     chain = Chain(int(m), float(mu))
@@ -183,76 +259,77 @@ def tune(
         alpha = chain.alpha_for(t_max)
     if not (alpha > 0 and np.isfinite(alpha)):
         raise TuningError(f"alpha must be a positive number, got {alpha}")
-    import cvxpy as cp
-
-    if solver not in cp.installed_solvers():
-        raise TuningError(f"solver {solver} is not installed; installed: {cp.installed_solvers()}")
+    if solver != "CLARABEL":
+        raise TuningError(f"the tuner solves its LMIs with CLARABEL, not {solver}")
     say = progress or (lambda msg: None)
     t0 = time.perf_counter()
     alpha0 = 1.0
+    s = alpha / alpha0
+
+    def noise_of(L):  # the noise figure of the gains at the target alpha
+        return top_estimate_noise(_scaled(L, np.eye(m), s)[0], mu, noise_amplitude, h)
+
+    points = _grid(chain, n_start)
     iterations: list[dict] = []
-    n = n_start
-    while n <= n_max:
-        L, P = initial_guess(chain, omega=omega0 * alpha0)
-        t = -np.inf
 
-        def solver_for(P, n=n):  # the grid follows the tip lambda_max(P), which step B cannot push outwards
-            lam_hi = lambda_max(P)
-            return _Solver(chain, alpha0, *_grid(n, lam_hi), lam_hi, solver)
+    def passes(L, P, grid):  # the exchange step: a failed check adds its worst points to the solve grid
+        margin, bad = dense_check(chain, P, L, alpha0, *grid, worst=per_round)
+        points.extend(bad)
+        return margin
 
-        for it in range(12):  # phase 1: reach a margin
-            sol = solver_for(P)
-            L_new, taus, t_a, st = sol.step_gain(P, t_cap=4 * t_req)  # a cap keeps the gains moderate
-            if L_new is None:
-                break
-            L = L_new
-            P_new, t, st = sol.step_lyapunov(L, taus, P)
+    def certify(L, P, label):
+        """Alternate A (tau, t with L fixed) and B (P, t) until the margin and the coarse check hold."""
+        for it in range(12):
+            sol = _Solver(chain, alpha0, points, lambda_max(P))
+            _, taus, t_a, _ = sol.step_gain(P, t_cap=4 * t_req, lower=L, upper=L)
+            if taus is None:
+                return None
+            P_new, t, _ = sol.step_lyapunov(L, taus, P)
             if P_new is None:
-                t = t_a
-                break
+                return None
             P = P_new
-            say(f"m={m} N={n} phase 1 iteration {it + 1}: margin {t:.4f}")
-            if t >= 2 * t_req:
+            if t >= t_req:
+                if passes(L, P, coarse) > 0:
+                    say(f"m={m} {label}: certified after {it + 1} iterations (margin {t:.3f})")
+                    return P
+            elif it >= 4 and t < -0.5:
                 break
-        candidates = [(L, P)]
-        if t >= t_req:  # phase 2: smaller gains at the required margin
-            w = 1.0 / np.maximum(L, 1e-12)  # relative to the phase-1 gains
-            for it in range(4):
-                sol = solver_for(P)
-                L_new, taus, _, st = sol.step_gain(P, t_req=t_req, weights=w)
-                if L_new is None or st != "optimal" or np.min(L_new) <= 1e-6 * np.max(L_new):
-                    break
-                P_new, t_b, st = sol.step_lyapunov(L_new, taus, P)
-                if P_new is None or st != "optimal" or t_b < t_req:
-                    break
-                L, P = L_new, P_new
-                candidates.append((L, P))
-                say(f"m={m} N={n} phase 2 iteration {it + 1}: gains {np.round(L, 3).tolist()}")
-        grid_check = (10 * n, 10 * max(2, n // 2))
-        for L, P in reversed(candidates):  # the smallest gains that pass the dense check
-            margin = dense_check(chain, P, L, alpha0, *grid_check)
-            if margin > 0:
+        say(f"m={m} {label}: not certified")
+        return None
+
+    best = None
+    k = 0
+    for rnd in range(1, rounds + 1):
+        while k < len(omegas):
+            L, P = initial_guess(chain, omega=omegas[k])
+            P = certify(L, P, f"round {rnd} omega {omegas[k]:.3g} ({len(points)} points)")
+            if P is None:
                 break
-        iterations.append({"N": n, "solve_margin": float(t), "check_margin": margin,
+            best = (L, P, k)
+            k += 1
+        if best is None:
+            break
+        L, P, kb = best
+        margin = passes(L, P, check)
+        iterations.append({"round": rnd, "omega": omegas[kb], "points": len(points), "check_margin": margin,
                            "time_s": round(time.perf_counter() - t0, 3)})  # fmt: skip
-        say(f"m={m} N={n}: dense check on {grid_check[0]}x{grid_check[1]} x2: margin {margin:.4g}")
+        say(f"m={m} round {rnd}: omega {omegas[kb]:.3g}, dense check on {check[0]}x{check[1]} x2: margin {margin:.4g}")
         if margin > 0:
             break
-        n += 10
-    else:
-        raise TuningError(f"no certified gain for m={m}, mu={mu}: dense check failed up to N={n_max} "
-                          f"({iterations})")  # fmt: skip
-    # scale from alpha0 to alpha: L_j -> L_j (alpha/alpha0)^j, P -> S P S with S = diag((alpha0/alpha)^(j-1))
-    s = alpha / alpha0
-    j = np.arange(1, m + 1)
-    L_out = L * s**j
-    S = np.diag(s ** -(j - 1.0))
-    P_out = S @ P @ S
+        P = certify(L, P, f"round {rnd} omega {omegas[kb]:.3g} on the refined grid")
+        if P is not None and passes(L, P, check) > 0:
+            margin = passes(L, P, check)
+            break
+        best, k = None, max(kb - 1, 0)  # resume from the next faster omega on the refined grid
+    if best is None or margin <= 0:
+        raise TuningError(f"no certified gain for m={m}, mu={mu} ({iterations})")
+    L_out, P_out = _scaled(L, P, s)
     return TuneResult(
         m=m, mu=mu, alpha=float(alpha), T_max=chain.settling_bound(alpha), L=L_out.tolist(), P=P_out.tolist(),
         feasible=True, solver=solver, time_s=round(time.perf_counter() - t0, 3), margin=float(margin * s),
-        solve_grid=[n, max(2, n // 2)], check_grid=[10 * n, 10 * max(2, n // 2)], iterations=iterations,
-        lambda_max=lambda_max(P_out),
+        solve_grid=[n_start, n_start], solve_points=len(points), check_grid=list(check), iterations=iterations,
+        lambda_max=lambda_max(P_out), noise_amplitude=noise_amplitude, h=h, omega=float(omegas[kb] * s),
+        noise_figure=noise_of(L), noise_rms=simulated_top_estimate_noise(L_out, mu, noise_amplitude, h),
     )  # fmt: skip
 
 
