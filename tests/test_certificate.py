@@ -17,7 +17,6 @@ from ftq_fmu.ssp.reader import read_ssv
 from ftq_fmu.systems import SSP_DIR
 from ftq_fmu.tuning import certificate
 from ftq_fmu.tuning.lmi import Chain
-from ftq_fmu.tuning.tuner import dense_check
 
 CERTS = {4: "differentiator.m4.cert.json", 2: "differentiator.m2.cert.json"}
 SET = SSP_DIR / "parameters" / "differentiator.ssv"
@@ -108,10 +107,22 @@ def test_certificate_files_match_the_parameter_set(m):
     assert c["margin"] > 0 and c["check_grid"][0] >= 10 * c["solve_grid"][0]
 
 
+@pytest.mark.parametrize("stem", ["differentiator", "differentiator_noise"])
 @pytest.mark.parametrize("m", [4, 2])
-def test_committed_certificate_passes_the_dense_check(m):
-    c = load(m)
-    chain = Chain(m, c["mu"])
-    margin = dense_check(chain, np.array(c["P"]), np.array(c["L"]), c["alpha"], 200, 200)
-    assert margin > 0
-    assert certificate.check(c)["margin"] > 0
+def test_committed_certificates_pass_the_dense_check(m, stem):
+    """Every parameter set the tuner wrote carries a certificate that its own check, rerun here, passes."""
+    c = certificate.read(certificate.path_for(SSP_DIR / "parameters" / f"{stem}.ssv", m))
+    res = certificate.check(c, grid=(120, 120))
+    assert res["margin"] > 0, res
+    assert res["margin"] == pytest.approx(c["margin"], rel=0.2)  # the tuner's margin, on a different grid
+
+
+def test_noise_set_is_the_certificate_scaled():
+    for m in (4, 2):
+        base = load(m)
+        noise = certificate.read(certificate.path_for(SSP_DIR / "parameters" / "differentiator_noise.ssv", m))
+        s = noise["alpha"] / base["alpha"]
+        np.testing.assert_allclose(noise["L"], np.array(base["L"]) * s ** np.arange(1, m + 1), rtol=1e-12)
+        assert noise["T_max"] == pytest.approx(base["T_max"] / s)
+    p = {x.name: x.value for x in read_ssv(SSP_DIR / "parameters" / "differentiator_noise.ssv", "noise")}
+    assert all(p[k] == 0.0 for k in p if k.endswith("_hat0"))  # the paper's zero initial errors

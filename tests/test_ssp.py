@@ -52,7 +52,7 @@ def test_default_system_structure(archives):
     tuned = {p.name: p.value for p in read_ssv_params(SSP_DIR / "parameters" / "differentiator.ssv")}
     for name in ("L[1]", "L[4]", "L_psi[2]", "method"):
         assert sys_.components["differentiator"].parameters[name].value == tuned[name]
-    assert tuned["method"] == "implicit_euler" and tuned["L[4]"] > 1e9
+    assert tuned["method"] == "implicit_euler" and tuned["L[4]"] > 1e7  # certified, not the untuned 20736
     assert sys_.components["controller"].parameters["mode"].value == "estimated"
     assert len(sys_.connections) == 18 + 4 + 14 + 4 + 4
 

@@ -9,7 +9,8 @@ Systems:
 - ``system``: reference, plant, differentiator, controller - the paper's observer-based loop (Fig. 3);
 - ``system_true``: the FL controller fed with the plant's true state (no differentiator);
 - ``system_pid``: the hierarchical PID baseline of Sec. 5.1 as ``controller``;
-- ``system_noise``: ``system`` with measurement noise 0.001 and the untuned gains (Figs. 8-12).
+- ``system_noise``: ``system`` with measurement noise 0.001, zero initial errors and certified gains at alpha = 8
+  (Figs. 8-12).
 """
 
 from __future__ import annotations
@@ -37,6 +38,11 @@ BUILD_HASH = "resources/ftq_build_hash.txt"
 #: the differentiator's parameter set; the LMI tuner writes its gains into it:
 #: ``ftq-tune --m all --mu 0.02 --alpha 40 --ssv ssp/parameters/differentiator.ssv`` (other entries kept)
 TUNED_SSV = "differentiator.ssv"
+#: the noise experiment's set: the certificates of TUNED_SSV scaled to NOISE_ALPHA, zero initial errors:
+#: ``ftq-tune --m all --alpha 8 --scale-from ssp/parameters/differentiator.ssv --zero-initial-errors
+#: --ssv ssp/parameters/differentiator_noise.ssv``
+NOISE_SSV = "differentiator_noise.ssv"
+NOISE_ALPHA = 8.0
 _R = "Real"
 
 
@@ -64,6 +70,7 @@ def parameter_sets() -> dict[str, dict]:
         "differentiator_defaults.ssv": diff,
         "controller.ssv": ctrl,
         "controller_true.ssv": {**ctrl, "mode": "true", "hold_until": 0.0},
+        "controller_noise.ssv": {**ctrl, "hold_until": 0.0},
         "plant_noise.ssv": {**plant, "noise_amplitude": 1e-3, "noise_seed": 1},
         "reference.ssv": ref,
         "pid.ssv": pid,
@@ -99,17 +106,19 @@ def _wire(a: str, b: str, names, names_b=None) -> list[tuple[str, str, str, str]
 def system_specs() -> dict[str, SystemSpec]:
     specs = _base_specs()
     main = specs["system"]
-    # Figs. 8-12: measurement noise 0.001 (seeded) on the differentiator's inputs.  The certified
-    # gains (L1 ~ 4.9e3) amplify noise beyond the reconstruction's domain, so this scenario uses the
-    # untuned pole-placement gains (all poles at -12 rad/s) of differentiator_defaults.ssv.
-    comps = [_plant(False, "plant_noise.ssv") if c.name == "plant" else c for c in main.components]
-    comps = [ComponentSpec(c.name, c.fmu, c.inputs, c.outputs, ["differentiator_defaults.ssv"])
-             if c.name == "differentiator" else c for c in comps]  # fmt: skip
+    # Figs. 8-12: measurement noise 0.001 (seeded) on the differentiator's inputs, zero initial
+    # observation errors as in the paper.  The gains are the certified ones scaled to NOISE_ALPHA,
+    # the largest alpha at which this loop meets the criterion (docs: README, "noise experiment");
+    # the estimate starts exact, so the controller does not hold hover.
+    sets = {"plant": "plant_noise.ssv", "differentiator": NOISE_SSV, "controller": "controller_noise.ssv"}
+    comps = [ComponentSpec(c.name, c.fmu, c.inputs, c.outputs, [sets[c.name]]) if c.name in sets else c
+             for c in main.components]  # fmt: skip
     specs["system_noise"] = SystemSpec(
         "system_noise",
         comps,
         main.connections,
-        description="The paper's loop with measurement noise 0.001 (Figs. 8-12)",
+        description=f"The paper's loop with measurement noise 0.001 (Figs. 8-12), certified gains at alpha = "
+        f"{NOISE_ALPHA:g}",
     )
     return specs
 

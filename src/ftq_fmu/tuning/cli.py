@@ -20,8 +20,7 @@ from .certificate import TUNED_METHOD
 from .tuner import TuningError, ssv_parameters, tune
 
 
-
-def write_ssv(path: Path, results) -> Path:
+def write_ssv(path: Path, results, zero_initial_errors: bool = False) -> Path:
     """Write the tuned entries into the differentiator's parameter set ``path``.
 
     An existing set keeps its other parameters (initial estimates, sub-steps, ...) in order; the
@@ -35,9 +34,14 @@ def write_ssv(path: Path, results) -> Path:
         params = {p.name: p.value for p in read_ssv(path, str(path))}
     params.update(ssv_parameters(results))
     params["method"] = TUNED_METHOD
+    if zero_initial_errors:
+        from ..core.differentiator import ESTIMATE_NAMES
+
+        params.update({f"{n}0": 0.0 for n in ESTIMATE_NAMES})
     path.write_bytes(ssv_document(path.stem, params))
     for r in results:  # each chain's certificate next to the set
-        certificate.write(certificate.from_result(r), certificate.path_for(path, r.m))
+        cert = certificate.from_result(r) if hasattr(r, "__dataclass_fields__") else dict(vars(r))
+        certificate.write(cert, certificate.path_for(path, r.m))
     return path
 
 
@@ -50,6 +54,10 @@ def main(argv=None) -> int:
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--alpha", type=float, help="alpha of Theorem 4.1 (default 40)")
     g.add_argument("--tmax", type=float, help="settling-time bound T_max [s] instead of alpha (for m = 4)")
+    ap.add_argument("--scale-from", type=Path, metavar="SSV",
+                    help="no solve: map the certificates next to SSV to --alpha (the certificate is alpha-invariant)")
+    ap.add_argument("--zero-initial-errors", action="store_true",
+                    help="with --ssv: initial estimates 0 (the plant starts at rest at the origin)")
     ap.add_argument("--json", type=Path, help="write the result(s) as JSON")
     ap.add_argument("--ssv", type=Path, help="write an SSV parameter set for the differentiator FMU")
     ap.add_argument("--solver", default="CLARABEL")
@@ -73,6 +81,8 @@ def main(argv=None) -> int:
             return 2
         alpha = Chain(max(ms), a.mu).alpha_for(a.tmax)  # the slowest channel sets T_max
     say = (lambda msg: None) if a.quiet else (lambda msg: print(msg, file=sys.stderr))
+    if a.scale_from is not None:
+        return scale_main(a, ms, alpha)
     results = []
     try:
         for m in ms:
@@ -96,7 +106,31 @@ def main(argv=None) -> int:
         data = asdict(results[0]) if len(results) == 1 else [asdict(r) for r in results]
         a.json.write_text(json.dumps(data, indent=2) + "\n")
     if a.ssv:
-        write_ssv(a.ssv, results)
+        write_ssv(a.ssv, results, a.zero_initial_errors)
+    return 0
+
+
+def scale_main(a, ms, alpha) -> int:
+    """``--scale-from``: certificates of another alpha, scaled (no LMI solve)."""
+    from types import SimpleNamespace
+
+    results = []
+    for m in ms:
+        src = certificate.path_for(a.scale_from, m)
+        if not src.is_file():
+            print(f"error: no certificate {src} for m={m}", file=sys.stderr)
+            return 2
+        c = certificate.scaled(certificate.read(src), alpha)
+        results.append(SimpleNamespace(**c))
+        if not a.quiet:
+            print(f"m={m}: L = {[float(f'{v:.6g}') for v in c['L']]}, T_max = {c['T_max']:.4g} s, margin "
+                  f"{c['margin']:.3g} (scaled from alpha = {c['scaled_from']:g}), noise: RMS of the top estimate "
+                  f"{c['noise_rms']:.4g}")  # fmt: skip
+    if a.json:
+        data = [vars(r) for r in results]
+        a.json.write_text(json.dumps(data[0] if len(data) == 1 else data, indent=2) + "\n")
+    if a.ssv:
+        write_ssv(a.ssv, results, a.zero_initial_errors)
     return 0
 
 
