@@ -3,12 +3,15 @@
 import numpy as np
 import pytest
 
-from ftq_fmu.scenarios import CH, IMPULSE_WINDOW, RECOVERY_S, build_all, err, est_err
+import json
+
+from ftq_fmu.scenarios import CH, CRITERION, IMPULSE_WINDOW, RECOVERY_S, build_all, err, est_err, robustness_map
+from ftq_fmu.systems import NOISE_ALPHA
 
 
 @pytest.fixture(scope="module")
 def done(tmp_path_factory):
-    return build_all(tmp_path_factory.mktemp("figures"), workers=2, progress=False)
+    return build_all(tmp_path_factory.mktemp("figures"), workers=2, progress=False, robustness=False)
 
 
 def rms_after(ts, ch, t0):
@@ -39,8 +42,62 @@ def test_noise_keeps_tracking_error_below_1e2(done):
     noise = done["runs"]["noise"].result.results
     late = noise.time > 10.0
     assert np.std(noise["plant.X_meas"] - noise["plant.X"]) > 4e-4  # the noise is really there
+    assert noise["differentiator.T_max"][-1] == pytest.approx(106.0 / NOISE_ALPHA)  # certified at alpha = 8
+    assert all(abs(est_err(noise, ch)[0]) == 0.0 for ch in CH)  # the paper's zero initial errors
     for ch in CH:
-        assert np.max(np.abs(err(noise, ch)[late])) < 1e-2, ch
+        assert np.max(np.abs(err(noise, ch)[late])) < CRITERION, ch
+
+
+def test_noise_at_alpha_40_cannot_meet_the_criterion(done):
+    run = done["runs"]["noise_alpha40"]
+    assert run.status.startswith("failed") and "SingularityError" in run.error
+    assert run.result.results.time[-1] < 10.0
+    assert done["evidence"]["rms_d2X_hat_error"] > 1.0
+
+
+def test_true_state_fl_beats_pid_on_every_channel(done):
+    flt, pid = done["runs"]["fl_true"].result.results, done["runs"]["pid"].result.results
+    for ch in CH:
+        assert rms_after(flt, ch, 10.0) < rms_after(pid, ch, 10.0), ch
+
+
+def test_impulse_with_true_state_leaves_z_alone(done):
+    imp, impt = done["runs"]["impulse"].result.results, done["runs"]["impulse_true"].result.results
+    assert np.max(np.abs(err(impt, "Z"))) < 1e-6 < np.max(np.abs(err(imp, "Z")))
+
+
+def test_report_json(done):
+    data = json.loads(done["report_json"].read_text())
+    by = {s["name"]: s for s in data["scenarios"]}
+    assert set(by) == set(done["runs"])
+    for s in by.values():
+        assert {
+            "command",
+            "differentiator",
+            "noise_amplitude",
+            "noise_seed",
+            "max_error_after_10s",
+            "rms_error_after_10s",
+            "settling_s",
+            "exit_status",
+        } <= set(s)
+    n = by["noise"]
+    assert n["differentiator"]["alpha"] == NOISE_ALPHA and n["noise_amplitude"] == 1e-3
+    assert n["differentiator"]["certificate"] == "ssp/parameters/differentiator_noise.m4.cert.json"
+    assert n["differentiator"]["initial_errors"] == {ch: 0.0 for ch in CH}
+    assert by["fl"]["differentiator"]["certificate"] == "ssp/parameters/differentiator.m4.cert.json"
+    assert by["fl"]["differentiator"]["T_max"] == pytest.approx(2.65)
+    assert by["fl"]["differentiator"]["initial_errors"]["X"] == 1.0
+    assert by["pid"]["differentiator"] is None and by["noise_alpha40"]["exit_status"].startswith("failed")
+    assert all(v < CRITERION for v in n["max_error_after_10s"].values())
+
+
+@pytest.mark.slow
+def test_robustness_map_marks_pass_and_fail(tmp_path):
+    rob = robustness_map(tmp_path, workers=2, alphas=(NOISE_ALPHA, 40.0), amplitudes=(0.0, 1e-3))
+    assert rob["passed"].tolist() == [[True, True], [True, False]]
+    assert rob["largest_passing_alpha"] == {0.0: 40.0, 1e-3: NOISE_ALPHA}
+    assert rob["path"].is_file()
 
 
 def test_impulse_is_felt_and_the_loop_recovers(done):
@@ -55,7 +112,7 @@ def test_impulse_is_felt_and_the_loop_recovers(done):
 def test_sensitivity_grid_has_stable_and_unstable_regions(done):
     s = done["sensitivity"]["stable"]
     assert s.any() and not s.all()
-    assert s.shape == (3, 4)
+    assert s.shape == (2, 3, 4)  # implicit Euler, RK4
 
 
 def test_figures_show_the_runs_data(done):
@@ -69,18 +126,24 @@ def test_figures_show_the_runs_data(done):
     np.testing.assert_array_equal(figs["fig06"].lines["X"]["X"][1], fl["plant.X"])
     np.testing.assert_array_equal(figs["fig06"].lines["psi"]["psi_d"][1], fl["reference.psi_d"])
     np.testing.assert_array_equal(figs["fig07"].lines["attitude [rad]"]["theta"][1], fl["plant.theta"])
-    x, y = figs["fig05"].lines["X_hat - X"]["error"]
-    assert x[-1] <= 5.0 and np.array_equal(y, (fl["differentiator.X_hat"] - fl["plant.X"])[fl.time <= 5.0])
+    x, y = figs["fig05"].lines["|X_hat - X|"]["|error|"]
+    assert x[-1] <= 5.0 and np.array_equal(y, np.abs(fl["differentiator.X_hat"] - fl["plant.X"])[fl.time <= 5.0])
+    assert figs["fig05"].log and figs["fig05"].vlines["T_max"] == pytest.approx(2.65)
     np.testing.assert_array_equal(figs["fig04"].lines["e_Y"]["PID"][1], err(runs["pid"], "Y"))
     np.testing.assert_array_equal(figs["fig11"].lines["e_Z"]["error"][1], err(noise, "Z"))
-    np.testing.assert_array_equal(figs["fig13"].lines["e_X"]["error"][1], err(runs["impulse"], "X"))
-    np.testing.assert_array_equal(figs["fig08"].lines["psi_hat - psi"]["error"][1], est_err(noise, "psi"))
+    np.testing.assert_array_equal(figs["fig04"].lines["e_Z"]["FL (true state)"][1], err(runs["fl_true"], "Z"))
+    np.testing.assert_array_equal(figs["fig13"].lines["e_X"]["FL (differentiator)"][1], err(runs["impulse"], "X"))
+    np.testing.assert_array_equal(figs["fig13"].lines["e_X"]["FL (true state)"][1], err(runs["impulse_true"], "X"))
+    np.testing.assert_array_equal(figs["fig08"].lines["y_hat - y (order 0)"]["psi"][1], est_err(noise, "psi"))
+    assert "d3_hat - d3 (order 3)" in figs["fig08"].lines  # the derivative-estimate errors
+    assert "alpha = 8" in figs["fig08"].title
 
 
 def test_report_tables(done):
     text = done["report"].read_text()
     for title in ("FL controller", "PID baseline", "measurement noise", "impulsive perturbation", "sensitivity"):
         assert title in text
-    assert text.count("| X |") == 4 and "T_max" in text and "wall time" in text
+    assert text.count("| X |") == 7 and "T_max" in text and "wall time" in text
+    assert "why the noise scenario does not use alpha = 40" in text
     fl = done["runs"]["fl"].result.results
     assert f"{rms_after(fl, 'X', 10.0):.3e}" in text

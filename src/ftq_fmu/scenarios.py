@@ -18,6 +18,7 @@ compare them with the runs' results.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -26,13 +27,25 @@ from pathlib import Path
 
 import numpy as np
 
+from .core.differentiator import settling_time_bound
 from .metrics import run_metrics
-from .systems import REPO, SSP_DIR
+from .systems import NOISE_ALPHA, REPO, SSP_DIR
 
 CH = ("X", "Y", "Z", "psi")
 IMPULSE = SSP_DIR / "scenarios" / "impulse.toml"
 IMPULSE_WINDOW = (15.0, 15.1)
 RECOVERY_S = 8.0  # the impulse scenario must be back below 1e-2 within this many seconds
+CRITERION = 1e-2  # the project's criterion: max tracking error after 10 s below this, on every channel
+ALPHAS = (2.0, 4.0, 6.0, 8.0, 9.0, 10.0, 15.0, 20.0, 40.0)  # the robustness map's alpha axis
+AMPLITUDES = (0.0, 1e-5, 1e-4, 1e-3)  # and its noise axis
+NOISE_NOTE = (
+    "Why not alpha = 40 with noise: the certificate holds at every alpha (L_j scales as alpha^j), but the "
+    "noise that reaches the estimates grows with the gains. At alpha = 40 the acceleration estimates the "
+    "state reconstruction needs (sin theta, sin phi from X'', Y'' over zeta) carry so much noise that the "
+    "arcsin argument leaves (-1, 1) and the controller stops (run noise_alpha40 below: its exit status, "
+    "stop time and the RMS of the X'' estimate). The robustness map shows the criterion failing from "
+    "alpha = 9 upwards at noise 0.001; the noise scenario uses the largest passing alpha on that map."
+)
 
 
 @dataclass
@@ -41,8 +54,24 @@ class Run:
     ssp: Path
     stop: float
     scenario: Path | None = None
-    result: object = None
+    parameters: dict = field(default_factory=dict)
+    result: object = None  # the RunResult; for a failed run, a namespace holding the partial results
     wall: float = 0.0
+    status: str = "ok"
+    error: str = ""
+
+    def command(self) -> str:
+        cmd = f"python master/run.py {_rel(self.ssp)} --stop {self.stop:g}"
+        if self.scenario:
+            cmd += f" --scenario {_rel(self.scenario)}"
+        return cmd + "".join(f" --set {k}={v!r}" for k, v in self.parameters.items())
+
+
+def _rel(p: Path) -> str:
+    try:
+        return str(Path(p).resolve().relative_to(REPO))
+    except ValueError:
+        return str(p)
 
 
 @dataclass
@@ -51,14 +80,22 @@ class Figure:
     title: str
     lines: dict = field(default_factory=dict)  # panel -> label -> (x, y): exactly what was plotted
     path: Path | None = None
+    log: bool = False
+    vlines: dict = field(default_factory=dict)  # label -> x
+    note: str = ""
 
 
 def runs() -> list[Run]:
+    from .sweep.runner import tuned_parameters
+
     return [
         Run("fl", REPO / "system.ssp", 40.0),
+        Run("fl_true", SSP_DIR / "system_true.ssp", 40.0),
         Run("pid", SSP_DIR / "system_pid.ssp", 40.0),
         Run("noise", SSP_DIR / "system_noise.ssp", 40.0),
+        Run("noise_alpha40", SSP_DIR / "system_noise.ssp", 40.0, parameters=tuned_parameters(0.02, 40.0)),
         Run("impulse", REPO / "system.ssp", 30.0, IMPULSE),
+        Run("impulse_true", SSP_DIR / "system_true.ssp", 30.0, IMPULSE),
     ]
 
 
@@ -70,18 +107,45 @@ def est_err(ts, ch):
     return ts[f"differentiator.{ch}_hat"] - ts[f"plant.{ch}"]
 
 
+def true_derivative(ts, ch, k):
+    """The k-th derivative of the plant's true (noise-free, smooth) output, by central differences."""
+    y = ts[f"plant.{ch}"]
+    for _ in range(k):
+        y = np.gradient(y, ts.time)
+    return y
+
+
 def figures(res: dict) -> list[Figure]:
-    fl, pid, noise, imp = (res[k].result.results for k in ("fl", "pid", "noise", "impulse"))
+    fl, flt, pid, noise, imp, impt = (
+        res[k].result.results for k in ("fl", "fl_true", "pid", "noise", "impulse", "impulse_true")
+    )
     t = fl.time
     figs = []
-    f = Figure("fig04", "Fig. 4: tracking error, FL controller vs hierarchical PID")
+    f = Figure("fig04", "Fig. 4: tracking error, FL controller (estimated and true state) vs hierarchical PID")
     for ch in CH:
-        f.lines[f"e_{ch}"] = {"FL": (t, err(fl, ch)), "PID": (pid.time, err(pid, ch))}
+        f.lines[f"e_{ch}"] = {
+            "FL (differentiator)": (t, err(fl, ch)),
+            "FL (true state)": (flt.time, err(flt, ch)),
+            "PID": (pid.time, err(pid, ch)),
+        }
     figs.append(f)
-    f = Figure("fig05", "Fig. 5: estimation errors (first 5 s), mu = 0.02, alpha = 40, T_max = 2.65 s")
+    t_max = float(fl["differentiator.T_max"][-1])
+    f = Figure(
+        "fig05",
+        f"Fig. 5: |estimation error| (first 5 s), mu = 0.02, alpha = 40, T_max = {t_max:.2f} s",
+        log=True,
+        vlines={"T_max": t_max},
+        note="after T_max what is left is the one-step coupling lag |dy/dt| h (the differentiator "
+        "sees y(t_k) while the plant is at t_k + h), not estimation error",
+    )
     zoom = t <= 5.0
+    h = float(t[1] - t[0])
     for ch in CH:
-        f.lines[f"{ch}_hat - {ch}"] = {"error": (t[zoom], est_err(fl, ch)[zoom])}
+        lag = np.abs(true_derivative(fl, ch, 1)) * h
+        f.lines[f"|{ch}_hat - {ch}|"] = {
+            "|error|": (t[zoom], np.abs(est_err(fl, ch))[zoom]),
+            "one-step lag |dy/dt| h": (t[zoom], lag[zoom]),
+        }
     figs.append(f)
     f = Figure("fig06", "Fig. 6: closed-loop outputs and references")
     for ch in CH:
@@ -91,28 +155,52 @@ def figures(res: dict) -> list[Figure]:
     f.lines["attitude [rad]"] = {"theta": (t, fl["plant.theta"]), "phi": (t, fl["plant.phi"])}
     figs.append(f)
     tn = noise.time
-    f = Figure("fig08", "Fig. 8: estimation errors with measurement noise 0.001")
-    for ch in CH:
-        f.lines[f"{ch}_hat - {ch}"] = {"error": (tn, est_err(noise, ch))}
+    na = float(noise["differentiator.T_max"][-1])
+    tag = f"noise 0.001, certified gains at alpha = {NOISE_ALPHA:g} (T_max = {na:.2f} s)"
+    f = Figure(
+        "fig08",
+        f"Fig. 8: estimation errors, {tag}, zero initial errors",
+        note="derivative truths: central differences of the plant's noise-free output",
+    )
+    names = ("", "d", "d2", "d3")
+    for k in range(4):
+        panel = {}
+        for ch in CH:
+            if ch == "psi" and k >= 2:
+                continue
+            est = noise[f"differentiator.{names[k]}{ch}_hat"]
+            panel[ch] = (tn, est - true_derivative(noise, ch, k))
+        f.lines[f"{names[k] or 'y'}_hat - {names[k] or 'y'} (order {k})"] = panel
     figs.append(f)
     for name, chans in (("fig09", ("X", "Y")), ("fig10", ("Z", "psi"))):
-        f = Figure(name, f"Fig. {name[-2:].lstrip('0')}: {' and '.join(chans)} with measurement noise 0.001")
+        f = Figure(name, f"Fig. {name[-2:].lstrip('0')}: {' and '.join(chans)}, {tag}")
         for ch in chans:
             f.lines[ch] = {ch: (tn, noise[f"plant.{ch}"]), f"{ch}_d": (tn, noise[f"reference.{ch}_d"])}
         figs.append(f)
-    f = Figure("fig11", "Fig. 11: tracking errors with measurement noise 0.001")
+    f = Figure("fig11", f"Fig. 11: tracking errors, {tag}")
     for ch in CH:
         f.lines[f"e_{ch}"] = {"error": (tn, err(noise, ch))}
     figs.append(f)
-    f = Figure("fig12", "Fig. 12: pitch and roll with measurement noise 0.001")
+    f = Figure("fig12", f"Fig. 12: pitch and roll, {tag}")
     f.lines["attitude [rad]"] = {"theta": (tn, noise["plant.theta"]), "phi": (tn, noise["plant.phi"])}
     figs.append(f)
     ti = imp.time
-    f = Figure("fig13", f"Fig. 13: impulsive perturbation during [{IMPULSE_WINDOW[0]}, {IMPULSE_WINDOW[1]}) s")
+    f = Figure(
+        "fig13",
+        f"Fig. 13: impulsive perturbation during [{IMPULSE_WINDOW[0]}, {IMPULSE_WINDOW[1]}) s",
+        note=IMPULSE_NOTE,
+    )
     for ch in CH:
-        f.lines[f"e_{ch}"] = {"error": (ti, err(imp, ch))}
+        f.lines[f"e_{ch}"] = {"FL (differentiator)": (ti, err(imp, ch)), "FL (true state)": (impt.time, err(impt, ch))}
     figs.append(f)
     return figs
+
+
+IMPULSE_NOTE = (
+    "Z moves although the kick has no vertical component: the kick changes X'' and Y'' faster than the "
+    "differentiator follows, so the reconstructed attitude and the FL law's thrust (coupled through Delta) are "
+    "briefly wrong; with the true state Z stays put."
+)
 
 
 def draw(fig: Figure, out: Path) -> Path:
@@ -129,15 +217,18 @@ def draw(fig: Figure, out: Path) -> Path:
         for label, (x, y) in lines.items():
             ax.plot(x, y, label=label, lw=1.2)
         ax.set(title=panel, xlabel="t [s]")
-        if fig.name == "fig05":
-            ax.axvline(2.65, color="k", ls=":", lw=1)
+        if fig.log:
+            ax.set_yscale("log")
+            ax.set_ylim(1e-9, None)
+        for label, x in fig.vlines.items():
+            ax.axvline(x, color="k", ls=":", lw=1, label=label)
         if fig.name == "fig13":
             ax.axvspan(*IMPULSE_WINDOW, color="r", alpha=0.2)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
-    mfig.suptitle(fig.title)
+    mfig.suptitle(fig.title + (f"\n{fig.note}" if fig.note else ""), fontsize=10)
     mfig.tight_layout()
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{fig.name}.png"
@@ -148,97 +239,350 @@ def draw(fig: Figure, out: Path) -> Path:
     return path
 
 
+def _heat(ax, grid, xt, yt, labels, xlabel, ylabel, title):
+    ax.imshow(grid, origin="lower", cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
+    ax.set_xticks(range(len(xt)), xt)
+    ax.set_yticks(range(len(yt)), yt)
+    for (i, j), text in np.ndenumerate(labels):
+        ax.text(j, i, text, ha="center", va="center", fontsize=7)
+    ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
+
+
 def sensitivity(out: Path, workers: int = 2):
-    """h x differentiator sub-steps on the default system: stable where the run completes and tracks."""
+    """h x differentiator sub-steps x integration scheme on the default system (certified gains)."""
     from .sweep.cli import run_sweep
     from .sweep.spec import SweepSpec
 
-    spec = SweepSpec(base="system.ssp", stop=12.0, root=str(REPO), name="sensitivity", pass_rms=1e-2,
-                     parameters={"step": {"values": [0.0005, 0.001, 0.002, 0.004]},
-                                 "differentiator.substeps": {"values": [1, 2, 4]}})  # fmt: skip
+    spec = SweepSpec(
+        base="system.ssp",
+        stop=12.0,
+        root=str(REPO),
+        name="sensitivity",
+        pass_rms=1e-2,
+        parameters={
+            "step": {"values": [0.0005, 0.001, 0.002, 0.004]},
+            "differentiator.substeps": {"values": [1, 2, 4]},
+            "differentiator.method": {"values": ["implicit_euler", "rk4"]},
+        },
+    )
     store = run_sweep(spec, out / "sensitivity", "process" if workers > 1 else "serial", workers, progress=False)
     rows = store.rows()
     hs = sorted({float(r["step"]) for r in rows})
     ns = sorted({int(float(r["differentiator.substeps"])) for r in rows})
-    stable = np.zeros((len(ns), len(hs)))
+    methods = ("implicit_euler", "rk4")
+    stable = np.zeros((len(methods), len(ns), len(hs)))
     for r in rows:
-        stable[ns.index(int(float(r["differentiator.substeps"]))), hs.index(float(r["step"]))] = (
-            1.0 if r["status"] == "ok" and r["passed"] == "True" else 0.0
-        )
+        k = methods.index(r["differentiator.method"])
+        i, j = ns.index(int(float(r["differentiator.substeps"]))), hs.index(float(r["step"]))
+        stable[k, i, j] = 1.0 if r["status"] == "ok" and r["passed"] == "True" else 0.0
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    mfig, ax = plt.subplots(figsize=(6, 4))
-    ax.imshow(stable, origin="lower", cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
-    ax.set_xticks(range(len(hs)), [f"{h * 1e3:g}" for h in hs])
-    ax.set_yticks(range(len(ns)), [str(n) for n in ns])
-    for i in range(len(ns)):
-        for j in range(len(hs)):
-            ax.text(j, i, "stable" if stable[i, j] else "unstable", ha="center", va="center", fontsize=8)
-    ax.set(xlabel="communication step h [ms]", ylabel="differentiator sub-steps",
-           title="Sampling-time sensitivity (tuned gains, 12 s, RMS <= 1e-2)")  # fmt: skip
+    mfig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for k, ax in enumerate(axes):
+        lab = np.where(stable[k] > 0, "stable", "unstable")
+        _heat(
+            ax,
+            stable[k],
+            [f"{h * 1e3:g}" for h in hs],
+            [str(n) for n in ns],
+            lab,
+            "communication step h [ms]",
+            "differentiator sub-steps",
+            methods[k],
+        )
+    mfig.suptitle(
+        "Sampling-time sensitivity (certified gains, alpha = 40, 12 s, RMS <= 1e-2)\n" + SENSITIVITY_NOTE, fontsize=9
+    )
     mfig.tight_layout()
     path = out / "sensitivity.png"
     mfig.savefig(path, dpi=100)
     plt.close(mfig)
-    return {"steps": hs, "substeps": ns, "stable": stable, "rows": rows, "path": path}
+    return {"steps": hs, "substeps": ns, "methods": methods, "stable": stable, "rows": rows, "path": path}
+
+
+SENSITIVITY_NOTE = (
+    "Cause: a sampled-data loop with a high-gain observer. The controller acts on estimates one step late; "
+    "explicit RK4 of the stiff observer is unstable or amplifies the held measurement, implicit Euler damps it."
+)
+
+
+def robustness_map(out: Path, workers: int = 2, alphas=ALPHAS, amplitudes=AMPLITUDES, stop: float = 40.0):
+    """Beyond the paper: alpha x noise amplitude with certified gains (the committed certificate scaled),
+    zero initial errors; pass = max tracking error after 10 s below CRITERION on every channel."""
+    from .sweep.cli import run_sweep
+    from .sweep.spec import SweepSpec
+
+    spec = SweepSpec(
+        base="ssp/system_noise.ssp",
+        stop=stop,
+        root=str(REPO),
+        name="robustness",
+        tune_gains=True,
+        t_from=10.0,
+        pass_rms=CRITERION,
+        parameters={
+            "differentiator.alpha": {"values": list(alphas)},
+            "plant.noise_amplitude": {"values": list(amplitudes)},
+        },
+    )
+    store = run_sweep(spec, out / "robustness", "process" if workers > 1 else "serial", workers, progress=False)
+    rows = store.rows()
+    worst = np.full((len(amplitudes), len(alphas)), np.inf)
+    passed = np.zeros_like(worst, dtype=bool)
+    for r in rows:
+        i = amplitudes.index(float(r["plant.noise_amplitude"]))
+        j = alphas.index(float(r["differentiator.alpha"]))
+        if r["status"] == "ok":
+            worst[i, j] = max(float(r[f"max_{ch}"]) for ch in CH)
+            passed[i, j] = worst[i, j] < CRITERION
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    mfig, ax = plt.subplots(figsize=(9, 4))
+    shown = np.log10(np.where(np.isfinite(worst), worst, 1.0))
+    im = ax.imshow(shown, origin="lower", cmap="viridis_r", aspect="auto", vmin=-6, vmax=0)
+    for (i, j), w in np.ndenumerate(worst):
+        ax.text(
+            j,
+            i,
+            ("stopped" if not np.isfinite(w) else f"{w:.0e}") + ("\npass" if passed[i, j] else "\nFAIL"),
+            ha="center",
+            va="center",
+            fontsize=7,
+            color="w" if passed[i, j] else "r",
+        )
+    ax.set_xticks(range(len(alphas)), [f"{a:g}" for a in alphas])
+    ax.set_yticks(range(len(amplitudes)), [f"{a:g}" for a in amplitudes])
+    ax.set(
+        xlabel="alpha (certified gains scaled; T_max = 106 / alpha s)",
+        ylabel="noise amplitude",
+        title=f"Robustness: max tracking error after 10 s (pass < {CRITERION:g}), zero initial errors",
+    )
+    mfig.colorbar(im, ax=ax, label="log10 max error")
+    mfig.tight_layout()
+    path = out / "robustness.png"
+    mfig.savefig(path, dpi=100)
+    plt.close(mfig)
+    best = {a: max([al for al, ok in zip(alphas, passed[i]) if ok], default=None) for i, a in enumerate(amplitudes)}
+    return {
+        "alphas": list(alphas),
+        "amplitudes": list(amplitudes),
+        "worst": worst,
+        "passed": passed,
+        "largest_passing_alpha": best,
+        "rows": rows,
+        "path": path,
+    }
+
+
+def _differentiator_config(run: Run) -> dict | None:
+    """L, L_psi, mu, alpha, T_max, method and initial errors of the run's differentiator (None without one)."""
+    from .ssp.archive import open_package
+    from .ssp.reader import load_system
+
+    with open_package(run.ssp) as root:
+        system = load_system(root)
+    comp = system.components.get("differentiator")
+    if comp is None:
+        return None
+    p = {k: v.value for k, v in comp.parameters.items()}
+    p.update({k.split(".", 1)[1]: v for k, v in run.parameters.items() if k.startswith("differentiator.")})
+    plant = system.components["plant"].parameters
+    L = [p[f"L[{i}]"] for i in range(1, 5)]
+    cfg = {
+        "L": L,
+        "L_psi": [p[f"L_psi[{i}]"] for i in range(1, 3)],
+        "mu": p["mu"],
+        "alpha": p["alpha"],
+        "T_max": settling_time_bound(4, p["mu"], p["alpha"]),
+        "method": p.get("method"),
+        "initial_errors": {
+            ch: p.get(f"{ch}_hat0", 0.0) - (plant[f"{ch}0"].value if f"{ch}0" in plant else 0.0) for ch in CH
+        },
+    }
+    cfg["certificate"] = None
+    for path in sorted((SSP_DIR / "parameters").glob("*.m4.cert.json")):
+        c = json.loads(path.read_text())
+        if np.allclose(c["L"], L, rtol=1e-9, atol=0) and c["alpha"] == p["alpha"]:
+            cfg["certificate"] = _rel(path)
+            break
+    return cfg
+
+
+def report_entry(run: Run) -> dict:
+    """One scenario of report.json."""
+    from .ssp.archive import open_package
+    from .ssp.reader import load_system
+
+    ts = run.result.results
+    m = run_metrics(ts, t_from=10.0)
+    with open_package(run.ssp) as root:
+        plant = load_system(root).components["plant"].parameters
+    amp = run.parameters.get("plant.noise_amplitude", plant["noise_amplitude"].value)
+    seed = run.parameters.get("plant.noise_seed", plant["noise_seed"].value)
+    fin = lambda v: None if v is None or not math.isfinite(v) else float(v)  # noqa: E731
+    return {
+        "name": run.name,
+        "command": run.command(),
+        "differentiator": _differentiator_config(run),
+        "noise_amplitude": amp,
+        "noise_seed": seed,
+        "max_error_after_10s": {ch: fin(m.max_error.get(ch)) for ch in CH},
+        "rms_error_after_10s": {ch: fin(m.rms.get(ch)) for ch in CH},
+        "settling_s": {ch: fin(m.settling.get(ch)) for ch in CH},
+        "end_time": float(ts.time[-1]) if len(ts.time) else None,
+        "exit_status": run.status,
+        "error": run.error,
+    }
 
 
 def scenario_table(name: str, run: Run) -> list[str]:
     m = run_metrics(run.result.results, t_from=10.0)
-    lines = [f"### {name} (`{run.ssp.relative_to(REPO)}`" + (f", `--scenario {run.scenario.relative_to(REPO)}`)"
-             if run.scenario else ")"), "",  # fmt: skip
-             "| channel | RMS error (t > 10 s) | max error (t > 10 s) | settling [s] | T_max [s] |",
-             "|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"### {name}",
+        "",
+        f"`{run.command()}`" if not run.parameters else f"`{run.command()[:160]} ...`",
+        "",
+        "| channel | RMS error (t > 10 s) | max error (t > 10 s) | settling [s] | T_max [s] |",
+        "|---|---|---|---|---|",
+    ]
     for ch in CH:
         st = m.settling.get(ch)
         tm = f"{m.t_max:.3f}" if m.t_max is not None else "–"
-        lines.append(f"| {ch} | {m.rms[ch]:.3e} | {m.max_error[ch]:.3e} | "
-                     f"{'–' if st is None else f'{st:.3f}'} | {tm} |")  # fmt: skip
-    lines += ["", f"max |θ| = {math.degrees(m.max_theta):.3f}°, max |φ| = {math.degrees(m.max_phi):.3f}°, "
-              f"wall time {run.wall:.1f} s", ""]  # fmt: skip
+        lines.append(
+            f"| {ch} | {m.rms.get(ch, math.nan):.3e} | {m.max_error.get(ch, math.nan):.3e} | "
+            f"{'–' if st is None else f'{st:.3f}'} | {tm} |"
+        )
+    if m.max_theta is not None:
+        lines += ["", f"max |θ| = {math.degrees(m.max_theta):.3f}°, max |φ| = {math.degrees(m.max_phi):.3f}°"]
+    lines += [
+        "",
+        f"exit status: {run.status}{(' - ' + run.error[:300]) if run.error else ''}; wall time {run.wall:.1f} s",
+        "",
+    ]
     return lines
 
 
-def build_all(out: Path, workers: int = 2, progress: bool = True) -> dict:
-    """Run every scenario, draw every figure, write the report; return runs, figures, sensitivity."""
-    from tqdm import tqdm
+TITLES = {
+    "fl": "FL controller (estimation, Figs. 4-7)",
+    "fl_true": "FL controller on the true state (Fig. 4)",
+    "pid": "PID baseline (Fig. 4)",
+    "noise": f"measurement noise 0.001, certified gains at alpha = {NOISE_ALPHA:g} (Figs. 8-12)",
+    "noise_alpha40": "measurement noise 0.001, certified gains at alpha = 40 (evidence: it cannot meet the criterion)",
+    "impulse": "impulsive perturbation (Fig. 13)",
+    "impulse_true": "impulsive perturbation, true state (Fig. 13)",
+}
+
+
+def execute(run: Run) -> Run:
+    """Run one scenario through the FMUs; a failing FMU ends it with its partial results and status."""
+    from types import SimpleNamespace
 
     import ftq_fmu
+
+    from .errors import FmuError
+
+    t0 = time.perf_counter()
+    try:
+        run.result = ftq_fmu.run(run.ssp, stop=run.stop, scenario=run.scenario, parameters=run.parameters or None)
+    except FmuError as exc:
+        run.result = SimpleNamespace(results=exc.partial)
+        run.status, run.error = f"failed (exit {exc.exit_code})", str(exc).replace("\n", " ")
+    run.wall = time.perf_counter() - t0
+    return run
+
+
+def build_all(out: Path, workers: int = 2, progress: bool = True, robustness: bool = True) -> dict:
+    """Run every scenario, draw every figure, write report.md and report.json; return what was made."""
+    from tqdm import tqdm
 
     out = Path(out)
     res = {}
     todo = runs()
-    with tqdm(total=len(todo) + 1, desc="scenarios", unit="run", disable=not progress) as bar:
+    with tqdm(total=len(todo) + 1 + robustness, desc="scenarios", unit="run", disable=not progress) as bar:
         for r in todo:
-            t0 = time.perf_counter()
-            r.result = ftq_fmu.run(r.ssp, stop=r.stop, scenario=r.scenario)
-            r.wall = time.perf_counter() - t0
-            res[r.name] = r
+            res[r.name] = execute(r)
             bar.update(1)
         sens = sensitivity(out, workers)
+        bar.update(1)
+        rob = robustness_map(out, workers) if robustness else None
         bar.update(1)
     figs = figures(res)
     for f in figs:
         draw(f, out)
-    report = ["# Reproduction of the paper's Sec. 5", "",
-              "Generated by `ftq-figures`; every run goes through the FMUs and the master.", ""]  # fmt: skip
-    for name in ("fl", "pid", "noise", "impulse"):
-        report += scenario_table({"fl": "FL controller (estimation, Figs. 4-7)", "pid": "PID baseline (Fig. 4)",
-                                  "noise": "measurement noise 0.001 (Figs. 8-12)",
-                                  "impulse": "impulsive perturbation (Fig. 13)"}[name], res[name])  # fmt: skip
+    report = [
+        "# Reproduction of the paper's Sec. 5",
+        "",
+        "Generated by `ftq-figures`; every run goes through the FMUs and the master.",
+        "",
+    ]
+    for name, run in res.items():
+        report += scenario_table(TITLES[name], run)
+    n40 = res["noise_alpha40"].result.results
+    acc = n40["differentiator.d2X_hat"] - true_derivative(n40, "X", 2) if len(n40.time) > 2 else np.array([np.nan])
+    evidence = {
+        "end_time": float(n40.time[-1]) if len(n40.time) else 0.0,
+        "status": res["noise_alpha40"].status,
+        "rms_d2X_hat_error": float(np.sqrt(np.mean(acc**2))),
+    }
+    report += [
+        "### why the noise scenario does not use alpha = 40",
+        "",
+        NOISE_NOTE,
+        "",
+        f"Measured: the alpha = 40 noise run ends at t = {evidence['end_time']:.3f} s "
+        f"({evidence['status']}); the RMS error of its X'' estimate is {evidence['rms_d2X_hat_error']:.3g} m/s².",
+        "",
+    ]
     ok = int(sens["stable"].sum())
     report += [
         "### sampling-time sensitivity",
         "",
-        f"{ok} of {sens['stable'].size} (h, sub-steps) combinations stable; see `sensitivity.png`.",
+        f"{ok} of {sens['stable'].size} (scheme, h, sub-steps) combinations stable; see `sensitivity.png`. "
+        + SENSITIVITY_NOTE,
         "",
     ]
-    report += [f"![{f.name}]({f.path.name})" for f in figs] + ["![sensitivity](sensitivity.png)", ""]
+    if rob is not None:
+        report += [
+            "### robustness map (beyond the paper)",
+            "",
+            "Largest alpha meeting the criterion, by noise amplitude: "
+            + ", ".join(f"{a:g}: {b if b is None else f'{b:g}'}" for a, b in rob["largest_passing_alpha"].items())
+            + ". See `robustness.png`.",
+            "",
+        ]
+    report += [f"![{f.name}]({f.path.name})" for f in figs] + ["![sensitivity](sensitivity.png)"]
+    report += ["![robustness](robustness.png)", ""] if rob is not None else [""]
     (out / "report.md").write_text("\n".join(report))
-    return {"runs": res, "figures": {f.name: f for f in figs}, "sensitivity": sens, "report": out / "report.md"}
+    data = {
+        "scenarios": [report_entry(r) for r in res.values()],
+        "noise_alpha40_evidence": evidence,
+        "noise_note": NOISE_NOTE,
+        "impulse_note": IMPULSE_NOTE,
+    }
+    if rob is not None:
+        data["robustness"] = {
+            "alphas": rob["alphas"],
+            "amplitudes": rob["amplitudes"],
+            "max_error": [[None if not math.isfinite(v) else v for v in row] for row in rob["worst"]],
+            "passed": rob["passed"].tolist(),
+            "largest_passing_alpha": {str(k): v for k, v in rob["largest_passing_alpha"].items()},
+        }
+    (out / "report.json").write_text(json.dumps(data, indent=2) + "\n")
+    return {
+        "runs": res,
+        "figures": {f.name: f for f in figs},
+        "sensitivity": sens,
+        "robustness": rob,
+        "report": out / "report.md",
+        "report_json": out / "report.json",
+        "evidence": evidence,
+    }
 
 
 def main(argv=None) -> int:
@@ -246,16 +590,17 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results/figures"))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--no-robustness", action="store_true", help="skip the alpha x noise map (36 runs)")
     a = ap.parse_args(argv)
     from .errors import FtqError
 
     try:
-        done = build_all(a.out, a.workers, progress=not a.quiet)
+        done = build_all(a.out, a.workers, progress=not a.quiet, robustness=not a.no_robustness)
     except FtqError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code
     if not a.quiet:
-        print(f"report: {done['report']}")
+        print(f"report: {done['report']}, {done['report_json']}")
         for f in done["figures"].values():
             print(f"figure: {f.path}")
     return 0

@@ -49,18 +49,25 @@ def _worker_state(ssp: str):
 
 
 @lru_cache(maxsize=64)
-def _unit_gains(m: int, mu: float):
+def _unit_gains(m: int, mu: float) -> tuple[float, ...]:
+    """Certified gains at alpha = 1: the committed certificate where its mu matches, else one LMI solve."""
+    from ..systems import SSP_DIR, TUNED_SSV
+    from ..tuning import certificate
     from ..tuning.tuner import tune
 
-    return tune(m=m, mu=mu, alpha=1.0)
+    path = certificate.path_for(SSP_DIR / "parameters" / TUNED_SSV, m)
+    if path.is_file():
+        c = certificate.read(path)
+        if c["mu"] == mu:
+            return tuple(v / c["alpha"] ** j for j, v in enumerate(c["L"], 1))
+    return tuple(tune(m=m, mu=mu, alpha=1.0).L)
 
 
 def tuned_parameters(mu: float, alpha: float) -> dict:
-    """Differentiator gains for (mu, alpha): one LMI solve per mu, scaled to alpha (L_j alpha^j)."""
+    """Certified differentiator gains for (mu, alpha): one certificate per mu, scaled to alpha (L_j alpha^j)."""
     out = {"differentiator.mu": mu, "differentiator.alpha": alpha, "differentiator.method": "implicit_euler"}
     for m, key in ((4, "L"), (2, "L_psi")):
-        r = _unit_gains(m, float(mu))
-        for j, v in enumerate(r.L, 1):
+        for j, v in enumerate(_unit_gains(m, float(mu)), 1):
             out[f"differentiator.{key}[{j}]"] = v * alpha**j
     return out
 
