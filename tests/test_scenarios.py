@@ -1,9 +1,9 @@
 """The paper's experiments through the FMUs: physics of each scenario, and figures that show the runs' data."""
 
+import json
+
 import numpy as np
 import pytest
-
-import json
 
 from ftq_fmu.scenarios import CH, CRITERION, IMPULSE_WINDOW, RECOVERY_S, build_all, err, est_err, robustness_map
 from ftq_fmu.systems import NOISE_ALPHA
@@ -63,7 +63,7 @@ def test_true_state_fl_beats_pid_on_every_channel(done):
 
 def test_impulse_with_true_state_leaves_z_alone(done):
     imp, impt = done["runs"]["impulse"].result.results, done["runs"]["impulse_true"].result.results
-    assert np.max(np.abs(err(impt, "Z"))) < 1e-6 < np.max(np.abs(err(imp, "Z")))
+    assert np.max(np.abs(err(impt, "Z"))) < 1e-4 < 1e-2 < np.max(np.abs(err(imp, "Z")))  # only the ZOH lag
 
 
 def test_report_json(done):

@@ -380,13 +380,8 @@ def robustness_map(out: Path, workers: int = 2, alphas=ALPHAS, amplitudes=AMPLIT
     }
 
 
-def _differentiator_config(run: Run) -> dict | None:
+def _differentiator_config(run: Run, system) -> dict | None:
     """L, L_psi, mu, alpha, T_max, method and initial errors of the run's differentiator (None without one)."""
-    from .ssp.archive import open_package
-    from .ssp.reader import load_system
-
-    with open_package(run.ssp) as root:
-        system = load_system(root)
     comp = system.components.get("differentiator")
     if comp is None:
         return None
@@ -416,20 +411,20 @@ def _differentiator_config(run: Run) -> dict | None:
 
 def report_entry(run: Run) -> dict:
     """One scenario of report.json."""
-    from .ssp.archive import open_package
-    from .ssp.reader import load_system
+    from .ssp.reader import load_system, open_package
 
     ts = run.result.results
     m = run_metrics(ts, t_from=10.0)
     with open_package(run.ssp) as root:
-        plant = load_system(root).components["plant"].parameters
+        system = load_system(root)
+    plant = system.components["plant"].parameters
     amp = run.parameters.get("plant.noise_amplitude", plant["noise_amplitude"].value)
     seed = run.parameters.get("plant.noise_seed", plant["noise_seed"].value)
     fin = lambda v: None if v is None or not math.isfinite(v) else float(v)  # noqa: E731
     return {
         "name": run.name,
         "command": run.command(),
-        "differentiator": _differentiator_config(run),
+        "differentiator": _differentiator_config(run, system),
         "noise_amplitude": amp,
         "noise_seed": seed,
         "max_error_after_10s": {ch: fin(m.max_error.get(ch)) for ch in CH},

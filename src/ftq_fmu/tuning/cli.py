@@ -54,10 +54,17 @@ def main(argv=None) -> int:
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--alpha", type=float, help="alpha of Theorem 4.1 (default 40)")
     g.add_argument("--tmax", type=float, help="settling-time bound T_max [s] instead of alpha (for m = 4)")
-    ap.add_argument("--scale-from", type=Path, metavar="SSV",
-                    help="no solve: map the certificates next to SSV to --alpha (the certificate is alpha-invariant)")
-    ap.add_argument("--zero-initial-errors", action="store_true",
-                    help="with --ssv: initial estimates 0 (the plant starts at rest at the origin)")
+    ap.add_argument(
+        "--scale-from",
+        type=Path,
+        metavar="SSV",
+        help="no solve: map the certificates next to SSV to --alpha (the certificate is alpha-invariant)",
+    )
+    ap.add_argument(
+        "--zero-initial-errors",
+        action="store_true",
+        help="with --ssv: initial estimates 0 (the plant starts at rest at the origin)",
+    )
     ap.add_argument("--json", type=Path, help="write the result(s) as JSON")
     ap.add_argument("--ssv", type=Path, help="write an SSV parameter set for the differentiator FMU")
     ap.add_argument("--solver", default="CLARABEL")

@@ -52,8 +52,15 @@ def top_estimate_noise(L, mu: float, amplitude: float = 1e-3, h: float = 1e-3, m
     return float(np.sqrt(max(X[m - 1, m - 1], 0.0)) / h ** (m - 1))
 
 
-def simulated_top_estimate_noise(L, mu: float, amplitude: float = 1e-3, h: float = 1e-3, steps: int = 6000,
-                                 method: str = "implicit_euler", seed: int = 1) -> float:
+def simulated_top_estimate_noise(
+    L,
+    mu: float,
+    amplitude: float = 1e-3,
+    h: float = 1e-3,
+    steps: int = 6000,
+    method: str = "implicit_euler",
+    seed: int = 1,
+) -> float:
     """The same figure measured: the nonlinear differentiator (12) fed uniform noise, RMS of z_m over
     the last 5/6 of ``steps`` steps (what the tuner reports)."""
     from ..core.differentiator import ChainDifferentiator
