@@ -15,9 +15,12 @@ def main() -> None:
         t0 = time.perf_counter()
         r = tune(m=m, mu=0.02, alpha=40.0)
         wall = time.perf_counter() - t0
-        print(f"m={m}: {wall:6.1f} s wall (target <= 30 s, ratio {wall / 30.0:4.2f}); solve grid {r.solve_grid}, "
-              f"check grid {r.check_grid} x2 pieces; check margin {r.margin:.3g}; solver {r.solver}; "
-              f"T_max {r.T_max:.3f} s; L = {[float(f'{v:.4g}') for v in r.L]}")  # fmt: skip
+        print(
+            f"m={m}: {wall:6.1f} s wall (target <= 30 s, ratio {wall / 30.0:4.2f}); {r.solve_points} solve points, "
+            f"check grid {r.check_grid} x2 pieces; check margin {r.margin:.3g}; T_max {r.T_max:.3f} s; "
+            f"L = {[float(f'{v:.4g}') for v in r.L]}; noise: RMS of the top estimate {r.noise_rms:.4g} "
+            f"(target <= 110 m/s^3 for m = 4, ratio {r.noise_rms / 110.0:.2f})"
+        )
 
 
 if __name__ == "__main__":
