@@ -310,3 +310,15 @@ print(rss() - base)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     assert float(proc.stdout.strip()) < 30.0  # MiB growth over 180 runs
+
+
+def test_fmu_error_survives_pickling():
+    """A failed run's partial results carry the FmuError; workers send them back pickled."""
+    import pickle
+
+    from ftq_fmu.errors import FmuError
+
+    exc = FmuError("controller", "fmi2DoStep", 1.5, "status discard", ["[error] boom"])
+    exc.partial = "rows"
+    back = pickle.loads(pickle.dumps(exc))
+    assert str(back) == str(exc) and back.log == exc.log and back.partial == "rows" and back.exit_code == 3

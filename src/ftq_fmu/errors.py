@@ -39,4 +39,8 @@ class FmuError(FtqError):
         self.component = component
         self.call = call
         self.time = time
+        self.detail = detail
         self.log = list(log)
+
+    def __reduce__(self):  # picklable, so a failed run's result can come back from a worker process
+        return (type(self), (self.component, self.call, self.time, self.detail, self.log), self.__dict__)
