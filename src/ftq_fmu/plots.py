@@ -9,11 +9,28 @@ import numpy as np
 from .timeseries import TimeSeries
 
 
-def plot_run(ts: TimeSeries, path: str | Path, title: str = "") -> Path:
+def pyplot():
+    """matplotlib.pyplot on the file-only Agg backend (no display needed)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save(fig, path: Path, pdf: bool = False) -> Path:
+    """Write ``fig`` as PNG (and PDF beside it), creating the folder, and close it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    if pdf:
+        fig.savefig(path.with_suffix(".pdf"))
+    pyplot().close(fig)
+    return path
+
+
+def plot_run(ts: TimeSeries, path: str | Path, title: str = "") -> Path:
+    plt = pyplot()
 
     t = ts.time
     has_est = "differentiator.X_hat" in ts

@@ -30,6 +30,7 @@ import numpy as np
 from .core.differentiator import settling_time_bound
 from .errors import FtqError
 from .metrics import run_metrics
+from .plots import pyplot, save
 from .systems import NOISE_ALPHA, REPO, SSP_DIR
 
 CH = ("X", "Y", "Z", "psi")
@@ -44,8 +45,8 @@ NOISE_NOTE = (
     "noise that reaches the estimates grows with the gains. At alpha = 40 the acceleration estimates the "
     "state reconstruction needs (sin theta, sin phi from X'', Y'' over zeta) carry so much noise that the "
     "arcsin argument leaves (-1, 1) and the controller stops (run noise_alpha40 below: its exit status, "
-    "stop time and the RMS of the X'' estimate). The robustness map shows the criterion failing from "
-    "alpha = 9 upwards at noise 0.001; the noise scenario uses the largest passing alpha on that map."
+    "stop time and the RMS of the X'' estimate). The noise scenario uses the largest alpha that passes at "
+    "noise 0.001 on the robustness map (its figures below)."
 )
 
 
@@ -60,6 +61,7 @@ class Run:
     wall: float = 0.0
     status: str = "ok"
     error: str = ""
+    metrics: object = None  # run_metrics after 10 s, computed once when the run ends
 
     def command(self) -> str:
         cmd = f"python master/run.py {_rel(self.ssp)} --stop {self.stop:g}"
@@ -205,10 +207,7 @@ IMPULSE_NOTE = (
 
 
 def draw(fig: Figure, out: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     n = len(fig.lines)
     cols = 2 if n > 1 else 1
@@ -231,13 +230,8 @@ def draw(fig: Figure, out: Path) -> Path:
         ax.set_visible(False)
     mfig.suptitle(fig.title + (f"\n{fig.note}" if fig.note else ""), fontsize=10)
     mfig.tight_layout()
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{fig.name}.png"
-    mfig.savefig(path, dpi=100)
-    mfig.savefig(out / f"{fig.name}.pdf")
-    plt.close(mfig)
-    fig.path = path
-    return path
+    fig.path = save(mfig, out / f"{fig.name}.png", pdf=True)
+    return fig.path
 
 
 def _heat(ax, grid, xt, yt, labels, xlabel, ylabel, title):
@@ -249,9 +243,16 @@ def _heat(ax, grid, xt, yt, labels, xlabel, ylabel, title):
     ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
 
 
+def _sweep_rows(spec, out: Path, workers: int) -> list[dict]:
+    """Run a figure's sweep into ``out / spec.name`` (process pool, or serial for one worker)."""
+    from .sweep.cli import run_sweep
+
+    executor = "process" if workers > 1 else "serial"
+    return run_sweep(spec, out / spec.name, executor, workers, progress=False).rows()
+
+
 def sensitivity(out: Path, workers: int = 2):
     """h x differentiator sub-steps x integration scheme on the default system (certified gains)."""
-    from .sweep.cli import run_sweep
     from .sweep.spec import SweepSpec
 
     spec = SweepSpec(
@@ -266,8 +267,7 @@ def sensitivity(out: Path, workers: int = 2):
             "differentiator.method": {"values": ["implicit_euler", "rk4"]},
         },
     )
-    store = run_sweep(spec, out / "sensitivity", "process" if workers > 1 else "serial", workers, progress=False)
-    rows = store.rows()
+    rows = _sweep_rows(spec, out, workers)
     hs = sorted({float(r["step"]) for r in rows})
     ns = sorted({int(float(r["differentiator.substeps"])) for r in rows})
     methods = ("implicit_euler", "rk4")
@@ -276,10 +276,7 @@ def sensitivity(out: Path, workers: int = 2):
         k = methods.index(r["differentiator.method"])
         i, j = ns.index(int(float(r["differentiator.substeps"]))), hs.index(float(r["step"]))
         stable[k, i, j] = 1.0 if r["status"] == "ok" and r["passed"] == "True" else 0.0
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     mfig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for k, ax in enumerate(axes):
@@ -298,9 +295,7 @@ def sensitivity(out: Path, workers: int = 2):
         "Sampling-time sensitivity (certified gains, alpha = 40, 12 s, RMS <= 1e-2)\n" + SENSITIVITY_NOTE, fontsize=9
     )
     mfig.tight_layout()
-    path = out / "sensitivity.png"
-    mfig.savefig(path, dpi=100)
-    plt.close(mfig)
+    path = save(mfig, out / "sensitivity.png")
     return {"steps": hs, "substeps": ns, "methods": methods, "stable": stable, "rows": rows, "path": path}
 
 
@@ -313,7 +308,6 @@ SENSITIVITY_NOTE = (
 def robustness_map(out: Path, workers: int = 2, alphas=ALPHAS, amplitudes=AMPLITUDES, stop: float = 40.0):
     """Beyond the paper: alpha x noise amplitude with certified gains (the committed certificate scaled),
     zero initial errors; pass = max tracking error after 10 s below CRITERION on every channel."""
-    from .sweep.cli import run_sweep
     from .sweep.spec import SweepSpec
 
     spec = SweepSpec(
@@ -329,8 +323,7 @@ def robustness_map(out: Path, workers: int = 2, alphas=ALPHAS, amplitudes=AMPLIT
             "plant.noise_amplitude": {"values": list(amplitudes)},
         },
     )
-    store = run_sweep(spec, out / "robustness", "process" if workers > 1 else "serial", workers, progress=False)
-    rows = store.rows()
+    rows = _sweep_rows(spec, out, workers)
     worst = np.full((len(amplitudes), len(alphas)), np.inf)
     passed = np.zeros_like(worst, dtype=bool)
     for r in rows:
@@ -339,10 +332,7 @@ def robustness_map(out: Path, workers: int = 2, alphas=ALPHAS, amplitudes=AMPLIT
         if r["status"] == "ok":
             worst[i, j] = max(float(r[f"max_{ch}"]) for ch in CH)
             passed[i, j] = worst[i, j] < CRITERION
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     mfig, ax = plt.subplots(figsize=(9, 4))
     shown = np.log10(np.where(np.isfinite(worst), worst, 1.0))
@@ -366,9 +356,7 @@ def robustness_map(out: Path, workers: int = 2, alphas=ALPHAS, amplitudes=AMPLIT
     )
     mfig.colorbar(im, ax=ax, label="log10 max error")
     mfig.tight_layout()
-    path = out / "robustness.png"
-    mfig.savefig(path, dpi=100)
-    plt.close(mfig)
+    path = save(mfig, out / "robustness.png")
     best = {a: max([al for al, ok in zip(alphas, passed[i]) if ok], default=None) for i, a in enumerate(amplitudes)}
     return {
         "alphas": list(alphas),
@@ -414,8 +402,7 @@ def report_entry(run: Run) -> dict:
     """One scenario of report.json."""
     from .ssp.reader import load_system, open_package
 
-    ts = run.result.results
-    m = run_metrics(ts, t_from=10.0)
+    ts, m = run.result.results, run.metrics
     with open_package(run.ssp) as root:
         system = load_system(root)
     plant = system.components["plant"].parameters
@@ -438,7 +425,7 @@ def report_entry(run: Run) -> dict:
 
 
 def scenario_table(name: str, run: Run) -> list[str]:
-    m = run_metrics(run.result.results, t_from=10.0)
+    m = run.metrics
     lines = [
         f"### {name}",
         "",
@@ -490,6 +477,7 @@ def execute(run: Run) -> Run:
         run.result = SimpleNamespace(results=exc.partial)
         run.status, run.error = f"failed (exit {exc.exit_code})", str(exc).replace("\n", " ")
     run.wall = time.perf_counter() - t0
+    run.metrics = run_metrics(run.result.results, t_from=10.0)
     return run
 
 

@@ -111,8 +111,10 @@ def system_specs() -> dict[str, SystemSpec]:
     # the largest alpha at which this loop meets the criterion (docs: README, "noise experiment");
     # the estimate starts exact, so the controller does not hold hover.
     sets = {"plant": "plant_noise.ssv", "differentiator": NOISE_SSV, "controller": "controller_noise.ssv"}
-    comps = [ComponentSpec(c.name, c.fmu, c.inputs, c.outputs, [sets[c.name]]) if c.name in sets else c
-             for c in main.components]  # fmt: skip
+    comps = [
+        ComponentSpec(c.name, c.fmu, c.inputs, c.outputs, [sets[c.name]]) if c.name in sets else c
+        for c in main.components
+    ]
     specs["system_noise"] = SystemSpec(
         "system_noise",
         comps,

@@ -53,22 +53,26 @@ def _unit_gains(m: int, mu: float) -> tuple[float, ...]:
     """Certified gains at alpha = 1: the committed certificate where its mu matches, else one LMI solve."""
     from ..systems import SSP_DIR, TUNED_SSV
     from ..tuning import certificate
+    from ..tuning.lmi import scale
     from ..tuning.tuner import tune
 
     path = certificate.path_for(SSP_DIR / "parameters" / TUNED_SSV, m)
     if path.is_file():
         c = certificate.read(path)
         if c["mu"] == mu:
-            return tuple(v / c["alpha"] ** j for j, v in enumerate(c["L"], 1))
+            return tuple(scale(c["L"], None, 1.0 / c["alpha"])[0].tolist())
     return tuple(tune(m=m, mu=mu, alpha=1.0).L)
 
 
 def tuned_parameters(mu: float, alpha: float) -> dict:
-    """Certified differentiator gains for (mu, alpha): one certificate per mu, scaled to alpha (L_j alpha^j)."""
-    out = {"differentiator.mu": mu, "differentiator.alpha": alpha, "differentiator.method": "implicit_euler"}
+    """Certified differentiator gains for (mu, alpha): one certificate per mu, scaled to alpha."""
+    from ..tuning.certificate import TUNED_METHOD
+    from ..tuning.lmi import scale
+
+    out = {"differentiator.mu": mu, "differentiator.alpha": alpha, "differentiator.method": TUNED_METHOD}
     for m, key in ((4, "L"), (2, "L_psi")):
-        for j, v in enumerate(_unit_gains(m, float(mu)), 1):
-            out[f"differentiator.{key}[{j}]"] = v * alpha**j
+        for j, v in enumerate(scale(_unit_gains(m, float(mu)), None, alpha)[0], 1):
+            out[f"differentiator.{key}[{j}]"] = float(v)
     return out
 
 

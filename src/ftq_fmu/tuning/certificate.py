@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .lmi import Chain, lambda_max
+from .lmi import Chain, lambda_max, scale
 from .noise import simulated_top_estimate_noise, top_estimate_noise
 
 #: the integration scheme certified gains need at h = 1 ms (DERIVATION.md, Sec. 8)
@@ -51,14 +51,19 @@ def scaled(cert: dict, alpha: float) -> dict:
     """The certificate mapped to ``alpha``: L_j -> L_j s^j, P -> S P S (S = diag(s^-(j-1))), margin -> s margin,
     T_max -> T_max / s, with s = alpha / cert alpha.  The noise figures are recomputed."""
     s = alpha / cert["alpha"]
-    m = cert["m"]
-    j = np.arange(1, m + 1)
-    S = np.diag(s ** -(j - 1.0))
+    L, P = scale(cert["L"], cert["P"], s)
+    L = L.tolist()
     out = dict(cert)
-    L = (np.asarray(cert["L"]) * s**j).tolist()
-    P = S @ np.asarray(cert["P"]) @ S
-    out.update(alpha=float(alpha), L=L, P=P.tolist(), margin=cert["margin"] * s, T_max=cert["T_max"] / s,
-               lambda_max=lambda_max(P), omega=cert.get("omega", 0.0) * s, scaled_from=cert["alpha"])  # fmt: skip
+    out.update(
+        alpha=float(alpha),
+        L=L,
+        P=P.tolist(),
+        margin=cert["margin"] * s,
+        T_max=cert["T_max"] / s,
+        lambda_max=lambda_max(P),
+        omega=cert.get("omega", 0.0) * s,
+        scaled_from=cert["alpha"],
+    )
     amp, h = cert.get("noise_amplitude", 1e-3), cert.get("h", 1e-3)
     out["noise_figure"] = top_estimate_noise(L, cert["mu"], amp, h)
     out["noise_rms"] = simulated_top_estimate_noise(L, cert["mu"], amp, h)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 from . import certificate
@@ -20,8 +19,9 @@ from .certificate import TUNED_METHOD
 from .tuner import TuningError, ssv_parameters, tune
 
 
-def write_ssv(path: Path, results, zero_initial_errors: bool = False) -> Path:
-    """Write the tuned entries into the differentiator's parameter set ``path``.
+def write_ssv(path: Path, certs: list[dict], zero_initial_errors: bool = False) -> Path:
+    """Write certified gains into the differentiator's parameter set ``path``, and each chain's
+    certificate next to it (certificate.path_for).
 
     An existing set keeps its other parameters (initial estimates, sub-steps, ...) in order; the
     gains, mu, alpha and the integration method are replaced or added.
@@ -32,17 +32,25 @@ def write_ssv(path: Path, results, zero_initial_errors: bool = False) -> Path:
     params: dict = {}
     if path.exists():
         params = {p.name: p.value for p in read_ssv(path, str(path))}
-    params.update(ssv_parameters(results))
+    params.update(ssv_parameters(certs))
     params["method"] = TUNED_METHOD
     if zero_initial_errors:
         from ..core.differentiator import ESTIMATE_NAMES
 
         params.update({f"{n}0": 0.0 for n in ESTIMATE_NAMES})
     path.write_bytes(ssv_document(path.stem, params))
-    for r in results:  # each chain's certificate next to the set
-        cert = certificate.from_result(r) if hasattr(r, "__dataclass_fields__") else dict(vars(r))
-        certificate.write(cert, certificate.path_for(path, r.m))
+    for c in certs:
+        certificate.write(c, certificate.path_for(path, c["m"]))
     return path
+
+
+def write_outputs(a, certs: list[dict]) -> int:
+    """--json (one certificate, or a list) and --ssv."""
+    if a.json:
+        a.json.write_text(json.dumps(certs[0] if len(certs) == 1 else certs, indent=2) + "\n")
+    if a.ssv:
+        write_ssv(a.ssv, certs, a.zero_initial_errors)
+    return 0
 
 
 def main(argv=None) -> int:
@@ -109,36 +117,26 @@ def main(argv=None) -> int:
     except TuningError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    if a.json:
-        data = asdict(results[0]) if len(results) == 1 else [asdict(r) for r in results]
-        a.json.write_text(json.dumps(data, indent=2) + "\n")
-    if a.ssv:
-        write_ssv(a.ssv, results, a.zero_initial_errors)
-    return 0
+    return write_outputs(a, [certificate.from_result(r) for r in results])
 
 
 def scale_main(a, ms, alpha) -> int:
     """``--scale-from``: certificates of another alpha, scaled (no LMI solve)."""
-    from types import SimpleNamespace
-
-    results = []
+    certs = []
     for m in ms:
         src = certificate.path_for(a.scale_from, m)
         if not src.is_file():
             print(f"error: no certificate {src} for m={m}", file=sys.stderr)
             return 2
         c = certificate.scaled(certificate.read(src), alpha)
-        results.append(SimpleNamespace(**c))
+        certs.append(c)
         if not a.quiet:
-            print(f"m={m}: L = {[float(f'{v:.6g}') for v in c['L']]}, T_max = {c['T_max']:.4g} s, margin "
-                  f"{c['margin']:.3g} (scaled from alpha = {c['scaled_from']:g}), noise: RMS of the top estimate "
-                  f"{c['noise_rms']:.4g}")  # fmt: skip
-    if a.json:
-        data = [vars(r) for r in results]
-        a.json.write_text(json.dumps(data[0] if len(data) == 1 else data, indent=2) + "\n")
-    if a.ssv:
-        write_ssv(a.ssv, results, a.zero_initial_errors)
-    return 0
+            print(
+                f"m={m}: L = {[float(f'{v:.6g}') for v in c['L']]}, T_max = {c['T_max']:.4g} s, margin "
+                f"{c['margin']:.3g} (scaled from alpha = {c['scaled_from']:g}), noise: RMS of the top estimate "
+                f"{c['noise_rms']:.4g}"
+            )
+    return write_outputs(a, certs)
 
 
 if __name__ == "__main__":

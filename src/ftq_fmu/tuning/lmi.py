@@ -138,13 +138,26 @@ def limit_margins(chain: Chain, P, alpha) -> list[float]:
     """The lambda -> 0 limit of each piece: the slice tends to eps_1 = 0, where the injection vanishes
     (lam K(lam) -> 0 because m nu < 1), leaving E^T (P A + A^T P + alpha (H P + P H)) E < 0."""
     E = np.eye(chain.m)[:, 1:]
-    out = []
-    for piece in PIECES:
-        H = chain.H(piece)
-        Mb = E.T @ (P @ chain.A + chain.A.T @ P + alpha * (H @ P + P @ H)) @ E
-        S = _inv_sqrt(E.T @ P @ E)
-        out.append(float(-np.linalg.eigvalsh(S @ Mb @ S)[-1]))
-    return out
+    S = _inv_sqrt(E.T @ P @ E)
+    return [float(-np.linalg.eigvalsh(S @ limit_matrix(chain, P, alpha, piece) @ S)[-1]) for piece in PIECES]
+
+
+def limit_matrix(chain: Chain, P, alpha, piece: int) -> np.ndarray:
+    """E^T (P A + A^T P + alpha (H P + P H)) E on E = span(e_2..e_m): M on the lambda -> 0 limit slice."""
+    E = np.eye(chain.m)[:, 1:]
+    H = chain.H(piece)
+    return E.T @ (P @ chain.A + chain.A.T @ P + alpha * (H @ P + P @ H)) @ E
+
+
+def scale(L, P, s: float):
+    """The certificate at alpha -> s alpha (DERIVATION.md, Sec. 5): L_j -> L_j s^j and P -> S P S with
+    S = diag(s^-(j-1)); margins scale by s and T_max by 1/s.  ``P`` may be None."""
+    j = np.arange(1, len(L) + 1)
+    L = np.asarray(L, dtype=float) * s**j
+    if P is None:
+        return L, None
+    S = np.diag(s ** -(j - 1.0))
+    return L, S @ np.asarray(P, dtype=float) @ S
 
 
 def lambda_max(P) -> float:

@@ -25,7 +25,7 @@ from scipy.linalg import solve_discrete_lyapunov
 from ..core.differentiator import homogeneity_exponents
 
 
-def top_estimate_noise(L, mu: float, amplitude: float = 1e-3, h: float = 1e-3, method: str = "implicit_euler") -> float:
+def top_estimate_noise(L, mu: float, amplitude: float = 1e-3, h: float = 1e-3) -> float:
     """RMS of the top estimate z_m for uniform white noise on [-amplitude, amplitude] redrawn every h."""
     L = np.asarray(L, dtype=float)
     m = len(L)
@@ -36,13 +36,8 @@ def top_estimate_noise(L, mu: float, amplitude: float = 1e-3, h: float = 1e-3, m
     slope = 0.5 * L * ((1.0 - rt) * sd**-rt + (1.0 + rt) * sd**rt)
     A = np.diag(np.ones(m - 1), 1)
     F = A - np.outer(slope, np.eye(m)[0])
-    if method == "implicit_euler":
-        Mi = np.linalg.inv(np.eye(m) - h * F)
-        Phi, Gam = Mi, h * Mi @ slope
-    else:  # one explicit RK4 step of the linearisation, input held
-        Fh = h * F
-        Phi = np.eye(m) + Fh + Fh @ Fh / 2 + Fh @ Fh @ Fh / 6 + Fh @ Fh @ Fh @ Fh / 24
-        Gam = (np.eye(m) + Fh / 2 + Fh @ Fh / 6 + Fh @ Fh @ Fh / 24) @ (h * slope)
+    Phi = np.linalg.inv(np.eye(m) - h * F)  # backward Euler, the scheme certified gains run with
+    Gam = h * Phi @ slope
     if np.max(np.abs(np.linalg.eigvals(Phi))) >= 1.0:
         return float("inf")
     S = np.diag(h ** np.arange(m, dtype=float))  # z_j h^(j-1): comparable magnitudes, well conditioned
@@ -58,14 +53,13 @@ def simulated_top_estimate_noise(
     amplitude: float = 1e-3,
     h: float = 1e-3,
     steps: int = 6000,
-    method: str = "implicit_euler",
     seed: int = 1,
 ) -> float:
     """The same figure measured: the nonlinear differentiator (12) fed uniform noise, RMS of z_m over
     the last 5/6 of ``steps`` steps (what the tuner reports)."""
     from ..core.differentiator import ChainDifferentiator
 
-    d = ChainDifferentiator(L, mu, method=method)
+    d = ChainDifferentiator(L, mu, method="implicit_euler")
     noise = np.random.default_rng(seed).uniform(-amplitude, amplitude, steps)
     top = np.empty(steps)
     for k in range(steps):

@@ -67,8 +67,9 @@ class LmiProblem:
         b = np.concatenate(rhs)
         settings = clarabel.DefaultSettings()
         settings.verbose = False
-        solver = clarabel.DefaultSolver(sparse.csc_matrix((self.nvar, self.nvar)), np.asarray(c, float), A, b,
-                                        cones, settings)  # fmt: skip
+        solver = clarabel.DefaultSolver(
+            sparse.csc_matrix((self.nvar, self.nvar)), np.asarray(c, float), A, b, cones, settings
+        )
         sol = solver.solve()
         status = str(sol.status).split(".")[-1]
         if status not in ("Solved", "AlmostSolved"):

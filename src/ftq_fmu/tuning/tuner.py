@@ -15,15 +15,13 @@ reference scale alpha0 = 1 and maps the result to any alpha by the problem's sca
 
 from __future__ import annotations
 
-import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from math import comb
-from pathlib import Path
 
 import numpy as np
 
-from .lmi import PIECES, Chain, lambda_max, limit_margins, slice_margins
+from .lmi import PIECES, Chain, lambda_max, limit_margins, limit_matrix, scale, slice_margins, slice_matrices
 from .noise import simulated_top_estimate_noise, top_estimate_noise
 from .sdp import LmiProblem
 
@@ -55,15 +53,6 @@ class TuneResult:
     noise_figure: float = 0.0  # linearised RMS of the top estimate (noise.top_estimate_noise)
     noise_rms: float = 0.0  # the same, measured on the nonlinear differentiator
 
-    def to_json(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.write_text(json.dumps(asdict(self), indent=2) + "\n")
-        return path
-
-    @classmethod
-    def from_json(cls, path: str | Path) -> TuneResult:
-        return cls(**json.loads(Path(path).read_text()))
-
 
 def gamma_points(chain: Chain, n: int) -> np.ndarray:
     """n values of gamma in [0, 1], uniform in s = gamma^nu (the injection sees gamma only through
@@ -92,57 +81,36 @@ def _sym(M):
 class _Solver:
     """The two convex sub-problems of the alternating solve, as LMIs for Clarabel (sdp.py).
 
-    On each point (piece, lambda, gamma): M = P F + F^T P + alpha (H P + P H) + tau (C^T C - lambda^2 P)
-    with F = A - K(lambda, gamma) L C must satisfy M <= -t P_ref.  M is affine in (L, tau) for fixed P
-    (step A) and in P for fixed (L, tau) (step B).
+    On each point (piece, lambda, gamma) of the grid, with M and N of ``lmi.slice_matrices``,
+    M + tau N <= -t P_ref must hold, and on the lambda -> 0 limits ``lmi.limit_matrix`` <= -t P_ref.
+    For fixed (P, L) that is an LMI in (tau, t) (step A); for fixed (L, tau) an LMI in (P, t) (step B).
     """
 
-    def __init__(self, chain: Chain, alpha: float, points, lam_hi: float, solver: str = "CLARABEL"):
+    def __init__(self, chain: Chain, alpha: float, points, lam_hi: float):
         """``points``: (piece, lambda / lam_hi, gamma) triples; the lambdas follow the tip lam_hi."""
-        self.chain, self.alpha, self.solver, self.lam_hi = chain, alpha, solver, lam_hi
+        self.chain, self.alpha, self.lam_hi = chain, alpha, lam_hi
         self.points = [(p, rel * lam_hi, gam) for p, rel, gam in points]
-        self.K = [chain.K(p, lam, gam) for p, lam, gam in self.points]
 
-    def _M0(self, P, piece):
-        ch = self.chain
-        H = ch.H(piece)
-        return P @ ch.A + ch.A.T @ P + self.alpha * (H @ P + P @ H)
-
-    def step_gain(self, P, t_req=None, weights=None, t_cap: float = 10.0, lower=None, upper=None):
-        """(A) P fixed: maximise t up to t_cap (or, with t_req, minimise the weighted gain at margin
-        t_req, each gain at least ``lower``).  Variables x = [L (m), tau (points), t]."""
-        ch, m, n = self.chain, self.chain.m, len(self.points)
-        nv = m + n + 1
-        prob = LmiProblem(nv)
-        e1 = ch.C[0]
-        for j, (piece, lam, _) in enumerate(self.points):
-            F = np.zeros((nv, m, m))
-            for i in range(m):  # d/dL_i of P F + F^T P: -K_i (P e_i e1^T + e1 e_i^T P)
-                G = -self.K[j][i] * np.outer(P[:, i], e1)
-                F[i] = G + G.T
-            F[m + j] = ch.CC - lam * lam * P
-            F[-1] = P
-            prob.nsd(self._M0(P, piece), F)
-        lo = np.zeros(m) if lower is None else np.asarray(lower, float)
-        for i in range(m):
-            prob.le(-np.eye(nv)[i], -lo[i])
-            if upper is not None:
-                prob.le(np.eye(nv)[i], upper[i])
-        c = np.zeros(nv)
-        if t_req is None:
-            prob.le(np.eye(nv)[-1], t_cap)
-            c[-1] = -1.0
-        else:
-            prob.eq(np.eye(nv)[-1], t_req)
-            c[:m] = weights
-        x, st = prob.solve(c)
+    def step_multipliers(self, P, L, t_cap: float):
+        """(A) P and L fixed: the multipliers tau and the margin t (maximised up to t_cap).
+        Variables x = [tau (points), t]; returns (tau, t) or (None, -inf)."""
+        m, n = self.chain.m, len(self.points)
+        prob = LmiProblem(n + 1)
+        for j, (piece, lam, gam) in enumerate(self.points):
+            M, N = slice_matrices(self.chain, P, L, self.alpha, piece, lam, gam)
+            F = np.zeros((n + 1, m, m))
+            F[j], F[-1] = N, P
+            prob.nsd(M, F)
+        last = np.eye(n + 1)[-1]
+        prob.le(last, t_cap)
+        x, _ = prob.solve(-last)
         if x is None:
-            return None, None, -np.inf, st
-        return x[:m], x[m : m + n], float(x[-1]), "optimal"
+            return None, -np.inf
+        return x[:n], float(x[-1])
 
     def step_lyapunov(self, L, taus, P_prev):
         """(B) L and tau fixed: an LMI in P, maximising t (normalised by the previous P).
-        Variables x = [P's upper triangle, t]."""
+        Variables x = [P's upper triangle, t]; returns (P, t) or (None, -inf)."""
         ch, m = self.chain, self.chain.m
         iu, ju = np.triu_indices(m)
         basis = np.zeros((len(iu), m, m))
@@ -152,35 +120,31 @@ class _Solver:
         prob = LmiProblem(nv)
         zero = np.zeros((m, m))
 
-        def affine(fn, ref):  # F0 = fn(0), F_k = fn(E_k) - fn(0), and t ref
+        def affine(fn, ref):  # fn is affine in P: F0 = fn(0), F_k = fn(E_k) - fn(0); ref multiplies t
             f0 = fn(zero)
             return f0, np.concatenate([np.array([fn(E) - f0 for E in basis]), ref[None]])
 
-        for j, (piece, lam, _) in enumerate(self.points):
-            F = ch.A - np.outer(self.K[j] * L, ch.C[0])
-            H = ch.H(piece)
+        def slice_lmi(P, piece, lam, gam, tau):
+            M, N = slice_matrices(ch, P, L, self.alpha, piece, lam, gam)
+            return M + tau * N
 
-            def M(P, F=F, H=H, tau=taus[j], lam=lam):
-                return P @ F + F.T @ P + self.alpha * (H @ P + P @ H) + tau * (ch.CC - lam * lam * P)
-
-            prob.nsd(*affine(M, P_prev))
+        for (piece, lam, gam), tau in zip(self.points, taus):
+            prob.nsd(*affine(lambda P, a=(piece, lam, gam, tau): slice_lmi(P, *a), P_prev))
         E = np.eye(m)[:, 1:]
-        for piece in PIECES:  # the lambda -> 0 limits
-            prob.nsd(*affine(lambda P, piece=piece: E.T @ self._M0(P, piece) @ E, E.T @ P_prev @ E))
+        for piece in PIECES:
+            prob.nsd(*affine(lambda P, piece=piece: limit_matrix(ch, P, self.alpha, piece), E.T @ P_prev @ E))
             H = ch.H(piece)
             prob.nsd(*affine(lambda P, H=H: 1e-6 * P_prev - (H @ P + P @ H), zero))
         prob.nsd(*affine(lambda P: ch.CC / self.lam_hi**2 - P, zero))
         prob.eq(np.append([np.trace(Ek) for Ek in basis], 0.0), float(np.trace(P_prev)))
         prob.le(np.eye(nv)[-1], 10.0)
-        c = np.zeros(nv)
-        c[-1] = -1.0
-        x, st = prob.solve(c)
+        x, _ = prob.solve(-np.eye(nv)[-1])
         if x is None:
-            return None, -np.inf, st
+            return None, -np.inf
         P = np.zeros((m, m))
         P[iu, ju] = x[:-1]
         P[ju, iu] = x[:-1]
-        return P, float(x[-1]), "optimal"
+        return P, float(x[-1])
 
 
 def initial_guess(chain: Chain, omega: float):
@@ -212,13 +176,6 @@ def dense_check(chain: Chain, P, L, alpha, n_lam: int, n_gam: int, lam_lo: float
             if mg[i] <= 0:
                 points.append((piece, float(LL.flat[i] / lam_hi), float(GG.flat[i])))
     return (low, points) if worst else low
-
-
-def _scaled(L, P, s: float):
-    """alpha0 -> alpha = s alpha0: L_j -> L_j s^j, P -> S P S with S = diag(s^-(j-1)) (DERIVATION.md 5)."""
-    j = np.arange(1, len(L) + 1)
-    S = np.diag(s ** -(j - 1.0))
-    return np.asarray(L) * s**j, S @ np.asarray(P) @ S
 
 
 def tune(
@@ -267,7 +224,7 @@ def tune(
     s = alpha / alpha0
 
     def noise_of(L):  # the noise figure of the gains at the target alpha
-        return top_estimate_noise(_scaled(L, np.eye(m), s)[0], mu, noise_amplitude, h)
+        return top_estimate_noise(scale(L, None, s)[0], mu, noise_amplitude, h)
 
     points = _grid(chain, n_start)
     iterations: list[dict] = []
@@ -281,10 +238,10 @@ def tune(
         """Alternate A (tau, t with L fixed) and B (P, t) until the margin and the coarse check hold."""
         for it in range(12):
             sol = _Solver(chain, alpha0, points, lambda_max(P))
-            _, taus, t_a, _ = sol.step_gain(P, t_cap=4 * t_req, lower=L, upper=L)
+            taus, _ = sol.step_multipliers(P, L, t_cap=4 * t_req)
             if taus is None:
                 return None
-            P_new, t, _ = sol.step_lyapunov(L, taus, P)
+            P_new, t = sol.step_lyapunov(L, taus, P)
             if P_new is None:
                 return None
             P = P_new
@@ -317,13 +274,13 @@ def tune(
         if margin > 0:
             break
         P = certify(L, P, f"round {rnd} omega {omegas[kb]:.3g} on the refined grid")
-        if P is not None and passes(L, P, check) > 0:
-            margin = passes(L, P, check)
+        margin = passes(L, P, check) if P is not None else -np.inf
+        if margin > 0:
             break
         best, k = None, max(kb - 1, 0)  # resume from the next faster omega on the refined grid
     if best is None or margin <= 0:
         raise TuningError(f"no certified gain for m={m}, mu={mu} ({iterations})")
-    L_out, P_out = _scaled(L, P, s)
+    L_out, P_out = scale(L, P, s)
     return TuneResult(
         m=m, mu=mu, alpha=float(alpha), T_max=chain.settling_bound(alpha), L=L_out.tolist(), P=P_out.tolist(),
         feasible=True, solver=solver, time_s=round(time.perf_counter() - t0, 3), margin=float(margin * s),
@@ -333,17 +290,17 @@ def tune(
     )  # fmt: skip
 
 
-def ssv_parameters(results: list[TuneResult]) -> dict:
-    """The differentiator FMU's parameters for tuned channels (m = 4 -> L[..], m = 2 -> L_psi[..])."""
+def ssv_parameters(certs: list[dict]) -> dict:
+    """The differentiator FMU's parameters for certified channels (m = 4 -> L[..], m = 2 -> L_psi[..])."""
     out: dict = {}
-    for r in results:
-        key = {4: "L", 2: "L_psi"}.get(r.m)
+    for c in certs:
+        key = {4: "L", 2: "L_psi"}.get(c["m"])
         if key is None:
-            raise TuningError(f"the differentiator FMU has channels with m = 4 and m = 2, not {r.m}")
-        out.update({f"{key}[{i}]": float(v) for i, v in enumerate(r.L, 1)})
-    mus = {r.mu for r in results}
+            raise TuningError(f"the differentiator FMU has channels with m = 4 and m = 2, not {c['m']}")
+        out.update({f"{key}[{i}]": float(v) for i, v in enumerate(c["L"], 1)})
+    mus = {c["mu"] for c in certs}
     if len(mus) != 1:
         raise TuningError(f"all channels share one mu in the FMU; got {sorted(mus)}")
-    out["mu"] = results[0].mu
-    out["alpha"] = min(r.alpha for r in results)
+    out["mu"] = certs[0]["mu"]
+    out["alpha"] = min(c["alpha"] for c in certs)
     return out
