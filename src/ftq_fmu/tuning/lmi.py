@@ -125,12 +125,14 @@ def slice_margins(chain: Chain, P, L, alpha, piece: int, lam, gam, iters: int = 
     shape = Mn.shape[:-2]
     a, b = np.full(shape, -35.0), np.full(shape, 35.0)
     g = (np.sqrt(5.0) - 1.0) / 2.0
-    for _ in range(iters):
-        c, d = b - g * (b - a), a + g * (b - a)
-        fc, fd = f(c), f(d)
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = f(c), f(d)
+    for _ in range(iters - 1):  # one new evaluation per step: the other interior point is reused
         left = fc < fd  # the minimum of a unimodal function lies in [a, d] or in [c, b]
-        b = np.where(left, d, b)
-        a = np.where(left, a, c)
+        a, b = np.where(left, a, c), np.where(left, d, b)
+        x = np.where(left, b - g * (b - a), a + g * (b - a))
+        fx = f(x)
+        c, fc, d, fd = (np.where(left, x, d), np.where(left, fx, fd), np.where(left, c, x), np.where(left, fc, fx))
     return -np.minimum(fc, fd)
 
 
