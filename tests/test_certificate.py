@@ -112,9 +112,9 @@ def test_certificate_files_match_the_parameter_set(m):
 def test_committed_certificates_pass_the_dense_check(m, stem):
     """Every parameter set the tuner wrote carries a certificate that its own check, rerun here, passes."""
     c = certificate.read(certificate.path_for(SSP_DIR / "parameters" / f"{stem}.ssv", m))
-    res = certificate.check(c, grid=(120, 120))
+    res = certificate.check(c, grid=(200, 200))  # denser than the tuner's 160 x 160
     assert res["margin"] > 0, res
-    assert res["margin"] == pytest.approx(c["margin"], rel=0.2)  # the tuner's margin, on a different grid
+    assert res["margin"] == pytest.approx(c["margin"], rel=0.2)  # the tuner's margin has converged
 
 
 def test_noise_set_is_the_certificate_scaled():

@@ -159,23 +159,56 @@ def initial_guess(chain: Chain, omega: float):
     return L, _sym(P / P[0, 0])
 
 
-def dense_check(chain: Chain, P, L, alpha, n_lam: int, n_gam: int, lam_lo: float = 1e-24, worst: int = 0):
+def dense_check(
+    chain: Chain,
+    P,
+    L,
+    alpha,
+    n_lam: int,
+    n_gam: int,
+    lam_lo: float = 1e-24,
+    worst: int = 0,
+    below: float = 0.0,
+    zoom: int = 4,
+):
     """The smallest exact slice margin per piece on n_lam lambdas (log-spaced from lam_lo lambda_max to
     lambda_max) x ``check_gammas`` (uniform in gamma^nu, log-spaced down to 1e-24, and 0), and the
-    lambda -> 0 limits.  With ``worst = k`` it also returns the k worst points of each piece as
-    (piece, lambda / lambda_max, gamma) triples (the exchange step of the tuner)."""
+    lambda -> 0 limits.  Around the ``zoom`` worst grid points of each piece the minimum is refined
+    on a local grid between their neighbours (twice), so the margin does not depend on where the grid
+    happens to fall.  With ``worst = k`` it also returns the k worst points of each piece whose
+    margin is at most ``below``, as (piece, lambda / lambda_max, gamma) triples (the exchange step)."""
     lam_hi = lambda_max(P)
     lams = np.geomspace(lam_lo * lam_hi, lam_hi, n_lam)
-    LL, GG = np.meshgrid(lams, check_gammas(chain, n_gam), indexing="ij")
+    gams = check_gammas(chain, n_gam)
+    LL, GG = np.meshgrid(lams, gams, indexing="ij")
     low = min(limit_margins(chain, P, alpha))
     points = []
     for piece in PIECES:
-        mg = slice_margins(chain, P, L, alpha, piece, LL, GG).ravel()
-        low = min(low, float(mg.min()))
-        for i in np.argsort(mg)[:worst]:
-            if mg[i] <= 0:
+        mg = slice_margins(chain, P, L, alpha, piece, LL, GG)
+        for i in np.argsort(mg, axis=None)[:worst]:
+            if mg.flat[i] <= below:
                 points.append((piece, float(LL.flat[i] / lam_hi), float(GG.flat[i])))
+        low = min(low, float(mg.min()), _zoom(chain, P, L, alpha, piece, lams, gams, mg, zoom))
     return (low, points) if worst else low
+
+
+def _zoom(chain: Chain, P, L, alpha, piece, lams, gams, mg, count: int, n: int = 9, depth: int = 2) -> float:
+    """The smallest margin on local n x n grids (log lambda, gamma^nu) spanning the neighbours of the
+    ``count`` worst points of the grid ``lams x gams``, zooming ``depth`` times on the local minimum."""
+    low = np.inf
+    for flat in np.argsort(mg, axis=None)[:count]:
+        i, j = np.unravel_index(flat, mg.shape)
+        lo_l, hi_l = lams[max(i - 1, 0)], lams[min(i + 1, len(lams) - 1)]
+        lo_s, hi_s = gams[max(j - 1, 0)] ** chain.nu, gams[min(j + 1, len(gams) - 1)] ** chain.nu
+        for _ in range(depth):
+            ll, ss = np.geomspace(lo_l, hi_l, n), np.linspace(lo_s, hi_s, n)
+            LL, SS = np.meshgrid(ll, ss, indexing="ij")
+            local = slice_margins(chain, P, L, alpha, piece, LL, SS ** (1.0 / chain.nu))
+            low = min(low, float(local.min()))
+            a, b = np.unravel_index(np.argmin(local), local.shape)
+            lo_l, hi_l = ll[max(a - 1, 0)], ll[min(a + 1, n - 1)]
+            lo_s, hi_s = ss[max(b - 1, 0)], ss[min(b + 1, n - 1)]
+    return low
 
 
 def tune(
@@ -189,8 +222,10 @@ def tune(
     check: tuple[int, int] = (160, 160),
     coarse: tuple[int, int] = (40, 40),
     t_req: float = 0.02,
+    t_check: float = 0.005,
     solver: str = "CLARABEL",
     omegas: tuple[float, ...] = tuple(8.0 * 0.88**k for k in range(16)),
+    refine: int = 2,
     noise_amplitude: float = 1e-3,
     h: float = 1e-3,
     progress=None,
@@ -203,9 +238,11 @@ def tune(
     whose failures refine the solve grid (the exchange step of Algorithm 1).  The noise figure of
     the gains at the target alpha (RMS of the top estimate for uniform noise of ``noise_amplitude``
     redrawn every ``h``, noise.py) falls with omega, so the slowest certified omega is the
-    noise-optimal member; the search stops at the first omega that cannot be certified (the floor).
-    The winner must pass the dense check (``check``), or the grid is refined and the search resumes
-    from the next faster omega.
+    noise-optimal member; the search stops at the first omega that cannot be certified (the floor)
+    and bisects ``refine`` times (in log omega) between it and the last certified one, so the result
+    moves by a few per cent, not a whole grid step, when a machine's solver rounds differently.  The
+    winner must pass the dense check (``check``), or the grid is refined and the search resumes from
+    the next faster grid omega.
     """
     if (alpha is None) == (t_max is None):
         raise TuningError("give exactly one of alpha and t_max")
@@ -229,14 +266,15 @@ def tune(
     points = _grid(chain, n_start)
     iterations: list[dict] = []
 
-    def passes(L, P, grid):  # the exchange step: a failed check adds its worst points to the solve grid
-        margin, bad = dense_check(chain, P, L, alpha0, *grid, worst=per_round)
+    def passes(L, P, grid):  # the exchange step: where the check fails, its worst points join the solve grid
+        margin, bad = dense_check(chain, P, L, alpha0, *grid, worst=per_round, below=t_check)
         points.extend(bad)
         return margin
 
     def certify(L, P, label):
         """Alternate A (tau, t with L fixed) and B (P, t) until the margin and the coarse check hold."""
-        for it in range(12):
+        t_prev, iters = -np.inf, 12
+        for it in range(iters):
             sol = _Solver(chain, alpha0, points, lambda_max(P))
             taus, _ = sol.step_multipliers(P, L, t_cap=4 * t_req)
             if taus is None:
@@ -246,46 +284,56 @@ def tune(
                 return None
             P = P_new
             if t >= t_req:
-                if passes(L, P, coarse) > 0:
+                if passes(L, P, coarse) > t_check:
                     say(f"m={m} {label}: certified after {it + 1} iterations (margin {t:.3f})")
                     return P
-            elif it >= 4 and t < -0.5:
-                break
+            elif it >= 4 and t + (iters - 1 - it) * max(t - t_prev, 0.0) < t_req:
+                break  # at its current rate of progress the margin cannot reach t_req
+            t_prev = t
         say(f"m={m} {label}: not certified")
         return None
 
-    best = None
-    k = 0
+    def certified(w, label):  # (omega, L, P) when the pole-placement member at omega is certified
+        L, P = initial_guess(chain, omega=w)
+        P = certify(L, P, f"{label} omega {w:.4g} ({len(points)} points)")
+        return None if P is None else (w, L, P)
+
+    best, start, margin = None, 0, -np.inf
     for rnd in range(1, rounds + 1):
-        while k < len(omegas):
-            L, P = initial_guess(chain, omega=omegas[k])
-            P = certify(L, P, f"round {rnd} omega {omegas[k]:.3g} ({len(points)} points)")
-            if P is None:
+        best = fail = None
+        for w in omegas[start:]:  # down the grid to the first omega that cannot be certified
+            got = certified(w, f"round {rnd}")
+            if got is None:
+                fail = w
                 break
-            best = (L, P, k)
-            k += 1
+            best = got
         if best is None:
             break
-        L, P, kb = best
+        for _ in range(refine if fail is not None else 0):  # bisect the floor in log omega
+            mid = float(np.sqrt(best[0] * fail))
+            got = certified(mid, f"round {rnd} bisection")
+            best, fail = (got, fail) if got is not None else (best, mid)
+        w, L, P = best
         margin = passes(L, P, check)
-        iterations.append({"round": rnd, "omega": omegas[kb], "points": len(points), "check_margin": margin,
+        iterations.append({"round": rnd, "omega": w, "points": len(points), "check_margin": margin,
                            "time_s": round(time.perf_counter() - t0, 3)})  # fmt: skip
-        say(f"m={m} round {rnd}: omega {omegas[kb]:.3g}, dense check on {check[0]}x{check[1]} x2: margin {margin:.4g}")
-        if margin > 0:
+        say(f"m={m} round {rnd}: omega {w:.4g}, dense check on {check[0]}x{check[1]} x2: margin {margin:.4g}")
+        if margin > t_check:
             break
-        P = certify(L, P, f"round {rnd} omega {omegas[kb]:.3g} on the refined grid")
+        P = certify(L, P, f"round {rnd} omega {w:.4g} on the refined grid")
         margin = passes(L, P, check) if P is not None else -np.inf
-        if margin > 0:
+        if margin > t_check:
             break
-        best, k = None, max(kb - 1, 0)  # resume from the next faster omega on the refined grid
-    if best is None or margin <= 0:
+        faster = [i for i, o in enumerate(omegas) if o > w]
+        best, start = None, faster[-1] if faster else 0  # resume one grid omega faster, on the refined grid
+    if best is None or margin <= t_check:
         raise TuningError(f"no certified gain for m={m}, mu={mu} ({iterations})")
     L_out, P_out = scale(L, P, s)
     return TuneResult(
         m=m, mu=mu, alpha=float(alpha), T_max=chain.settling_bound(alpha), L=L_out.tolist(), P=P_out.tolist(),
         feasible=True, solver=solver, time_s=round(time.perf_counter() - t0, 3), margin=float(margin * s),
         solve_grid=[n_start, n_start], solve_points=len(points), check_grid=list(check), iterations=iterations,
-        lambda_max=lambda_max(P_out), noise_amplitude=noise_amplitude, h=h, omega=float(omegas[kb] * s),
+        lambda_max=lambda_max(P_out), noise_amplitude=noise_amplitude, h=h, omega=float(w * s),
         noise_figure=noise_of(L), noise_rms=simulated_top_estimate_noise(L_out, mu, noise_amplitude, h),
     )  # fmt: skip
 
