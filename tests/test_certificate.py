@@ -7,8 +7,6 @@ the error dynamics (13), de/dt = A e - G(e_1) with the injection of core/differe
 of tuning/lmi.py is used.
 """
 
-import json
-
 import numpy as np
 import pytest
 
@@ -18,12 +16,11 @@ from ftq_fmu.systems import SSP_DIR
 from ftq_fmu.tuning import certificate
 from ftq_fmu.tuning.lmi import Chain
 
-CERTS = {4: "differentiator.m4.cert.json", 2: "differentiator.m2.cert.json"}
 SET = SSP_DIR / "parameters" / "differentiator.ssv"
 
 
-def load(m):
-    return json.loads((SSP_DIR / "parameters" / CERTS[m]).read_text())
+def load(m, stem="differentiator"):
+    return certificate.read(certificate.path_for(SSP_DIR / "parameters" / f"{stem}.ssv", m))
 
 
 def weights(m, nu, big):
@@ -111,7 +108,7 @@ def test_certificate_files_match_the_parameter_set(m):
 @pytest.mark.parametrize("m", [4, 2])
 def test_committed_certificates_pass_the_dense_check(m, stem):
     """Every parameter set the tuner wrote carries a certificate that its own check, rerun here, passes."""
-    c = certificate.read(certificate.path_for(SSP_DIR / "parameters" / f"{stem}.ssv", m))
+    c = load(m, stem)
     res = certificate.check(c, grid=(200, 200))  # denser than the tuner's 160 x 160
     assert res["margin"] > 0, res
     assert res["margin"] == pytest.approx(c["margin"], rel=0.2)  # the tuner's margin has converged
@@ -120,7 +117,7 @@ def test_committed_certificates_pass_the_dense_check(m, stem):
 def test_noise_set_is_the_certificate_scaled():
     for m in (4, 2):
         base = load(m)
-        noise = certificate.read(certificate.path_for(SSP_DIR / "parameters" / "differentiator_noise.ssv", m))
+        noise = load(m, "differentiator_noise")
         s = noise["alpha"] / base["alpha"]
         np.testing.assert_allclose(noise["L"], np.array(base["L"]) * s ** np.arange(1, m + 1), rtol=1e-12)
         assert noise["T_max"] == pytest.approx(base["T_max"] / s)

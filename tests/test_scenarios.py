@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ftq_fmu.scenarios import CH, CRITERION, IMPULSE_WINDOW, RECOVERY_S, build_all, err, est_err, robustness_map
-from ftq_fmu.systems import NOISE_ALPHA
+from ftq_fmu.systems import noise_alpha
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +42,7 @@ def test_noise_keeps_tracking_error_below_1e2(done):
     noise = done["runs"]["noise"].result.results
     late = noise.time > 10.0
     assert np.std(noise["plant.X_meas"] - noise["plant.X"]) > 4e-4  # the noise is really there
-    assert noise["differentiator.T_max"][-1] == pytest.approx(106.0 / NOISE_ALPHA)  # certified at alpha = 8
+    assert noise["differentiator.T_max"][-1] == pytest.approx(106.0 / noise_alpha())  # certified at alpha = 8
     assert all(abs(est_err(noise, ch)[0]) == 0.0 for ch in CH)  # the paper's zero initial errors
     for ch in CH:
         assert np.max(np.abs(err(noise, ch)[late])) < CRITERION, ch
@@ -82,7 +82,7 @@ def test_report_json(done):
             "exit_status",
         } <= set(s)
     n = by["noise"]
-    assert n["differentiator"]["alpha"] == NOISE_ALPHA and n["noise_amplitude"] == 1e-3
+    assert n["differentiator"]["alpha"] == noise_alpha() and n["noise_amplitude"] == 1e-3
     assert n["differentiator"]["certificate"] == "ssp/parameters/differentiator_noise.m4.cert.json"
     assert n["differentiator"]["initial_errors"] == {ch: 0.0 for ch in CH}
     assert by["fl"]["differentiator"]["certificate"] == "ssp/parameters/differentiator.m4.cert.json"
@@ -94,9 +94,9 @@ def test_report_json(done):
 
 @pytest.mark.slow
 def test_robustness_map_marks_pass_and_fail(tmp_path):
-    rob = robustness_map(tmp_path, workers=2, alphas=(NOISE_ALPHA, 40.0), amplitudes=(0.0, 1e-3))
+    rob = robustness_map(tmp_path, workers=2, alphas=(noise_alpha(), 40.0), amplitudes=(0.0, 1e-3))
     assert rob["passed"].tolist() == [[True, True], [True, False]]
-    assert rob["largest_passing_alpha"] == {0.0: 40.0, 1e-3: NOISE_ALPHA}
+    assert rob["largest_passing_alpha"] == {0.0: 40.0, 1e-3: noise_alpha()}
     assert rob["path"].is_file()
 
 

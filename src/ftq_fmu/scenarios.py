@@ -31,7 +31,7 @@ from .core.differentiator import settling_time_bound
 from .errors import FtqError
 from .metrics import run_metrics
 from .plots import pyplot, save
-from .systems import NOISE_ALPHA, REPO, SSP_DIR
+from .systems import REPO, SSP_DIR, noise_alpha
 
 CH = ("X", "Y", "Z", "psi")
 IMPULSE = SSP_DIR / "scenarios" / "impulse.toml"
@@ -159,7 +159,7 @@ def figures(res: dict) -> list[Figure]:
     figs.append(f)
     tn = noise.time
     na = float(noise["differentiator.T_max"][-1])
-    tag = f"noise 0.001, certified gains at alpha = {NOISE_ALPHA:g} (T_max = {na:.2f} s)"
+    tag = f"noise 0.001, certified gains at alpha = {noise_alpha():g} (T_max = {na:.2f} s)"
     f = Figure(
         "fig08",
         f"Fig. 8: estimation errors, {tag}, zero initial errors",
@@ -455,7 +455,7 @@ TITLES = {
     "fl": "FL controller (estimation, Figs. 4-7)",
     "fl_true": "FL controller on the true state (Fig. 4)",
     "pid": "PID baseline (Fig. 4)",
-    "noise": f"measurement noise 0.001, certified gains at alpha = {NOISE_ALPHA:g} (Figs. 8-12)",
+    "noise": "measurement noise 0.001, certified gains at alpha = {noise_alpha:g} (Figs. 8-12)",
     "noise_alpha40": "measurement noise 0.001, certified gains at alpha = 40 (evidence: it cannot meet the criterion)",
     "impulse": "impulsive perturbation (Fig. 13)",
     "impulse_true": "impulsive perturbation, true state (Fig. 13)",
@@ -538,7 +538,7 @@ def build_all(out: Path, workers: int = 2, progress: bool = True, robustness: bo
     ]
     res = {r.name: res[r.name] for r in todo}  # in the table's order
     for name, run in res.items():
-        report += scenario_table(TITLES[name], run)
+        report += scenario_table(TITLES[name].format(noise_alpha=noise_alpha()), run)
     n40 = res["noise_alpha40"].result.results
     acc = n40["differentiator.d2X_hat"] - true_derivative(n40, "X", 2) if len(n40.time) > 2 else np.array([np.nan])
     evidence = {

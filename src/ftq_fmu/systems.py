@@ -38,11 +38,20 @@ BUILD_HASH = "resources/ftq_build_hash.txt"
 #: the differentiator's parameter set; the LMI tuner writes its gains into it:
 #: ``ftq-tune --m all --mu 0.02 --alpha 40 --ssv ssp/parameters/differentiator.ssv`` (other entries kept)
 TUNED_SSV = "differentiator.ssv"
-#: the noise experiment's set: the certificates of TUNED_SSV scaled to NOISE_ALPHA, zero initial errors:
+#: the noise experiment's set: the certificates of TUNED_SSV scaled to alpha = 8, zero initial errors:
 #: ``ftq-tune --m all --alpha 8 --scale-from ssp/parameters/differentiator.ssv --zero-initial-errors
 #: --ssv ssp/parameters/differentiator_noise.ssv``
 NOISE_SSV = "differentiator_noise.ssv"
-NOISE_ALPHA = 8.0
+
+
+def noise_alpha() -> float:
+    """The alpha of the noise experiment's set (its one home is that SSV)."""
+    from .ssp.reader import read_ssv
+
+    path = SSP_DIR / "parameters" / NOISE_SSV
+    return float(next(p.value for p in read_ssv(path, str(path)) if p.name == "alpha"))
+
+
 _R = "Real"
 
 
@@ -107,7 +116,7 @@ def system_specs() -> dict[str, SystemSpec]:
     specs = _base_specs()
     main = specs["system"]
     # Figs. 8-12: measurement noise 0.001 (seeded) on the differentiator's inputs, zero initial
-    # observation errors as in the paper.  The gains are the certified ones scaled to NOISE_ALPHA,
+    # observation errors as in the paper.  The gains are the certified ones scaled to noise_alpha(),
     # the largest alpha at which this loop meets the criterion (docs: README, "noise experiment");
     # the estimate starts exact, so the controller does not hold hover.
     sets = {"plant": "plant_noise.ssv", "differentiator": NOISE_SSV, "controller": "controller_noise.ssv"}
@@ -120,7 +129,7 @@ def system_specs() -> dict[str, SystemSpec]:
         comps,
         main.connections,
         description=f"The paper's loop with measurement noise 0.001 (Figs. 8-12), certified gains at alpha = "
-        f"{NOISE_ALPHA:g}",
+        f"{noise_alpha():g}",
     )
     return specs
 
