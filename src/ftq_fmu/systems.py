@@ -52,6 +52,22 @@ def noise_alpha() -> float:
     return float(next(p.value for p in read_ssv(path, str(path)) if p.name == "alpha"))
 
 
+#: ``ssv:ParameterSet/@name`` of each set: one name per variant of the system, so that a tool which
+#: applies one set by name (``ecos simulate --parameterSet paper``) configures a whole system with it.
+#: The FMUs' start values are the "paper" sets (fmu.build.PAPER_SETS), so a variant's own sets suffice.
+SET_NAMES = {
+    "plant.ssv": "paper",
+    TUNED_SSV: "paper",
+    "controller.ssv": "paper",
+    "reference.ssv": "paper",
+    "pid.ssv": "paper",
+    "differentiator_defaults.ssv": "untuned",
+    "controller_true.ssv": "true_state",
+    "plant_noise.ssv": "noise",
+    NOISE_SSV: "noise",
+    "controller_noise.ssv": "noise",
+}
+
 _R = "Real"
 
 
@@ -178,7 +194,7 @@ def generated_sources() -> dict[Path, bytes]:
     the tuner maintains it (``differentiator_defaults.ssv`` holds the untuned start values)."""
     out = {SSP_DIR / "systems" / f"{name}.ssd": ssd_document(spec) for name, spec in system_specs().items()}
     for fname, params in parameter_sets().items():
-        out[SSP_DIR / "parameters" / fname] = ssv_document(fname.removesuffix(".ssv"), params)
+        out[SSP_DIR / "parameters" / fname] = ssv_document(SET_NAMES[fname], params)
     return out
 
 

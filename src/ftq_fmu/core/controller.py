@@ -30,6 +30,10 @@ from .linearization import (
 from .params import QuadrotorParams
 from .reconstruction import reconstruct
 
+#: instants closer than this are the same (hosts pass t = t0 + k h, or a sum of k steps: 2.65 or
+#: 2.6499999999998 at k = 2650), so the hover hold ends at the same communication point in every host
+TIME_TOLERANCE = 1e-9
+
 MODES = ("true", "estimated")
 
 
@@ -76,7 +80,7 @@ class FLController:
         Raises ``SingularityError`` outside the domain where Delta is invertible.
         """
         p = self.params
-        self.holding = t < self.hold_until
+        self.holding = t < self.hold_until - TIME_TOLERANCE
         if self.holding:  # the estimates may still be peaking: no reconstruction, no law
             self.ubar = [0.0] * 4
             self.v = [0.0] * 4

@@ -6,9 +6,25 @@ needs only Python and numpy, and two FMUs never share a module name.  The build 
 process, because pythonfmu imports the slave script to read its variables and that copy must not
 stay in the process that later runs the FMUs.
 
-After packaging, every FMU is checked with ``fmpy.validate_fmu`` and a build is refused if it
-reports any problem.  ``ensure_fmus`` rebuilds only FMUs whose sources changed: the FMU carries the
-SHA-256 of its sources in ``resources/ftq_build_hash.txt``.
+After packaging, the build finishes each FMU (``finish``):
+
+- **Start values**: the parameters of the paper's system (the parameter set each FMU gets in
+  ``ssp/systems/system.ssd``, ``PAPER_SETS``: the certified differentiator gains among them) become the
+  FMU's start values, in ``modelDescription.xml`` and in ``resources/ftq_start_values.json`` (which
+  the slave reads), so an FMU used with no SSP around it runs the paper's configuration.
+  ``set_start_values`` does the same for ``ftq-tune --fmu``.  The GUID is a hash of the model
+  description, so it changes whenever the description does.
+- **Native loader** (Linux): pythonfmu's binary runs only in a process that already has Python.
+  ``native/ftq_loader.c``, compiled here with the system C compiler, becomes
+  ``binaries/linux64/<model>.so``; it starts the CPython the FMU was built with where the host has
+  none, and forwards every FMI call to pythonfmu's binary (``<model>.pythonfmu.so``).  The embedded
+  interpreter finds numpy through ``_runtime.py`` and ``resources/ftq_runtime.json``.  Without a C
+  compiler the FMU keeps pythonfmu's binary alone (Python hosts only) and the build says so.
+- **Documentation**: ``documentation/index.html`` (``documentation.py``).
+
+Every FMU is then checked with ``fmpy.validate_fmu`` and a build is refused if it reports any
+problem.  ``ensure_fmus`` rebuilds only FMUs whose sources changed: the FMU carries the SHA-256 of
+its sources (and of its start values and the building Python) in ``resources/ftq_build_hash.txt``.
 
 Command line: ``python -m ftq_fmu.fmu.build [--dest DIR] [--force] [NAME ...]``.
 """
@@ -17,18 +33,27 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import os
 import shutil
+import site
 import subprocess
 import sys
+import sysconfig
 import tempfile
+import uuid
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 CORE = HERE.parent / "core"
+NATIVE = HERE / "native"
+PARAMETERS = HERE.parents[2] / "ssp" / "parameters"
 HASH_FILE = "ftq_build_hash.txt"
+RUNTIME_FILE = "ftq_runtime.json"  # read by _runtime.py inside the FMU
+START_VALUES_FILE = "ftq_start_values.json"  # read by slave_base.py inside the FMU
+EXITFIX = "libftq_exitfix.so"
 
 
 @dataclass(frozen=True)
@@ -53,6 +78,16 @@ SPECS = {
     )
 }
 
+#: the parameter set (under ssp/parameters/) whose values each FMU takes as its start values: the
+#: sets the paper's systems bind (system.ssd; the PID's from system_pid.ssd)
+PAPER_SETS = {
+    "FtqPlant": "plant.ssv",
+    "FtqDifferentiator": "differentiator.ssv",
+    "FtqController": "controller.ssv",
+    "FtqReference": "reference.ssv",
+    "FtqPid": "pid.ssv",
+}
+
 
 class FmuBuildError(RuntimeError):
     """An FMU could not be built or does not validate."""
@@ -63,15 +98,61 @@ def core_files() -> list[Path]:
     return sorted(p for p in CORE.glob("*.py") if p.name != "closed_loop.py")
 
 
+def _sources(spec: FmuSpec) -> list[Path]:
+    fixed = ["slave_base.py", "_runtime.py", "build.py", "documentation.py"]
+    return [HERE / "slaves" / spec.script, *(HERE / f for f in fixed), *sorted(NATIVE.glob("*.c")), *core_files()]
+
+
 def source_hash(spec: FmuSpec) -> str:
+    """What a built FMU depends on: its sources, its start values, pythonfmu and the building Python."""
     import pythonfmu
 
     h = hashlib.sha256()
-    h.update(f"pythonfmu {pythonfmu.__version__}\n{spec}\n".encode())
-    for p in [HERE / "slaves" / spec.script, HERE / "slave_base.py", HERE / "build.py", *core_files()]:
+    h.update(f"pythonfmu {pythonfmu.__version__}\n{spec}\n{json.dumps(python_runtime(), sort_keys=True)}\n".encode())
+    for p in [*_sources(spec), paper_set(spec.name)]:
         h.update(p.name.encode())
-        h.update(p.read_bytes())
+        h.update(p.read_bytes() if p.is_file() else b"missing")
     return h.hexdigest()
+
+
+def paper_set(name: str) -> Path:
+    return PARAMETERS / PAPER_SETS[name]
+
+
+def python_runtime() -> dict:
+    """The Python this build runs in, as an FMU's native loader and ``_runtime.py`` need it."""
+    soname = sysconfig.get_config_var("INSTSONAME") or ""
+    dirs = [sysconfig.get_config_var(v) or "" for v in ("LIBDIR", "LIBPL")]
+    if sysconfig.get_config_var("MULTIARCH"):
+        dirs.insert(1, os.path.join(dirs[0], sysconfig.get_config_var("MULTIARCH")))
+    libpython = next((os.path.join(d, soname) for d in dirs if soname and os.path.isfile(os.path.join(d, soname))), "")
+    import numpy
+
+    folders = [*site.getsitepackages(), str(Path(numpy.__file__).resolve().parents[1])]
+    return {
+        "version": sys.version.split()[0],
+        "executable": sys.executable,
+        "home": sys.base_prefix,
+        "libpython": libpython,
+        "soname": soname,
+        "site_packages": list(dict.fromkeys(folders)),
+        "numpy": numpy.__version__,
+    }
+
+
+def runtime_requirements(native: bool) -> str:
+    """The sentence every FMU's description and documentation carry."""
+    rt = python_runtime()
+    major_minor = ".".join(rt["version"].split(".")[:2])
+    if native:
+        how = (
+            f"The linux64 binary loads libpython itself when its host has no Python: {rt['libpython'] or rt['soname']}"
+            f" (override: FTQ_FMU_LIBPYTHON), with numpy from {rt['site_packages'][0]} (override: "
+            "FTQ_FMU_PYTHONPATH). In a Python host it uses that host's interpreter, which must import numpy."
+        )
+    else:
+        how = "It loads only in a process that already runs that Python (built without a C compiler)."
+    return f"Runtime: Linux x86_64 (or win64 in a Python host), CPython {major_minor} with numpy. {how}"
 
 
 def built_hash(fmu: Path) -> str | None:
@@ -93,7 +174,7 @@ def default_fmu_dir() -> Path:
 
 
 def _build_here(spec: FmuSpec, dest: Path) -> Path:
-    """Package one FMU (runs in the child process)."""
+    """Package one FMU with pythonfmu (runs in the child process)."""
     from pythonfmu.builder import FmuBuilder
 
     with tempfile.TemporaryDirectory(prefix=f"ftq_{spec.name}_") as tmp:
@@ -103,14 +184,166 @@ def _build_here(spec: FmuSpec, dest: Path) -> Path:
         for f in core_files():
             shutil.copy2(f, pkg / f.name)
         shutil.copy2(HERE / "slave_base.py", pkg / "_slave_base.py")
+        shutil.copy2(HERE / "_runtime.py", pkg / "_runtime.py")
         script = stage / spec.script
         shutil.copy2(HERE / "slaves" / spec.script, script)
         (stage / HASH_FILE).write_text(source_hash(spec) + "\n")
+        (stage / RUNTIME_FILE).write_text(json.dumps(python_runtime(), indent=1) + "\n")
         out = FmuBuilder.build_FMU(
-            script, dest=dest / spec.filename, project_files=[pkg, stage / HASH_FILE],
-            needsExecutionTool="true", canHandleVariableCommunicationStepSize="true",
-        )  # fmt: skip
+            script,
+            dest=dest / spec.filename,
+            project_files=[pkg, stage / HASH_FILE, stage / RUNTIME_FILE],
+            needsExecutionTool="true",
+            canHandleVariableCommunicationStepSize="true",
+        )
     return Path(out)
+
+
+def c_compiler() -> str | None:
+    """``$CC``, else ``cc`` or ``gcc`` on the PATH (Linux only: the loader uses dlopen)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+
+
+def compile_native(name: str, out_dir: Path) -> dict[str, bytes]:
+    """The FMU's linux64 loader and exit fix, compiled for this Python: {file name: bytes}."""
+    import fmpy
+
+    cc = c_compiler()
+    rt = python_runtime()
+    headers = Path(fmpy.__file__).parent / "c-code"
+    defines = {
+        "FTQ_MODEL": name,
+        "FTQ_LIBPYTHON": rt["libpython"],
+        "FTQ_LIBPYTHON_SONAME": rt["soname"],
+        "FTQ_PYTHONHOME": rt["home"],
+    }
+    flags = ["-shared", "-fPIC", "-O2", "-Wall", "-Wno-format-truncation"]
+    jobs = {
+        f"{name}.so": [*flags, f"-I{headers}", *(f"-D{k}={json.dumps(v)}" for k, v in defines.items()),
+                       str(NATIVE / "ftq_loader.c"), "-ldl", "-lpthread"],
+        EXITFIX: [*flags, str(NATIVE / "ftq_exitfix.c")],
+    }  # fmt: skip
+    out = {}
+    for fname, args in jobs.items():
+        target = out_dir / fname
+        proc = subprocess.run([cc, *args, "-o", str(target)], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise FmuBuildError(f"compiling {fname} with {cc} failed:\n{proc.stderr}")
+        out[fname] = target.read_bytes()
+    return out
+
+
+def _format(value, type_: str) -> str:
+    if type_ == "Boolean":
+        return "true" if value else "false"
+    if type_ == "Real":
+        return repr(float(value))
+    return str(int(value)) if type_ == "Integer" else str(value)
+
+
+def _parse(text: str, type_: str):
+    if type_ == "Boolean":
+        return text in ("true", "1")
+    if type_ == "Real":
+        return float(text)
+    return int(text) if type_ in ("Integer", "Enumeration") else text
+
+
+def _set_starts(root, values: dict, label: str) -> dict:
+    """Write ``values`` as start attributes; return every start value of the description, typed."""
+    variables = {sv.get("name"): sv for sv in root.find("ModelVariables")}
+    unknown = sorted(set(values) - set(variables))
+    if unknown:
+        raise FmuBuildError(f"{label}: no variable(s) {unknown} in the FMU; known: {sorted(variables)}")
+    starts = {}
+    for name, sv in variables.items():
+        typed = next(iter(sv))
+        type_ = typed.tag
+        if name in values:
+            if sv.get("causality") not in ("parameter", "input"):
+                raise FmuBuildError(f"{label}: {name} is a {sv.get('causality')}, not a parameter or input")
+            typed.set("start", _format(values[name], type_))
+        if typed.get("start") is not None:
+            starts[name] = _parse(typed.get("start"), type_)
+    return starts
+
+
+def _guid(root) -> str:
+    """A GUID that is a hash of the model description without it: it changes with the description."""
+    from lxml import etree
+
+    root.set("guid", "")
+    stamp = root.attrib.pop("generationDateAndTime", None)  # not content: a rebuild keeps its GUID
+    digest = hashlib.sha256(etree.tostring(root, method="c14n")).hexdigest()
+    if stamp is not None:
+        root.set("generationDateAndTime", stamp)
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "ftq-fmu:" + digest)) + "}"
+
+
+def finish(fmu: Path, values: dict | None = None, native: dict[str, bytes] | None = None, label: str = "") -> Path:
+    """Rewrite ``fmu`` in place: start values, description, GUID, documentation, native loader."""
+    from fmpy import read_model_description
+    from lxml import etree
+
+    from .documentation import index_html
+
+    fmu = Path(fmu)
+    with zipfile.ZipFile(fmu) as zf:
+        entries = {i.filename: zf.read(i) for i in zf.infolist()}
+    root = etree.fromstring(entries["modelDescription.xml"])
+    name = root.find("CoSimulation").get("modelIdentifier")
+    binary = f"binaries/linux64/{name}.so"
+    if native is not None:
+        entries[f"binaries/linux64/{name}.pythonfmu.so"] = entries.pop(binary)
+        entries.update({f"binaries/linux64/{f}": data for f, data in native.items()})
+    has_loader = f"binaries/linux64/{name}.pythonfmu.so" in entries
+    starts = _set_starts(root, values or {}, label or str(fmu))
+    runtime = runtime_requirements(has_loader)
+    base = (root.get("description") or "").split(" Runtime: ")[0].removesuffix(".")
+    root.set("description", f"{base}. {runtime}")
+    root.set("guid", _guid(root))
+    entries["modelDescription.xml"] = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+    entries[f"resources/{START_VALUES_FILE}"] = (json.dumps(starts, indent=1) + "\n").encode()
+    tmp = fmu.with_name(f".{fmu.name}.{os.getpid()}.tmp")
+    try:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+            for fname, data in entries.items():
+                if not fname.startswith("documentation/"):
+                    zf.writestr(fname, data)
+        md = read_model_description(str(tmp))
+        with zipfile.ZipFile(tmp, "a", zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr("documentation/index.html", index_html(md, runtime))
+        os.replace(tmp, fmu)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return fmu
+
+
+def read_start_values(fmu: Path) -> dict:
+    """The start values an FMU declares (from its ``modelDescription.xml``), typed."""
+    from lxml import etree
+
+    with zipfile.ZipFile(fmu) as zf:
+        root = etree.fromstring(zf.read("modelDescription.xml"))
+    return _set_starts(root, {}, str(fmu))
+
+
+def paper_values(name: str) -> dict:
+    """The values of the FMU's paper parameter set (``PAPER_SETS``)."""
+    from ..ssp.reader import read_ssv
+
+    path = paper_set(name)
+    if not path.is_file():
+        raise FmuBuildError(f"{SPECS[name].filename}: its parameter set {path} is missing")
+    return {p.name: p.value for p in read_ssv(path, str(path))}
+
+
+def set_start_values(fmu: Path, values: dict) -> list[str]:
+    """Make ``values`` the FMU's start values (new GUID); return fmpy's validation problems (none: ok)."""
+    finish(fmu, values, label=f"start values for {Path(fmu).name}")
+    return validate(fmu)
 
 
 def validate(fmu: Path) -> list[str]:
@@ -120,7 +353,7 @@ def validate(fmu: Path) -> list[str]:
 
 
 def build(names=None, dest: Path | None = None, force: bool = False, quiet: bool = False) -> list[Path]:
-    """Build (in a child process) the named FMUs, or all, that are missing or stale; validate them."""
+    """Build (in a child process) the named FMUs, or all, that are missing or stale; finish and validate them."""
     dest = Path(dest or default_fmu_dir())
     dest.mkdir(parents=True, exist_ok=True)
     names = list(names or SPECS)
@@ -131,15 +364,22 @@ def build(names=None, dest: Path | None = None, force: bool = False, quiet: bool
     if stale:
         if not quiet:
             print(f"building FMUs {', '.join(stale)} into {dest}", file=sys.stderr)
+        if c_compiler() is None:
+            print("warning: no C compiler (cc): the FMUs get no native loader and load only in Python hosts",
+                  file=sys.stderr)  # fmt: skip
         cmd = [sys.executable, "-m", "ftq_fmu.fmu.build", "--child", "--dest", str(dest), *stale]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
             raise FmuBuildError(f"building {stale} failed:\n{proc.stdout}\n{proc.stderr}")
-        for n in stale:
-            problems = validate(dest / SPECS[n].filename)
-            if problems:
-                (dest / SPECS[n].filename).unlink(missing_ok=True)
-                raise FmuBuildError(f"{SPECS[n].filename} does not validate: {problems}")
+        with tempfile.TemporaryDirectory(prefix="ftq_native_") as tmp:
+            for n in stale:
+                path = dest / SPECS[n].filename
+                native = compile_native(n, Path(tmp)) if c_compiler() else None
+                finish(path, paper_values(n), native, label=f"{PAPER_SETS[n]} -> {path.name}")
+                problems = validate(path)
+                if problems:
+                    path.unlink(missing_ok=True)
+                    raise FmuBuildError(f"{path.name} does not validate: {problems}")
     return [dest / SPECS[n].filename for n in names]
 
 

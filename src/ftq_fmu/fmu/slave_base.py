@@ -14,20 +14,40 @@ Behaviour every slave inherits:
   and the time) and turned into a discard of the step; the slave never raises into pythonfmu,
   whose C layer would report fmi2Fatal.
 - ``modelDescription.xml`` carries units, ``<UnitDefinitions>``, and ``<InitialUnknowns>``
-  (pythonfmu writes neither).
+  (pythonfmu writes neither);
+- start values: the build (and ``ftq-tune --fmu``) writes the FMU's start values into its
+  ``modelDescription.xml`` and into ``resources/ftq_start_values.json``; a declared variable takes
+  its start from that file where it has one, so the FMU runs with the start values it declares;
+- ``_runtime`` (imported first) makes the interpreter find numpy; the slave logs which Python runs it.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import traceback
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
+from . import _runtime  # makes numpy importable, or fails with a clear message
+
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CASTS = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+START_VALUES_FILE = "ftq_start_values.json"
+
+
+def _start_values(resources) -> dict:
+    """The start values recorded in ``resources/ftq_start_values.json`` (empty outside a built FMU)."""
+    if not resources:
+        return {}
+    try:
+        with open(os.path.join(resources, START_VALUES_FILE)) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return {}
 
 
 class AdapterSlave(Fmi2Slave):
@@ -50,11 +70,13 @@ class AdapterSlave(Fmi2Slave):
         self._failed: str | None = None
         self.start_time = 0.0
         self.time = 0.0
+        self._starts = _start_values(self.resources)
+        self.log(f"{self.instance_name}: {_runtime.describe()}", category="logAll")
 
     # -- declaration -------------------------------------------------------------------------
     def _declare(self, name, start, type_, unit, description, **kw) -> int:
         vr = len(self._x)
-        self._x.append(_CASTS[type_](start))
+        self._x.append(_CASTS[type_](self._starts.get(name, start)))
         self._type.append(type_)
         if type_ == "Real":
             self._real_vrs.add(vr)

@@ -95,6 +95,11 @@ def read_parameter_set(root_el, label: str) -> list[Parameter]:
     return out
 
 
+def ssv_name(path: Path) -> str | None:
+    """The ``name`` attribute of the parameter set in ``path``."""
+    return parse_file(path, str(path)).getroot().get("name")
+
+
 def read_ssv(path: Path, label: str) -> list[Parameter]:
     tree = parse_file(path, label)
     validate(tree, "ssv", label)

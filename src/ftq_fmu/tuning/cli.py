@@ -2,7 +2,10 @@
 
     ftq-tune --m 4 --mu 0.02 --alpha 40 --json out.json [--ssv out.ssv]
     ftq-tune --m all --tmax 2.65 --ssv ssp/parameters/differentiator_tuned.ssv
+    ftq-tune --m all --alpha 40 --scale-from ssp/parameters/differentiator.ssv --fmu fmus/FtqDifferentiator.fmu
 
+``--fmu`` writes the certified L, L_psi, mu, alpha and method into the FMU as its start values (the
+FMU gets a new GUID and is validated with fmpy).
 ``--m all`` tunes both channels of the differentiator FMU (X, Y, Z: m = 4; psi: m = 2) with the
 same alpha.  Exit codes: 0 certified, 1 no certified gain found, 2 bad arguments.
 """
@@ -12,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import zipfile
 from pathlib import Path
 
 from . import certificate
@@ -26,30 +30,58 @@ def write_ssv(path: Path, certs: list[dict], zero_initial_errors: bool = False) 
     An existing set keeps its other parameters (initial estimates, sub-steps, ...) in order; the
     gains, mu, alpha and the integration method are replaced or added.
     """
-    from ..ssp.reader import read_ssv
+    from ..ssp.reader import read_ssv, ssv_name
     from ..ssp.writer import ssv_document
 
     params: dict = {}
+    name = path.stem
     if path.exists():
         params = {p.name: p.value for p in read_ssv(path, str(path))}
-    params.update(ssv_parameters(certs))
-    params["method"] = TUNED_METHOD
+        name = ssv_name(path) or name
+    params.update(fmu_start_values(certs))
     if zero_initial_errors:
         from ..core.differentiator import ESTIMATE_NAMES
 
         params.update({f"{n}0": 0.0 for n in ESTIMATE_NAMES})
-    path.write_bytes(ssv_document(path.stem, params))
+    path.write_bytes(ssv_document(name, params))
     for c in certs:
         certificate.write(c, certificate.path_for(path, c["m"]))
     return path
 
 
+def fmu_start_values(certs: list[dict]) -> dict:
+    """The differentiator parameters a set of certificates fixes: L, L_psi, mu, alpha and the method."""
+    return {**ssv_parameters(certs), "method": TUNED_METHOD}
+
+
+def write_fmu(path: Path, certs: list[dict]) -> int:
+    """Make the certified gains the start values of the differentiator FMU ``path`` (new GUID), validated."""
+    from ..fmu.build import FmuBuildError, set_start_values
+
+    if not path.is_file():
+        print(f"error: --fmu {path}: no such file", file=sys.stderr)
+        return 2
+    try:
+        problems = set_start_values(path, fmu_start_values(certs))
+    except (FmuBuildError, KeyError, OSError, zipfile.BadZipFile) as exc:
+        print(f"error: --fmu {path}: {exc}", file=sys.stderr)
+        return 2
+    if problems:
+        print(f"error: --fmu {path} does not validate after writing the start values: {problems}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def write_outputs(a, certs: list[dict]) -> int:
-    """--json (one certificate, or a list) and --ssv."""
+    """--json (one certificate, or a list), --ssv and --fmu."""
     if a.json:
         a.json.write_text(json.dumps(certs[0] if len(certs) == 1 else certs, indent=2) + "\n")
     if a.ssv:
         write_ssv(a.ssv, certs, a.zero_initial_errors)
+    for fmu in a.fmu or []:
+        rc = write_fmu(fmu, certs)
+        if rc:
+            return rc
     return 0
 
 
@@ -75,6 +107,12 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--json", type=Path, help="write the result(s) as JSON")
     ap.add_argument("--ssv", type=Path, help="write an SSV parameter set for the differentiator FMU")
+    ap.add_argument(
+        "--fmu",
+        type=Path,
+        action="append",
+        help="make the certified gains the start values of this FtqDifferentiator.fmu (repeatable)",
+    )
     ap.add_argument("--solver", default="CLARABEL")
     ap.add_argument("--noise", type=float, default=1e-3, help="noise amplitude for the noise figure (default 1e-3)")
     ap.add_argument("--h", type=float, default=1e-3, help="communication step for the noise figure (default 1e-3 s)")

@@ -1,0 +1,261 @@
+/*
+ * ftq_loader.c: the FMI 2.0 entry points of an ftq-fmu FMU on Linux.
+ *
+ * A pythonfmu binary runs the slave inside an embedded CPython, but it is not linked to libpython:
+ * it loads only in a process that already runs Python.  This loader is the FMU's
+ * binaries/linux64/<model>.so.  On the first fmi2Instantiate it
+ *   1. uses the Python already in the process, if there is one (fmpy, libcosimpy, ...), or else
+ *      dlopens libpython with RTLD_GLOBAL, so that the interpreter's extension modules (math, numpy)
+ *      resolve their Py* symbols: $FTQ_FMU_LIBPYTHON if it is set (and then only that), else the
+ *      library recorded at build time (FTQ_LIBPYTHON), else its soname on the loader's search path
+ *      (FTQ_LIBPYTHON_SONAME).
+ *      With the recorded library it also sets that Python's home (FTQ_PYTHONHOME, unless
+ *      PYTHONHOME is set): an embedded interpreter would otherwise search for its standard library
+ *      from the host's executable and may pick another Python's;
+ *   2. dlopens libftq_exitfix.so (RTLD_GLOBAL: a fix for pythonfmu's exit-time use-after-free, see
+ *      ftq_exitfix.c) and the pythonfmu binary next to it (<model>.pythonfmu.so), and forwards
+ *      every FMI call to it.
+ * If no libpython can be loaded, fmi2Instantiate logs what is missing and how to fix it, and
+ * returns NULL; it never crashes the host.  No Python symbol is referenced here.
+ *
+ * Compiled by ftq_fmu.fmu.build with the system C compiler:
+ *   cc -shared -fPIC -O2 -I<fmpy>/c-code -DFTQ_MODEL=... -DFTQ_LIBPYTHON=... -DFTQ_LIBPYTHON_SONAME=... -ldl
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <wchar.h>
+
+#include "fmi2Functions.h"
+
+#ifndef FTQ_MODEL
+#error "FTQ_MODEL (the model identifier) must be defined"
+#endif
+#ifndef FTQ_LIBPYTHON
+#define FTQ_LIBPYTHON ""
+#endif
+#ifndef FTQ_LIBPYTHON_SONAME
+#define FTQ_LIBPYTHON_SONAME ""
+#endif
+#ifndef FTQ_PYTHONHOME
+#define FTQ_PYTHONHOME ""
+#endif
+
+/* Every FMI 2.0 Co-Simulation function that the pythonfmu binary exports, besides the three
+   answered here (fmi2GetTypesPlatform, fmi2GetVersion, fmi2Instantiate). */
+#define FTQ_FORWARDED(X)                                                                           \
+    X(fmi2SetDebugLogging) X(fmi2FreeInstance) X(fmi2SetupExperiment) X(fmi2EnterInitializationMode) \
+    X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2Reset) X(fmi2GetReal) X(fmi2GetInteger)    \
+    X(fmi2GetBoolean) X(fmi2GetString) X(fmi2SetReal) X(fmi2SetInteger) X(fmi2SetBoolean)           \
+    X(fmi2SetString) X(fmi2GetFMUstate) X(fmi2SetFMUstate) X(fmi2FreeFMUstate)                      \
+    X(fmi2SerializedFMUstateSize) X(fmi2SerializeFMUstate) X(fmi2DeSerializeFMUstate)               \
+    X(fmi2GetDirectionalDerivative) X(fmi2SetRealInputDerivatives) X(fmi2GetRealOutputDerivatives)  \
+    X(fmi2DoStep) X(fmi2CancelStep) X(fmi2GetStatus) X(fmi2GetRealStatus) X(fmi2GetIntegerStatus)   \
+    X(fmi2GetBooleanStatus) X(fmi2GetStringStatus)
+
+#define FTQ_POINTER(name) static name##TYPE *p_##name;
+FTQ_FORWARDED(FTQ_POINTER)
+static fmi2InstantiateTYPE *p_fmi2Instantiate;
+
+static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
+static int loaded; /* 1 once the pythonfmu binary and all its entry points are resolved */
+
+static void say(const fmi2CallbackFunctions *f, fmi2String instance, fmi2Status status, const char *category,
+                const char *message)
+{
+    if (f && f->logger)
+        f->logger(f->componentEnvironment, instance ? instance : FTQ_MODEL, status, category, "%s", message);
+    else
+        fprintf(stderr, "%s: %s\n", instance ? instance : FTQ_MODEL, message);
+}
+
+/* Make a CPython runtime available with global symbols; message[] says what happened. */
+static int ensure_python(char *message, size_t size)
+{
+    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
+        snprintf(message, size, FTQ_MODEL ": using the Python runtime of the host process");
+        return 1;
+    }
+    const char *chosen = getenv("FTQ_FMU_LIBPYTHON"); /* an explicit choice is the only candidate */
+    const char *candidates[3] = {chosen, FTQ_LIBPYTHON, FTQ_LIBPYTHON_SONAME};
+    char tried[2048] = "";
+    for (int i = 0; i < (chosen && *chosen ? 1 : 3); ++i) {
+        const char *path = candidates[i];
+        if (!path || !*path)
+            continue;
+        void *lib = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
+        if (lib) {
+            const char *home = i == 1 && *FTQ_PYTHONHOME && !getenv("PYTHONHOME") ? FTQ_PYTHONHOME : NULL;
+            if (home) {
+                /* Py_SetPythonHome keeps the pointer: a static buffer */
+                static wchar_t whome[4096];
+                void (*set_home)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(lib, "Py_SetPythonHome");
+                if (set_home && mbstowcs(whome, home, 4095) != (size_t)-1)
+                    set_home(whome);
+                else
+                    setenv("PYTHONHOME", home, 0);
+            }
+            /* Start the interpreter here (no signal handlers: the host owns them) and release the
+               GIL.  pythonfmu then finds it initialised and never finalises it: Py_Finalize at
+               unload corrupts the heap with numpy loaded (measured: abort in libgfortran's fini). */
+            void (*init)(int) = (void (*)(int))dlsym(lib, "Py_InitializeEx");
+            void *(*save)(void) = (void *(*)(void))dlsym(lib, "PyEval_SaveThread");
+            if (!init || !save) {
+                snprintf(message, size, FTQ_MODEL ": %s is not a CPython runtime", path);
+                return 0;
+            }
+            init(0);
+            save();
+            snprintf(message, size, FTQ_MODEL ": loaded the Python runtime %s%s%s%s", path,
+                     i == 0 ? " (from FTQ_FMU_LIBPYTHON)" : "", home ? ", home " : "", home ? home : "");
+            return 1;
+        }
+        size_t used = strlen(tried);
+        snprintf(tried + used, sizeof tried - used, "\n  %s: %s", path, dlerror());
+    }
+    snprintf(message, size,
+             FTQ_MODEL " needs the CPython shared library it was built with (" FTQ_LIBPYTHON_SONAME
+                       "), and none could be loaded:%s\n"
+                       "Install that Python (with its shared library), or set FTQ_FMU_LIBPYTHON to the "
+                       "full path of a libpython3.x.so of a Python that has numpy.",
+             tried);
+    return 0;
+}
+
+/* dlopen <dir of this library>/<FTQ_MODEL>.pythonfmu.so and resolve its entry points. */
+static int load_pythonfmu(char *message, size_t size)
+{
+    Dl_info self;
+    if (!dladdr((void *)&fmi2Instantiate, &self) || !self.dli_fname) {
+        snprintf(message, size, FTQ_MODEL ": cannot locate its own binary (dladdr failed)");
+        return 0;
+    }
+    char path[4096];
+    snprintf(path, sizeof path, "%s", self.dli_fname);
+    char *slash = strrchr(path, '/');
+    size_t dir = slash ? (size_t)(slash - path + 1) : 0;
+    snprintf(path + dir, sizeof path - dir, "%s", "libftq_exitfix.so");
+    if (!dlopen(path, RTLD_NOW | RTLD_GLOBAL)) { /* see ftq_exitfix.c */
+        snprintf(message, size, FTQ_MODEL ": cannot load %s: %s", path, dlerror());
+        return 0;
+    }
+    snprintf(path + dir, sizeof path - dir, "%s", FTQ_MODEL ".pythonfmu.so");
+    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) {
+        snprintf(message, size, FTQ_MODEL ": cannot load the pythonfmu binary %s: %s", path, dlerror());
+        return 0;
+    }
+#define FTQ_RESOLVE(name)                                                                        \
+    if (!(p_##name = (name##TYPE *)dlsym(lib, #name))) {                                         \
+        snprintf(message, size, FTQ_MODEL ": %s does not export " #name, path);                  \
+        return 0;                                                                                \
+    }
+    FTQ_FORWARDED(FTQ_RESOLVE)
+    FTQ_RESOLVE(fmi2Instantiate)
+    return 1;
+}
+
+FMI2_Export const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+FMI2_Export const char *fmi2GetVersion(void) { return fmi2Version; }
+
+FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                                          fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                                          fmi2Boolean visible, fmi2Boolean loggingOn)
+{
+    char message[8192] = "";
+    pthread_mutex_lock(&load_lock);
+    int ok = loaded;
+    if (!ok) {
+        ok = ensure_python(message, sizeof message);
+        if (ok && loggingOn)
+            say(functions, instanceName, fmi2OK, "logAll", message);
+        ok = ok && load_pythonfmu(message, sizeof message);
+        loaded = ok;
+    }
+    pthread_mutex_unlock(&load_lock);
+    if (!ok) {
+        say(functions, instanceName, fmi2Error, "logError", message);
+        return NULL;
+    }
+    fmi2Component c = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, functions, visible,
+                                        loggingOn);
+    if (!c) {
+        /* the slave's _runtime.py leaves the reason here when the interpreter cannot import numpy */
+        const char *why = getenv("FTQ_FMU_ERROR");
+        if (why && *why) {
+            say(functions, instanceName, fmi2Error, "logError", why);
+            unsetenv("FTQ_FMU_ERROR");
+        } else {
+            say(functions, instanceName, fmi2Error, "logError",
+                FTQ_MODEL ": the Python slave could not be instantiated (FTQ_FMU_PYTHONPATH adds folders "
+                          "where its packages can be found)");
+        }
+    }
+    return c;
+}
+
+/* Forwarders: a component exists only if fmi2Instantiate succeeded, so the pointers are set. */
+FMI2_Export fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
+{ return p_fmi2SetDebugLogging(c, on, n, cat); }
+FMI2_Export void fmi2FreeInstance(fmi2Component c)
+{ if (c && loaded) p_fmi2FreeInstance(c); }
+FMI2_Export fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real t0,
+                                           fmi2Boolean stopDef, fmi2Real t1)
+{ return p_fmi2SetupExperiment(c, tolDef, tol, t0, stopDef, t1); }
+FMI2_Export fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return p_fmi2EnterInitializationMode(c); }
+FMI2_Export fmi2Status fmi2ExitInitializationMode(fmi2Component c) { return p_fmi2ExitInitializationMode(c); }
+FMI2_Export fmi2Status fmi2Terminate(fmi2Component c) { return p_fmi2Terminate(c); }
+FMI2_Export fmi2Status fmi2Reset(fmi2Component c) { return p_fmi2Reset(c); }
+FMI2_Export fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
+{ return p_fmi2GetReal(c, vr, n, v); }
+FMI2_Export fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[])
+{ return p_fmi2GetInteger(c, vr, n, v); }
+FMI2_Export fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[])
+{ return p_fmi2GetBoolean(c, vr, n, v); }
+FMI2_Export fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[])
+{ return p_fmi2GetString(c, vr, n, v); }
+FMI2_Export fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
+{ return p_fmi2SetReal(c, vr, n, v); }
+FMI2_Export fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                      const fmi2Integer v[])
+{ return p_fmi2SetInteger(c, vr, n, v); }
+FMI2_Export fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                      const fmi2Boolean v[])
+{ return p_fmi2SetBoolean(c, vr, n, v); }
+FMI2_Export fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[])
+{ return p_fmi2SetString(c, vr, n, v); }
+FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { return p_fmi2GetFMUstate(c, s); }
+FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { return p_fmi2SetFMUstate(c, s); }
+FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { return p_fmi2FreeFMUstate(c, s); }
+FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size)
+{ return p_fmi2SerializedFMUstateSize(c, s, size); }
+FMI2_Export fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size)
+{ return p_fmi2SerializeFMUstate(c, s, b, size); }
+FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate *s)
+{ return p_fmi2DeSerializeFMUstate(c, b, size, s); }
+FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                                    const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
+                                                    fmi2Real dz[])
+{ return p_fmi2GetDirectionalDerivative(c, u, nu, z, nz, dv, dz); }
+FMI2_Export fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                                   const fmi2Integer order[], const fmi2Real v[])
+{ return p_fmi2SetRealInputDerivatives(c, vr, n, order, v); }
+FMI2_Export fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                                    const fmi2Integer order[], fmi2Real v[])
+{ return p_fmi2GetRealOutputDerivatives(c, vr, n, order, v); }
+FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
+{ return p_fmi2DoStep(c, t, h, noSetPrior); }
+FMI2_Export fmi2Status fmi2CancelStep(fmi2Component c) { return p_fmi2CancelStep(c); }
+FMI2_Export fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v)
+{ return p_fmi2GetStatus(c, k, v); }
+FMI2_Export fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
+{ return p_fmi2GetRealStatus(c, k, v); }
+FMI2_Export fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v)
+{ return p_fmi2GetIntegerStatus(c, k, v); }
+FMI2_Export fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v)
+{ return p_fmi2GetBooleanStatus(c, k, v); }
+FMI2_Export fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v)
+{ return p_fmi2GetStringStatus(c, k, v); }

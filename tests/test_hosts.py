@@ -1,0 +1,261 @@
+"""The FMUs in hosts that are not Python: a C host of our own (dlopen, no libpython), ecos (C++).
+
+The C host (``tests/hosts/fmi2_host.c``) is compiled here with the system C compiler.  It links no
+libpython and the tests give it no ``LD_PRELOAD`` and no Python variables: each FMU's native loader
+has to find its Python by itself.  fmpy (in this Python process) is the reference.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import sysconfig
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+
+import ftq_fmu
+from ftq_fmu.fmu.build import SPECS, build, c_compiler
+
+HERE = Path(__file__).parent
+H = 1e-3
+#: a minimal environment: no PYTHONHOME/PYTHONPATH/VIRTUAL_ENV, no LD_PRELOAD
+BARE_ENV = {"PATH": "/usr/bin:/bin", "LANG": "C.UTF-8"}
+
+pytestmark = pytest.mark.skipif(c_compiler() is None, reason="no C compiler (cc) for the native loader and host")
+
+
+@pytest.fixture(scope="session")
+def fmus():
+    return {p.stem: p for p in build()}
+
+
+@pytest.fixture(scope="session")
+def c_host(tmp_path_factory) -> Path:
+    import fmpy
+
+    out = tmp_path_factory.mktemp("c_host") / "fmi2_host"
+    headers = Path(fmpy.__file__).parent / "c-code"
+    cmd = [c_compiler(), "-O2", "-Wall", f"-I{headers}", "-o", str(out), str(HERE / "hosts" / "fmi2_host.c"), "-ldl"]
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    needed = subprocess.run(["readelf", "-d", str(out)], capture_output=True, text=True).stdout
+    assert "libpython" not in needed
+    return out
+
+
+def unzip(fmu: Path, dest: Path) -> Path:
+    with zipfile.ZipFile(fmu) as zf:
+        zf.extractall(dest)
+    return dest
+
+
+def real_outputs(md) -> list:
+    return [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+
+
+def run_c_host(host: Path, fmu_dir: Path, md, stop: float, env: dict | None = None):
+    vrs = ",".join(str(v.valueReference) for v in real_outputs(md))
+    cmd = [str(host), str(fmu_dir), md.coSimulation.modelIdentifier, md.guid, str(H), str(stop), vrs]
+    return subprocess.run(cmd, capture_output=True, text=True, env=env or BARE_ENV, timeout=120)
+
+
+@pytest.mark.parametrize("name", sorted(SPECS))
+def test_c_host_runs_each_fmu_like_fmpy(fmus, c_host, tmp_path, name):
+    """1 s of each FMU, with its default (paper) start values and inputs, in the C host and in fmpy."""
+    md = read_model_description(str(fmus[name]))
+    proc = run_c_host(c_host, unzip(fmus[name], tmp_path / name), md, 1.0)
+    assert proc.returncode == 0, proc.stderr
+    theirs = np.loadtxt(proc.stdout.splitlines(), delimiter=",", ndmin=2)
+    ours = simulate_fmu(str(fmus[name]), stop_time=1.0, output_interval=H, output=[v.name for v in real_outputs(md)])
+    assert theirs.shape == (1001, 1 + len(real_outputs(md)))
+    np.testing.assert_allclose(theirs[:, 0], ours["time"], rtol=0, atol=1e-12)
+    mine = np.column_stack([ours[v.name] for v in real_outputs(md)])
+    assert np.max(np.abs(theirs[:, 1:] - mine) / np.maximum(1.0, np.abs(mine))) <= 1e-12
+    if name == "FtqPlant":  # it moved: with zero thrust it falls (z down)
+        assert theirs[-1, 1 + [v.name for v in real_outputs(md)].index("Z")] == pytest.approx(9.81 / 2, rel=1e-3)
+
+
+def test_loader_without_python_returns_null_and_says_why(fmus, c_host, tmp_path):
+    md = read_model_description(str(fmus["FtqPlant"]))
+    env = {**BARE_ENV, "FTQ_FMU_LIBPYTHON": str(tmp_path / "libpython3.99.so")}
+    proc = run_c_host(c_host, unzip(fmus["FtqPlant"], tmp_path / "fmu"), md, 0.01, env)
+    assert proc.returncode == 4, proc.stderr  # fmi2Instantiate returned NULL; the host did not crash
+    assert "needs the CPython shared library" in proc.stderr and "libpython3.99.so" in proc.stderr
+    assert "FTQ_FMU_LIBPYTHON" in proc.stderr
+
+
+def _python_home_without_site_packages(dest: Path) -> Path:
+    """A PYTHONHOME with this Python's standard library (symlinked) and no site-packages."""
+    stdlib = Path(sysconfig.get_paths()["stdlib"])
+    lib = dest / "lib" / stdlib.name
+    lib.mkdir(parents=True)
+    for entry in stdlib.iterdir():
+        if entry.name != "site-packages":
+            (lib / entry.name).symlink_to(entry)
+    return dest
+
+
+def test_loader_without_numpy_returns_null_and_says_how_to_fix(fmus, c_host, tmp_path):
+    """An interpreter that cannot import numpy: NULL with the fix; FTQ_FMU_PYTHONPATH is that fix."""
+    md = read_model_description(str(fmus["FtqPlant"]))
+    fmu_dir = unzip(fmus["FtqPlant"], tmp_path / "fmu")
+    (fmu_dir / "resources" / "ftq_runtime.json").write_text('{"site_packages": []}')  # forget the build env
+    home = _python_home_without_site_packages(tmp_path / "home")
+    proc = run_c_host(c_host, fmu_dir, md, 0.01, {**BARE_ENV, "PYTHONHOME": str(home)})
+    assert proc.returncode == 4, proc.stderr
+    assert "needs numpy" in proc.stderr and "FTQ_FMU_PYTHONPATH" in proc.stderr
+
+    import numpy
+
+    site_dir = str(Path(numpy.__file__).resolve().parents[1])
+    env = {**BARE_ENV, "PYTHONHOME": str(home), "FTQ_FMU_PYTHONPATH": site_dir}
+    proc = run_c_host(c_host, fmu_dir, md, 0.01, env)
+    assert proc.returncode == 0, proc.stderr
+
+
+# -- ecos (the C++ co-simulation engine shipped in the ecospy wheel) -------------------------------
+
+
+def ecos_binary(tmp_path: Path) -> Path:
+    ecospy = pytest.importorskip("ecospy")  # in the test extra
+    src = Path(ecospy.__file__).parent / "binaries" / "ecos"
+    if not src.is_file():
+        pytest.skip(f"ecospy {getattr(ecospy, '__version__', '')} has no Linux ecos binary")
+    exe = tmp_path / "ecos"
+    shutil.copy2(src, exe)  # the wheel installs it without its run bit
+    exe.chmod(exe.stat().st_mode | stat.S_IXUSR)
+    missing = [ln for ln in subprocess.run(["ldd", str(exe)], capture_output=True, text=True).stdout.splitlines()
+               if "not found" in ln]  # fmt: skip
+    if missing:
+        pytest.skip(f"ecos needs system libraries that are missing ({'; '.join(m.strip() for m in missing)}): "
+                    "install Debian's libtbb12")  # fmt: skip
+    return exe
+
+
+def read_ecos_csv(path: Path) -> dict[str, np.ndarray]:
+    """ecos's CSV: ``instance::name[TYPE]`` columns; the Real ones as arrays."""
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    out = {}
+    for j, head in enumerate(h.strip() for h in rows[0]):
+        if head.endswith("[REAL]"):
+            out[head.removesuffix("[REAL]").replace("::", ".")] = np.array([float(r[j]) for r in rows[1:]])
+    return out
+
+
+@pytest.mark.slow
+def test_ecos_runs_system_ssp_with_the_paper_parameter_set(tmp_path):
+    """``ecos simulate --path system.ssp --parameterSet paper``: the same run as our master."""
+    from ftq_fmu.systems import REPO, ensure_system
+
+    exe = ecos_binary(tmp_path)
+    archive = ensure_system(REPO / "system.ssp")
+    stop = 3.0  # through the hover hold (T_max = 2.65 s) and into tracking
+    cmd = [str(exe), "simulate", "--path", str(archive), "--stepSize", str(H), "--stopTime", str(stop),
+           "--parameterSet", "paper"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=BARE_ENV, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    theirs = read_ecos_csv(tmp_path / "system.csv")
+    ours = ftq_fmu.run(archive, stop=stop)
+    compared = [k for k in theirs if k in ours.results.columns]
+    assert len(compared) >= 60  # every Real output of the four components
+    worst = max(np.max(np.abs(np.asarray(ours[k]) - theirs[k])) for k in compared)
+    assert worst <= 5e-7 + 1e-12  # ecos writes 6 decimals
+    assert np.ptp(theirs["differentiator.X_hat"]) > 0.5  # it moved: the estimate converged from 1 m
+
+
+def test_the_noise_set_is_named_for_ecos():
+    """Every set of a system carries that system's variant name; the FMU defaults are the paper's."""
+    from ftq_fmu.ssp.reader import ssv_name
+    from ftq_fmu.systems import SET_NAMES, SSP_DIR
+
+    for fname, name in SET_NAMES.items():
+        assert ssv_name(SSP_DIR / "parameters" / fname) == name
+
+
+def test_pythonpath_of_this_process_is_untouched_by_an_fmu(fmus):
+    """In a Python host that imports numpy, an FMU adds no site folder to sys.path (pythonfmu itself
+    puts the FMU's resources folder there)."""
+    before = set(sys.path)
+    simulate_fmu(str(fmus["FtqReference"]), stop_time=0.01, output_interval=H)
+    assert [p for p in sys.path if p not in before and Path(p).name != "resources"] == []
+    assert os.environ.get("FTQ_FMU_ERROR") is None
+
+
+# -- the FMUs' own start values: the paper's configuration, the certified gains ---------------------
+
+
+def _gains_from_start_values(starts: dict, m: int) -> list[float]:
+    key = "L" if m == 4 else "L_psi"
+    return [starts[f"{key}[{i}]"] for i in range(1, m + 1)]
+
+
+@pytest.mark.parametrize("m", [4, 2])
+def test_differentiator_fmu_start_values_pass_the_certificate_check(fmus, m):
+    """The gains the FMU declares (modelDescription.xml) pass the dense check with the committed P."""
+    from ftq_fmu.fmu.build import read_start_values
+    from ftq_fmu.systems import SSP_DIR
+    from ftq_fmu.tuning import certificate
+
+    starts = read_start_values(fmus["FtqDifferentiator"])
+    cert = certificate.read(certificate.path_for(SSP_DIR / "parameters" / "differentiator.ssv", m))
+    declared = {**cert, "L": _gains_from_start_values(starts, m), "mu": starts["mu"], "alpha": starts["alpha"]}
+    assert starts["method"] == cert["method"] == "implicit_euler"
+    assert certificate.check(declared, grid=(120, 120))["margin"] > 0
+    untuned = {**declared, "L": [v / 10 ** (m - i) for i, v in enumerate(declared["L"])]}  # a gain 10x off
+    assert certificate.check(untuned, grid=(120, 120))["margin"] < 0
+
+
+def test_every_fmu_defaults_to_the_paper_parameter_sets(fmus):
+    """With no SSP around it, each FMU's start values are those of the paper system's parameter set."""
+    from ftq_fmu.fmu.build import PAPER_SETS, paper_values, read_start_values
+
+    for name, ssv in PAPER_SETS.items():
+        starts = read_start_values(fmus[name])
+        values = paper_values(name)
+        assert values, ssv
+        assert {k: starts[k] for k in values} == values, ssv
+
+
+def test_tuner_writes_certified_start_values_into_an_fmu(fmus, tmp_path):
+    """ftq-tune --fmu: new start values, a new GUID, fmpy validation, and the FMU runs with them."""
+    from fmpy.validation import validate_fmu
+
+    from ftq_fmu.fmu.build import read_start_values
+    from ftq_fmu.systems import SSP_DIR
+    from ftq_fmu.tuning import certificate
+    from ftq_fmu.tuning.cli import main as tune_main
+
+    fmu = tmp_path / "FtqDifferentiator.fmu"
+    shutil.copy2(fmus["FtqDifferentiator"], fmu)
+    guid = read_model_description(str(fmu)).guid
+    ssv = SSP_DIR / "parameters" / "differentiator.ssv"
+    rc = tune_main(["--m", "all", "--alpha", "20", "--scale-from", str(ssv), "--fmu", str(fmu), "--quiet"])
+    assert rc == 0
+    md = read_model_description(str(fmu))
+    assert md.guid != guid and validate_fmu(str(fmu)) == []
+    starts = read_start_values(fmu)
+    scaled = certificate.scaled(certificate.read(certificate.path_for(ssv, 4)), 20.0)
+    assert _gains_from_start_values(starts, 4) == pytest.approx(scaled["L"], rel=1e-12)
+    assert starts["alpha"] == 20.0 and starts["method"] == "implicit_euler"
+    out = simulate_fmu(str(fmu), stop_time=0.002, output_interval=H, output=["T_max"])
+    assert out["T_max"][-1] == pytest.approx(scaled["T_max"])  # the slave runs with what it declares
+    assert tune_main(["--m", "4", "--scale-from", str(ssv), "--fmu", str(tmp_path / "missing.fmu")]) == 2
+
+
+def test_fmus_carry_documentation_and_runtime_requirements(fmus):
+    for path in fmus.values():
+        md = read_model_description(str(path))
+        assert "Runtime:" in md.description and "numpy" in md.description
+        with zipfile.ZipFile(path) as zf:
+            page = zf.read("documentation/index.html").decode()
+        assert "Equations" in page and "Runtime requirements" in page and "one-step delay" in page
+        for v in md.modelVariables:
+            assert f"<td>{v.name}</td>" in page or f"<td>{v.name.replace('&', '&amp;')}</td>" in page

@@ -1,0 +1,86 @@
+"""The README's "Using the FMUs in other tools" recipes, run as written from a folder of their own."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ftq_fmu.fmu.build import build, c_compiler
+from ftq_fmu.systems import REPO, ensure_system
+
+SECTION = "## Using the FMUs in other tools"
+
+
+def recipes() -> list[tuple[str, str]]:
+    """(language, code) of every fenced block in the section."""
+    text = (REPO / "README.md").read_text()
+    body = text[text.index(SECTION) :]
+    body = body[: body.index("\n## ", len(SECTION))]
+    return re.findall(r"```(bash|python)\n(.*?)```", body, flags=re.S)
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory) -> Path:
+    """A folder with what the recipes name: fmus/, system.ssp and tests/ (links into the checkout)."""
+    fmus = build()
+    work = tmp_path_factory.mktemp("readme_hosts")
+    (work / "fmus").symlink_to(fmus[0].parent)
+    (work / "system.ssp").symlink_to(ensure_system(REPO / "system.ssp"))
+    (work / "tests").symlink_to(REPO / "tests")
+    return work
+
+
+def run(lang: str, code: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    cmd = [sys.executable, "-c", code] if lang == "python" else ["bash", "-euo", "pipefail", "-c", code]
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+
+
+def test_the_section_has_the_four_recipes():
+    blocks = recipes()
+    text = "\n".join(code for _, code in blocks)
+    assert len(blocks) == 4
+    for needle in ("fmpy simulate", "CosimExecution", "--parameterSet paper", "fmi2_host"):
+        assert needle in text
+
+
+def _block(needle: str) -> tuple[str, str]:
+    return next(b for b in recipes() if needle in b[1])
+
+
+def test_fmpy_recipe(workdir):
+    proc = run(*_block("fmpy simulate"), workdir)
+    assert proc.returncode == 0, proc.stderr
+    assert len((workdir / "diff.csv").read_text().splitlines()) == 1002  # header + 1001 rows
+
+
+def test_libcosimpy_recipe(workdir):
+    pytest.importorskip("libcosimpy")
+    proc = run(*_block("CosimExecution"), workdir)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "3.0 s"
+
+
+@pytest.mark.slow
+def test_ecos_recipe(workdir):
+    ecospy = pytest.importorskip("ecospy")
+    exe = Path(ecospy.__file__).parent / "binaries" / "ecos"
+    ldd = subprocess.run(["ldd", str(exe)], capture_output=True, text=True).stdout
+    if "not found" in ldd:
+        pytest.skip("ecos needs Debian's libtbb12, which is not installed")
+    proc = run(*_block("--parameterSet paper"), workdir)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert len((workdir / "system.csv").read_text().splitlines()) == 3002  # header + 3001 rows
+
+
+@pytest.mark.skipif(c_compiler() is None, reason="no C compiler")
+def test_c_host_recipe(workdir):
+    proc = run(*_block("fmi2_host"), workdir)
+    assert proc.returncode == 0, proc.stderr
+    rows = (workdir / "plant.csv").read_text().splitlines()
+    assert len(rows) == 1001 and len(rows[0].split(",")) == 17  # time + 16 outputs
