@@ -9,11 +9,25 @@ import subprocess  # noqa: E402
 import pytest  # noqa: E402
 
 
+def build_test_fmu(script_name: str, dest: Path) -> Path:
+    """A test slave of tests/fmus/ built with pythonfmu in a child process (its source never loads here)."""
+    script = Path(__file__).parent / "fmus" / script_name
+    code = f"from pythonfmu.builder import FmuBuilder; print(FmuBuilder.build_FMU({str(script)!r}, dest={str(dest)!r}))"
+    proc = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    return Path(proc.stdout.strip().splitlines()[-1])
+
+
 @pytest.fixture(scope="session")
 def faulty_fmu(tmp_path_factory):
     """tests/fmus/ftq_faulty_slave.py built with pythonfmu in a child process."""
-    dest = tmp_path_factory.mktemp("faulty_fmu")
-    script = Path(__file__).parent / "fmus" / "ftq_faulty_slave.py"
-    code = f"from pythonfmu.builder import FmuBuilder; FmuBuilder.build_FMU({str(script)!r}, dest={str(dest)!r})"
-    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
-    return dest / "FtqFaulty.fmu"
+    return build_test_fmu("ftq_faulty_slave.py", tmp_path_factory.mktemp("faulty_fmu"))
+
+
+@pytest.fixture(scope="session")
+def types_fmu(tmp_path_factory):
+    return build_test_fmu("ftq_types_slave.py", tmp_path_factory.mktemp("types_fmu"))
+
+
+@pytest.fixture(scope="session")
+def stopper_fmu(tmp_path_factory):
+    return build_test_fmu("ftq_stopper_slave.py", tmp_path_factory.mktemp("stopper_fmu"))

@@ -112,6 +112,14 @@ def _connected_twice(d):
     return d
 
 
+def _undeclared_input(d):
+    """Drop the plant's declaration of its (unconnected) input Fx: an input nothing declares."""
+    text = (d / SSD).read_text()
+    text = re.sub(r'<ssd:Connector name="Fx" kind="input">.*?</ssd:Connector>', "", text, count=1, flags=re.S)
+    (d / SSD).write_text(text)
+    return d
+
+
 def _ssv(d, name, type_, value, file="plant.ssv"):
     p = d / "resources" / file
     text = p.read_text()
@@ -160,7 +168,7 @@ CASES = [
     ("type mismatch", _type_mismatch, {}, "type mismatch|declared Integer"),
     ("duplicate component names", _duplicate_component, {}, "duplicate component name 'plant'|not validate"),
     ("input connected twice", _connected_twice, {}, "controller.X_d is connected twice"),
-    ("unconnected input (strict policy)", lambda d: d, {"strict_inputs": True}, r"unconnected inputs.*plant\.Fx"),
+    ("unconnected input (strict policy)", _undeclared_input, {"strict_inputs": True}, r"unconnected inputs.*plant\.Fx"),
     ("parameter naming an unknown variable", lambda d: _ssv(d, "nope", "Real", "1"), {}, "no variable 'nope'"),
     ("non-finite parameter", lambda d: _ssv(d, "m", "Real", "NaN"), {}, "plant.ssv:\\d+ .*'m'.* is not finite"),
     (

@@ -55,6 +55,8 @@ def test_default_system_structure(archives):
     assert tuned["method"] == "implicit_euler" and tuned["L[4]"] > 1e7  # certified, not the untuned 20736
     assert sys_.components["controller"].parameters["mode"].value == "estimated"
     assert len(sys_.connections) == 18 + 4 + 14 + 4 + 4
+    # the open inputs are declared (and left unconnected): the disturbances and the true-state inputs
+    assert {"Fx", "Mr"} <= set(sys_.components["plant"].connectors) and "X" in sys_.components["controller"].connectors
 
 
 def test_later_binding_takes_priority(archives):

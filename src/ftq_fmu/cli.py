@@ -1,4 +1,10 @@
-"""Command line of the master: ``python master/run.py system.ssp [options]`` (also ``ftq-run``)."""
+"""Command lines of the master.
+
+``python master/run.py system.ssp [options]`` (also ``ftq-run``) is the project's: it builds this
+project's archives and FMUs first, and prints the quadrotor summary when those columns are there.
+``python -m ftq_fmu.cosim MODEL [options]`` is the generic one: any SSP or FMU, nothing built, no
+quadrotor metrics.  Both take the same options.
+"""
 
 from __future__ import annotations
 
@@ -14,8 +20,8 @@ def _parse_set(items) -> dict[str, str]:
     out = {}
     for item in items or []:
         key, sep, value = item.partition("=")
-        if not sep or "." not in key:
-            raise SspError(f"--set {item!r}: expected component.variable=value")
+        if not sep or not key.strip():
+            raise SspError(f"--set {item!r}: expected component.variable=value (or system_input=value)")
         out[key.strip()] = value.strip()
     return out
 
@@ -27,18 +33,28 @@ def _parse_override(item: str):
         target, _, rest = item.partition("=")
         value, _, window = rest.partition("@")
         start, _, end = window.partition(":")
-        return ScheduledOverride(target, float(value), float(start or 0.0), float(end) if end else math.inf)
+        return ScheduledOverride(target.strip(), _literal(value), float(start or 0.0), float(end) if end else math.inf)
     except ValueError:
         raise SspError(f"--override {item!r}: expected component.input=value[@start[:end]]") from None
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _literal(text: str):
+    """A command-line value: a number where it reads as one (coerced to the input's type later)."""
+    text = text.strip()
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
-        prog="run.py",
-        description="Co-simulate an SSP system (FMI 2.0 CS FMUs) with a fixed communication step.",
-        epilog="exit codes: 0 success, 1 other error, 2 bad SSP/SSD/SSV/option, 3 an FMU failed",
+        prog=prog,
+        description="Co-simulate an SSP system or one FMU (FMI 2.0 CS) with a fixed communication step.",
+        epilog="exit codes: 0 success (also when an FMU asked to terminate), 1 other error, 2 bad "
+        "SSP/SSD/SSV/FMU/option, 3 an FMU failed",
     )
-    ap.add_argument("ssp", type=Path, help="an .ssp archive or a folder with SystemStructure.ssd")
+    ap.add_argument("ssp", type=Path, help="an .ssp archive, a folder with SystemStructure.ssd, or an .fmu")
     ap.add_argument("--start", type=float, help="start time [s] (default: DefaultExperiment)")
     ap.add_argument("--stop", type=float, help="stop time [s] (default: DefaultExperiment)")
     ap.add_argument("--step", type=float, help="communication step [s] (default: OSP baseStepSize)")
@@ -46,11 +62,21 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--output", "-o", type=Path, help="CSV of the recorded outputs (default results/<name>.csv)")
     ap.add_argument("--variables", help="comma-separated component.variable list to record (default all outputs)")
     ap.add_argument("--decimation", type=int, default=1, help="record every N-th communication point")
-    ap.add_argument("--set", action="append", metavar="COMP.VAR=VALUE", help="override a parameter (repeatable)")
+    ap.add_argument(
+        "--set",
+        action="append",
+        metavar="COMP.VAR=VALUE",
+        help="set a parameter, an unconnected input or a system input (repeatable)",
+    )
+    ap.add_argument(
+        "--override-connections",
+        action="store_true",
+        help="let --set on a connected input cut that connection and hold the value",
+    )
     ap.add_argument("--scenario", type=Path, help="JSON/TOML file of scheduled input overrides")
     ap.add_argument("--override", action="append", metavar="COMP.IN=V@T0:T1",
                     help="hold an input at V for T0 <= t < T1 (repeatable)")  # fmt: skip
-    ap.add_argument("--plot", type=Path, help="write a PNG of tracking, estimation and attitude")
+    ap.add_argument("--plot", type=Path, help="write a PNG: the quadrotor figure, or the recorded outputs")
     ap.add_argument("--no-build", action="store_true", help="do not (re)build this project's FMUs and archives")
     ap.add_argument("--strict-inputs", action="store_true", help="make unconnected inputs an error (default: warn)")
     ap.add_argument("--no-progress", action="store_true")
@@ -58,20 +84,27 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def run_main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    from .api import run
-
+def run_main(argv=None, project: bool = True) -> int:
+    """The master's command line; ``project=False`` is the generic runner (no build, no metrics)."""
+    args = build_parser("run.py" if project else "python -m ftq_fmu.cosim").parse_args(argv)
     out = args.output or Path("results") / f"{args.ssp.stem}.csv"
+    options = dict(
+        start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm, output=out,
+        variables=[v.strip() for v in args.variables.split(",")] if args.variables else None,
+        decimation=args.decimation, scenario=args.scenario, progress=not (args.no_progress or args.quiet),
+        strict_inputs=args.strict_inputs, override_connections=args.override_connections,
+    )  # fmt: skip
     try:
-        res = run(
-            args.ssp, start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm,
-            parameters=_parse_set(args.set), output=out,
-            variables=[v.strip() for v in args.variables.split(",")] if args.variables else None,
-            decimation=args.decimation, scenario=args.scenario,
-            overrides=[_parse_override(o) for o in args.override or []],
-            progress=not (args.no_progress or args.quiet), build=not args.no_build, strict_inputs=args.strict_inputs,
-        )  # fmt: skip
+        options["parameters"] = _parse_set(args.set)
+        options["overrides"] = [_parse_override(o) for o in args.override or []]
+        if project:
+            from .api import run
+
+            res = run(args.ssp, build=not args.no_build, **options)
+        else:
+            from .cosim.run import simulate
+
+            res = simulate(args.ssp, **options)
     except FtqError as exc:
         print(f"error: {exc}", file=sys.stderr)
         partial = getattr(exc, "partial", None)
@@ -85,14 +118,18 @@ def run_main(argv=None) -> int:
     if not args.quiet:
         print(f"{args.ssp}: {res.n_steps} steps of {res.step:g} s ({res.algorithm}) in {res.wall_time:.2f} s wall "
               f"time; results in {out}")  # fmt: skip
-        for line in res.metrics.lines():
+        if res.stopped_by:
+            print(f"stopped at t = {res.end_time:.9g} s: FMU '{res.stopped_by}' asked to terminate the simulation")
+        for line in res.metrics.lines() if getattr(res, "metrics", None) else []:
             print(line)
         if res.unconnected_inputs:
             print(f"warning: {len(res.unconnected_inputs)} inputs are not connected and keep their start values: "
                   f"{', '.join(res.unconnected_inputs[:8])}{' ...' if len(res.unconnected_inputs) > 8 else ''}",
                   file=sys.stderr)  # fmt: skip
     if args.plot:
-        from .plots import plot_run
+        from .api import is_quadrotor
+        from .plots import plot_outputs, plot_run
 
-        print(f"plot: {plot_run(res.results, args.plot, str(args.ssp))}")
+        draw = plot_run if is_quadrotor(res.results) else plot_outputs
+        print(f"plot: {draw(res.results, args.plot, str(args.ssp))}")
     return 0

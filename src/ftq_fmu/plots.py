@@ -29,6 +29,24 @@ def save(fig, path: Path, pdf: bool = False) -> Path:
     return path
 
 
+def plot_outputs(ts: TimeSeries, path: str | Path, title: str = "", limit: int = 12) -> Path:
+    """The recorded numeric columns over time, one panel each (the first ``limit``), for any model."""
+    plt = pyplot()
+    names = [c for c, t in zip(ts.columns, ts.types) if c != "time" and t != "String"][:limit]
+    cols = 3 if len(names) > 4 else max(1, len(names))
+    rows = max(1, -(-len(names) // cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 2.6 * rows), squeeze=False)
+    for ax, name in zip(axes.flat, names):
+        ax.plot(ts.time, ts[name], drawstyle="steps-post" if ts.types[ts.columns.index(name)] != "Real" else None)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("t [s]")
+    for ax in list(axes.flat)[len(names) :]:
+        ax.axis("off")
+    fig.suptitle(title or "recorded outputs")
+    fig.tight_layout()
+    return save(fig, Path(path))
+
+
 def plot_run(ts: TimeSeries, path: str | Path, title: str = "") -> Path:
     plt = pyplot()
 

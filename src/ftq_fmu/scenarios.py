@@ -31,7 +31,7 @@ from .core.differentiator import settling_time_bound
 from .errors import FtqError
 from .metrics import run_metrics
 from .plots import pyplot, save
-from .systems import REPO, SSP_DIR, noise_alpha
+from .systems import REPO, SSP_DIR, archive_path, noise_alpha
 
 CH = ("X", "Y", "Z", "psi")
 IMPULSE = SSP_DIR / "scenarios" / "impulse.toml"
@@ -73,7 +73,7 @@ class Run:
 def _rel(p: Path) -> str:
     try:
         return str(Path(p).resolve().relative_to(REPO))
-    except ValueError:
+    except (TypeError, ValueError):
         return str(p)
 
 
@@ -92,13 +92,13 @@ def runs() -> list[Run]:
     from .sweep.runner import tuned_parameters
 
     return [
-        Run("fl", REPO / "system.ssp", 40.0),
-        Run("fl_true", SSP_DIR / "system_true.ssp", 40.0),
-        Run("pid", SSP_DIR / "system_pid.ssp", 40.0),
-        Run("noise", SSP_DIR / "system_noise.ssp", 40.0),
-        Run("noise_alpha40", SSP_DIR / "system_noise.ssp", 40.0, parameters=tuned_parameters(0.02, 40.0)),
-        Run("impulse", REPO / "system.ssp", 30.0, IMPULSE),
-        Run("impulse_true", SSP_DIR / "system_true.ssp", 30.0, IMPULSE),
+        Run("fl", archive_path("system"), 40.0),
+        Run("fl_true", archive_path("system_true"), 40.0),
+        Run("pid", archive_path("system_pid"), 40.0),
+        Run("noise", archive_path("system_noise"), 40.0),
+        Run("noise_alpha40", archive_path("system_noise"), 40.0, parameters=tuned_parameters(0.02, 40.0)),
+        Run("impulse", archive_path("system"), 30.0, IMPULSE),
+        Run("impulse_true", archive_path("system_true"), 30.0, IMPULSE),
     ]
 
 
@@ -258,7 +258,7 @@ def sensitivity(out: Path, workers: int = 2):
     spec = SweepSpec(
         base="system.ssp",
         stop=12.0,
-        root=str(REPO),
+        root=str(REPO or SSP_DIR),
         name="sensitivity",
         pass_rms=1e-2,
         parameters={
@@ -313,7 +313,7 @@ def robustness_map(out: Path, workers: int = 2, alphas=ALPHAS, amplitudes=AMPLIT
     spec = SweepSpec(
         base="ssp/system_noise.ssp",
         stop=stop,
-        root=str(REPO),
+        root=str(REPO or SSP_DIR),
         name="robustness",
         tune_gains=True,
         t_from=10.0,

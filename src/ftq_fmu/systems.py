@@ -25,15 +25,15 @@ from .core.controller import FLGains
 from .core.differentiator import ESTIMATE_NAMES, DifferentiatorGains
 from .core.params import QuadrotorParams
 from .core.pid import PIDGains
-from .core.plant import INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES
+from .core.plant import DISTURBANCE_NAMES, INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES
 from .core.trajectory import REFERENCE_NAMES
 from .errors import SspError
 from .fmu.build import SPECS, built_hash, default_fmu_dir
 from .fmu.build import build as build_fmus
+from .paths import CHECKOUT, SSP_DIR, archive_dir, build_lock
 from .ssp.writer import ComponentSpec, SystemSpec, ssd_document, ssv_document, write_archive
 
-REPO = Path(__file__).resolve().parents[2]
-SSP_DIR = REPO / "ssp"
+REPO = CHECKOUT  # None in an installed package (paths.py)
 BUILD_HASH = "resources/ftq_build_hash.txt"
 #: the differentiator's parameter set; the LMI tuner writes its gains into it:
 #: ``ftq-tune --m all --mu 0.02 --alpha 40 --ssv ssp/parameters/differentiator.ssv`` (other entries kept)
@@ -111,13 +111,22 @@ def _plant(state_out: bool, ssv: str = "plant.ssv") -> ComponentSpec:
     outs = _reals(f"{n}_meas" for n in OUTPUT_NAMES)
     if state_out:
         outs.update(_reals(STATE_NAMES))
-    return ComponentSpec("plant", "FtqPlant.fmu", inputs=_reals(INPUT_NAMES), outputs=outs,
+    return ComponentSpec("plant", "FtqPlant.fmu", inputs=_reals([*INPUT_NAMES, *DISTURBANCE_NAMES]), outputs=outs,
                          parameter_sets=[ssv])  # fmt: skip
 
 
-def _state_feedback(name: str, fmu: str, outputs: dict, ssv: str, description: str) -> SystemSpec:
-    """reference -> controller <- plant state; controller -> plant (no differentiator)."""
-    ctrl = ComponentSpec("controller", fmu, inputs=_reals([*STATE_NAMES, *REFERENCE_NAMES]), outputs=outputs,
+# Open inputs are declared as component connectors and left unconnected: the plant's aerodynamic
+# disturbances (Remark 2.1; ``--set plant.Fx=...``, overrides, sweeps) and the controller inputs a
+# mode does not read.  They are not system-level connectors, which the master supports, because
+# ecos 0.7.2 and libcosim 0.0.6 refuse an SSD whose connections start at a system connector
+# ("No element named: "), and both must run these systems.
+
+
+def _state_feedback(name: str, fmu: str, outputs: dict, ssv: str, description: str, unused=()) -> SystemSpec:
+    """reference -> controller <- plant state; controller -> plant (no differentiator).
+
+    ``unused``: controller inputs this mode does not read, declared (and left open)."""
+    ctrl = ComponentSpec("controller", fmu, inputs=_reals([*STATE_NAMES, *REFERENCE_NAMES, *unused]), outputs=outputs,
                          parameter_sets=[ssv])  # fmt: skip
     wiring = (_wire("reference", "controller", REFERENCE_NAMES) + _wire("plant", "controller", STATE_NAMES)
               + _wire("controller", "plant", list(INPUT_NAMES)))  # fmt: skip
@@ -170,7 +179,7 @@ def _base_specs() -> dict[str, SystemSpec]:
             ComponentSpec(
                 "controller",
                 "FtqController.fmu",
-                inputs=_reals([*ESTIMATE_NAMES, *REFERENCE_NAMES]),
+                inputs=_reals([*ESTIMATE_NAMES, *REFERENCE_NAMES, *STATE_NAMES]),
                 outputs=fl_outputs,
                 parameter_sets=["controller.ssv"],
             ),
@@ -183,7 +192,8 @@ def _base_specs() -> dict[str, SystemSpec]:
         description="Quadrotor with fixed-time differentiator and feedback-linearising controller (paper Fig. 3)",
     )
     true_state = _state_feedback("system_true", "FtqController.fmu", fl_outputs, "controller_true.ssv",
-                                 "Feedback-linearising controller with the plant's true state")  # fmt: skip
+                                 "Feedback-linearising controller with the plant's true state",
+                                 unused=ESTIMATE_NAMES)  # fmt: skip
     pid = _state_feedback("system_pid", "FtqPid.fmu", _reals(u + ["theta_d", "phi_d"]), "pid.ssv",
                           "Hierarchical PID baseline (paper Sec. 5.1)")  # fmt: skip
     return {s.name: s for s in (main, true_state, pid)}
@@ -220,12 +230,22 @@ def _ssd_resources(ssd: Path) -> tuple[list[str], list[str]]:
     return list(dict.fromkeys(fmus)), list(dict.fromkeys(ssvs))
 
 
+def archive_path(name: str) -> Path:
+    """Where this project builds the archive of system ``name`` (paths.archive_dir)."""
+    return archive_dir(name) / f"{name}.ssp"
+
+
 def known_system(archive: Path) -> str | None:
-    """The source name of an archive this project builds (``system.ssp`` or ``ssp/<name>.ssp``)."""
-    archive = Path(archive).resolve()
+    """The source name of an archive this project builds: ``<name>.ssp`` where it builds it, or a
+    bare ``<name>.ssp`` that does not exist where it is given (found in its build folder)."""
+    archive = Path(archive)
     name = archive.stem
-    ssd = SSP_DIR / "systems" / f"{name}.ssd"
-    if ssd.is_file() and archive.parent in (REPO, SSP_DIR):
+    if archive.suffix != ".ssp" or not (SSP_DIR / "systems" / f"{name}.ssd").is_file():
+        return None
+    homes = {d.resolve() for d in (archive_dir(name), SSP_DIR, *([CHECKOUT] if CHECKOUT else []))}
+    if archive.resolve().parent in homes:
+        return name
+    if not archive.exists() and archive.parent == Path("."):
         return name
     return None
 
@@ -245,24 +265,25 @@ def build_system(name: str, dest: Path | None = None, fmu_dir: Path | None = Non
     if not ssd.is_file():
         raise SspError(f"no system source {ssd.name} in {ssd.parent}")
     fmu_dir = Path(fmu_dir or default_fmu_dir())
-    dest = Path(dest or (REPO / f"{name}.ssp" if name == "system" else SSP_DIR / f"{name}.ssp"))
+    dest = Path(dest or archive_path(name))
     fmus, ssvs = _ssd_resources(ssd)
     by_file = {s.filename: s.name for s in SPECS.values()}
     build_fmus([by_file[f] for f in fmus if f in by_file], fmu_dir)
-    digest = _archive_hash(ssd, fmus, ssvs, fmu_dir)
-    if not force and dest.is_file():
-        try:
-            with zipfile.ZipFile(dest) as zf:
-                if zf.read(BUILD_HASH).decode().strip() == digest:
-                    return dest
-        except (KeyError, OSError, zipfile.BadZipFile):
-            pass
-    resources = {f: fmu_dir / f for f in fmus}
-    resources.update({s: SSP_DIR / "parameters" / s for s in ssvs})
-    missing = [str(p) for p in resources.values() if not p.is_file()]
-    if missing:
-        raise SspError(f"cannot package {name}.ssp: missing {missing}")
-    return write_archive(dest, ssd, resources, {BUILD_HASH: digest.encode()})
+    with build_lock(dest.parent):  # concurrent first runs: one builds, the others find it current
+        digest = _archive_hash(ssd, fmus, ssvs, fmu_dir)
+        if not force and dest.is_file():
+            try:
+                with zipfile.ZipFile(dest) as zf:
+                    if zf.read(BUILD_HASH).decode().strip() == digest:
+                        return dest
+            except (KeyError, OSError, zipfile.BadZipFile):
+                pass
+        resources = {f: fmu_dir / f for f in fmus}
+        resources.update({s: SSP_DIR / "parameters" / s for s in ssvs})
+        missing = [str(p) for p in resources.values() if not p.is_file()]
+        if missing:
+            raise SspError(f"cannot package {name}.ssp: missing {missing}")
+        return write_archive(dest, ssd, resources, {BUILD_HASH: digest.encode()})
 
 
 def tuned_differentiator(path: Path | None = None):
@@ -285,9 +306,9 @@ def ensure_system(archive: str | Path) -> Path:
     """Build ``archive`` if it is one of this project's systems and is missing or stale."""
     archive = Path(archive)
     name = known_system(archive)
-    if name is not None:
-        return build_system(name, dest=archive)
-    return archive
+    if name is None:
+        return archive
+    return build_system(name, dest=archive if archive.exists() or archive.parent != Path(".") else None)
 
 
 def main(argv=None) -> int:

@@ -1,41 +1,91 @@
 """Fixed-step co-simulation algorithms.  Time is t_k = t0 + k h (no accumulated drift).
 
+As in libcosim, the algorithm owns the connections: ``prepare`` receives the execution's links and
+compiles them into transfers; ``initialize`` exchanges initial values; ``step`` advances.
+
 - ``JacobiAlgorithm`` (default): every component advances from t_k with inputs taken from the
-  outputs all components published at t_k; one batched setReal, doStep and getReal per FMU per step.
+  outputs all components published at t_k; one batched set, doStep and get per FMU per step.
 - ``GaussSeidelAlgorithm``: components advance one after another in an order taken from the
   connection graph (sources first; a cycle is broken at the component with the fewest inputs still
   waiting, ties in SSD order), each reading the outputs its predecessors just produced for t_{k+1}.
+
+A component that asks to terminate during a step (``Terminated``) lets the others finish that
+step; the request is raised once all have stepped and their outputs are read.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from .connections import Transfer
+from .slave import Terminated
 
-class JacobiAlgorithm:
+
+class FixedStepAlgorithm:
+    """Shared parts: the links, the initial exchange, stepping one component."""
+
+    name = "fixed-step"
+
+    def prepare(self, ex, links) -> None:
+        self.links = list(links)
+        self.names = list(ex.slaves)
+        self.all = Transfer(self.links)
+
+    def initialize(self, ex, t0: float) -> None:
+        """Exchange outputs to inputs until the inputs no longer change (one round per component
+        is enough for any chain of direct feedthrough)."""
+        previous = None
+        for _ in range(len(self.names) + 1):
+            for name in self.names:
+                ex.get_outputs(name, t0)
+            self.all.apply(ex.stores)
+            ex.apply_manipulators(0, t0)
+            current = [np.copy(v) if isinstance(v, np.ndarray) else list(v) for v in ex.stores.values()]
+            if previous is not None and all(np.array_equal(a, b) for a, b in zip(previous, current)):
+                break
+            previous = current
+            for name in self.names:
+                ex.set_inputs(name, t0)
+
+    @staticmethod
+    def _step_all(ex, names, t: float, h: float) -> None:
+        stop = None
+        for name in names:
+            try:
+                ex.do_step(name, t, h)
+            except Terminated as exc:
+                stop = stop or exc
+        if stop is not None:
+            raise stop
+
+
+class JacobiAlgorithm(FixedStepAlgorithm):
     name = "jacobi"
 
-    def prepare(self, ex) -> None:
-        self.names = list(ex.slaves)
-
     def step(self, ex, k: int, t: float, h: float) -> None:
-        ex.transfer()
+        self.all.apply(ex.stores)
         ex.apply_manipulators(k, t)
-        for name in self.names:
+        names = self.names
+        for name in names:
             ex.set_inputs(name, t)
-        for name in self.names:
-            ex.do_step(name, t, h)
+        stop = None
+        try:
+            self._step_all(ex, names, t, h)
+        except Terminated as exc:
+            stop = exc
         t1 = t + h
-        for name in self.names:
+        for name in names:
             ex.get_outputs(name, t1)
         ex.check_finite(t1)
+        if stop is not None:
+            raise stop
 
 
 def gauss_seidel_order(components: list[str], connections) -> list[str]:
     """Topological order of the components along connections, breaking cycles deterministically."""
     preds = {c: set() for c in components}
     for c in connections:
-        if c.start_element != c.end_element:
+        if c.start_element is not None and c.end_element is not None and c.start_element != c.end_element:
             preds[c.end_element].add(c.start_element)
     order: list[str] = []
     remaining = list(components)
@@ -47,31 +97,36 @@ def gauss_seidel_order(components: list[str], connections) -> list[str]:
     return order
 
 
-class GaussSeidelAlgorithm:
+class GaussSeidelAlgorithm(FixedStepAlgorithm):
     name = "gauss-seidel"
 
     def __init__(self, order: list[str] | None = None) -> None:
         self.order = order
 
-    def prepare(self, ex) -> None:
+    def prepare(self, ex, links) -> None:
+        super().prepare(ex, links)
         if self.order is None:
             self.order = gauss_seidel_order(list(ex.slaves), ex.system.connections)
-        self.masks = {}
-        for name in self.order:
-            a, b, _ = ex.in_slices[name]
-            self.masks[name] = (ex.dst >= a) & (ex.dst < b)
+        into = {name: {slot for group in ex.in_ops[name].values() for _, slot in group} for name in ex.slaves}
+        self.transfers = {name: Transfer([ln for ln in self.links if ln.target in into[name]]) for name in self.order}
 
     def step(self, ex, k: int, t: float, h: float) -> None:
         t1 = t + h
+        stop = None
         for name in self.order:
-            mask = self.masks[name]
-            if np.any(mask):
-                ex.transfer(mask)
+            transfer = self.transfers[name]
+            if not transfer.empty:
+                transfer.apply(ex.stores)
             ex.apply_manipulators(k, t)
             ex.set_inputs(name, t)
-            ex.do_step(name, t, h)
+            try:
+                ex.do_step(name, t, h)
+            except Terminated as exc:
+                stop = stop or exc
             ex.get_outputs(name, t1)
         ex.check_finite(t1)
+        if stop is not None:
+            raise stop
 
 
 ALGORITHMS = {"jacobi": JacobiAlgorithm, "gauss-seidel": GaussSeidelAlgorithm, "gauss_seidel": GaussSeidelAlgorithm}

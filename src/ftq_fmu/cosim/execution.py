@@ -1,18 +1,24 @@
-"""The execution: owns the FMU instances of an SSP system, its time and its cleanup.
+"""The execution: owns the FMU instances of an SSP system, its values, its time and its cleanup.
 
-Life of a run (``simulate_system``):
+Life of a run (``Execution.run``):
 
-1. **setup** - extract and load every component's FMU, check every connector and parameter
-   against the model description (name, causality, type), lay out one output vector Y (all Real
-   outputs of all components) and one input vector U (all connected or manipulated Real inputs).
-2. **initialise** - ``setupExperiment``; ``enterInitializationMode``; parameters (SSV bindings,
-   then ``--set`` overrides); then exchange initial outputs to inputs until U no longer changes
-   (at most one round per component, enough for any chain of direct feedthrough);
+1. **setup** - extract and load every component's FMU; check every connector and parameter against
+   the model description (name, causality, type; a connector the SSD leaves untyped takes the FMU
+   variable's type); give every exchanged value a slot in a typed store (``connections``): all
+   outputs of all components, the inputs that connections or manipulators feed, the system's own
+   input connectors; compile the connections into links (Integer -> Real converts, SSP
+   transformations apply, any other type mismatch is an ``SspError``).
+2. **initialise** - ``setupExperiment``, ``enterInitializationMode``, parameters (SSV bindings,
+   then ``parameters``), the algorithm's initial exchange of outputs to inputs,
    ``exitInitializationMode``.
 3. **step** - the algorithm advances from t_k = t0 + k h to t_{k+1}; observers see every
-   communication point, manipulators may overwrite inputs before they are set.
+   communication point through a narrow ``View``; manipulators change inputs before they are set.
+   An FMU that asks to terminate ends the run cleanly at the time it reached (``stopped_by``).
 4. **close** - always: ``terminate``/``freeInstance`` where the FMI state allows it, temporary
    folders removed.  A failure keeps what the observers recorded up to the last good step.
+
+Names: a component's variable is ``component.variable``; a connector of the system itself is its
+bare name (system outputs are recorded under it, system inputs are set like component inputs).
 """
 
 from __future__ import annotations
@@ -24,12 +30,93 @@ import numpy as np
 
 from ..errors import FmuError, SspError
 from ..ssp.model import System
+from ..ssp.reader import compatible
 from .algorithm import make_algorithm
-from .slave import Slave
+from .connections import DTYPES, Link, Slot
+from .slave import STORE_TYPE, Slave, Terminated
 
 # FMI 2.0 has no inout causality: an inout connector on an FMU component is always a mismatch
 _KIND_TO_CAUSALITY = {"input": "input", "output": "output", "parameter": "parameter",
                       "calculatedParameter": "calculatedParameter", "inout": "inout"}  # fmt: skip
+_DEFAULT = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}
+
+
+class View:
+    """What observers and manipulators see of an execution: time, names, values, input handles."""
+
+    def __init__(self, ex: Execution) -> None:
+        self._ex = ex
+
+    @property
+    def time(self) -> float:
+        return self._ex.time
+
+    @property
+    def n_steps(self) -> int:
+        return self._ex.n_steps
+
+    def names(self) -> list[str]:
+        """Every recordable variable: component outputs, then the system's connectors."""
+        return list(self._ex.recordable)
+
+    def type_of(self, name: str) -> str:
+        return self._ex.var_types[name]
+
+    def get(self, name: str):
+        slot = self._ex.slot(name, "read")
+        return self._ex.stores[slot.type][slot.index]
+
+    def input(self, name: str) -> InputHandle:
+        """A handle on an input the execution feeds (a component input or a system input)."""
+        return InputHandle(self._ex, name)
+
+    def reader(self, names: list[str]):
+        """A function that returns the current values of ``names``: (numeric values, strings).
+
+        The numeric values come as one float array in the order of the non-String names."""
+        ex = self._ex
+        slots = [ex.slot(n, "record") for n in names]
+        stores = ex.stores
+        numeric = [(pos, s) for pos, s in enumerate(s for s in slots if s.type != "String")]
+        groups: dict[str, tuple[list, list]] = {}
+        for pos, s in numeric:
+            at, idx = groups.setdefault(s.type, ([], []))
+            at.append(pos)
+            idx.append(s.index)
+        plan = [(t, np.array(at, np.intp), np.array(idx, np.intp)) for t, (at, idx) in groups.items()]
+        text = [s.index for s in slots if s.type == "String"]
+        only_real = len(plan) == 1 and plan[0][0] == "Real" and np.array_equal(plan[0][1], np.arange(len(numeric)))
+
+        def read(out: np.ndarray) -> list:
+            if only_real:
+                out[:] = stores["Real"][plan[0][2]]
+            else:
+                for t, at, idx in plan:
+                    out[at] = stores[t][idx]
+            return [stores["String"][i] for i in text] if text else []
+
+        return read
+
+
+class InputHandle:
+    """Get and set one input's value before it reaches the FMU; ``fed``: a connection writes it."""
+
+    def __init__(self, ex: Execution, name: str) -> None:
+        if name not in ex.input_names:
+            raise SspError(f"{name!r} is not an input of a component or of the system")
+        self.slot = ex.slots[name]
+        self.store = ex.stores[self.slot.type]
+        self.index = self.slot.index
+        self.fed = name in ex.fed_inputs
+        self.targets = [(ex.stores[s.type], s.index) for s in ex.fanout.get(name, [])]
+
+    def get(self):
+        return self.store[self.index]
+
+    def set(self, value) -> None:
+        self.store[self.index] = value
+        for store, i in self.targets:  # a system input also writes what it feeds
+            store[i] = value
 
 
 class Execution:
@@ -47,6 +134,7 @@ class Execution:
         manipulators=(),
         strict_inputs: bool = False,
         fmu_cache=None,
+        override_connections: bool = False,
     ) -> None:
         self.system = system
         exp = system.experiment
@@ -61,19 +149,24 @@ class Execution:
         if not (math.isfinite(self.h) and self.h > 0):
             raise SspError(f"communication step {self.h!r} must be a positive number", label)
         span = self.t_end - self.t0
+        if not span > 0:
+            raise SspError(f"stop time {self.t_end!r} must come after the start time {self.t0!r}", label)
         self.n_steps = round(span / self.h)
-        if span <= 0 or abs(self.n_steps * self.h - span) > 1e-9 * max(1.0, abs(span)):
+        if self.n_steps < 1 or abs(self.n_steps * self.h - span) > 1e-9 * max(1.0, abs(span)):
             raise SspError(f"step {self.h!r} does not divide [{self.t0!r}, {self.t_end!r}] into whole steps", label)
         self.algorithm = make_algorithm(algorithm) if isinstance(algorithm, str) else algorithm
         self.extra_parameters = dict(parameters or {})
         self.observers = list(observers)
         self.manipulators = list(manipulators)
         self.strict_inputs = strict_inputs
+        self.override_connections = override_connections
         self.fmu_cache = fmu_cache
         self.slaves: dict[str, Slave] = {}
         self.time = self.t0
         self.step_index = 0
         self.wall_time = 0.0
+        self.stopped_by: Terminated | None = None
+        self.view = View(self)
         try:
             self._setup()
         except BaseException:
@@ -84,6 +177,7 @@ class Execution:
     def _setup(self) -> None:
         sys_ = self.system
         label = sys_.ssd_path.name
+        self.connector_types: dict[str, str] = {}  # "comp.conn" or system connector -> store type
         for comp in sys_.components.values():
             where = f"{label}:{comp.line} (component {comp.name!r}, {comp.source})"
             slave = Slave(comp.name, comp.fmu_path, where, self.fmu_cache)
@@ -98,21 +192,14 @@ class Execution:
                 if want and var.causality != want:
                     raise SspError(f"connector {comp.name}.{conn.name} is declared {conn.kind} but the FMU "
                                    f"variable has causality {var.causality}", cwhere)  # fmt: skip
-                if conn.type and conn.type != var.type:
+                if conn.type and STORE_TYPE[conn.type] != STORE_TYPE[var.type]:
                     raise SspError(f"connector {comp.name}.{conn.name} is declared {conn.type} but the FMU "
                                    f"variable is {var.type}", cwhere)  # fmt: skip
+                self.connector_types[f"{comp.name}.{conn.name}"] = STORE_TYPE[var.type]
             for pname, p in comp.parameters.items():
                 self._check_parameter(slave, pname, p.type, p.value, p.source)
-        for key, value in self.extra_parameters.items():
-            cname, _, vname = key.partition(".")
-            if cname not in self.slaves:
-                raise SspError(f"--set {key}: no component {cname!r}; components are {sorted(self.slaves)}")
-            var = self.slaves[cname].variables.get(vname)
-            if var is None:
-                raise SspError(f"--set {key}: component {cname!r} has no variable {vname!r}")
-            self.extra_parameters[key] = coerce(var, value, f"--set {key}")
-            self._check_parameter(self.slaves[cname], vname, var.type, self.extra_parameters[key], f"--set {key}")
         self._layout()
+        self._apply_parameters()
         self._check_inputs()
 
     @staticmethod
@@ -123,192 +210,268 @@ class Execution:
         if var.causality not in ("parameter", "input") or var.variability == "constant":
             raise SspError(f"{slave.name}.{name} has causality {var.causality} / variability "
                            f"{var.variability}; only parameters and inputs can be set", where)  # fmt: skip
-        compatible = {var.type} | ({"Integer"} if var.type == "Enumeration" else set())
-        if type_ not in compatible:
+        if STORE_TYPE[type_] != STORE_TYPE[var.type]:  # a binding's type is the variable's (Enumeration: Integer)
             raise SspError(f"{slave.name}.{name} is {var.type} but the binding gives {type_}", where)
         if type_ == "Real" and not math.isfinite(value):
             raise SspError(f"{slave.name}.{name} = {value!r} is not finite", where)
 
     def _check_inputs(self) -> None:
-        """Policy for inputs no connection or manipulator feeds: they keep their start values; with
-        ``strict_inputs`` that is an error naming them."""
+        """Inputs nothing declares or feeds keep their start values; with ``strict_inputs`` that is an error."""
         if self.strict_inputs and self.unconnected_inputs:
             raise SspError(f"unconnected inputs (strict): {self.unconnected_inputs}", self.system.ssd_path.name)
 
     def _layout(self) -> None:
-        """Y: every Real output of every component; U: connected and manipulated Real inputs."""
-        self.out_index: dict[str, int] = {}
-        self.out_slices: dict[str, tuple[int, int, list[int]]] = {}
-        n = 0
-        for name, s in self.slaves.items():
-            vrs = [v.valueReference for v in s.md.modelVariables if v.causality == "output" and v.type == "Real"]
-            names = [v.name for v in s.md.modelVariables if v.causality == "output" and v.type == "Real"]
-            self.out_slices[name] = (n, n + len(vrs), vrs)
-            for i, vn in enumerate(names):
-                self.out_index[f"{name}.{vn}"] = n + i
-            n += len(vrs)
-        self.Y = np.zeros(n)
-        wanted: dict[str, list[str]] = {name: [] for name in self.slaves}
         label = self.system.ssd_path.name
+        values: dict[str, list] = {t: [] for t in ("Real", "Integer", "Boolean", "String")}
+        self.slots: dict[str, Slot] = {}
+        self.var_types: dict[str, str] = {}  # FMI type of every recordable name
+
+        def alloc(name: str, type_: str, value) -> Slot:
+            slot = Slot(type_, len(values[type_]))
+            values[type_].append(value)
+            self.slots[name] = slot
+            return slot
+
+        # outputs of every component, per type, in model-description order
+        self.out_ops: dict[str, list] = {}
+        for name, s in self.slaves.items():
+            groups: dict[str, list] = {}
+            for v in s.md.modelVariables:
+                if v.causality == "output":
+                    t = STORE_TYPE[v.type]
+                    groups.setdefault(t, []).append((v.valueReference, alloc(f"{name}.{v.name}", t, _DEFAULT[t])))
+                    self.var_types[f"{name}.{v.name}"] = v.type
+            self.out_ops[name] = groups
+        self.recordable = list(self.var_types)
+        # the system's own connectors: inputs and parameters are sources, outputs alias their source
+        fed_by = {c.end: c for c in self.system.connections}
+        feeds: dict[str, list] = {}
         for c in self.system.connections:
-            var = self.slaves[c.end_element].variables[c.end_connector]
-            if var.type != "Real":
-                raise SspError(f"connection {c}: only Real connections are supported, not {var.type}",
-                               f"{label}:{c.line}")  # fmt: skip
-            wanted[c.end_element].append(c.end_connector)
+            feeds.setdefault(c.start, []).append(c)
+        self.system_inputs: list[str] = []
+        for cname, conn in self.system.connectors.items():
+            if conn.kind == "output":
+                continue
+            targets = [c for c in feeds.get(cname, []) if c.end_element is not None]
+            first = self.slaves[targets[0].end_element].variables[targets[0].end_connector] if targets else None
+            type_ = STORE_TYPE[conn.type] if conn.type else (STORE_TYPE[first.type] if first else "Real")
+            start = _start_value(first, type_) if first is not None else _DEFAULT[type_]
+            alloc(cname, type_, start)
+            self.connector_types[cname] = type_
+            self.var_types[cname] = type_
+            self.system_inputs.append(cname)
+        # component inputs that connections or manipulators feed
+        wanted = [c.end for c in self.system.connections if c.end_element is not None]
         for m in self.manipulators:
             for target in m.targets():
+                if target in self.system.connectors:
+                    if target not in self.system_inputs:
+                        raise SspError(f"manipulator target {target!r} is a system output, not an input")
+                    continue
                 cname, _, vname = target.partition(".")
-                var = self.slaves.get(cname, None) and self.slaves[cname].variables.get(vname)
-                if not var or var.causality != "input" or var.type != "Real":
-                    raise SspError(f"manipulator target {target!r} is not a Real input of a component")
-                if vname not in wanted[cname]:
-                    wanted[cname].append(vname)
-        self.in_index: dict[str, int] = {}
-        self.in_slices: dict[str, tuple[int, int, list[int]]] = {}
-        m = 0
-        for name, vnames in wanted.items():
-            vrs = [self.slaves[name].variables[v].valueReference for v in vnames]
-            self.in_slices[name] = (m, m + len(vrs), vrs)
-            for i, vn in enumerate(vnames):
-                self.in_index[f"{name}.{vn}"] = m + i
-            m += len(vrs)
-        self.U = np.zeros(m)
-        # inputs that no connection feeds keep their start value (manipulated ones included)
-        starts = {}
-        for key, j in self.in_index.items():
-            cname, _, vname = key.partition(".")
-            start = self.slaves[cname].variables[vname].start
-            starts[j] = float(start) if start is not None else 0.0
-        # U[dst] = factor * Y[src] + offset, one entry per connection
-        conns = self.system.connections
-        self.src = np.array([self.out_index[f"{c.start_element}.{c.start_connector}"] for c in conns], dtype=np.intp)
-        self.dst = np.array([self.in_index[f"{c.end_element}.{c.end_connector}"] for c in conns], dtype=np.intp)
-        self.factor = np.array([c.factor for c in conns])
-        self.offset = np.array([c.offset for c in conns])
-        fed = np.zeros(m, dtype=bool)
-        fed[self.dst] = True
-        self.identity = bool(np.all(self.factor == 1.0) and np.all(self.offset == 0.0))
-        for j, v in starts.items():
-            self.U[j] = v
-        self.unfed = ~fed
-        self.unconnected_inputs = [
+                var = cname in self.slaves and self.slaves[cname].variables.get(vname)
+                if not var or var.causality != "input":
+                    raise SspError(f"manipulator target {target!r} is not an input of a component or of the system")
+                if target not in wanted:
+                    wanted.append(target)
+        self.in_ops: dict[str, dict] = {name: {} for name in self.slaves}
+        for cname, s in self.slaves.items():  # per component and type, so each batch is contiguous
+            mine = [s.variables[t.partition(".")[2]] for t in wanted if t.partition(".")[0] == cname]
+            for t in ("Real", "Integer", "Boolean", "String"):
+                for var in (v for v in mine if STORE_TYPE[v.type] == t):
+                    slot = alloc(f"{cname}.{var.name}", t, _start_value(var, t))
+                    self.in_ops[cname].setdefault(t, []).append((var.valueReference, slot))
+        self.input_names = set(wanted) | set(self.system_inputs)
+        # links, and the system's outputs (recorded under their own names)
+        self.links: list[Link] = []
+        self.fanout: dict[str, list[Slot]] = {}
+        for c in self.system.connections:
+            where = f"{label}:{c.line} (connection {c})"
+            src_t, dst_t = self.connector_types[c.start], self._end_type(c)
+            if not compatible(src_t, dst_t):
+                raise SspError(f"type mismatch: {src_t} {c.start} -> {dst_t} {c.end} (only Integer -> Real "
+                               "converts)", where)  # fmt: skip
+            if c.end_element is None:
+                self.slots[c.end] = self.slots[c.start]
+                self.var_types[c.end] = self.var_types.get(c.start, src_t)
+                self.recordable.append(c.end)
+                continue
+            tr = c.transformation
+            if tr is not None and tr.kind == "linear" and dst_t != "Real":
+                raise SspError(f"ssc:LinearTransformation needs a Real target, {c.end} is {dst_t}", where)
+            if tr is not None and tr.kind in ("boolean", "integer") and {src_t, dst_t} != {tr.kind.capitalize()}:
+                raise SspError(f"a {tr.kind} mapping needs {tr.kind.capitalize()} connectors, not {src_t} -> "
+                               f"{dst_t}", where)  # fmt: skip
+            self.links.append(Link(self.slots[c.start], self.slots[c.end], tr, str(c)))
+            if c.start_element is None:
+                self.fanout.setdefault(c.start, []).append(self.slots[c.end])
+        self.recordable += [n for n in self.system_inputs if n not in self.recordable]
+        self.fed_inputs = {c.end for c in self.system.connections if c.end_element is not None}
+        self.fed_by = fed_by
+        self.stores = {t: (np.array(v, dtype=DTYPES[t]) if t in DTYPES else list(v)) for t, v in values.items()}
+        # inputs nothing feeds and the SSD does not declare (a bare FMU's inputs are open by nature);
+        # an input the SSD declares as a connector and leaves unconnected is open on purpose
+        declared = {f"{c.name}.{k}" for c in self.system.components.values() for k in c.connectors}
+        self.unconnected_inputs = [] if self.system.kind == "fmu" else [
             f"{name}.{v.name}" for name, s in self.slaves.items() for v in s.md.modelVariables
-            if v.causality == "input" and f"{name}.{v.name}" not in self.in_index
+            if v.causality == "input" and f"{name}.{v.name}" not in self.slots and f"{name}.{v.name}" not in declared
         ]  # fmt: skip
 
-    # -- data movement -------------------------------------------------------------------------
-    def transfer(self, dst_mask=None) -> None:
-        """U <- factor * Y[src] + offset for every connection (optionally only some of them)."""
-        if dst_mask is None:
-            vals = self.Y[self.src]
-            self.U[self.dst] = vals if self.identity else vals * self.factor + self.offset
-        else:
-            src, dst = self.src[dst_mask], self.dst[dst_mask]
-            vals = self.Y[src]
-            self.U[dst] = vals if self.identity else vals * self.factor[dst_mask] + self.offset[dst_mask]
+    def _end_type(self, c) -> str:
+        if c.end_element is None:
+            conn = self.system.connectors[c.end_connector]
+            return STORE_TYPE[conn.type] if conn.type else self.connector_types[c.start]
+        return self.connector_types[c.end]
 
+    def slot(self, name: str, what: str) -> Slot:
+        try:
+            return self.slots[name]
+        except KeyError:
+            raise SspError(f"cannot {what} {name!r}: no such output, input or system connector (known: e.g. "
+                           f"{self.recordable[:5]})") from None  # fmt: skip
+
+    def _apply_parameters(self) -> None:
+        """Sort ``parameters`` into component variables (set in initialisation) and system inputs."""
+        self.component_values: dict[str, dict] = {name: {} for name in self.slaves}
+        for key, value in self.extra_parameters.items():
+            where = f"--set {key}"
+            if "." not in key:
+                conn = self.system.connectors.get(key)
+                if conn is None or conn.kind == "output":
+                    raise SspError(f"{where}: no component.variable and no system input {key!r} (system inputs: "
+                                   f"{self.system_inputs})")  # fmt: skip
+                slot = self.slots[key]
+                value = coerce_to(slot.type, value, where)
+                self.stores[slot.type][slot.index] = value
+                continue
+            cname, _, vname = key.partition(".")
+            if cname not in self.slaves:
+                raise SspError(f"{where}: no component {cname!r}; components are {sorted(self.slaves)}")
+            var = self.slaves[cname].variables.get(vname)
+            if var is None:
+                raise SspError(f"{where}: component {cname!r} has no variable {vname!r}")
+            value = coerce(var, value, where)
+            self._check_parameter(self.slaves[cname], vname, STORE_TYPE[var.type], value, where)
+            if key in self.fed_inputs:
+                if not self.override_connections:
+                    raise SspError(f"{where}: {key} is connected (from {self.fed_by[key].start}); setting it would "
+                                   "be overwritten at every step. Set the source, or pass --override-connections "
+                                   "to cut the connection and hold this value")  # fmt: skip
+                self.links = [ln for ln in self.links if ln.target != self.slots[key]]
+                self.fed_inputs.discard(key)
+            if key in self.slots:  # an input the execution feeds: hold the value in its slot
+                slot = self.slots[key]
+                self.stores[slot.type][slot.index] = value
+            self.component_values[cname][vname] = value
+
+    # -- data movement (used by the algorithm) ---------------------------------------------------
     def _bind_access(self) -> None:
+        """Batched fmi2Get/Set calls per component and type, straight into the stores."""
         self.get_ops, self.set_ops = {}, {}
         for name, s in self.slaves.items():
-            a, _, vrs = self.out_slices[name]
-            self.get_ops[name] = s.real_access(vrs, self.Y, a)
-            a, _, vrs = self.in_slices[name]
-            self.set_ops[name] = s.real_access(vrs, self.U, a)
+            self.get_ops[name] = self._ops(s, self.out_ops[name], "Get")
+            self.set_ops[name] = self._ops(s, self.in_ops[name], "Set")
+
+    def _ops(self, s: Slave, groups: dict, op: str) -> list:
+        ops = []
+        for t, entries in groups.items():
+            vrs = [vr for vr, _ in entries]
+            idx = [slot.index for _, slot in entries]
+            if t == "String":
+                ops.append(("String", vrs, idx))
+                continue
+            first = idx[0]
+            if idx == list(range(first, first + len(idx))):  # contiguous: one pointer into the store
+                arr, n, ptr = s.access(t, vrs, self.stores[t], first)
+                ops.append((f"fmi2{op}{t}", arr, n, ptr))
+            else:  # pragma: no cover - the layout allocates each group contiguously
+                raise AssertionError("non-contiguous slots")
+        return ops
 
     def get_outputs(self, name: str, t: float | None) -> None:
-        arr, n, ptr = self.get_ops[name]
-        if n:
-            self.slaves[name].fast_call("fmi2GetReal", t, arr, n, ptr)
+        s = self.slaves[name]
+        for op in self.get_ops[name]:
+            if op[0] == "String":
+                store = self.stores["String"]
+                for i, v in zip(op[2], s.get_strings(op[1], t)):
+                    store[i] = v
+            else:
+                s.fast_call(op[0], t, op[1], op[2], op[3])
 
     def set_inputs(self, name: str, t: float | None) -> None:
-        arr, n, ptr = self.set_ops[name]
-        if n:
-            self.slaves[name].fast_call("fmi2SetReal", t, arr, n, ptr)
+        s = self.slaves[name]
+        for op in self.set_ops[name]:
+            if op[0] == "String":
+                store = self.stores["String"]
+                s.set_strings(op[1], [store[i] for i in op[2]], t)
+            else:
+                s.fast_call(op[0], t, op[1], op[2], op[3])
 
     def do_step(self, name: str, t: float, h: float) -> None:
-        self.slaves[name].fast_call("fmi2DoStep", t, t, h, 1)
+        self.slaves[name].do_step(t, h)
 
     def check_finite(self, t: float) -> None:
-        """Stop with an FmuError naming the component and outputs if any output is NaN or infinite."""
-        if np.isfinite(self.Y.sum()) or np.all(np.isfinite(self.Y)):
+        """Stop with an FmuError naming the component and outputs if any Real value is NaN or infinite."""
+        real = self.stores["Real"]
+        if np.isfinite(real.sum()) or np.all(np.isfinite(real)):
             return
-        for name, (a, b, _) in self.out_slices.items():
-            bad = [k for k, i in self.out_index.items() if a <= i < b and not np.isfinite(self.Y[i])]
+        for name in self.slaves:
+            bad = [n for n, sl in self.slots.items() if n.partition(".")[0] == name and sl.type == "Real"
+                   and not np.isfinite(real[sl.index])]  # fmt: skip
             if bad:
                 raise FmuError(name, "fmi2GetReal", t, f"non-finite output(s) {bad}", self.slaves[name].log)
 
     def apply_manipulators(self, k: int, t: float) -> None:
         for m in self.manipulators:
-            m.apply(self, k, t)
+            m.apply(self.view, k, t)
 
     # -- initialisation ------------------------------------------------------------------------
     def initialize(self) -> None:
-        t0, t_end = self.t0, self.t_end
+        t0 = self.t0
         for s in self.slaves.values():
             s.instantiate()
         self._bind_access()
         for name, s in self.slaves.items():
-            s.call("fmi2SetupExperiment", lambda s=s: s.fmu.setupExperiment(startTime=t0, stopTime=t_end), t0)
-            s.call("fmi2EnterInitializationMode", s.fmu.enterInitializationMode, t0)
-            params = dict(self.system.components[name].parameters)
-            values = {p: v.value for p, v in params.items()}
-            values.update({k.partition(".")[2]: v for k, v in self.extra_parameters.items()
-                           if k.partition(".")[0] == name})  # fmt: skip
-            self._set_values(s, values, t0)
+            s.setup_experiment(t0, self.t_end)
+            s.enter_initialization_mode(t0)
+            values = {p: v.value for p, v in self.system.components[name].parameters.items()}
+            values.update(self.component_values[name])
+            s.set_values(values, t0)
         for m in self.manipulators:
-            m.bind(self)
-        previous = None
-        for _ in range(len(self.slaves) + 1):
-            for name in self.slaves:
-                self.get_outputs(name, t0)
-            self.transfer()
-            self.apply_manipulators(0, t0)
-            if previous is not None and np.array_equal(previous, self.U):
-                break
-            previous = self.U.copy()
-            for name in self.slaves:
-                self.set_inputs(name, t0)
+            m.bind(self.view)
+        self.algorithm.prepare(self, self.links)
+        self.algorithm.initialize(self, t0)
         for s in self.slaves.values():
-            s.call("fmi2ExitInitializationMode", s.fmu.exitInitializationMode, t0)
-            s.initialized = True
+            s.exit_initialization_mode(t0)
         for name in self.slaves:
             self.get_outputs(name, t0)
 
-    @staticmethod
-    def _set_values(s: Slave, values: dict, t) -> None:
-        by_type: dict[str, tuple[list, list]] = {}
-        for vname, value in values.items():
-            var = s.variables[vname]
-            vrs, vals = by_type.setdefault(var.type, ([], []))
-            vrs.append(var.valueReference)
-            vals.append(value)
-        setters = {"Real": s.fmu.setReal, "Integer": s.fmu.setInteger, "Enumeration": s.fmu.setInteger,
-                   "Boolean": s.fmu.setBoolean,
-                   "String": s.fmu.setString}  # fmt: skip
-        for type_, (vrs, vals) in by_type.items():
-            s.call(f"fmi2Set{type_} (parameters)", lambda f=setters[type_], vrs=vrs, vals=vals: f(vrs, vals), t)
-
     # -- run -----------------------------------------------------------------------------------
     def run(self):
-        """Initialise, step to the stop time, and return the recorder's results (if any)."""
+        """Initialise, step to the stop time (or a terminate request), return ``self``."""
         error: BaseException | None = None
         wall = _time.perf_counter()
         try:
             self.initialize()
-            for ob in self.observers:
-                ob.start(self)
-            self.algorithm.prepare(self)
+            view, observers = self.view, self.observers
+            for ob in observers:
+                ob.start(view)
             h, t0 = self.h, self.t0
-            observers = self.observers
             for k in range(self.n_steps + 1):
                 t = t0 + k * h
                 self.time, self.step_index = t, k
                 for ob in observers:
-                    ob.observe(self, k, t)
+                    ob.observe(view, k, t)
                 if k == self.n_steps:
                     break
-                self.algorithm.step(self, k, t, h)
+                try:
+                    self.algorithm.step(self, k, t, h)
+                except Terminated as stop:
+                    self.stopped_by = stop
+                    self.time, self.step_index = stop.time, k + 1
+                    for ob in observers:
+                        ob.observe(view, k + 1, stop.time, force=True)
+                    break
         except BaseException as exc:
             error = exc
             raise
@@ -316,7 +479,7 @@ class Execution:
             self.wall_time = _time.perf_counter() - wall
             for ob in self.observers:
                 try:
-                    ob.finish(self, error)
+                    ob.finish(self.view, error)
                 except Exception:  # noqa: BLE001 - never mask the run's own error
                     if error is None:
                         raise
@@ -341,21 +504,36 @@ def simulate_system(system: System, **kwargs) -> Execution:
     return ex.run()
 
 
-def coerce(var, value, where: str):
-    """Convert a command-line string to the FMU variable's type."""
-    if not isinstance(value, str):
-        return value
+def _start_value(var, type_: str):
+    if var is None or var.start is None:
+        return _DEFAULT[type_]
+    return coerce_to(type_, var.start, f"start value of {var.name}")
+
+
+def coerce_to(type_: str, value, where: str):
+    """Convert a value (or a command-line string) to a store type."""
     try:
-        if var.type == "Real":
+        if type_ == "Real":
             return float(value)
-        if var.type in ("Integer", "Enumeration"):
+        if type_ == "Integer":
+            if isinstance(value, str):
+                return int(value)
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError(value)
             return int(value)
-        if var.type == "Boolean":
-            if value.lower() in ("true", "1"):
-                return True
-            if value.lower() in ("false", "0"):
-                return False
-            raise ValueError(value)
-        return value
-    except ValueError:
-        raise SspError(f"{value!r} is not a valid {var.type}", where) from None
+        if type_ == "Boolean":
+            if isinstance(value, str):
+                if value.lower() in ("true", "1"):
+                    return True
+                if value.lower() in ("false", "0"):
+                    return False
+                raise ValueError(value)
+            return bool(value)
+        return str(value)
+    except (TypeError, ValueError):
+        raise SspError(f"{value!r} is not a valid {type_}", where) from None
+
+
+def coerce(var, value, where: str):
+    """Convert a value (or a command-line string) to the FMU variable's type."""
+    return coerce_to(STORE_TYPE[var.type], value, where)

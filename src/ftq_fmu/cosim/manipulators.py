@@ -1,9 +1,11 @@
 """Manipulators change inputs before they are set: scheduled overrides and scenario files.
 
-A scenario file (JSON or TOML) lists overrides of Real inputs::
+A manipulator sees the execution through its ``View``: ``view.input(name)`` gives a handle on one
+input (``get``, ``set``, ``fed``).  A scenario file (JSON or TOML) lists overrides of inputs of
+components (``component.input``) or of the system (a system input connector's name)::
 
     [[override]]
-    target = "plant.Fx"      # component.input
+    target = "plant.Fx"      # component.input, or a system input
     value = 80.0
     start = 10.0             # seconds, inclusive
     end = 10.05              # seconds, exclusive (omit: until the end)
@@ -26,30 +28,31 @@ class ScheduledOverride:
     """Hold ``target`` at ``value`` for start <= t < end; outside it the input is left as it is."""
 
     target: str
-    value: float
+    value: float | int | bool | str
     start: float = 0.0
     end: float = math.inf
 
     def __post_init__(self) -> None:
-        if "." not in self.target:
-            raise SspError(f"override target {self.target!r} must be component.input")
-        if not (math.isfinite(self.value) and self.end > self.start):
+        bad_value = isinstance(self.value, float) and not math.isfinite(self.value)
+        if bad_value or not self.end > self.start:
             raise SspError(f"override of {self.target}: value {self.value!r} and [{self.start}, {self.end}) invalid")
 
     def targets(self) -> list[str]:
         return [self.target]
 
-    def bind(self, ex) -> None:
-        """Resolve the target in the execution's input vector (called once, in initialisation)."""
-        self.index = ex.in_index[self.target]
-        self.base = float(ex.U[self.index])
-        self.fed = not bool(ex.unfed[self.index])
+    def bind(self, view) -> None:
+        """Resolve the target (called once, in initialisation)."""
+        from .execution import coerce_to
 
-    def apply(self, ex, k: int, t: float) -> None:
+        self.input = view.input(self.target)
+        self.value = coerce_to(self.input.slot.type, self.value, f"override of {self.target}")
+        self.base = self.input.get()
+
+    def apply(self, view, k: int, t: float) -> None:
         if self.start - _EPS <= t < self.end - _EPS:
-            ex.U[self.index] = self.value
-        elif not self.fed:
-            ex.U[self.index] = self.base
+            self.input.set(self.value)
+        elif not self.input.fed:
+            self.input.set(self.base)
 
 
 def load_scenario(path: str | Path) -> list[ScheduledOverride]:
@@ -65,7 +68,9 @@ def load_scenario(path: str | Path) -> list[ScheduledOverride]:
     out = []
     for i, e in enumerate(entries):
         try:
-            out.append(ScheduledOverride(str(e["target"]), float(e["value"]), float(e.get("start", 0.0)),
+            value = e["value"]
+            value = value if isinstance(value, (bool, int, str)) else float(value)
+            out.append(ScheduledOverride(str(e["target"]), value, float(e.get("start", 0.0)),
                                          float(e.get("end", math.inf))))  # fmt: skip
         except (KeyError, TypeError, ValueError) as exc:
             raise SspError(f"override #{i + 1}: {exc}", str(path)) from None

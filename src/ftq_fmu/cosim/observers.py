@@ -1,4 +1,4 @@
-"""Observers see every communication point: record results, report progress."""
+"""Observers see every communication point through the execution's ``View``: record, report."""
 
 from __future__ import annotations
 
@@ -12,15 +12,16 @@ from ..timeseries import TimeSeries
 
 
 class Observer:
-    def start(self, ex) -> None: ...
+    def start(self, view) -> None: ...
 
-    def observe(self, ex, k: int, t: float) -> None: ...
+    def observe(self, view, k: int, t: float, force: bool = False) -> None: ...
 
-    def finish(self, ex, error: BaseException | None) -> None: ...
+    def finish(self, view, error: BaseException | None) -> None: ...
 
 
 class Recorder(Observer):
-    """Keeps chosen outputs (default: every Real output) at every ``decimation``-th point.
+    """Keeps chosen variables (default: every output of every component and every system
+    connector) at every ``decimation``-th point, and at a final point forced by a terminate request.
 
     Writes ``path`` as CSV in fmpy's format when the run ends, also when it fails, so nothing
     computed is lost; ``result`` holds the ``TimeSeries`` (``result.error`` set on failure).
@@ -28,34 +29,47 @@ class Recorder(Observer):
 
     def __init__(self, variables: list[str] | None = None, decimation: int = 1, path: str | Path | None = None):
         if int(decimation) < 1:
-            raise ValueError(f"decimation must be >= 1, got {decimation!r}")
+            raise SspError(f"decimation must be a whole number >= 1, got {decimation!r}")
         self.variables = variables
         self.decimation = int(decimation)
         self.path = Path(path) if path else None
         self.result: TimeSeries | None = None
 
-    def start(self, ex) -> None:
-        names = list(ex.out_index) if self.variables is None else list(self.variables)
-        unknown = [n for n in names if n not in ex.out_index]
+    def start(self, view) -> None:
+        known = view.names()
+        names = known if self.variables is None else list(self.variables)
+        unknown = [n for n in names if n not in known]
         if unknown:
-            raise SspError(f"cannot record {unknown}: not Real outputs of any component "
-                           f"(outputs are e.g. {list(ex.out_index)[:5]})")  # fmt: skip
+            raise SspError(f"cannot record {unknown}: not outputs of any component nor system connectors "
+                           f"(e.g. {known[:5]})")  # fmt: skip
         self.names = names
-        self.idx = np.array([ex.out_index[n] for n in names], dtype=np.intp)
-        self.rows = np.empty((ex.n_steps // self.decimation + 1, len(names) + 1))
+        self.types = [view.type_of(n) for n in names]
+        self.read = view.reader(names)
+        self.numeric = [n for n, t in zip(names, self.types) if t != "String"]
+        self.text_names = [n for n, t in zip(names, self.types) if t == "String"]
+        self.rows = np.empty((view.n_steps // self.decimation + 2, len(self.numeric) + 1))
+        self.text: list[list] = []
         self.count = 0
 
-    def observe(self, ex, k: int, t: float) -> None:
-        if k % self.decimation == 0:
+    def observe(self, view, k: int, t: float, force: bool = False) -> None:
+        if k % self.decimation == 0 or force:
             row = self.rows[self.count]
             row[0] = t
-            row[1:] = ex.Y[self.idx]
+            strings = self.read(row[1:])
+            if self.text_names:
+                self.text.append(strings)
             self.count += 1
 
-    def finish(self, ex, error) -> None:
+    def finish(self, view, error) -> None:
         if not hasattr(self, "rows"):
             return
-        self.result = TimeSeries(["time", *self.names], self.rows[: self.count].copy(), error)
+        n = self.count
+        data = np.full((n, len(self.names) + 1), np.nan)
+        data[:, 0] = self.rows[:n, 0]
+        numeric_at = [i + 1 for i, t in enumerate(self.types) if t != "String"]
+        data[:, numeric_at] = self.rows[:n, 1:]
+        text = {name: [row[j] for row in self.text] for j, name in enumerate(self.text_names)}
+        self.result = TimeSeries(["time", *self.names], data, error, ["Real", *self.types], text)
         if self.path is not None:
             self.result.to_csv(self.path)
 
@@ -67,19 +81,20 @@ class ProgressObserver(Observer):
         self.every = every
         self.disable = (not sys.stderr.isatty()) if disable is None else disable
 
-    def start(self, ex) -> None:
+    def start(self, view) -> None:
         from tqdm import tqdm
 
-        self.bar = tqdm(total=ex.n_steps, unit="step", desc="co-simulation", disable=self.disable,
+        self.bar = tqdm(total=view.n_steps, unit="step", desc="co-simulation", disable=self.disable,
                         mininterval=0.5)  # fmt: skip
         self.last = 0
+        self.n = view.n_steps
 
-    def observe(self, ex, k: int, t: float) -> None:
-        if k - self.last >= self.every or k == ex.n_steps:
+    def observe(self, view, k: int, t: float, force: bool = False) -> None:
+        if k - self.last >= self.every or k == self.n or force:
             self.bar.update(k - self.last)
             self.bar.set_postfix_str(f"t={t:.3f}s", refresh=False)
             self.last = k
 
-    def finish(self, ex, error) -> None:
+    def finish(self, view, error) -> None:
         if hasattr(self, "bar"):
             self.bar.close()

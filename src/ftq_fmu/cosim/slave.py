@@ -1,8 +1,14 @@
-"""One FMU instance: extraction, instantiation with a capturing logger, guarded FMI calls.
+"""One FMU instance: extraction, instantiation with a capturing logger, the FMI 2.0 lifecycle.
 
 Every FMI call goes through ``call``: a failing status becomes an ``FmuError`` naming the
 component, the call and the time, with the messages the FMU logged; after ``fmi2Fatal`` (or an
 exception the FMU raised) no further call reaches that instance, not even ``freeInstance``.
+
+Status semantics of ``do_step``: ``fmi2Discard`` with ``fmi2GetBooleanStatus(fmi2Terminated)``
+true is a request to end the simulation (``Terminated``), unless the FMU logged an error during
+that call (pythonfmu reports every discarded step as a terminate request, so the log decides);
+any other discard, error or fatal status is an ``FmuError``; ``fmi2Pending`` (asynchronous
+doStep) is refused by name.
 """
 
 from __future__ import annotations
@@ -17,11 +23,15 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
+    fmi2Boolean,
     fmi2CallbackAllocateMemoryTYPE,
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Integer,
+    fmi2LastSuccessfulTime,
     fmi2Real,
+    fmi2Terminated,
     fmi2ValueReference,
 )
 
@@ -29,6 +39,21 @@ from ..errors import FmuError, SspError
 from ..ssp.archive import safe_extract
 
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+#: how each FMI type is stored and exchanged (Enumeration travels as Integer)
+STORE_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
+_CTYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
+_FAST = [f"fmi2{op}{t}" for op in ("Get", "Set") for t in _CTYPE] + ["fmi2DoStep"]
+
+
+class Terminated(Exception):  # noqa: N818 - a request, not an error
+    """An FMU asked to end the simulation (fmi2Discard + fmi2Terminated); not an error."""
+
+    def __init__(self, component: str, time: float) -> None:
+        super().__init__(f"FMU '{component}' asked to terminate the simulation at t = {time:.9g} s")
+        self.component = component
+        self.time = time
+
+
 _libc = ctypes.CDLL(None)
 _libc.calloc.restype = ctypes.c_void_p
 _libc.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
@@ -109,13 +134,70 @@ class Slave:
     def bind_fast_calls(self) -> None:
         """Raw ctypes entry points for the per-step calls (status checked here, not by fmpy)."""
         # the function objects fmpy typed (argtypes, restype) when it loaded the library
-        self._raw = {f: getattr(self.fmu.dll, f) for f in ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep")}
+        self._raw = {f: getattr(self.fmu.dll, f) for f in _FAST}
 
     def fast_call(self, fname: str, t, *args) -> None:
-        """fmi2GetReal / fmi2SetReal / fmi2DoStep without fmpy's wrapper; errors as in ``call``."""
+        """fmi2Get/Set{Real,Integer,Boolean} without fmpy's wrapper; errors as in ``call``."""
         status = self._raw[fname](self.fmu.component, *args) if not self.dead else 5
         if status > 1:
             self.call(fname, lambda: _raise_status(fname, status), t)
+
+    # -- the FMI 2.0 lifecycle ---------------------------------------------------------------------
+    def setup_experiment(self, t0: float, t_end: float | None) -> None:
+        self.call("fmi2SetupExperiment", lambda: self.fmu.setupExperiment(startTime=t0, stopTime=t_end), t0)
+
+    def enter_initialization_mode(self, t0: float) -> None:
+        self.call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode, t0)
+
+    def exit_initialization_mode(self, t0: float) -> None:
+        self.call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode, t0)
+        self.initialized = True
+
+    def set_values(self, values: dict, t, what: str = "parameters") -> None:
+        """Set variables by name, one batched fmi2Set<Type> call per type."""
+        by_type: dict[str, tuple[list, list]] = {}
+        for vname, value in values.items():
+            var = self.variables[vname]
+            vrs, vals = by_type.setdefault(STORE_TYPE[var.type], ([], []))
+            vrs.append(var.valueReference)
+            vals.append(value)
+        fmu = self.fmu
+        setters = {"Real": fmu.setReal, "Integer": fmu.setInteger, "Boolean": fmu.setBoolean, "String": fmu.setString}
+        for type_, (vrs, vals) in by_type.items():
+            self.call(f"fmi2Set{type_} ({what})", lambda f=setters[type_], vrs=vrs, vals=vals: f(vrs, vals), t)
+
+    def get_strings(self, vrs: list[int], t) -> list[str]:
+        values = self.call("fmi2GetString", lambda: self.fmu.getString(vrs), t)
+        return [v.decode() if isinstance(v, bytes) else v for v in values]
+
+    def set_strings(self, vrs: list[int], values: list[str], t) -> None:
+        self.call("fmi2SetString", lambda: self.fmu.setString(vrs, values), t)
+
+    def do_step(self, t: float, h: float) -> None:
+        """fmi2DoStep(t, h); raises ``Terminated`` for a terminate request, ``FmuError`` on failure."""
+        if self.dead:
+            status = 5
+        else:
+            seen = len(self.log)
+            status = self._raw["fmi2DoStep"](self.fmu.component, t, h, 1)
+        if status <= 1:
+            return
+        if status == 5 and not self.dead:
+            self.errored = True
+            detail = "returned fmi2Pending: asynchronous doStep is not supported by this master"
+            raise FmuError(self.name, "fmi2DoStep", t, detail, self.log)
+        if status == 2 and not any(m.startswith(("[error]", "[fatal]")) for m in self.log[seen:]):
+            try:
+                terminated = self.fmu.getBooleanStatus(fmi2Terminated)
+            except Exception:  # noqa: BLE001 - the FMU does not answer: a plain discard
+                terminated = False
+            if terminated:
+                try:
+                    stopped = float(self.fmu.getRealStatus(fmi2LastSuccessfulTime))
+                except Exception:  # noqa: BLE001
+                    stopped = t
+                raise Terminated(self.name, stopped if t <= stopped <= t + h else t)
+        self.call("fmi2DoStep", lambda: _raise_status("fmi2DoStep", status), t)
 
     def close(self) -> None:
         """terminate + freeInstance where allowed; never raises."""
@@ -128,7 +210,11 @@ class Slave:
             except Exception:  # noqa: BLE001
                 pass
             try:
-                self.fmu.freeInstance()
+                if self.initialized or not (self.md.generationTool or "").startswith("PythonFMU"):
+                    self.fmu.freeInstance()
+                # else: pythonfmu 0.7.0 crashes (SIGSEGV in PySlaveInstance::clearLogBuffer) freeing an
+                # instance that never left instantiation while another pythonfmu FMU is loaded (measured);
+                # that instance is left to the process exit
             except Exception:  # noqa: BLE001
                 pass
         self.instantiated = self.initialized = False
@@ -139,12 +225,13 @@ class Slave:
         if self.cache is None:  # a cache owns (and later removes) its folders
             shutil.rmtree(self.unzip_dir, ignore_errors=True)
 
-    # -- batched real access -------------------------------------------------------------------
-    def real_access(self, vrs: list[int], buffer, offset: int):
-        """(vr array, n, pointer into ``buffer`` at ``offset``) for repeated fmi2Get/SetReal."""
+    # -- batched numeric access ----------------------------------------------------------------
+    def access(self, type_: str, vrs: list[int], buffer, offset: int):
+        """(vr array, n, pointer into ``buffer`` at ``offset``) for repeated fmi2Get/Set<type_>."""
         arr = (fmi2ValueReference * len(vrs))(*vrs)
-        ptr = ctypes.cast(ctypes.c_void_p(buffer.ctypes.data + 8 * offset), ctypes.POINTER(fmi2Real))
-        return arr, len(vrs), ptr
+        ctype = _CTYPE[type_]
+        address = buffer.ctypes.data + buffer.itemsize * offset
+        return arr, len(vrs), ctypes.cast(ctypes.c_void_p(address), ctypes.POINTER(ctype))
 
 
 def _raise_status(fname: str, status: int):

@@ -46,10 +46,12 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..paths import SSP_DIR, build_lock, fmu_dir
+
 HERE = Path(__file__).resolve().parent
 CORE = HERE.parent / "core"
 NATIVE = HERE / "native"
-PARAMETERS = HERE.parents[2] / "ssp" / "parameters"
+PARAMETERS = SSP_DIR / "parameters"
 HASH_FILE = "ftq_build_hash.txt"
 RUNTIME_FILE = "ftq_runtime.json"  # read by _runtime.py inside the FMU
 START_VALUES_FILE = "ftq_start_values.json"  # read by slave_base.py inside the FMU
@@ -164,13 +166,8 @@ def built_hash(fmu: Path) -> str | None:
 
 
 def default_fmu_dir() -> Path:
-    """``$FTQ_FMU_DIR``, else the repository's ``fmus/`` folder, else a per-user cache."""
-    if os.environ.get("FTQ_FMU_DIR"):
-        return Path(os.environ["FTQ_FMU_DIR"])
-    repo = HERE.parents[2]
-    if (repo / "pyproject.toml").exists() and (repo / "fmus").is_dir():
-        return repo / "fmus"
-    return Path.home() / ".cache" / "ftq-fmu" / "fmus"
+    """``$FTQ_FMU_DIR``, else the checkout's ``fmus/``, else the per-user cache (paths.fmu_dir)."""
+    return fmu_dir()
 
 
 def _build_here(spec: FmuSpec, dest: Path) -> Path:
@@ -306,7 +303,7 @@ def finish(fmu: Path, values: dict | None = None, native: dict[str, bytes] | Non
     root.set("guid", _guid(root))
     entries["modelDescription.xml"] = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     entries[f"resources/{START_VALUES_FILE}"] = (json.dumps(starts, indent=1) + "\n").encode()
-    tmp = fmu.with_name(f".{fmu.name}.{os.getpid()}.tmp")
+    tmp = fmu.with_name(f".{fmu.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
     try:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
             for fname, data in entries.items():
@@ -360,27 +357,34 @@ def build(names=None, dest: Path | None = None, force: bool = False, quiet: bool
     unknown = [n for n in names if n not in SPECS]
     if unknown:
         raise FmuBuildError(f"unknown FMU name(s) {unknown}; known: {sorted(SPECS)}")
-    stale = [n for n in names if force or built_hash(dest / SPECS[n].filename) != source_hash(SPECS[n])]
-    if stale:
-        if not quiet:
-            print(f"building FMUs {', '.join(stale)} into {dest}", file=sys.stderr)
-        if c_compiler() is None:
-            print("warning: no C compiler (cc): the FMUs get no native loader and load only in Python hosts",
-                  file=sys.stderr)  # fmt: skip
-        cmd = [sys.executable, "-m", "ftq_fmu.fmu.build", "--child", "--dest", str(dest), *stale]
+    with build_lock(dest):  # concurrent first runs: one builds, the others then find the FMUs current
+        stale = [n for n in names if force or built_hash(dest / SPECS[n].filename) != source_hash(SPECS[n])]
+        if stale:
+            _build_into(dest, stale, quiet)
+    return [dest / SPECS[n].filename for n in names]
+
+
+def _build_into(dest: Path, stale: list[str], quiet: bool) -> None:
+    """Build, finish and validate in a private folder, then move each FMU into ``dest`` atomically."""
+    if not quiet:
+        print(f"building FMUs {', '.join(stale)} into {dest}", file=sys.stderr)
+    if c_compiler() is None:
+        print("warning: no C compiler (cc): the FMUs get no native loader and load only in Python hosts",
+              file=sys.stderr)  # fmt: skip
+    with tempfile.TemporaryDirectory(prefix=".ftq_build_", dir=dest) as tmp:
+        tmp = Path(tmp)
+        cmd = [sys.executable, "-m", "ftq_fmu.fmu.build", "--child", "--dest", str(tmp), *stale]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
             raise FmuBuildError(f"building {stale} failed:\n{proc.stdout}\n{proc.stderr}")
-        with tempfile.TemporaryDirectory(prefix="ftq_native_") as tmp:
-            for n in stale:
-                path = dest / SPECS[n].filename
-                native = compile_native(n, Path(tmp)) if c_compiler() else None
-                finish(path, paper_values(n), native, label=f"{PAPER_SETS[n]} -> {path.name}")
-                problems = validate(path)
-                if problems:
-                    path.unlink(missing_ok=True)
-                    raise FmuBuildError(f"{path.name} does not validate: {problems}")
-    return [dest / SPECS[n].filename for n in names]
+        for n in stale:
+            path = tmp / SPECS[n].filename
+            native = compile_native(n, tmp) if c_compiler() else None
+            finish(path, paper_values(n), native, label=f"{PAPER_SETS[n]} -> {SPECS[n].filename}")
+            problems = validate(path)
+            if problems:
+                raise FmuBuildError(f"{SPECS[n].filename} does not validate: {problems}")
+            os.replace(path, dest / SPECS[n].filename)
 
 
 ensure_fmus = build

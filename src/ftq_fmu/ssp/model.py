@@ -42,17 +42,48 @@ class Component:
 
 
 @dataclass(frozen=True)
-class Connection:
-    start_element: str
-    start_connector: str
-    end_element: str
-    end_connector: str
+class Transformation:
+    """An SSP connection transformation (SSP 1.0, 5.3.4): ``kind`` is ``linear`` (target = factor *
+    source + offset), ``boolean`` or ``integer`` (a mapping table; values it does not list pass
+    unchanged)."""
+
+    kind: str
     factor: float = 1.0
     offset: float = 0.0
+    mapping: tuple = ()  # ((source, target), ...)
+
+    def apply(self, value):
+        if self.kind == "linear":
+            return self.factor * value + self.offset
+        return dict(self.mapping).get(value, value)
+
+
+@dataclass(frozen=True)
+class Connection:
+    """``start_element`` / ``end_element`` is None for a connector of the system itself."""
+
+    start_element: str | None
+    start_connector: str
+    end_element: str | None
+    end_connector: str
+    transformation: Transformation | None = None
     line: int | None = None
 
+    @property
+    def start(self) -> str:
+        return _ref(self.start_element, self.start_connector)
+
+    @property
+    def end(self) -> str:
+        return _ref(self.end_element, self.end_connector)
+
     def __str__(self) -> str:
-        return f"{self.start_element}.{self.start_connector} -> {self.end_element}.{self.end_connector}"
+        return f"{self.start} -> {self.end}"
+
+
+def _ref(element: str | None, connector: str) -> str:
+    """``component.variable``, or the bare name of a system connector."""
+    return connector if element is None else f"{element}.{connector}"
 
 
 @dataclass(frozen=True)
@@ -69,3 +100,5 @@ class System:
     components: dict[str, Component]
     connections: list[Connection]
     experiment: DefaultExperiment
+    connectors: dict[str, Connector] = field(default_factory=dict)  # the system's own
+    kind: str = "ssp"  # "fmu": a bare FMU wrapped as a one-component system

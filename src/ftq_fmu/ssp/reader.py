@@ -4,8 +4,9 @@
 removed afterwards); ``load_system`` parses and checks the SSD and its parameter sets without
 looking inside the FMUs.  Checks made here: XML well-formedness (no DTDs), the SSP 1.0 XSDs,
 duplicate component names, component sources that exist in the package, connections between
-declared connectors of existing components with compatible kinds and types, inputs connected at
-most once, parameter values of the declared type that are finite.
+declared connectors of existing components or of the system itself, with compatible kinds and
+types (``compatible``), inputs connected at most once, transformations that fit the connector
+types, parameter values of the declared type that are finite.
 """
 
 from __future__ import annotations
@@ -16,7 +17,18 @@ from pathlib import Path
 
 from ..errors import SspError
 from .archive import extracted
-from .model import NS, SSC_NS, SSV_NS, Component, Connection, Connector, DefaultExperiment, Parameter, System
+from .model import (
+    NS,
+    SSC_NS,
+    SSV_NS,
+    Component,
+    Connection,
+    Connector,
+    DefaultExperiment,
+    Parameter,
+    System,
+    Transformation,
+)
 from .xmlsafe import parse_file, validate
 
 SSD_NAME = "SystemStructure.ssd"
@@ -188,20 +200,68 @@ def load_system(root: str | Path, ssd_name: str = SSD_NAME) -> System:
         if cname not in components or not var:
             raise SspError(f"system-level parameter {pname!r} names no component (use prefix 'name.')", p.source)
         components[cname].parameters[var] = p
-    connections = _connections(sys_el, components, label)
-    return System(sys_el.get("name"), path, components, connections, _experiment(top, label))
+    system_connectors: dict[str, Connector] = {}
+    for c in sys_el.iterfind("ssd:Connectors/ssd:Connector", NS):
+        conn = _connector(c, label)
+        if conn.kind not in ("input", "output", "parameter"):
+            raise SspError(f"system connector {conn.name!r} has kind {conn.kind}; input, output or parameter are "
+                           "supported", f"{label}:{conn.line}")  # fmt: skip
+        if conn.name in system_connectors or "." in conn.name:
+            raise SspError(f"system connector {conn.name!r} is duplicate or contains a '.'", f"{label}:{conn.line}")
+        system_connectors[conn.name] = conn
+    connections = _connections(sys_el, components, system_connectors, label)
+    return System(sys_el.get("name"), path, components, connections, _experiment(top, label), system_connectors)
 
 
-def _connections(sys_el, components, label) -> list[Connection]:
+def _transformation(el, kinds: tuple, where: str) -> Transformation | None:
+    """The connection's transformation element (SSP 1.0 ssc:GTransformationChoice), if any."""
+    found = [t for t in el if isinstance(t.tag, str) and t.tag.startswith(f"{{{SSC_NS}}}")]
+    if not found:
+        return None
+    t = found[0]
+    kind = t.tag.split("}")[1]
+    if kind == "LinearTransformation":
+        if not {"Real"} >= set(kinds) - {None}:
+            raise SspError(f"ssc:LinearTransformation needs Real connectors, not {kinds[1]}", where)
+        return Transformation("linear", _float(t.get("factor", "1"), "factor", where),
+                              _float(t.get("offset", "0"), "offset", where))  # fmt: skip
+    if kind in ("BooleanMappingTransformation", "IntegerMappingTransformation"):
+        type_ = "Boolean" if kind.startswith("Boolean") else "Integer"
+        if not {type_} >= set(kinds) - {None}:
+            raise SspError(f"ssc:{kind} needs {type_} connectors, not {'/'.join(str(k) for k in kinds)}", where)
+        entries = tuple(
+            (parse_value(type_, e.get("source"), where), parse_value(type_, e.get("target"), where))
+            for e in t.iterfind("ssc:MapEntry", NS)
+        )
+        return Transformation(type_.lower(), mapping=entries)
+    raise SspError(f"transformation ssc:{kind} is not supported (linear, boolean and integer mappings are)", where)
+
+
+#: connector types a connection may join: equal types, Enumeration as Integer, and Integer -> Real
+#: (SSP 1.0, 5.3.4: an integer source converts to a real target)
+def compatible(source: str | None, target: str | None) -> bool:
+    norm = {"Enumeration": "Integer"}
+    a, b = norm.get(source, source), norm.get(target, target)
+    return a is None or b is None or a == b or (a, b) == ("Integer", "Real")
+
+
+def _connections(sys_el, components, system_connectors, label) -> list[Connection]:
     out: list[Connection] = []
-    sinks: dict[tuple[str, str], Connection] = {}
+    sinks: dict[str, Connection] = {}
     for el in sys_el.iterfind("ssd:Connections/ssd:Connection", NS):
         where = f"{label}:{_line(el)}"
         ends = []
         for side in ("start", "end"):
             cname, conn = el.get(f"{side}Element"), el.get(f"{side}Connector")
             if cname is None:
-                raise SspError(f"connection to a system connector {conn!r} is not supported", where)
+                c = system_connectors.get(conn)
+                if c is None:
+                    raise SspError(f"connection names system connector {conn!r}, which the system does not declare "
+                                   "(ssd:System/ssd:Connectors)", where)  # fmt: skip
+                # seen from inside, a system input is a source and a system output a sink
+                inner = {"input": "output", "output": "input"}.get(c.kind, c.kind)
+                ends.append(Connector(c.name, inner, c.type, c.line))
+                continue
             if cname not in components:
                 raise SspError(f"connection names unknown component {cname!r}", where)
             c = components[cname].connectors.get(conn)
@@ -209,26 +269,19 @@ def _connections(sys_el, components, label) -> list[Connection]:
                 raise SspError(f"component {cname!r} has no connector {conn!r} (declare it in ssd:Connectors)", where)
             ends.append(c)
         start, end = ends
+        label_s = f"{el.get('startElement') or 'system'}.{start.name}"
+        label_e = f"{el.get('endElement') or 'system'}.{end.name}"
         if start.kind not in SOURCE_KINDS:
-            raise SspError(f"connection starts at {start.kind} connector {el.get('startElement')}.{start.name}", where)
+            raise SspError(f"connection starts at {start.kind} connector {label_s}", where)
         if end.kind not in SINK_KINDS:
-            raise SspError(f"connection ends at {end.kind} connector {el.get('endElement')}.{end.name}", where)
-        if start.type and end.type and start.type != end.type:
-            raise SspError(f"type mismatch: {start.type} {start.name} -> {end.type} {end.name}", where)
-        factor, offset = 1.0, 0.0
-        for t in el:
-            if not isinstance(t.tag, str) or not t.tag.startswith(f"{{{SSC_NS}}}"):
-                continue
-            kind = t.tag.split("}")[1]
-            if kind != "LinearTransformation":
-                raise SspError(f"transformation ssc:{kind} is not supported", where)
-            factor = _float(t.get("factor", "1"), "factor", where)
-            offset = _float(t.get("offset", "0"), "offset", where)
-        conn = Connection(el.get("startElement"), start.name, el.get("endElement"), end.name, factor, offset,
-                          _line(el))  # fmt: skip
-        key = (conn.end_element, conn.end_connector)
-        if key in sinks:
-            raise SspError(f"input {key[0]}.{key[1]} is connected twice (also at line {sinks[key].line})", where)
-        sinks[key] = conn
+            raise SspError(f"connection ends at {end.kind} connector {label_e}", where)
+        if not compatible(start.type, end.type):
+            raise SspError(f"type mismatch: {start.type} {label_s} -> {end.type} {label_e} (only Integer -> Real "
+                           "converts)", where)  # fmt: skip
+        conn = Connection(el.get("startElement"), start.name, el.get("endElement"), end.name,
+                          _transformation(el, (start.type, end.type), where), _line(el))  # fmt: skip
+        if conn.end in sinks:
+            raise SspError(f"input {conn.end} is connected twice (also at line {sinks[conn.end].line})", where)
+        sinks[conn.end] = conn
         out.append(conn)
     return out

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import uuid
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,11 +68,12 @@ class ComponentSpec:
 class SystemSpec:
     name: str
     components: list[ComponentSpec]
-    connections: list[tuple[str, str, str, str]]  # (from comp, from connector, to comp, to connector)
+    connections: list[tuple[str, str, str, str]]  # (from comp, from connector, to comp, to connector); "" = system
     start_time: float = 0.0
     stop_time: float = 40.0
     step_size: float = 1e-3
     description: str = ""
+    inputs: dict[str, str] = field(default_factory=dict)  # the system's own input connectors -> SSP type
 
 
 def ssd_document(spec: SystemSpec) -> bytes:
@@ -81,6 +84,11 @@ def ssd_document(spec: SystemSpec) -> bytes:
     if spec.description:
         root.set("description", spec.description)
     system = etree.SubElement(root, _q(SSD_NS, "System"), name=spec.name)
+    if spec.inputs:
+        connectors = etree.SubElement(system, _q(SSD_NS, "Connectors"))
+        for cname, ctype in spec.inputs.items():
+            el = etree.SubElement(connectors, _q(SSD_NS, "Connector"), name=cname, kind="input")
+            etree.SubElement(el, _q(SSC_NS, ctype))
     elements = etree.SubElement(system, _q(SSD_NS, "Elements"))
     for c in spec.components:
         comp = etree.SubElement(elements, _q(SSD_NS, "Component"), name=c.name, source=f"resources/{c.fmu}",
@@ -96,8 +104,8 @@ def ssd_document(spec: SystemSpec) -> bytes:
                 etree.SubElement(bindings, _q(SSD_NS, "ParameterBinding"), source=f"resources/{ssv}")
     conns = etree.SubElement(system, _q(SSD_NS, "Connections"))
     for a, ac, b, bc in spec.connections:
-        etree.SubElement(conns, _q(SSD_NS, "Connection"), startElement=a, startConnector=ac, endElement=b,
-                         endConnector=bc)  # fmt: skip
+        ends = {"startElement": a, "startConnector": ac, "endElement": b, "endConnector": bc}
+        etree.SubElement(conns, _q(SSD_NS, "Connection"), {k: v for k, v in ends.items() if v})
     de = etree.SubElement(root, _q(SSD_NS, "DefaultExperiment"), startTime=repr(spec.start_time),
                           stopTime=repr(spec.stop_time))  # fmt: skip
     ann = etree.SubElement(etree.SubElement(de, _q(SSD_NS, "Annotations")), _q(SSC_NS, "Annotation"),
@@ -110,7 +118,7 @@ def ssd_document(spec: SystemSpec) -> bytes:
 def write_archive(dest: Path, ssd: bytes | Path, resources: dict[str, Path], extra: dict[str, bytes] | None = None):
     """Zip ``SystemStructure.ssd`` at the root and each resource under ``resources/``; atomic replace."""
     dest = Path(dest)
-    tmp = dest.with_name(dest.name + ".tmp")
+    tmp = dest.with_name(f".{dest.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")  # unique: concurrent builds
     data = ssd.read_bytes() if isinstance(ssd, Path) else ssd
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("SystemStructure.ssd", data)
@@ -118,7 +126,7 @@ def write_archive(dest: Path, ssd: bytes | Path, resources: dict[str, Path], ext
             zf.write(path, f"resources/{name}")
         for name, blob in sorted((extra or {}).items()):
             zf.writestr(name, blob)
-    tmp.replace(dest)
+    os.replace(tmp, dest)
     return dest
 
 

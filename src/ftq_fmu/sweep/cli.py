@@ -1,9 +1,12 @@
 """``ftq-sweep SPEC --workers 2 --out DIR`` (``--executor serial|process|dask``, ``--scheduler tcp://...``).
 
-Runs every case of the sweep not yet in ``DIR/metrics.csv``, appending one row per finished case,
-shows progress, prints a summary table and plots metrics against the swept parameters
-(a heat map for two parameters).  Exit codes: 0 all cases ran (failed cases are recorded, not
-fatal), 2 bad specification, 1 other error.
+Checks the specification against the FMUs first (an unknown or mistyped parameter stops the sweep
+before any case runs), then runs every case not yet in ``DIR/metrics.csv``, appending one row per
+finished case, shows progress, prints a summary table and plots metrics against the swept
+parameters (a heat map for two parameters).  ``DIR`` is keyed by the specification's hash: a folder
+holding another specification's results is refused (``--fresh`` discards them).  Exit codes: 0
+every case ran and succeeded, 1 some cases failed (all rows are stored) or another error, 2 bad
+specification or a stale results folder.
 """
 
 from __future__ import annotations
@@ -14,22 +17,38 @@ from pathlib import Path
 
 from ..errors import FtqError
 from .executors import run_dask, run_processes, run_serial
-from .runner import METRICS
+from .runner import METRICS, case_parameters
 from .spec import load_spec
-from .store import ResultsStore
+from .store import ResultsStore, digest
+
+
+def check_spec(sd: dict, cases) -> None:
+    """Every swept name is a settable variable of the base system, with a value of its type
+    (checked on the FMUs' model descriptions, nothing instantiated); else SspError (exit 2)."""
+    from ..cosim.execution import Execution
+    from ..cosim.run import open_model
+
+    with open_model(sd["base_path"]) as system:
+        for case in cases[:1] or [None]:
+            params = case_parameters(sd, case.params) if case else {}
+            ex = Execution(system, stop=sd.get("stop"), step=sd.get("step"), parameters=params)
+            ex.close()
 
 
 def run_sweep(spec, out: Path, executor: str = "process", workers: int = 2, scheduler: str | None = None,
-              progress: bool = True) -> ResultsStore:  # fmt: skip
+              progress: bool = True, fresh: bool = False) -> ResultsStore:  # fmt: skip
     from ..systems import ensure_system
 
     base = ensure_system(spec.base_path())
     cases = spec.cases()
     names = list(cases[0].params) if cases else []
-    store = ResultsStore(out, names, METRICS)
-    store.write_meta(spec.to_dict())
-    todo = [c for c in cases if c.id not in store.done()]
     sd = {**spec.to_dict(), "base_path": str(base)}
+    check_spec(sd, cases)
+    store = ResultsStore(out, names, METRICS, digest({k: v for k, v in spec.to_dict().items() if k != "root"}), fresh)
+    store.write_meta(spec.to_dict())
+    done = store.done(cases)
+    todo = [c for c in cases if c.id not in done]
+    params = {c.id: c.params for c in cases}
     if executor == "serial" or not todo:
         it = run_serial(sd, todo, str(out))
     elif executor == "process":
@@ -43,7 +62,7 @@ def run_sweep(spec, out: Path, executor: str = "process", workers: int = 2, sche
     with tqdm(total=len(cases), initial=len(cases) - len(todo), unit="case", disable=not progress,
               desc=spec.name) as bar:  # fmt: skip
         for row in it:
-            store.add(row)
+            store.add(row, params[row["case"]])
             bar.update(1)
             if row["status"] != "ok":
                 bar.write(f"{row['case']} failed: {row['error'][:200]}")
@@ -127,6 +146,7 @@ def main(argv=None) -> int:
     ap.add_argument("--executor", choices=["serial", "process", "dask"], default=None,
                     help="default: process, or dask with --scheduler")  # fmt: skip
     ap.add_argument("--scheduler", help="address of a dask.distributed scheduler, e.g. tcp://10.0.0.5:8786")
+    ap.add_argument("--fresh", action="store_true", help="discard the results already in --out")
     ap.add_argument("--no-plot", action="store_true")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
@@ -134,7 +154,7 @@ def main(argv=None) -> int:
         spec = load_spec(a.spec)
         out = a.out or Path("results") / spec.name
         executor = a.executor or ("dask" if a.scheduler else "process")
-        store = run_sweep(spec, out, executor, a.workers, a.scheduler, progress=not a.quiet)
+        store = run_sweep(spec, out, executor, a.workers, a.scheduler, progress=not a.quiet, fresh=a.fresh)
         params = list(spec.cases()[0].params) if spec.cases() else []
         if not a.quiet:
             print(summary(store, params))
@@ -148,6 +168,11 @@ def main(argv=None) -> int:
         return exc.exit_code
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 1
+    failed = [r["case"] for r in store.rows() if r["status"] != "ok"]
+    if failed:
+        print(f"error: {len(failed)} of {len(store.rows())} cases failed: {', '.join(failed[:10])}"
+              f"{' ...' if len(failed) > 10 else ''} (their errors are in {store.path})", file=sys.stderr)  # fmt: skip
         return 1
     return 0
 

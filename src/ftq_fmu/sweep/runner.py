@@ -76,28 +76,31 @@ def tuned_parameters(mu: float, alpha: float) -> dict:
     return out
 
 
+def case_parameters(spec: dict, params: dict) -> dict:
+    """The FMU parameters of one case: its swept values (not step/stop), with tuned gains if asked."""
+    fmu_params = {k: v for k, v in params.items() if k not in ("step", "stop")}
+    if spec.get("tune_gains"):
+        mu = fmu_params.get("differentiator.mu", 0.02)
+        alpha = fmu_params.get("differentiator.alpha", 40.0)
+        fmu_params = {**tuned_parameters(mu, alpha), **fmu_params}
+    return fmu_params
+
+
 def run_case(spec: dict, case_id: str, params: dict, out_dir: str | None = None) -> dict:
     """Run one case and return its row: status, error, wall time, the parameters and the metrics."""
-    from ..cosim.execution import Execution
-    from ..cosim.observers import Recorder
+    from ..cosim.run import run_system
     from ..metrics import run_metrics
 
     t0 = time.perf_counter()
     row: dict = {"case": case_id, **params}
     try:
         system, cache = _worker_state(spec["base_path"])
-        fmu_params = {k: v for k, v in params.items() if k not in ("step", "stop")}
-        if spec.get("tune_gains"):
-            mu = fmu_params.get("differentiator.mu", 0.02)
-            alpha = fmu_params.get("differentiator.alpha", 40.0)
-            fmu_params = {**tuned_parameters(mu, alpha), **fmu_params}
         step = params.get("step", spec.get("step"))
         stop = params.get("stop", spec.get("stop"))
         path = Path(out_dir) / "cases" / f"{case_id}.csv" if out_dir and spec.get("timeseries") else None
-        rec = Recorder(path=path)
-        ex = Execution(system, stop=stop, step=step, parameters=fmu_params, observers=[rec], fmu_cache=cache)
-        ex.run()
-        m = run_metrics(rec.result, spec.get("t_from"))
+        res = run_system(system, stop=stop, step=step, parameters=case_parameters(spec, params), output=path,
+                         fmu_cache=cache)  # fmt: skip
+        m = run_metrics(res.results, spec.get("t_from"))
         for ch in ("X", "Y", "Z", "psi"):
             row[f"rms_{ch}"] = m.rms.get(ch, math.nan)
             row[f"max_{ch}"] = m.max_error.get(ch, math.nan)
@@ -109,7 +112,7 @@ def run_case(spec: dict, case_id: str, params: dict, out_dir: str | None = None)
         row["max_phi_deg"] = math.degrees(m.max_phi) if m.max_phi is not None else math.nan
         rms = [v for v in m.rms.values()]
         row["passed"] = bool(rms) and all(math.isfinite(v) and v <= spec.get("pass_rms", 1e-3) for v in rms)
-        row["sim_time"] = float(rec.result.time[-1])
+        row["sim_time"] = float(res.results.time[-1])
         row["status"] = "ok"
         row["error"] = ""
     except FtqError as exc:

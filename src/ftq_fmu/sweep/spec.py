@@ -61,15 +61,15 @@ class SweepSpec:
 
     def base_path(self) -> Path:
         """The base SSP: absolute, or next to the spec file, or (e.g. ``system.ssp``) in the repository."""
-        from ..systems import REPO, known_system
+        from ..systems import archive_path, known_system
 
         p = Path(self.base)
         if p.is_absolute():
             return p
         if (Path(self.root) / p).exists():
             return Path(self.root) / p
-        if (REPO / p).exists() or known_system(REPO / p):
-            return REPO / p
+        if known_system(Path(p.name)):  # one of this project's systems: where the project builds it
+            return archive_path(p.stem)
         return Path(self.root) / p
 
     def values(self) -> dict[str, list]:

@@ -1,0 +1,73 @@
+"""Links between variables, compiled into batched transfers over typed value stores.
+
+A *store* holds every exchanged value of one type: ``Real`` (float64), ``Integer`` (int32;
+Enumeration travels as Integer), ``Boolean`` (int32, FMI's fmi2Boolean) and ``String`` (a list).
+A ``Link`` copies one slot to another, converting Integer -> Real and applying the connection's
+SSP transformation.  ``Transfer`` groups the links of one algorithm step so that the common case,
+Real to Real without a transformation, is one numpy fancy-index assignment.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from ..ssp.model import Transformation
+
+DTYPES = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32}
+
+
+class Slot(NamedTuple):
+    """Where a value lives: its store (type) and its index there."""
+
+    type: str
+    index: int
+
+
+@dataclass(frozen=True)
+class Link:
+    source: Slot
+    target: Slot
+    transformation: Transformation | None = None
+    label: str = ""  # the connection, for messages
+
+
+class Transfer:
+    """``apply(stores)`` performs every link: target <- transformation(source)."""
+
+    def __init__(self, links: list[Link]) -> None:
+        plain: dict[tuple[str, str], tuple[list, list]] = {}
+        linear: dict[str, tuple[list, list, list, list]] = {}
+        self.scalar: list[Link] = []  # mappings and strings: one Python assignment each
+        for ln in links:
+            t = ln.transformation
+            if ln.source.type == "String" or (t is not None and t.kind != "linear"):
+                self.scalar.append(ln)
+            elif t is None:
+                src, dst = plain.setdefault((ln.source.type, ln.target.type), ([], []))
+                src.append(ln.source.index)
+                dst.append(ln.target.index)
+            else:
+                src, dst, fac, off = linear.setdefault(ln.source.type, ([], [], [], []))
+                src.append(ln.source.index)
+                dst.append(ln.target.index)
+                fac.append(t.factor)
+                off.append(t.offset)
+        idx = np.intp
+        self.plain = [(a, b, np.array(s, idx), np.array(d, idx)) for (a, b), (s, d) in plain.items()]
+        self.linear = [(a, np.array(s, idx), np.array(d, idx), np.array(f), np.array(o))
+                       for a, (s, d, f, o) in linear.items()]  # fmt: skip
+        self.empty = not (self.plain or self.linear or self.scalar)
+
+    def apply(self, stores: dict) -> None:
+        for a, b, src, dst in self.plain:
+            stores[b][dst] = stores[a][src]
+        for a, src, dst, fac, off in self.linear:
+            stores["Real"][dst] = stores[a][src] * fac + off
+        for ln in self.scalar:
+            value = stores[ln.source.type][ln.source.index]
+            if ln.transformation is not None:
+                value = ln.transformation.apply(bool(value) if ln.source.type == "Boolean" else int(value))
+            stores[ln.target.type][ln.target.index] = value

@@ -1,0 +1,130 @@
+"""The generic runner: any SSP (archive or folder) or a bare FMU, nothing built, no model metrics.
+
+``simulate(path, ...)`` opens the model, runs it with a ``Recorder`` (and the given manipulators)
+and returns a ``CosimResult``.  ``run_system`` is the same on an already loaded ``System``: the
+one run path that the project layer (``ftq_fmu.run``), the sweep workers and the figures share.
+
+A bare FMU becomes a one-component system named after its model identifier, with no connections,
+taking its DefaultExperiment where it has one (as ``fmpy.simulate_fmu`` does: stop = start + 1 s
+and fmpy's automatic output interval otherwise); its variables are recorded as
+``<modelIdentifier>.<name>``.
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import SspError
+from ..ssp.model import Component, DefaultExperiment, System
+from ..timeseries import TimeSeries
+from .execution import Execution
+from .manipulators import ScheduledOverride, load_scenario
+from .observers import ProgressObserver, Recorder
+
+
+@dataclass
+class CosimResult:
+    results: TimeSeries
+    wall_time: float
+    n_steps: int
+    step: float
+    algorithm: str
+    unconnected_inputs: list[str]
+    stopped_by: str | None = None  # the component that asked to terminate, if one did
+    end_time: float | None = None
+
+    def __getitem__(self, name: str):
+        return self.results[name]
+
+
+def _fmu_system(path: Path) -> System:
+    from fmpy import read_model_description
+
+    try:
+        md = read_model_description(str(path))
+    except Exception as exc:  # noqa: BLE001 - fmpy raises several types
+        raise SspError(f"not a readable FMU: {exc}", str(path)) from None
+    if md.coSimulation is None:
+        raise SspError("the FMU does not support co-simulation", str(path))
+    name = md.coSimulation.modelIdentifier
+    de = md.defaultExperiment
+    start = float(de.startTime) if de is not None and de.startTime is not None else 0.0
+    stop = float(de.stopTime) if de is not None and de.stopTime is not None else start + 1.0
+    if de is not None and de.stepSize is not None:
+        step = float(de.stepSize)
+    else:
+        from fmpy.util import auto_interval
+
+        step = float(auto_interval(stop - start))
+    comp = Component(name, path.name, path)
+    return System(name, path, {name: comp}, [], DefaultExperiment(start, stop, step), kind="fmu")
+
+
+@contextmanager
+def open_model(path: str | Path):
+    """Yield the ``System`` of an ``.ssp`` archive, an SSP folder or an ``.fmu``."""
+    from ..ssp.reader import load_system, open_package
+
+    path = Path(path)
+    if not path.exists():
+        raise SspError("no such file or folder", str(path))
+    if path.suffix.lower() == ".fmu" and path.is_file():
+        yield _fmu_system(path)
+        return
+    if path.suffix.lower() == ".ssd":
+        raise SspError("this is a System Structure Description: pass the folder that holds it as "
+                       "SystemStructure.ssd (with its resources/), or an .ssp archive", str(path))  # fmt: skip
+    if path.is_file() and path.suffix.lower() not in (".ssp", ".zip"):
+        raise SspError("expected an .ssp archive, an SSP folder or an .fmu", str(path))
+    with open_package(path) as root:
+        yield load_system(root)
+
+
+def run_system(
+    system: System,
+    *,
+    start: float | None = None,
+    stop: float | None = None,
+    step: float | None = None,
+    algorithm: str = "jacobi",
+    parameters: dict | None = None,
+    output: str | Path | None = None,
+    variables: list[str] | None = None,
+    decimation: int = 1,
+    manipulators=(),
+    progress: bool = False,
+    strict_inputs: bool = False,
+    override_connections: bool = False,
+    fmu_cache=None,
+) -> CosimResult:
+    """Run a loaded system; a failing run's partial results are in ``exc.partial``."""
+    recorder = Recorder(variables, decimation, output)
+    observers = [recorder] + ([ProgressObserver()] if progress else [])
+    ex = Execution(system, start=start, stop=stop, step=step, algorithm=algorithm, parameters=parameters,
+                   observers=observers, manipulators=list(manipulators), strict_inputs=strict_inputs,
+                   fmu_cache=fmu_cache, override_connections=override_connections)  # fmt: skip
+    try:
+        ex.run()
+    except Exception as exc:
+        exc.partial = recorder.result  # type: ignore[attr-defined]
+        raise
+    stopped = ex.stopped_by.component if ex.stopped_by is not None else None
+    return CosimResult(recorder.result, ex.wall_time, ex.n_steps, ex.h, ex.algorithm.name, ex.unconnected_inputs,
+                       stopped, ex.time)  # fmt: skip
+
+
+def simulate(
+    path: str | Path,
+    *,
+    scenario: str | Path | None = None,
+    overrides: list[ScheduledOverride] | None = None,
+    **kwargs,
+) -> CosimResult:
+    """Run an SSP or FMU; ``kwargs`` as for ``run_system``."""
+    manipulators = list(overrides or [])
+    if scenario:
+        manipulators += load_scenario(scenario)
+    with open_model(path) as system:
+        return run_system(system, manipulators=manipulators, **kwargs)

@@ -1,0 +1,66 @@
+"""Where the project's sources and build products live, in a checkout and in an installed package.
+
+- **Checkout** (an editable install, or ``master/run.py`` from a clone): the SSP sources are
+  ``ssp/``, built FMUs go to ``fmus/``, ``system.ssp`` to the root and the other archives to
+  ``ssp/``, as the README describes.
+- **Installed package** (``pip install .``): the SSP sources are package data
+  (``ftq_fmu/_data/ssp``, copied there by ``setup.py`` at build time); FMUs and archives are built
+  into a per-user cache, ``$FTQ_CACHE_DIR`` or ``$XDG_CACHE_HOME/ftq-fmu`` (``~/.cache/ftq-fmu``),
+  in a folder per package version and Python, so two environments never share a build.
+
+``$FTQ_FMU_DIR`` overrides where FMUs are built in both cases.  Builds take ``build_lock``, so
+concurrent first runs (terminals, sweep workers, CI jobs) wait for one another instead of writing
+the same files.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import os
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parent
+_ROOT = PACKAGE.parents[1]
+#: the repository root when running from a checkout, else None
+CHECKOUT: Path | None = _ROOT if (_ROOT / "pyproject.toml").is_file() and (_ROOT / "ssp" / "systems").is_dir() else None
+SSP_DIR = CHECKOUT / "ssp" if CHECKOUT else PACKAGE / "_data" / "ssp"
+
+
+def cache_dir() -> Path:
+    """The per-user build cache of this package version and Python (installed mode)."""
+    from . import __version__
+
+    base = os.environ.get("FTQ_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache"), "ftq-fmu"
+    )
+    env = hashlib.sha256(sys.prefix.encode()).hexdigest()[:8]  # one build per environment
+    tag = f"{__version__}-py{sys.version_info[0]}{sys.version_info[1]}-{env}"
+    return Path(base) / tag
+
+
+def fmu_dir() -> Path:
+    if os.environ.get("FTQ_FMU_DIR"):
+        return Path(os.environ["FTQ_FMU_DIR"])
+    return CHECKOUT / "fmus" if CHECKOUT else cache_dir() / "fmus"
+
+
+def archive_dir(name: str) -> Path:
+    """Where the archive ``<name>.ssp`` of a project system is built."""
+    if CHECKOUT:
+        return CHECKOUT if name == "system" else CHECKOUT / "ssp"
+    return cache_dir() / "ssp"
+
+
+@contextmanager
+def build_lock(folder: Path):
+    """An exclusive lock on ``folder/.ftq-build.lock`` (blocking), held while building into it."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".ftq-build.lock", "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
