@@ -106,3 +106,42 @@ def test_cli_runs_smoke_with_plots(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "s" / "metrics.csv").exists() and (tmp_path / "s" / "rms_X.png").stat().st_size > 5000
     assert len((tmp_path / "s" / "metrics.csv").read_text().splitlines()) == 5
+
+
+def _spec_file(tmp_path, name, params: str, stop=1.0) -> str:
+    path = tmp_path / f"{name}.toml"
+    path.write_text(f'base = "ssp/system_true.ssp"\nstop = {stop}\nt_from = 0.5\n[parameters]\n{params}\n')
+    return str(path)
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "ftq_fmu.sweep.cli", *args, "--quiet", "--no-plot",
+                           "--executor", "serial"], capture_output=True, text=True, cwd=REPO)  # fmt: skip
+
+
+def test_a_changed_spec_cannot_show_stale_results(tmp_path):
+    out = str(tmp_path / "out")
+    first = _spec_file(tmp_path, "a", '"plant.X0" = { values = [0.1] }')
+    assert _cli(first, "--out", out).returncode == 0
+    assert _cli(first, "--out", out).returncode == 0  # the same spec: resumes (nothing to do)
+    changed = _spec_file(tmp_path, "a", '"plant.X0" = { values = [0.2] }')
+    proc = _cli(changed, "--out", out)
+    assert proc.returncode == 2 and "another sweep specification" in proc.stderr and "--fresh" in proc.stderr
+    proc = _cli(changed, "--out", out, "--fresh")
+    assert proc.returncode == 0, proc.stderr
+    rows = (tmp_path / "out" / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 2 and ",0.2," in rows[1]
+
+
+def test_a_misspelt_parameter_stops_the_sweep_before_any_case(tmp_path):
+    spec = _spec_file(tmp_path, "typo", '"plant.X00" = { values = [0.1, 0.2] }')
+    proc = _cli(spec, "--out", str(tmp_path / "out"))
+    assert proc.returncode == 2 and "has no variable 'X00'" in proc.stderr, proc.stderr
+    assert not (tmp_path / "out" / "metrics.csv").exists()
+
+
+def test_failed_cases_are_stored_and_the_sweep_exits_nonzero(tmp_path):
+    spec = _spec_file(tmp_path, "fails", '"plant.substeps" = { values = [1, 0] }')
+    proc = _cli(spec, "--out", str(tmp_path / "out"))
+    assert proc.returncode == 1 and "1 of 2 cases failed: c0001" in proc.stderr, proc.stderr
+    assert len((tmp_path / "out" / "metrics.csv").read_text().splitlines()) == 3  # header + both rows
