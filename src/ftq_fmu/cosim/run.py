@@ -39,7 +39,7 @@ class CosimResult:
         return self.results[name]
 
 
-def _fmu_system(path: Path) -> System:
+def fmu_system(path: Path) -> System:
     from fmpy import read_model_description
 
     try:
@@ -71,7 +71,7 @@ def open_model(path: str | Path):
     if not path.exists():
         raise SspError("no such file or folder", str(path))
     if path.suffix.lower() == ".fmu" and path.is_file():
-        yield _fmu_system(path)
+        yield fmu_system(path)
         return
     if path.suffix.lower() == ".ssd":
         raise SspError("this is a System Structure Description: pass the folder that holds it as "

@@ -36,14 +36,19 @@ def _worker_state(ssp: str):
     key = str(Path(ssp).resolve())
     if key not in _WORKER:
         path = Path(ssp)
+        cache = FmuCache()
+        atexit.register(cache.close)
+        if path.suffix.lower() == ".fmu":
+            from ..cosim.run import fmu_system
+
+            _WORKER[key] = (fmu_system(path), cache)
+            return _WORKER[key]
         if path.is_dir():
             root = path
         else:
             root = Path(tempfile.mkdtemp(prefix="ftq_sweep_"))
             safe_extract(path, root)
             atexit.register(shutil.rmtree, root, True)
-        cache = FmuCache()
-        atexit.register(cache.close)
         _WORKER[key] = (load_system(root), cache)
     return _WORKER[key]
 
