@@ -105,3 +105,77 @@ def test_four_channels_layout():
         FixedTimeDifferentiator(z0=[0.0] * 13)
     with pytest.raises(ValueError, match="method"):
         FixedTimeDifferentiator(method="euler")
+
+
+def _reference_implicit_euler(z, gains, exponents, y, v, dt):
+    """The implicit-Euler step as first written (cold-started Newton, one power per term): the
+    reference the fast form (warm start, one power per iteration) must reproduce."""
+    from math import copysign
+
+    from ftq_fmu.core.differentiator import injection
+
+    m = len(z)
+    c = sum(dt**j * z[j] for j in range(m)) + dt**m * v
+    w = y - c
+    coeffs = [dt ** (i + 1) * 0.5 * gains[i] for i in range(m)]
+    target = abs(w)
+    if target < 1e-250:
+        a = target / (1.0 + 2.0 * sum(coeffs))
+    else:
+        lo, hi, a = 0.0, target, target / (1.0 + 2.0 * sum(coeffs))
+        for _ in range(100):
+            phi, dphi = a - target, 1.0
+            for ci, ri in zip(coeffs, exponents):
+                p1, p2 = a ** (1.0 - ri), a ** (1.0 + ri)
+                phi += ci * (p1 + p2)
+                dphi += ci * ((1.0 - ri) * p1 + (1.0 + ri) * p2) / a
+            hi, lo = (a, lo) if phi > 0.0 else (hi, a)
+            nxt = a - phi / dphi
+            if abs(nxt - a) <= 4e-16 * a:
+                a = nxt
+                break
+            if not lo < nxt < hi:
+                nxt = 0.5 * (lo + hi)
+            a = nxt
+    g = injection(copysign(a, w), gains, exponents)
+    new, top = [0.0] * m, v
+    for i in range(m - 1, -1, -1):
+        new[i] = z[i] + dt * (top + g[i])
+        top = new[i]
+    return new
+
+
+@pytest.mark.parametrize("m", [4, 2])
+def test_fast_implicit_euler_equals_the_reference_scheme(m):
+    """Warm start and one power per iteration change nothing beyond 1e-12, relative to each
+    estimate's scale (the larger of its value before and after the step: a step whose terms cancel
+    has no relative precision of its own), over a converging run with noise and over random states
+    spanning 20 decades of error."""
+    from ftq_fmu.systems import tuned_differentiator
+
+    gains, _ = tuned_differentiator()
+    L = gains.L4 if m == 4 else gains.L2
+    ch = ChainDifferentiator(L, gains.mu, [1.0] + [0.0] * (m - 1), "implicit_euler")
+    rng = np.random.default_rng(3)
+    ref = list(ch.z)
+    worst = 0.0
+    for k in range(3000):
+        y = 1e-3 * rng.uniform(-1, 1) + (0.0 if k < 1500 else np.sin(1e-3 * k))
+        v = rng.normal()
+        before = list(ref)
+        ch.step(y, v, 1e-3)
+        ref = _reference_implicit_euler(ref, L, ch.exponents, y, v, 1e-3)
+        worst = max(worst, _rel(ch.z, ref, before))
+        ch.z = list(ref)  # compare one step at a time, from the same state
+    for _ in range(2000):
+        z = list(10.0 ** rng.uniform(-12, 8, m) * rng.choice([-1, 1], m))
+        y, v = rng.normal() * 10.0 ** rng.uniform(-12, 8), rng.normal()
+        ch.z = list(z)
+        ch.step(y, v, 1e-3)
+        ref = _reference_implicit_euler(z, L, ch.exponents, y, v, 1e-3)
+        worst = max(worst, _rel(ch.z, ref, z))
+    assert worst <= 1e-12, worst
+
+
+def _rel(new, ref, before) -> float:
+    return max(abs(a - b) / max(abs(b), abs(c), 1e-300) for a, b, c in zip(new, ref, before))

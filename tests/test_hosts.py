@@ -77,7 +77,7 @@ def test_c_host_runs_each_fmu_like_fmpy(fmus, c_host, tmp_path, name):
     assert theirs.shape == (1001, 1 + len(real_outputs(md)))
     np.testing.assert_allclose(theirs[:, 0], ours["time"], rtol=0, atol=1e-12)
     mine = np.column_stack([ours[v.name] for v in real_outputs(md)])
-    assert np.max(np.abs(theirs[:, 1:] - mine) / np.maximum(1.0, np.abs(mine))) <= 1e-12
+    assert np.max(np.abs(theirs[:, 1:] - mine)) <= 1e-12  # measured: 0 (the same steps as fmpy's)
     if name == "FtqPlant":  # it moved: with zero thrust it falls (z down)
         assert theirs[-1, 1 + [v.name for v in real_outputs(md)].index("Z")] == pytest.approx(9.81 / 2, rel=1e-3)
 

@@ -85,7 +85,8 @@ int main(int argc, char **argv)
         printf("\n");
         if (k == steps)
             break;
-        CHECK(fmi2DoStep(c, t, step, fmi2True))
+        /* the step to the next point t_{k+1} = (k + 1) step, computed as fmpy does */
+        CHECK(fmi2DoStep(c, t, (k + 1) * step - t, fmi2True))
     }
     CHECK(fmi2Terminate(c))
     fmi2FreeInstance(c);

@@ -90,6 +90,8 @@ class ChainDifferentiator:
         self.z = [0.0] * self.m if z0 is None else [float(v) for v in z0]
         if len(self.z) != self.m:
             raise ValueError(f"differentiator initial estimate needs {self.m} entries")
+        self._dt: float | None = None  # the sub-step _prepare computed the powers for
+        self._last = 0.0  # the previous implicit-Euler root (warm start)
 
     def rhs(self, z, y: float, v: float) -> list[float]:
         """dz/dt of eq. (12) with y and v held."""
@@ -121,48 +123,84 @@ class ChainDifferentiator:
         Back-substituting the chain gives z1+ = c + sum_i dt^i G_i(s) with
         c = sum_j dt^(j-1) z_j + dt^m v and s = y - z1+, so s solves the scalar, strictly increasing
         equation s + sum_i dt^i G_i(s) = y - c.  Its root lies between 0 and w = y - c; it is found by
-        safeguarded Newton iteration.  The scheme is unconditionally stable for the injection term.
+        safeguarded Newton iteration, warm-started at the previous step's root (``_root``).  The
+        scheme is unconditionally stable for the injection term.
         """
-        z, m = self.z, self.m
-        c = sum(dt**j * z[j] for j in range(m)) + dt**m * v
+        if dt != self._dt:
+            self._prepare(dt)
+        z = self.z
+        c = self._dtm * v
+        for dj, zj in zip(self._dtp, z):
+            c += dj * zj
         w = y - c
-        coeffs = [dt ** (i + 1) * 0.5 * self.gains[i] for i in range(m)]
-        s = copysign(_solve_magnitude(abs(w), coeffs, self.exponents), w)
-        g = injection(s, self.gains, self.exponents)
-        new = [0.0] * m
+        a = self._root(abs(w))
+        self._last = a
+        # G_i(s) = 1/2 L_i (a^(1 - r_i) + a^(1 + r_i)) sign(s) = 1/2 L_i a (q^i + p^i), p = a^r_1 = 1/q
+        if a > 0.0 and not self.linear:
+            p = a**self._r1
+            q = 1.0 / p
+        else:
+            p = q = 1.0
+        pk, qk = p, q
         top = v
-        for i in range(m - 1, -1, -1):
-            new[i] = z[i] + dt * (top + g[i])
-            top = new[i]
+        new = z[:]
+        g = []
+        for hl in self._half_gains:
+            g.append(copysign(hl * a * (qk + pk), w))
+            pk *= p
+            qk *= q
+        for i in range(self.m - 1, -1, -1):
+            top = new[i] = z[i] + dt * (top + g[i])
         self.z = new
 
+    def _prepare(self, dt: float) -> None:
+        """Powers of dt and the root's coefficients for a sub-step dt (computed once per dt)."""
+        m = self.m
+        self._dt = dt
+        self._dtp = [dt**j for j in range(m)]
+        self._dtm = dt**m
+        self._half_gains = [0.5 * g for g in self.gains]
+        coeffs = [dt ** (i + 1) * 0.5 * self.gains[i] for i in range(m)]
+        self._coeffs = coeffs
+        self._den = 1.0 + 2.0 * sum(coeffs)  # the root's slope when every exponent is zero
+        self._r1 = self.exponents[0]
+        self._dcoef = [(ci * (1.0 - ri), ci * (1.0 + ri)) for ci, ri in zip(coeffs, self.exponents)]
 
-def _solve_magnitude(target: float, coeffs, exponents) -> float:
-    """Root a in [0, target] of a + sum_i c_i (a^(1-r_i) + a^(1+r_i)) = target."""
-    if target < 1e-250:  # below any meaningful error (and a^(-r) would underflow): linear root
-        return target / (1.0 + 2.0 * sum(coeffs))
-    lo, hi = 0.0, target
-    a = target / (1.0 + 2.0 * sum(coeffs))  # exact when all exponents are zero
-    for _ in range(100):
-        phi = a - target
-        dphi = 1.0
-        for ci, ri in zip(coeffs, exponents):
-            p1, p2 = a ** (1.0 - ri), a ** (1.0 + ri)
-            phi += ci * (p1 + p2)
-            dphi += ci * ((1.0 - ri) * p1 + (1.0 + ri) * p2) / a
-        if phi > 0.0:
-            hi = a
-        else:
-            lo = a
-        nxt = a - phi / dphi
-        if abs(nxt - a) <= 4e-16 * a:
-            return nxt
-        if not lo < nxt < hi:
-            nxt = 0.5 * (lo + hi)
-            if hi - lo <= 4e-16 * hi:
+    def _root(self, target: float) -> float:
+        """Root a in [0, target] of a + sum_i c_i (a^(1-r_i) + a^(1+r_i)) = target (c_i = dt^i L_i / 2).
+
+        With r_i = i r_1, a^(1 -+ r_i) = a q^i, a p^i for p = a^r_1 = 1/q: one power per Newton
+        iteration.  Warm start at the previous root; bisection keeps every iterate in the bracket.
+        """
+        if target < 1e-250 or self.linear:  # below any meaningful error, or no exponents: linear root
+            return target / self._den
+        lo, hi = 0.0, target
+        a = self._last if 0.0 < self._last < target else target / self._den
+        r1, coeffs, dcoef = self._r1, self._coeffs, self._dcoef
+        for _ in range(100):
+            p = a**r1
+            q = 1.0 / p
+            pk, qk = p, q
+            phi, dphi = -target / a + 1.0, 1.0  # phi / a, and dphi
+            for ci, (cm, cp) in zip(coeffs, dcoef):
+                phi += ci * (qk + pk)
+                dphi += cm * qk + cp * pk
+                pk *= p
+                qk *= q
+            phi *= a
+            if phi > 0.0:
+                hi = a
+            else:
+                lo = a
+            nxt = a - phi / dphi
+            if abs(nxt - a) <= 4e-16 * a:
                 return nxt
-        a = nxt
-    return a
+            if not lo < nxt < hi:
+                nxt = 0.5 * (lo + hi)
+                if hi - lo <= 4e-16 * hi:
+                    return nxt
+            a = nxt
+        return a
 
 
 @dataclass(frozen=True)
