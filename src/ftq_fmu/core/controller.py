@@ -26,6 +26,7 @@ from .linearization import (
     lie_derivatives,
     outer_loop,
     pole_placement_gains,
+    rotation,
 )
 from .params import QuadrotorParams
 from .reconstruction import reconstruct
@@ -96,9 +97,10 @@ class FLController:
                        self.zeta, self.eta, pr, qr, rr]  # fmt: skip
             self.recon = list(recon)
             check_domain(x14, p, self.zeta_min, self.cos_min)
-            phi, b, _ = lie_derivatives(x14, p)
+            R = rotation(x14[3], x14[4], x14[5])
+            phi, b, _ = lie_derivatives(x14, p, R)
             v = outer_loop(phi if self.mode == "true" else meas, ref, self.gains.K)
-            self.ubar = control_law(x14, b, v, p)
+            self.ubar = control_law(x14, b, v, p, R)
             self.v = v
         self.u = [self.zeta, float(self.ubar[1]), float(self.ubar[2]), float(self.ubar[3])]
 

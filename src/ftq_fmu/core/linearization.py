@@ -39,7 +39,7 @@ def rotation(psi: float, theta: float, phi: float) -> tuple[tuple[float, float, 
     )
 
 
-def lie_derivatives(x14, params: QuadrotorParams):
+def lie_derivatives(x14, params: QuadrotorParams, R=None):
     """Phi(x) of eq. (4) and b(x), Delta(x) of eq. (6) at the extended state x.
 
     Returns ``(phi, b, delta)`` as lists: phi (14) = [X, dX, d2X, d3X, Y.., Z.., psi, dpsi];
@@ -57,10 +57,11 @@ def lie_derivatives(x14, params: QuadrotorParams):
     dpsi = (S phi q + C phi r) / C theta and
     d2psi = [(C phi q - S phi r) dphi + S phi dq + C phi dr] / C theta + dpsi T theta dtheta.
     The symbolic Lie derivatives of the paper's f, g_i (tests/lie_symbolic.py) agree with these.
+    ``R``: ``rotation(psi, theta, phi)`` of this state, if the caller has it already.
     """
     m, d, g, ix, iy, iz = params.m, params.d, params.g, params.Ix, params.Iy, params.Iz
     X, Y, Z, psi, th, ph, vx, vy, vz, zeta, eta, p, q, r = x14
-    R = rotation(psi, th, ph)
+    R = R or rotation(psi, th, ph)
     n = (R[0][2], R[1][2], R[2][2])
     R0, R1, R2 = R
     nd = (R0[0] * q - R0[1] * p, R1[0] * q - R1[1] * p, R2[0] * q - R2[1] * p)  # R [q, -p, 0]
@@ -111,16 +112,17 @@ def check_domain(x14, params: QuadrotorParams, zeta_min: float, cos_min: float) 
             raise SingularityError(f"{name} = {angle:.6g} rad is at the singularity |{name}| = pi/2", name, angle)
 
 
-def control_law(x14, b, v, params: QuadrotorParams) -> list[float]:
+def control_law(x14, b, v, params: QuadrotorParams, R=None) -> list[float]:
     """Eq. (7): ubar = alpha(x) + beta(x) v = Delta^{-1}(x) (v - b(x)), inverted in closed form.
 
     The X, Y, Z rows of Delta are R [-(d zeta/(m Iy)) e1 ubar3 + (d zeta/(m Ix)) e2 ubar2 - e3 ubar1/m]:
     multiplying them by R^T (R is orthonormal) decouples ubar1, ubar2 and ubar3; the psi row then
     gives ubar4.  Call ``check_domain`` first: the divisions are by zeta, cos(phi) and cos(theta).
+    ``R``: ``rotation(psi, theta, phi)`` of this state, if the caller has it already.
     """
     m, d, ix, iy, iz = params.m, params.d, params.Ix, params.Iy, params.Iz
     psi, th, ph, zeta = x14[3], x14[4], x14[5], x14[9]
-    R = rotation(psi, th, ph)
+    R = R or rotation(psi, th, ph)
     e = [v[i] - b[i] for i in range(4)]
     w = [R[0][j] * e[0] + R[1][j] * e[1] + R[2][j] * e[2] for j in range(3)]  # R^T e_P
     u3 = -m * iy * w[0] / (zeta * d)

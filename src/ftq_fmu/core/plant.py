@@ -52,15 +52,15 @@ def rigid_body_rhs(x, u, dist, params: QuadrotorParams) -> list[float]:
     ]
 
 
-def rk4_step(rhs, x: list[float], h: float, substeps: int) -> list[float]:
-    """Advance dx/dt = rhs(x) by h with ``substeps`` classical Runge-Kutta 4 steps."""
+def rk4_step(rhs, x: list[float], h: float, substeps: int, *args) -> list[float]:
+    """Advance dx/dt = rhs(x, *args) by h with ``substeps`` classical Runge-Kutta 4 steps."""
     dt = h / substeps
     half, sixth = 0.5 * dt, dt / 6.0
     for _ in range(substeps):
-        k1 = rhs(x)
-        k2 = rhs([a + half * k for a, k in zip(x, k1)])
-        k3 = rhs([a + half * k for a, k in zip(x, k2)])
-        k4 = rhs([a + dt * k for a, k in zip(x, k3)])
+        k1 = rhs(x, *args)
+        k2 = rhs([a + half * k for a, k in zip(x, k1)], *args)
+        k3 = rhs([a + half * k for a, k in zip(x, k2)], *args)
+        k4 = rhs([a + dt * k for a, k in zip(x, k3)], *args)
         x = [a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
     return x
 
@@ -104,12 +104,5 @@ class Plant:
 
     def step(self, u, dist, h: float) -> None:
         """Advance the state by h with u (4) and dist (6) held, then sample the output."""
-        u = [float(v) for v in u]
-        dist = [float(v) for v in dist]
-        params = self.params
-
-        def rhs(x):
-            return rigid_body_rhs(x, u, dist, params)
-
-        self.x = rk4_step(rhs, self.x, h, self.substeps)
+        self.x = rk4_step(rigid_body_rhs, self.x, h, self.substeps, u, dist, self.params)
         self.y = self._measure()

@@ -77,8 +77,9 @@ class Smoothstep:
         if tau >= 1.0:
             return (self.end, 0.0, 0.0, 0.0, 0.0)
         amp = self.end - self.start
-        vals = _horner(_SMOOTHSTEP_TABLES, tau)
-        return tuple((self.start if k == 0 else 0.0) + amp * vals[k] / self.duration**k for k in range(5))
+        v0, v1, v2, v3, v4 = _horner(_SMOOTHSTEP_TABLES, tau)
+        inv = 1.0 / self.duration
+        return (self.start + amp * v0, amp * v1 * inv, amp * v2 * inv**2, amp * v3 * inv**3, amp * v4 * inv**4)
 
 
 @dataclass(frozen=True)
