@@ -163,7 +163,7 @@ def test_ecos_runs_system_ssp_with_the_paper_parameter_set(tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=BARE_ENV, timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     theirs = read_ecos_csv(tmp_path / "system.csv")
-    ours = ftq_fmu.run(archive, stop=stop)
+    ours = ftq_fmu.run(archive, stop=stop, variables="all")
     compared = [k for k in theirs if k in ours.results.columns]
     assert len(compared) >= 60  # every Real output of the four components
     worst = max(np.max(np.abs(np.asarray(ours[k]) - theirs[k])) for k in compared)

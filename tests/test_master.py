@@ -41,7 +41,7 @@ def compare(cosim, mono):
     ],
 )
 def test_cosimulation_equals_monolithic_loop(archives, name, cfg):
-    res = ftq_fmu.run(archives[name], stop=T10)
+    res = ftq_fmu.run(archives[name], stop=T10, variables="all")
     mono = simulate(cfg)
     assert np.array_equal(res.results.time, mono.time)
     assert compare(res, mono) <= 1e-9
@@ -80,7 +80,7 @@ def test_libcosim_runs_the_same_system(archives):
     for _ in range(n):
         assert ex.step()
         rows.append([x for c, ns in names.items() for x in obs.last_real_values(idx[c], [vrs[c][v] for v in ns])])
-    ours = ftq_fmu.run(archives["system"], stop=n * 1e-3)
+    ours = ftq_fmu.run(archives["system"], stop=n * 1e-3, variables="all")
     cols = [f"{c}.{v}" for c, ns in names.items() for v in ns]
     mine = np.array([ours[c][1:] for c in cols]).T
     theirs = np.array(rows)
@@ -168,7 +168,7 @@ def test_gauss_seidel_order_and_run(archives):
 def test_impulse_override_matches_monolithic_disturbance(archives, tmp_path):
     scenario = tmp_path / "impulse.json"
     scenario.write_text(json.dumps({"override": [{"target": "plant.Fx", "value": 40.0, "start": 1.0, "end": 1.05}]}))
-    res = ftq_fmu.run(archives["system_true"], stop=4.0, scenario=scenario)
+    res = ftq_fmu.run(archives["system_true"], stop=4.0, scenario=scenario, variables="all")
     mono = simulate(
         LoopConfig(
             mode="true", t_end=4.0, disturbance=lambda t: (40.0 if 1.0 <= t + 1e-9 < 1.05 else 0.0, 0, 0, 0, 0, 0)
@@ -218,8 +218,20 @@ def test_hover_reference_cosim(archives):
         archives["system_true"],
         stop=3.0,
         parameters={"reference.trajectory": "hover", "reference.Z_end": 0.0, "plant.Z0": 0.1},
+        variables="all",
     )
     mono = simulate(
         LoopConfig(mode="true", t_end=3.0, reference=hover_reference(1.0, 1.0, 0.0, 1.0), x0=(0, 0, 0.1) + (0.0,) * 9)
     )
     assert compare(res, mono) <= 1e-9
+
+
+def test_default_recording_is_what_the_summary_and_figure_need(archives, tmp_path):
+    from ftq_fmu.api import DEFAULT_COLUMNS
+    from ftq_fmu.metrics import run_metrics
+
+    few = ftq_fmu.run(archives["system"], stop=1.0)
+    every = ftq_fmu.run(archives["system"], stop=1.0, variables="all")
+    assert few.results.columns[1:] == list(DEFAULT_COLUMNS) and len(every.results.columns) == 66
+    assert few.metrics == run_metrics(every.results)  # the summary needs nothing more
+    assert len(ftq_fmu.run(archives["system_pid"], stop=0.1).results.columns) == 1 + 9 + 4 + 4  # what it has

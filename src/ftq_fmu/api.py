@@ -13,8 +13,24 @@ from .cosim.run import CosimResult, simulate
 from .metrics import RunMetrics, run_metrics
 from .systems import ensure_system
 
-#: the columns the quadrotor summary needs
+#: the columns that make a run a quadrotor run
 QUADROTOR_COLUMNS = ("plant.X", "plant.Y", "plant.Z", "plant.psi", "reference.X_d")
+#: what the project records by default: the columns the summary (metrics.py) and the run figure
+#: (plots.plot_run) read; ``variables="all"`` records every output
+DEFAULT_COLUMNS = (
+    *(f"plant.{n}" for n in ("X", "Y", "Z", "psi", "theta", "phi", "Vx", "Vy", "Vz")),
+    *(f"reference.{c}_d" for c in ("X", "Y", "Z", "psi")),
+    *(f"differentiator.{p}{c}_hat" for c in ("X", "Y", "Z", "psi") for p in ("", "d")),
+    "differentiator.T_max",
+    *(f"controller.u{i}" for i in range(1, 5)),
+)
+
+
+def default_columns(names: list[str]) -> list[str]:
+    """The default recording: ``DEFAULT_COLUMNS`` that the model has, or everything for other models."""
+    if not all(c in names for c in QUADROTOR_COLUMNS):
+        return names
+    return [c for c in DEFAULT_COLUMNS if c in names]
 
 
 @dataclass
@@ -31,7 +47,8 @@ def run(ssp: str | Path = "system.ssp", *, build: bool = True, **kwargs) -> RunR
 
     ``kwargs`` as for ``ftq_fmu.cosim.run.simulate``: ``start``, ``stop``, ``step``, ``algorithm``,
     ``parameters`` (``component.variable`` or a system input, applied after the SSV bindings),
-    ``output`` (CSV, also written when the run fails, up to the failure), ``variables``,
+    ``output`` (CSV, also written when the run fails, up to the failure), ``variables`` (default:
+    what the summary and the run figure need, ``default_columns``; ``"all"``: every output),
     ``decimation``, ``scenario``, ``overrides``, ``progress``, ``strict_inputs``,
     ``override_connections``.  ``build`` (re)builds this project's own archives and FMUs when
     missing or stale.  Raises ``SspError`` for bad input and ``FmuError`` when an FMU fails; a
@@ -40,6 +57,8 @@ def run(ssp: str | Path = "system.ssp", *, build: bool = True, **kwargs) -> RunR
     ssp = Path(ssp)
     if build:
         ssp = ensure_system(ssp)
+    if kwargs.get("variables") is None:
+        kwargs["variables"] = default_columns
     res = simulate(ssp, **kwargs)
     metrics = run_metrics(res.results) if is_quadrotor(res.results) else None
     return RunResult(**vars(res), metrics=metrics)

@@ -38,6 +38,12 @@ def _parse_override(item: str):
         raise SspError(f"--override {item!r}: expected component.input=value[@start[:end]]") from None
 
 
+def _variables(text: str | None):
+    if text is None or text.strip() == "all":
+        return "all" if text else None
+    return [v.strip() for v in text.split(",")]
+
+
 def _literal(text: str):
     """A command-line value: a number where it reads as one (coerced to the input's type later)."""
     text = text.strip()
@@ -60,7 +66,11 @@ def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
     ap.add_argument("--step", type=float, help="communication step [s] (default: OSP baseStepSize)")
     ap.add_argument("--algorithm", default="jacobi", choices=["jacobi", "gauss-seidel"])
     ap.add_argument("--output", "-o", type=Path, help="CSV of the recorded outputs (default results/<name>.csv)")
-    ap.add_argument("--variables", help="comma-separated component.variable list to record (default all outputs)")
+    ap.add_argument(
+        "--variables",
+        help="comma-separated component.variable list to record, or 'all' (default: "
+        "what the summary and --plot need for the project's systems, all outputs otherwise)",
+    )
     ap.add_argument("--decimation", type=int, default=1, help="record every N-th communication point")
     ap.add_argument(
         "--set",
@@ -90,7 +100,7 @@ def run_main(argv=None, project: bool = True) -> int:
     out = args.output or Path("results") / f"{args.ssp.stem}.csv"
     options = dict(
         start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm, output=out,
-        variables=[v.strip() for v in args.variables.split(",")] if args.variables else None,
+        variables=_variables(args.variables),
         decimation=args.decimation, scenario=args.scenario, progress=not (args.no_progress or args.quiet),
         strict_inputs=args.strict_inputs, override_connections=args.override_connections,
     )  # fmt: skip

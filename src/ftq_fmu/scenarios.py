@@ -472,7 +472,9 @@ def execute(run: Run) -> Run:
 
     t0 = time.perf_counter()
     try:
-        run.result = ftq_fmu.run(run.ssp, stop=run.stop, scenario=run.scenario, parameters=run.parameters or None)
+        run.result = ftq_fmu.run(
+            run.ssp, stop=run.stop, scenario=run.scenario, parameters=run.parameters or None, variables="all"
+        )
     except FmuError as exc:
         run.result = SimpleNamespace(results=exc.partial)
         run.status, run.error = f"failed (exit {exc.exit_code})", str(exc).replace("\n", " ")

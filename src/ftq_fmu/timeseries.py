@@ -66,19 +66,26 @@ class TimeSeries:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".part")
-        fmts = self._formatters()
-        text_cols = [(j, self.text[c]) for j, c in enumerate(self.columns) if c in self.text]
         with tmp.open("w", newline="") as fh:
             fh.write(",".join(f'"{c}"' for c in self.columns) + "\n")
-            for i, row in enumerate(self.data):
-                cells = [f(v) if f is not None else "" for f, v in zip(fmts, row)]
-                for j, values in text_cols:
-                    buf = io.StringIO()
-                    csv.writer(buf, lineterminator="").writerow([values[i]])
-                    cells[j] = buf.getvalue()
-                fh.write(",".join(cells) + "\n")
+            if all(t == "Real" for t in self.types):  # the common case: one repr per value, in blocks
+                for a in range(0, len(self.data), 2000):
+                    fh.write("".join(",".join(map(repr, row)) + "\n" for row in self.data[a : a + 2000].tolist()))
+            else:
+                self._write_typed_rows(fh)
         tmp.replace(path)
         return path
+
+    def _write_typed_rows(self, fh) -> None:
+        fmts = self._formatters()
+        text_cols = [(j, self.text[c]) for j, c in enumerate(self.columns) if c in self.text]
+        for i, row in enumerate(self.data.tolist()):
+            cells = [f(v) if f is not None else "" for f, v in zip(fmts, row)]
+            for j, values in text_cols:
+                buf = io.StringIO()
+                csv.writer(buf, lineterminator="").writerow([values[i]])
+                cells[j] = buf.getvalue()
+            fh.write(",".join(cells) + "\n")
 
     @classmethod
     def from_csv(cls, path: str | Path) -> TimeSeries:

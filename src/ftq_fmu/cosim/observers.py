@@ -20,8 +20,9 @@ class Observer:
 
 
 class Recorder(Observer):
-    """Keeps chosen variables (default: every output of every component and every system
-    connector) at every ``decimation``-th point, and at a final point forced by a terminate request.
+    """Keeps chosen variables at every ``decimation``-th point, and at a final point forced by a
+    terminate request.  ``variables``: a list of names; None (or ``"all"``) for every output of
+    every component and every system connector; or a function that picks from that list.
 
     Writes ``path`` as CSV in fmpy's format when the run ends, also when it fails, so nothing
     computed is lost; ``result`` holds the ``TimeSeries`` (``result.error`` set on failure).
@@ -37,7 +38,12 @@ class Recorder(Observer):
 
     def start(self, view) -> None:
         known = view.names()
-        names = known if self.variables is None else list(self.variables)
+        if self.variables is None or self.variables == "all":
+            names = known
+        elif callable(self.variables):
+            names = list(self.variables(known))
+        else:
+            names = list(self.variables)
         unknown = [n for n in names if n not in known]
         if unknown:
             raise SspError(f"cannot record {unknown}: not outputs of any component nor system connectors "
