@@ -22,7 +22,8 @@ observer is integrated with ``substeps`` internal steps of one of ``METHODS``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from math import comb, copysign
+from math import comb, copysign, exp, log
+from operator import mul
 
 from .trajectory import derivative_names
 
@@ -91,7 +92,7 @@ class ChainDifferentiator:
         if len(self.z) != self.m:
             raise ValueError(f"differentiator initial estimate needs {self.m} entries")
         self._dt: float | None = None  # the sub-step _prepare computed the powers for
-        self._last = 0.0  # the previous implicit-Euler root (warm start)
+        self._ell, self._ell_prev = 0.0, None  # ln of the last two roots (warm start)
 
     def rhs(self, z, y: float, v: float) -> list[float]:
         """dz/dt of eq. (12) with y and v held."""
@@ -101,6 +102,9 @@ class ChainDifferentiator:
 
     def step(self, y: float, v: float, h: float) -> None:
         """Advance the estimate over one communication step h with y and v held (ZOH)."""
+        if self.substeps == 1 and self.method == "implicit_euler":  # the certified configuration
+            self._implicit_euler(y, v, h)
+            return
         dt = h / self.substeps
         if self.method == "rk4":
             for _ in range(self.substeps):
@@ -123,33 +127,30 @@ class ChainDifferentiator:
         Back-substituting the chain gives z1+ = c + sum_i dt^i G_i(s) with
         c = sum_j dt^(j-1) z_j + dt^m v and s = y - z1+, so s solves the scalar, strictly increasing
         equation s + sum_i dt^i G_i(s) = y - c.  Its root lies between 0 and w = y - c; it is found by
-        safeguarded Newton iteration, warm-started at the previous step's root (``_root``).  The
+        Newton iteration in ln |s|, warm-started at the previous step's root (``_root``).  The
         scheme is unconditionally stable for the injection term.
         """
         if dt != self._dt:
             self._prepare(dt)
         z = self.z
-        c = self._dtm * v
-        for dj, zj in zip(self._dtp, z):
-            c += dj * zj
-        w = y - c
+        w = y - self._dtm * v - sum(map(mul, self._dtp, z))
         a = self._root(abs(w))
-        self._last = a
         # G_i(s) = 1/2 L_i (a^(1 - r_i) + a^(1 + r_i)) sign(s) = 1/2 L_i a (q^i + p^i), p = a^r_1 = 1/q
         if a > 0.0 and not self.linear:
             p = a**self._r1
             q = 1.0 / p
         else:
             p = q = 1.0
+        sa = a if w >= 0.0 else -a
         pk, qk = p, q
-        top = v
-        new = z[:]
         g = []
         for hl in self._half_gains:
-            g.append(copysign(hl * a * (qk + pk), w))
+            g.append(hl * sa * (qk + pk))
             pk *= p
             qk *= q
-        for i in range(self.m - 1, -1, -1):
+        new = z[:]
+        top = v
+        for i in self._backwards:
             top = new[i] = z[i] + dt * (top + g[i])
         self.z = new
 
@@ -164,43 +165,61 @@ class ChainDifferentiator:
         self._coeffs = coeffs
         self._den = 1.0 + 2.0 * sum(coeffs)  # the root's slope when every exponent is zero
         self._r1 = self.exponents[0]
-        self._dcoef = [(ci * (1.0 - ri), ci * (1.0 + ri)) for ci, ri in zip(coeffs, self.exponents)]
+        self._rcoef = [ci * ri for ci, ri in zip(coeffs, self.exponents)]
+        self._sums = {4: _sums4, 2: _sums2}.get(m, _sums)
+        self._backwards = tuple(range(m - 1, -1, -1))
 
     def _root(self, target: float) -> float:
         """Root a in [0, target] of a + sum_i c_i (a^(1-r_i) + a^(1+r_i)) = target (c_i = dt^i L_i / 2).
 
-        With r_i = i r_1, a^(1 -+ r_i) = a q^i, a p^i for p = a^r_1 = 1/q: one power per Newton
-        iteration.  Warm start at the previous root; bisection keeps every iterate in the bracket.
+        Written a S(a) = target with S(a) = 1 + sum_i c_i (q^i + p^i), p = a^r_1 = 1/q (r_i = i r_1),
+        it is solved in l = ln a: G(l) = l + ln S - ln target = 0 with G' = 1 + sum_i c_i r_i (p^i -
+        q^i) / S in (1 - r_m, 1 + r_m).  G is nearly linear, so Newton from the previous root
+        converges in one or two steps from where the last two roots point; it stops when the step
+        is below 1e-8, where the error left is of order r_m 1e-16: double precision.
         """
         if target < 1e-250 or self.linear:  # below any meaningful error, or no exponents: linear root
             return target / self._den
-        lo, hi = 0.0, target
-        a = self._last if 0.0 < self._last < target else target / self._den
-        r1, coeffs, dcoef = self._r1, self._coeffs, self._dcoef
-        for _ in range(100):
-            p = a**r1
-            q = 1.0 / p
-            pk, qk = p, q
-            phi, dphi = -target / a + 1.0, 1.0  # phi / a, and dphi
-            for ci, (cm, cp) in zip(coeffs, dcoef):
-                phi += ci * (qk + pk)
-                dphi += cm * qk + cp * pk
-                pk *= p
-                qk *= q
-            phi *= a
-            if phi > 0.0:
-                hi = a
-            else:
-                lo = a
-            nxt = a - phi / dphi
-            if abs(nxt - a) <= 4e-16 * a:
-                return nxt
-            if not lo < nxt < hi:
-                nxt = 0.5 * (lo + hi)
-                if hi - lo <= 4e-16 * hi:
-                    return nxt
-            a = nxt
-        return a
+        r1, coeffs, rcoef = self._r1, self._coeffs, self._rcoef
+        log_t = log(target)
+        # start where the last two roots point (the root moves smoothly), else at the linear root
+        ell = 2.0 * self._ell - self._ell_prev if self._ell_prev is not None else log_t - log(self._den)
+        sums = self._sums
+        for _ in range(50):
+            p = exp(r1 * ell)
+            S, dS = sums(p, 1.0 / p, coeffs, rcoef)
+            step = (ell + log(S) - log_t) / (1.0 + dS / S)
+            ell -= step
+            if abs(step) <= 1e-8:
+                break
+        self._ell_prev, self._ell = self._ell, ell
+        return exp(ell)
+
+
+def _sums(p: float, q: float, c, rc) -> tuple[float, float]:
+    """S = 1 + sum_i c_i (q^i + p^i) and dS = sum_i (c_i r_i) (p^i - q^i), i = 1..m (any m)."""
+    S, dS, pk, qk = 1.0, 0.0, p, q
+    for ci, rci in zip(c, rc):
+        S += ci * (qk + pk)
+        dS += rci * (pk - qk)
+        pk *= p
+        qk *= q
+    return S, dS
+
+
+def _sums4(p: float, q: float, c, rc) -> tuple[float, float]:
+    """``_sums`` for m = 4, unrolled."""
+    p2, q2 = p * p, q * q
+    p3, q3, p4, q4 = p2 * p, q2 * q, p2 * p2, q2 * q2
+    S = 1.0 + c[0] * (q + p) + c[1] * (q2 + p2) + c[2] * (q3 + p3) + c[3] * (q4 + p4)
+    dS = rc[0] * (p - q) + rc[1] * (p2 - q2) + rc[2] * (p3 - q3) + rc[3] * (p4 - q4)
+    return S, dS
+
+
+def _sums2(p: float, q: float, c, rc) -> tuple[float, float]:
+    """``_sums`` for m = 2, unrolled."""
+    p2, q2 = p * p, q * q
+    return 1.0 + c[0] * (q + p) + c[1] * (q2 + p2), rc[0] * (p - q) + rc[1] * (p2 - q2)
 
 
 @dataclass(frozen=True)
