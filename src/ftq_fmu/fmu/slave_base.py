@@ -71,6 +71,7 @@ class AdapterSlave(Fmi2Slave):
         self.start_time = 0.0
         self.time = 0.0
         self._starts = _start_values(self.resources)
+        self._spans: dict[int, tuple] = {}
         self.log(f"{self.instance_name}: {_runtime.describe()}", category="logAll")
 
     # -- declaration -------------------------------------------------------------------------
@@ -130,15 +131,32 @@ class AdapterSlave(Fmi2Slave):
         return [self._x[self._vr[n]] for n in self._model_names]
 
     # -- value access for subclasses -----------------------------------------------------------
+    def _span(self, vrs):
+        """A slice for a group of consecutive value references (a group declared in one go), else
+        None; computed once per group (the cache holds the list, so its id cannot be reused)."""
+        entry = self._spans.get(id(vrs))
+        if entry is None or entry[0] is not vrs:
+            first = vrs[0] if len(vrs) else 0
+            contiguous = list(vrs) == list(range(first, first + len(vrs)))
+            entry = self._spans[id(vrs)] = (vrs, slice(first, first + len(vrs)) if contiguous else None)
+        return entry[1]
+
     def values(self, vrs) -> list:
+        span = self._span(vrs)
         x = self._x
-        return [x[i] for i in vrs]
+        return x[span] if span is not None else [x[i] for i in vrs]
 
     def value(self, name: str):
         return self._x[self._vr[name]]
 
     def write(self, vrs, values) -> None:
+        span = self._span(vrs)
         x = self._x
+        if span is not None:
+            if len(values) != span.stop - span.start:
+                raise ValueError(f"{len(values)} values for {span.stop - span.start} variables")
+            x[span] = values
+            return
         for i, v in zip(vrs, values):
             x[i] = v
 
@@ -191,12 +209,10 @@ class AdapterSlave(Fmi2Slave):
         self.time = float(current_time)
         try:
             self.step(self.time, float(step_size))
-            x = self._x
-            try:  # one check in the common case
-                total = math.fsum([x[i] for i in self._real_outputs])
-            except (ValueError, OverflowError):  # inf - inf, or an overflow
-                total = math.inf
+            # one check in the common case: a NaN or an infinity makes the sum non-finite
+            total = sum(self.values(self._real_outputs))
             if not math.isfinite(total):
+                x = self._x
                 bad = [n for n, i in self._vr.items() if i in self._real_outputs and not math.isfinite(x[i])]
                 if bad:
                     raise FloatingPointError(f"non-finite outputs {bad}")
