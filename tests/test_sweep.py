@@ -145,3 +145,34 @@ def test_failed_cases_are_stored_and_the_sweep_exits_nonzero(tmp_path):
     proc = _cli(spec, "--out", str(tmp_path / "out"))
     assert proc.returncode == 1 and "1 of 2 cases failed: c0001" in proc.stderr, proc.stderr
     assert len((tmp_path / "out" / "metrics.csv").read_text().splitlines()) == 3  # header + both rows
+
+
+def test_dask_workers_get_the_model_by_content_and_send_the_time_series_back(tmp_path, monkeypatch):
+    """The client's copy of the base model is gone once it is read: the workers run the bytes they were
+    sent (by hash), and each case's time series lands in the client's store."""
+    pytest.importorskip("distributed")
+    import shutil
+
+    from ftq_fmu.sweep import executors
+    from ftq_fmu.systems import build_system
+
+    base = tmp_path / "client" / "base.ssp"
+    base.parent.mkdir()
+    shutil.copy2(build_system("system_true"), base)
+    real = executors.model_bytes
+
+    def read_then_remove(path):
+        out = real(path)
+        base.unlink()  # no worker can open it now
+        return out
+
+    monkeypatch.setattr(executors, "model_bytes", read_then_remove)
+    spec = small(base=str(base), timeseries=True)
+    reference = metrics(run_sweep(small(base=str(REPO / "ssp" / "system_true.ssp")), tmp_path / "serial", "serial",
+                                  progress=False))  # fmt: skip
+    store = run_sweep(spec, tmp_path / "dask", "dask", workers=2, progress=False)
+    assert not base.exists()
+    assert metrics(store) == reference
+    series = sorted((tmp_path / "dask" / "cases").glob("*.csv"))
+    assert [p.stem for p in series] == ["c0000", "c0001", "c0002", "c0003"]
+    assert len(series[0].read_text().splitlines()) == 1 + 1501  # 1.5 s at 1 ms, header

@@ -42,7 +42,7 @@ def run_sweep(spec, out: Path, executor: str = "process", workers: int = 2, sche
     base = ensure_system(spec.base_path())
     cases = spec.cases()
     names = list(cases[0].params) if cases else []
-    sd = {**spec.to_dict(), "base_path": str(base)}
+    sd = {**spec.to_dict(), "base_path": str(base), "base_kind": "fmu" if base.suffix.lower() == ".fmu" else "ssp"}
     check_spec(sd, cases)
     store = ResultsStore(out, names, METRICS, digest({k: v for k, v in spec.to_dict().items() if k != "root"}), fresh)
     store.write_meta(spec.to_dict())

@@ -3,6 +3,12 @@
 pythonfmu FMUs run Python under the GIL inside the host process, so threads cannot run cases in
 parallel; processes can (``benchmarks/sweep.py`` measures it).  Every executor yields finished
 rows in completion order; the caller stores each one as it arrives.
+
+On Dask the workers may be other machines with no shared file system, so nothing is read from the
+client's disk there: the base model (an .ssp, an SSP folder zipped in memory, or an .fmu) is sent
+once to every worker as bytes, named by its SHA-256, and written and extracted once per worker
+(``runner.shipped_model``); each case's time series comes back inside its row and is written into
+the client's store.  A worker machine needs the package installed, nothing else.
 """
 
 from __future__ import annotations
@@ -10,8 +16,9 @@ from __future__ import annotations
 import multiprocessing as mp
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
 
-from .runner import run_case
+from .runner import MODEL_KEY, TIMESERIES_KEY, model_bytes, run_case, run_shipped_case
 
 
 def run_serial(spec: dict, cases, out_dir: str | None) -> Iterator[dict]:
@@ -40,10 +47,20 @@ def run_dask(spec: dict, cases, out_dir: str | None, workers: int, scheduler: st
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(cluster)
     try:
-        futures = [client.submit(run_case, spec, c.id, c.params, out_dir, key=f"ftq-{c.id}-{id(spec)}", pure=False)
-                   for c in cases]  # fmt: skip
+        blob, digest = model_bytes(spec["base_path"])
+        shipped = client.scatter(blob, broadcast=True, hash=False)
+        remote = {k: v for k, v in spec.items() if k != "base_path"} | {MODEL_KEY: digest}
+        keep = bool(out_dir and spec.get("timeseries"))
+        futures = [client.submit(run_shipped_case, remote, c.id, c.params, shipped, keep, pure=False,
+                                 key=f"ftq-{digest[:12]}-{c.id}-{id(spec)}") for c in cases]  # fmt: skip
         for f in dask_completed(futures):
-            yield f.result()
+            row = f.result()
+            text = row.pop(TIMESERIES_KEY, None)
+            if text is not None:
+                path = Path(out_dir) / "cases" / f"{row['case']}.csv"
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_text(text)
+            yield row
     finally:
         client.close()
         if cluster is not None:

@@ -25,6 +25,44 @@ METRICS = (
 )  # fmt: skip
 
 _WORKER: dict = {}
+MODEL_KEY = "model_sha256"  # in a shipped spec: the base model's content hash (no path)
+TIMESERIES_KEY = "_timeseries_csv"  # in a shipped case's row: its time series as CSV text
+
+
+def model_bytes(path: str | Path) -> tuple[bytes, str]:
+    """The base model as bytes (an SSP folder zipped in memory) and their SHA-256."""
+    import hashlib
+    import io
+    import zipfile
+
+    path = Path(path)
+    if path.is_dir():
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+            for f in sorted(path.rglob("*")):
+                if f.is_file():
+                    zf.write(f, f.relative_to(path).as_posix())
+        data = buf.getvalue()
+    else:
+        data = path.read_bytes()
+    return data, hashlib.sha256(data).hexdigest()
+
+
+def shipped_model(data: bytes, digest: str, fmu: bool) -> Path:
+    """The shipped model, written once per worker under the temporary folder, named by its hash."""
+    import hashlib
+    import os
+
+    folder = Path(tempfile.gettempdir()) / f"ftq_model_{digest[:16]}"
+    path = folder / ("model.fmu" if fmu else "model.ssp")
+    if not path.is_file():
+        if hashlib.sha256(data).hexdigest() != digest:
+            raise FtqError(f"the shipped model does not match its hash {digest[:16]}")
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = folder / f".model.{os.getpid()}.tmp"
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    return path
 
 
 def _worker_state(ssp: str):
@@ -89,6 +127,20 @@ def case_parameters(spec: dict, params: dict) -> dict:
         alpha = fmu_params.get("differentiator.alpha", 40.0)
         fmu_params = {**tuned_parameters(mu, alpha), **fmu_params}
     return fmu_params
+
+
+def run_shipped_case(spec: dict, case_id: str, params: dict, data: bytes, keep_timeseries: bool) -> dict:
+    """``run_case`` on a worker that has the model only as bytes; the time series comes back in the row."""
+    fmu = spec.get("base_kind") == "fmu"
+    local = {**spec, "base_path": str(shipped_model(data, spec[MODEL_KEY], fmu))}
+    if not keep_timeseries:
+        return run_case(local, case_id, params, None)
+    with tempfile.TemporaryDirectory(prefix="ftq_case_") as tmp:
+        row = run_case(local, case_id, params, tmp)
+        csv = Path(tmp) / "cases" / f"{case_id}.csv"
+        if csv.is_file():
+            row[TIMESERIES_KEY] = csv.read_text()
+    return row
 
 
 def run_case(spec: dict, case_id: str, params: dict, out_dir: str | None = None) -> dict:
