@@ -70,8 +70,9 @@ def build_null_system(ssp: Path, dest: Path) -> Path:
     fmus = sorted((work / "ssp" / "resources").glob("*.fmu"))
     for fmu in fmus:
         md = read_model_description(str(fmu))
-        variables = [(v.name, v.causality) for v in md.modelVariables
-                     if v.type == "Real" and v.causality in ("input", "output")]  # fmt: skip
+        variables = [
+            (v.name, v.causality) for v in md.modelVariables if v.type == "Real" and v.causality in ("input", "output")
+        ]
         n_in = sum(c == "input" for _, c in variables)
         cls = f"FtqNull{md.coSimulation.modelIdentifier.removeprefix('Ftq')}"
         script = work / f"ftq_null_{cls[7:].lower()}_slave.py"
@@ -131,8 +132,10 @@ def main() -> None:
         ours = stepping(ssp, a.stop, a.repeat)
         floor = stepping(null, a.stop, a.repeat)
     n = round(a.stop / 1e-3)
-    print(f"1. floor: null system {floor / n * 1e6:7.1f} us/step, ours {ours / n * 1e6:7.1f} us/step, "
-          f"ratio {ours / floor:5.2f} (target <= 1.5)")  # fmt: skip
+    print(
+        f"1. floor: null system {floor / n * 1e6:7.1f} us/step, ours {ours / n * 1e6:7.1f} us/step, "
+        f"ratio {ours / floor:5.2f} (target <= 1.5)"
+    )
 
     # the differentiator's inputs of a real run (10 s of the default system), replayed
     run10 = LoopConfig(t_end=10.0, diff_gains=gains, diff_method=method)
@@ -145,9 +148,10 @@ def main() -> None:
         for y, v in zip(ys, vs):
             d.step(y, v, 1e-3)
 
-    per = min(_timed(replay) for _ in range(a.repeat)) / len(ys) / 4 * 1e6
-    print(f"2. differentiator step (certified gains, {method}, a run's inputs): {per:5.2f} us per channel "
-          "(target <= 3)")  # fmt: skip
+    per = min(_timed(replay) for _ in range(max(7, a.repeat))) / len(ys) / 4 * 1e6  # short: best of 7
+    print(
+        f"2. differentiator step (certified gains, {method}, a run's inputs): {per:5.2f} us per channel (target <= 3)"
+    )
 
     cfg = LoopConfig(mode="true", t_end=40.0, h=1e-3)
     best = min(_timed(lambda: simulate(cfg)) for _ in range(a.repeat))
@@ -156,14 +160,27 @@ def main() -> None:
     run = [sys.executable, str(REPO / "master" / "run.py"), str(ssp), "-q"]
     with tempfile.TemporaryDirectory() as tmp:
         whole = wall([*run, "-o", f"{tmp}/a.csv"], a.repeat)
-        size = Path(f"{tmp}/a.csv").stat().st_size
-        bare = wall([*run, "-o", f"{tmp}/b.csv", "--variables", "plant.X", "--decimation", "40000"], a.repeat)
     est = LoopConfig(t_end=40.0, diff_gains=gains, diff_method=method)
     mono = min(_timed(lambda: simulate(est)) for _ in range(a.repeat))
-    print(f"4. whole run: {whole:5.2f} s wall (target <= 2.5); x{whole / mono:4.2f} the monolithic loop "
-          f"({mono:4.2f} s), x{whole / (floor * 4.0e4 / n):4.2f} the floor's 40 s stepping")  # fmt: skip
-    print(f"5. recording: default columns {size / 1e6:5.1f} MB, {whole - bare:5.2f} s = "
-          f"{(whole - bare) / whole:5.1%} of the run (target <= 10 %)")  # fmt: skip
+    print(
+        f"4. whole run: {whole:5.2f} s wall (target <= 2.5); x{whole / mono:4.2f} the monolithic loop "
+        f"({mono:4.2f} s), x{whole / (floor * 4.0e4 / n):4.2f} the floor's 40 s stepping"
+    )
+
+    import ftq_fmu
+
+    with tempfile.TemporaryDirectory() as tmp:
+        csv = Path(tmp) / "run.csv"
+        default, bare = [], []
+        for _ in range(max(a.repeat, 3)):  # alternating, best of each: the machine is noisy
+            default.append(_timed(lambda: ftq_fmu.run(ssp, output=csv, keep_results=False)))
+            bare.append(_timed(lambda: ftq_fmu.run(ssp, variables=["plant.X"], decimation=40000, keep_results=False)))
+        size = csv.stat().st_size
+    cost = min(default) - min(bare)
+    print(
+        f"5. recording: default columns to CSV {size / 1e6:5.1f} MB, {cost:5.2f} s = {cost / min(default):5.1%} "
+        "of the run (target <= 10 %); memory flat: the rows stream to the file"
+    )
 
 
 def _timed(fn) -> float:

@@ -39,17 +39,24 @@ def main() -> None:
             print(f"{spec.name}, {label:18s}: {n / wall * 60:6.1f} cases/min ({wall:5.1f} s, {ok}/{n} ok)")
         walls = {}
         for count in (64, 256):  # the slope between the two: no cluster start-up in it
-            tiny = SweepSpec(base="ssp/system_true.ssp", stop=0.002, root=str(REPO), name=f"tiny{count}",
-                             parameters={"plant.X0": {"grid": {"start": 0.0, "stop": 1.0, "num": count}}})  # fmt: skip
+            tiny = SweepSpec(
+                base="ssp/system_true.ssp",
+                stop=0.002,
+                root=str(REPO),
+                name=f"tiny{count}",
+                parameters={"plant.X0": {"grid": {"start": 0.0, "stop": 1.0, "num": count}}},
+            )
             wall, rows = timed_sweep(tiny, Path(tmp) / f"tiny{count}", "dask")
             walls[count] = (wall, sum(float(r["wall_s"]) for r in rows) / 2)
         (w1, c1), (w2, c2) = walls[64], walls[256]
         per = ((w2 - c2) - (w1 - c1)) / (256 - 64)
         case = walls[256][1] * 2 / 256
         c = wall_case(rows_mc)
-        print(f"Dask scheduling overhead per case (2 workers): {per * 1e3:6.2f} ms; a noise_mc case takes "
-              f"{c:5.2f} s, so the scheduler limits this sweep beyond ~{c / per:5.0f} workers "
-              f"(tiny case itself: {case * 1e3:5.1f} ms)")  # fmt: skip
+        print(
+            f"Dask scheduling overhead per case (2 workers): {per * 1e3:6.2f} ms; a noise_mc case takes "
+            f"{c:5.2f} s, so the scheduler limits this sweep beyond ~{c / per:5.0f} workers "
+            f"(tiny case itself: {case * 1e3:5.1f} ms)"
+        )
 
 
 def wall_case(rows) -> float:

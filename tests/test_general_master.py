@@ -27,9 +27,17 @@ N = 50
 
 def ssp(tmp: Path, fmu: Path, body: str, connectors: str = "", instances=("a", "b"), typed: bool = True) -> Path:
     """An .ssp with instances of the types FMU (connectors declared, typed or not) and ``body``."""
-    kinds = {"u": ("input", "Real"), "inc": ("input", "Integer"), "flag": ("input", "Boolean"),
-             "tag": ("input", "String"), "x": ("output", "Real"), "count": ("output", "Integer"),
-             "odd": ("output", "Boolean"), "label": ("output", "String"), "mode": ("output", "Integer")}  # fmt: skip
+    kinds = {
+        "u": ("input", "Real"),
+        "inc": ("input", "Integer"),
+        "flag": ("input", "Boolean"),
+        "tag": ("input", "String"),
+        "x": ("output", "Real"),
+        "count": ("output", "Integer"),
+        "odd": ("output", "Boolean"),
+        "label": ("output", "String"),
+        "mode": ("output", "Integer"),
+    }
     decl = "".join(
         f'<ssd:Connector name="{n}" kind="{k}">' + (f"<ssc:{t}/>" if typed else "") + "</ssd:Connector>"
         for n, (k, t) in kinds.items()
@@ -111,8 +119,13 @@ def test_every_type_through_connections_matches_libcosim(types_fmu, tmp_path):
     for _ in range(N):
         assert ex.step()
         b = idx["b"]
-        rows.append([obs.last_real_values(b, [vr["x"]])[0], obs.last_integer_values(b, [vr["count"]])[0],
-                     obs.last_boolean_values(b, [vr["odd"]])[0]])  # fmt: skip
+        rows.append(
+            [
+                obs.last_real_values(b, [vr["x"]])[0],
+                obs.last_integer_values(b, [vr["count"]])[0],
+                obs.last_boolean_values(b, [vr["odd"]])[0],
+            ]
+        )
     theirs = np.array(rows, dtype=float)
     mine = np.column_stack([ours["b.x"][1:], ours["b.count"][1:], ours["b.odd"][1:]])
     assert np.max(np.abs(mine - theirs)) <= 1e-12
@@ -140,13 +153,25 @@ def _jacobi_model(steps: int, a_u: float, speed: float):
 def test_conversions_mappings_and_system_connectors(types_fmu, tmp_path):
     body = (
         conn("a", "count", "b", "u")  # Integer -> Real
-        + conn("a", "odd", "b", "flag", '<ssc:BooleanMappingTransformation><ssc:MapEntry source="true" '
-               'target="false"/><ssc:MapEntry source="false" target="true"/></ssc:BooleanMappingTransformation>')
-        + conn("a", "mode", "b", "inc", '<ssc:IntegerMappingTransformation><ssc:MapEntry source="0" '
-               'target="5"/></ssc:IntegerMappingTransformation>')
+        + conn(
+            "a",
+            "odd",
+            "b",
+            "flag",
+            '<ssc:BooleanMappingTransformation><ssc:MapEntry source="true" '
+            'target="false"/><ssc:MapEntry source="false" target="true"/></ssc:BooleanMappingTransformation>',
+        )
+        + conn(
+            "a",
+            "mode",
+            "b",
+            "inc",
+            '<ssc:IntegerMappingTransformation><ssc:MapEntry source="0" '
+            'target="5"/></ssc:IntegerMappingTransformation>',
+        )
         + conn("", "speed", "a", "u")
         + conn("b", "count", "", "total")
-    )  # fmt: skip
+    )
     system = '<ssd:Connector name="speed" kind="input"><ssc:Real/></ssd:Connector>'
     system += '<ssd:Connector name="total" kind="output"><ssc:Integer/></ssd:Connector>'
     archive = ssp(tmp_path, types_fmu, body, system, typed=False)  # connector types come from the FMU
@@ -176,8 +201,9 @@ def test_other_type_mismatches_are_named_errors(types_fmu, tmp_path, body, messa
 
 def test_terminate_request_ends_the_run_cleanly(stopper_fmu, tmp_path):
     out = tmp_path / "s.csv"
-    proc = subprocess.run([sys.executable, "-m", "ftq_fmu.cosim", str(stopper_fmu), "-o", str(out)],
-                          capture_output=True, text=True)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-m", "ftq_fmu.cosim", str(stopper_fmu), "-o", str(out)], capture_output=True, text=True
+    )
     assert proc.returncode == 0, proc.stderr
     assert "FMU 'FtqStopper' asked to terminate" in proc.stdout and "t = 0.5 s" in proc.stdout
     ours = TimeSeries.from_csv(out)
@@ -226,8 +252,11 @@ def test_declared_open_inputs_of_the_project_system_can_be_set(tmp_path):
     ],
 )
 def test_command_line_mistakes_exit_2_with_the_cause(types_fmu, tmp_path, args, message):
-    proc = subprocess.run([sys.executable, "-m", "ftq_fmu.cosim", str(types_fmu), "-o", str(tmp_path / "x.csv"),
-                           "-q", *args], capture_output=True, text=True)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-m", "ftq_fmu.cosim", str(types_fmu), "-o", str(tmp_path / "x.csv"), "-q", *args],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2, proc.stderr
     assert message in proc.stderr and "Traceback" not in proc.stderr
 
@@ -242,7 +271,20 @@ def test_file_kind_mistakes_get_a_hint(tmp_path):
 
 def test_plot_draws_the_recorded_outputs_of_any_model(types_fmu, tmp_path):
     png = tmp_path / "out.png"
-    proc = subprocess.run([sys.executable, "-m", "ftq_fmu.cosim", str(types_fmu), "-o", str(tmp_path / "x.csv"),
-                           "--plot", str(png), "-q"], capture_output=True, text=True)  # fmt: skip
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ftq_fmu.cosim",
+            str(types_fmu),
+            "-o",
+            str(tmp_path / "x.csv"),
+            "--plot",
+            str(png),
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
     assert png.stat().st_size > 10_000

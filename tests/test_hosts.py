@@ -131,11 +131,16 @@ def ecos_binary(tmp_path: Path) -> Path:
     exe = tmp_path / "ecos"
     shutil.copy2(src, exe)  # the wheel installs it without its run bit
     exe.chmod(exe.stat().st_mode | stat.S_IXUSR)
-    missing = [ln for ln in subprocess.run(["ldd", str(exe)], capture_output=True, text=True).stdout.splitlines()
-               if "not found" in ln]  # fmt: skip
+    missing = [
+        ln
+        for ln in subprocess.run(["ldd", str(exe)], capture_output=True, text=True).stdout.splitlines()
+        if "not found" in ln
+    ]
     if missing:
-        pytest.skip(f"ecos needs system libraries that are missing ({'; '.join(m.strip() for m in missing)}): "
-                    "install Debian's libtbb12")  # fmt: skip
+        pytest.skip(
+            f"ecos needs system libraries that are missing ({'; '.join(m.strip() for m in missing)}): "
+            "install Debian's libtbb12"
+        )
     return exe
 
 
@@ -158,8 +163,18 @@ def test_ecos_runs_system_ssp_with_the_paper_parameter_set(tmp_path):
     exe = ecos_binary(tmp_path)
     archive = ensure_system(REPO / "system.ssp")
     stop = 3.0  # through the hover hold (T_max = 2.65 s) and into tracking
-    cmd = [str(exe), "simulate", "--path", str(archive), "--stepSize", str(H), "--stopTime", str(stop),
-           "--parameterSet", "paper"]  # fmt: skip
+    cmd = [
+        str(exe),
+        "simulate",
+        "--path",
+        str(archive),
+        "--stepSize",
+        str(H),
+        "--stopTime",
+        str(stop),
+        "--parameterSet",
+        "paper",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=BARE_ENV, timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     theirs = read_ecos_csv(tmp_path / "system.csv")

@@ -49,12 +49,22 @@ def test_installed_package_builds_into_a_cache_and_four_first_runs_share_it(tmp_
     env.update(PYTHONPATH=str(target), FTQ_CACHE_DIR=str(cache))
     work = tmp_path / "work"
     work.mkdir()
-    where = subprocess.run([sys.executable, "-c", "import ftq_fmu.paths as p; print(p.PACKAGE, p.CHECKOUT)"],
-                           cwd=work, env=env, capture_output=True, text=True, check=True).stdout.split()  # fmt: skip
+    where = subprocess.run(
+        [sys.executable, "-c", "import ftq_fmu.paths as p; print(p.PACKAGE, p.CHECKOUT)"],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
     assert where == [str(target / "ftq_fmu"), "None"]
     cmd = [sys.executable, "-m", "ftq_fmu", "system.ssp", "--stop", "0.2", "-q"]
-    procs = [subprocess.Popen([*cmd, "-o", f"out{i}.csv"], cwd=work, env=env, stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True) for i in range(4)]  # fmt: skip
+    procs = [
+        subprocess.Popen(
+            [*cmd, "-o", f"out{i}.csv"], cwd=work, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for i in range(4)
+    ]
     outcomes = [(p.wait(timeout=900), p.stderr.read()) for p in procs]
     for rc, err in outcomes:
         assert rc == 0, err

@@ -235,3 +235,24 @@ def test_default_recording_is_what_the_summary_and_figure_need(archives, tmp_pat
     assert few.results.columns[1:] == list(DEFAULT_COLUMNS) and len(every.results.columns) == 66
     assert few.metrics == run_metrics(every.results)  # the summary needs nothing more
     assert len(ftq_fmu.run(archives["system_pid"], stop=0.1).results.columns) == 1 + 9 + 4 + 4  # what it has
+
+
+def test_streamed_run_keeps_memory_flat_and_gives_the_same_file_and_metrics(archives, tmp_path):
+    """keep_results=False: no time series in memory, the CSV streamed (from another process when it
+    is large), metrics computed block by block; all equal to the in-memory run's."""
+    from ftq_fmu.metrics import MetricsAccumulator, run_metrics
+    from ftq_fmu.timeseries import TimeSeries
+
+    kept = ftq_fmu.run(archives["system"], stop=6.0, output=tmp_path / "kept.csv")
+    streamed = ftq_fmu.run(archives["system"], stop=6.0, output=tmp_path / "streamed.csv", keep_results=False)
+    assert streamed.results is None and streamed.columns == kept.results.columns
+    assert (tmp_path / "streamed.csv").read_bytes() == (tmp_path / "kept.csv").read_bytes()
+    assert TimeSeries.from_csv(tmp_path / "streamed.csv").data.shape == (6001, 27)
+    assert streamed.metrics == kept.metrics
+    whole = run_metrics(kept.results)
+    acc = MetricsAccumulator()
+    for a in range(0, 6001, 777):  # blocks that split the settling transients anywhere
+        acc.update(TimeSeries(kept.results.columns, kept.results.data[a : a + 777]))
+    blocks = acc.result()
+    assert blocks.settling == whole.settling and blocks.max_error == whole.max_error
+    assert blocks.rms == pytest.approx(whole.rms, rel=1e-12)

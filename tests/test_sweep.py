@@ -115,8 +115,12 @@ def _spec_file(tmp_path, name, params: str, stop=1.0) -> str:
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "ftq_fmu.sweep.cli", *args, "--quiet", "--no-plot",
-                           "--executor", "serial"], capture_output=True, text=True, cwd=REPO)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "ftq_fmu.sweep.cli", *args, "--quiet", "--no-plot", "--executor", "serial"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
 
 
 def test_a_changed_spec_cannot_show_stale_results(tmp_path):
@@ -168,8 +172,9 @@ def test_dask_workers_get_the_model_by_content_and_send_the_time_series_back(tmp
 
     monkeypatch.setattr(executors, "model_bytes", read_then_remove)
     spec = small(base=str(base), timeseries=True)
-    reference = metrics(run_sweep(small(base=str(REPO / "ssp" / "system_true.ssp")), tmp_path / "serial", "serial",
-                                  progress=False))  # fmt: skip
+    reference = metrics(
+        run_sweep(small(base=str(REPO / "ssp" / "system_true.ssp")), tmp_path / "serial", "serial", progress=False)
+    )
     store = run_sweep(spec, tmp_path / "dask", "dask", workers=2, progress=False)
     assert not base.exists()
     assert metrics(store) == reference

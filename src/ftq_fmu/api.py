@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .cosim.run import CosimResult, simulate
-from .metrics import RunMetrics, run_metrics
+from .metrics import MetricsAccumulator, RunMetrics
 from .systems import ensure_system
 
 #: the columns that make a run a quadrotor run
@@ -38,11 +38,12 @@ class RunResult(CosimResult):
     metrics: RunMetrics | None = None
 
 
-def is_quadrotor(results) -> bool:
-    return results is not None and all(c in results for c in QUADROTOR_COLUMNS)
+def is_quadrotor(columns) -> bool:
+    """Whether recorded columns (a list, or a TimeSeries) are a quadrotor run's."""
+    return columns is not None and all(c in columns for c in QUADROTOR_COLUMNS)
 
 
-def run(ssp: str | Path = "system.ssp", *, build: bool = True, **kwargs) -> RunResult:
+def run(ssp: str | Path = "system.ssp", *, build: bool = True, keep_results: bool = True, **kwargs) -> RunResult:
     """Run an SSP system or FMU and return its results, and the quadrotor metrics where they apply.
 
     ``kwargs`` as for ``ftq_fmu.cosim.run.simulate``: ``start``, ``stop``, ``step``, ``algorithm``,
@@ -51,7 +52,9 @@ def run(ssp: str | Path = "system.ssp", *, build: bool = True, **kwargs) -> RunR
     what the summary and the run figure need, ``default_columns``; ``"all"``: every output),
     ``decimation``, ``scenario``, ``overrides``, ``progress``, ``strict_inputs``,
     ``override_connections``.  ``build`` (re)builds this project's own archives and FMUs when
-    missing or stale.  Raises ``SspError`` for bad input and ``FmuError`` when an FMU fails; a
+    missing or stale.  ``keep_results=False`` keeps no time series in memory (``results`` is None;
+    they stream to ``output``; the metrics are computed as the rows arrive).  Raises ``SspError``
+    for bad input and ``FmuError`` when an FMU fails; a
     failing run's partial results are in ``exc.partial`` (a ``TimeSeries``).
     """
     ssp = Path(ssp)
@@ -59,6 +62,6 @@ def run(ssp: str | Path = "system.ssp", *, build: bool = True, **kwargs) -> RunR
         ssp = ensure_system(ssp)
     if kwargs.get("variables") is None:
         kwargs["variables"] = default_columns
-    res = simulate(ssp, **kwargs)
-    metrics = run_metrics(res.results) if is_quadrotor(res.results) else None
-    return RunResult(**vars(res), metrics=metrics)
+    acc = MetricsAccumulator()
+    res = simulate(ssp, keep=keep_results, consumers=[acc.update], **kwargs)
+    return RunResult(**vars(res), metrics=acc.result() if is_quadrotor(res.columns) else None)

@@ -99,28 +99,34 @@ def run_main(argv=None, project: bool = True) -> int:
     args = build_parser("run.py" if project else "python -m ftq_fmu.cosim").parse_args(argv)
     out = args.output or Path("results") / f"{args.ssp.stem}.csv"
     options = dict(
-        start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm, output=out,
+        start=args.start,
+        stop=args.stop,
+        step=args.step,
+        algorithm=args.algorithm,
+        output=out,
         variables=_variables(args.variables),
-        decimation=args.decimation, scenario=args.scenario, progress=not (args.no_progress or args.quiet),
-        strict_inputs=args.strict_inputs, override_connections=args.override_connections,
-    )  # fmt: skip
+        decimation=args.decimation,
+        scenario=args.scenario,
+        progress=not (args.no_progress or args.quiet),
+        strict_inputs=args.strict_inputs,
+        override_connections=args.override_connections,
+    )
     try:
         options["parameters"] = _parse_set(args.set)
         options["overrides"] = [_parse_override(o) for o in args.override or []]
         if project:
             from .api import run
 
-            res = run(args.ssp, build=not args.no_build, **options)
+            res = run(args.ssp, build=not args.no_build, keep_results=bool(args.plot), **options)
         else:
             from .cosim.run import simulate
 
             res = simulate(args.ssp, **options)
     except FtqError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        partial = getattr(exc, "partial", None)
-        if partial is not None:
-            print(f"results up to t = {partial.time[-1] if len(partial.time) else float('nan'):.6g} s "
-                  f"written to {out}", file=sys.stderr)  # fmt: skip
+        end = getattr(exc, "partial_end", None)
+        if end is not None:
+            print(f"results up to t = {end:.6g} s written to {out}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
         print("interrupted; results so far written to", out, file=sys.stderr)
@@ -140,6 +146,6 @@ def run_main(argv=None, project: bool = True) -> int:
         from .api import is_quadrotor
         from .plots import plot_outputs, plot_run
 
-        draw = plot_run if is_quadrotor(res.results) else plot_outputs
+        draw = plot_run if is_quadrotor(res.columns) else plot_outputs
         print(f"plot: {draw(res.results, args.plot, str(args.ssp))}")
     return 0

@@ -62,28 +62,79 @@ def settling_time(t: np.ndarray, err: np.ndarray, tol: float) -> float:
     return float(t[bad[-1] + 1])
 
 
+class MetricsAccumulator:
+    """``RunMetrics`` from a run seen block by block (memory flat in run length); ``run_metrics`` is
+    the one-block case.  The window start ``t_from`` is fixed by the first block: T_max + 5 s by
+    default (T_max is an output computed from parameters, constant over a run)."""
+
+    def __init__(self, t_from: float | None = None, tol: float = 1e-3) -> None:
+        self.t_from, self.tol = t_from, tol
+        self.t_max: float | None = None
+        self.sq: dict[str, float] = {}
+        self.n: dict[str, int] = {}
+        self.peak: dict[str, float] = {}
+        self.first_t: float | None = None
+        self.last_bad_next: dict[str, float | None] = {}  # time of the sample after the last bad one
+        self.ends_bad: dict[str, bool] = {}
+        self.max_theta = self.max_phi = None
+
+    def update(self, ts: TimeSeries) -> None:
+        t = ts.time
+        if not len(t):
+            return
+        t_max_col = _col(ts, "differentiator.T_max")
+        if t_max_col is not None:
+            self.t_max = float(t_max_col[-1])
+        if self.first_t is None:
+            self.first_t = float(t[0])
+            if self.t_from is None:
+                self.t_from = (self.t_max or 0.0) + 5.0
+        sel = t >= self.t_from
+        for ch, rate in CHANNELS:
+            y, ref = _col(ts, f"plant.{ch}"), _col(ts, f"reference.{ch}_d")
+            if y is not None and ref is not None and np.any(sel):
+                e = (y - ref)[sel]
+                self.sq[ch] = self.sq.get(ch, 0.0) + float(np.sum(e**2))
+                self.n[ch] = self.n.get(ch, 0) + len(e)
+                self.peak[ch] = max(self.peak.get(ch, 0.0), float(np.max(np.abs(e))))
+            est = _col(ts, f"differentiator.{ch}_hat")
+            if est is not None and y is not None:
+                err = np.abs(est - y)
+                dest, dtrue = _col(ts, f"differentiator.d{ch}_hat"), _col(ts, f"plant.{rate}") if rate else None
+                if dest is not None and dtrue is not None:
+                    err = np.maximum(err, np.abs(dest - dtrue))
+                bad = np.nonzero(~(err <= self.tol))[0]
+                self.last_bad_next.setdefault(ch, None)
+                if len(bad):
+                    last = bad[-1]
+                    self.ends_bad[ch] = last == len(t) - 1
+                    self.last_bad_next[ch] = None if self.ends_bad[ch] else float(t[last + 1])
+                elif self.ends_bad.get(ch):  # the previous block ended bad; this one starts good
+                    self.ends_bad[ch] = False
+                    self.last_bad_next[ch] = float(t[0])
+        th, ph = _col(ts, "plant.theta"), _col(ts, "plant.phi")
+        if th is not None and ph is not None:
+            self.max_theta = max(self.max_theta or 0.0, float(np.max(np.abs(th))))
+            self.max_phi = max(self.max_phi or 0.0, float(np.max(np.abs(ph))))
+
+    def result(self) -> RunMetrics:
+        m = RunMetrics(t_max=self.t_max, t_from=self.t_from if self.t_from is not None else 0.0)
+        for ch, _ in CHANNELS:
+            if ch in self.n:
+                m.rms[ch] = float(np.sqrt(self.sq[ch] / self.n[ch]))
+                m.max_error[ch] = self.peak[ch]
+            if ch in self.last_bad_next:
+                if self.ends_bad.get(ch):
+                    m.settling[ch] = float("inf")
+                else:
+                    nxt = self.last_bad_next[ch]
+                    m.settling[ch] = self.first_t if nxt is None else nxt
+        m.max_theta, m.max_phi = self.max_theta, self.max_phi
+        return m
+
+
 def run_metrics(ts: TimeSeries, t_from: float | None = None, tol: float = 1e-3) -> RunMetrics:
-    t = ts.time
-    t_max_col = _col(ts, "differentiator.T_max")
-    t_max = float(t_max_col[-1]) if t_max_col is not None and len(t_max_col) else None
-    if t_from is None:
-        t_from = (t_max or 0.0) + 5.0
-    m = RunMetrics(t_max=t_max, t_from=t_from)
-    sel = t >= t_from
-    for ch, rate in CHANNELS:
-        y, ref = _col(ts, f"plant.{ch}"), _col(ts, f"reference.{ch}_d")
-        if y is not None and ref is not None and np.any(sel):
-            e = (y - ref)[sel]
-            m.rms[ch] = float(np.sqrt(np.mean(e**2)))
-            m.max_error[ch] = float(np.max(np.abs(e)))
-        est = _col(ts, f"differentiator.{ch}_hat")
-        if est is not None and y is not None:
-            err = np.abs(est - y)
-            dest, dtrue = _col(ts, f"differentiator.d{ch}_hat"), _col(ts, f"plant.{rate}") if rate else None
-            if dest is not None and dtrue is not None:
-                err = np.maximum(err, np.abs(dest - dtrue))
-            m.settling[ch] = settling_time(t, err, tol)
-    th, ph = _col(ts, "plant.theta"), _col(ts, "plant.phi")
-    if th is not None and ph is not None:
-        m.max_theta, m.max_phi = float(np.max(np.abs(th))), float(np.max(np.abs(ph)))
-    return m
+    """The figures of merit of a whole run (``MetricsAccumulator`` over one block)."""
+    acc = MetricsAccumulator(t_from, tol)
+    acc.update(ts)
+    return acc.result()

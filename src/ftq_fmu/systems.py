@@ -191,9 +191,14 @@ def _base_specs() -> dict[str, SystemSpec]:
         + _wire("controller", "differentiator", v),
         description="Quadrotor with fixed-time differentiator and feedback-linearising controller (paper Fig. 3)",
     )
-    true_state = _state_feedback("system_true", "FtqController.fmu", fl_outputs, "controller_true.ssv",
-                                 "Feedback-linearising controller with the plant's true state",
-                                 unused=ESTIMATE_NAMES)  # fmt: skip
+    true_state = _state_feedback(
+        "system_true",
+        "FtqController.fmu",
+        fl_outputs,
+        "controller_true.ssv",
+        "Feedback-linearising controller with the plant's true state",
+        unused=ESTIMATE_NAMES,
+    )
     pid = _state_feedback("system_pid", "FtqPid.fmu", _reals(u + ["theta_d", "phi_d"]), "pid.ssv",
                           "Hierarchical PID baseline (paper Sec. 5.1)")  # fmt: skip
     return {s.name: s for s in (main, true_state, pid)}

@@ -49,43 +49,10 @@ class TimeSeries:
     def time(self) -> np.ndarray:
         return self["time"]
 
-    def _formatters(self):
-        out = []
-        for name, type_ in zip(self.columns, self.types):
-            if name in self.text:
-                out.append(None)
-            elif type_ in ("Integer", "Enumeration"):
-                out.append(lambda v: str(int(v)))
-            elif type_ == "Boolean":
-                out.append(lambda v: "True" if v else "False")
-            else:
-                out.append(lambda v: repr(float(v)))
-        return out
-
     def to_csv(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".part")
-        with tmp.open("w", newline="") as fh:
-            fh.write(",".join(f'"{c}"' for c in self.columns) + "\n")
-            if all(t == "Real" for t in self.types):  # the common case: one repr per value, in blocks
-                for a in range(0, len(self.data), 2000):
-                    fh.write("".join(",".join(map(repr, row)) + "\n" for row in self.data[a : a + 2000].tolist()))
-            else:
-                self._write_typed_rows(fh)
-        tmp.replace(path)
-        return path
-
-    def _write_typed_rows(self, fh) -> None:
-        fmts = self._formatters()
-        text_cols = [(j, self.text[c]) for j, c in enumerate(self.columns) if c in self.text]
-        for i, row in enumerate(self.data.tolist()):
-            cells = [f(v) if f is not None else "" for f, v in zip(fmts, row)]
-            for j, values in text_cols:
-                buf = io.StringIO()
-                csv.writer(buf, lineterminator="").writerow([values[i]])
-                cells[j] = buf.getvalue()
-            fh.write(",".join(cells) + "\n")
+        sink = CsvSink(path, self.columns, self.types)
+        sink.write(self)
+        return sink.close()
 
     @classmethod
     def from_csv(cls, path: str | Path) -> TimeSeries:
@@ -107,3 +74,89 @@ class TimeSeries:
                 text[name] = cells
                 types.append("String")
         return cls(columns, data, None, types, text)
+
+
+def _formatters(types: list[str]):
+    out = []
+    for type_ in types:
+        if type_ == "String":
+            out.append(None)
+        elif type_ in ("Integer", "Enumeration"):
+            out.append(lambda v: str(int(v)))
+        elif type_ == "Boolean":
+            out.append(lambda v: "True" if v else "False")
+        else:
+            out.append(repr)
+    return out
+
+
+def format_rows(data: np.ndarray, types: list[str], columns: list[str], text: dict | None = None) -> str:
+    """CSV lines of ``data`` (one per row), each column in fmpy's form for its type."""
+    rows = data.tolist()
+    if all(t == "Real" for t in types):  # the common case: one repr per value
+        return "".join(",".join(map(repr, row)) + "\n" for row in rows)
+    fmts = _formatters(types)
+    text_cols = [(j, (text or {})[c]) for j, c in enumerate(columns) if c in (text or {})]
+    out = []
+    for i, row in enumerate(rows):
+        cells = [f(v) if f is not None else "" for f, v in zip(fmts, row)]
+        for j, values in text_cols:
+            buf = io.StringIO()
+            csv.writer(buf, lineterminator="").writerow([values[i]])
+            cells[j] = buf.getvalue()
+        out.append(",".join(cells) + "\n")
+    return "".join(out)
+
+
+class CsvSink:
+    """Rows appended block by block to ``path`` (through ``path.part``, renamed when closed).
+
+    With ``background=True`` (numeric columns only) the blocks go as raw float64 to a process of
+    their own (``python -m ftq_fmu.csvwriter``) that formats and writes them, so the run does not
+    wait for the formatting: on a machine with a free core the recording costs little more than
+    copying the rows."""
+
+    def __init__(self, path: str | Path, columns: list[str], types: list[str], background: bool = False) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.part = self.path.with_name(self.path.name + ".part")
+        self.columns, self.types = list(columns), list(types)
+        self.proc = None
+        if background and "String" not in self.types:
+            import json
+            import subprocess
+            import sys
+
+            args = [str(self.part), json.dumps(self.columns), json.dumps(self.types)]
+            self.proc = subprocess.Popen([sys.executable, "-m", "ftq_fmu.csvwriter", *args], stdin=subprocess.PIPE)
+            try:  # a pipe that holds a few blocks, so that writing a block never waits for the formatting
+                import fcntl
+
+                fcntl.fcntl(self.proc.stdin.fileno(), 1031, 1 << 20)  # F_SETPIPE_SZ
+            except (ImportError, OSError):
+                pass
+        else:
+            self.fh = self.part.open("w", newline="")
+            self.fh.write(header(self.columns))
+
+    def write(self, block: TimeSeries) -> None:
+        if self.proc is not None:
+            self.proc.stdin.write(np.ascontiguousarray(block.data, dtype=np.float64).tobytes())
+        else:
+            for a in range(0, len(block.data), 2000):
+                text = {k: v[a : a + 2000] for k, v in block.text.items()}
+                self.fh.write(format_rows(block.data[a : a + 2000], self.types, self.columns, text))
+
+    def close(self) -> Path:
+        if self.proc is not None:
+            self.proc.stdin.close()
+            if self.proc.wait() != 0:
+                raise OSError(f"the CSV writer for {self.path} failed (exit {self.proc.returncode})")
+        else:
+            self.fh.close()
+        self.part.replace(self.path)
+        return self.path
+
+
+def header(columns: list[str]) -> str:
+    return ",".join(f'"{c}"' for c in columns) + "\n"

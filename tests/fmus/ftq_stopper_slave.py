@@ -18,12 +18,24 @@ class FtqStopper(Fmi2Slave):
         self.stop_at = 0.5
         self.steps = 0
         self.t = 0.0
-        self.register_variable(Real("stop_at", causality=Fmi2Causality.parameter,
-                                    variability=Fmi2Variability.fixed, description="time of the request"))  # fmt: skip
-        self.register_variable(Integer("steps", causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
-                                       description="steps taken"))  # fmt: skip
-        self.register_variable(Real("t", causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
-                                    description="time reached"))  # fmt: skip
+        self.register_variable(
+            Real(
+                "stop_at",
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description="time of the request",
+            )
+        )
+        self.register_variable(
+            Integer(
+                "steps", causality=Fmi2Causality.output, variability=Fmi2Variability.discrete, description="steps taken"
+            )
+        )
+        self.register_variable(
+            Real(
+                "t", causality=Fmi2Causality.output, variability=Fmi2Variability.continuous, description="time reached"
+            )
+        )
 
     def do_step(self, current_time, step_size):
         if current_time >= self.stop_at - 1e-12:

@@ -20,15 +20,30 @@ class FtqTypes(Fmi2Slave):
         self.u, self.inc, self.flag, self.tag = 0.0, 1, False, "n="
         self.x, self.count, self.odd, self.label, self.mode = 0.0, 0, False, "n=0", 0
         self.gain = 1.0
-        self.register_variable(Real("u", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
-                                    description="integrated into x"))  # fmt: skip
+        self.register_variable(
+            Real(
+                "u",
+                causality=Fmi2Causality.input,
+                variability=Fmi2Variability.continuous,
+                description="integrated into x",
+            )
+        )
         self.register_variable(Integer("inc", description="added to count every step", **IN))
         self.register_variable(Boolean("flag", description="forces odd", **IN))
         self.register_variable(String("tag", description="prefix of label", **IN))
-        self.register_variable(Real("gain", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                                    description="x' = gain u"))  # fmt: skip
-        self.register_variable(Real("x", causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
-                                    description="integral of gain u"))  # fmt: skip
+        self.register_variable(
+            Real(
+                "gain", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed, description="x' = gain u"
+            )
+        )
+        self.register_variable(
+            Real(
+                "x",
+                causality=Fmi2Causality.output,
+                variability=Fmi2Variability.continuous,
+                description="integral of gain u",
+            )
+        )
         self.register_variable(Integer("count", description="sum of inc", **OUT))
         self.register_variable(Boolean("odd", description="count is odd, or flag", **OUT))
         self.register_variable(String("label", description="tag followed by count", **OUT))

@@ -57,8 +57,9 @@ class Transfer:
                 off.append(t.offset)
         idx = np.intp
         self.plain = [(a, b, np.array(s, idx), np.array(d, idx)) for (a, b), (s, d) in plain.items()]
-        self.linear = [(a, np.array(s, idx), np.array(d, idx), np.array(f), np.array(o))
-                       for a, (s, d, f, o) in linear.items()]  # fmt: skip
+        self.linear = [
+            (a, np.array(s, idx), np.array(d, idx), np.array(f), np.array(o)) for a, (s, d, f, o) in linear.items()
+        ]
         self.empty = not (self.plain or self.linear or self.scalar)
 
     def apply(self, stores: dict) -> None:

@@ -289,8 +289,9 @@ class Execution:
             where = f"{label}:{c.line} (connection {c})"
             src_t, dst_t = self.connector_types[c.start], self._end_type(c)
             if not compatible(src_t, dst_t):
-                raise SspError(f"type mismatch: {src_t} {c.start} -> {dst_t} {c.end} (only Integer -> Real "
-                               "converts)", where)  # fmt: skip
+                raise SspError(
+                    f"type mismatch: {src_t} {c.start} -> {dst_t} {c.end} (only Integer -> Real converts)", where
+                )
             if c.end_element is None:
                 self.slots[c.end] = self.slots[c.start]
                 self.var_types[c.end] = self.var_types.get(c.start, src_t)
@@ -300,8 +301,9 @@ class Execution:
             if tr is not None and tr.kind == "linear" and dst_t != "Real":
                 raise SspError(f"ssc:LinearTransformation needs a Real target, {c.end} is {dst_t}", where)
             if tr is not None and tr.kind in ("boolean", "integer") and {src_t, dst_t} != {tr.kind.capitalize()}:
-                raise SspError(f"a {tr.kind} mapping needs {tr.kind.capitalize()} connectors, not {src_t} -> "
-                               f"{dst_t}", where)  # fmt: skip
+                raise SspError(
+                    f"a {tr.kind} mapping needs {tr.kind.capitalize()} connectors, not {src_t} -> {dst_t}", where
+                )
             self.links.append(Link(self.slots[c.start], self.slots[c.end], tr, str(c)))
             if c.start_element is None:
                 self.fanout.setdefault(c.start, []).append(self.slots[c.end])
@@ -327,8 +329,9 @@ class Execution:
         try:
             return self.slots[name]
         except KeyError:
-            raise SspError(f"cannot {what} {name!r}: no such output, input or system connector (known: e.g. "
-                           f"{self.recordable[:5]})") from None  # fmt: skip
+            raise SspError(
+                f"cannot {what} {name!r}: no such output, input or system connector (known: e.g. {self.recordable[:5]})"
+            ) from None
 
     def _apply_parameters(self) -> None:
         """Sort ``parameters`` into component variables (set in initialisation) and system inputs."""
@@ -338,8 +341,10 @@ class Execution:
             if "." not in key:
                 conn = self.system.connectors.get(key)
                 if conn is None or conn.kind == "output":
-                    raise SspError(f"{where}: no component.variable and no system input {key!r} (system inputs: "
-                                   f"{self.system_inputs})")  # fmt: skip
+                    raise SspError(
+                        f"{where}: no component.variable and no system input {key!r} (system inputs: "
+                        f"{self.system_inputs})"
+                    )
                 slot = self.slots[key]
                 value = coerce_to(slot.type, value, where)
                 self.stores[slot.type][slot.index] = value
@@ -354,9 +359,11 @@ class Execution:
             self._check_parameter(self.slaves[cname], vname, STORE_TYPE[var.type], value, where)
             if key in self.fed_inputs:
                 if not self.override_connections:
-                    raise SspError(f"{where}: {key} is connected (from {self.fed_by[key].start}); setting it would "
-                                   "be overwritten at every step. Set the source, or pass --override-connections "
-                                   "to cut the connection and hold this value")  # fmt: skip
+                    raise SspError(
+                        f"{where}: {key} is connected (from {self.fed_by[key].start}); setting it would "
+                        "be overwritten at every step. Set the source, or pass --override-connections "
+                        "to cut the connection and hold this value"
+                    )
                 self.links = [ln for ln in self.links if ln.target != self.slots[key]]
                 self.fed_inputs.discard(key)
             if key in self.slots:  # an input the execution feeds: hold the value in its slot
@@ -416,8 +423,11 @@ class Execution:
         if np.isfinite(real.sum()) or np.all(np.isfinite(real)):
             return
         for name in self.slaves:
-            bad = [n for n, sl in self.slots.items() if n.partition(".")[0] == name and sl.type == "Real"
-                   and not np.isfinite(real[sl.index])]  # fmt: skip
+            bad = [
+                n
+                for n, sl in self.slots.items()
+                if n.partition(".")[0] == name and sl.type == "Real" and not np.isfinite(real[sl.index])
+            ]
             if bad:
                 raise FmuError(name, "fmi2GetReal", t, f"non-finite output(s) {bad}", self.slaves[name].log)
 

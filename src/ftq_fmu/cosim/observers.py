@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SspError
-from ..timeseries import TimeSeries
+from ..timeseries import CsvSink, TimeSeries
 
 
 class Observer:
@@ -24,17 +24,35 @@ class Recorder(Observer):
     terminate request.  ``variables``: a list of names; None (or ``"all"``) for every output of
     every component and every system connector; or a function that picks from that list.
 
-    Writes ``path`` as CSV in fmpy's format when the run ends, also when it fails, so nothing
-    computed is lost; ``result`` holds the ``TimeSeries`` (``result.error`` set on failure).
+    Rows are gathered in blocks of ``block`` rows; each full block goes to ``consumers`` (functions
+    of a ``TimeSeries``), to the CSV at ``path`` (written as the run goes, in a process of its own
+    when the file will be large) and, with ``keep``, into ``result``.  With ``keep=False`` memory
+    stays flat in the run's length.  The file is complete also when the run fails, up to the last
+    good point, so nothing computed is lost; ``result.error`` is then set.
     """
 
-    def __init__(self, variables: list[str] | None = None, decimation: int = 1, path: str | Path | None = None):
+    BACKGROUND_VALUES = 200_000  # from this many values on, the CSV is formatted in another process
+
+    def __init__(
+        self,
+        variables=None,
+        decimation: int = 1,
+        path: str | Path | None = None,
+        keep: bool = True,
+        block: int = 2048,
+        consumers=(),
+    ):
         if int(decimation) < 1:
             raise SspError(f"decimation must be a whole number >= 1, got {decimation!r}")
         self.variables = variables
         self.decimation = int(decimation)
         self.path = Path(path) if path else None
+        self.keep = keep
+        self.block = int(block)
+        self.consumers = list(consumers)
         self.result: TimeSeries | None = None
+        self.columns: list[str] = []
+        self.last_time: float | None = None  # of the last recorded point
 
     def start(self, view) -> None:
         known = view.names()
@@ -46,38 +64,68 @@ class Recorder(Observer):
             names = list(self.variables)
         unknown = [n for n in names if n not in known]
         if unknown:
-            raise SspError(f"cannot record {unknown}: not outputs of any component nor system connectors "
-                           f"(e.g. {known[:5]})")  # fmt: skip
+            raise SspError(
+                f"cannot record {unknown}: not outputs of any component nor system connectors (e.g. {known[:5]})"
+            )
         self.names = names
+        self.columns = ["time", *names]
         self.types = [view.type_of(n) for n in names]
         self.read = view.reader(names)
-        self.numeric = [n for n, t in zip(names, self.types) if t != "String"]
         self.text_names = [n for n, t in zip(names, self.types) if t == "String"]
-        self.rows = np.empty((view.n_steps // self.decimation + 2, len(self.numeric) + 1))
+        self.numeric_at = [i + 1 for i, t in enumerate(self.types) if t != "String"]
+        self.rows = np.empty((self.block, len(self.numeric_at) + 1))
         self.text: list[list] = []
         self.count = 0
+        self.kept: list[TimeSeries] = []
+        self.sink = None
+        if self.path is not None:
+            values = (view.n_steps // self.decimation + 1) * len(self.columns)
+            self.sink = CsvSink(self.path, self.columns, ["Real", *self.types], values >= self.BACKGROUND_VALUES)
 
     def observe(self, view, k: int, t: float, force: bool = False) -> None:
         if k % self.decimation == 0 or force:
+            self.last_time = t
             row = self.rows[self.count]
             row[0] = t
             strings = self.read(row[1:])
             if self.text_names:
                 self.text.append(strings)
             self.count += 1
+            if self.count == self.block:
+                self._flush()
+
+    def _flush(self) -> None:
+        n = self.count
+        if not n:
+            return
+        data = np.full((n, len(self.columns)), np.nan)
+        data[:, 0] = self.rows[:n, 0]
+        data[:, self.numeric_at] = self.rows[:n, 1:]
+        text = {name: [row[j] for row in self.text] for j, name in enumerate(self.text_names)}
+        block = TimeSeries(self.columns, data, None, ["Real", *self.types], text)
+        for consume in self.consumers:
+            consume(block)
+        if self.sink is not None:
+            self.sink.write(block)
+        if self.keep:
+            self.kept.append(block)
+        self.count = 0
+        self.text = []
 
     def finish(self, view, error) -> None:
         if not hasattr(self, "rows"):
             return
-        n = self.count
-        data = np.full((n, len(self.names) + 1), np.nan)
-        data[:, 0] = self.rows[:n, 0]
-        numeric_at = [i + 1 for i, t in enumerate(self.types) if t != "String"]
-        data[:, numeric_at] = self.rows[:n, 1:]
-        text = {name: [row[j] for row in self.text] for j, name in enumerate(self.text_names)}
-        self.result = TimeSeries(["time", *self.names], data, error, ["Real", *self.types], text)
-        if self.path is not None:
-            self.result.to_csv(self.path)
+        try:
+            self._flush()
+        finally:
+            if self.sink is not None:
+                self.sink.close()
+        if self.keep:
+            blocks = self.kept
+            data = np.concatenate([b.data for b in blocks]) if blocks else np.empty((0, len(self.columns)))
+            text = {n: [v for b in blocks for v in b.text[n]] for n in self.text_names}
+            self.result = TimeSeries(self.columns, data, error, ["Real", *self.types], text)
+            self.kept = []
 
 
 class ProgressObserver(Observer):

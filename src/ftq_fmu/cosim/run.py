@@ -26,7 +26,7 @@ from .observers import ProgressObserver, Recorder
 
 @dataclass
 class CosimResult:
-    results: TimeSeries
+    results: TimeSeries | None  # None when the run kept no results in memory (``keep=False``)
     wall_time: float
     n_steps: int
     step: float
@@ -34,6 +34,7 @@ class CosimResult:
     unconnected_inputs: list[str]
     stopped_by: str | None = None  # the component that asked to terminate, if one did
     end_time: float | None = None
+    columns: list[str] | None = None  # what was recorded
 
     def __getitem__(self, name: str):
         return self.results[name]
@@ -74,8 +75,11 @@ def open_model(path: str | Path):
         yield fmu_system(path)
         return
     if path.suffix.lower() == ".ssd":
-        raise SspError("this is a System Structure Description: pass the folder that holds it as "
-                       "SystemStructure.ssd (with its resources/), or an .ssp archive", str(path))  # fmt: skip
+        raise SspError(
+            "this is a System Structure Description: pass the folder that holds it as "
+            "SystemStructure.ssd (with its resources/), or an .ssp archive",
+            str(path),
+        )
     if path.is_file() and path.suffix.lower() not in (".ssp", ".zip"):
         raise SspError("expected an .ssp archive, an SSP folder or an .fmu", str(path))
     with open_package(path) as root:
@@ -98,21 +102,46 @@ def run_system(
     strict_inputs: bool = False,
     override_connections: bool = False,
     fmu_cache=None,
+    keep: bool = True,
+    consumers=(),
 ) -> CosimResult:
-    """Run a loaded system; a failing run's partial results are in ``exc.partial``."""
-    recorder = Recorder(variables, decimation, output)
+    """Run a loaded system; a failing run's partial results are in ``exc.partial``.
+
+    ``keep=False`` keeps no results in memory (they stream to ``output``); ``consumers`` get the
+    recorded rows block by block (``Recorder``)."""
+    recorder = Recorder(variables, decimation, output, keep=keep, consumers=consumers)
     observers = [recorder] + ([ProgressObserver()] if progress else [])
-    ex = Execution(system, start=start, stop=stop, step=step, algorithm=algorithm, parameters=parameters,
-                   observers=observers, manipulators=list(manipulators), strict_inputs=strict_inputs,
-                   fmu_cache=fmu_cache, override_connections=override_connections)  # fmt: skip
+    ex = Execution(
+        system,
+        start=start,
+        stop=stop,
+        step=step,
+        algorithm=algorithm,
+        parameters=parameters,
+        observers=observers,
+        manipulators=list(manipulators),
+        strict_inputs=strict_inputs,
+        fmu_cache=fmu_cache,
+        override_connections=override_connections,
+    )
     try:
         ex.run()
     except Exception as exc:
         exc.partial = recorder.result  # type: ignore[attr-defined]
+        exc.partial_end = recorder.last_time  # type: ignore[attr-defined]
         raise
     stopped = ex.stopped_by.component if ex.stopped_by is not None else None
-    return CosimResult(recorder.result, ex.wall_time, ex.n_steps, ex.h, ex.algorithm.name, ex.unconnected_inputs,
-                       stopped, ex.time)  # fmt: skip
+    return CosimResult(
+        recorder.result,
+        ex.wall_time,
+        ex.n_steps,
+        ex.h,
+        ex.algorithm.name,
+        ex.unconnected_inputs,
+        stopped,
+        ex.time,
+        recorder.columns,
+    )
 
 
 def simulate(

@@ -218,10 +218,16 @@ def compile_native(name: str, out_dir: Path) -> dict[str, bytes]:
     }
     flags = ["-shared", "-fPIC", "-O2", "-Wall", "-Wno-format-truncation"]
     jobs = {
-        f"{name}.so": [*flags, f"-I{headers}", *(f"-D{k}={json.dumps(v)}" for k, v in defines.items()),
-                       str(NATIVE / "ftq_loader.c"), "-ldl", "-lpthread"],
+        f"{name}.so": [
+            *flags,
+            f"-I{headers}",
+            *(f"-D{k}={json.dumps(v)}" for k, v in defines.items()),
+            str(NATIVE / "ftq_loader.c"),
+            "-ldl",
+            "-lpthread",
+        ],
         EXITFIX: [*flags, str(NATIVE / "ftq_exitfix.c")],
-    }  # fmt: skip
+    }
     out = {}
     for fname, args in jobs.items():
         target = out_dir / fname
@@ -369,8 +375,9 @@ def _build_into(dest: Path, stale: list[str], quiet: bool) -> None:
     if not quiet:
         print(f"building FMUs {', '.join(stale)} into {dest}", file=sys.stderr)
     if c_compiler() is None:
-        print("warning: no C compiler (cc): the FMUs get no native loader and load only in Python hosts",
-              file=sys.stderr)  # fmt: skip
+        print(
+            "warning: no C compiler (cc): the FMUs get no native loader and load only in Python hosts", file=sys.stderr
+        )
     with tempfile.TemporaryDirectory(prefix=".ftq_build_", dir=dest) as tmp:
         tmp = Path(tmp)
         cmd = [sys.executable, "-m", "ftq_fmu.fmu.build", "--child", "--dest", str(tmp), *stale]

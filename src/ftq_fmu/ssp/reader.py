@@ -204,8 +204,10 @@ def load_system(root: str | Path, ssd_name: str = SSD_NAME) -> System:
     for c in sys_el.iterfind("ssd:Connectors/ssd:Connector", NS):
         conn = _connector(c, label)
         if conn.kind not in ("input", "output", "parameter"):
-            raise SspError(f"system connector {conn.name!r} has kind {conn.kind}; input, output or parameter are "
-                           "supported", f"{label}:{conn.line}")  # fmt: skip
+            raise SspError(
+                f"system connector {conn.name!r} has kind {conn.kind}; input, output or parameter are supported",
+                f"{label}:{conn.line}",
+            )
         if conn.name in system_connectors or "." in conn.name:
             raise SspError(f"system connector {conn.name!r} is duplicate or contains a '.'", f"{label}:{conn.line}")
         system_connectors[conn.name] = conn
@@ -223,8 +225,9 @@ def _transformation(el, kinds: tuple, where: str) -> Transformation | None:
     if kind == "LinearTransformation":
         if not {"Real"} >= set(kinds) - {None}:
             raise SspError(f"ssc:LinearTransformation needs Real connectors, not {kinds[1]}", where)
-        return Transformation("linear", _float(t.get("factor", "1"), "factor", where),
-                              _float(t.get("offset", "0"), "offset", where))  # fmt: skip
+        return Transformation(
+            "linear", _float(t.get("factor", "1"), "factor", where), _float(t.get("offset", "0"), "offset", where)
+        )
     if kind in ("BooleanMappingTransformation", "IntegerMappingTransformation"):
         type_ = "Boolean" if kind.startswith("Boolean") else "Integer"
         if not {type_} >= set(kinds) - {None}:
@@ -256,8 +259,11 @@ def _connections(sys_el, components, system_connectors, label) -> list[Connectio
             if cname is None:
                 c = system_connectors.get(conn)
                 if c is None:
-                    raise SspError(f"connection names system connector {conn!r}, which the system does not declare "
-                                   "(ssd:System/ssd:Connectors)", where)  # fmt: skip
+                    raise SspError(
+                        f"connection names system connector {conn!r}, which the system does not declare "
+                        "(ssd:System/ssd:Connectors)",
+                        where,
+                    )
                 # seen from inside, a system input is a source and a system output a sink
                 inner = {"input": "output", "output": "input"}.get(c.kind, c.kind)
                 ends.append(Connector(c.name, inner, c.type, c.line))
@@ -276,10 +282,17 @@ def _connections(sys_el, components, system_connectors, label) -> list[Connectio
         if end.kind not in SINK_KINDS:
             raise SspError(f"connection ends at {end.kind} connector {label_e}", where)
         if not compatible(start.type, end.type):
-            raise SspError(f"type mismatch: {start.type} {label_s} -> {end.type} {label_e} (only Integer -> Real "
-                           "converts)", where)  # fmt: skip
-        conn = Connection(el.get("startElement"), start.name, el.get("endElement"), end.name,
-                          _transformation(el, (start.type, end.type), where), _line(el))  # fmt: skip
+            raise SspError(
+                f"type mismatch: {start.type} {label_s} -> {end.type} {label_e} (only Integer -> Real converts)", where
+            )
+        conn = Connection(
+            el.get("startElement"),
+            start.name,
+            el.get("endElement"),
+            end.name,
+            _transformation(el, (start.type, end.type), where),
+            _line(el),
+        )
         if conn.end in sinks:
             raise SspError(f"input {conn.end} is connected twice (also at line {sinks[conn.end].line})", where)
         sinks[conn.end] = conn

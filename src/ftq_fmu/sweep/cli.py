@@ -35,8 +35,15 @@ def check_spec(sd: dict, cases) -> None:
             ex.close()
 
 
-def run_sweep(spec, out: Path, executor: str = "process", workers: int = 2, scheduler: str | None = None,
-              progress: bool = True, fresh: bool = False) -> ResultsStore:  # fmt: skip
+def run_sweep(
+    spec,
+    out: Path,
+    executor: str = "process",
+    workers: int = 2,
+    scheduler: str | None = None,
+    progress: bool = True,
+    fresh: bool = False,
+) -> ResultsStore:
     from ..systems import ensure_system
 
     base = ensure_system(spec.base_path())
@@ -171,8 +178,11 @@ def main(argv=None) -> int:
         return 1
     failed = [r["case"] for r in store.rows() if r["status"] != "ok"]
     if failed:
-        print(f"error: {len(failed)} of {len(store.rows())} cases failed: {', '.join(failed[:10])}"
-              f"{' ...' if len(failed) > 10 else ''} (their errors are in {store.path})", file=sys.stderr)  # fmt: skip
+        print(
+            f"error: {len(failed)} of {len(store.rows())} cases failed: {', '.join(failed[:10])}"
+            f"{' ...' if len(failed) > 10 else ''} (their errors are in {store.path})",
+            file=sys.stderr,
+        )
         return 1
     return 0
 

@@ -51,8 +51,19 @@ def run_dask(spec: dict, cases, out_dir: str | None, workers: int, scheduler: st
         shipped = client.scatter(blob, broadcast=True, hash=False)
         remote = {k: v for k, v in spec.items() if k != "base_path"} | {MODEL_KEY: digest}
         keep = bool(out_dir and spec.get("timeseries"))
-        futures = [client.submit(run_shipped_case, remote, c.id, c.params, shipped, keep, pure=False,
-                                 key=f"ftq-{digest[:12]}-{c.id}-{id(spec)}") for c in cases]  # fmt: skip
+        futures = [
+            client.submit(
+                run_shipped_case,
+                remote,
+                c.id,
+                c.params,
+                shipped,
+                keep,
+                pure=False,
+                key=f"ftq-{digest[:12]}-{c.id}-{id(spec)}",
+            )
+            for c in cases
+        ]
         for f in dask_completed(futures):
             row = f.result()
             text = row.pop(TIMESERIES_KEY, None)

@@ -155,8 +155,9 @@ def run_case(spec: dict, case_id: str, params: dict, out_dir: str | None = None)
         step = params.get("step", spec.get("step"))
         stop = params.get("stop", spec.get("stop"))
         path = Path(out_dir) / "cases" / f"{case_id}.csv" if out_dir and spec.get("timeseries") else None
-        res = run_system(system, stop=stop, step=step, parameters=case_parameters(spec, params), output=path,
-                         fmu_cache=cache)  # fmt: skip
+        res = run_system(
+            system, stop=stop, step=step, parameters=case_parameters(spec, params), output=path, fmu_cache=cache
+        )
         m = run_metrics(res.results, spec.get("t_from"))
         for ch in ("X", "Y", "Z", "psi"):
             row[f"rms_{ch}"] = m.rms.get(ch, math.nan)

@@ -33,8 +33,9 @@ def digest(data) -> str:
 
 
 class ResultsStore:
-    def __init__(self, out: str | Path, param_names: list[str], metric_names: list[str], spec_hash: str = "",
-                 fresh: bool = False) -> None:  # fmt: skip
+    def __init__(
+        self, out: str | Path, param_names: list[str], metric_names: list[str], spec_hash: str = "", fresh: bool = False
+    ) -> None:
         self.dir = Path(out)
         self.path = self.dir / "metrics.csv"
         self.meta = self.dir / "sweep.json"
@@ -53,8 +54,10 @@ class ResultsStore:
                 held = "unreadable"
         has_rows = self.path.exists() and self.path.stat().st_size > 0
         if has_rows and held != spec_hash:
-            raise StaleStoreError(f"{self.dir} holds the results of another sweep specification (hash {held}, this "
-                                  f"one is {spec_hash}): use another --out, or --fresh to discard them")  # fmt: skip
+            raise StaleStoreError(
+                f"{self.dir} holds the results of another sweep specification (hash {held}, this "
+                f"one is {spec_hash}): use another --out, or --fresh to discard them"
+            )
         if has_rows:
             with self.path.open(newline="") as fh:
                 header = next(csv.reader(fh), None)
