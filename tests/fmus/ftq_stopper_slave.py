@@ -9,6 +9,14 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Integer
 
+C, V = Fmi2Causality, Fmi2Variability
+#: (type, name, causality, variability, description)
+VARIABLES = (
+    (Real, "stop_at", C.parameter, V.fixed, "time of the request"),
+    (Integer, "steps", C.output, V.discrete, "steps taken"),
+    (Real, "t", C.output, V.continuous, "time reached"),
+)
+
 
 class FtqStopper(Fmi2Slave):
     description = "Test FMU: asks to terminate at stop_at"
@@ -18,24 +26,8 @@ class FtqStopper(Fmi2Slave):
         self.stop_at = 0.5
         self.steps = 0
         self.t = 0.0
-        self.register_variable(
-            Real(
-                "stop_at",
-                causality=Fmi2Causality.parameter,
-                variability=Fmi2Variability.fixed,
-                description="time of the request",
-            )
-        )
-        self.register_variable(
-            Integer(
-                "steps", causality=Fmi2Causality.output, variability=Fmi2Variability.discrete, description="steps taken"
-            )
-        )
-        self.register_variable(
-            Real(
-                "t", causality=Fmi2Causality.output, variability=Fmi2Variability.continuous, description="time reached"
-            )
-        )
+        for type_, name, causality, variability, description in VARIABLES:
+            self.register_variable(type_(name, causality=causality, variability=variability, description=description))
 
     def do_step(self, current_time, step_size):
         if current_time >= self.stop_at - 1e-12:

@@ -8,8 +8,20 @@ here) = count % 3.  Outputs are computed in doStep only (no direct feedthrough).
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.variables import Boolean, Integer, String
 
-IN = {"causality": Fmi2Causality.input, "variability": Fmi2Variability.discrete}
-OUT = {"causality": Fmi2Causality.output, "variability": Fmi2Variability.discrete}
+C, V = Fmi2Causality, Fmi2Variability
+#: (type, name, causality, variability, description)
+VARIABLES = (
+    (Real, "u", C.input, V.continuous, "integrated into x"),
+    (Integer, "inc", C.input, V.discrete, "added to count every step"),
+    (Boolean, "flag", C.input, V.discrete, "forces odd"),
+    (String, "tag", C.input, V.discrete, "prefix of label"),
+    (Real, "gain", C.parameter, V.fixed, "x' = gain u"),
+    (Real, "x", C.output, V.continuous, "integral of gain u"),
+    (Integer, "count", C.output, V.discrete, "sum of inc"),
+    (Boolean, "odd", C.output, V.discrete, "count is odd, or flag"),
+    (String, "label", C.output, V.discrete, "tag followed by count"),
+    (Integer, "mode", C.output, V.discrete, "count % 3"),
+)
 
 
 class FtqTypes(Fmi2Slave):
@@ -20,34 +32,8 @@ class FtqTypes(Fmi2Slave):
         self.u, self.inc, self.flag, self.tag = 0.0, 1, False, "n="
         self.x, self.count, self.odd, self.label, self.mode = 0.0, 0, False, "n=0", 0
         self.gain = 1.0
-        self.register_variable(
-            Real(
-                "u",
-                causality=Fmi2Causality.input,
-                variability=Fmi2Variability.continuous,
-                description="integrated into x",
-            )
-        )
-        self.register_variable(Integer("inc", description="added to count every step", **IN))
-        self.register_variable(Boolean("flag", description="forces odd", **IN))
-        self.register_variable(String("tag", description="prefix of label", **IN))
-        self.register_variable(
-            Real(
-                "gain", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed, description="x' = gain u"
-            )
-        )
-        self.register_variable(
-            Real(
-                "x",
-                causality=Fmi2Causality.output,
-                variability=Fmi2Variability.continuous,
-                description="integral of gain u",
-            )
-        )
-        self.register_variable(Integer("count", description="sum of inc", **OUT))
-        self.register_variable(Boolean("odd", description="count is odd, or flag", **OUT))
-        self.register_variable(String("label", description="tag followed by count", **OUT))
-        self.register_variable(Integer("mode", description="count % 3", **OUT))
+        for type_, name, causality, variability, description in VARIABLES:
+            self.register_variable(type_(name, causality=causality, variability=variability, description=description))
 
     def do_step(self, current_time, step_size):
         self.count += int(self.inc)
