@@ -21,9 +21,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--stop", type=float, default=4.0, help="simulated seconds per case")
     a = ap.parse_args()
-    spec = SweepSpec(base="system.ssp", stop=a.stop, root=str(REPO),
-                     parameters={"plant.X0": {"grid": {"start": 0.0, "stop": 0.3, "num": 4}},
-                                 "differentiator.substeps": {"values": [1, 2, 3, 4]}})  # fmt: skip
+    spec = SweepSpec(
+        base="system.ssp",
+        stop=a.stop,
+        root=str(REPO),
+        parameters={
+            "plant.X0": {"grid": {"start": 0.0, "stop": 0.3, "num": 4}},
+            "differentiator.substeps": {"values": [1, 2, 3, 4]},
+        },
+    )
     n = len(spec.cases())
     tmp = Path(tempfile.mkdtemp(prefix="ftq_bench_sweep_"))
     try:

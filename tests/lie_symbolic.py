@@ -1,6 +1,6 @@
 """Symbolic oracle for the Lie derivatives of the extended quadrotor (paper Sec. 3).
 
-The 14-state extended system (2), with the corrections of CONVENTIONS.md, is written as f(x) and
+The 14-state extended system (2), with the corrections of docs/EQUATIONS.md, is written as f(x) and
 g_i(x) exactly as the paper prints them, and sympy computes the diffeomorphism Phi(x) of eq. (4) and
 the decoupling pair b(x), Delta(x) of eq. (6) by repeated Lie differentiation.  The runtime code in
 ``ftq_fmu.core.linearization`` is a hand derivation in vector form; tests compare the two.
@@ -19,7 +19,7 @@ def extended_model():
     X, Y, Z, psi, th, ph, Vx, Vy, Vz, zeta, eta, p, q, r = x
     m, d, g, Ix, Iy, Iz = sp.symbols("m d g Ix Iy Iz", positive=True)
     S, C, T = sp.sin, sp.cos, sp.tan
-    # R e3, the thrust direction of R = Rz(psi) Ry(theta) Rx(phi) (CONVENTIONS.md)
+    # R e3, the thrust direction of R = Rz(psi) Ry(theta) Rx(phi) (docs/EQUATIONS.md, section 1)
     re3 = (
         C(psi) * S(th) * C(ph) + S(ph) * S(psi),
         S(psi) * S(th) * C(ph) - C(psi) * S(ph),

@@ -104,6 +104,7 @@ def test_certificate_files_match_the_parameter_set(m):
     assert c["margin"] > 0 and c["check_grid"][0] >= 10 * c["solve_grid"][0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stem", ["differentiator", "differentiator_noise"])
 @pytest.mark.parametrize("m", [4, 2])
 def test_committed_certificates_pass_the_dense_check(m, stem):

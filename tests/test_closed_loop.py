@@ -70,6 +70,7 @@ def estimated_run():
     return simulate(LoopConfig(mode="estimated", t_end=40.0))
 
 
+@pytest.mark.slow
 def test_estimated_state_loop_tracks(estimated_run):
     res = estimated_run
     t_max = LoopConfig().diff_gains.t_max

@@ -12,10 +12,30 @@ from ftq_fmu.errors import FtqError
 from ftq_fmu.ssp.writer import ComponentSpec, SystemSpec, ssd_document, ssv_document
 
 ATTR_VALUES = st.one_of(
-    st.sampled_from(["", "0", "-1", "1e308", "nan", "inf", "src", "bad", "y", "u", "resources/x.fmu", "../x",
-                     "output", "input", "parameter", "Real", "1.0", "application/x-fmu-sharedlibrary"]),
+    st.sampled_from(
+        [
+            "",
+            "0",
+            "-1",
+            "1e308",
+            "nan",
+            "inf",
+            "src",
+            "bad",
+            "y",
+            "u",
+            "resources/x.fmu",
+            "../x",
+            "output",
+            "input",
+            "parameter",
+            "Real",
+            "1.0",
+            "application/x-fmu-sharedlibrary",
+        ]
+    ),
     st.text(max_size=12),
-)  # fmt: skip
+)
 
 
 @pytest.fixture(scope="module")
@@ -23,10 +43,16 @@ def base(tmp_path_factory, faulty_fmu):
     d = tmp_path_factory.mktemp("fuzz_base")
     (d / "resources").mkdir()
     shutil.copy(faulty_fmu, d / "resources" / faulty_fmu.name)
-    spec = SystemSpec("fuzz", [
-        ComponentSpec("src", faulty_fmu.name, outputs={"y": "Real"}, parameter_sets=["p.ssv"]),
-        ComponentSpec("bad", faulty_fmu.name, inputs={"u": "Real"}, outputs={"y": "Real"}),
-    ], [("src", "y", "bad", "u")], stop_time=0.05, step_size=0.01)  # fmt: skip
+    spec = SystemSpec(
+        "fuzz",
+        [
+            ComponentSpec("src", faulty_fmu.name, outputs={"y": "Real"}, parameter_sets=["p.ssv"]),
+            ComponentSpec("bad", faulty_fmu.name, inputs={"u": "Real"}, outputs={"y": "Real"}),
+        ],
+        [("src", "y", "bad", "u")],
+        stop_time=0.05,
+        step_size=0.01,
+    )
     (d / "SystemStructure.ssd").write_bytes(ssd_document(spec))
     (d / "resources" / "p.ssv").write_bytes(ssv_document("p", {"fail_at": 10.0}))
     return d

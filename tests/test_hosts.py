@@ -212,6 +212,7 @@ def _gains_from_start_values(starts: dict, m: int) -> list[float]:
     return [starts[f"{key}[{i}]"] for i in range(1, m + 1)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("m", [4, 2])
 def test_differentiator_fmu_start_values_pass_the_certificate_check(fmus, m):
     """The gains the FMU declares (modelDescription.xml) pass the dense check with the committed P."""
@@ -274,3 +275,32 @@ def test_fmus_carry_documentation_and_runtime_requirements(fmus):
         assert "Equations" in page and "Runtime requirements" in page and "one-step delay" in page
         for v in md.modelVariables:
             assert f"<td>{v.name}</td>" in page or f"<td>{v.name.replace('&', '&amp;')}</td>" in page
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="needs valgrind")
+def test_master_defuses_pythonfmus_exit_time_use_after_free(types_fmu, tmp_path):
+    """pythonfmu 0.7.0 frees its interpreter state twice at exit (static destructor, then an ELF
+    destructor): valgrind sees the invalid access in finalizePythonInterpreter, and the heap can be
+    found corrupted ("corrupted double-linked list", seen once in CI).  The master preloads the fix
+    before it loads a pythonfmu FMU that is not ours."""
+
+    def invalid_accesses_at_exit(preload: bool) -> int:
+        code = (
+            "import ftq_fmu.fmu.native as n\n"
+            + ("" if preload else "n.preload_exitfix = lambda: False\n")
+            + f"from ftq_fmu.cosim.run import simulate\nsimulate({str(types_fmu)!r}, stop=0.01)\n"
+        )
+        proc = subprocess.run(
+            ["valgrind", sys.executable, "-c", code],
+            capture_output=True,
+            text=True,
+            env={**os.environ, "PYTHONMALLOC": "malloc"},
+            timeout=600,
+        )
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        blocks = proc.stderr.split("Invalid ")[1:]
+        return sum("finalizePythonInterpreter" in b[:1500] for b in blocks)
+
+    assert invalid_accesses_at_exit(preload=False) >= 1  # the bug, as measured
+    assert invalid_accesses_at_exit(preload=True) == 0

@@ -92,7 +92,7 @@ def test_hover_needs_no_correction():
     x = extend_state([0.0] * 12, p.hover_thrust, 0.0)
     phi, b, delta = lie_derivatives(x, p)
     assert np.allclose(phi, 0.0) and np.allclose(b, 0.0)
-    assert np.linalg.cond(delta) < 20  # "cond ~ 10 at hover" (CONVENTIONS.md)
+    assert np.linalg.cond(delta) < 20  # "about 10 in hover" (docs/EQUATIONS.md, section 2)
 
 
 @pytest.mark.parametrize(

@@ -47,6 +47,7 @@ def test_cosimulation_equals_monolithic_loop(archives, name, cfg):
     assert compare(res, mono) <= 1e-9
 
 
+@pytest.mark.slow
 def test_true_state_cosimulation_matches_continuous_solution(archives):
     x0 = {"plant.X0": 0.5, "plant.Y0": -0.5, "plant.Z0": 0.3, "plant.psi0": 0.1}
     res = ftq_fmu.run(archives["system_true"], parameters=x0, stop=40.0)
@@ -59,6 +60,7 @@ def test_true_state_cosimulation_matches_continuous_solution(archives):
         assert np.max(np.abs(err - analytic_tracking_error(t, e0, 2.0, order))) < 5e-4
 
 
+@pytest.mark.slow
 def test_libcosim_runs_the_same_system(archives):
     """libcosim (a second, independent FMI host) gives the same trajectory as our Jacobi master."""
     libcosimpy = pytest.importorskip("libcosimpy")  # in the test extra
@@ -89,6 +91,7 @@ def test_libcosim_runs_the_same_system(archives):
     assert libcosimpy is not None
 
 
+@pytest.mark.slow
 def test_default_system_tracks_the_reference(archives):
     res = ftq_fmu.run(archives["system"])
     assert res.n_steps == 40000 and res.step == 1e-3
@@ -123,6 +126,7 @@ def test_cli_writes_csv_and_summary(tmp_path):
     assert float(lines[1].split(",")[0]) == 0.0 and float(lines[-1].split(",")[0]) == 3.0
 
 
+@pytest.mark.slow
 def test_cli_summary_and_plot(tmp_path):
     proc = subprocess.run(
         [
@@ -200,6 +204,7 @@ def test_ssd_folder_input_and_temp_cleanup(archives, tmp_path, monkeypatch):
     assert list(private.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_linear_transformation_on_a_connection(archives, tmp_path):
     folder = tmp_path / "lt"
     safe_extract(archives["system_true"], folder)

@@ -25,7 +25,7 @@ def test_free_fall_matches_kinematics():
 
 
 def test_rotation_matrix_convention():
-    """Tilted by theta with thrust m g: horizontal acceleration -g tan... from R e3 (CONVENTIONS.md)."""
+    """Tilted by theta with thrust m g: horizontal acceleration -g tan... from R e3 (docs/EQUATIONS.md, section 1)."""
     prm = QuadrotorParams()
     th = 0.3
     dx = rigid_body_rhs([0, 0, 0, 0, th, 0, 0, 0, 0, 0, 0, 0], [prm.m * prm.g, 0, 0, 0], [0] * 6, prm)

@@ -63,6 +63,7 @@ def test_running_systems_example(workdir, index):
         assert (workdir / "out.png").stat().st_size > 10_000 and (workdir / "out.csv").is_file()
 
 
+@pytest.mark.slow
 def test_python_api_example(workdir):
     code = re.search(r"```python\n(.*?)```", _section(), flags=re.S).group(1)
     proc = subprocess.run([sys.executable, "-c", code], cwd=workdir, env=_env(), capture_output=True, text=True)

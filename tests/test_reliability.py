@@ -230,10 +230,16 @@ def faulty_system(tmp_path, fmu, **bad_params):
     d = tmp_path / "faulty"
     (d / "resources").mkdir(parents=True)
     shutil.copy(fmu, d / "resources" / fmu.name)
-    spec = SystemSpec("faulty", [
-        ComponentSpec("src", fmu.name, outputs={"y": "Real"}),
-        ComponentSpec("bad", fmu.name, inputs={"u": "Real"}, outputs={"y": "Real"}, parameter_sets=["bad.ssv"]),
-    ], [("src", "y", "bad", "u")], stop_time=1.0, step_size=0.01)  # fmt: skip
+    spec = SystemSpec(
+        "faulty",
+        [
+            ComponentSpec("src", fmu.name, outputs={"y": "Real"}),
+            ComponentSpec("bad", fmu.name, inputs={"u": "Real"}, outputs={"y": "Real"}, parameter_sets=["bad.ssv"]),
+        ],
+        [("src", "y", "bad", "u")],
+        stop_time=1.0,
+        step_size=0.01,
+    )
     (d / SSD).write_bytes(ssd_document(spec))
     (d / "resources" / "bad.ssv").write_bytes(ssv_document("bad", bad_params or {"fault": 0}))
     return d
@@ -294,15 +300,30 @@ def test_broken_binary(tmp_path, faulty_fmu):
 
 def test_controller_singularity_stops_cleanly(true_archive, tmp_path):
     out = tmp_path / "sing.csv"
-    proc = subprocess.run([*RUN, str(true_archive), "--set", "reference.trajectory=hover", "--set",
-                           "reference.Z_end=40", "--stop", "10", "-o", str(out), "--no-progress"],
-                          capture_output=True, text=True)  # fmt: skip
+    proc = subprocess.run(
+        [
+            *RUN,
+            str(true_archive),
+            "--set",
+            "reference.trajectory=hover",
+            "--set",
+            "reference.Z_end=40",
+            "--stop",
+            "10",
+            "-o",
+            str(out),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 3, proc.stderr
     assert "FMU 'controller': fmi2DoStep failed at t = " in proc.stderr and "zeta" in proc.stderr
     rows = out.read_text().splitlines()
     assert 10 < len(rows) < 10001
 
 
+@pytest.mark.slow
 def test_repeated_runs_do_not_leak(tmp_path, faulty_fmu):
     d = faulty_system(tmp_path, faulty_fmu)
     code = f"""

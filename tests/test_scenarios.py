@@ -8,6 +8,8 @@ import pytest
 from ftq_fmu.scenarios import CH, CRITERION, IMPULSE_WINDOW, RECOVERY_S, build_all, err, est_err, robustness_map
 from ftq_fmu.systems import noise_alpha
 
+pytestmark = pytest.mark.slow  # the paper's experiments: every run of the figures
+
 
 @pytest.fixture(scope="module")
 def done(tmp_path_factory):

@@ -14,9 +14,16 @@ METRIC_KEYS = ["status", "rms_X", "rms_psi", "settle_X", "settle_psi", "max_thet
 
 
 def small(**kw):
-    base = dict(base="ssp/system_true.ssp", stop=1.5, t_from=1.0,
-                parameters={"plant.X0": {"values": [0.1, 0.2]}, "plant.Y0": {"values": [0.0, 0.3]},
-                            "plant.noise_amplitude": {"values": [1e-3]}})  # fmt: skip
+    base = dict(
+        base="ssp/system_true.ssp",
+        stop=1.5,
+        t_from=1.0,
+        parameters={
+            "plant.X0": {"values": [0.1, 0.2]},
+            "plant.Y0": {"values": [0.0, 0.3]},
+            "plant.noise_amplitude": {"values": [1e-3]},
+        },
+    )
     base.update(kw)
     return SweepSpec(**base, root=str(REPO))
 
@@ -25,6 +32,7 @@ def metrics(store):
     return {r["case"]: {k: r[k] for k in METRIC_KEYS} for r in store.rows()}
 
 
+@pytest.mark.slow
 def test_same_metrics_on_every_executor(tmp_path):
     spec = small()
     serial = metrics(run_sweep(spec, tmp_path / "serial", "serial", progress=False))
@@ -38,11 +46,25 @@ def test_same_metrics_on_every_executor(tmp_path):
 
 def test_kill_and_resume_recomputes_nothing(tmp_path):
     spec_file = tmp_path / "resume.toml"
-    spec_file.write_text(f'base = "{REPO / "ssp" / "system_true.ssp"}"\nstop = 2.0\n'
-                         '[parameters]\n"plant.X0" = { grid = { start = 0.0, stop = 0.5, num = 6 } }\n')  # fmt: skip
+    spec_file.write_text(
+        f'base = "{REPO / "ssp" / "system_true.ssp"}"\nstop = 2.0\n'
+        '[parameters]\n"plant.X0" = { grid = { start = 0.0, stop = 0.5, num = 6 } }\n'
+    )
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "ftq_fmu.sweep.cli", str(spec_file), "--out", str(out),
-                             "--executor", "serial", "--quiet", "--no-plot"])  # fmt: skip
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "ftq_fmu.sweep.cli",
+            str(spec_file),
+            "--out",
+            str(out),
+            "--executor",
+            "serial",
+            "--quiet",
+            "--no-plot",
+        ]
+    )
     metrics_csv = out / "metrics.csv"
     deadline = time.time() + 120
     while time.time() < deadline:
@@ -87,6 +109,7 @@ def test_example_sweeps_parse():
     assert sizes["smoke"] == 4 and sizes["alpha_mu"] == 9 and sizes["h_substeps"] == 12
 
 
+@pytest.mark.slow
 def test_cli_runs_smoke_with_plots(tmp_path):
     proc = subprocess.run(
         [
@@ -151,6 +174,7 @@ def test_failed_cases_are_stored_and_the_sweep_exits_nonzero(tmp_path):
     assert len((tmp_path / "out" / "metrics.csv").read_text().splitlines()) == 3  # header + both rows
 
 
+@pytest.mark.slow
 def test_dask_workers_get_the_model_by_content_and_send_the_time_series_back(tmp_path, monkeypatch):
     """The client's copy of the base model is gone once it is read: the workers run the bytes they were
     sent (by hash), and each case's time series lands in the client's store."""

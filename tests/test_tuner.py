@@ -27,12 +27,14 @@ def tuned2():
     return tune(m=2, mu=0.02, alpha=40.0)
 
 
+@pytest.mark.slow
 def test_tmax_of_the_paper(tuned4):
     assert tuned4.T_max == pytest.approx(2.65)
     assert settling_time_bound(4, 0.02, 40.0) == pytest.approx(2.65)
     assert tune(m=2, mu=0.02, alpha=None, t_max=2.55).alpha == pytest.approx(40.0)
 
 
+@pytest.mark.slow
 def test_dense_check_passes_on_a_10x_grid(tuned4, tuned2):
     for r in (tuned4, tuned2):
         assert r.feasible and r.margin > 0
@@ -46,6 +48,7 @@ def test_dense_check_passes_on_a_10x_grid(tuned4, tuned2):
         assert min(limit_margins(chain, P, r.alpha)) > 0
 
 
+@pytest.mark.slow
 def test_dense_check_detects_a_bad_gain(tuned4):
     chain = Chain(4, 0.02)
     P, L = np.array(tuned4.P), np.array(tuned4.L) * np.array([1, 1, 1, 1e-3])
@@ -64,14 +67,16 @@ def error_rhs(L, rt, linear):
 
 def settle(L, rt, e0, t_end, linear=False):
     """Settling time: the last time the error norm is >= 1e-6 (stiff solver, tight tolerances)."""
-    sol = solve_ivp(error_rhs(L, rt, linear), (0.0, t_end), e0, method="LSODA", rtol=1e-9, atol=1e-13,
-                    dense_output=True)  # fmt: skip
+    sol = solve_ivp(
+        error_rhs(L, rt, linear), (0.0, t_end), e0, method="LSODA", rtol=1e-9, atol=1e-13, dense_output=True
+    )
     t = np.linspace(0.0, t_end, 20001)
     n = np.linalg.norm(sol.sol(t), axis=0)
     bad = np.nonzero(n >= 1e-6)[0]
     return t[bad[-1] + 1] if len(bad) and bad[-1] + 1 < len(t) else (0.0 if not len(bad) else np.inf)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["tuned4", "tuned2"])
 def test_simulated_settling_is_within_tmax(which, request):
     r = request.getfixturevalue(which)
@@ -85,6 +90,7 @@ def test_simulated_settling_is_within_tmax(which, request):
     assert max(times) <= r.T_max, (max(times), r.T_max)
 
 
+@pytest.mark.slow
 def test_linear_observer_settling_grows_with_the_error(tuned4):
     rt = homogeneity_exponents(4, 0.02)
     d = np.array([1.0, -0.5, 0.3, 0.2]) / np.linalg.norm([1.0, -0.5, 0.3, 0.2])
@@ -92,6 +98,7 @@ def test_linear_observer_settling_grows_with_the_error(tuned4):
     assert lin[0] < lin[1] < lin[2]
 
 
+@pytest.mark.slow
 def test_fresh_tune_is_certified_and_close_to_the_committed_one(tuned4, tuned2):
     """A fresh solve differs by CPU and solver build: compare margins and the noise figure, not digits."""
     for r in (tuned4, tuned2):
@@ -100,6 +107,7 @@ def test_fresh_tune_is_certified_and_close_to_the_committed_one(tuned4, tuned2):
         assert r.noise_rms == pytest.approx(committed["noise_rms"], rel=0.5)
 
 
+@pytest.mark.slow
 def test_noise_figure_meets_the_target_and_matches_a_simulation(tuned4):
     """Target (issue 12): RMS jerk-estimate noise <= 110 m/s^3 for uniform noise 1e-3 at 1 ms (926 before)."""
     assert tuned4.noise_rms <= 110.0
@@ -116,6 +124,7 @@ def test_check_samples_every_decade_of_gamma():
     assert set(range(-24, 0)) <= set(decades.astype(int).tolist())
 
 
+@pytest.mark.slow
 def test_scaling_invariance(tuned4):
     chain = Chain(4, 0.02)
     s = 4.0  # alpha -> alpha / s, L_j -> L_j / s^j, P -> S P S
@@ -129,6 +138,7 @@ def test_scaling_invariance(tuned4):
     assert a == pytest.approx(s * b, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_cli_json_and_errors(tmp_path):
     out = tmp_path / "r.json"
     proc = subprocess.run(

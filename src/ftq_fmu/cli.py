@@ -84,8 +84,12 @@ def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
         help="let --set on a connected input cut that connection and hold the value",
     )
     ap.add_argument("--scenario", type=Path, help="JSON/TOML file of scheduled input overrides")
-    ap.add_argument("--override", action="append", metavar="COMP.IN=V@T0:T1",
-                    help="hold an input at V for T0 <= t < T1 (repeatable)")  # fmt: skip
+    ap.add_argument(
+        "--override",
+        action="append",
+        metavar="COMP.IN=V@T0:T1",
+        help="hold an input at V for T0 <= t < T1 (repeatable)",
+    )
     ap.add_argument("--plot", type=Path, help="write a PNG: the quadrotor figure, or the recorded outputs")
     ap.add_argument("--no-build", action="store_true", help="do not (re)build this project's FMUs and archives")
     ap.add_argument("--strict-inputs", action="store_true", help="make unconnected inputs an error (default: warn)")
@@ -132,16 +136,20 @@ def run_main(argv=None, project: bool = True) -> int:
         print("interrupted; results so far written to", out, file=sys.stderr)
         return 130
     if not args.quiet:
-        print(f"{args.ssp}: {res.n_steps} steps of {res.step:g} s ({res.algorithm}) in {res.wall_time:.2f} s wall "
-              f"time; results in {out}")  # fmt: skip
+        print(
+            f"{args.ssp}: {res.n_steps} steps of {res.step:g} s ({res.algorithm}) in {res.wall_time:.2f} s wall "
+            f"time; results in {out}"
+        )
         if res.stopped_by:
             print(f"stopped at t = {res.end_time:.9g} s: FMU '{res.stopped_by}' asked to terminate the simulation")
         for line in res.metrics.lines() if getattr(res, "metrics", None) else []:
             print(line)
         if res.unconnected_inputs:
-            print(f"warning: {len(res.unconnected_inputs)} inputs are not connected and keep their start values: "
-                  f"{', '.join(res.unconnected_inputs[:8])}{' ...' if len(res.unconnected_inputs) > 8 else ''}",
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"warning: {len(res.unconnected_inputs)} inputs are not connected and keep their start values: "
+                f"{', '.join(res.unconnected_inputs[:8])}{' ...' if len(res.unconnected_inputs) > 8 else ''}",
+                file=sys.stderr,
+            )
     if args.plot:
         from .api import is_quadrotor
         from .plots import plot_outputs, plot_run

@@ -79,16 +79,33 @@ def parameter_sets() -> dict[str, dict]:
     """Default parameter sets (paper values, Sec. 5), one .ssv each."""
     model = asdict(QuadrotorParams())
     gains = DifferentiatorGains()
-    plant = {**model, **{f"{n}0": 0.0 for n in STATE_NAMES}, "substeps": 1, "noise_amplitude": 0.0,
-             "noise_seed": 0}  # fmt: skip
-    diff = {**{f"L[{i}]": v for i, v in enumerate(gains.L4, 1)},
-            **{f"L_psi[{i}]": v for i, v in enumerate(gains.L2, 1)},
-            "mu": gains.mu, "alpha": gains.alpha, "substeps": 1, "method": "rk4", "linear": False,
-            **{f"{n}0": float(v) for n, v in zip(ESTIMATE_NAMES, PAPER_INITIAL_ESTIMATE)}}  # fmt: skip
-    ctrl = {**model, **{f"K[{i}]": k for i, k in enumerate(FLGains().K, 1)}, "mode": "estimated",
-            "hold_until": gains.t_max, "zeta0": 0.0, "eta0": 0.0, "zeta_min": 1e-3}  # fmt: skip
-    ref = {"trajectory": "smoothstep", **{f"{c}_start": 0.0 for c in ("X", "Y", "Z", "psi")},
-           **{f"{c}_end": 1.0 for c in ("X", "Y", "Z", "psi")}, "duration": 30.0, "t_begin": 0.0}  # fmt: skip
+    plant = {**model, **{f"{n}0": 0.0 for n in STATE_NAMES}, "substeps": 1, "noise_amplitude": 0.0, "noise_seed": 0}
+    diff = {
+        **{f"L[{i}]": v for i, v in enumerate(gains.L4, 1)},
+        **{f"L_psi[{i}]": v for i, v in enumerate(gains.L2, 1)},
+        "mu": gains.mu,
+        "alpha": gains.alpha,
+        "substeps": 1,
+        "method": "rk4",
+        "linear": False,
+        **{f"{n}0": float(v) for n, v in zip(ESTIMATE_NAMES, PAPER_INITIAL_ESTIMATE)},
+    }
+    ctrl = {
+        **model,
+        **{f"K[{i}]": k for i, k in enumerate(FLGains().K, 1)},
+        "mode": "estimated",
+        "hold_until": gains.t_max,
+        "zeta0": 0.0,
+        "eta0": 0.0,
+        "zeta_min": 1e-3,
+    }
+    ref = {
+        "trajectory": "smoothstep",
+        **{f"{c}_start": 0.0 for c in ("X", "Y", "Z", "psi")},
+        **{f"{c}_end": 1.0 for c in ("X", "Y", "Z", "psi")},
+        "duration": 30.0,
+        "t_begin": 0.0,
+    }
     pid = {**model, **{f.name: float(getattr(PIDGains(), f.name)) for f in fields(PIDGains)}}
     return {
         "plant.ssv": plant,
@@ -103,16 +120,18 @@ def parameter_sets() -> dict[str, dict]:
 
 
 def _reference() -> ComponentSpec:
-    return ComponentSpec("reference", "FtqReference.fmu", outputs=_reals(REFERENCE_NAMES),
-                         parameter_sets=["reference.ssv"])  # fmt: skip
+    return ComponentSpec(
+        "reference", "FtqReference.fmu", outputs=_reals(REFERENCE_NAMES), parameter_sets=["reference.ssv"]
+    )
 
 
 def _plant(state_out: bool, ssv: str = "plant.ssv") -> ComponentSpec:
     outs = _reals(f"{n}_meas" for n in OUTPUT_NAMES)
     if state_out:
         outs.update(_reals(STATE_NAMES))
-    return ComponentSpec("plant", "FtqPlant.fmu", inputs=_reals([*INPUT_NAMES, *DISTURBANCE_NAMES]), outputs=outs,
-                         parameter_sets=[ssv])  # fmt: skip
+    return ComponentSpec(
+        "plant", "FtqPlant.fmu", inputs=_reals([*INPUT_NAMES, *DISTURBANCE_NAMES]), outputs=outs, parameter_sets=[ssv]
+    )
 
 
 # Open inputs are declared as component connectors and left unconnected: the plant's aerodynamic
@@ -126,10 +145,18 @@ def _state_feedback(name: str, fmu: str, outputs: dict, ssv: str, description: s
     """reference -> controller <- plant state; controller -> plant (no differentiator).
 
     ``unused``: controller inputs this mode does not read, declared (and left open)."""
-    ctrl = ComponentSpec("controller", fmu, inputs=_reals([*STATE_NAMES, *REFERENCE_NAMES, *unused]), outputs=outputs,
-                         parameter_sets=[ssv])  # fmt: skip
-    wiring = (_wire("reference", "controller", REFERENCE_NAMES) + _wire("plant", "controller", STATE_NAMES)
-              + _wire("controller", "plant", list(INPUT_NAMES)))  # fmt: skip
+    ctrl = ComponentSpec(
+        "controller",
+        fmu,
+        inputs=_reals([*STATE_NAMES, *REFERENCE_NAMES, *unused]),
+        outputs=outputs,
+        parameter_sets=[ssv],
+    )
+    wiring = (
+        _wire("reference", "controller", REFERENCE_NAMES)
+        + _wire("plant", "controller", STATE_NAMES)
+        + _wire("controller", "plant", list(INPUT_NAMES))
+    )
     return SystemSpec(name, [_reference(), _plant(state_out=True), ctrl], wiring, description=description)
 
 
@@ -183,7 +210,7 @@ def _base_specs() -> dict[str, SystemSpec]:
                 outputs=fl_outputs,
                 parameter_sets=["controller.ssv"],
             ),
-        ],  # fmt: skip
+        ],
         _wire("reference", "controller", REFERENCE_NAMES)
         + _wire("plant", "differentiator", meas)
         + _wire("differentiator", "controller", ESTIMATE_NAMES)
@@ -199,8 +226,13 @@ def _base_specs() -> dict[str, SystemSpec]:
         "Feedback-linearising controller with the plant's true state",
         unused=ESTIMATE_NAMES,
     )
-    pid = _state_feedback("system_pid", "FtqPid.fmu", _reals(u + ["theta_d", "phi_d"]), "pid.ssv",
-                          "Hierarchical PID baseline (paper Sec. 5.1)")  # fmt: skip
+    pid = _state_feedback(
+        "system_pid",
+        "FtqPid.fmu",
+        _reals(u + ["theta_d", "phi_d"]),
+        "pid.ssv",
+        "Hierarchical PID baseline (paper Sec. 5.1)",
+    )
     return {s.name: s for s in (main, true_state, pid)}
 
 
@@ -230,8 +262,11 @@ def _ssd_resources(ssd: Path) -> tuple[list[str], list[str]]:
 
     tree = parse_file(ssd)
     fmus = [c.get("source").removeprefix("resources/") for c in tree.iterfind(".//ssd:Component", NS)]
-    ssvs = [b.get("source").removeprefix("resources/") for b in tree.iterfind(".//ssd:ParameterBinding", NS)
-            if b.get("source")]  # fmt: skip
+    ssvs = [
+        b.get("source").removeprefix("resources/")
+        for b in tree.iterfind(".//ssd:ParameterBinding", NS)
+        if b.get("source")
+    ]
     return list(dict.fromkeys(fmus)), list(dict.fromkeys(ssvs))
 
 

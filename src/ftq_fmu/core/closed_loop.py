@@ -200,8 +200,7 @@ def continuous_true_state(cfg: LoopConfig, t_eval, rtol: float = 1e-12, atol: fl
         return [*dx, eta, ub[0]]
 
     s0 = [*cfg.x0, zeta0, cfg.eta0]
-    sol = solve_ivp(rhs, (t_eval[0], t_eval[-1]), s0, method="DOP853", t_eval=t_eval,
-                    rtol=rtol, atol=atol)  # fmt: skip
+    sol = solve_ivp(rhs, (t_eval[0], t_eval[-1]), s0, method="DOP853", t_eval=t_eval, rtol=rtol, atol=atol)
     if not sol.success:
         raise RuntimeError(f"continuous reference solution failed: {sol.message}")
     return sol.t, sol.y.T

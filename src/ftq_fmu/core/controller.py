@@ -93,8 +93,22 @@ class FLController:
             else:
                 recon = reconstruct(meas, self.zeta, self.eta, p)
                 th, ph, pr, qr, rr = recon
-                x14 = [meas[0], meas[4], meas[8], meas[12], th, ph, meas[1], meas[5], meas[9],
-                       self.zeta, self.eta, pr, qr, rr]  # fmt: skip
+                x14 = [
+                    meas[0],
+                    meas[4],
+                    meas[8],
+                    meas[12],
+                    th,
+                    ph,
+                    meas[1],
+                    meas[5],
+                    meas[9],
+                    self.zeta,
+                    self.eta,
+                    pr,
+                    qr,
+                    rr,
+                ]
             self.recon = list(recon)
             check_domain(x14, p, self.zeta_min, self.cos_min)
             R = rotation(x14[3], x14[4], x14[5])

@@ -14,8 +14,21 @@ from .params import QuadrotorParams, SingularityError
 from .trajectory import derivative_names
 
 EXTENDED_STATE_NAMES = (
-    "X", "Y", "Z", "psi", "theta", "phi", "Vx", "Vy", "Vz", "zeta", "eta", "p", "q", "r",
-)  # fmt: skip
+    "X",
+    "Y",
+    "Z",
+    "psi",
+    "theta",
+    "phi",
+    "Vx",
+    "Vy",
+    "Vz",
+    "zeta",
+    "eta",
+    "p",
+    "q",
+    "r",
+)
 #: Relative degrees of the outputs X, Y, Z, psi (Sec. 3.2.1): 4 + 4 + 4 + 2 = 14, no zero dynamics.
 RELATIVE_DEGREES = (4, 4, 4, 2)
 #: Names of Phi(x), eq. (4): each output and its derivatives up to order r_i - 1.
@@ -74,11 +87,21 @@ def lie_derivatives(x14, params: QuadrotorParams, R=None):
     dth = cph * q - sph * r
     dph = p + (q * sph + r * cph) * sth / cth
     phi_out = [
-        X, vx, -zeta * n[0] / m, -(eta * n[0] + zeta * nd[0]) / m,
-        Y, vy, -zeta * n[1] / m, -(eta * n[1] + zeta * nd[1]) / m,
-        Z, vz, g - zeta * n[2] / m, -(eta * n[2] + zeta * nd[2]) / m,
-        psi, dpsi,
-    ]  # fmt: skip
+        X,
+        vx,
+        -zeta * n[0] / m,
+        -(eta * n[0] + zeta * nd[0]) / m,
+        Y,
+        vy,
+        -zeta * n[1] / m,
+        -(eta * n[1] + zeta * nd[1]) / m,
+        Z,
+        vz,
+        g - zeta * n[2] / m,
+        -(eta * n[2] + zeta * nd[2]) / m,
+        psi,
+        dpsi,
+    ]
     b = [-(2.0 * eta * nd[i] + zeta * ndd[i]) / m for i in range(3)]
     b.append(((cph * q - sph * r) * dph + sph * wd[1] + cph * wd[2]) / cth + dpsi * sth / cth * dth)
     k2, k3 = zeta * d / (m * ix), zeta * d / (m * iy)
@@ -88,7 +111,7 @@ def lie_derivatives(x14, params: QuadrotorParams, R=None):
 
 
 def det_delta(x14, params: QuadrotorParams) -> float:
-    """Closed form of det Delta (CONVENTIONS.md): -d^3 zeta^2 cos(phi) / (Ix Iy Iz m^3 cos(theta))."""
+    """Closed form of det Delta (docs/EQUATIONS.md, section 2): -d^3 zeta^2 cos(phi) / (Ix Iy Iz m^3 cos(theta))."""
     m, d, _, ix, iy, iz = params.as_tuple()
     zeta, th, ph = x14[9], x14[4], x14[5]
     return -(d**3) * zeta**2 * cos(ph) / (ix * iy * iz * m**3 * cos(th))
@@ -146,7 +169,7 @@ def pole_placement_gains(poles4=(-2.0,) * 4, poles2=(-2.0,) * 2) -> tuple[float,
 
 
 def outer_loop(phi, ref, gains) -> list[float]:
-    """Virtual input v of Sec. 4.3 (derivative orders as restored in CONVENTIONS.md).
+    """Virtual input v of Sec. 4.3 (derivative orders as restored in docs/EQUATIONS.md, section 2).
 
     ``phi`` holds (estimated) outputs and derivatives in the order of eq. (4); ``ref`` holds
     [X_d..d4X_d, Y_d.., Z_d.., psi_d, dpsi_d, d2psi_d] (18 values).  With e = y - y_d:

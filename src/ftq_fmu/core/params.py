@@ -1,4 +1,4 @@
-"""Physical parameters of the quadrotor (paper Sec. 5, CONVENTIONS.md)."""
+"""Physical parameters of the quadrotor (paper Sec. 5; docs/EQUATIONS.md, section 1)."""
 
 from __future__ import annotations
 
@@ -49,7 +49,7 @@ class SingularityError(ArithmeticError):
     """The feedback-linearising controller left its domain of validity.
 
     Raised instead of returning inf/NaN when the thrust state zeta approaches 0, when |phi| or
-    |theta| approaches pi/2 (det Delta -> 0, CONVENTIONS.md), or when the state reconstruction of
+    |theta| approaches pi/2 (det Delta -> 0, docs/EQUATIONS.md, section 2), or when the state reconstruction of
     Sec. 4.2 would take arcsin of a number outside [-1, 1].  ``quantity`` names what crossed the
     limit and ``value`` is its value.
     """

@@ -1,4 +1,4 @@
-"""Quadrotor rigid body, eq. (1) of the paper, with the conventions of CONVENTIONS.md.
+"""Quadrotor rigid body, eq. (1) of the paper, with the conventions of docs/EQUATIONS.md, section 1.
 
 State (12): ``[X, Y, Z, psi, theta, phi, Vx, Vy, Vz, p, q, r]`` in an inertial frame with z down.
 Inputs: thrust and torque commands ``u = [u1, u2, u3, u4]`` and the aerodynamic disturbances

@@ -1,4 +1,4 @@
-"""State reconstruction of Sec. 4.2, with the corrected formulas of CONVENTIONS.md.
+"""State reconstruction of Sec. 4.2, with the corrected formulas of docs/EQUATIONS.md, section 3.
 
 From the differentiators' estimates of the outputs' derivatives and the controller's own
 dynamic-extension states zeta, eta, recover the attitude theta, phi and the body rates p, q, r that

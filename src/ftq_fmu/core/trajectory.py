@@ -20,7 +20,7 @@ REFERENCE_NAMES = tuple(
     n for ch, order in (("X", 4), ("Y", 4), ("Z", 4), ("psi", 2)) for n in derivative_names(f"{ch}_d", order)
 )
 
-# s(tau) = 126 tau^5 - 420 tau^6 + 540 tau^7 - 315 tau^8 + 70 tau^9 (CONVENTIONS.md)
+# s(tau) = 126 tau^5 - 420 tau^6 + 540 tau^7 - 315 tau^8 + 70 tau^9 (docs/EQUATIONS.md, section 5)
 REFERENCE_UNITS = ("m", "m/s", "m/s2", "m/s3", "m/s4") * 3 + ("rad", "rad/s", "rad/s2")
 
 _SMOOTHSTEP = (0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0)

@@ -36,8 +36,13 @@ from .connections import DTYPES, Link, Slot
 from .slave import STORE_TYPE, Slave, Terminated
 
 # FMI 2.0 has no inout causality: an inout connector on an FMU component is always a mismatch
-_KIND_TO_CAUSALITY = {"input": "input", "output": "output", "parameter": "parameter",
-                      "calculatedParameter": "calculatedParameter", "inout": "inout"}  # fmt: skip
+_KIND_TO_CAUSALITY = {
+    "input": "input",
+    "output": "output",
+    "parameter": "parameter",
+    "calculatedParameter": "calculatedParameter",
+    "inout": "inout",
+}
 _DEFAULT = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}
 
 
@@ -186,15 +191,21 @@ class Execution:
                 var = slave.variables.get(conn.name)
                 cwhere = f"{label}:{conn.line}"
                 if var is None:
-                    raise SspError(f"component {comp.name!r}: connector {conn.name!r} is not a variable of "
-                                   f"{comp.source}", cwhere)  # fmt: skip
+                    raise SspError(
+                        f"component {comp.name!r}: connector {conn.name!r} is not a variable of {comp.source}", cwhere
+                    )
                 want = _KIND_TO_CAUSALITY.get(conn.kind)
                 if want and var.causality != want:
-                    raise SspError(f"connector {comp.name}.{conn.name} is declared {conn.kind} but the FMU "
-                                   f"variable has causality {var.causality}", cwhere)  # fmt: skip
+                    raise SspError(
+                        f"connector {comp.name}.{conn.name} is declared {conn.kind} but the FMU "
+                        f"variable has causality {var.causality}",
+                        cwhere,
+                    )
                 if conn.type and STORE_TYPE[conn.type] != STORE_TYPE[var.type]:
-                    raise SspError(f"connector {comp.name}.{conn.name} is declared {conn.type} but the FMU "
-                                   f"variable is {var.type}", cwhere)  # fmt: skip
+                    raise SspError(
+                        f"connector {comp.name}.{conn.name} is declared {conn.type} but the FMU variable is {var.type}",
+                        cwhere,
+                    )
                 self.connector_types[f"{comp.name}.{conn.name}"] = STORE_TYPE[var.type]
             for pname, p in comp.parameters.items():
                 self._check_parameter(slave, pname, p.type, p.value, p.source)
@@ -208,8 +219,11 @@ class Execution:
         if var is None:
             raise SspError(f"component {slave.name!r} has no variable {name!r} to bind", where)
         if var.causality not in ("parameter", "input") or var.variability == "constant":
-            raise SspError(f"{slave.name}.{name} has causality {var.causality} / variability "
-                           f"{var.variability}; only parameters and inputs can be set", where)  # fmt: skip
+            raise SspError(
+                f"{slave.name}.{name} has causality {var.causality} / variability "
+                f"{var.variability}; only parameters and inputs can be set",
+                where,
+            )
         if STORE_TYPE[type_] != STORE_TYPE[var.type]:  # a binding's type is the variable's (Enumeration: Integer)
             raise SspError(f"{slave.name}.{name} is {var.type} but the binding gives {type_}", where)
         if type_ == "Real" and not math.isfinite(value):
@@ -314,10 +328,18 @@ class Execution:
         # inputs nothing feeds and the SSD does not declare (a bare FMU's inputs are open by nature);
         # an input the SSD declares as a connector and leaves unconnected is open on purpose
         declared = {f"{c.name}.{k}" for c in self.system.components.values() for k in c.connectors}
-        self.unconnected_inputs = [] if self.system.kind == "fmu" else [
-            f"{name}.{v.name}" for name, s in self.slaves.items() for v in s.md.modelVariables
-            if v.causality == "input" and f"{name}.{v.name}" not in self.slots and f"{name}.{v.name}" not in declared
-        ]  # fmt: skip
+        self.unconnected_inputs = (
+            []
+            if self.system.kind == "fmu"
+            else [
+                f"{name}.{v.name}"
+                for name, s in self.slaves.items()
+                for v in s.md.modelVariables
+                if v.causality == "input"
+                and f"{name}.{v.name}" not in self.slots
+                and f"{name}.{v.name}" not in declared
+            ]
+        )
 
     def _end_type(self, c) -> str:
         if c.end_element is None:

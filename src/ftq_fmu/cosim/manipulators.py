@@ -70,8 +70,9 @@ def load_scenario(path: str | Path) -> list[ScheduledOverride]:
         try:
             value = e["value"]
             value = value if isinstance(value, (bool, int, str)) else float(value)
-            out.append(ScheduledOverride(str(e["target"]), value, float(e.get("start", 0.0)),
-                                         float(e.get("end", math.inf))))  # fmt: skip
+            out.append(
+                ScheduledOverride(str(e["target"]), value, float(e.get("start", 0.0)), float(e.get("end", math.inf)))
+            )
         except (KeyError, TypeError, ValueError) as exc:
             raise SspError(f"override #{i + 1}: {exc}", str(path)) from None
     return out

@@ -138,8 +138,7 @@ class ProgressObserver(Observer):
     def start(self, view) -> None:
         from tqdm import tqdm
 
-        self.bar = tqdm(total=view.n_steps, unit="step", desc="co-simulation", disable=self.disable,
-                        mininterval=0.5)  # fmt: skip
+        self.bar = tqdm(total=view.n_steps, unit="step", desc="co-simulation", disable=self.disable, mininterval=0.5)
         self.last = 0
         self.n = view.n_steps
 

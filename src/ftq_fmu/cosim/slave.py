@@ -94,6 +94,10 @@ class Slave:
         self.log.append(f"[{label}] {text}")
 
     def instantiate(self) -> None:
+        if (self.md.generationTool or "").startswith("PythonFMU"):
+            from ..fmu.native import preload_exitfix  # before the binary loads: see that module
+
+            preload_exitfix()
         cwd = os.getcwd()
         try:
             self.fmu = FMU2Slave(

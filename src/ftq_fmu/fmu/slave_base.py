@@ -99,23 +99,37 @@ class AdapterSlave(Fmi2Slave):
 
     def parameter(self, name, start, unit="", description="", type_="Real") -> int:
         return self._declare(
-            name, start, type_, unit, description,
-            causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-        )  # fmt: skip
+            name,
+            start,
+            type_,
+            unit,
+            description,
+            causality=Fmi2Causality.parameter,
+            variability=Fmi2Variability.fixed,
+        )
 
     def input(self, name, start=0.0, unit="", description="") -> int:
         return self._declare(
-            name, start, "Real", unit, description,
-            causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
-        )  # fmt: skip
+            name,
+            start,
+            "Real",
+            unit,
+            description,
+            causality=Fmi2Causality.input,
+            variability=Fmi2Variability.continuous,
+        )
 
     def output(self, name, unit="", description="", type_="Real") -> int:
         vr = self._declare(
-            name, 0.0 if type_ == "Real" else 0, type_, unit, description,
+            name,
+            0.0 if type_ == "Real" else 0,
+            type_,
+            unit,
+            description,
             causality=Fmi2Causality.output,
             variability=Fmi2Variability.continuous if type_ == "Real" else Fmi2Variability.discrete,
             initial=Fmi2Initial.calculated,
-        )  # fmt: skip
+        )
         self._outputs.append(vr)
         self._real_outputs = [i for i in self._outputs if self._type[i] == "Real"]
         return vr
@@ -203,8 +217,7 @@ class AdapterSlave(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         if self._failed is not None:
-            self.log(f"{self.instance_name}: refusing doStep after an earlier error: {self._failed}",
-                     Fmi2Status.error)  # fmt: skip
+            self.log(f"{self.instance_name}: refusing doStep after an earlier error: {self._failed}", Fmi2Status.error)
             return False
         self.time = float(current_time)
         try:

@@ -4,6 +4,12 @@ from .model import Component, Connection, Connector, DefaultExperiment, Paramete
 from .reader import load_system, open_package
 
 __all__ = [
-    "Component", "Connection", "Connector", "DefaultExperiment", "Parameter", "System",
-    "load_system", "open_package",
-]  # fmt: skip
+    "Component",
+    "Connection",
+    "Connector",
+    "DefaultExperiment",
+    "Parameter",
+    "System",
+    "load_system",
+    "open_package",
+]

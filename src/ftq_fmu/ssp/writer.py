@@ -43,8 +43,7 @@ def _fmt(value) -> str:
 def ssv_document(name: str, parameters: dict, units: dict | None = None) -> bytes:
     """An ``ssv:ParameterSet`` with one typed parameter per entry (float -> Real, int -> Integer, ...)."""
     units = units or {}
-    root = etree.Element(_q(SSV_NS, "ParameterSet"), nsmap={"ssv": SSV_NS, "ssc": SSC_NS},
-                         version="1.0", name=name)  # fmt: skip
+    root = etree.Element(_q(SSV_NS, "ParameterSet"), nsmap={"ssv": SSV_NS, "ssc": SSC_NS}, version="1.0", name=name)
     params = etree.SubElement(root, _q(SSV_NS, "Parameters"))
     for pname, value in parameters.items():
         p = etree.SubElement(params, _q(SSV_NS, "Parameter"), name=pname)
@@ -91,8 +90,13 @@ def ssd_document(spec: SystemSpec) -> bytes:
             etree.SubElement(el, _q(SSC_NS, ctype))
     elements = etree.SubElement(system, _q(SSD_NS, "Elements"))
     for c in spec.components:
-        comp = etree.SubElement(elements, _q(SSD_NS, "Component"), name=c.name, source=f"resources/{c.fmu}",
-                                type="application/x-fmu-sharedlibrary")  # fmt: skip
+        comp = etree.SubElement(
+            elements,
+            _q(SSD_NS, "Component"),
+            name=c.name,
+            source=f"resources/{c.fmu}",
+            type="application/x-fmu-sharedlibrary",
+        )
         connectors = etree.SubElement(comp, _q(SSD_NS, "Connectors"))
         for kind, group in (("input", c.inputs), ("output", c.outputs)):
             for cname, ctype in group.items():
@@ -106,10 +110,12 @@ def ssd_document(spec: SystemSpec) -> bytes:
     for a, ac, b, bc in spec.connections:
         ends = {"startElement": a, "startConnector": ac, "endElement": b, "endConnector": bc}
         etree.SubElement(conns, _q(SSD_NS, "Connection"), {k: v for k, v in ends.items() if v})
-    de = etree.SubElement(root, _q(SSD_NS, "DefaultExperiment"), startTime=repr(spec.start_time),
-                          stopTime=repr(spec.stop_time))  # fmt: skip
-    ann = etree.SubElement(etree.SubElement(de, _q(SSD_NS, "Annotations")), _q(SSC_NS, "Annotation"),
-                           type="com.opensimulationplatform")  # fmt: skip
+    de = etree.SubElement(
+        root, _q(SSD_NS, "DefaultExperiment"), startTime=repr(spec.start_time), stopTime=repr(spec.stop_time)
+    )
+    ann = etree.SubElement(
+        etree.SubElement(de, _q(SSD_NS, "Annotations")), _q(SSC_NS, "Annotation"), type="com.opensimulationplatform"
+    )
     alg = etree.SubElement(ann, _q(OSP_NS, "Algorithm"))
     etree.SubElement(alg, _q(OSP_NS, "FixedStepAlgorithm"), baseStepSize=repr(spec.step_size))
     return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)

@@ -66,8 +66,9 @@ def run_sweep(
         raise ValueError(f"unknown executor {executor!r}")
     from tqdm import tqdm
 
-    with tqdm(total=len(cases), initial=len(cases) - len(todo), unit="case", disable=not progress,
-              desc=spec.name) as bar:  # fmt: skip
+    with tqdm(
+        total=len(cases), initial=len(cases) - len(todo), unit="case", disable=not progress, desc=spec.name
+    ) as bar:
         for row in it:
             store.add(row, params[row["case"]])
             bar.update(1)
@@ -91,8 +92,9 @@ def summary(store: ResultsStore, params: list[str]) -> str:
             cells.append(f"{v:>14.14}")
         lines.append("  ".join(cells))
     ok = sum(r["status"] == "ok" for r in rows)
-    lines.append(f"{len(rows)} cases: {ok} ok, {len(rows) - ok} failed, "
-                 f"{sum(r.get('passed') == 'True' for r in rows)} passed")  # fmt: skip
+    lines.append(
+        f"{len(rows)} cases: {ok} ok, {len(rows) - ok} failed, {sum(r.get('passed') == 'True' for r in rows)} passed"
+    )
     return "\n".join(lines)
 
 
@@ -145,13 +147,18 @@ def _is_num(v) -> bool:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="ftq-sweep", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap = argparse.ArgumentParser(
+        prog="ftq-sweep", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("spec", type=Path, help="sweep specification (TOML or JSON)")
     ap.add_argument("--out", type=Path, default=None, help="results folder (default results/<spec name>)")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--executor", choices=["serial", "process", "dask"], default=None,
-                    help="default: process, or dask with --scheduler")  # fmt: skip
+    ap.add_argument(
+        "--executor",
+        choices=["serial", "process", "dask"],
+        default=None,
+        help="default: process, or dask with --scheduler",
+    )
     ap.add_argument("--scheduler", help="address of a dask.distributed scheduler, e.g. tcp://10.0.0.5:8786")
     ap.add_argument("--fresh", action="store_true", help="discard the results already in --out")
     ap.add_argument("--no-plot", action="store_true")

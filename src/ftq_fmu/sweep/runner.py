@@ -22,7 +22,7 @@ METRICS = (
     ["rms_X", "rms_Y", "rms_Z", "rms_psi", "max_X", "max_Y", "max_Z", "max_psi"]
     + ["settle_X", "settle_Y", "settle_Z", "settle_psi", "T_max", "settle_ratio", "max_theta_deg", "max_phi_deg"]
     + ["passed", "sim_time"]
-)  # fmt: skip
+)
 
 _WORKER: dict = {}
 MODEL_KEY = "model_sha256"  # in a shipped spec: the base model's content hash (no path)

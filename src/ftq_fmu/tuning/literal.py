@@ -51,16 +51,23 @@ def literal_problem(chain: Chain, alpha: float, delta: float, beta: float, n1: i
         first = P @ A + A.T @ P + C.T @ Y + Y.T @ C + alpha * (P + P @ H + H @ P)
         cons += [cp.bmat([[first, P], [P, -Z]]) << 0, P @ H + H @ P >> eps * I]
         cons += [X >> eps * I for X in (Z, S, R, M, U)] + [S @ Hr + Hr @ S >> eps * I]
-        cons.append(cp.bmat([
-            [2 * Z - Z @ Hr - Hr @ Z, 2 * Z + Z @ Hr - Hr @ Z, 2 * Z - Hr @ Z],
-            [2 * Z - Z @ Hr + Hr @ Z, 2 * Z + Z @ Hr + Hr @ Z + S, 2 * Z + Hr @ Z],
-            [2 * Z - Z @ Hr, 2 * Z + Z @ Hr, 2 * Z + R],
-        ]) >> 0)  # (19)  # fmt: skip
-        cons.append(cp.bmat([[Z @ Hr + Hr @ Z - beta * Z, Hr @ Z - beta * Z],
-                             [Z @ Hr - beta * Z, M - beta * Z]]) >> 0)  # (20)  # fmt: skip
+        cons.append(
+            cp.bmat(
+                [
+                    [2 * Z - Z @ Hr - Hr @ Z, 2 * Z + Z @ Hr - Hr @ Z, 2 * Z - Hr @ Z],
+                    [2 * Z - Z @ Hr + Hr @ Z, 2 * Z + Z @ Hr + Hr @ Z + S, 2 * Z + Hr @ Z],
+                    [2 * Z - Z @ Hr, 2 * Z + Z @ Hr, 2 * Z + R],
+                ]
+            )
+            >> 0
+        )  # (19)
+        cons.append(
+            cp.bmat([[Z @ Hr + Hr @ Z - beta * Z, Hr @ Z - beta * Z], [Z @ Hr - beta * Z, M - beta * Z]]) >> 0
+        )  # (20)
         sgn = (-1) ** i
-        cons.append(cp.bmat([[2 * M + sgn * (Hr @ M + M @ Hr), 2 * M + sgn * Hr @ M],
-                             [2 * M + sgn * M @ Hr, U]]) >> 0)  # (21)  # fmt: skip
+        cons.append(
+            cp.bmat([[2 * M + sgn * (Hr @ M + M @ Hr), 2 * M + sgn * Hr @ M], [2 * M + sgn * M @ Hr, U]]) >> 0
+        )  # (21)
         for j in range(1, n1 + 1):
             lj, dl = lams[j], lams[j] - lams[j - 1]
             for s_ in range(1, n2 + 1):
@@ -73,8 +80,14 @@ def literal_problem(chain: Chain, alpha: float, delta: float, beta: float, n1: i
     return cp.Problem(cp.Minimize(0), cons), P, Y
 
 
-def literal_feasibility(m: int = 4, mu: float = 0.02, alpha: float = 40.0, deltas=(1e-3, 1e-2, 0.1, 0.5),
-                        betas=(0.1, 1.0), solvers=("CLARABEL", "SCS")) -> list[dict]:  # fmt: skip
+def literal_feasibility(
+    m: int = 4,
+    mu: float = 0.02,
+    alpha: float = 40.0,
+    deltas=(1e-3, 1e-2, 0.1, 0.5),
+    betas=(0.1, 1.0),
+    solvers=("CLARABEL", "SCS"),
+) -> list[dict]:
     """Solver status of the literal conditions on a grid of (delta, beta), for each solver."""
     import cvxpy as cp
 

@@ -315,8 +315,15 @@ def tune(
             best, fail = (got, fail) if got is not None else (best, mid)
         w, L, P = best
         margin = passes(L, P, check)
-        iterations.append({"round": rnd, "omega": w, "points": len(points), "check_margin": margin,
-                           "time_s": round(time.perf_counter() - t0, 3)})  # fmt: skip
+        iterations.append(
+            {
+                "round": rnd,
+                "omega": w,
+                "points": len(points),
+                "check_margin": margin,
+                "time_s": round(time.perf_counter() - t0, 3),
+            }
+        )
         say(f"m={m} round {rnd}: omega {w:.4g}, dense check on {check[0]}x{check[1]} x2: margin {margin:.4g}")
         if margin > t_check:
             break
@@ -330,12 +337,27 @@ def tune(
         raise TuningError(f"no certified gain for m={m}, mu={mu} ({iterations})")
     L_out, P_out = scale(L, P, s)
     return TuneResult(
-        m=m, mu=mu, alpha=float(alpha), T_max=chain.settling_bound(alpha), L=L_out.tolist(), P=P_out.tolist(),
-        feasible=True, solver=solver, time_s=round(time.perf_counter() - t0, 3), margin=float(margin * s),
-        solve_grid=[n_start, n_start], solve_points=len(points), check_grid=list(check), iterations=iterations,
-        lambda_max=lambda_max(P_out), noise_amplitude=noise_amplitude, h=h, omega=float(w * s),
-        noise_figure=noise_of(L), noise_rms=simulated_top_estimate_noise(L_out, mu, noise_amplitude, h),
-    )  # fmt: skip
+        m=m,
+        mu=mu,
+        alpha=float(alpha),
+        T_max=chain.settling_bound(alpha),
+        L=L_out.tolist(),
+        P=P_out.tolist(),
+        feasible=True,
+        solver=solver,
+        time_s=round(time.perf_counter() - t0, 3),
+        margin=float(margin * s),
+        solve_grid=[n_start, n_start],
+        solve_points=len(points),
+        check_grid=list(check),
+        iterations=iterations,
+        lambda_max=lambda_max(P_out),
+        noise_amplitude=noise_amplitude,
+        h=h,
+        omega=float(w * s),
+        noise_figure=noise_of(L),
+        noise_rms=simulated_top_estimate_noise(L_out, mu, noise_amplitude, h),
+    )
 
 
 def ssv_parameters(certs: list[dict]) -> dict:

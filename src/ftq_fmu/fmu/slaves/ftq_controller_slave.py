@@ -19,26 +19,31 @@ class FtqController(AdapterSlave):
         self.model_parameters(PARAMETER_INFO, QuadrotorParams().as_tuple())
         for i, k in enumerate(FLGains().K, 1):
             self.parameter(f"K[{i}]", k, "", f"outer-loop gain K{i} (Sec. 4.3)")
-        self.parameter("mode", "estimated", "", "estimated: use X_hat..; true: use the plant state X..r",
-                       "String")  # fmt: skip
+        self.parameter("mode", "estimated", "", "estimated: use X_hat..; true: use the plant state X..r", "String")
         self.parameter("hold_until", 2.65, "s", "hover hold (ubar = 0, v = 0) while time < hold_until")
         self.parameter("zeta0", 0.0, "N", "initial thrust state zeta; 0 means hover thrust m g")
         self.parameter("eta0", 0.0, "N/s", "initial eta = d zeta / dt")
         self.parameter("zeta_min", 1e-3, "N", "singularity guard: zeta <= zeta_min stops the run")
-        self.z_vr = [self.input(n, 0.0, u, f"estimate {n} (estimated mode)")
-                     for n, u in zip(ESTIMATE_NAMES, ESTIMATE_UNITS)]  # fmt: skip
+        self.z_vr = [
+            self.input(n, 0.0, u, f"estimate {n} (estimated mode)") for n, u in zip(ESTIMATE_NAMES, ESTIMATE_UNITS)
+        ]
         self.r_vr = [self.input(n, 0.0, u, f"reference {n}") for n, u in zip(REFERENCE_NAMES, REFERENCE_UNITS)]
-        self.x_vr = [self.input(n, 0.0, u, f"plant state {n} (true mode only)")
-                     for n, u in zip(STATE_NAMES, STATE_UNITS)]  # fmt: skip
+        self.x_vr = [
+            self.input(n, 0.0, u, f"plant state {n} (true mode only)") for n, u in zip(STATE_NAMES, STATE_UNITS)
+        ]
         self.u_vr = [self.output(f"u{i}", "N", f"command u{i}") for i in range(1, 5)]
-        self.v_vr = [self.output(f"v{i}", u, f"virtual input v{i}")
-                     for i, u in zip(range(1, 5), ("m/s4", "m/s4", "m/s4", "rad/s2"))]  # fmt: skip
+        self.v_vr = [
+            self.output(f"v{i}", u, f"virtual input v{i}")
+            for i, u in zip(range(1, 5), ("m/s4", "m/s4", "m/s4", "rad/s2"))
+        ]
         self.rec_vr = [
             self.output(f"{n}_hat", u, f"reconstructed {n}")
             for n, u in zip(RECONSTRUCTED_NAMES, ("rad", "rad", "rad/s", "rad/s", "rad/s"))
         ]
-        self.ext_vr = [self.output("zeta", "N", "dynamic extension zeta (= u1)"),
-                       self.output("eta", "N/s", "dynamic extension eta")]  # fmt: skip
+        self.ext_vr = [
+            self.output("zeta", "N", "dynamic extension zeta (= u1)"),
+            self.output("eta", "N/s", "dynamic extension eta"),
+        ]
         self.hold_vr = self.output("holding", "", "1 while the hover hold is active")
         self.ctrl = None
 
@@ -46,10 +51,14 @@ class FtqController(AdapterSlave):
         params = QuadrotorParams(*self.model_values())
         zeta0 = self.value("zeta0")
         self.ctrl = FLController(
-            params, FLGains(tuple(self.value(f"K[{i}]") for i in range(1, 7))), self.value("mode"),
-            self.value("hold_until"), zeta0 if zeta0 != 0.0 else None, self.value("eta0"),
+            params,
+            FLGains(tuple(self.value(f"K[{i}]") for i in range(1, 7))),
+            self.value("mode"),
+            self.value("hold_until"),
+            zeta0 if zeta0 != 0.0 else None,
+            self.value("eta0"),
             self.value("zeta_min"),
-        )  # fmt: skip
+        )
         self.meas_vr = self.x_vr if self.ctrl.mode == "true" else self.z_vr
 
     def _publish(self):

@@ -29,10 +29,14 @@ class FtqDifferentiator(AdapterSlave):
         self.parameter("linear", False, "", "linear high-gain observer (exponents zero)", "Boolean")
         for n, u in zip(ESTIMATE_NAMES, ESTIMATE_UNITS):
             self.parameter(f"{n}0", 0.0, u, f"initial estimate of {n}")
-        self.y_vr = [self.input(f"{n}_meas", 0.0, u, f"measured {n}")
-                     for n, u in zip(("X", "Y", "Z", "psi"), ("m", "m", "m", "rad"))]  # fmt: skip
-        self.v_vr = [self.input(f"v{i}", 0.0, u, f"virtual input v{i}: model of the top derivative")
-                     for i, u in zip(range(1, 5), ("m/s4", "m/s4", "m/s4", "rad/s2"))]  # fmt: skip
+        self.y_vr = [
+            self.input(f"{n}_meas", 0.0, u, f"measured {n}")
+            for n, u in zip(("X", "Y", "Z", "psi"), ("m", "m", "m", "rad"))
+        ]
+        self.v_vr = [
+            self.input(f"v{i}", 0.0, u, f"virtual input v{i}: model of the top derivative")
+            for i, u in zip(range(1, 5), ("m/s4", "m/s4", "m/s4", "rad/s2"))
+        ]
         self.z_vr = [self.output(n, u, f"estimate {n}") for n, u in zip(ESTIMATE_NAMES, ESTIMATE_UNITS)]
         self.tmax_vr = self.output("T_max", "s", "settling-time bound 2(1+(m-1)mu)/(alpha mu)")
         self.diff = None
@@ -45,8 +49,9 @@ class FtqDifferentiator(AdapterSlave):
             self.value("alpha"),
         )
         z0 = [self.value(f"{n}0") for n in ESTIMATE_NAMES]
-        self.diff = FixedTimeDifferentiator(gains, z0, self.value("method"), self.value("substeps"),
-                                            self.value("linear"))  # fmt: skip
+        self.diff = FixedTimeDifferentiator(
+            gains, z0, self.value("method"), self.value("substeps"), self.value("linear")
+        )
 
     def publish_initial(self):
         self.write(self.z_vr, self.diff.z)

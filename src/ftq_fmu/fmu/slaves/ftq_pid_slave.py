@@ -23,8 +23,7 @@ class FtqPid(AdapterSlave):
         self.x_vr = [self.input(n, 0.0, u, f"plant state {n}") for n, u in zip(STATE_NAMES, STATE_UNITS)]
         self.r_vr = [self.input(n, 0.0, u, f"reference {n}") for n, u in zip(REFERENCE_NAMES, REFERENCE_UNITS)]
         self.u_vr = [self.output(f"u{i}", "N", f"command u{i}") for i in range(1, 5)]
-        self.att_vr = [self.output("theta_d", "rad", "commanded pitch"),
-                       self.output("phi_d", "rad", "commanded roll")]  # fmt: skip
+        self.att_vr = [self.output("theta_d", "rad", "commanded pitch"), self.output("phi_d", "rad", "commanded roll")]
         self.pid = None
 
     def build(self):

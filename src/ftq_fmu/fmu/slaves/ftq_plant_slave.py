@@ -21,18 +21,20 @@ class FtqPlant(AdapterSlave):
         units = {"u1": "N", "u2": "N", "u3": "N", "u4": "N"}
         descs = ("total thrust", "roll torque / d", "pitch torque / d", "yaw torque / d")
         self.u_vr = [self.input(n, 0.0, units[n], d) for n, d in zip(INPUT_NAMES, descs)]
-        self.d_vr = [self.input(n, 0.0, "N" if n.startswith("F") else "N.m", f"aerodynamic disturbance {n}")
-                     for n in DISTURBANCE_NAMES]  # fmt: skip
-        self.y_vr = [self.output(f"{n}_meas", u, f"measured {n} (with noise)")
-                     for n, u in zip(OUTPUT_NAMES, STATE_UNITS)]  # fmt: skip
+        self.d_vr = [
+            self.input(n, 0.0, "N" if n.startswith("F") else "N.m", f"aerodynamic disturbance {n}")
+            for n in DISTURBANCE_NAMES
+        ]
+        self.y_vr = [
+            self.output(f"{n}_meas", u, f"measured {n} (with noise)") for n, u in zip(OUTPUT_NAMES, STATE_UNITS)
+        ]
         self.x_vr = [self.output(n, u, f"true state {n}") for n, u in zip(STATE_NAMES, STATE_UNITS)]
         self.plant = None
 
     def build(self):
         params = QuadrotorParams(*self.model_values())
         x0 = [self.value(f"{n}0") for n in STATE_NAMES]
-        self.plant = Plant(params, x0, self.value("substeps"), self.value("noise_amplitude"),
-                           self.value("noise_seed"))  # fmt: skip
+        self.plant = Plant(params, x0, self.value("substeps"), self.value("noise_amplitude"), self.value("noise_seed"))
 
     def publish_initial(self):
         self.write(self.y_vr, self.plant.y)

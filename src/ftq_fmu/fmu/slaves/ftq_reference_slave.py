@@ -30,8 +30,11 @@ class FtqReference(AdapterSlave):
             self.value("trajectory"),
             [self.value(f"{ch}_start") for ch, _ in CHANNELS],
             [self.value(f"{ch}_end") for ch, _ in CHANNELS],
-            self.value("duration"), self.value("t_begin"), self.value("radius"), self.value("period"),
-        )  # fmt: skip
+            self.value("duration"),
+            self.value("t_begin"),
+            self.value("radius"),
+            self.value("period"),
+        )
 
     def publish_initial(self):
         self.write(self.r_vr, self.ref(self.start_time))

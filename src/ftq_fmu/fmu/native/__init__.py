@@ -1,0 +1,55 @@
+"""Native helpers of the FMUs: the loader (``ftq_loader.c``) and the pythonfmu exit fix
+(``ftq_exitfix.c``), compiled with the system C compiler.
+
+``preload_exitfix`` is for hosts: a Python process that loads any pythonfmu 0.7.0 FMU (ours carry
+the fix in their loader, other people's do not) can abort at exit with "corrupted double-linked
+list" (measured: the master running a plain pythonfmu test FMU, then matplotlib).  Loading the fix
+with RTLD_GLOBAL before the first such FMU binds that FMU's destructor to the no-op.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import subprocess
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+_LOADED: list = []
+
+
+def exitfix_library() -> Path | None:
+    """``libftq_exitfix.so`` for this machine, compiled once into the user cache; None without cc."""
+    from ...paths import build_lock, cache_dir
+    from ..build import c_compiler
+
+    cc = c_compiler()
+    if cc is None:
+        return None
+    source = HERE / "ftq_exitfix.c"
+    tag = hashlib.sha256(source.read_bytes()).hexdigest()[:12]
+    folder = cache_dir() / "native"
+    lib = folder / f"libftq_exitfix-{tag}.so"
+    with build_lock(folder):
+        if not lib.is_file():
+            fd, tmp = tempfile.mkstemp(suffix=".so", dir=folder)
+            os.close(fd)
+            proc = subprocess.run([cc, "-shared", "-fPIC", "-O2", str(source), "-o", tmp], capture_output=True)
+            if proc.returncode != 0:
+                os.unlink(tmp)
+                return None
+            os.replace(tmp, lib)
+    return lib
+
+
+def preload_exitfix() -> bool:
+    """Load the exit fix into this process with RTLD_GLOBAL (once); False where it cannot be built."""
+    if _LOADED:
+        return True
+    lib = exitfix_library()
+    if lib is None:
+        return False
+    _LOADED.append(ctypes.CDLL(str(lib), mode=ctypes.RTLD_GLOBAL))
+    return True
