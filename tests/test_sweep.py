@@ -94,10 +94,17 @@ def test_failing_case_is_recorded_and_the_rest_completes(tmp_path):
 def test_spec_errors_and_cli(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('base = "system.ssp"\n[parameters]\n"nodot" = { values = [1] }\n')
-    with pytest.raises(SweepSpecError, match="component.variable"):
-        load_spec(bad)
-    proc = subprocess.run([sys.executable, "-m", "ftq_fmu.sweep.cli", str(bad)], capture_output=True, text=True)
-    assert proc.returncode == 2 and "component.variable" in proc.stderr
+    load_spec(bad)  # a bare name may be a system input: the FMUs decide, before the first case
+    proc = subprocess.run(
+        [sys.executable, "-m", "ftq_fmu.sweep.cli", str(bad), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2 and "no component.variable and no system input 'nodot'" in proc.stderr
+    unknown = tmp_path / "unknown.toml"
+    unknown.write_text('base = "system.ssp"\n[parameters]\n"plant.X0" = { colours = [1] }\n')
+    with pytest.raises(SweepSpecError, match="unknown kind"):
+        load_spec(unknown)
     spec = load_spec(REPO / "sweeps" / "noise_mc.toml")
     cases = spec.cases()
     assert len(cases) == 16 and len({c.params["plant.noise_seed"] for c in cases}) == 16

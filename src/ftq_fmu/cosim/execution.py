@@ -359,7 +359,7 @@ class Execution:
         """Sort ``parameters`` into component variables (set in initialisation) and system inputs."""
         self.component_values: dict[str, dict] = {name: {} for name in self.slaves}
         for key, value in self.extra_parameters.items():
-            where = f"--set {key}"
+            where = f"parameter {key}"
             if "." not in key:
                 conn = self.system.connectors.get(key)
                 if conn is None or conn.kind == "output":

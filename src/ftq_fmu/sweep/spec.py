@@ -95,8 +95,8 @@ class SweepSpec:
                 raise SweepSpecError(f"parameter {name!r}: unknown kind {kind!r} (values, grid, random)")
             if not vals:
                 raise SweepSpecError(f"parameter {name!r} has no values")
-            if name not in SPECIAL and "." not in name:
-                raise SweepSpecError(f"parameter {name!r} must be component.variable, step or stop")
+            # component.variable, a system input connector, step or stop: checked against the FMUs
+            # before the first case runs (sweep.cli.check_spec)
             out[name] = vals
         return out
 
