@@ -199,11 +199,14 @@ def test_other_type_mismatches_are_named_errors(types_fmu, tmp_path, body, messa
             simulate(ssp(tmp_path, types_fmu, body, typed=typed))
 
 
+def cosim_cli(*args) -> subprocess.CompletedProcess:
+    """``python -m ftq_fmu.cosim ARGS``, the generic runner's command line."""
+    return subprocess.run([sys.executable, "-m", "ftq_fmu.cosim", *map(str, args)], capture_output=True, text=True)
+
+
 def test_terminate_request_ends_the_run_cleanly(stopper_fmu, tmp_path):
     out = tmp_path / "s.csv"
-    proc = subprocess.run(
-        [sys.executable, "-m", "ftq_fmu.cosim", str(stopper_fmu), "-o", str(out)], capture_output=True, text=True
-    )
+    proc = cosim_cli(stopper_fmu, "-o", out)
     assert proc.returncode == 0, proc.stderr
     assert "FMU 'FtqStopper' asked to terminate" in proc.stdout and "t = 0.5 s" in proc.stdout
     ours = TimeSeries.from_csv(out)
@@ -252,11 +255,7 @@ def test_declared_open_inputs_of_the_project_system_can_be_set(tmp_path):
     ],
 )
 def test_command_line_mistakes_exit_2_with_the_cause(types_fmu, tmp_path, args, message):
-    proc = subprocess.run(
-        [sys.executable, "-m", "ftq_fmu.cosim", str(types_fmu), "-o", str(tmp_path / "x.csv"), "-q", *args],
-        capture_output=True,
-        text=True,
-    )
+    proc = cosim_cli(types_fmu, "-o", tmp_path / "x.csv", "-q", *args)
     assert proc.returncode == 2, proc.stderr
     assert message in proc.stderr and "Traceback" not in proc.stderr
 
@@ -265,27 +264,13 @@ def test_file_kind_mistakes_get_a_hint(tmp_path):
     ssd = tmp_path / "SystemStructure.ssd"
     ssd.write_text("<x/>")
     for path, hint in ((ssd, "pass the folder that holds it"), (tmp_path / "nope.ssp", "no such file")):
-        proc = subprocess.run([sys.executable, "-m", "ftq_fmu.cosim", str(path)], capture_output=True, text=True)
+        proc = cosim_cli(path)
         assert proc.returncode == 2 and hint in proc.stderr, proc.stderr
 
 
 def test_plot_draws_the_recorded_outputs_of_any_model(types_fmu, tmp_path):
     png = tmp_path / "out.png"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "ftq_fmu.cosim",
-            str(types_fmu),
-            "-o",
-            str(tmp_path / "x.csv"),
-            "--plot",
-            str(png),
-            "-q",
-        ],
-        capture_output=True,
-        text=True,
-    )
+    proc = cosim_cli(types_fmu, "-o", tmp_path / "x.csv", "--plot", png, "-q")
     assert proc.returncode == 0, proc.stderr
     assert png.stat().st_size > 10_000
 
