@@ -186,6 +186,7 @@ CASES = [
     ("parameter that is not a number", lambda d: _ssv(d, "m", "Real", "abc"), {}, r"line \d+.*'abc' is not a valid"),
     ("step <= 0", lambda d: d, {"step": 0.0}, "must be a positive number"),
     ("step not dividing the interval", lambda d: d, {"step": 0.3}, "does not divide"),
+    ("an interval of 1e308 s (found by the fuzz test)", lambda d: d, {"start": -1e308}, "inf steps; at most 1e12"),
     ("--set of an unknown component", lambda d: d, {"parameters": {"nope.x": 1}}, "no component 'nope'"),
     ("--set of a wrongly typed value", lambda d: d, {"parameters": {"plant.substeps": "many"}}, "not a valid Integer"),
     ("zip slip (../)", lambda d: _zip_with(d, "../escaped.txt"), {}, "escape the extraction folder"),

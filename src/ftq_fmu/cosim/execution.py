@@ -156,6 +156,11 @@ class Execution:
         span = self.t_end - self.t0
         if not span > 0:
             raise SspError(f"stop time {self.t_end!r} must come after the start time {self.t0!r}", label)
+        if not span / self.h <= 1e12:  # also inf and nan: a stop time of 1e308 s, say
+            raise SspError(
+                f"[{self.t0!r}, {self.t_end!r}] in steps of {self.h!r} is {span / self.h:.3g} steps; at most 1e12",
+                label,
+            )
         self.n_steps = round(span / self.h)
         if self.n_steps < 1 or abs(self.n_steps * self.h - span) > 1e-9 * max(1.0, abs(span)):
             raise SspError(f"step {self.h!r} does not divide [{self.t0!r}, {self.t_end!r}] into whole steps", label)

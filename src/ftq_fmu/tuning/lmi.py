@@ -22,6 +22,8 @@ from functools import cached_property
 
 import numpy as np
 
+from ..core.differentiator import homogeneity_exponents, settling_time_bound
+
 PIECES = (0, 1)  # 0: the 0-limit (V <= 1), 1: the infinity-limit (V >= 1)
 
 
@@ -40,8 +42,8 @@ class Chain:
 
     @cached_property
     def nu(self) -> float:
-        """The homogeneity degree nu = mu / (1 + (m - 1) mu); rt_i = i nu."""
-        return self.mu / (1.0 + (self.m - 1) * self.mu)
+        """The homogeneity degree nu = mu / (1 + (m - 1) mu) = rt_1 (the differentiator's own)."""
+        return homogeneity_exponents(self.m, self.mu)[0]
 
     @cached_property
     def idx(self) -> np.ndarray:
@@ -63,7 +65,8 @@ class Chain:
 
     @cached_property
     def rt(self) -> np.ndarray:
-        return self.idx * self.nu
+        """rt_i = i nu: the exponents of eq. (12), as the differentiator computes them."""
+        return np.array(homogeneity_exponents(self.m, self.mu))
 
     def H(self, piece: int) -> np.ndarray:
         """Dilation weights: 0-limit r_1 = 1 - (i - 1) nu, infinity-limit r_2 = 1 + (i - 1) nu (paper's H_i)."""
@@ -83,11 +86,12 @@ class Chain:
         return 0.5 * ((gam / lam) ** rt + lam**rt)
 
     def settling_bound(self, alpha: float) -> float:
-        """T_max = 2 (1 + (m - 1) mu) / (alpha mu) = 2 / (alpha nu)."""
-        return 2.0 / (alpha * self.nu)
+        """T_max = 2 (1 + (m - 1) mu) / (alpha mu) = 2 / (alpha nu) (the differentiator's own)."""
+        return settling_time_bound(self.m, self.mu, alpha)
 
     def alpha_for(self, t_max: float) -> float:
-        return 2.0 / (t_max * self.nu)
+        """The alpha whose settling bound is ``t_max``."""
+        return settling_time_bound(self.m, self.mu, 1.0) / t_max
 
 
 def slice_matrices(chain: Chain, P: np.ndarray, L: np.ndarray, alpha: float, piece: int, lam, gam):
