@@ -145,7 +145,7 @@ def _reference_implicit_euler(z, gains, exponents, y, v, dt):
     return new
 
 
-@pytest.mark.parametrize("m", [4, 2])
+@pytest.mark.parametrize("m", [4, 2, 3])  # 4 and 2: the unrolled power sums; 3: the general ones
 def test_fast_implicit_euler_equals_the_reference_scheme(m):
     """Warm start and one power per iteration change nothing beyond 1e-12, relative to each
     estimate's scale (the larger of its value before and after the step: a step whose terms cancel
@@ -154,7 +154,7 @@ def test_fast_implicit_euler_equals_the_reference_scheme(m):
     from ftq_fmu.systems import tuned_differentiator
 
     gains, _ = tuned_differentiator()
-    L = gains.L4 if m == 4 else gains.L2
+    L = {4: gains.L4, 2: gains.L2}.get(m) or tuple(float(c) * 40.0**i for i, c in enumerate((3, 3, 1), 1))
     ch = ChainDifferentiator(L, gains.mu, [1.0] + [0.0] * (m - 1), "implicit_euler")
     rng = np.random.default_rng(3)
     ref = list(ch.z)

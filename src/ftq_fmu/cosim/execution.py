@@ -30,7 +30,7 @@ import numpy as np
 
 from ..errors import FmuError, SspError
 from ..ssp.model import System
-from ..ssp.reader import compatible
+from ..ssp.reader import check_connection_types
 from .algorithm import make_algorithm
 from .connections import DTYPES, Link, Slot
 from .slave import STORE_TYPE, Slave, Terminated
@@ -263,7 +263,6 @@ class Execution:
             self.out_ops[name] = groups
         self.recordable = list(self.var_types)
         # the system's own connectors: inputs and parameters are sources, outputs alias their source
-        fed_by = {c.end: c for c in self.system.connections}
         feeds: dict[str, list] = {}
         for c in self.system.connections:
             feeds.setdefault(c.start, []).append(c)
@@ -307,28 +306,18 @@ class Execution:
         for c in self.system.connections:
             where = f"{label}:{c.line} (connection {c})"
             src_t, dst_t = self.connector_types[c.start], self._end_type(c)
-            if not compatible(src_t, dst_t):
-                raise SspError(
-                    f"type mismatch: {src_t} {c.start} -> {dst_t} {c.end} (only Integer -> Real converts)", where
-                )
+            check_connection_types(c, src_t, dst_t, where)
             if c.end_element is None:
                 self.slots[c.end] = self.slots[c.start]
                 self.var_types[c.end] = self.var_types.get(c.start, src_t)
                 self.recordable.append(c.end)
                 continue
-            tr = c.transformation
-            if tr is not None and tr.kind == "linear" and dst_t != "Real":
-                raise SspError(f"ssc:LinearTransformation needs a Real target, {c.end} is {dst_t}", where)
-            if tr is not None and tr.kind in ("boolean", "integer") and {src_t, dst_t} != {tr.kind.capitalize()}:
-                raise SspError(
-                    f"a {tr.kind} mapping needs {tr.kind.capitalize()} connectors, not {src_t} -> {dst_t}", where
-                )
-            self.links.append(Link(self.slots[c.start], self.slots[c.end], tr, str(c)))
+            self.links.append(Link(self.slots[c.start], self.slots[c.end], c.transformation, str(c)))
             if c.start_element is None:
                 self.fanout.setdefault(c.start, []).append(self.slots[c.end])
         self.recordable += [n for n in self.system_inputs if n not in self.recordable]
-        self.fed_inputs = {c.end for c in self.system.connections if c.end_element is not None}
-        self.fed_by = fed_by
+        self.fed_by = {c.end: c for c in self.system.connections if c.end_element is not None}
+        self.fed_inputs = set(self.fed_by)
         self.stores = {t: (np.array(v, dtype=DTYPES[t]) if t in DTYPES else list(v)) for t, v in values.items()}
         # inputs nothing feeds and the SSD does not declare (a bare FMU's inputs are open by nature);
         # an input the SSD declares as a connector and leaves unconnected is open on purpose

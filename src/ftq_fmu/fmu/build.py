@@ -32,6 +32,7 @@ Command line: ``python -m ftq_fmu.fmu.build [--dest DIR] [--force] [NAME ...]``.
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import os
@@ -121,6 +122,7 @@ def paper_set(name: str) -> Path:
     return PARAMETERS / PAPER_SETS[name]
 
 
+@functools.lru_cache(maxsize=1)
 def python_runtime() -> dict:
     """The Python this build runs in, as an FMU's native loader and ``_runtime.py`` need it."""
     soname = sysconfig.get_config_var("INSTSONAME") or ""

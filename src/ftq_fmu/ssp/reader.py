@@ -215,7 +215,7 @@ def load_system(root: str | Path, ssd_name: str = SSD_NAME) -> System:
     return System(sys_el.get("name"), path, components, connections, _experiment(top, label), system_connectors)
 
 
-def _transformation(el, kinds: tuple, where: str) -> Transformation | None:
+def _transformation(el, where: str) -> Transformation | None:
     """The connection's transformation element (SSP 1.0 ssc:GTransformationChoice), if any."""
     found = [t for t in el if isinstance(t.tag, str) and t.tag.startswith(f"{{{SSC_NS}}}")]
     if not found:
@@ -223,15 +223,11 @@ def _transformation(el, kinds: tuple, where: str) -> Transformation | None:
     t = found[0]
     kind = t.tag.split("}")[1]
     if kind == "LinearTransformation":
-        if not {"Real"} >= set(kinds) - {None}:
-            raise SspError(f"ssc:LinearTransformation needs Real connectors, not {kinds[1]}", where)
         return Transformation(
             "linear", _float(t.get("factor", "1"), "factor", where), _float(t.get("offset", "0"), "offset", where)
         )
     if kind in ("BooleanMappingTransformation", "IntegerMappingTransformation"):
         type_ = "Boolean" if kind.startswith("Boolean") else "Integer"
-        if not {type_} >= set(kinds) - {None}:
-            raise SspError(f"ssc:{kind} needs {type_} connectors, not {'/'.join(str(k) for k in kinds)}", where)
         entries = tuple(
             (parse_value(type_, e.get("source"), where), parse_value(type_, e.get("target"), where))
             for e in t.iterfind("ssc:MapEntry", NS)
@@ -240,12 +236,29 @@ def _transformation(el, kinds: tuple, where: str) -> Transformation | None:
     raise SspError(f"transformation ssc:{kind} is not supported (linear, boolean and integer mappings are)", where)
 
 
-#: connector types a connection may join: equal types, Enumeration as Integer, and Integer -> Real
-#: (SSP 1.0, 5.3.4: an integer source converts to a real target)
+_NORMAL = {"Enumeration": "Integer"}
+
+
 def compatible(source: str | None, target: str | None) -> bool:
-    norm = {"Enumeration": "Integer"}
-    a, b = norm.get(source, source), norm.get(target, target)
+    """Connector types a connection may join: equal types, Enumeration as Integer, and Integer -> Real
+    (SSP 1.0, 5.3.4: an integer source converts to a real target).  None: not known yet."""
+    a, b = _NORMAL.get(source, source), _NORMAL.get(target, target)
     return a is None or b is None or a == b or (a, b) == ("Integer", "Real")
+
+
+def check_connection_types(c: Connection, source: str | None, target: str | None, where: str) -> None:
+    """The one rule for a connection's types, with its transformation; the reader applies it to the
+    types the SSD declares, the execution to the types the FMUs give (None: not known yet)."""
+    if not compatible(source, target):
+        raise SspError(f"type mismatch: {source} {c.start} -> {target} {c.end} (only Integer -> Real converts)", where)
+    tr = c.transformation
+    if tr is None:
+        return
+    if tr.kind == "linear" and _NORMAL.get(target, target) not in (None, "Real"):
+        raise SspError(f"ssc:LinearTransformation needs a Real target, {c.end} is {target}", where)
+    need = tr.kind.capitalize()
+    if tr.kind != "linear" and any(t is not None and _NORMAL.get(t, t) != need for t in (source, target)):
+        raise SspError(f"a {tr.kind} mapping needs {need} connectors, not {source} -> {target}", where)
 
 
 def _connections(sys_el, components, system_connectors, label) -> list[Connection]:
@@ -281,18 +294,10 @@ def _connections(sys_el, components, system_connectors, label) -> list[Connectio
             raise SspError(f"connection starts at {start.kind} connector {label_s}", where)
         if end.kind not in SINK_KINDS:
             raise SspError(f"connection ends at {end.kind} connector {label_e}", where)
-        if not compatible(start.type, end.type):
-            raise SspError(
-                f"type mismatch: {start.type} {label_s} -> {end.type} {label_e} (only Integer -> Real converts)", where
-            )
         conn = Connection(
-            el.get("startElement"),
-            start.name,
-            el.get("endElement"),
-            end.name,
-            _transformation(el, (start.type, end.type), where),
-            _line(el),
+            el.get("startElement"), start.name, el.get("endElement"), end.name, _transformation(el, where), _line(el)
         )
+        check_connection_types(conn, start.type, end.type, where)
         if conn.end in sinks:
             raise SspError(f"input {conn.end} is connected twice (also at line {sinks[conn.end].line})", where)
         sinks[conn.end] = conn

@@ -67,12 +67,11 @@ class ComponentSpec:
 class SystemSpec:
     name: str
     components: list[ComponentSpec]
-    connections: list[tuple[str, str, str, str]]  # (from comp, from connector, to comp, to connector); "" = system
+    connections: list[tuple[str, str, str, str]]  # (from comp, from connector, to comp, to connector)
     start_time: float = 0.0
     stop_time: float = 40.0
     step_size: float = 1e-3
     description: str = ""
-    inputs: dict[str, str] = field(default_factory=dict)  # the system's own input connectors -> SSP type
 
 
 def ssd_document(spec: SystemSpec) -> bytes:
@@ -83,11 +82,6 @@ def ssd_document(spec: SystemSpec) -> bytes:
     if spec.description:
         root.set("description", spec.description)
     system = etree.SubElement(root, _q(SSD_NS, "System"), name=spec.name)
-    if spec.inputs:
-        connectors = etree.SubElement(system, _q(SSD_NS, "Connectors"))
-        for cname, ctype in spec.inputs.items():
-            el = etree.SubElement(connectors, _q(SSD_NS, "Connector"), name=cname, kind="input")
-            etree.SubElement(el, _q(SSC_NS, ctype))
     elements = etree.SubElement(system, _q(SSD_NS, "Elements"))
     for c in spec.components:
         comp = etree.SubElement(
@@ -108,8 +102,8 @@ def ssd_document(spec: SystemSpec) -> bytes:
                 etree.SubElement(bindings, _q(SSD_NS, "ParameterBinding"), source=f"resources/{ssv}")
     conns = etree.SubElement(system, _q(SSD_NS, "Connections"))
     for a, ac, b, bc in spec.connections:
-        ends = {"startElement": a, "startConnector": ac, "endElement": b, "endConnector": bc}
-        etree.SubElement(conns, _q(SSD_NS, "Connection"), {k: v for k, v in ends.items() if v})
+        attrs = {"startElement": a, "startConnector": ac, "endElement": b, "endConnector": bc}
+        etree.SubElement(conns, _q(SSD_NS, "Connection"), attrs)
     de = etree.SubElement(
         root, _q(SSD_NS, "DefaultExperiment"), startTime=repr(spec.start_time), stopTime=repr(spec.stop_time)
     )
