@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from ftq_fmu.core.closed_loop import LoopConfig, simulate
+from ftq_fmu.closed_loop import LoopConfig, simulate
 from ftq_fmu.systems import build_system
 
 

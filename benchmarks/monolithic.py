@@ -11,7 +11,7 @@ import argparse
 import time
 import timeit
 
-from ftq_fmu.core.closed_loop import LoopConfig, simulate
+from ftq_fmu.closed_loop import LoopConfig, simulate
 from ftq_fmu.core.differentiator import FixedTimeDifferentiator
 
 

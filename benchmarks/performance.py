@@ -121,7 +121,7 @@ def main() -> None:
     ap.add_argument("--stop", type=float, default=10.0, help="simulated time of the floor comparison")
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
-    from ftq_fmu.core.closed_loop import LoopConfig, simulate
+    from ftq_fmu.closed_loop import LoopConfig, simulate
     from ftq_fmu.core.differentiator import FixedTimeDifferentiator
     from ftq_fmu.systems import REPO, build_system, tuned_differentiator
 

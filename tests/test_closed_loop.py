@@ -5,7 +5,7 @@ import csv
 import numpy as np
 import pytest
 
-from ftq_fmu.core.closed_loop import (
+from ftq_fmu.closed_loop import (
     ClosedLoopError,
     LoopConfig,
     analytic_tracking_error,

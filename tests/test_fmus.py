@@ -1,5 +1,7 @@
 """Each FMU alone, driven through fmpy, equals the numerical core; every FMU validates."""
 
+import re
+
 import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
@@ -34,8 +36,13 @@ def test_builds_are_current_and_bundle_their_core(fmus):
         assert built_hash(path) == source_hash(SPECS[name])
         files = zipfile.ZipFile(path).namelist()
         pkg = SPECS[name].package
-        assert f"resources/{pkg}/plant.py" in files and f"resources/{pkg}/_slave_base.py" in files
+        assert f"resources/{pkg}/core/plant.py" in files and f"resources/{pkg}/fmu/slave_base.py" in files
         assert not any("ftq_fmu/" in f for f in files)  # the FMU does not need this package
+        # the script and its vendored package import nothing of ftq_fmu: the build moved the import root
+        with zipfile.ZipFile(path) as zf:
+            code = [zf.read(f).decode() for f in files if f.endswith(".py")]
+        assert code and not any(re.search(r"^\s*(from|import) ftq_fmu\b", c, re.M) for c in code)
+        assert any(f"from {pkg}.core." in c for c in code)
 
 
 def test_model_description_has_units_and_initial_unknowns(fmus):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import ftq_fmu
-from ftq_fmu.core.closed_loop import LoopConfig, analytic_tracking_error, continuous_true_state, simulate
+from ftq_fmu.closed_loop import LoopConfig, analytic_tracking_error, continuous_true_state, simulate
 from ftq_fmu.core.trajectory import hover_reference
 from ftq_fmu.cosim.algorithm import gauss_seidel_order
 from ftq_fmu.cosim.manipulators import ScheduledOverride

@@ -20,7 +20,7 @@ import zipfile
 from dataclasses import asdict, fields
 from pathlib import Path
 
-from .core.closed_loop import PAPER_INITIAL_ESTIMATE
+from .closed_loop import PAPER_INITIAL_ESTIMATE
 from .core.controller import FLGains
 from .core.differentiator import ESTIMATE_NAMES, DifferentiatorGains
 from .core.params import QuadrotorParams

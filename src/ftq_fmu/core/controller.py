@@ -19,6 +19,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from .differentiator import (
+    ESTIMATE_NAMES,
+    ESTIMATE_UNITS,
+    VIRTUAL_INPUT_NAMES,
+    VIRTUAL_INPUT_UNITS,
+    settling_time_bound,
+)
 from .linearization import (
     check_domain,
     control_law,
@@ -28,8 +35,11 @@ from .linearization import (
     pole_placement_gains,
     rotation,
 )
-from .params import QuadrotorParams
-from .reconstruction import reconstruct
+from .params import MODEL_PARAMETERS, QuadrotorParams
+from .plant import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS
+from .reconstruction import RECONSTRUCTED_NAMES, RECONSTRUCTED_UNITS, reconstruct
+from .trajectory import REFERENCE_NAMES, REFERENCE_UNITS
+from .variables import Table, Variable, family, vector_parameters
 
 #: instants closer than this are the same (hosts pass t = t0 + k h, or a sum of k steps: 2.65 or
 #: 2.6499999999998 at k = 2650), so the hover hold ends at the same communication point in every host
@@ -72,6 +82,19 @@ class FLController:
         self.v = [0.0] * 4
         self.recon = [0.0] * 5
         self.holding = False
+
+    @classmethod
+    def from_parameters(cls, p: dict) -> FLController:
+        """The controller configured by its block parameters (``VARIABLES``); zeta0 = 0 means m g."""
+        return cls(
+            QuadrotorParams.from_parameters(p),
+            FLGains(tuple(p[n] for n in VARIABLES.group("K"))),
+            p["mode"],
+            p["hold_until"],
+            p["zeta0"] if p["zeta0"] != 0.0 else None,
+            p["eta0"],
+            p["zeta_min"],
+        )
 
     def compute(self, t: float, meas, ref) -> None:
         """Evaluate eq. (7) with the outer loop of Sec. 4.3 at time t.
@@ -124,3 +147,32 @@ class FLController:
         self.zeta += h * self.eta + 0.5 * h * h * ub1
         self.eta += h * ub1
         self.u[0] = self.zeta  # u1 = zeta: the thrust for the next step is the state at its start
+
+
+#: the paper's hover hold: T_max of the paper's differentiator (m = 4, mu = 0.02, alpha = 40)
+PAPER_HOLD = settling_time_bound(4, 0.02, 40.0)
+
+#: the FL controller block's variables (FMU ``FtqController``): ``z`` (estimated mode) or ``x`` (true
+#: mode) and ``ref`` in; ``u``, ``v``, ``recon``, ``extension`` and ``holding`` out
+VARIABLES = Table(
+    "controller",
+    "Feedback-linearising quadrotor controller (eq. 7, Secs. 4.2-4.3) with dynamic extension zeta, eta",
+    (
+        *MODEL_PARAMETERS,
+        *vector_parameters("K", FLGains().K, "K", "outer-loop gain K{i} (Sec. 4.3)"),
+        Variable("mode", "parameter", "estimated", "", "estimated: use X_hat..; true: use the plant state X..r"),
+        Variable("hold_until", "parameter", PAPER_HOLD, "s", "hover hold (ubar = 0, v = 0) while time < hold_until"),
+        Variable("zeta0", "parameter", 0.0, "N", "initial thrust state zeta; 0 means hover thrust m g"),
+        Variable("eta0", "parameter", 0.0, "N/s", "initial eta = d zeta / dt"),
+        Variable("zeta_min", "parameter", 1e-3, "N", "singularity guard: zeta <= zeta_min stops the run"),
+        *family(ESTIMATE_NAMES, "input", "z", ESTIMATE_UNITS, "estimate {} (estimated mode)"),
+        *family(REFERENCE_NAMES, "input", "ref", REFERENCE_UNITS, "reference {}"),
+        *family(STATE_NAMES, "input", "x", STATE_UNITS, "plant state {} (true mode only)"),
+        *family(INPUT_NAMES, "output", "u", INPUT_UNITS, "command {}"),
+        *family(VIRTUAL_INPUT_NAMES, "output", "v", VIRTUAL_INPUT_UNITS, "virtual input {}"),
+        *family([f"{n}_hat" for n in RECONSTRUCTED_NAMES], "output", "recon", RECONSTRUCTED_UNITS, "reconstructed {}"),
+        Variable("zeta", "output", 0.0, "N", "dynamic extension zeta (= u1)", "extension"),
+        Variable("eta", "output", 0.0, "N/s", "dynamic extension eta", "extension"),
+        Variable("holding", "output", 0.0, "", "1 while the hover hold is active", "holding"),
+    ),
+)

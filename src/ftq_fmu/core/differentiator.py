@@ -26,6 +26,7 @@ from math import comb, copysign, exp, log
 from operator import mul
 
 from .trajectory import derivative_names
+from .variables import Table, Variable, family, vector_parameters
 
 METHODS = ("rk4", "implicit_euler")
 CHANNELS = ("X", "Y", "Z", "psi")
@@ -274,6 +275,17 @@ class FixedTimeDifferentiator:
             for o, m in zip(offsets, CHANNEL_ORDERS)
         ]
 
+    @classmethod
+    def from_parameters(cls, p: dict) -> FixedTimeDifferentiator:
+        """The differentiator configured by its block parameters (``VARIABLES``)."""
+        gains = DifferentiatorGains(
+            tuple(p[n] for n in VARIABLES.group("L")),
+            tuple(p[n] for n in VARIABLES.group("L_psi")),
+            p["mu"],
+            p["alpha"],
+        )
+        return cls(gains, [p[n] for n in VARIABLES.group("z0")], p["method"], p["substeps"], p["linear"])
+
     @property
     def z(self) -> list[float]:
         return [v for ch in self.channels for v in ch.z]
@@ -286,3 +298,31 @@ class FixedTimeDifferentiator:
         """Advance all channels over h; y = measured [X, Y, Z, psi], v = virtual inputs (4)."""
         for ch, yi, vi in zip(self.channels, y, v):
             ch.step(float(yi), float(vi), h)
+
+
+MEASURED_NAMES = tuple(f"{ch}_meas" for ch in CHANNELS)
+VIRTUAL_INPUT_NAMES = ("v1", "v2", "v3", "v4")
+VIRTUAL_INPUT_UNITS = ("m/s4", "m/s4", "m/s4", "rad/s2")
+_DEFAULT = DifferentiatorGains()
+
+#: the differentiator block's variables (FMU ``FtqDifferentiator``): ``y`` and ``v`` in, ``z`` out
+VARIABLES = Table(
+    "differentiator",
+    "Fixed-time differentiator (eq. 12) for X, Y, Z (4 integrators) and psi (2)",
+    (
+        *vector_parameters("L", _DEFAULT.L4, "L", "gain L_{i} of the X, Y, Z differentiators"),
+        *vector_parameters("L_psi", _DEFAULT.L2, "L_psi", "gain L_{i} of the psi differentiator"),
+        Variable("mu", "parameter", _DEFAULT.mu, "", "homogeneity parameter mu in (0, 1)"),
+        Variable("alpha", "parameter", _DEFAULT.alpha, "", "alpha of Theorem 4.1 the gains were tuned for"),
+        Variable("substeps", "parameter", 1, "", "integration sub-steps per communication step"),
+        Variable("method", "parameter", "rk4", "", "integration scheme: rk4 or implicit_euler"),
+        Variable("linear", "parameter", False, "", "linear high-gain observer (exponents zero)"),
+        *family([f"{n}0" for n in ESTIMATE_NAMES], "parameter", "z0", ESTIMATE_UNITS, "initial estimate {}"),
+        *family(MEASURED_NAMES, "input", "y", ESTIMATE_UNITS[::4], "measured {}"),
+        *family(
+            VIRTUAL_INPUT_NAMES, "input", "v", VIRTUAL_INPUT_UNITS, "virtual input {}: model of the top derivative"
+        ),
+        *family(ESTIMATE_NAMES, "output", "z", ESTIMATE_UNITS, "estimate {}"),
+        Variable("T_max", "output", 0.0, "s", "settling-time bound 2(1+(m-1)mu)/(alpha mu)", "t_max"),
+    ),
+)

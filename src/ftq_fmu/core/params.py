@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+from .variables import dataclass_parameters, parameter_field
+
 
 @dataclass(frozen=True)
 class QuadrotorParams:
@@ -13,12 +15,12 @@ class QuadrotorParams:
     g: gravity [m/s^2]; Ix, Iy, Iz: principal moments of inertia [kg m^2].
     """
 
-    m: float = 2.0
-    d: float = 0.1
-    g: float = 9.81
-    Ix: float = 1.2416
-    Iy: float = 1.2416
-    Iz: float = 1.2416
+    m: float = parameter_field(2.0, "kg", "mass")
+    d: float = parameter_field(0.1, "m", "arm length: torques are d*[u2, u3, u4]")
+    g: float = parameter_field(9.81, "m/s2", "gravity (z axis down)")
+    Ix: float = parameter_field(1.2416, "kg.m2", "inertia about x")
+    Iy: float = parameter_field(1.2416, "kg.m2", "inertia about y")
+    Iz: float = parameter_field(1.2416, "kg.m2", "inertia about z")
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -33,16 +35,14 @@ class QuadrotorParams:
     def as_tuple(self) -> tuple[float, float, float, float, float, float]:
         return (self.m, self.d, self.g, self.Ix, self.Iy, self.Iz)
 
+    @classmethod
+    def from_parameters(cls, p: dict) -> QuadrotorParams:
+        """The parameters named as in ``MODEL_PARAMETERS`` out of a block's parameter values."""
+        return cls(**{v.name: p[v.name] for v in MODEL_PARAMETERS})
 
-#: (name, unit, description) of each model parameter, in the order of ``as_tuple``
-PARAMETER_INFO = (
-    ("m", "kg", "mass"),
-    ("d", "m", "arm length: torques are d*[u2, u3, u4]"),
-    ("g", "m/s2", "gravity (z axis down)"),
-    ("Ix", "kg.m2", "inertia about x"),
-    ("Iy", "kg.m2", "inertia about y"),
-    ("Iz", "kg.m2", "inertia about z"),
-)
+
+#: the rigid-body parameters as block variables (the plant, the FL controller and the PID declare them)
+MODEL_PARAMETERS = dataclass_parameters(QuadrotorParams, "model")
 
 
 class SingularityError(ArithmeticError):

@@ -14,22 +14,25 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from math import cos, radians, sin
 
-from .params import QuadrotorParams
+from .params import MODEL_PARAMETERS, QuadrotorParams
+from .plant import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS
+from .trajectory import REFERENCE_NAMES, REFERENCE_UNITS
+from .variables import Table, Variable, dataclass_parameters, family, parameter_field
 
 
 @dataclass(frozen=True)
 class PIDGains:
-    kp_xy: float = 1.0
-    kd_xy: float = 2.0
-    kp_z: float = 4.0
-    kd_z: float = 4.0
-    kp_att: float = 36.0
-    ki_att: float = 2.0
-    kd_att: float = 12.0
-    kp_yaw: float = 16.0
-    ki_yaw: float = 1.0
-    kd_yaw: float = 8.0
-    max_tilt_deg: float = 20.0
+    kp_xy: float = parameter_field(1.0, "1/s2", "X, Y position gain")
+    kd_xy: float = parameter_field(2.0, "1/s", "X, Y velocity gain")
+    kp_z: float = parameter_field(4.0, "1/s2", "Z position gain")
+    kd_z: float = parameter_field(4.0, "1/s", "Z velocity gain")
+    kp_att: float = parameter_field(36.0, "1/s2", "roll, pitch proportional gain")
+    ki_att: float = parameter_field(2.0, "1/s3", "roll, pitch integral gain")
+    kd_att: float = parameter_field(12.0, "1/s", "roll, pitch rate gain")
+    kp_yaw: float = parameter_field(16.0, "1/s2", "yaw proportional gain")
+    ki_yaw: float = parameter_field(1.0, "1/s3", "yaw integral gain")
+    kd_yaw: float = parameter_field(8.0, "1/s", "yaw rate gain")
+    max_tilt_deg: float = parameter_field(20.0, "deg", "clamp of the commanded roll and pitch")
 
 
 @dataclass
@@ -44,6 +47,11 @@ class PIDController:
         self._err = [0.0, 0.0, 0.0]
         self.u = [self.params.hover_thrust, 0.0, 0.0, 0.0]
         self.attitude_cmd = [0.0, 0.0]  # theta_d, phi_d
+
+    @classmethod
+    def from_parameters(cls, p: dict) -> PIDController:
+        """The PID configured by its block parameters (``VARIABLES``)."""
+        return cls(QuadrotorParams.from_parameters(p), PIDGains(**{v.name: p[v.name] for v in _GAINS}))
 
     def compute(self, t: float, x, ref) -> None:
         p, k = self.params, self.gains
@@ -70,3 +78,21 @@ class PIDController:
     def advance(self, h: float) -> None:
         """Integrate the attitude error integrals over h (held errors)."""
         self.integral = [self.integral[j] + h * self._err[j] for j in range(3)]
+
+
+_GAINS = dataclass_parameters(PIDGains, "gains")
+
+#: the PID block's variables (FMU ``FtqPid``): ``x`` and ``ref`` in, ``u`` and ``attitude_cmd`` out
+VARIABLES = Table(
+    "pid",
+    "Hierarchical PID baseline (Sec. 5.1); valid for tilt below 20 degrees",
+    (
+        *MODEL_PARAMETERS,
+        *_GAINS,
+        *family(STATE_NAMES, "input", "x", STATE_UNITS, "plant state {}"),
+        *family(REFERENCE_NAMES, "input", "ref", REFERENCE_UNITS, "reference {}"),
+        *family(INPUT_NAMES, "output", "u", INPUT_UNITS, "command {}"),
+        Variable("theta_d", "output", 0.0, "rad", "commanded pitch", "attitude_cmd"),
+        Variable("phi_d", "output", 0.0, "rad", "commanded roll", "attitude_cmd"),
+    ),
+)

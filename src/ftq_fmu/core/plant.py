@@ -12,13 +12,34 @@ from math import cos, sin, tan
 
 import numpy as np
 
-from .params import QuadrotorParams
+from .params import MODEL_PARAMETERS, QuadrotorParams
+from .variables import Table, Variable, family
 
 STATE_NAMES = ("X", "Y", "Z", "psi", "theta", "phi", "Vx", "Vy", "Vz", "p", "q", "r")
 INPUT_NAMES = ("u1", "u2", "u3", "u4")
 DISTURBANCE_NAMES = ("Fx", "Fy", "Fz", "Mp", "Mq", "Mr")
 OUTPUT_NAMES = ("X", "Y", "Z", "psi")
 STATE_UNITS = ("m", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
+INPUT_UNITS = ("N", "N", "N", "N")
+DISTURBANCE_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
+MEASURED_NAMES = tuple(f"{n}_meas" for n in OUTPUT_NAMES)
+
+#: the plant block's variables (FMU ``FtqPlant``): signals ``u`` and ``dist`` in, ``y`` and ``x`` out
+VARIABLES = Table(
+    "plant",
+    "Quadrotor rigid body (eq. 1 of the paper), RK4 over each communication step",
+    (
+        *MODEL_PARAMETERS,
+        *family([f"{n}0" for n in STATE_NAMES], "parameter", "x0", STATE_UNITS, "initial {}"),
+        Variable("substeps", "parameter", 1, "", "RK4 sub-steps per communication step"),
+        Variable("noise_amplitude", "parameter", 0.0, "", "bound a of the uniform noise [-a, a] on X_meas..psi_meas"),
+        Variable("noise_seed", "parameter", 0, "", "seed of the measurement noise"),
+        *family(INPUT_NAMES, "input", "u", INPUT_UNITS, "command {} (thrust; torques / d)"),
+        *family(DISTURBANCE_NAMES, "input", "dist", DISTURBANCE_UNITS, "aerodynamic disturbance {} (Remark 2.1)"),
+        *family(MEASURED_NAMES, "output", "y", STATE_UNITS[:4], "measured output {} (eq. 2, with noise)"),
+        *family(STATE_NAMES, "output", "x", STATE_UNITS, "true state {}"),
+    ),
+)
 
 
 def rigid_body_rhs(x, u, dist, params: QuadrotorParams) -> list[float]:
@@ -94,6 +115,12 @@ class Plant:
             raise ValueError(f"Plant initial state needs 12 entries {STATE_NAMES}, got {len(x0)}")
         self.x = x0
         self.y = self._measure()
+
+    @classmethod
+    def from_parameters(cls, p: dict) -> Plant:
+        """The plant configured by its block parameters (``VARIABLES``)."""
+        x0 = [p[n] for n in VARIABLES.group("x0")]
+        return cls(QuadrotorParams.from_parameters(p), x0, p["substeps"], p["noise_amplitude"], p["noise_seed"])
 
     def _measure(self) -> list[float]:
         y = self.x[:4]

@@ -12,6 +12,7 @@ from math import asin, cos, sin
 from .params import QuadrotorParams, SingularityError
 
 RECONSTRUCTED_NAMES = ("theta", "phi", "p", "q", "r")
+RECONSTRUCTED_UNITS = ("rad", "rad", "rad/s", "rad/s", "rad/s")
 
 
 def _asin_checked(value: float, name: str) -> float:

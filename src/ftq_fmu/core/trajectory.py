@@ -10,6 +10,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from math import cos, pi, sin
 
+from .variables import Table, Variable, family
+
+#: the paper's smoothstep lasts 30 s (Sec. 5); circles and figure-eights default to a 20 s period
+PAPER_DURATION = 30.0
+DEFAULT_PERIOD = 20.0
+
 
 def derivative_names(base: str, order: int) -> list[str]:
     """``[base, dbase, d2base, ...]`` up to the given derivative order."""
@@ -67,7 +73,7 @@ class Smoothstep:
 
     start: float = 0.0
     end: float = 1.0
-    duration: float = 30.0
+    duration: float = PAPER_DURATION
     t0: float = 0.0
 
     def __call__(self, t: float) -> tuple[float, ...]:
@@ -135,7 +141,7 @@ def hover_reference(x: float = 0.0, y: float = 0.0, z: float = 0.0, psi: float =
     return Reference(Constant(x), Constant(y), Constant(z), Constant(psi))
 
 
-def circle_reference(radius: float = 1.0, period: float = 20.0, altitude: float = 0.0) -> Reference:
+def circle_reference(radius: float = 1.0, period: float = DEFAULT_PERIOD, altitude: float = 0.0) -> Reference:
     """Horizontal circle through the origin's neighbourhood: X = R cos, Y = R sin, Z, psi constant."""
     return Reference(
         Sinusoid(radius, period, phase=pi / 2),
@@ -145,7 +151,7 @@ def circle_reference(radius: float = 1.0, period: float = 20.0, altitude: float 
     )
 
 
-def figure_eight_reference(size: float = 1.0, period: float = 20.0) -> Reference:
+def figure_eight_reference(size: float = 1.0, period: float = DEFAULT_PERIOD) -> Reference:
     """Lemniscate of Gerono: X = a sin(w t), Y = (a/2) sin(2 w t)."""
     return Reference(Sinusoid(size, period), Sinusoid(size / 2, period / 2), Constant(0.0), Constant(0.0))
 
@@ -162,10 +168,10 @@ def make_reference(
     kind: str = "smoothstep",
     start=(0.0, 0.0, 0.0, 0.0),
     end=(1.0, 1.0, 1.0, 1.0),
-    duration: float = 30.0,
+    duration: float = PAPER_DURATION,
     t_begin: float = 0.0,
     radius: float = 1.0,
-    period: float = 20.0,
+    period: float = DEFAULT_PERIOD,
 ) -> Reference:
     """Build a reference from flat parameters (as the Reference FMU and the SSP carry them).
 
@@ -188,3 +194,40 @@ def make_reference(
         base = circle_reference(radius, period) if kind == "circle" else figure_eight_reference(radius, period)
         return Reference(base.x, base.y, Constant(end[2]), Constant(end[3]))
     raise ValueError(f"unknown trajectory {kind!r}; choose one of {sorted(TRAJECTORIES)}")
+
+
+def reference_from_parameters(p: dict) -> Reference:
+    """The reference configured by its block parameters (``VARIABLES``)."""
+    return make_reference(
+        p["trajectory"],
+        [p[n] for n in VARIABLES.group("start")],
+        [p[n] for n in VARIABLES.group("end")],
+        p["duration"],
+        p["t_begin"],
+        p["radius"],
+        p["period"],
+    )
+
+
+_CHANNEL_UNITS = ("m", "m", "m", "rad")
+_CHANNELS = ("X", "Y", "Z", "psi")
+
+#: the reference block's variables (FMU ``FtqReference``): signal ``ref`` out
+VARIABLES = Table(
+    "reference",
+    "Reference trajectory: smoothstep (paper Sec. 5), hover, circle or figure_eight",
+    (
+        Variable("trajectory", "parameter", "smoothstep", "", f"one of {', '.join(TRAJECTORIES)}"),
+        *family(
+            [f"{c}_start" for c in _CHANNELS], "parameter", "start", _CHANNEL_UNITS, "smoothstep start value of {}"
+        ),
+        *family(
+            [f"{c}_end" for c in _CHANNELS], "parameter", "end", _CHANNEL_UNITS, "smoothstep end / set point {}", 1.0
+        ),
+        Variable("duration", "parameter", PAPER_DURATION, "s", "smoothstep duration"),
+        Variable("t_begin", "parameter", 0.0, "s", "smoothstep start time"),
+        Variable("radius", "parameter", 1.0, "m", "circle radius / figure-eight size"),
+        Variable("period", "parameter", DEFAULT_PERIOD, "s", "circle / figure-eight period"),
+        *family(REFERENCE_NAMES, "output", "ref", REFERENCE_UNITS, "reference {}"),
+    ),
+)

@@ -1,8 +1,10 @@
 """Build the ftq-fmu FMUs with pythonfmu.
 
 Each FMU is built from its slave script in ``slaves/`` plus a private copy of the numerical core
-(``ftq_fmu/core``) and the adapter base, bundled as the package ``ftqcore_<fmu>``: a built FMU
-needs only Python and numpy, and two FMUs never share a module name.  The build runs in a child
+(``ftq_fmu/core``, all of it) and the adapter (``slave_base.py``, ``_runtime.py``), bundled as the
+package ``ftqcore_<fmu>``: the slave imports ``ftq_fmu.core...`` and ``ftq_fmu.fmu.slave_base`` by
+their real names, and the build rewrites that one import root (``vendor``).  A built FMU needs
+only Python and numpy, and two FMUs never share a module name.  The build runs in a child
 process, because pythonfmu imports the slave script to read its variables and that copy must not
 stay in the process that later runs the FMUs.
 
@@ -36,6 +38,7 @@ import functools
 import hashlib
 import json
 import os
+import re
 import shutil
 import site
 import subprocess
@@ -96,14 +99,36 @@ class FmuBuildError(RuntimeError):
     """An FMU could not be built or does not validate."""
 
 
+#: the adapter modules an FMU carries (under fmu/ of its vendored package), besides its script and
+#: all of ``ftq_fmu/core`` (under core/)
+VENDORED_ADAPTER = ("slave_base.py", "_runtime.py")
+IMPORT_ROOT = "ftq_fmu"
+_IMPORT = re.compile(rf"^(\s*)(from|import) {IMPORT_ROOT}(?=[.\s])", re.M)
+
+
 def core_files() -> list[Path]:
-    """The core modules bundled into every FMU (the monolithic loop is not needed inside)."""
-    return sorted(p for p in CORE.glob("*.py") if p.name != "closed_loop.py")
+    """The core modules: every FMU carries all of them (and nothing else of the package but the adapter)."""
+    return sorted(CORE.glob("*.py"))
+
+
+def vendored_files() -> dict[str, Path]:
+    """{path inside the vendored package: source} for everything an FMU carries but its script."""
+    out = {f"core/{p.name}": p for p in core_files()}
+    out.update({f"fmu/{name}": HERE / name for name in VENDORED_ADAPTER})
+    return out
+
+
+def vendor(text: str, package: str, label: str) -> str:
+    """``text`` with its ``ftq_fmu`` imports moved to the import root ``package``."""
+    out = _IMPORT.sub(rf"\1\2 {package}", text)
+    if re.search(rf"^\s*(from|import) {IMPORT_ROOT}\b", out, re.M):
+        raise FmuBuildError(f"{label}: an import of {IMPORT_ROOT} is left after vendoring")
+    return out
 
 
 def _sources(spec: FmuSpec) -> list[Path]:
-    fixed = ["slave_base.py", "_runtime.py", "build.py", "documentation.py"]
-    return [HERE / "slaves" / spec.script, *(HERE / f for f in fixed), *sorted(NATIVE.glob("*.c")), *core_files()]
+    fixed = [HERE / "slaves" / spec.script, HERE / "build.py", HERE / "documentation.py"]
+    return [*fixed, *vendored_files().values(), *sorted(NATIVE.glob("*.c"))]
 
 
 def source_hash(spec: FmuSpec) -> str:
@@ -179,13 +204,16 @@ def _build_here(spec: FmuSpec, dest: Path) -> Path:
     with tempfile.TemporaryDirectory(prefix=f"ftq_{spec.name}_") as tmp:
         stage = Path(tmp)
         pkg = stage / spec.package
-        pkg.mkdir()
-        for f in core_files():
-            shutil.copy2(f, pkg / f.name)
-        shutil.copy2(HERE / "slave_base.py", pkg / "_slave_base.py")
-        shutil.copy2(HERE / "_runtime.py", pkg / "_runtime.py")
+        for sub in ("core", "fmu"):
+            (pkg / sub).mkdir(parents=True)
+            (pkg / sub / "__init__.py").write_text("")
+        # importing anything of the package first makes numpy importable (_runtime.py)
+        (pkg / "__init__.py").write_text("from .fmu import _runtime  # noqa: F401\n")
+        for rel, src in vendored_files().items():
+            (pkg / rel).write_text(vendor(src.read_text(), spec.package, str(src)))
         script = stage / spec.script
-        shutil.copy2(HERE / "slaves" / spec.script, script)
+        source = HERE / "slaves" / spec.script
+        script.write_text(vendor(source.read_text(), spec.package, str(source)))
         (stage / HASH_FILE).write_text(source_hash(spec) + "\n")
         (stage / RUNTIME_FILE).write_text(json.dumps(python_runtime(), indent=1) + "\n")
         out = FmuBuilder.build_FMU(

@@ -1,9 +1,11 @@
 """Adapter layer shared by the ftq-fmu pythonfmu slaves.
 
-Bundled into every FMU inside that FMU's own core package (``ftqcore_<fmu>._slave_base``), so two
-FMUs never share a module name.  It holds no model equations: a slave declares its variables and
-implements ``build`` (create the core objects from the parameters), ``publish_initial`` (the
-outputs at the start time) and ``step``.
+Slaves import it, and the core, by their real names (``ftq_fmu.fmu.slave_base``,
+``ftq_fmu.core.plant``); the build vendors both into the FMU under that FMU's own import root
+(``ftqcore_<fmu>``), so two FMUs never share a module name.  It holds no model equations: a slave
+names its block's variable table (``variables``, from ``ftq_fmu.core``), which this class turns into
+FMI variables, and implements ``build(p)`` (create the core object from the parameter values),
+``publish`` (write the outputs) and ``step``, reading and writing the table's named signals.
 
 Behaviour every slave inherits:
 - values live in one list indexed by value reference; ``get_real``/``set_real`` are overridden to
@@ -50,11 +52,19 @@ def _start_values(resources) -> dict:
         return {}
 
 
-class AdapterSlave(Fmi2Slave):
-    """Base class: declare variables with ``parameter``/``input``/``output``; override the hooks."""
+class BlockSlave(Fmi2Slave):
+    """Base class: ``variables`` is the core block's table (``ftq_fmu.core.variables.Table``); a slave
+    implements ``build(p)`` (create the core object from the parameter values ``p``), ``publish()``
+    (write the outputs) and ``step(t, h)``, reading and writing named signals."""
 
     author = "ftq-fmu"
     license = "MIT"
+    variables = None  # the block's Table
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.variables is not None:
+            cls.description = cls.variables.description
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
@@ -65,6 +75,8 @@ class AdapterSlave(Fmi2Slave):
         self._outputs: list[int] = []
         self._real_outputs: list[int] = []
         self._real_vrs: set[int] = set()
+        self._signals: dict[str, list[int]] = {}
+        self._parameters: list[str] = []
         self._dirty = True
         self._initializing = False
         self._failed: str | None = None
@@ -72,18 +84,29 @@ class AdapterSlave(Fmi2Slave):
         self.time = 0.0
         self._starts = _start_values(self.resources)
         self._spans: dict[int, tuple] = {}
+        for v in self.variables:
+            vr = self._declare(v)
+            if v.group:
+                self._signals.setdefault(v.group, []).append(vr)
         self.log(f"{self.instance_name}: {_runtime.describe()}", category="logAll")
 
     # -- declaration -------------------------------------------------------------------------
-    def _declare(self, name, start, type_, unit, description, **kw) -> int:
+    _KINDS = {
+        "parameter": {"causality": Fmi2Causality.parameter, "variability": Fmi2Variability.fixed},
+        "input": {"causality": Fmi2Causality.input, "variability": Fmi2Variability.continuous},
+    }
+
+    def _declare(self, v) -> int:
+        """Register the table's variable ``v``; its start is the built FMU's start value, else the default."""
         vr = len(self._x)
-        self._x.append(_CASTS[type_](self._starts.get(name, start)))
+        type_ = v.type
+        self._x.append(_CASTS[type_](self._starts.get(v.name, v.default)))
         self._type.append(type_)
         if type_ == "Real":
             self._real_vrs.add(vr)
-        self._vr[name] = vr
-        if unit:
-            self._units[name] = unit
+        self._vr[v.name] = vr
+        if v.unit:
+            self._units[v.name] = v.unit
 
         def getter(vr=vr):  # used by pythonfmu for start values; getReal goes through get_real
             return self._x[vr]
@@ -92,62 +115,34 @@ class AdapterSlave(Fmi2Slave):
             self._x[vr] = value
             self._dirty = True
 
-        var = _TYPES[type_](name, description=description, getter=getter, setter=setter, **kw)
+        if v.causality == "output":
+            discrete = type_ != "Real"
+            kind = {
+                "causality": Fmi2Causality.output,
+                "variability": Fmi2Variability.discrete if discrete else Fmi2Variability.continuous,
+                "initial": Fmi2Initial.calculated,
+            }
+            self._outputs.append(vr)
+            if not discrete:
+                self._real_outputs.append(vr)
+        else:
+            kind = self._KINDS[v.causality]
+            if v.causality == "parameter":
+                self._parameters.append(v.name)
+        var = _TYPES[type_](v.name, description=v.description, getter=getter, setter=setter, **kind)
         self.register_variable(var)
         assert var.value_reference == vr
         return vr
 
-    def parameter(self, name, start, unit="", description="", type_="Real") -> int:
-        return self._declare(
-            name,
-            start,
-            type_,
-            unit,
-            description,
-            causality=Fmi2Causality.parameter,
-            variability=Fmi2Variability.fixed,
-        )
-
-    def input(self, name, start=0.0, unit="", description="") -> int:
-        return self._declare(
-            name,
-            start,
-            "Real",
-            unit,
-            description,
-            causality=Fmi2Causality.input,
-            variability=Fmi2Variability.continuous,
-        )
-
-    def output(self, name, unit="", description="", type_="Real") -> int:
-        vr = self._declare(
-            name,
-            0.0 if type_ == "Real" else 0,
-            type_,
-            unit,
-            description,
-            causality=Fmi2Causality.output,
-            variability=Fmi2Variability.continuous if type_ == "Real" else Fmi2Variability.discrete,
-            initial=Fmi2Initial.calculated,
-        )
-        self._outputs.append(vr)
-        self._real_outputs = [i for i in self._outputs if self._type[i] == "Real"]
-        return vr
-
-    def model_parameters(self, info, defaults) -> None:
-        """Declare the rigid-body parameters: ``info`` = (name, unit, description), ``defaults`` values."""
-        self._model_names = [name for name, _, _ in info]
-        for (name, unit, desc), start in zip(info, defaults):
-            self.parameter(name, start, unit, desc)
-
-    def model_values(self) -> list[float]:
-        """The current values of the parameters declared by ``model_parameters``, in order."""
-        return [self._x[self._vr[n]] for n in self._model_names]
-
     # -- value access for subclasses -----------------------------------------------------------
+    def parameters(self) -> dict:
+        """{parameter name: current value}: what ``build`` gets."""
+        x, vr = self._x, self._vr
+        return {n: x[vr[n]] for n in self._parameters}
+
     def _span(self, vrs):
-        """A slice for a group of consecutive value references (a group declared in one go), else
-        None; computed once per group (the cache holds the list, so its id cannot be reused)."""
+        """A slice for a group of consecutive value references (a signal), else None; computed once
+        per signal (the cache holds the list, so its id cannot be reused)."""
         entry = self._spans.get(id(vrs))
         if entry is None or entry[0] is not vrs:
             first = vrs[0] if len(vrs) else 0
@@ -155,34 +150,45 @@ class AdapterSlave(Fmi2Slave):
             entry = self._spans[id(vrs)] = (vrs, slice(first, first + len(vrs)) if contiguous else None)
         return entry[1]
 
-    def values(self, vrs) -> list:
+    def _values(self, vrs) -> list:
         span = self._span(vrs)
         x = self._x
         return x[span] if span is not None else [x[i] for i in vrs]
 
-    def value(self, name: str):
-        return self._x[self._vr[name]]
+    def read(self, signal: str) -> list:
+        """The current values of a named signal (an input group of the table)."""
+        return self._values(self._signals[signal])
 
-    def write(self, vrs, values) -> None:
+    def write(self, signal: str, values) -> None:
+        """Set a named signal (an output group of the table)."""
+        vrs = self._signals[signal]
         span = self._span(vrs)
         x = self._x
         if span is not None:
             if len(values) != span.stop - span.start:
-                raise ValueError(f"{len(values)} values for {span.stop - span.start} variables")
+                raise ValueError(f"{len(values)} values for the {span.stop - span.start} variables of {signal!r}")
             x[span] = values
             return
-        for i, v in zip(vrs, values):
+        for i, v in zip(vrs, values, strict=True):
             x[i] = v
 
-    def vrs(self, names) -> list[int]:
-        return [self._vr[n] for n in names]
+    def communication_point(self, t: float, h: float) -> float:
+        """The end of the step: t0 + (k + 1) h exactly when that is what a fixed-step host means
+        (t + h can differ from it in the last bit)."""
+        n = (t + h - self.start_time) / h
+        k = round(n)
+        return self.start_time + k * h if abs(n - k) < 1e-9 else t + h
 
     # -- hooks ---------------------------------------------------------------------------------
-    def build(self) -> None:
-        """Create the core objects from the current parameter values."""
+    def build(self, p: dict) -> None:
+        """Create the core objects from the parameter values ``p``."""
+
+    def publish(self) -> None:
+        """Write the outputs from the core objects."""
 
     def publish_initial(self) -> None:
         """Write the outputs at the start time (may use the current inputs)."""
+        self.publish()
 
     def step(self, t: float, h: float) -> None:
         """Advance the core objects from t to t + h and write the outputs."""
@@ -199,7 +205,7 @@ class AdapterSlave(Fmi2Slave):
     def _refresh(self) -> None:
         self._dirty = False
         try:
-            self.build()
+            self.build(self.parameters())
             self.publish_initial()
         except Exception as exc:  # noqa: BLE001 - reported through the FMI logger
             self._fail("initialisation", exc)
@@ -223,7 +229,7 @@ class AdapterSlave(Fmi2Slave):
         try:
             self.step(self.time, float(step_size))
             # one check in the common case: a NaN or an infinity makes the sum non-finite
-            total = sum(self.values(self._real_outputs))
+            total = sum(self._values(self._real_outputs))
             if not math.isfinite(total):
                 x = self._x
                 bad = [n for n, i in self._vr.items() if i in self._real_outputs and not math.isfinite(x[i])]

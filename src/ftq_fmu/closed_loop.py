@@ -22,14 +22,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..timeseries import TimeSeries
-from .controller import FLController, FLGains
-from .differentiator import ESTIMATE_NAMES, DifferentiatorGains, FixedTimeDifferentiator
-from .params import QuadrotorParams
-from .pid import PIDController, PIDGains
-from .plant import DISTURBANCE_NAMES, OUTPUT_NAMES, STATE_NAMES, Plant
-from .reconstruction import RECONSTRUCTED_NAMES
-from .trajectory import REFERENCE_NAMES, Reference, paper_reference
+from .core.controller import FLController, FLGains
+from .core.differentiator import ESTIMATE_NAMES, DifferentiatorGains, FixedTimeDifferentiator
+from .core.params import QuadrotorParams
+from .core.pid import PIDController, PIDGains
+from .core.plant import DISTURBANCE_NAMES, OUTPUT_NAMES, STATE_NAMES, Plant
+from .core.reconstruction import RECONSTRUCTED_NAMES
+from .core.trajectory import REFERENCE_NAMES, Reference, paper_reference
+from .timeseries import TimeSeries
 
 #: Initial differentiation errors of Sec. 5.2: 1 m on X and Y, 0 on Z, 0.1 rad on psi.
 PAPER_INITIAL_ESTIMATE = (1.0, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0, 0.1, 0)
@@ -185,8 +185,8 @@ def continuous_true_state(cfg: LoopConfig, t_eval, rtol: float = 1e-12, atol: fl
     """
     from scipy.integrate import solve_ivp
 
-    from .linearization import control_law, extend_state, lie_derivatives, outer_loop
-    from .plant import rigid_body_rhs
+    from .core.plant import rigid_body_rhs
+    from .core.linearization import control_law, extend_state, lie_derivatives, outer_loop
 
     params, K = cfg.params, cfg.fl_gains.K
     zeta0 = params.hover_thrust if cfg.zeta0 is None else cfg.zeta0
