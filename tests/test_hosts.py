@@ -156,8 +156,9 @@ def read_ecos_csv(path: Path) -> dict[str, np.ndarray]:
 
 
 @pytest.mark.slow
-def test_ecos_runs_system_ssp_with_the_paper_parameter_set(tmp_path):
-    """``ecos simulate --path system.ssp --parameterSet paper``: the same run as our master."""
+@pytest.mark.parametrize("parameter_set", ["paper", "noise"])
+def test_ecos_runs_system_ssp_with_a_parameter_set(tmp_path, parameter_set):
+    """``ecos simulate --path system.ssp --parameterSet NAME``: the same run as our master's ``--parameter-set``."""
     from ftq_fmu.systems import REPO, ensure_system
 
     exe = ecos_binary(tmp_path)
@@ -173,26 +174,34 @@ def test_ecos_runs_system_ssp_with_the_paper_parameter_set(tmp_path):
         "--stopTime",
         str(stop),
         "--parameterSet",
-        "paper",
+        parameter_set,
     ]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=BARE_ENV, timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     theirs = read_ecos_csv(tmp_path / "system.csv")
-    ours = ftq_fmu.run(archive, stop=stop, variables="all")
+    ours = ftq_fmu.run(archive, parameter_set=parameter_set, stop=stop, variables="all")
     compared = [k for k in theirs if k in ours.results.columns]
     assert len(compared) >= 60  # every Real output of the four components
     worst = max(np.max(np.abs(np.asarray(ours[k]) - theirs[k])) for k in compared)
     assert worst <= 5e-7 + 1e-12  # ecos writes 6 decimals
-    assert np.ptp(theirs["differentiator.X_hat"]) > 0.5  # it moved: the estimate converged from 1 m
+    if parameter_set == "paper":
+        assert np.ptp(theirs["differentiator.X_hat"]) > 0.5  # it moved: the estimate converged from 1 m
+    else:  # the noise is there, and the same draws
+        assert np.std(theirs["plant.X_meas"] - theirs["plant.X"]) > 4e-4
 
 
-def test_the_noise_set_is_named_for_ecos():
-    """Every set of a system carries that system's variant name; the FMU defaults are the paper's."""
+def test_every_first_set_is_the_paper_and_variants_are_named():
+    """libcosim and ecos take a component's first set as its default: in every system it is ``paper``."""
     from ftq_fmu.ssp.reader import ssv_name
-    from ftq_fmu.systems import SET_NAMES, SSP_DIR
+    from ftq_fmu.systems import SSP_DIR, _ssd_resources, system_names
 
-    for fname, name in SET_NAMES.items():
-        assert ssv_name(SSP_DIR / "parameters" / fname) == name
+    names = set()
+    for system in system_names():
+        _, ssvs = _ssd_resources(SSP_DIR / "systems" / f"{system}.ssd")
+        names |= {ssv_name(SSP_DIR / "parameters" / f) for f in ssvs}
+    assert names == {"paper", "noise"}
+    for f in ("plant.ssv", "differentiator.ssv", "controller.ssv", "controller_true.ssv"):
+        assert ssv_name(SSP_DIR / "parameters" / f) == "paper"
 
 
 def test_pythonpath_of_this_process_is_untouched_by_an_fmu(fmus):
@@ -229,15 +238,23 @@ def test_differentiator_fmu_start_values_pass_the_certificate_check(fmus, m):
     assert certificate.check(untuned, grid=(120, 120))["margin"] < 0
 
 
-def test_every_fmu_defaults_to_the_paper_parameter_sets(fmus):
-    """With no SSP around it, each FMU's start values are those of the paper system's parameter set."""
+def test_every_fmu_defaults_to_its_table_and_the_paper_set(fmus):
+    """With no SSP around it, an FMU's start values are its block's table defaults with the paper's
+    parameter set over them (an FMU without one: the defaults)."""
+    from ftq_fmu.core.variables import all_tables
     from ftq_fmu.fmu.build import PAPER_SETS, paper_values, read_start_values
 
+    blocks = {"FtqPlant": "plant", "FtqDifferentiator": "differentiator", "FtqController": "controller"}
+    blocks.update({"FtqReference": "reference", "FtqPid": "pid"})
+    tables = all_tables()
     for name, ssv in PAPER_SETS.items():
         starts = read_start_values(fmus[name])
         values = paper_values(name)
-        assert values, ssv
-        assert {k: starts[k] for k in values} == values, ssv
+        assert bool(values) == bool(ssv), name
+        expected = {**tables[blocks[name]].defaults(), **values}
+        assert {k: starts[k] for k in expected} == expected, name
+        inputs = {v.name for v in tables[blocks[name]].of("input")}
+        assert set(starts) == set(expected) | inputs, name
 
 
 def test_tuner_writes_certified_start_values_into_an_fmu(fmus, tmp_path):

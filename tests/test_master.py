@@ -14,7 +14,7 @@ from ftq_fmu.core.trajectory import hover_reference
 from ftq_fmu.cosim.algorithm import gauss_seidel_order
 from ftq_fmu.cosim.manipulators import ScheduledOverride
 from ftq_fmu.ssp.archive import safe_extract
-from ftq_fmu.systems import REPO, build_system, system_specs, tuned_differentiator
+from ftq_fmu.systems import REPO, build_system, system_names, tuned_differentiator
 
 T10 = 10.0
 TUNED = tuned_differentiator()
@@ -22,7 +22,7 @@ TUNED = tuned_differentiator()
 
 @pytest.fixture(scope="module")
 def archives():
-    return {name: build_system(name) for name in system_specs()}
+    return {name: build_system(name) for name in system_names()}
 
 
 def compare(cosim, mono):

@@ -120,7 +120,7 @@ def _undeclared_input(d):
     return d
 
 
-def _ssv(d, name, type_, value, file="plant.ssv"):
+def _ssv(d, name, type_, value, file="controller_true.ssv"):
     p = d / "resources" / file
     text = p.read_text()
     add = f'<ssv:Parameter name="{name}"><ssv:{type_} value="{value}"/></ssv:Parameter>'
@@ -170,18 +170,18 @@ CASES = [
     ("input connected twice", _connected_twice, {}, "controller.X_d is connected twice"),
     ("unconnected input (strict policy)", _undeclared_input, {"strict_inputs": True}, r"unconnected inputs.*plant\.Fx"),
     ("parameter naming an unknown variable", lambda d: _ssv(d, "nope", "Real", "1"), {}, "no variable 'nope'"),
-    ("non-finite parameter", lambda d: _ssv(d, "m", "Real", "NaN"), {}, "plant.ssv:\\d+ .*'m'.* is not finite"),
+    ("non-finite parameter", lambda d: _ssv(d, "m", "Real", "NaN"), {}, "controller_true.ssv:\\d+ .*'m'.* is not finite"),
     (
         "non-finite parameter the schema rejects",
         lambda d: _ssv(d, "m", "Real", "inf"),
         {},
-        r"plant.ssv: does not validate.*line \d+.*'inf'",
+        r"controller_true.ssv: does not validate.*line \d+.*'inf'",
     ),
     (
         "wrongly typed parameter",
         lambda d: _ssv(d, "m", "Integer", "2"),
         {},
-        "plant.m is Real but the binding gives Integer",
+        "controller.m is Real but the binding gives Integer",
     ),
     ("parameter that is not a number", lambda d: _ssv(d, "m", "Real", "abc"), {}, r"line \d+.*'abc' is not a valid"),
     ("step <= 0", lambda d: d, {"step": 0.0}, "must be a positive number"),

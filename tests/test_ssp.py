@@ -1,4 +1,4 @@
-"""SSP sources and archives: schema-valid, current, and read the way SSP 1.0 says."""
+"""SSP sources and archives: schema-valid, checked against the FMUs, parameter sets chosen by name."""
 
 import zipfile
 
@@ -6,15 +6,13 @@ import pytest
 from fmpy.ssp.ssd import read_ssd, read_ssv
 from lxml import etree
 
-from ftq_fmu.ssp.reader import load_system, open_package
+from ftq_fmu.errors import SspError
+from ftq_fmu.fmu.build import build as build_fmus
+from ftq_fmu.ssp.check import check_against_fmus
+from ftq_fmu.ssp.reader import load_system, open_package, select_sets
 from ftq_fmu.ssp.reader import read_ssv as _read_ssv
 from ftq_fmu.ssp.xmlsafe import schema_errors
-from ftq_fmu.systems import SSP_DIR, build_system, generated_sources, system_specs
-
-
-def test_committed_sources_are_current():
-    stale = [str(p) for p, data in generated_sources().items() if not p.is_file() or p.read_bytes() != data]
-    assert not stale, f"run `python -m ftq_fmu.systems --sources`: stale {stale}"
+from ftq_fmu.systems import SSP_DIR, _ssd_resources, build_system, check_sources, system_names
 
 
 @pytest.mark.parametrize(
@@ -30,7 +28,7 @@ def test_sources_validate_against_fmpy_xsd(path):
 
 @pytest.fixture(scope="module")
 def archives():
-    return {name: build_system(name) for name in system_specs()}
+    return {name: build_system(name) for name in system_names()}
 
 
 def test_archive_layout(archives):
@@ -38,7 +36,7 @@ def test_archive_layout(archives):
         names = zipfile.ZipFile(path).namelist()
         assert "SystemStructure.ssd" in names
         assert all(n == "SystemStructure.ssd" or n.startswith("resources/") for n in names)
-        assert any(n.endswith(".fmu") for n in names) and any(n.endswith(".ssv") for n in names)
+        assert any(n.endswith(".fmu") for n in names)
         read_ssd(str(path), validate=True)  # fmpy reads and schema-validates the archive's SSD
 
 
@@ -53,17 +51,65 @@ def test_default_system_structure(archives):
     for name in ("L[1]", "L[4]", "L_psi[2]", "method"):
         assert sys_.components["differentiator"].parameters[name].value == tuned[name]
     assert tuned["method"] == "implicit_euler" and tuned["L[4]"] > 1e7  # certified, not the untuned 20736
-    assert sys_.components["controller"].parameters["mode"].value == "estimated"
+    # a set states only what differs from the FMUs' start values (the blocks' tables)
+    assert set(sys_.components["controller"].parameters) == {"hold_until"}
+    assert sys_.components["reference"].parameters == {}
+    assert sys_.parameter_sets == ("paper", "noise")
     assert len(sys_.connections) == 18 + 4 + 14 + 4 + 4
     # the open inputs are declared (and left unconnected): the disturbances and the true-state inputs
     assert {"Fx", "Mr"} <= set(sys_.components["plant"].connectors) and "X" in sys_.components["controller"].connectors
 
 
-def test_later_binding_takes_priority(archives):
+def test_parameter_sets_are_chosen_by_name(archives):
+    """``noise`` is a parameter set of the default system, not another SSD; each set is a delta."""
+    with open_package(archives["system"]) as root:
+        noise = load_system(root, parameter_set="noise").components
+        value = lambda comp, name: noise[comp].parameters[name].value  # noqa: E731
+        assert value("plant", "noise_amplitude") == 1e-3 and value("plant", "noise_seed") == 1
+        assert value("differentiator", "alpha") == 8.0 and value("differentiator", "X_hat0") == 0.0
+        assert value("controller", "hold_until") == 0.0 and noise["reference"].parameters == {}
+        with pytest.raises(SspError, match="no parameter set named 'nosie'; the system has: paper, noise"):
+            load_system(root, parameter_set="nosie")
     with open_package(archives["system_true"]) as root:
         ctrl = load_system(root).components["controller"]
     assert ctrl.parameters["mode"].value == "true" and ctrl.parameters["hold_until"].value == 0.0
-    assert ctrl.parameters["K[1]"].value == 16.0  # from the first binding
+
+
+def test_set_selection_follows_libcosim():
+    """None: each owner's first set; a name: every binding of that name, later ones taking priority."""
+    a, b, c = ("k", "a"), ("k", "b"), ("j", "c")
+    bindings = [("paper", [a]), ("noise", [b]), ("paper", [c])]
+    assert select_sets(bindings, None) == [a, c]
+    assert select_sets(bindings, "noise") == [b]
+    assert select_sets(bindings, "other") == [] and select_sets([], None) == []
+
+
+def test_sources_are_checked_against_the_fmus():
+    for name in system_names():
+        check_sources(name)  # raises on any mismatch
+
+
+@pytest.mark.parametrize(
+    "edit,pattern",
+    [
+        (("plant_noise.ssv", "noise_seed", "noise_sed"), r"plant_noise.ssv:\d+ .*no variable 'noise_sed'.*noise_seed"),
+        (("plant_noise.ssv", '<ssv:Integer value="1"/>', '<ssv:Real value="1"/>'), "a Real value for .*Integer"),
+        (("system.ssd", 'name="X_hat"', 'name="X_hatt"'), r"system.ssd:\d+ \(connector differentiator.X_hatt\)"),
+        (("system.ssd", 'name="u1" kind="output"', 'name="u1" kind="input"'), "declared input, but .* as output"),
+    ],
+)
+def test_a_mistake_in_a_source_names_the_file_and_line(tmp_path, edit, pattern):
+    fname, old, new = edit
+    ssd = SSP_DIR / "systems" / "system.ssd"
+    fmus, ssvs = _ssd_resources(ssd)
+    fmu_dir = build_fmus()[0].parent
+    files = {"system.ssd": ssd, **{s: SSP_DIR / "parameters" / s for s in ssvs}}
+    text = files[fname].read_text()
+    assert old in text
+    (tmp_path / fname).write_text(text.replace(old, new, 1))
+    files[fname] = tmp_path / fname
+    with pytest.raises(SspError, match=pattern):
+        check_against_fmus(files["system.ssd"], {f: fmu_dir / f for f in fmus}, {s: files[s] for s in ssvs})
 
 
 def test_rebuild_only_when_stale(archives):

@@ -46,7 +46,8 @@ def is_quadrotor(columns) -> bool:
 def run(ssp: str | Path = "system.ssp", *, build: bool = True, keep_results: bool = True, **kwargs) -> RunResult:
     """Run an SSP system or FMU and return its results, and the quadrotor metrics where they apply.
 
-    ``kwargs`` as for ``ftq_fmu.cosim.run.simulate``: ``start``, ``stop``, ``step``, ``algorithm``,
+    ``kwargs`` as for ``ftq_fmu.cosim.run.simulate``: ``parameter_set`` (the SSD's sets of that
+    name, e.g. ``"noise"``; default each component's first), ``start``, ``stop``, ``step``, ``algorithm``,
     ``parameters`` (``component.variable`` or a system input, applied after the SSV bindings),
     ``output`` (CSV, also written when the run fails, up to the failure), ``variables`` (default:
     what the summary and the run figure need, ``default_columns``; ``"all"``: every output),

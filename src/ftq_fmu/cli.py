@@ -65,7 +65,14 @@ def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
     ap.add_argument("--stop", type=float, help="stop time [s] (default: DefaultExperiment)")
     ap.add_argument("--step", type=float, help="communication step [s] (default: OSP baseStepSize)")
     ap.add_argument("--algorithm", default="jacobi", choices=["jacobi", "gauss-seidel"])
-    ap.add_argument("--output", "-o", type=Path, help="CSV of the recorded outputs (default results/<name>.csv)")
+    ap.add_argument(
+        "--parameter-set",
+        metavar="NAME",
+        help="apply the SSD's parameter sets of this name (default: each component's first set)",
+    )
+    ap.add_argument(
+        "--output", "-o", type=Path, help="CSV of the recorded outputs (default results/<name>[-<set>].csv)"
+    )
     ap.add_argument(
         "--variables",
         help="comma-separated component.variable list to record, or 'all' (default: "
@@ -101,8 +108,10 @@ def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
 def run_main(argv=None, project: bool = True) -> int:
     """The master's command line; ``project=False`` is the generic runner (no build, no metrics)."""
     args = build_parser("run.py" if project else "python -m ftq_fmu.cosim").parse_args(argv)
-    out = args.output or Path("results") / f"{args.ssp.stem}.csv"
+    stem = args.ssp.stem + (f"-{args.parameter_set}" if args.parameter_set else "")
+    out = args.output or Path("results") / f"{stem}.csv"
     options = dict(
+        parameter_set=args.parameter_set,
         start=args.start,
         stop=args.stop,
         step=args.step,

@@ -185,8 +185,8 @@ def continuous_true_state(cfg: LoopConfig, t_eval, rtol: float = 1e-12, atol: fl
     """
     from scipy.integrate import solve_ivp
 
-    from .core.plant import rigid_body_rhs
     from .core.linearization import control_law, extend_state, lie_derivatives, outer_loop
+    from .core.plant import rigid_body_rhs
 
     params, K = cfg.params, cfg.fl_gains.K
     zeta0 = params.hover_thrust if cfg.zeta0 is None else cfg.zeta0

@@ -6,7 +6,7 @@ Every scenario runs through the real FMUs and master:
 |---------------|----------------------------------------------------------------------|----------------|
 | fl_vs_pid     | ``system.ssp`` and ``ssp/system_pid.ssp``                             | fig04          |
 | estimation    | ``system.ssp`` (initial errors 1 m on X, Y, 0.1 rad on psi; T_max 2.65 s) | fig05, 06, 07 |
-| noise         | ``ssp/system_noise.ssp`` (noise 0.001 on the differentiator's inputs) | fig08 ... fig12 |
+| noise         | ``system.ssp --parameter-set noise`` (noise 0.001 on the differentiator's inputs) | fig08 ... fig12 |
 | impulse       | ``system.ssp --scenario ssp/scenarios/impulse.toml``                  | fig13          |
 | sensitivity   | a sweep of ``system.ssp`` over the step h and the differentiator sub-steps | sensitivity |
 
@@ -31,7 +31,7 @@ from .core.differentiator import settling_time_bound
 from .errors import FtqError
 from .metrics import run_metrics
 from .plots import pyplot, save
-from .systems import REPO, SSP_DIR, archive_path, noise_alpha
+from .systems import NOISE_SET, REPO, SSP_DIR, archive_path, noise_alpha
 
 CH = ("X", "Y", "Z", "psi")
 IMPULSE = SSP_DIR / "scenarios" / "impulse.toml"
@@ -56,6 +56,7 @@ class Run:
     ssp: Path
     stop: float
     scenario: Path | None = None
+    parameter_set: str | None = None  # the SSD's parameter sets of this name (default: the first)
     parameters: dict = field(default_factory=dict)
     result: object = None  # the RunResult; for a failed run, a namespace holding the partial results
     wall: float = 0.0
@@ -65,6 +66,8 @@ class Run:
 
     def command(self) -> str:
         cmd = f"python master/run.py {_rel(self.ssp)} --stop {self.stop:g}"
+        if self.parameter_set:
+            cmd += f" --parameter-set {self.parameter_set}"
         if self.scenario:
             cmd += f" --scenario {_rel(self.scenario)}"
         return cmd + "".join(f" --set {k}={v!r}" for k, v in self.parameters.items())
@@ -95,8 +98,14 @@ def runs() -> list[Run]:
         Run("fl", archive_path("system"), 40.0),
         Run("fl_true", archive_path("system_true"), 40.0),
         Run("pid", archive_path("system_pid"), 40.0),
-        Run("noise", archive_path("system_noise"), 40.0),
-        Run("noise_alpha40", archive_path("system_noise"), 40.0, parameters=tuned_parameters(0.02, 40.0)),
+        Run("noise", archive_path("system"), 40.0, parameter_set=NOISE_SET),
+        Run(
+            "noise_alpha40",
+            archive_path("system"),
+            40.0,
+            parameter_set=NOISE_SET,
+            parameters=tuned_parameters(0.02, 40.0),
+        ),
         Run("impulse", archive_path("system"), 30.0, IMPULSE),
         Run("impulse_true", archive_path("system_true"), 30.0, IMPULSE),
     ]
@@ -311,7 +320,8 @@ def robustness_map(out: Path, workers: int = 2, alphas=ALPHAS, amplitudes=AMPLIT
     from .sweep.spec import SweepSpec
 
     spec = SweepSpec(
-        base="ssp/system_noise.ssp",
+        base="system.ssp",
+        parameter_set=NOISE_SET,
         stop=stop,
         root=str(REPO or SSP_DIR),
         name="robustness",
@@ -369,14 +379,13 @@ def robustness_map(out: Path, workers: int = 2, alphas=ALPHAS, amplitudes=AMPLIT
     }
 
 
-def _differentiator_config(run: Run, system) -> dict | None:
-    """L, L_psi, mu, alpha, T_max, method and initial errors of the run's differentiator (None without one)."""
-    comp = system.components.get("differentiator")
-    if comp is None:
+def _differentiator_config(run: Run, diff: dict | None, plant: dict) -> dict | None:
+    """L, L_psi, mu, alpha, T_max, method and initial errors of the run's differentiator (None without one);
+    ``diff``, ``plant``: the components' parameter values (``component_values``)."""
+    if diff is None:
         return None
-    p = {k: v.value for k, v in comp.parameters.items()}
+    p = dict(diff)
     p.update({k.split(".", 1)[1]: v for k, v in run.parameters.items() if k.startswith("differentiator.")})
-    plant = system.components["plant"].parameters
     L = [p[f"L[{i}]"] for i in range(1, 5)]
     cfg = {
         "L": L,
@@ -385,9 +394,7 @@ def _differentiator_config(run: Run, system) -> dict | None:
         "alpha": p["alpha"],
         "T_max": settling_time_bound(4, p["mu"], p["alpha"]),
         "method": p.get("method"),
-        "initial_errors": {
-            ch: p.get(f"{ch}_hat0", 0.0) - (plant[f"{ch}0"].value if f"{ch}0" in plant else 0.0) for ch in CH
-        },
+        "initial_errors": {ch: p.get(f"{ch}_hat0", 0.0) - plant.get(f"{ch}0", 0.0) for ch in CH},
     }
     cfg["certificate"] = None
     for path in sorted((SSP_DIR / "parameters").glob("*.m4.cert.json")):
@@ -398,21 +405,30 @@ def _differentiator_config(run: Run, system) -> dict | None:
     return cfg
 
 
+def component_values(system, name: str) -> dict:
+    """A component's parameter values in a run: its FMU's start values, with its bound sets over them."""
+    from .fmu.build import read_start_values
+
+    comp = system.components[name]
+    return {**read_start_values(comp.fmu_path), **{k: p.value for k, p in comp.parameters.items()}}
+
+
 def report_entry(run: Run) -> dict:
     """One scenario of report.json."""
     from .ssp.reader import load_system, open_package
 
     ts, m = run.result.results, run.metrics
     with open_package(run.ssp) as root:
-        system = load_system(root)
-    plant = system.components["plant"].parameters
-    amp = run.parameters.get("plant.noise_amplitude", plant["noise_amplitude"].value)
-    seed = run.parameters.get("plant.noise_seed", plant["noise_seed"].value)
+        system = load_system(root, parameter_set=run.parameter_set)
+        plant = component_values(system, "plant")
+        diff = component_values(system, "differentiator") if "differentiator" in system.components else None
+    amp = run.parameters.get("plant.noise_amplitude", plant["noise_amplitude"])
+    seed = run.parameters.get("plant.noise_seed", plant["noise_seed"])
     fin = lambda v: None if v is None or not math.isfinite(v) else float(v)  # noqa: E731
     return {
         "name": run.name,
         "command": run.command(),
-        "differentiator": _differentiator_config(run, system),
+        "differentiator": _differentiator_config(run, diff, plant),
         "noise_amplitude": amp,
         "noise_seed": seed,
         "max_error_after_10s": {ch: fin(m.max_error.get(ch)) for ch in CH},
@@ -473,7 +489,12 @@ def execute(run: Run) -> Run:
     t0 = time.perf_counter()
     try:
         run.result = ftq_fmu.run(
-            run.ssp, stop=run.stop, scenario=run.scenario, parameters=run.parameters or None, variables="all"
+            run.ssp,
+            parameter_set=run.parameter_set,
+            stop=run.stop,
+            scenario=run.scenario,
+            parameters=run.parameters or None,
+            variables="all",
         )
     except FmuError as exc:
         run.result = SimpleNamespace(results=exc.partial)

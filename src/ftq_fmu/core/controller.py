@@ -24,7 +24,6 @@ from .differentiator import (
     ESTIMATE_UNITS,
     VIRTUAL_INPUT_NAMES,
     VIRTUAL_INPUT_UNITS,
-    settling_time_bound,
 )
 from .linearization import (
     check_domain,
@@ -149,9 +148,6 @@ class FLController:
         self.u[0] = self.zeta  # u1 = zeta: the thrust for the next step is the state at its start
 
 
-#: the paper's hover hold: T_max of the paper's differentiator (m = 4, mu = 0.02, alpha = 40)
-PAPER_HOLD = settling_time_bound(4, 0.02, 40.0)
-
 #: the FL controller block's variables (FMU ``FtqController``): ``z`` (estimated mode) or ``x`` (true
 #: mode) and ``ref`` in; ``u``, ``v``, ``recon``, ``extension`` and ``holding`` out
 VARIABLES = Table(
@@ -161,7 +157,7 @@ VARIABLES = Table(
         *MODEL_PARAMETERS,
         *vector_parameters("K", FLGains().K, "K", "outer-loop gain K{i} (Sec. 4.3)"),
         Variable("mode", "parameter", "estimated", "", "estimated: use X_hat..; true: use the plant state X..r"),
-        Variable("hold_until", "parameter", PAPER_HOLD, "s", "hover hold (ubar = 0, v = 0) while time < hold_until"),
+        Variable("hold_until", "parameter", 0.0, "s", "hover hold (ubar = 0, v = 0) while time < hold_until"),
         Variable("zeta0", "parameter", 0.0, "N", "initial thrust state zeta; 0 means hover thrust m g"),
         Variable("eta0", "parameter", 0.0, "N/s", "initial eta = d zeta / dt"),
         Variable("zeta_min", "parameter", 1e-3, "N", "singularity guard: zeta <= zeta_min stops the run"),

@@ -64,14 +64,17 @@ def fmu_system(path: Path) -> System:
 
 
 @contextmanager
-def open_model(path: str | Path):
-    """Yield the ``System`` of an ``.ssp`` archive, an SSP folder or an ``.fmu``."""
+def open_model(path: str | Path, parameter_set: str | None = None):
+    """Yield the ``System`` of an ``.ssp`` archive, an SSP folder or an ``.fmu``, with the SSD's
+    parameter sets named ``parameter_set`` applied (default: each component's first set)."""
     from ..ssp.reader import load_system, open_package
 
     path = Path(path)
     if not path.exists():
         raise SspError("no such file or folder", str(path))
     if path.suffix.lower() == ".fmu" and path.is_file():
+        if parameter_set is not None:
+            raise SspError(f"a bare FMU has no parameter sets (asked for {parameter_set!r})", str(path))
         yield fmu_system(path)
         return
     if path.suffix.lower() == ".ssd":
@@ -83,7 +86,7 @@ def open_model(path: str | Path):
     if path.is_file() and path.suffix.lower() not in (".ssp", ".zip"):
         raise SspError("expected an .ssp archive, an SSP folder or an .fmu", str(path))
     with open_package(path) as root:
-        yield load_system(root)
+        yield load_system(root, parameter_set=parameter_set)
 
 
 def run_system(
@@ -149,11 +152,12 @@ def simulate(
     *,
     scenario: str | Path | None = None,
     overrides: list[ScheduledOverride] | None = None,
+    parameter_set: str | None = None,
     **kwargs,
 ) -> CosimResult:
-    """Run an SSP or FMU; ``kwargs`` as for ``run_system``."""
+    """Run an SSP or FMU with the parameter sets named ``parameter_set``; ``kwargs`` as for ``run_system``."""
     manipulators = list(overrides or [])
     if scenario:
         manipulators += load_scenario(scenario)
-    with open_model(path) as system:
+    with open_model(path, parameter_set) as system:
         return run_system(system, manipulators=manipulators, **kwargs)

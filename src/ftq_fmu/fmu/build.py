@@ -10,10 +10,11 @@ stay in the process that later runs the FMUs.
 
 After packaging, the build finishes each FMU (``finish``):
 
-- **Start values**: the parameters of the paper's system (the parameter set each FMU gets in
-  ``ssp/systems/system.ssd``, ``PAPER_SETS``: the certified differentiator gains among them) become the
-  FMU's start values, in ``modelDescription.xml`` and in ``resources/ftq_start_values.json`` (which
-  the slave reads), so an FMU used with no SSP around it runs the paper's configuration.
+- **Start values**: the block's table defaults (``ftq_fmu.core.variables``) with the paper's
+  parameter set of the component over them (``PAPER_SETS``, the sets ``ssp/systems/system.ssd``
+  binds first: the certified differentiator gains among them) become the FMU's start values, in
+  ``modelDescription.xml`` and in ``resources/ftq_start_values.json`` (which the slave reads), so
+  an FMU used with no SSP around it runs the paper's configuration.
   ``set_start_values`` does the same for ``ftq-tune --fmu``.  The GUID is a hash of the model
   description, so it changes whenever the description does.
 - **Native loader** (Linux): pythonfmu's binary runs only in a process that already has Python.
@@ -84,14 +85,14 @@ SPECS = {
     )
 }
 
-#: the parameter set (under ssp/parameters/) whose values each FMU takes as its start values: the
-#: sets the paper's systems bind (system.ssd; the PID's from system_pid.ssd)
+#: the parameter set (under ssp/parameters/) that, over the block's table defaults, gives each FMU its
+#: start values: the paper's set of the component in ``ssp/systems/system.ssd`` (None: the defaults)
 PAPER_SETS = {
     "FtqPlant": "plant.ssv",
     "FtqDifferentiator": "differentiator.ssv",
     "FtqController": "controller.ssv",
-    "FtqReference": "reference.ssv",
-    "FtqPid": "pid.ssv",
+    "FtqReference": None,
+    "FtqPid": None,
 }
 
 
@@ -137,14 +138,14 @@ def source_hash(spec: FmuSpec) -> str:
 
     h = hashlib.sha256()
     h.update(f"pythonfmu {pythonfmu.__version__}\n{spec}\n{json.dumps(python_runtime(), sort_keys=True)}\n".encode())
-    for p in [*_sources(spec), paper_set(spec.name)]:
+    for p in [*_sources(spec), *filter(None, [paper_set(spec.name)])]:
         h.update(p.name.encode())
         h.update(p.read_bytes() if p.is_file() else b"missing")
     return h.hexdigest()
 
 
-def paper_set(name: str) -> Path:
-    return PARAMETERS / PAPER_SETS[name]
+def paper_set(name: str) -> Path | None:
+    return PARAMETERS / PAPER_SETS[name] if PAPER_SETS[name] else None
 
 
 @functools.lru_cache(maxsize=1)
@@ -368,6 +369,8 @@ def paper_values(name: str) -> dict:
     from ..ssp.reader import read_ssv
 
     path = paper_set(name)
+    if path is None:
+        return {}
     if not path.is_file():
         raise FmuBuildError(f"{SPECS[name].filename}: its parameter set {path} is missing")
     return {p.name: p.value for p in read_ssv(path, str(path))}
@@ -417,7 +420,7 @@ def _build_into(dest: Path, stale: list[str], quiet: bool) -> None:
         for n in stale:
             path = tmp / SPECS[n].filename
             native = compile_native(n, tmp) if c_compiler() else None
-            finish(path, paper_values(n), native, label=f"{PAPER_SETS[n]} -> {SPECS[n].filename}")
+            finish(path, paper_values(n), native, label=f"{PAPER_SETS[n] or 'defaults'} -> {SPECS[n].filename}")
             problems = validate(path)
             if problems:
                 raise FmuBuildError(f"{SPECS[n].filename} does not validate: {problems}")

@@ -102,3 +102,4 @@ class System:
     experiment: DefaultExperiment
     connectors: dict[str, Connector] = field(default_factory=dict)  # the system's own
     kind: str = "ssp"  # "fmu": a bare FMU wrapped as a one-component system
+    parameter_sets: tuple[str, ...] = ()  # the names of the SSD's parameter sets, in order

@@ -118,8 +118,8 @@ def read_ssv(path: Path, label: str) -> list[Parameter]:
     return read_parameter_set(tree.getroot(), label)
 
 
-def _bindings(owner, root: Path, ssd_label: str) -> list[tuple[str, Parameter]]:
-    """(prefixed name, parameter) of the ParameterBindings of a component or system, in order."""
+def _bindings(owner, root: Path, ssd_label: str) -> list[tuple[str, list[tuple[str, Parameter]]]]:
+    """(set name, [(prefixed name, parameter)]) of each ParameterBinding of a component or system, in order."""
     out = []
     for b in owner.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
         prefix = b.get("prefix", "")
@@ -132,13 +132,29 @@ def _bindings(owner, root: Path, ssd_label: str) -> list[tuple[str, Parameter]]:
         src = b.get("source")
         inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
         if src:
-            params = read_ssv(_inside(root, src, "parameter source", where), src)
+            path = _inside(root, src, "parameter source", where)
+            tree = parse_file(path, src)
+            validate(tree, "ssv", src)
+            set_el = tree.getroot()
+            params = read_parameter_set(set_el, src)
         elif inline is not None:
+            set_el = inline
             params = read_parameter_set(inline, f"{ssd_label} (inline ParameterValues at line {_line(b)})")
         else:
             raise SspError("ParameterBinding has neither a source nor inline ParameterValues", where)
-        out.extend((prefix + p.name, p) for p in params)
+        out.append((set_el.get("name") or "", [(prefix + p.name, p) for p in params]))
     return out
+
+
+def select_sets(bindings, choice: str | None) -> list[tuple[str, Parameter]]:
+    """The parameters an owner's bindings give for the chosen parameter set (libcosim's and ecos's
+    convention): ``None`` takes the set of the owner's first binding, a name takes every binding
+    whose set has that name (an owner with none keeps its FMU's start values).  Within the
+    selection, later bindings take priority (SSP 1.0, 5.3.3)."""
+    if not bindings:
+        return []
+    name = bindings[0][0] if choice is None else choice
+    return [item for set_name, params in bindings if set_name == name for item in params]
 
 
 def _connector(el, label: str) -> Connector:
@@ -161,8 +177,9 @@ def _experiment(root_el, label: str) -> DefaultExperiment:
     return DefaultExperiment(start, stop, step)
 
 
-def load_system(root: str | Path, ssd_name: str = SSD_NAME) -> System:
-    """Parse and check the SSD in the package folder ``root``."""
+def load_system(root: str | Path, ssd_name: str = SSD_NAME, parameter_set: str | None = None) -> System:
+    """Parse and check the SSD in the package folder ``root``; apply the parameter sets named
+    ``parameter_set`` (default: each component's first, ``select_sets``)."""
     root = Path(root)
     label = ssd_name
     path = root / ssd_name
@@ -173,6 +190,7 @@ def load_system(root: str | Path, ssd_name: str = SSD_NAME) -> System:
     top = tree.getroot()
     sys_el = top.find("ssd:System", NS)
     components: dict[str, Component] = {}
+    set_names: list[str] = []
     for el in sys_el.iterfind("ssd:Elements/*", NS):
         tag = el.tag.split("}")[1]
         where = f"{label}:{_line(el)}"
@@ -192,10 +210,17 @@ def load_system(root: str | Path, ssd_name: str = SSD_NAME) -> System:
             if conn.name in comp.connectors:
                 raise SspError(f"component {name!r}: duplicate connector {conn.name!r}", f"{label}:{conn.line}")
             comp.connectors[conn.name] = conn
-        for pname, p in _bindings(el, root, label):
-            comp.parameters[pname] = p  # later bindings take priority (SSP 1.0, 5.3.3)
+        comp_bindings = _bindings(el, root, label)
+        set_names.extend(n for n, _ in comp_bindings)
+        for pname, p in select_sets(comp_bindings, parameter_set):
+            comp.parameters[pname] = p
         components[name] = comp
-    for pname, p in _bindings(sys_el, root, label):
+    sys_bindings = _bindings(sys_el, root, label)
+    set_names.extend(n for n, _ in sys_bindings)
+    if parameter_set is not None and parameter_set not in set_names:
+        known = ", ".join(dict.fromkeys(set_names)) or "none"
+        raise SspError(f"no parameter set named {parameter_set!r}; the system has: {known}", label)
+    for pname, p in select_sets(sys_bindings, parameter_set):
         cname, _, var = pname.partition(".")
         if cname not in components or not var:
             raise SspError(f"system-level parameter {pname!r} names no component (use prefix 'name.')", p.source)
@@ -212,7 +237,9 @@ def load_system(root: str | Path, ssd_name: str = SSD_NAME) -> System:
             raise SspError(f"system connector {conn.name!r} is duplicate or contains a '.'", f"{label}:{conn.line}")
         system_connectors[conn.name] = conn
     connections = _connections(sys_el, components, system_connectors, label)
-    return System(sys_el.get("name"), path, components, connections, _experiment(top, label), system_connectors)
+    system = System(sys_el.get("name"), path, components, connections, _experiment(top, label), system_connectors)
+    system.parameter_sets = tuple(dict.fromkeys(set_names))
+    return system
 
 
 def _transformation(el, where: str) -> Transformation | None:

@@ -28,7 +28,7 @@ def check_spec(sd: dict, cases) -> None:
     from ..cosim.execution import Execution
     from ..cosim.run import open_model
 
-    with open_model(sd["base_path"]) as system:
+    with open_model(sd["base_path"], sd.get("parameter_set")) as system:
         for case in cases[:1] or [None]:
             params = case_parameters(sd, case.params) if case else {}
             ex = Execution(system, stop=sd.get("stop"), step=sd.get("step"), parameters=params)

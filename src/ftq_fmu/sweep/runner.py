@@ -65,13 +65,14 @@ def shipped_model(data: bytes, digest: str, fmu: bool) -> Path:
     return path
 
 
-def _worker_state(ssp: str):
-    """(system, fmu cache) of this process for ``ssp``; extracted once."""
+def _worker_state(ssp: str, parameter_set: str | None = None):
+    """(system, fmu cache) of this process for ``ssp`` with its parameter sets ``parameter_set``;
+    extracted once."""
     from ..cosim.slave import FmuCache
     from ..ssp.archive import safe_extract
     from ..ssp.reader import load_system
 
-    key = str(Path(ssp).resolve())
+    key = (str(Path(ssp).resolve()), parameter_set)
     if key not in _WORKER:
         path = Path(ssp)
         cache = FmuCache()
@@ -87,7 +88,7 @@ def _worker_state(ssp: str):
             root = Path(tempfile.mkdtemp(prefix="ftq_sweep_"))
             safe_extract(path, root)
             atexit.register(shutil.rmtree, root, True)
-        _WORKER[key] = (load_system(root), cache)
+        _WORKER[key] = (load_system(root, parameter_set=parameter_set), cache)
     return _WORKER[key]
 
 
@@ -151,7 +152,7 @@ def run_case(spec: dict, case_id: str, params: dict, out_dir: str | None = None)
     t0 = time.perf_counter()
     row: dict = {"case": case_id, **params}
     try:
-        system, cache = _worker_state(spec["base_path"])
+        system, cache = _worker_state(spec["base_path"], spec.get("parameter_set"))
         step = params.get("step", spec.get("step"))
         stop = params.get("stop", spec.get("stop"))
         path = Path(out_dir) / "cases" / f"{case_id}.csv" if out_dir and spec.get("timeseries") else None

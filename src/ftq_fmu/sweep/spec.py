@@ -48,6 +48,7 @@ class Case:
 class SweepSpec:
     base: str
     parameters: dict = field(default_factory=dict)
+    parameter_set: str | None = None  # the base SSD's parameter sets of this name (default: the first)
     combine: str = "grid"
     seed: int = 0
     stop: float | None = None
