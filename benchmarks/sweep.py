@@ -12,7 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from ftq_fmu.sweep.cli import run_sweep
+from ftq_fmu.studies import QUADROTOR, run_sweep
 from ftq_fmu.sweep.spec import SweepSpec
 from ftq_fmu.systems import REPO
 
@@ -45,12 +45,11 @@ def main() -> None:
         from concurrent.futures import ThreadPoolExecutor
 
         from ftq_fmu.sweep.runner import run_case
-        from ftq_fmu.systems import ensure_system
 
-        sd = {**spec.to_dict(), "base_path": str(ensure_system(spec.base_path()))}
+        sd = {**spec.to_dict(), "base_path": str(QUADROTOR.resolve(spec))}
         t0 = time.perf_counter()
         with ThreadPoolExecutor(max_workers=2) as pool:
-            rows = list(pool.map(lambda c: run_case(sd, c.id, c.params, None), spec.cases()))
+            rows = list(pool.map(lambda c: run_case(sd, c.id, c.params, None, QUADROTOR), spec.cases()))
         wall = time.perf_counter() - t0
         rates["2 threads"] = n / wall
         ok = sum(r["status"] == "ok" for r in rows)

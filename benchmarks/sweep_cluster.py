@@ -14,8 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from ftq_fmu.sweep.cli import run_sweep
-from ftq_fmu.sweep.spec import SweepSpec, load_spec
+from ftq_fmu.studies import load_spec, run_sweep
+from ftq_fmu.sweep.spec import SweepSpec
 from ftq_fmu.systems import REPO
 
 

@@ -276,11 +276,13 @@ def test_plot_draws_the_recorded_outputs_of_any_model(types_fmu, tmp_path):
 
 
 def test_a_sweep_can_vary_a_system_input(types_fmu, tmp_path):
-    from ftq_fmu.sweep.cli import run_sweep
+    """The generic sweep engine (no study: nothing of the quadrotor) on a model of its own."""
+    from ftq_fmu.sweep.engine import run_sweep
     from ftq_fmu.sweep.spec import SweepSpec
 
     system = '<ssd:Connector name="speed" kind="input"><ssc:Real/></ssd:Connector>'
     archive = ssp(tmp_path, types_fmu, conn("", "speed", "a", "u"), system)
     spec = SweepSpec(base=str(archive), parameters={"speed": {"values": [1.0, 2.0]}}, root=str(tmp_path))
-    rows = run_sweep(spec, tmp_path / "out", "serial", progress=False).rows()
+    rows = run_sweep(spec, tmp_path / "out", executor="serial", progress=False).rows()
     assert [r["status"] for r in rows] == ["ok", "ok"] and [r["speed"] for r in rows] == ["1.0", "2.0"]
+    assert all(float(r["sim_time"]) > 0 for r in rows) and "rms_X" not in rows[0]

@@ -170,7 +170,12 @@ CASES = [
     ("input connected twice", _connected_twice, {}, "controller.X_d is connected twice"),
     ("unconnected input (strict policy)", _undeclared_input, {"strict_inputs": True}, r"unconnected inputs.*plant\.Fx"),
     ("parameter naming an unknown variable", lambda d: _ssv(d, "nope", "Real", "1"), {}, "no variable 'nope'"),
-    ("non-finite parameter", lambda d: _ssv(d, "m", "Real", "NaN"), {}, "controller_true.ssv:\\d+ .*'m'.* is not finite"),
+    (
+        "non-finite parameter",
+        lambda d: _ssv(d, "m", "Real", "NaN"),
+        {},
+        "controller_true.ssv:\\d+ .*'m'.* is not finite",
+    ),
     (
         "non-finite parameter the schema rejects",
         lambda d: _ssv(d, "m", "Real", "inf"),

@@ -6,8 +6,8 @@ import time
 
 import pytest
 
-from ftq_fmu.sweep.cli import run_sweep
-from ftq_fmu.sweep.spec import SweepSpec, SweepSpecError, load_spec
+from ftq_fmu.studies import OPTIONS, load_spec, run_sweep
+from ftq_fmu.sweep.spec import SweepSpec, SweepSpecError
 from ftq_fmu.systems import REPO
 
 METRIC_KEYS = ["status", "rms_X", "rms_psi", "settle_X", "settle_psi", "max_theta_deg", "passed"]
@@ -17,7 +17,7 @@ def small(**kw):
     base = dict(
         base="ssp/system_true.ssp",
         stop=1.5,
-        t_from=1.0,
+        options={**OPTIONS, "t_from": 1.0},
         parameters={
             "plant.X0": {"values": [0.1, 0.2]},
             "plant.Y0": {"values": [0.0, 0.3]},
@@ -55,7 +55,7 @@ def test_kill_and_resume_recomputes_nothing(tmp_path):
         [
             sys.executable,
             "-m",
-            "ftq_fmu.sweep.cli",
+            "ftq_fmu.studies",
             str(spec_file),
             "--out",
             str(out),
@@ -96,7 +96,7 @@ def test_spec_errors_and_cli(tmp_path):
     bad.write_text('base = "system.ssp"\n[parameters]\n"nodot" = { values = [1] }\n')
     load_spec(bad)  # a bare name may be a system input: the FMUs decide, before the first case
     proc = subprocess.run(
-        [sys.executable, "-m", "ftq_fmu.sweep.cli", str(bad), "--out", str(tmp_path / "o")],
+        [sys.executable, "-m", "ftq_fmu.studies", str(bad), "--out", str(tmp_path / "o")],
         capture_output=True,
         text=True,
     )
@@ -122,7 +122,7 @@ def test_cli_runs_smoke_with_plots(tmp_path):
         [
             sys.executable,
             "-m",
-            "ftq_fmu.sweep.cli",
+            "ftq_fmu.studies",
             str(REPO / "sweeps" / "smoke.toml"),
             "--out",
             str(tmp_path / "s"),
@@ -146,7 +146,7 @@ def _spec_file(tmp_path, name, params: str, stop=1.0) -> str:
 
 def _cli(*args):
     return subprocess.run(
-        [sys.executable, "-m", "ftq_fmu.sweep.cli", *args, "--quiet", "--no-plot", "--executor", "serial"],
+        [sys.executable, "-m", "ftq_fmu.studies", *args, "--quiet", "--no-plot", "--executor", "serial"],
         capture_output=True,
         text=True,
         cwd=REPO,

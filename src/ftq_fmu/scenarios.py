@@ -92,7 +92,7 @@ class Figure:
 
 
 def runs() -> list[Run]:
-    from .sweep.runner import tuned_parameters
+    from .studies import tuned_parameters
 
     return [
         Run("fl", archive_path("system"), 40.0),
@@ -254,7 +254,7 @@ def _heat(ax, grid, xt, yt, labels, xlabel, ylabel, title):
 
 def _sweep_rows(spec, out: Path, workers: int) -> list[dict]:
     """Run a figure's sweep into ``out / spec.name`` (process pool, or serial for one worker)."""
-    from .sweep.cli import run_sweep
+    from .studies import run_sweep
 
     executor = "process" if workers > 1 else "serial"
     return run_sweep(spec, out / spec.name, executor, workers, progress=False).rows()
@@ -262,6 +262,7 @@ def _sweep_rows(spec, out: Path, workers: int) -> list[dict]:
 
 def sensitivity(out: Path, workers: int = 2):
     """h x differentiator sub-steps x integration scheme on the default system (certified gains)."""
+    from .studies import OPTIONS
     from .sweep.spec import SweepSpec
 
     spec = SweepSpec(
@@ -269,7 +270,7 @@ def sensitivity(out: Path, workers: int = 2):
         stop=12.0,
         root=str(REPO or SSP_DIR),
         name="sensitivity",
-        pass_rms=1e-2,
+        options={**OPTIONS, "pass_rms": 1e-2},
         parameters={
             "step": {"values": [0.0005, 0.001, 0.002, 0.004]},
             "differentiator.substeps": {"values": [1, 2, 4]},
@@ -317,6 +318,7 @@ SENSITIVITY_NOTE = (
 def robustness_map(out: Path, workers: int = 2, alphas=ALPHAS, amplitudes=AMPLITUDES, stop: float = 40.0):
     """Beyond the paper: alpha x noise amplitude with certified gains (the committed certificate scaled),
     zero initial errors; pass = max tracking error after 10 s below CRITERION on every channel."""
+    from .studies import OPTIONS
     from .sweep.spec import SweepSpec
 
     spec = SweepSpec(
@@ -325,9 +327,7 @@ def robustness_map(out: Path, workers: int = 2, alphas=ALPHAS, amplitudes=AMPLIT
         stop=stop,
         root=str(REPO or SSP_DIR),
         name="robustness",
-        tune_gains=True,
-        t_from=10.0,
-        pass_rms=CRITERION,
+        options={**OPTIONS, "tune_gains": True, "t_from": 10.0, "pass_rms": CRITERION},
         parameters={
             "differentiator.alpha": {"values": list(alphas)},
             "plant.noise_amplitude": {"values": list(amplitudes)},

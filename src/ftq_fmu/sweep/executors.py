@@ -19,22 +19,25 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from .runner import MODEL_KEY, TIMESERIES_KEY, model_bytes, run_case, run_shipped_case
+from .study import GENERIC, Study
 
 
-def run_serial(spec: dict, cases, out_dir: str | None) -> Iterator[dict]:
+def run_serial(spec: dict, cases, out_dir: str | None, study: Study = GENERIC) -> Iterator[dict]:
     for case in cases:
-        yield run_case(spec, case.id, case.params, out_dir)
+        yield run_case(spec, case.id, case.params, out_dir, study)
 
 
-def run_processes(spec: dict, cases, out_dir: str | None, workers: int) -> Iterator[dict]:
+def run_processes(spec: dict, cases, out_dir: str | None, workers: int, study: Study = GENERIC) -> Iterator[dict]:
     # spawn: a clean interpreter per worker, never a fork of a process that has FMUs loaded
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(run_case, spec, c.id, c.params, out_dir) for c in cases]
+        futures = [pool.submit(run_case, spec, c.id, c.params, out_dir, study) for c in cases]
         for f in as_completed(futures):
             yield f.result()
 
 
-def run_dask(spec: dict, cases, out_dir: str | None, workers: int, scheduler: str | None) -> Iterator[dict]:
+def run_dask(
+    spec: dict, cases, out_dir: str | None, workers: int, scheduler: str | None, study: Study = GENERIC
+) -> Iterator[dict]:
     try:
         from distributed import Client, LocalCluster
         from distributed import as_completed as dask_completed
@@ -59,6 +62,7 @@ def run_dask(spec: dict, cases, out_dir: str | None, workers: int, scheduler: st
                 c.params,
                 shipped,
                 keep,
+                study,
                 pure=False,
                 key=f"ftq-{digest[:12]}-{c.id}-{id(spec)}",
             )

@@ -1,5 +1,7 @@
 """Run one case of a sweep: the function every executor calls (picklable, top level).
 
+What a case sets and records comes from its ``Study`` (``study.py``); nothing here knows a model.
+
 Each worker process keeps, for its lifetime, the extracted SSP package, the parsed system and the
 extracted FMUs (``FmuCache``), so a case costs instantiation and stepping only.  FMU instances are
 not reused through ``fmi2Reset``: pythonfmu slaves do not implement a reset that restores their
@@ -9,20 +11,13 @@ initial state, so a fresh instance per case is the safe choice.
 from __future__ import annotations
 
 import atexit
-import math
 import shutil
 import tempfile
 import time
-from functools import lru_cache
 from pathlib import Path
 
 from ..errors import FtqError
-
-METRICS = (
-    ["rms_X", "rms_Y", "rms_Z", "rms_psi", "max_X", "max_Y", "max_Z", "max_psi"]
-    + ["settle_X", "settle_Y", "settle_Z", "settle_psi", "T_max", "settle_ratio", "max_theta_deg", "max_phi_deg"]
-    + ["passed", "sim_time"]
-)
+from .study import GENERIC, Study
 
 _WORKER: dict = {}
 MODEL_KEY = "model_sha256"  # in a shipped spec: the base model's content hash (no path)
@@ -92,91 +87,43 @@ def _worker_state(ssp: str, parameter_set: str | None = None):
     return _WORKER[key]
 
 
-@lru_cache(maxsize=64)
-def _unit_gains(m: int, mu: float) -> tuple[float, ...]:
-    """Certified gains at alpha = 1: the committed certificate where its mu matches, else one LMI solve."""
-    from ..systems import SSP_DIR, TUNED_SSV
-    from ..tuning import certificate
-    from ..tuning.lmi import scale
-    from ..tuning.tuner import tune
-
-    path = certificate.path_for(SSP_DIR / "parameters" / TUNED_SSV, m)
-    if path.is_file():
-        c = certificate.read(path)
-        if c["mu"] == mu:
-            return tuple(scale(c["L"], None, 1.0 / c["alpha"])[0].tolist())
-    return tuple(tune(m=m, mu=mu, alpha=1.0).L)
-
-
-def tuned_parameters(mu: float, alpha: float) -> dict:
-    """Certified differentiator gains for (mu, alpha): one certificate per mu, scaled to alpha."""
-    from ..tuning.certificate import TUNED_METHOD
-    from ..tuning.lmi import scale
-
-    out = {"differentiator.mu": mu, "differentiator.alpha": alpha, "differentiator.method": TUNED_METHOD}
-    for m, key in ((4, "L"), (2, "L_psi")):
-        for j, v in enumerate(scale(_unit_gains(m, float(mu)), None, alpha)[0], 1):
-            out[f"differentiator.{key}[{j}]"] = float(v)
-    return out
-
-
-def case_parameters(spec: dict, params: dict) -> dict:
-    """The FMU parameters of one case: its swept values (not step/stop), with tuned gains if asked."""
-    fmu_params = {k: v for k, v in params.items() if k not in ("step", "stop")}
-    if spec.get("tune_gains"):
-        mu = fmu_params.get("differentiator.mu", 0.02)
-        alpha = fmu_params.get("differentiator.alpha", 40.0)
-        fmu_params = {**tuned_parameters(mu, alpha), **fmu_params}
-    return fmu_params
-
-
-def run_shipped_case(spec: dict, case_id: str, params: dict, data: bytes, keep_timeseries: bool) -> dict:
+def run_shipped_case(
+    spec: dict, case_id: str, params: dict, data: bytes, keep_timeseries: bool, study: Study = GENERIC
+) -> dict:
     """``run_case`` on a worker that has the model only as bytes; the time series comes back in the row."""
     fmu = spec.get("base_kind") == "fmu"
     local = {**spec, "base_path": str(shipped_model(data, spec[MODEL_KEY], fmu))}
     if not keep_timeseries:
-        return run_case(local, case_id, params, None)
+        return run_case(local, case_id, params, None, study)
     with tempfile.TemporaryDirectory(prefix="ftq_case_") as tmp:
-        row = run_case(local, case_id, params, tmp)
+        row = run_case(local, case_id, params, tmp, study)
         csv = Path(tmp) / "cases" / f"{case_id}.csv"
         if csv.is_file():
             row[TIMESERIES_KEY] = csv.read_text()
     return row
 
 
-def run_case(spec: dict, case_id: str, params: dict, out_dir: str | None = None) -> dict:
-    """Run one case and return its row: status, error, wall time, the parameters and the metrics."""
+def run_case(spec: dict, case_id: str, params: dict, out_dir: str | None = None, study: Study = GENERIC) -> dict:
+    """Run one case and return its row: status, error, wall time, the parameters and the study's metrics."""
     from ..cosim.run import run_system
-    from ..metrics import run_metrics
 
     t0 = time.perf_counter()
     row: dict = {"case": case_id, **params}
+    options = spec.get("options", {})
     try:
         system, cache = _worker_state(spec["base_path"], spec.get("parameter_set"))
         step = params.get("step", spec.get("step"))
         stop = params.get("stop", spec.get("stop"))
         path = Path(out_dir) / "cases" / f"{case_id}.csv" if out_dir and spec.get("timeseries") else None
-        res = run_system(
-            system, stop=stop, step=step, parameters=case_parameters(spec, params), output=path, fmu_cache=cache
-        )
-        m = run_metrics(res.results, spec.get("t_from"))
-        for ch in ("X", "Y", "Z", "psi"):
-            row[f"rms_{ch}"] = m.rms.get(ch, math.nan)
-            row[f"max_{ch}"] = m.max_error.get(ch, math.nan)
-            row[f"settle_{ch}"] = m.settling.get(ch, math.nan)
-        row["T_max"] = m.t_max if m.t_max is not None else math.nan
-        settles = [v for v in m.settling.values() if math.isfinite(v)]
-        row["settle_ratio"] = max(settles) / m.t_max if settles and m.t_max else math.nan
-        row["max_theta_deg"] = math.degrees(m.max_theta) if m.max_theta is not None else math.nan
-        row["max_phi_deg"] = math.degrees(m.max_phi) if m.max_phi is not None else math.nan
-        rms = [v for v in m.rms.values()]
-        row["passed"] = bool(rms) and all(math.isfinite(v) and v <= spec.get("pass_rms", 1e-3) for v in rms)
+        parameters = study.case_parameters(options, params)
+        res = run_system(system, stop=stop, step=step, parameters=parameters, output=path, fmu_cache=cache)
+        row.update(study.metrics(res.results, options))
         row["sim_time"] = float(res.results.time[-1])
         row["status"] = "ok"
         row["error"] = ""
     except FtqError as exc:
-        row.update(status="failed", error=str(exc).replace("\n", " ")[:500], passed=False)
+        row.update(study.failed, status="failed", error=str(exc).replace("\n", " ")[:500])
     except Exception as exc:  # noqa: BLE001 - a case never stops the sweep
-        row.update(status="failed", error=f"{type(exc).__name__}: {exc}"[:500], passed=False)
+        row.update(study.failed, status="failed", error=f"{type(exc).__name__}: {exc}"[:500])
     row["wall_s"] = round(time.perf_counter() - t0, 4)
     return row

@@ -2,12 +2,14 @@
 
 TOML (or JSON) file, e.g. ``sweeps/smoke.toml``::
 
-    base = "system.ssp"          # relative to the repository root or to the spec file
+    base = "system.ssp"          # relative to the spec file (a study may know more, e.g. the project's systems)
+    parameter_set = "noise"      # optional: the base SSD's parameter sets of this name
     stop = 5.0                   # optional overrides of the DefaultExperiment
     step = 0.001
     combine = "grid"             # grid: cartesian product; zip: parameters side by side
     seed = 1                     # for random parameters
     timeseries = false           # also keep each case's time series (DIR/cases/<id>.csv)
+    # the study's own options (the quadrotor study, ``ftq_fmu.studies``):
     t_from = 7.65                # metrics window start (default T_max + 5 s)
     pass_rms = 1e-3              # pass/fail: every RMS tracking error <= pass_rms
     tune_gains = false           # true: differentiator gains from the LMI tuner for each (mu, alpha)
@@ -54,24 +56,14 @@ class SweepSpec:
     stop: float | None = None
     step: float | None = None
     timeseries: bool = False
-    t_from: float | None = None
-    pass_rms: float = 1e-3
-    tune_gains: bool = False
+    options: dict = field(default_factory=dict)  # the study's own keys (sweep.study.Study.options)
     name: str = "sweep"
     root: str = "."
 
     def base_path(self) -> Path:
-        """The base SSP: absolute, or next to the spec file, or (e.g. ``system.ssp``) in the repository."""
-        from ..systems import archive_path, known_system
-
+        """The base model: absolute, or relative to ``root`` (the spec file's folder)."""
         p = Path(self.base)
-        if p.is_absolute():
-            return p
-        if (Path(self.root) / p).exists():
-            return Path(self.root) / p
-        if known_system(Path(p.name)):  # one of this project's systems: where the project builds it
-            return archive_path(p.stem)
-        return Path(self.root) / p
+        return p if p.is_absolute() else Path(self.root) / p
 
     def values(self) -> dict[str, list]:
         rng = np.random.default_rng(self.seed)
@@ -121,17 +113,20 @@ class SweepSpec:
         return asdict(self)
 
 
-def load_spec(path: str | Path) -> SweepSpec:
+def load_spec(path: str | Path, options: dict | None = None) -> SweepSpec:
+    """Read a spec file; ``options``: the study's own keys and their defaults (``Study.options``)."""
     path = Path(path)
+    options = options or {}
     try:
         data = load_mapping(path)
     except (OSError, ValueError) as exc:
         raise SweepSpecError(f"{path}: cannot read sweep specification: {exc}") from None
-    known = set(SweepSpec.__dataclass_fields__) - {"root"}
-    unknown = set(data) - known
+    known = set(SweepSpec.__dataclass_fields__) - {"root", "options"}
+    unknown = set(data) - known - set(options)
     if unknown or "base" not in data:
         raise SweepSpecError(f"{path}: unknown keys {sorted(unknown)}" if unknown else f"{path}: 'base' is required")
-    spec = SweepSpec(**data, root=str(path.parent))
+    own = {**options, **{k: data.pop(k) for k in list(data) if k in options and k not in known}}
+    spec = SweepSpec(**data, options=own, root=str(path.parent))
     if spec.name == "sweep":
         spec.name = path.stem
     spec.cases()  # validate now

@@ -1,0 +1,58 @@
+"""The import graph the code promises: the core stands alone, FMU adapters import the core by its
+real name, the sweep engine knows no model, and ``core/`` is exactly what an FMU carries."""
+
+import ast
+from pathlib import Path
+
+import ftq_fmu
+from ftq_fmu.fmu.build import core_files, vendored_files
+
+PKG = Path(ftq_fmu.__file__).parent
+PROJECT_LAYER = {"api", "cli", "systems", "metrics", "scenarios", "studies", "tuning", "plots", "closed_loop"}
+
+
+def imports(path: Path) -> list[tuple[int, str]]:
+    """(level, dotted module) of every import in a file (level 0: absolute)."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out += [(0, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            out.append((node.level, node.module or ""))
+    return out
+
+
+def test_the_core_imports_only_itself_and_numerics():
+    allowed = {"numpy", "scipy", "math", "operator", "dataclasses", "collections", "__future__", "argparse"}
+    for path in sorted((PKG / "core").glob("*.py")):
+        for level, mod in imports(path):
+            if level == 0:
+                assert mod.split(".")[0] in allowed, f"{path.name} imports {mod}"
+            else:
+                assert level == 1, f"{path.name} reaches outside core/: {'.' * level}{mod}"
+
+
+def test_slaves_import_the_core_and_the_adapter_by_their_real_names():
+    for path in sorted((PKG / "fmu" / "slaves").glob("*.py")):
+        mods = {m for _, m in imports(path)}
+        assert mods <= {m for m in mods if m.startswith("ftq_fmu.core.")} | {"ftq_fmu.fmu.slave_base"}, path.name
+        assert "ftq_fmu.fmu.slave_base" in mods and any(m.startswith("ftq_fmu.core.") for m in mods), path.name
+        assert len(path.read_text().splitlines()) <= 35, f"{path.name}: a slave is a few lines over its table"
+
+
+def test_an_fmu_carries_exactly_the_core_and_the_adapter():
+    assert set(core_files()) == set((PKG / "core").glob("*.py"))
+    assert {p.relative_to(PKG).as_posix() for p in vendored_files().values()} == {
+        *(f"core/{p.name}" for p in core_files()),
+        "fmu/slave_base.py",
+        "fmu/_runtime.py",
+    }
+
+
+def test_the_sweep_engine_imports_nothing_of_the_project_layer():
+    for path in sorted((PKG / "sweep").glob("*.py")):
+        for level, mod in imports(path):
+            top = mod.split(".")[0]
+            if level == 2:
+                assert top not in PROJECT_LAYER, f"sweep/{path.name} imports ..{mod}"
+            assert not (level == 0 and mod.startswith("ftq_fmu")), f"sweep/{path.name} imports {mod}"
