@@ -26,6 +26,9 @@ from .differentiator import (
     VIRTUAL_INPUT_UNITS,
 )
 from .linearization import (
+    EXTENDED_STATE_NAMES,
+    PHI,
+    XI,
     check_domain,
     control_law,
     extend_state,
@@ -45,6 +48,8 @@ from .variables import Table, Variable, family, vector_parameters
 TIME_TOLERANCE = 1e-9
 
 MODES = ("true", "estimated")
+#: where theta, phi, p, q, r sit in the extended state
+_RECONSTRUCTED = tuple(EXTENDED_STATE_NAMES.index(n) for n in RECONSTRUCTED_NAMES)
 
 
 @dataclass(frozen=True)
@@ -109,31 +114,20 @@ class FLController:
             self.v = [0.0] * 4
             self.recon = [0.0] * 5
         else:
-            if self.mode == "true":
+            if self.mode == "true":  # the plant's state: Phi(x) from eq. (4)
                 x14 = extend_state(meas, self.zeta, self.eta)
-                recon = (x14[4], x14[5], x14[11], x14[12], x14[13])
-            else:
+                recon = tuple(x14[i] for i in _RECONSTRUCTED)
+            else:  # the estimates z of Phi(x): theta, phi, p, q, r from Sec. 4.2
                 recon = reconstruct(meas, self.zeta, self.eta, p)
                 th, ph, pr, qr, rr = recon
-                x14 = [
-                    meas[0],
-                    meas[4],
-                    meas[8],
-                    meas[12],
-                    th,
-                    ph,
-                    meas[1],
-                    meas[5],
-                    meas[9],
-                    self.zeta,
-                    self.eta,
-                    pr,
-                    qr,
-                    rr,
-                ]
+                X, dX, _, _ = meas[PHI["X"]]
+                Y, dY, _, _ = meas[PHI["Y"]]
+                Z, dZ, _, _ = meas[PHI["Z"]]
+                psi, _ = meas[PHI["psi"]]
+                x14 = [X, Y, Z, psi, th, ph, dX, dY, dZ, self.zeta, self.eta, pr, qr, rr]  # EXTENDED_STATE_NAMES
             self.recon = list(recon)
             check_domain(x14, p, self.zeta_min, self.cos_min)
-            R = rotation(x14[3], x14[4], x14[5])
+            R = rotation(x14[XI.psi], x14[XI.theta], x14[XI.phi])
             phi, b, _ = lie_derivatives(x14, p, R)
             v = outer_loop(phi if self.mode == "true" else meas, ref, self.gains.K)
             self.ubar = control_law(x14, b, v, p, R)

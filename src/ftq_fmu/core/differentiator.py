@@ -25,12 +25,12 @@ from dataclasses import dataclass
 from math import comb, copysign, exp, log
 from operator import mul
 
-from .trajectory import derivative_names
+from .trajectory import OUTPUT_CHANNELS, derivative_names
 from .variables import Table, Variable, family, vector_parameters
 
 METHODS = ("rk4", "implicit_euler")
-CHANNELS = ("X", "Y", "Z", "psi")
-CHANNEL_ORDERS = (4, 4, 4, 2)
+CHANNELS = tuple(ch for ch, _ in OUTPUT_CHANNELS)
+CHANNEL_ORDERS = tuple(r for _, r in OUTPUT_CHANNELS)  # one chain of m = r integrators per output
 ESTIMATE_NAMES = tuple(n for ch, m in zip(CHANNELS, CHANNEL_ORDERS) for n in derivative_names(f"{ch}_hat", m - 1))
 
 
@@ -262,7 +262,7 @@ class FixedTimeDifferentiator:
         z0 = [0.0] * 14 if z0 is None else [float(v) for v in z0]
         if len(z0) != 14:
             raise ValueError(f"differentiator initial estimate needs 14 entries, got {len(z0)}")
-        offsets = (0, 4, 8, 12)
+        offsets = [sum(CHANNEL_ORDERS[:i]) for i in range(len(CHANNEL_ORDERS))]  # (0, 4, 8, 12)
         self.channels = [
             ChainDifferentiator(
                 self.gains.L4 if m == 4 else self.gains.L2,

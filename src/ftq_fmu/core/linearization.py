@@ -11,7 +11,8 @@ from math import cos, sin
 import numpy as np
 
 from .params import QuadrotorParams, SingularityError
-from .trajectory import derivative_names
+from .trajectory import OUTPUT_CHANNELS, REF, derivative_names
+from .variables import Index, signal_slice
 
 EXTENDED_STATE_NAMES = (
     "X",
@@ -30,9 +31,15 @@ EXTENDED_STATE_NAMES = (
     "r",
 )
 #: Relative degrees of the outputs X, Y, Z, psi (Sec. 3.2.1): 4 + 4 + 4 + 2 = 14, no zero dynamics.
-RELATIVE_DEGREES = (4, 4, 4, 2)
+RELATIVE_DEGREES = tuple(r for _, r in OUTPUT_CHANNELS)
 #: Names of Phi(x), eq. (4): each output and its derivatives up to order r_i - 1.
-PHI_NAMES = tuple(n for ch, r in zip(("X", "Y", "Z", "psi"), RELATIVE_DEGREES) for n in derivative_names(ch, r - 1))
+OUTPUTS = tuple(ch for ch, _ in OUTPUT_CHANNELS)
+PHI_NAMES = tuple(n for ch, r in zip(OUTPUTS, RELATIVE_DEGREES) for n in derivative_names(ch, r - 1))
+#: positions in the extended state (``XI.zeta``, ``XI.theta``, ...)
+XI = Index(EXTENDED_STATE_NAMES)
+#: where each output's y, y', ..., y^(r-1) sit in Phi (and in the estimates z); with the reference's
+#: ``trajectory.REF``, the outer loop, the reconstruction and the PID read their signals by name
+PHI = {ch: signal_slice(PHI_NAMES, derivative_names(ch, r - 1)) for ch, r in OUTPUT_CHANNELS}
 
 
 def extend_state(x12, zeta: float, eta: float) -> list[float]:
@@ -113,7 +120,7 @@ def lie_derivatives(x14, params: QuadrotorParams, R=None):
 def det_delta(x14, params: QuadrotorParams) -> float:
     """Closed form of det Delta (docs/EQUATIONS.md, section 2): -d^3 zeta^2 cos(phi) / (Ix Iy Iz m^3 cos(theta))."""
     m, d, _, ix, iy, iz = params.as_tuple()
-    zeta, th, ph = x14[9], x14[4], x14[5]
+    zeta, th, ph = x14[XI.zeta], x14[XI.theta], x14[XI.phi]
     return -(d**3) * zeta**2 * cos(ph) / (ix * iy * iz * m**3 * cos(th))
 
 
@@ -123,7 +130,7 @@ def check_domain(x14, params: QuadrotorParams, zeta_min: float, cos_min: float) 
     Delta is singular at zeta = 0; a negative zeta (rotors pulling) is outside the model too, so any
     zeta <= zeta_min raises.
     """
-    zeta, th, ph = x14[9], x14[4], x14[5]
+    zeta, th, ph = x14[XI.zeta], x14[XI.theta], x14[XI.phi]
     if not zeta > zeta_min:
         raise SingularityError(
             f"thrust state zeta = {zeta:.6g} N is not above {zeta_min:.3g} N: Delta(x) is singular at 0",
@@ -144,7 +151,7 @@ def control_law(x14, b, v, params: QuadrotorParams, R=None) -> list[float]:
     ``R``: ``rotation(psi, theta, phi)`` of this state, if the caller has it already.
     """
     m, d, ix, iy, iz = params.m, params.d, params.Ix, params.Iy, params.Iz
-    psi, th, ph, zeta = x14[3], x14[4], x14[5], x14[9]
+    psi, th, ph, zeta = x14[XI.psi], x14[XI.theta], x14[XI.phi], x14[XI.zeta]
     R = R or rotation(psi, th, ph)
     e = [v[i] - b[i] for i in range(4)]
     w = [R[0][j] * e[0] + R[1][j] * e[1] + R[2][j] * e[2] for j in range(3)]  # R^T e_P
@@ -177,14 +184,11 @@ def outer_loop(phi, ref, gains) -> list[float]:
     """
     k1, k2, k3, k4, k5, k6 = gains
     v = []
-    for i in range(3):
-        a, b = 4 * i, 5 * i
-        v.append(
-            ref[b + 4]
-            - k4 * (phi[a + 3] - ref[b + 3])
-            - k3 * (phi[a + 2] - ref[b + 2])
-            - k2 * (phi[a + 1] - ref[b + 1])
-            - k1 * (phi[a] - ref[b])
-        )
-    v.append(ref[17] - k6 * (phi[13] - ref[16]) - k5 * (phi[12] - ref[15]))
+    for ch in ("X", "Y", "Z"):
+        y, dy, d2y, d3y = phi[PHI[ch]]
+        yd, dyd, d2yd, d3yd, d4yd = ref[REF[ch]]
+        v.append(d4yd - k4 * (d3y - d3yd) - k3 * (d2y - d2yd) - k2 * (dy - dyd) - k1 * (y - yd))
+    psi, dpsi = phi[PHI["psi"]]
+    psid, dpsid, d2psid = ref[REF["psi"]]
+    v.append(d2psid - k6 * (dpsi - dpsid) - k5 * (psi - psid))
     return v

@@ -16,7 +16,7 @@ from math import cos, radians, sin
 
 from .params import MODEL_PARAMETERS, QuadrotorParams
 from .plant import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS
-from .trajectory import REFERENCE_NAMES, REFERENCE_UNITS
+from .trajectory import REF, REFERENCE_NAMES, REFERENCE_UNITS
 from .variables import Table, Variable, dataclass_parameters, family, parameter_field
 
 
@@ -56,15 +56,19 @@ class PIDController:
     def compute(self, t: float, x, ref) -> None:
         p, k = self.params, self.gains
         X, Y, Z, psi, th, ph, vx, vy, vz, pr, qr, rr = x[:12]
-        ax = ref[2] - k.kd_xy * (vx - ref[1]) - k.kp_xy * (X - ref[0])
-        ay = ref[7] - k.kd_xy * (vy - ref[6]) - k.kp_xy * (Y - ref[5])
-        az = ref[12] - k.kd_z * (vz - ref[11]) - k.kp_z * (Z - ref[10])
+        Xd, dXd, d2Xd, _, _ = ref[REF["X"]]
+        Yd, dYd, d2Yd, _, _ = ref[REF["Y"]]
+        Zd, dZd, d2Zd, _, _ = ref[REF["Z"]]
+        psid, dpsid, _ = ref[REF["psi"]]
+        ax = d2Xd - k.kd_xy * (vx - dXd) - k.kp_xy * (X - Xd)  # PD with feed-forward
+        ay = d2Yd - k.kd_xy * (vy - dYd) - k.kp_xy * (Y - Yd)
+        az = d2Zd - k.kd_z * (vz - dZd) - k.kp_z * (Z - Zd)
         sps, cps = sin(psi), cos(psi)
         lim = radians(k.max_tilt_deg)
         th_d = max(-lim, min(lim, -(ax * cps + ay * sps) / p.g))
         ph_d = max(-lim, min(lim, -(ax * sps - ay * cps) / p.g))
         self.attitude_cmd = [th_d, ph_d]
-        e = [ph_d - ph, th_d - th, ref[15] - psi]
+        e = [ph_d - ph, th_d - th, psid - psi]
         self._err = e
         i = self.integral
         s = p.d
@@ -72,7 +76,7 @@ class PIDController:
             p.m * (p.g - az),
             p.Ix / s * (k.kp_att * e[0] + k.ki_att * i[0] - k.kd_att * pr),
             p.Iy / s * (k.kp_att * e[1] + k.ki_att * i[1] - k.kd_att * qr),
-            p.Iz / s * (k.kp_yaw * e[2] + k.ki_yaw * i[2] - k.kd_yaw * (rr - ref[16])),
+            p.Iz / s * (k.kp_yaw * e[2] + k.ki_yaw * i[2] - k.kd_yaw * (rr - dpsid)),
         ]
 
     def advance(self, h: float) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from math import asin, cos, sin
 
+from .linearization import PHI
 from .params import QuadrotorParams, SingularityError
 
 RECONSTRUCTED_NAMES = ("theta", "phi", "p", "q", "r")
@@ -32,8 +33,9 @@ def reconstruct(z, zeta: float, eta: float, params: QuadrotorParams) -> tuple[fl
     p = phi' - S theta psi',  q = C phi theta' + S phi C theta psi',  r = -S phi theta' + C phi C theta psi'
     """
     m = params.m
-    xdd, x3, ydd, y3 = z[2], z[3], z[6], z[7]
-    psi, dpsi = z[12], z[13]
+    _, _, xdd, x3 = z[PHI["X"]]
+    _, _, ydd, y3 = z[PHI["Y"]]
+    psi, dpsi = z[PHI["psi"]]
     if zeta == 0.0:
         raise SingularityError("state reconstruction: zeta = 0", "zeta", zeta)
     sps, cps = sin(psi), cos(psi)

@@ -78,6 +78,21 @@ def vector_parameters(base: str, values, group: str, description: str, unit: str
     )
 
 
+class Index:
+    """Index constants generated once from a name table: ``Index(EXTENDED_STATE_NAMES).zeta == 9``."""
+
+    def __init__(self, names) -> None:
+        self.__dict__.update({n: i for i, n in enumerate(names)})
+
+
+def signal_slice(names, wanted) -> slice:
+    """The slice of a vector laid out as ``names`` that holds ``wanted`` (contiguous, in order)."""
+    first = list(names).index(wanted[0])
+    if tuple(names[first : first + len(wanted)]) != tuple(wanted):
+        raise ValueError(f"{list(wanted)} are not contiguous in {list(names)}")
+    return slice(first, first + len(wanted))
+
+
 class Table:
     """An ordered, checked collection of a block's variables."""
 
