@@ -12,7 +12,7 @@ from ftq_fmu.core.linearization import (
     extend_state,
     lie_derivatives,
     outer_loop,
-    pole_placement_gains,
+    outer_loop_gains_from_poles,
 )
 from ftq_fmu.core.params import QuadrotorParams, SingularityError
 from ftq_fmu.core.plant import rigid_body_rhs
@@ -114,13 +114,13 @@ def test_singularities_raise_named_error(index, value, quantity):
     assert quantity in str(info.value)
 
 
-def test_pole_placement_gains():
-    assert pole_placement_gains() == (16.0, 32.0, 24.0, 8.0, 4.0, 4.0)
-    k = pole_placement_gains((-1, -2, -3, -4), (-5, -6))
+def test_outer_loop_gains_from_poles():
+    assert outer_loop_gains_from_poles() == (16.0, 32.0, 24.0, 8.0, 4.0, 4.0)
+    k = outer_loop_gains_from_poles((-1, -2, -3, -4), (-5, -6))
     # s^4 + 10 s^3 + 35 s^2 + 50 s + 24 and s^2 + 11 s + 30
     assert k == (24.0, 50.0, 35.0, 10.0, 30.0, 11.0)
     with pytest.raises(ValueError):
-        pole_placement_gains((1, -2, -3, -4))
+        outer_loop_gains_from_poles((1, -2, -3, -4))
 
 
 def test_outer_loop_is_the_restored_law():

@@ -71,8 +71,10 @@ def case_parameters(options: dict, params: dict) -> dict:
     """A case's FMU parameters: its swept values, with certified gains when ``tune_gains``."""
     fmu_params = swept_parameters(options, params)
     if options.get("tune_gains"):
-        mu = fmu_params.get("differentiator.mu", 0.02)
-        alpha = fmu_params.get("differentiator.alpha", 40.0)
+        from .core.differentiator import VARIABLES as DIFFERENTIATOR
+
+        mu = fmu_params.get("differentiator.mu", DIFFERENTIATOR["mu"].default)
+        alpha = fmu_params.get("differentiator.alpha", DIFFERENTIATOR["alpha"].default)
         fmu_params = {**tuned_parameters(mu, alpha), **fmu_params}
     return fmu_params
 

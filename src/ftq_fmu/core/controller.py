@@ -34,7 +34,7 @@ from .linearization import (
     extend_state,
     lie_derivatives,
     outer_loop,
-    pole_placement_gains,
+    outer_loop_gains_from_poles,
     rotation,
 )
 from .params import MODEL_PARAMETERS, QuadrotorParams
@@ -60,7 +60,7 @@ class FLGains:
 
     @classmethod
     def from_poles(cls, poles4=(-2.0,) * 4, poles2=(-2.0,) * 2) -> FLGains:
-        return cls(tuple(float(k) for k in pole_placement_gains(poles4, poles2)))
+        return cls(tuple(float(k) for k in outer_loop_gains_from_poles(poles4, poles2)))
 
 
 @dataclass

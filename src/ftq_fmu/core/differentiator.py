@@ -55,7 +55,7 @@ def injection(sigma: float, gains, exponents) -> list[float]:
     return [copysign(0.5 * li * (a ** (1.0 - ri) + a ** (1.0 + ri)), sigma) for li, ri in zip(gains, exponents)]
 
 
-def pole_placement_gains(m: int, omega: float) -> tuple[float, ...]:
+def observer_gains_from_pole(m: int, omega: float) -> tuple[float, ...]:
     """L_i = binom(m, i) omega^i: A - L C has all m eigenvalues at -omega (used at |sigma| = 1)."""
     return tuple(comb(m, i) * omega**i for i in range(1, m + 1))
 
@@ -233,8 +233,8 @@ class DifferentiatorGains:
     (tests/test_differentiator.py); the LMI tuner replaces them with certified gains.
     """
 
-    L4: tuple[float, ...] = pole_placement_gains(4, 12.0)
-    L2: tuple[float, ...] = pole_placement_gains(2, 12.0)
+    L4: tuple[float, ...] = observer_gains_from_pole(4, 12.0)
+    L2: tuple[float, ...] = observer_gains_from_pole(2, 12.0)
     mu: float = 0.02
     alpha: float = 40.0
 

@@ -160,7 +160,7 @@ def control_law(x14, b, v, params: QuadrotorParams, R=None) -> list[float]:
     return [-m * w[2], m * ix * w[1] / (zeta * d), u3, u4]
 
 
-def pole_placement_gains(poles4=(-2.0,) * 4, poles2=(-2.0,) * 2) -> tuple[float, ...]:
+def outer_loop_gains_from_poles(poles4=(-2.0,) * 4, poles2=(-2.0,) * 2) -> tuple[float, ...]:
     """K1..K6 of the outer loop (Sec. 4.3) from the desired closed-loop poles.
 
     s^4 + K4 s^3 + K3 s^2 + K2 s + K1 = prod(s - p) for the X, Y, Z channels and

@@ -1,8 +1,9 @@
 """Find the Python packages an ftq-fmu FMU needs; the first module every FMU's slave runs.
 
-Bundled into each FMU as ``ftqcore_<fmu>._runtime`` (imported by ``_slave_base`` before anything
-else).  The FMU runs in whatever CPython its host provides: the host's own (fmpy, libcosimpy), or the
-one the FMU's native loader starts (a C or C++ host with no Python).  That interpreter must import
+Bundled into each FMU as ``ftqcore_<fmu>.fmu._runtime``, which the vendored package's
+``__init__`` imports before anything else.  The FMU runs in whatever CPython its host provides: the
+host's own (fmpy, libcosimpy), or the one the FMU's native loader starts (a C or C++ host with no
+Python).  That interpreter must import
 numpy.  In order:
 
 1. if ``$FTQ_FMU_PYTHONPATH`` is set, its folders (``os.pathsep``-separated) are added as site

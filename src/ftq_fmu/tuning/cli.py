@@ -86,13 +86,16 @@ def write_outputs(a, certs: list[dict]) -> int:
 
 
 def main(argv=None) -> int:
+    from ..core.differentiator import VARIABLES as DIFFERENTIATOR
+
+    mu0, alpha0 = DIFFERENTIATOR["mu"].default, DIFFERENTIATOR["alpha"].default  # the block's table
     ap = argparse.ArgumentParser(
         prog="ftq-tune", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--m", default="4", help="chain length: 4, 2 or all (default 4)")
-    ap.add_argument("--mu", type=float, default=0.02, help="homogeneity parameter mu in (0, 1)")
+    ap.add_argument("--mu", type=float, default=mu0, help="homogeneity parameter mu in (0, 1) (default %(default)s)")
     g = ap.add_mutually_exclusive_group()
-    g.add_argument("--alpha", type=float, help="alpha of Theorem 4.1 (default 40)")
+    g.add_argument("--alpha", type=float, help=f"alpha of Theorem 4.1 (default {alpha0:g})")
     g.add_argument("--tmax", type=float, help="settling-time bound T_max [s] instead of alpha (for m = 4)")
     ap.add_argument(
         "--scale-from",
@@ -125,7 +128,7 @@ def main(argv=None) -> int:
         print(f"error: --m must be 4, 2 or all, got {a.m!r}", file=sys.stderr)
         return 2
     ms = [4, 2] if a.m == "all" else [int(a.m)]
-    alpha = a.alpha if a.alpha is not None or a.tmax is not None else 40.0
+    alpha = a.alpha if a.alpha is not None or a.tmax is not None else alpha0
     if a.tmax is not None:
         from .lmi import Chain
 
