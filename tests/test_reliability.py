@@ -193,6 +193,12 @@ CASES = [
     ("step not dividing the interval", lambda d: d, {"step": 0.3}, "does not divide"),
     ("an interval of 1e308 s (found by the fuzz test)", lambda d: d, {"start": -1e308}, "inf steps; at most 1e12"),
     ("--set of an unknown component", lambda d: d, {"parameters": {"nope.x": 1}}, "no component 'nope'"),
+    (
+        "unknown parameter set",
+        lambda d: d,
+        {"parameter_set": "nosie"},
+        "SystemStructure.ssd: no parameter set named 'nosie'; the system has: paper",
+    ),
     ("--set of a wrongly typed value", lambda d: d, {"parameters": {"plant.substeps": "many"}}, "not a valid Integer"),
     ("zip slip (../)", lambda d: _zip_with(d, "../escaped.txt"), {}, "escape the extraction folder"),
     ("absolute entry name", lambda d: _zip_with(d, "/tmp/ftq_absolute.txt"), {}, "unsafe entry name"),
