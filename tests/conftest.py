@@ -1,7 +1,16 @@
+import hashlib
+import os
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
+
+# Build products (FMUs, archives) go to a cache of this checkout, never into the working tree: the
+# tests leave a user's checkout (and CI's) as they found it.  Subprocesses inherit it.
+from ftq_fmu.paths import CHECKOUT, cache_dir  # noqa: E402
+
+_checkout = hashlib.sha256(str(CHECKOUT).encode()).hexdigest()[:10]
+os.environ.setdefault("FTQ_BUILD_DIR", str(cache_dir() / f"tests-{_checkout}"))
 
 
 import subprocess  # noqa: E402

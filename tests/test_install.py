@@ -45,7 +45,7 @@ def test_installed_package_builds_into_a_cache_and_four_first_runs_share_it(tmp_
     subprocess.run([*pip, str(source)], check=True, capture_output=True, text=True)
     assert (target / "ftq_fmu" / "_data" / "ssp" / "systems" / "system.ssd").is_file()
     cache = tmp_path / "cache"
-    env = {k: v for k, v in os.environ.items() if k not in ("FTQ_FMU_DIR", "FTQ_CACHE_DIR")}
+    env = {k: v for k, v in os.environ.items() if k not in ("FTQ_FMU_DIR", "FTQ_CACHE_DIR", "FTQ_BUILD_DIR")}
     env.update(PYTHONPATH=str(target), FTQ_CACHE_DIR=str(cache))
     work = tmp_path / "work"
     work.mkdir()

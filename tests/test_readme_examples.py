@@ -34,11 +34,12 @@ def commands() -> list[str]:
 
 @pytest.fixture(scope="module")
 def workdir(tmp_path_factory) -> Path:
-    build()
-    ensure_system(REPO / "system.ssp")
+    fmus = build()
     work = tmp_path_factory.mktemp("readme_examples")
-    for name in ("master", "ssp", "fmus", "system.ssp"):
+    for name in ("master", "ssp"):
         (work / name).symlink_to(REPO / name)
+    (work / "fmus").symlink_to(fmus[0].parent)  # where the tests build (FTQ_BUILD_DIR)
+    (work / "system.ssp").symlink_to(ensure_system(REPO / "system.ssp"))
     return work
 
 

@@ -179,3 +179,15 @@ def test_bad_arguments():
         tune(m=4, alpha=None, t_max=None)
     with pytest.raises(ValueError):
         tune(m=4, mu=0.0)
+
+
+@pytest.mark.parametrize("m", [4, 2])
+@pytest.mark.parametrize("piece", [0, 1])
+def test_the_tuners_injection_gain_is_the_differentiators_injection(m, piece):
+    """On gamma = 1 the LMI slices' diagonal gain K(lam) is eq. (12)'s injection at sigma = lam, divided
+    by L sigma: the certificate and the observer share one injection."""
+    chain = Chain(m, 0.02)
+    L = np.arange(1.0, m + 1.0) * 3.0
+    for lam in (1e-6, 0.3, 1.0, 7.0, 1e5):
+        expected = np.array(injection(lam, L, homogeneity_exponents(m, 0.02))) / (L * lam)
+        np.testing.assert_allclose(chain.K(piece, lam, 1.0), expected, rtol=1e-12)

@@ -8,7 +8,9 @@
   into a per-user cache, ``$FTQ_CACHE_DIR`` or ``$XDG_CACHE_HOME/ftq-fmu`` (``~/.cache/ftq-fmu``),
   in a folder per package version and Python, so two environments never share a build.
 
-``$FTQ_FMU_DIR`` overrides where FMUs are built in both cases.  Builds take ``build_lock``, so
+``$FTQ_BUILD_DIR`` moves every build product (FMUs to ``fmus/``, archives to ``ssp/`` below it) out
+of the checkout: the tests set it, so that they leave a user's checkout as they found it.
+``$FTQ_FMU_DIR`` overrides where FMUs are built in all cases.  Builds take ``build_lock``, so
 concurrent first runs (terminals, sweep workers, CI jobs) wait for one another instead of writing
 the same files.
 """
@@ -41,14 +43,23 @@ def cache_dir() -> Path:
     return Path(base) / tag
 
 
+def build_dir() -> Path | None:
+    """``$FTQ_BUILD_DIR``: where all build products go instead of the checkout or the cache (unset: None)."""
+    return Path(os.environ["FTQ_BUILD_DIR"]) if os.environ.get("FTQ_BUILD_DIR") else None
+
+
 def fmu_dir() -> Path:
     if os.environ.get("FTQ_FMU_DIR"):
         return Path(os.environ["FTQ_FMU_DIR"])
+    if build_dir():
+        return build_dir() / "fmus"
     return CHECKOUT / "fmus" if CHECKOUT else cache_dir() / "fmus"
 
 
 def archive_dir(name: str) -> Path:
     """Where the archive ``<name>.ssp`` of a project system is built."""
+    if build_dir():
+        return build_dir() / "ssp"
     if CHECKOUT:
         return CHECKOUT if name == "system" else CHECKOUT / "ssp"
     return cache_dir() / "ssp"

@@ -30,7 +30,7 @@ from .core.differentiator import DifferentiatorGains
 from .errors import SspError
 from .fmu.build import SPECS, built_hash, default_fmu_dir
 from .fmu.build import build as build_fmus
-from .paths import CHECKOUT, SSP_DIR, archive_dir, build_lock
+from .paths import CHECKOUT, SSP_DIR, archive_dir, build_dir, build_lock
 from .ssp.writer import write_archive
 
 REPO = CHECKOUT  # None in an installed package (paths.py)
@@ -163,7 +163,8 @@ def ensure_system(archive: str | Path) -> Path:
     name = known_system(archive)
     if name is None:
         return archive
-    return build_system(name, dest=archive if archive.exists() or archive.parent != Path(".") else None)
+    where_built = build_dir() is not None or (not archive.exists() and archive.parent == Path("."))
+    return build_system(name, dest=None if where_built else archive)
 
 
 def main(argv=None) -> int:
