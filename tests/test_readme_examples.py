@@ -69,5 +69,6 @@ def test_python_api_example(workdir):
     code = re.search(r"```python\n(.*?)```", _section(), flags=re.S).group(1)
     proc = subprocess.run([sys.executable, "-c", code], cwd=workdir, env=_env(), capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    x, t_end, rms, wall = (float(v) for v in proc.stdout.split())
+    x, t_end, rms, wall, noisy_max = (float(v) for v in proc.stdout.split())
     assert t_end == 20.0 and rms < 1e-2 and wall > 0
+    assert 0 < noisy_max < 1e-2  # the noise experiment's criterion, on every channel
