@@ -88,6 +88,8 @@ class BlockSlave(Fmi2Slave):
             vr = self._declare(v)
             if v.group:
                 self._signals.setdefault(v.group, []).append(vr)
+        # each signal's value references, as a slice where they are consecutive (they are, in our tables)
+        self._where = {g: self._span(vrs) or vrs for g, vrs in self._signals.items()}
         self.log(f"{self.instance_name}: {_runtime.describe()}", category="logAll")
 
     # -- declaration -------------------------------------------------------------------------
@@ -157,19 +159,20 @@ class BlockSlave(Fmi2Slave):
 
     def read(self, signal: str) -> list:
         """The current values of a named signal (an input group of the table)."""
-        return self._values(self._signals[signal])
+        where = self._where[signal]
+        x = self._x
+        return x[where] if where.__class__ is slice else [x[i] for i in where]
 
     def write(self, signal: str, values) -> None:
         """Set a named signal (an output group of the table)."""
-        vrs = self._signals[signal]
-        span = self._span(vrs)
+        where = self._where[signal]
         x = self._x
-        if span is not None:
-            if len(values) != span.stop - span.start:
-                raise ValueError(f"{len(values)} values for the {span.stop - span.start} variables of {signal!r}")
-            x[span] = values
+        if where.__class__ is slice:
+            if len(values) != where.stop - where.start:
+                raise ValueError(f"{len(values)} values for the {where.stop - where.start} variables of {signal!r}")
+            x[where] = values
             return
-        for i, v in zip(vrs, values, strict=True):
+        for i, v in zip(where, values, strict=True):
             x[i] = v
 
     def communication_point(self, t: float, h: float) -> float:
