@@ -28,12 +28,13 @@ from pathlib import Path
 import numpy as np
 
 from .core.differentiator import settling_time_bound
+from .core.trajectory import OUTPUT_CHANNELS
 from .errors import FtqError
 from .metrics import run_metrics
 from .plots import pyplot, save
 from .systems import NOISE_SET, REPO, SSP_DIR, archive_path, noise_alpha
 
-CH = ("X", "Y", "Z", "psi")
+CH = tuple(ch for ch, _ in OUTPUT_CHANNELS)
 IMPULSE = SSP_DIR / "scenarios" / "impulse.toml"
 IMPULSE_WINDOW = (15.0, 15.1)
 RECOVERY_S = 8.0  # the impulse scenario must be back below 1e-2 within this many seconds
