@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import uuid
 import zipfile
 from dataclasses import dataclass, field
@@ -51,7 +52,15 @@ def ssv_document(name: str, parameters: dict, units: dict | None = None) -> byte
         if pname in units and _type_of(value) == "Real":
             attrs["unit"] = units[pname]
         etree.SubElement(p, _q(SSV_NS, _type_of(value)), **attrs)
-    return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+    text = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+    return one_line_per_entry(text)
+
+
+def one_line_per_entry(text: bytes) -> bytes:
+    """Hand-editable layout: each ``ssv:Parameter`` and ``ssd:Connector`` with its typed child on one line."""
+    return re.sub(
+        rb"(<ss[dv]:(?:Parameter|Connector) [^>]*>)\n\s*(<ss[cv]:\w+[^>]*/>)\n\s*(</ss[dv]:\w+>)", rb"\1\2\3", text
+    )
 
 
 @dataclass
@@ -112,7 +121,7 @@ def ssd_document(spec: SystemSpec) -> bytes:
     )
     alg = etree.SubElement(ann, _q(OSP_NS, "Algorithm"))
     etree.SubElement(alg, _q(OSP_NS, "FixedStepAlgorithm"), baseStepSize=repr(spec.step_size))
-    return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+    return one_line_per_entry(etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True))
 
 
 def write_archive(dest: Path, ssd: bytes | Path, resources: dict[str, Path], extra: dict[str, bytes] | None = None):
