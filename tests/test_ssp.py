@@ -120,3 +120,12 @@ def test_rebuild_only_when_stale(archives):
 
 def read_ssv_params(path):
     return _read_ssv(path, str(path))
+
+
+def test_the_paper_hover_hold_ends_at_the_paper_differentiators_t_max():
+    """controller.ssv's hold_until is T_max of the gains differentiator.ssv certifies (Sec. 4.1's safe mode)."""
+    from ftq_fmu.core.differentiator import settling_time_bound
+
+    diff = {p.name: p.value for p in read_ssv_params(SSP_DIR / "parameters" / "differentiator.ssv")}
+    ctrl = {p.name: p.value for p in read_ssv_params(SSP_DIR / "parameters" / "controller.ssv")}
+    assert ctrl["hold_until"] == pytest.approx(settling_time_bound(4, diff["mu"], diff["alpha"]), rel=1e-12)
