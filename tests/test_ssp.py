@@ -8,11 +8,10 @@ from lxml import etree
 
 from ftq_fmu.errors import SspError
 from ftq_fmu.fmu.build import build as build_fmus
-from ftq_fmu.ssp.check import check_against_fmus
 from ftq_fmu.ssp.reader import load_system, open_package, select_sets
 from ftq_fmu.ssp.reader import read_ssv as _read_ssv
 from ftq_fmu.ssp.xmlsafe import schema_errors
-from ftq_fmu.systems import SSP_DIR, _ssd_resources, build_system, check_sources, system_names
+from ftq_fmu.systems import SSP_DIR, build_system, check_sources, sources, system_names
 
 
 @pytest.mark.parametrize(
@@ -85,31 +84,41 @@ def test_set_selection_follows_libcosim():
 
 
 def test_sources_are_checked_against_the_fmus():
+    fmu_dir = build_fmus()[0].parent
     for name in system_names():
-        check_sources(name)  # raises on any mismatch
+        checked = check_sources(*sources(name, fmu_dir))  # raises on any mismatch
+        assert checked == (("paper", "noise") if name == "system" else ("paper",) if name == "system_true" else ())
 
 
 @pytest.mark.parametrize(
     "edit,pattern",
     [
-        (("plant_noise.ssv", "noise_seed", "noise_sed"), r"plant_noise.ssv:\d+ .*no variable 'noise_sed'.*noise_seed"),
-        (("plant_noise.ssv", '<ssv:Integer value="1"/>', '<ssv:Real value="1"/>'), "a Real value for .*Integer"),
-        (("system.ssd", 'name="X_hat"', 'name="X_hatt"'), r"system.ssd:\d+ \(connector differentiator.X_hatt\)"),
-        (("system.ssd", 'name="u1" kind="output"', 'name="u1" kind="input"'), "declared input, but .* as output"),
+        (
+            ("plant_noise.ssv", "noise_seed", "noise_sed"),
+            r"plant_noise.ssv:\d+ .*no variable 'noise_sed' to bind; did you mean noise_seed",
+        ),
+        (
+            ("plant_noise.ssv", '<ssv:Integer value="1"/>', '<ssv:Real value="1"/>'),
+            "is Integer but the binding gives Real",
+        ),
+        (("system.ssd", 'name="Fx"', 'name="Fxx"'), r"system.ssd:\d+: .*connector 'Fxx'.*did you mean Fx"),
+        (
+            ("system.ssd", 'name="theta_hat" kind="output"', 'name="theta_hat" kind="input"'),
+            "declared input but .* causality output",
+        ),
     ],
 )
 def test_a_mistake_in_a_source_names_the_file_and_line(tmp_path, edit, pattern):
+    """Every set is checked (the noise set's mistakes too), as the master checks a run."""
     fname, old, new = edit
-    ssd = SSP_DIR / "systems" / "system.ssd"
-    fmus, ssvs = _ssd_resources(ssd)
-    fmu_dir = build_fmus()[0].parent
-    files = {"system.ssd": ssd, **{s: SSP_DIR / "parameters" / s for s in ssvs}}
+    ssd, resources = sources("system", build_fmus()[0].parent)
+    files = {"system.ssd": ssd, **resources}
     text = files[fname].read_text()
     assert old in text
     (tmp_path / fname).write_text(text.replace(old, new, 1))
     files[fname] = tmp_path / fname
     with pytest.raises(SspError, match=pattern):
-        check_against_fmus(files["system.ssd"], {f: fmu_dir / f for f in fmus}, {s: files[s] for s in ssvs})
+        check_sources(files.pop("system.ssd"), files)
 
 
 def test_rebuild_only_when_stale(archives):

@@ -8,8 +8,8 @@ Variants of a topology are parameter sets chosen by name (``--parameter-set``; a
 first set is its default): the default system's ``noise`` set is the noise experiment.
 
 ``build_system`` packages ``<name>.ssp`` with the FMUs it needs, rebuilding what is stale, and
-checks every connector and parameter of the SSD and its sets against those FMUs
-(``ssp.check.check_against_fmus``); ``ensure_system`` is what ``master/run.py`` calls before it
+checks every connector and parameter of the SSD and its sets against those FMUs, as a run would
+(``check_sources``); ``ensure_system`` is what ``master/run.py`` calls before it
 opens one of these archives.
 
 Systems (``system_names()``):
@@ -23,9 +23,12 @@ Systems (``system_names()``):
 from __future__ import annotations
 
 import hashlib
+import shutil
+import tempfile
 import zipfile
 from pathlib import Path
 
+from .core.differentiator import VARIABLES as DIFFERENTIATOR
 from .core.differentiator import DifferentiatorGains
 from .errors import SspError
 from .fmu.build import SPECS, built_hash, default_fmu_dir
@@ -113,7 +116,6 @@ def build_system(name: str, dest: Path | None = None, fmu_dir: Path | None = Non
     fmus, ssvs = _ssd_resources(ssd)
     by_file = {s.filename: s.name for s in SPECS.values()}
     build_fmus([by_file[f] for f in fmus if f in by_file], fmu_dir)
-    check_sources(name, fmu_dir)
     with build_lock(dest.parent):  # concurrent first runs: one builds, the others find it current
         digest = _archive_hash(ssd, fmus, ssvs, fmu_dir)
         if not force and dest.is_file():
@@ -128,17 +130,30 @@ def build_system(name: str, dest: Path | None = None, fmu_dir: Path | None = Non
         missing = [str(p) for p in resources.values() if not p.is_file()]
         if missing:
             raise SspError(f"cannot package {name}.ssp: missing {missing}")
+        check_sources(ssd, resources)  # only what is (re)packaged: a current archive passed already
         return write_archive(dest, ssd, resources, {BUILD_HASH: digest.encode()})
 
 
-def check_sources(name: str, fmu_dir: Path | None = None) -> None:
-    """Check ``ssp/systems/<name>.ssd`` and every parameter set it binds against the FMUs in ``fmu_dir``."""
-    from .ssp.check import check_against_fmus
-
+def sources(name: str, fmu_dir: Path | None = None) -> tuple[Path, dict[str, Path]]:
+    """(``ssp/systems/<name>.ssd``, {resource name: file}) of a project system, FMUs from ``fmu_dir``."""
     fmu_dir = Path(fmu_dir or default_fmu_dir())
     ssd = SSP_DIR / "systems" / f"{name}.ssd"
     fmus, ssvs = _ssd_resources(ssd)
-    check_against_fmus(ssd, {f: fmu_dir / f for f in fmus}, {s: SSP_DIR / "parameters" / s for s in ssvs})
+    return ssd, {**{f: fmu_dir / f for f in fmus}, **{s: SSP_DIR / "parameters" / s for s in ssvs}}
+
+
+def check_sources(ssd: Path, resources: dict[str, Path]) -> tuple[str, ...]:
+    """Check an SSD source and the resources it names exactly as the master checks a run of it, for
+    every parameter set (``cosim.run.check_system``): errors name the SSD and SSV files and lines."""
+    from .cosim.run import check_system
+
+    with tempfile.TemporaryDirectory(prefix="ftq_check_") as tmp:
+        root = Path(tmp)
+        (root / "resources").mkdir()
+        shutil.copy2(ssd, root / ssd.name)  # under its own name, so that errors name the source file
+        for rel, path in resources.items():
+            shutil.copy2(path, root / "resources" / rel)
+        return check_system(root, ssd.name)
 
 
 def tuned_differentiator(path: Path | None = None):
@@ -146,15 +161,8 @@ def tuned_differentiator(path: Path | None = None):
     from .ssp.reader import read_ssv
 
     path = Path(path or SSP_DIR / "parameters" / TUNED_SSV)
-    p = {x.name: x.value for x in read_ssv(path, str(path))}
-    default = DifferentiatorGains()
-    gains = DifferentiatorGains(
-        tuple(p.get(f"L[{i}]", v) for i, v in enumerate(default.L4, 1)),
-        tuple(p.get(f"L_psi[{i}]", v) for i, v in enumerate(default.L2, 1)),
-        p.get("mu", default.mu),
-        p.get("alpha", default.alpha),
-    )
-    return gains, p.get("method", "rk4")
+    p = {**DIFFERENTIATOR.defaults(), **{x.name: x.value for x in read_ssv(path, str(path))}}
+    return DifferentiatorGains.from_parameters(p), p["method"]
 
 
 def ensure_system(archive: str | Path) -> Path:

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from math import comb, copysign, exp, log
 from operator import mul
 
+from .plant import MEASURED_NAMES, MEASURED_UNITS
 from .trajectory import OUTPUT_CHANNELS, derivative_names
 from .variables import Table, Variable, family, vector_parameters
 
@@ -238,6 +239,12 @@ class DifferentiatorGains:
     mu: float = 0.02
     alpha: float = 40.0
 
+    @classmethod
+    def from_parameters(cls, p: dict) -> DifferentiatorGains:
+        """The gains among a differentiator's block parameters (``VARIABLES``)."""
+        L4, L2 = (tuple(p[n] for n in VARIABLES.group(g)) for g in ("L", "L_psi"))
+        return cls(L4, L2, p["mu"], p["alpha"])
+
     @property
     def t_max(self) -> float:
         """The larger of the channels' T_max (the m = 4 channels)."""
@@ -278,12 +285,7 @@ class FixedTimeDifferentiator:
     @classmethod
     def from_parameters(cls, p: dict) -> FixedTimeDifferentiator:
         """The differentiator configured by its block parameters (``VARIABLES``)."""
-        gains = DifferentiatorGains(
-            tuple(p[n] for n in VARIABLES.group("L")),
-            tuple(p[n] for n in VARIABLES.group("L_psi")),
-            p["mu"],
-            p["alpha"],
-        )
+        gains = DifferentiatorGains.from_parameters(p)
         return cls(gains, [p[n] for n in VARIABLES.group("z0")], p["method"], p["substeps"], p["linear"])
 
     @property
@@ -300,7 +302,6 @@ class FixedTimeDifferentiator:
             ch.step(float(yi), float(vi), h)
 
 
-MEASURED_NAMES = tuple(f"{ch}_meas" for ch in CHANNELS)
 VIRTUAL_INPUT_NAMES = ("v1", "v2", "v3", "v4")
 VIRTUAL_INPUT_UNITS = ("m/s4", "m/s4", "m/s4", "rad/s2")
 _DEFAULT = DifferentiatorGains()
@@ -318,7 +319,7 @@ VARIABLES = Table(
         Variable("method", "parameter", "rk4", "", "integration scheme: rk4 or implicit_euler"),
         Variable("linear", "parameter", False, "", "linear high-gain observer (exponents zero)"),
         *family([f"{n}0" for n in ESTIMATE_NAMES], "parameter", "z0", ESTIMATE_UNITS, "initial estimate {}"),
-        *family(MEASURED_NAMES, "input", "y", ESTIMATE_UNITS[::4], "measured {}"),
+        *family(MEASURED_NAMES, "input", "y", MEASURED_UNITS, "measured {}"),
         *family(
             VIRTUAL_INPUT_NAMES, "input", "v", VIRTUAL_INPUT_UNITS, "virtual input {}: model of the top derivative"
         ),

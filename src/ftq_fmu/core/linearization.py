@@ -34,7 +34,7 @@ EXTENDED_STATE_NAMES = (
 RELATIVE_DEGREES = tuple(r for _, r in OUTPUT_CHANNELS)
 #: Names of Phi(x), eq. (4): each output and its derivatives up to order r_i - 1.
 OUTPUTS = tuple(ch for ch, _ in OUTPUT_CHANNELS)
-PHI_NAMES = tuple(n for ch, r in zip(OUTPUTS, RELATIVE_DEGREES) for n in derivative_names(ch, r - 1))
+PHI_NAMES = tuple(n for ch, r in OUTPUT_CHANNELS for n in derivative_names(ch, r - 1))
 #: positions in the extended state (``XI.zeta``, ``XI.theta``, ...)
 XI = Index(EXTENDED_STATE_NAMES)
 #: where each output's y, y', ..., y^(r-1) sit in Phi (and in the estimates z); with the reference's

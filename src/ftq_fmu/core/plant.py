@@ -22,7 +22,9 @@ OUTPUT_NAMES = ("X", "Y", "Z", "psi")
 STATE_UNITS = ("m", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
 INPUT_UNITS = ("N", "N", "N", "N")
 DISTURBANCE_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
+#: the measured outputs y of eq. (2), as the plant publishes and the differentiator reads them
 MEASURED_NAMES = tuple(f"{n}_meas" for n in OUTPUT_NAMES)
+MEASURED_UNITS = STATE_UNITS[: len(OUTPUT_NAMES)]
 
 #: the plant block's variables (FMU ``FtqPlant``): signals ``u`` and ``dist`` in, ``y`` and ``x`` out
 VARIABLES = Table(
@@ -36,7 +38,7 @@ VARIABLES = Table(
         Variable("noise_seed", "parameter", 0, "", "seed of the measurement noise"),
         *family(INPUT_NAMES, "input", "u", INPUT_UNITS, "command {} (thrust; torques / d)"),
         *family(DISTURBANCE_NAMES, "input", "dist", DISTURBANCE_UNITS, "aerodynamic disturbance {} (Remark 2.1)"),
-        *family(MEASURED_NAMES, "output", "y", STATE_UNITS[:4], "measured output {} (eq. 2, with noise)"),
+        *family(MEASURED_NAMES, "output", "y", MEASURED_UNITS, "measured output {} (eq. 2, with noise)"),
         *family(STATE_NAMES, "output", "x", STATE_UNITS, "true state {}"),
     ),
 )

@@ -62,11 +62,8 @@ def dataclass_parameters(cls, group: str) -> tuple[Variable, ...]:
     for f in fields(cls):
         if f.default is MISSING:
             raise TypeError(f"{cls.__name__}.{f.name} has no default")
-        out.append(
-            Variable(
-                f.name, "parameter", f.default, f.metadata.get("unit", ""), f.metadata.get("description", ""), group
-            )
-        )
+        meta = f.metadata
+        out.append(Variable(f.name, "parameter", f.default, meta.get("unit", ""), meta.get("description", ""), group))
     return tuple(out)
 
 
@@ -110,17 +107,11 @@ class Table:
     def __iter__(self):
         return iter(self.variables)
 
-    def __len__(self) -> int:
-        return len(self.variables)
-
     def __getitem__(self, name: str) -> Variable:
         try:
             return self._by_name[name]
         except KeyError:
             raise KeyError(f"{self.block} has no variable {name!r}; known: {sorted(self._by_name)}") from None
-
-    def __contains__(self, name: str) -> bool:
-        return name in self._by_name
 
     def of(self, causality: str) -> tuple[Variable, ...]:
         return tuple(v for v in self.variables if v.causality == causality)
@@ -136,17 +127,8 @@ class Table:
         """{parameter name: default value}."""
         return {v.name: v.default for v in self.of("parameter")}
 
-    def parameters(self, values: dict | None = None) -> dict:
-        """The defaults, with ``values`` (parameter names only) taking priority."""
-        out = self.defaults()
-        for name, value in (values or {}).items():
-            if self[name].causality != "parameter":
-                raise KeyError(f"{self.block}: {name!r} is an {self[name].causality}, not a parameter")
-            out[name] = value
-        return out
-
     def markdown(self) -> str:
-        """The table as a Markdown table (the CLI and the FMU documentation print it)."""
+        """The table as a Markdown table (``python -m ftq_fmu.core.variables`` prints it)."""
         rows = [
             f"## {self.block}: {self.description}",
             "",

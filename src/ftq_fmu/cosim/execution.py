@@ -23,6 +23,7 @@ bare name (system outputs are recorded under it, system inputs are set like comp
 
 from __future__ import annotations
 
+import difflib
 import math
 import time as _time
 
@@ -124,6 +125,11 @@ class InputHandle:
             store[i] = value
 
 
+def _did_you_mean(name: str, known) -> str:
+    close = difflib.get_close_matches(name, list(known), n=3)
+    return f"; did you mean {', '.join(close)}?" if close else ""
+
+
 class Execution:
     """A co-simulation of one SSP system.  Use as a context manager, or call ``close``."""
 
@@ -197,7 +203,9 @@ class Execution:
                 cwhere = f"{label}:{conn.line}"
                 if var is None:
                     raise SspError(
-                        f"component {comp.name!r}: connector {conn.name!r} is not a variable of {comp.source}", cwhere
+                        f"component {comp.name!r}: connector {conn.name!r} is not a variable of {comp.source}"
+                        f"{_did_you_mean(conn.name, slave.variables)}",
+                        cwhere,
                     )
                 want = _KIND_TO_CAUSALITY.get(conn.kind)
                 if want and var.causality != want:
@@ -222,7 +230,10 @@ class Execution:
     def _check_parameter(slave: Slave, name: str, type_: str, value, where: str) -> None:
         var = slave.variables.get(name)
         if var is None:
-            raise SspError(f"component {slave.name!r} has no variable {name!r} to bind", where)
+            raise SspError(
+                f"component {slave.name!r} has no variable {name!r} to bind{_did_you_mean(name, slave.variables)}",
+                where,
+            )
         if var.causality not in ("parameter", "input") or var.variability == "constant":
             raise SspError(
                 f"{slave.name}.{name} has causality {var.causality} / variability "

@@ -89,6 +89,26 @@ def open_model(path: str | Path, parameter_set: str | None = None):
         yield load_system(root, parameter_set=parameter_set)
 
 
+def check_system(root: str | Path, ssd_name: str = "SystemStructure.ssd") -> tuple[str, ...]:
+    """Check an SSP folder as a run does before it instantiates anything (every connector and bound
+    parameter against its FMU's variables: name, causality, type), once for the default sets and once
+    per named parameter set; return the set names.  The first problem is an ``SspError``."""
+    from ..ssp.reader import load_system
+    from .slave import FmuCache
+
+    cache = FmuCache()  # each FMU is extracted once for all the sets
+    try:
+        names = load_system(root, ssd_name).parameter_sets
+        for name in (None, *names):
+            system = load_system(root, ssd_name, name)
+            exp = system.experiment
+            stop = exp.stop_time if exp.stop_time is not None else exp.start_time + 1.0
+            Execution(system, stop=stop, step=exp.step_size or stop - exp.start_time, fmu_cache=cache).close()
+    finally:
+        cache.close()
+    return names
+
+
 def run_system(
     system: System,
     *,

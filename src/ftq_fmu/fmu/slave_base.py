@@ -52,6 +52,13 @@ def _start_values(resources) -> dict:
         return {}
 
 
+def _slice_or_list(vrs: list[int]):
+    """``vrs`` as a slice when they are consecutive, else the list itself."""
+    if vrs and vrs == list(range(vrs[0], vrs[0] + len(vrs))):
+        return slice(vrs[0], vrs[0] + len(vrs))
+    return vrs
+
+
 class BlockSlave(Fmi2Slave):
     """Base class: ``variables`` is the core block's table (``ftq_fmu.core.variables.Table``); a slave
     implements ``build(p)`` (create the core object from the parameter values ``p``), ``publish()``
@@ -69,13 +76,10 @@ class BlockSlave(Fmi2Slave):
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         self._x: list = []
-        self._type: list[str] = []
         self._vr: dict[str, int] = {}
         self._units: dict[str, str] = {}
-        self._outputs: list[int] = []
         self._real_outputs: list[int] = []
         self._real_vrs: set[int] = set()
-        self._signals: dict[str, list[int]] = {}
         self._parameters: list[str] = []
         self._dirty = True
         self._initializing = False
@@ -83,13 +87,14 @@ class BlockSlave(Fmi2Slave):
         self.start_time = 0.0
         self.time = 0.0
         self._starts = _start_values(self.resources)
-        self._spans: dict[int, tuple] = {}
+        signals: dict[str, list[int]] = {}
         for v in self.variables:
             vr = self._declare(v)
             if v.group:
-                self._signals.setdefault(v.group, []).append(vr)
-        # each signal's value references, as a slice where they are consecutive (they are, in our tables)
-        self._where = {g: self._span(vrs) or vrs for g, vrs in self._signals.items()}
+                signals.setdefault(v.group, []).append(vr)
+        # where each signal (and the set of Real outputs) sits in _x: a slice, as in our tables, or a list
+        self._where = {g: _slice_or_list(vrs) for g, vrs in signals.items()}
+        self._real_out = _slice_or_list(self._real_outputs)
         self.log(f"{self.instance_name}: {_runtime.describe()}", category="logAll")
 
     # -- declaration -------------------------------------------------------------------------
@@ -103,7 +108,6 @@ class BlockSlave(Fmi2Slave):
         vr = len(self._x)
         type_ = v.type
         self._x.append(_CASTS[type_](self._starts.get(v.name, v.default)))
-        self._type.append(type_)
         if type_ == "Real":
             self._real_vrs.add(vr)
         self._vr[v.name] = vr
@@ -124,7 +128,6 @@ class BlockSlave(Fmi2Slave):
                 "variability": Fmi2Variability.discrete if discrete else Fmi2Variability.continuous,
                 "initial": Fmi2Initial.calculated,
             }
-            self._outputs.append(vr)
             if not discrete:
                 self._real_outputs.append(vr)
         else:
@@ -142,26 +145,13 @@ class BlockSlave(Fmi2Slave):
         x, vr = self._x, self._vr
         return {n: x[vr[n]] for n in self._parameters}
 
-    def _span(self, vrs):
-        """A slice for a group of consecutive value references (a signal), else None; computed once
-        per signal (the cache holds the list, so its id cannot be reused)."""
-        entry = self._spans.get(id(vrs))
-        if entry is None or entry[0] is not vrs:
-            first = vrs[0] if len(vrs) else 0
-            contiguous = list(vrs) == list(range(first, first + len(vrs)))
-            entry = self._spans[id(vrs)] = (vrs, slice(first, first + len(vrs)) if contiguous else None)
-        return entry[1]
-
-    def _values(self, vrs) -> list:
-        span = self._span(vrs)
+    def _gather(self, where) -> list:
         x = self._x
-        return x[span] if span is not None else [x[i] for i in vrs]
+        return x[where] if where.__class__ is slice else [x[i] for i in where]
 
     def read(self, signal: str) -> list:
         """The current values of a named signal (an input group of the table)."""
-        where = self._where[signal]
-        x = self._x
-        return x[where] if where.__class__ is slice else [x[i] for i in where]
+        return self._gather(self._where[signal])
 
     def write(self, signal: str, values) -> None:
         """Set a named signal (an output group of the table)."""
@@ -232,7 +222,7 @@ class BlockSlave(Fmi2Slave):
         try:
             self.step(self.time, float(step_size))
             # one check in the common case: a NaN or an infinity makes the sum non-finite
-            total = sum(self._values(self._real_outputs))
+            total = sum(self._gather(self._real_out))
             if not math.isfinite(total):
                 x = self._x
                 bad = [n for n, i in self._vr.items() if i in self._real_outputs and not math.isfinite(x[i])]
@@ -283,3 +273,23 @@ class BlockSlave(Fmi2Slave):
             for unknown in outputs:
                 SubElement(initial, "Unknown", index=unknown.get("index"))
         return root
+
+
+class SampledControllerSlave(BlockSlave):
+    """A sampled-data controller core (``compute(t, measured, ref)``, then ``advance(h)``), as the FL
+    controller and the PID are: ``build`` sets ``self.ctrl``; ``measured`` names the input signal
+    it reads (a class attribute, or set in ``build``)."""
+
+    measured = "x"
+
+    def _compute(self, t: float) -> None:
+        self.ctrl.compute(t, self.read(self.measured), self.read("ref"))
+
+    def publish_initial(self):
+        self._compute(self.start_time)
+        self.publish()
+
+    def step(self, t, h):
+        self._compute(t)
+        self.ctrl.advance(h)
+        self.publish()

@@ -33,7 +33,7 @@ import numpy as np
 from ..config import load_mapping
 from ..errors import FtqError
 
-SPECIAL = ("step", "stop")
+SPECIAL = ("step", "stop")  # swept names that vary the experiment, not an FMU parameter
 
 
 class SweepSpecError(FtqError):

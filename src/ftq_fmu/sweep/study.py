@@ -15,10 +15,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .spec import SPECIAL
+
 
 def swept_parameters(options: dict, params: dict) -> dict:
     """A case's FMU parameters: its swept values, without ``step`` and ``stop`` (the engine's own)."""
-    return {k: v for k, v in params.items() if k not in ("step", "stop")}
+    return {k: v for k, v in params.items() if k not in SPECIAL}
 
 
 def no_metrics(results, options: dict) -> dict:

@@ -1,10 +1,10 @@
 """FMU adapter: the feedback-linearising controller with state reconstruction (``ftq_fmu.core.controller``)."""
 
 from ftq_fmu.core.controller import VARIABLES, FLController
-from ftq_fmu.fmu.slave_base import BlockSlave
+from ftq_fmu.fmu.slave_base import SampledControllerSlave
 
 
-class FtqController(BlockSlave):
+class FtqController(SampledControllerSlave):
     """Dynamic feedback linearisation (eq. 7), outer loop (Sec. 4.3), reconstruction (Sec. 4.2)."""
 
     variables = VARIABLES
@@ -20,12 +20,3 @@ class FtqController(BlockSlave):
         self.write("recon", c.recon)
         self.write("extension", (c.zeta, c.eta))
         self.write("holding", (1.0 if c.holding else 0.0,))
-
-    def publish_initial(self):
-        self.ctrl.compute(self.start_time, self.read(self.measured), self.read("ref"))
-        self.publish()
-
-    def step(self, t, h):
-        self.ctrl.compute(t, self.read(self.measured), self.read("ref"))
-        self.ctrl.advance(h)
-        self.publish()
