@@ -11,6 +11,7 @@ from pathlib import Path
 
 from .cosim.run import CosimResult, simulate
 from .metrics import MetricsAccumulator, RunMetrics
+from .outputs import OutputFile
 from .systems import ensure_system
 
 #: the columns that make a run a quadrotor run
@@ -59,10 +60,17 @@ def run(ssp: str | Path = "system.ssp", *, build: bool = True, keep_results: boo
     failing run's partial results are in ``exc.partial`` (a ``TimeSeries``).
     """
     ssp = Path(ssp)
-    if build:
-        ssp = ensure_system(ssp)
-    if kwargs.get("variables") is None:
-        kwargs["variables"] = default_columns
-    acc = MetricsAccumulator()
-    res = simulate(ssp, keep=keep_results, consumers=[acc.update], **kwargs)
+    output = kwargs.get("output")
+    if output is not None and not isinstance(output, OutputFile):
+        kwargs["output"] = OutputFile(output, "CSV output")  # checked before anything is built or run
+    try:
+        if build:
+            ssp = ensure_system(ssp)
+        if kwargs.get("variables") is None:
+            kwargs["variables"] = default_columns
+        acc = MetricsAccumulator()
+        res = simulate(ssp, keep=keep_results, consumers=[acc.update], **kwargs)
+    finally:
+        if isinstance(kwargs.get("output"), OutputFile):
+            kwargs["output"].discard()  # a no-op once the run committed it
     return RunResult(**vars(res), metrics=acc.result() if is_quadrotor(res.columns) else None)

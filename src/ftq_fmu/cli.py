@@ -13,7 +13,8 @@ import math
 import sys
 from pathlib import Path
 
-from .errors import FtqError, SspError
+from .errors import FtqError, Interrupted, OutputError, SspError
+from .outputs import OutputFile
 
 
 def _parse_set(items) -> dict[str, str]:
@@ -58,7 +59,8 @@ def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
         prog=prog,
         description="Co-simulate an SSP system or one FMU (FMI 2.0 CS) with a fixed communication step.",
         epilog="exit codes: 0 success (also when an FMU asked to terminate), 1 other error, 2 bad "
-        "SSP/SSD/SSV/FMU/option, 3 an FMU failed",
+        "SSP/SSD/SSV/FMU/option, 3 an FMU failed, 4 the output cannot be written (nothing left under its "
+        "name), 130/143 interrupted by SIGINT/SIGTERM (the rows up to the last communication point in place)",
     )
     ap.add_argument("ssp", type=Path, help="an .ssp archive, a folder with SystemStructure.ssd, or an .fmu")
     ap.add_argument("--start", type=float, help="start time [s] (default: DefaultExperiment)")
@@ -107,6 +109,17 @@ def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
 
 def run_main(argv=None, project: bool = True) -> int:
     """The master's command line; ``project=False`` is the generic runner (no build, no metrics)."""
+    from .interrupts import handled
+
+    with handled():  # SIGINT and SIGTERM end the run at a step boundary, results committed
+        try:
+            return _run_main(argv, project)
+        except Interrupted as exc:  # outside the stepping: nothing was being written
+            print(f"error: {exc}; no results written", file=sys.stderr)
+            return exc.exit_code
+
+
+def _run_main(argv, project: bool) -> int:
     args = build_parser("run.py" if project else "python -m ftq_fmu.cosim").parse_args(argv)
     stem = args.ssp.stem + (f"-{args.parameter_set}" if args.parameter_set else "")
     out = args.output or Path("results") / f"{stem}.csv"
@@ -116,7 +129,6 @@ def run_main(argv=None, project: bool = True) -> int:
         stop=args.stop,
         step=args.step,
         algorithm=args.algorithm,
-        output=out,
         variables=_variables(args.variables),
         decimation=args.decimation,
         scenario=args.scenario,
@@ -124,9 +136,19 @@ def run_main(argv=None, project: bool = True) -> int:
         strict_inputs=args.strict_inputs,
         override_connections=args.override_connections,
     )
+    reserved = []
     try:
         options["parameters"] = _parse_set(args.set)
         options["overrides"] = [_parse_override(o) for o in args.override or []]
+        # every file the command writes is checked (and locked) before anything is built or run
+        options["output"] = OutputFile(out, "CSV output")
+        reserved.append(options["output"])
+        plot_out = None
+        if args.plot:
+            from .plots import reserve
+
+            plot_out = reserve(args.plot)
+            reserved.append(plot_out)
         if project:
             from .api import run
 
@@ -136,14 +158,19 @@ def run_main(argv=None, project: bool = True) -> int:
 
             res = simulate(args.ssp, **options)
     except FtqError as exc:
+        for r in reserved:
+            r.discard()
         print(f"error: {exc}", file=sys.stderr)
-        end = getattr(exc, "partial_end", None)
-        if end is not None:
-            print(f"results up to t = {end:.6g} s written to {out}", file=sys.stderr)
+        end, written = getattr(exc, "partial_end", None), getattr(exc, "partial_file", None)
+        if written is not None and end is not None:
+            print(f"results up to t = {end:.9g} s written to {written}", file=sys.stderr)
+        elif hasattr(exc, "partial_file") and not isinstance(exc, OutputError):  # the run had started
+            print(f"no results written to {out}", file=sys.stderr)
         return exc.exit_code
-    except KeyboardInterrupt:
-        print("interrupted; results so far written to", out, file=sys.stderr)
-        return 130
+    except BaseException:
+        for r in reserved:
+            r.discard()
+        raise
     if not args.quiet:
         print(
             f"{args.ssp}: {res.n_steps} steps of {res.step:g} s ({res.algorithm}) in {res.wall_time:.2f} s wall "
@@ -159,10 +186,14 @@ def run_main(argv=None, project: bool = True) -> int:
                 f"{', '.join(res.unconnected_inputs[:8])}{' ...' if len(res.unconnected_inputs) > 8 else ''}",
                 file=sys.stderr,
             )
-    if args.plot:
+    if plot_out is not None:
         from .api import is_quadrotor
         from .plots import plot_outputs, plot_run
 
         draw = plot_run if is_quadrotor(res.columns) else plot_outputs
-        print(f"plot: {draw(res.results, args.plot, str(args.ssp))}")
+        try:
+            print(f"plot: {draw(res.results, plot_out, str(args.ssp))}")
+        except FtqError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return exc.exit_code
     return 0

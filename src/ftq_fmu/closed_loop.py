@@ -29,6 +29,7 @@ from .core.pid import PIDController, PIDGains
 from .core.plant import DISTURBANCE_NAMES, OUTPUT_NAMES, STATE_NAMES, Plant
 from .core.reconstruction import RECONSTRUCTED_NAMES
 from .core.trajectory import REFERENCE_NAMES, Reference, paper_reference
+from .errors import FtqError
 from .timeseries import TimeSeries
 
 #: Initial differentiation errors of Sec. 5.2: 1 m on X and Y, 0 on Z, 0.1 rad on psi.
@@ -95,7 +96,7 @@ def column_names(cfg: LoopConfig) -> list[str]:
 LoopResult = TimeSeries  # named time series of a monolithic run
 
 
-class ClosedLoopError(RuntimeError):
+class ClosedLoopError(FtqError):
     """A run stopped early; ``result`` keeps every row up to the last good step."""
 
     def __init__(self, message: str, result: LoopResult) -> None:

@@ -1,10 +1,14 @@
-"""``python -m ftq_fmu.csvwriter PART COLUMNS_JSON TYPES_JSON``: the background half of ``CsvSink``.
+"""``python -m ftq_fmu.csvwriter FD COLUMNS_JSON TYPES_JSON``: the background half of ``CsvSink``.
 
 Reads rows of float64 (``len(columns)`` values each) from stdin until it closes, and writes them
-as CSV in fmpy's form (``timeseries.format_rows``) to ``PART`` after the header.
+as CSV in fmpy's form (``timeseries.format_rows``) after the header to the file descriptor ``FD``
+(the parent's locked ``.part``).  It ignores SIGINT (its parent decides when to stop); a failed
+write ends it with exit 4 and the reason as its last line on stderr.
 """
 
 import json
+import os
+import signal
 import sys
 
 import numpy as np
@@ -15,23 +19,31 @@ BLOCK_ROWS = 2000
 
 
 def main() -> int:
-    part, columns, types = sys.argv[1], json.loads(sys.argv[2]), json.loads(sys.argv[3])
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    fd, columns, types = int(sys.argv[1]), json.loads(sys.argv[2]), json.loads(sys.argv[3])
     width = 8 * len(columns)
     pending = b""
-    with open(part, "w", newline="") as fh:
-        fh.write(header(columns))
-        stream = sys.stdin.buffer
-        while True:
-            chunk = stream.read(width * BLOCK_ROWS)
-            if not chunk:
-                break
-            pending += chunk
-            whole = len(pending) - len(pending) % width
-            if whole:
-                rows = np.frombuffer(pending[:whole], dtype=np.float64).reshape(-1, len(columns))
-                fh.write(format_rows(rows, types, columns))
-                pending = pending[whole:]
-    return 0 if not pending else 1
+    try:
+        with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
+            fh.write(header(columns))
+            stream = sys.stdin.buffer
+            while True:
+                chunk = stream.read(width * BLOCK_ROWS)
+                if not chunk:
+                    break
+                pending += chunk
+                whole = len(pending) - len(pending) % width
+                if whole:
+                    rows = np.frombuffer(pending[:whole], dtype=np.float64).reshape(-1, len(columns))
+                    fh.write(format_rows(rows, types, columns))
+                    pending = pending[whole:]
+    except OSError as exc:
+        print(exc.strerror or str(exc), file=sys.stderr)
+        return 4
+    if pending:
+        print(f"a torn row of {len(pending)} bytes at the end of the input", file=sys.stderr)
+        return 1
+    return 0
 
 
 if __name__ == "__main__":

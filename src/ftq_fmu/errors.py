@@ -1,15 +1,22 @@
 """Error types of ftq-fmu and the exit codes of the command-line tools.
 
-| error                 | meaning                                                   | exit code |
-|-----------------------|-----------------------------------------------------------|-----------|
-| ``SspError``          | the SSP/SSD/SSV input is malformed, unsafe or inconsistent | 2         |
-| ``FmuError``          | an FMU call failed (names the FMU, the call and the time)  | 3         |
-| ``FtqError``          | any other failure the tools report                         | 1         |
+| error                 | meaning                                                          | exit code |
+|-----------------------|------------------------------------------------------------------|-----------|
+| ``FtqError``          | any other failure the tools report (a build, a tune, a sweep case) | 1       |
+| ``SspError``          | the SSP/SSD/SSV/FMU input is malformed, unsafe, over a limit       | 2         |
+| ``OptionError``       | a bad option, argument or specification (found before any work)    | 2         |
+| ``FmuError``          | an FMU call failed (names the FMU, the call and the time)          | 3         |
+| ``OutputError``       | a result file cannot be written (a folder, not writable, in use by | 4         |
+|                       | another run, the disk full); nothing is left under its name       |           |
+| ``Interrupted``       | SIGINT / SIGTERM: the rows up to the last communication point are  | 130 / 143 |
+|                       | in place under the requested name                                 |           |
 
 Every message names the file, element, component or variable concerned.
 """
 
 from __future__ import annotations
+
+import signal
 
 
 class FtqError(Exception):
@@ -26,6 +33,33 @@ class SspError(FtqError):
     def __init__(self, message: str, source: str | None = None) -> None:
         super().__init__(f"{source}: {message}" if source else message)
         self.source = source
+
+
+class OptionError(FtqError):
+    """A bad option or argument of a command or of the Python API, found before any work starts."""
+
+    exit_code = 2
+
+
+class OutputError(FtqError):
+    """A result file could not be written; no file (whole or torn) is left under its name."""
+
+    exit_code = 4
+
+
+class Interrupted(FtqError):  # noqa: N818 - a signal, not a failure
+    """The process got SIGINT or SIGTERM; the exit code is 128 + the signal number (130, 143)."""
+
+    def __init__(self, signum: int, time: float | None = None) -> None:
+        name = signal.Signals(signum).name
+        where = f" at t = {time:.9g} s" if time is not None else ""
+        super().__init__(f"interrupted by {name}{where}")
+        self.signum = signum
+        self.time = time
+        self.exit_code = 128 + signum
+
+    def __reduce__(self):
+        return (type(self), (self.signum, self.time), self.__dict__)
 
 
 class FmuError(FtqError):

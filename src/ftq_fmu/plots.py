@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import OptionError
+from .outputs import OutputFile
 from .timeseries import TimeSeries
 
 
@@ -19,14 +21,37 @@ def pyplot():
     return plt
 
 
-def save(fig, path: Path, pdf: bool = False) -> Path:
-    """Write ``fig`` as PNG (and PDF beside it), creating the folder, and close it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    if pdf:
-        fig.savefig(path.with_suffix(".pdf"))
-    pyplot().close(fig)
-    return path
+FORMATS = ("png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp")
+
+
+def reserve(path: str | Path) -> OutputFile:
+    """Check a figure's path before any work (a known format, a writable place, no other writer)."""
+    fmt = Path(path).suffix.lower().lstrip(".")
+    if fmt not in FORMATS:
+        raise OptionError(f"plot {path}: unknown image format {fmt!r}; use one of {', '.join(FORMATS)}")
+    return OutputFile(path, "plot")
+
+
+def save(fig, path, pdf: bool = False, dpi: int = 100) -> Path:
+    """Write ``fig`` to ``path`` (a path, or an ``OutputFile`` reserved by ``reserve``), whole or not at
+    all, in the format its suffix names (and a PDF beside it), creating the folder; close it."""
+    import io
+
+    outs = [path if isinstance(path, OutputFile) else reserve(path)]
+    try:
+        if pdf:
+            outs.append(reserve(outs[0].path.with_suffix(".pdf")))
+        for out in outs:
+            buf = io.BytesIO()
+            fig.savefig(buf, format=out.path.suffix.lower().lstrip("."), dpi=dpi)
+            out.write_bytes(buf.getvalue())
+        for out in outs:
+            out.commit()
+    finally:
+        for out in outs:
+            out.discard()
+        pyplot().close(fig)
+    return outs[0].path
 
 
 def plot_outputs(ts: TimeSeries, path: str | Path, title: str = "", limit: int = 12) -> Path:
@@ -44,7 +69,7 @@ def plot_outputs(ts: TimeSeries, path: str | Path, title: str = "", limit: int =
         ax.axis("off")
     fig.suptitle(title or "recorded outputs")
     fig.tight_layout()
-    return save(fig, Path(path))
+    return save(fig, path)
 
 
 def plot_run(ts: TimeSeries, path: str | Path, title: str = "") -> Path:
@@ -92,8 +117,4 @@ def plot_run(ts: TimeSeries, path: str | Path, title: str = "") -> Path:
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, path, dpi=110)

@@ -51,7 +51,11 @@ class TimeSeries:
 
     def to_csv(self, path: str | Path) -> Path:
         sink = CsvSink(path, self.columns, self.types)
-        sink.write(self)
+        try:
+            sink.write(self)
+        except BaseException:
+            sink.discard()
+            raise
         return sink.close()
 
     @classmethod
@@ -109,26 +113,39 @@ def format_rows(data: np.ndarray, types: list[str], columns: list[str], text: di
 
 
 class CsvSink:
-    """Rows appended block by block to ``path`` (through ``path.part``, renamed when closed).
+    """Rows appended block by block to ``path``, which stays whole or absent (``outputs.OutputFile``:
+    written into the locked ``path.part``, renamed over ``path`` by ``close``; ``discard`` drops it).
 
-    With ``background=True`` (numeric columns only) the blocks go as raw float64 to a process of
-    their own (``python -m ftq_fmu.csvwriter``) that formats and writes them, so the run does not
-    wait for the formatting: on a machine with a free core the recording costs little more than
-    copying the rows."""
+    ``output`` is an ``OutputFile`` reserved earlier (so that a run checks its result path before it
+    computes), else ``path`` is reserved here.  With ``background=True`` (numeric columns only) the
+    blocks go as raw float64 to a process of its own (``python -m ftq_fmu.csvwriter``, in a session
+    of its own so that a Ctrl-C to the terminal's process group does not reach it) that formats and
+    writes them, so the run does not wait for the formatting.  A failed write (the disk full, say)
+    is an ``OutputError`` and nothing is left under ``path``."""
 
-    def __init__(self, path: str | Path, columns: list[str], types: list[str], background: bool = False) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.part = self.path.with_name(self.path.name + ".part")
+    def __init__(
+        self, path: str | Path, columns: list[str], types: list[str], background: bool = False, output=None
+    ) -> None:
+        from .outputs import OutputFile
+
+        self.out = output if output is not None else OutputFile(path, "CSV output")
+        self.path = self.out.path
         self.columns, self.types = list(columns), list(types)
         self.proc = None
+        self.fh = None
         if background and "String" not in self.types:
             import json
             import subprocess
             import sys
 
-            args = [str(self.part), json.dumps(self.columns), json.dumps(self.types)]
-            self.proc = subprocess.Popen([sys.executable, "-m", "ftq_fmu.csvwriter", *args], stdin=subprocess.PIPE)
+            args = [str(self.out.fd), json.dumps(self.columns), json.dumps(self.types)]
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "ftq_fmu.csvwriter", *args],
+                stdin=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                pass_fds=(self.out.fd,),
+                start_new_session=True,
+            )
             try:  # a pipe that holds a few blocks, so that writing a block never waits for the formatting
                 import fcntl
 
@@ -136,26 +153,81 @@ class CsvSink:
             except (ImportError, OSError):
                 pass
         else:
-            self.fh = self.part.open("w", newline="")
-            self.fh.write(header(self.columns))
+            self.fh = self.out.text()
+            self._guard(self.fh.write, header(self.columns))
+
+    def _guard(self, fn, *args):
+        try:
+            return fn(*args)
+        except OSError as exc:
+            self.discard()
+            from .errors import OutputError
+
+            raise OutputError(
+                f"CSV output {self.path}: writing failed: {exc.strerror or exc}; no result file written"
+            ) from None
 
     def write(self, block: TimeSeries) -> None:
         if self.proc is not None:
-            self.proc.stdin.write(np.ascontiguousarray(block.data, dtype=np.float64).tobytes())
+            data = np.ascontiguousarray(block.data, dtype=np.float64).tobytes()
+            try:
+                self.proc.stdin.write(data)
+            except OSError:  # the writer died (its reason comes from its stderr)
+                self._writer_failed()
         else:
             for a in range(0, len(block.data), 2000):
                 text = {k: v[a : a + 2000] for k, v in block.text.items()}
-                self.fh.write(format_rows(block.data[a : a + 2000], self.types, self.columns, text))
+                self._guard(self.fh.write, format_rows(block.data[a : a + 2000], self.types, self.columns, text))
+
+    def _writer_failed(self):
+        from .errors import OutputError
+
+        proc, self.proc = self.proc, None
+        try:
+            proc.stdin.close()
+        except OSError:
+            pass
+        proc.wait()
+        reason = proc.stderr.read().decode(errors="replace").strip().splitlines()
+        proc.stderr.close()
+        self.out.discard()
+        why = reason[-1] if reason else f"exit {proc.returncode}"
+        raise OutputError(f"CSV output {self.path}: writing failed: {why}; no result file written")
 
     def close(self) -> Path:
+        """Finish writing and put the file in place under ``path``."""
         if self.proc is not None:
-            self.proc.stdin.close()
+            try:
+                self.proc.stdin.close()
+            except OSError:
+                self._writer_failed()
             if self.proc.wait() != 0:
-                raise OSError(f"the CSV writer for {self.path} failed (exit {self.proc.returncode})")
-        else:
-            self.fh.close()
-        self.part.replace(self.path)
-        return self.path
+                self._writer_failed()
+            self.proc.stderr.close()
+            self.proc = None
+        elif self.fh is not None:
+            self._guard(self.fh.close)
+            self.fh = None
+        return self.out.commit()
+
+    def discard(self) -> None:
+        """Drop what was written; nothing is left under ``path``.  Never raises."""
+        if self.proc is not None:
+            self.proc.kill()
+            self.proc.wait()
+            for stream in (self.proc.stdin, self.proc.stderr):
+                try:
+                    stream.close()
+                except OSError:
+                    pass
+            self.proc = None
+        if self.fh is not None:
+            try:
+                self.fh.close()
+            except OSError:
+                pass
+            self.fh = None
+        self.out.discard()
 
 
 def header(columns: list[str]) -> str:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import OptionError
 from .connections import Transfer
 from .slave import Terminated
 
@@ -136,4 +137,4 @@ def make_algorithm(name: str):
     try:
         return ALGORITHMS[name.lower()]()
     except KeyError:
-        raise ValueError(f"unknown algorithm {name!r}; choose jacobi or gauss-seidel") from None
+        raise OptionError(f"unknown algorithm {name!r}; choose jacobi or gauss-seidel") from None

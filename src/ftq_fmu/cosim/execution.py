@@ -25,10 +25,12 @@ from __future__ import annotations
 
 import difflib
 import math
+import signal
 import time as _time
 
 import numpy as np
 
+from .. import interrupts
 from ..errors import FmuError, SspError
 from ..ssp.model import System
 from ..ssp.reader import check_connection_types
@@ -486,8 +488,16 @@ class Execution:
     # -- run -----------------------------------------------------------------------------------
     def run(self):
         """Initialise, step to the stop time (or a terminate request), return ``self``."""
+        with interrupts.handled((signal.SIGINT,), only_default=True), interrupts.deferred():
+            self._run()
+        return self
+
+    def _run(self) -> None:
+        """The run, with SIGINT/SIGTERM deferred to the step boundaries (``interrupts``): a signal
+        ends it with ``Interrupted`` after the last whole communication point, as any error does."""
         error: BaseException | None = None
         wall = _time.perf_counter()
+        pending = interrupts.pending
         try:
             self.initialize()
             view, observers = self.view, self.observers
@@ -501,6 +511,8 @@ class Execution:
                     ob.observe(view, k, t)
                 if k == self.n_steps:
                     break
+                if pending():
+                    interrupts.check(t)
                 try:
                     self.algorithm.step(self, k, t, h)
                 except Terminated as stop:
@@ -514,14 +526,16 @@ class Execution:
             raise
         finally:
             self.wall_time = _time.perf_counter() - wall
-            for ob in self.observers:
-                try:
-                    ob.finish(self.view, error)
-                except Exception:  # noqa: BLE001 - never mask the run's own error
-                    if error is None:
-                        raise
-            self.close()
-        return self
+            try:
+                for ob in self.observers:
+                    try:
+                        ob.finish(self.view, error)
+                    except Exception as exc:  # noqa: BLE001 - never mask the run's own error
+                        if error is None:
+                            error = exc
+                            raise
+            finally:
+                self.close()  # the FMUs are terminated and freed, their folders removed, whatever happened
 
     def close(self) -> None:
         for s in self.slaves.values():

@@ -27,8 +27,11 @@ class Recorder(Observer):
     Rows are gathered in blocks of ``block`` rows; each full block goes to ``consumers`` (functions
     of a ``TimeSeries``), to the CSV at ``path`` (written as the run goes, in a process of its own
     when the file will be large) and, with ``keep``, into ``result``.  With ``keep=False`` memory
-    stays flat in the run's length.  The file is complete also when the run fails, up to the last
-    good point, so nothing computed is lost; ``result.error`` is then set.
+    stays flat in the run's length.  The file is complete also when the run fails or is
+    interrupted, up to the last good communication point, so nothing computed is lost
+    (``result.error`` is then set); only when the file itself cannot be written (``OutputError``)
+    is nothing left under its name.  ``output``: an ``outputs.OutputFile`` reserved before the run
+    (else ``path`` is reserved when the recording starts).  ``committed`` is the file once in place.
     """
 
     BACKGROUND_VALUES = 200_000  # from this many values on, the CSV is formatted in another process
@@ -41,12 +44,15 @@ class Recorder(Observer):
         keep: bool = True,
         block: int = 2048,
         consumers=(),
+        output=None,
     ):
         if int(decimation) < 1:
             raise SspError(f"decimation must be a whole number >= 1, got {decimation!r}")
         self.variables = variables
         self.decimation = int(decimation)
-        self.path = Path(path) if path else None
+        self.output = output
+        self.path = output.path if output is not None else (Path(path) if path else None)
+        self.committed: Path | None = None
         self.keep = keep
         self.block = int(block)
         self.consumers = list(consumers)
@@ -80,7 +86,8 @@ class Recorder(Observer):
         self.sink = None
         if self.path is not None:
             values = (view.n_steps // self.decimation + 1) * len(self.columns)
-            self.sink = CsvSink(self.path, self.columns, ["Real", *self.types], values >= self.BACKGROUND_VALUES)
+            types = ["Real", *self.types]
+            self.sink = CsvSink(self.path, self.columns, types, values >= self.BACKGROUND_VALUES, self.output)
 
     def observe(self, view, k: int, t: float, force: bool = False) -> None:
         if k % self.decimation == 0 or force:
@@ -114,12 +121,24 @@ class Recorder(Observer):
 
     def finish(self, view, error) -> None:
         if not hasattr(self, "rows"):
+            if self.output is not None:
+                self.output.discard()
             return
+        from ..errors import OutputError
+
+        if self.sink is not None and isinstance(error, OutputError):
+            self.sink.discard()
+            self.sink = None
         try:
             self._flush()
-        finally:
+        except BaseException:
             if self.sink is not None:
-                self.sink.close()
+                self.sink.discard()
+            raise
+        if self.sink is not None:
+            self.committed = self.sink.close()
+        elif self.output is not None:
+            self.output.discard()
         if self.keep:
             blocks = self.kept
             data = np.concatenate([b.data for b in blocks]) if blocks else np.empty((0, len(self.columns)))

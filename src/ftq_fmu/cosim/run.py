@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import SspError
+from ..outputs import OutputFile
 from ..ssp.model import Component, DefaultExperiment, System
 from ..timeseries import TimeSeries
 from .execution import Execution
@@ -132,26 +133,33 @@ def run_system(
 
     ``keep=False`` keeps no results in memory (they stream to ``output``); ``consumers`` get the
     recorded rows block by block (``Recorder``)."""
-    recorder = Recorder(variables, decimation, output, keep=keep, consumers=consumers)
+    reserved = output if isinstance(output, OutputFile) or output is None else OutputFile(output, "CSV output")
+    recorder = Recorder(variables, decimation, keep=keep, consumers=consumers, output=reserved)
     observers = [recorder] + ([ProgressObserver()] if progress else [])
-    ex = Execution(
-        system,
-        start=start,
-        stop=stop,
-        step=step,
-        algorithm=algorithm,
-        parameters=parameters,
-        observers=observers,
-        manipulators=list(manipulators),
-        strict_inputs=strict_inputs,
-        fmu_cache=fmu_cache,
-        override_connections=override_connections,
-    )
+    try:
+        ex = Execution(
+            system,
+            start=start,
+            stop=stop,
+            step=step,
+            algorithm=algorithm,
+            parameters=parameters,
+            observers=observers,
+            manipulators=list(manipulators),
+            strict_inputs=strict_inputs,
+            fmu_cache=fmu_cache,
+            override_connections=override_connections,
+        )
+    except BaseException:
+        if reserved is not None:
+            reserved.discard()
+        raise
     try:
         ex.run()
     except Exception as exc:
         exc.partial = recorder.result  # type: ignore[attr-defined]
-        exc.partial_end = recorder.last_time  # type: ignore[attr-defined]
+        exc.partial_end = recorder.last_time if recorder.committed else None  # type: ignore[attr-defined]
+        exc.partial_file = recorder.committed  # type: ignore[attr-defined]
         raise
     stopped = ex.stopped_by.component if ex.stopped_by is not None else None
     return CosimResult(

@@ -51,6 +51,7 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..errors import FtqError
 from ..paths import SSP_DIR, build_lock, fmu_dir
 
 HERE = Path(__file__).resolve().parent
@@ -96,7 +97,7 @@ PAPER_SETS = {
 }
 
 
-class FmuBuildError(RuntimeError):
+class FmuBuildError(FtqError):
     """An FMU could not be built or does not validate."""
 
 

@@ -21,12 +21,13 @@ from math import comb
 
 import numpy as np
 
+from ..errors import FtqError
 from .lmi import PIECES, Chain, lambda_max, limit_margins, limit_matrix, scale, slice_margins, slice_matrices
 from .noise import simulated_top_estimate_noise, top_estimate_noise
 from .sdp import LmiProblem
 
 
-class TuningError(RuntimeError):
+class TuningError(FtqError):
     """No certified gain was found (or the arguments are invalid)."""
 
 
