@@ -16,7 +16,14 @@ Every message names the file, element, component or variable concerned.
 
 from __future__ import annotations
 
+import difflib
 import signal
+
+
+def did_you_mean(name: str, known, prefix: str = "; ") -> str:
+    """``"; did you mean a, b?"`` for the known names closest to ``name`` (empty when none is close)."""
+    close = difflib.get_close_matches(str(name), [str(k) for k in known], n=3)
+    return f"{prefix}did you mean {', '.join(close)}?" if close else ""
 
 
 class FtqError(Exception):

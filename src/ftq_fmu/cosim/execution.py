@@ -23,7 +23,6 @@ bare name (system outputs are recorded under it, system inputs are set like comp
 
 from __future__ import annotations
 
-import difflib
 import math
 import signal
 import time as _time
@@ -31,7 +30,7 @@ import time as _time
 import numpy as np
 
 from .. import interrupts
-from ..errors import FmuError, SspError
+from ..errors import FmuError, SspError, did_you_mean
 from ..ssp.model import System
 from ..ssp.reader import check_connection_types
 from .algorithm import make_algorithm
@@ -127,11 +126,6 @@ class InputHandle:
             store[i] = value
 
 
-def _did_you_mean(name: str, known) -> str:
-    close = difflib.get_close_matches(name, list(known), n=3)
-    return f"; did you mean {', '.join(close)}?" if close else ""
-
-
 class Execution:
     """A co-simulation of one SSP system.  Use as a context manager, or call ``close``."""
 
@@ -206,7 +200,7 @@ class Execution:
                 if var is None:
                     raise SspError(
                         f"component {comp.name!r}: connector {conn.name!r} is not a variable of {comp.source}"
-                        f"{_did_you_mean(conn.name, slave.variables)}",
+                        f"{did_you_mean(conn.name, slave.variables)}",
                         cwhere,
                     )
                 want = _KIND_TO_CAUSALITY.get(conn.kind)
@@ -225,6 +219,9 @@ class Execution:
             for pname, p in comp.parameters.items():
                 self._check_parameter(slave, pname, p.type, p.value, p.source)
         self._layout()
+        for m in self.manipulators:
+            if hasattr(m, "check_schedule"):
+                m.check_schedule(self.t0, self.h, self.n_steps)
         self._apply_parameters()
         self._check_inputs()
 
@@ -233,7 +230,7 @@ class Execution:
         var = slave.variables.get(name)
         if var is None:
             raise SspError(
-                f"component {slave.name!r} has no variable {name!r} to bind{_did_you_mean(name, slave.variables)}",
+                f"component {slave.name!r} has no variable {name!r} to bind{did_you_mean(name, slave.variables)}",
                 where,
             )
         if var.causality not in ("parameter", "input") or var.variability == "constant":
@@ -246,6 +243,14 @@ class Execution:
             raise SspError(f"{slave.name}.{name} is {var.type} but the binding gives {type_}", where)
         if type_ == "Real" and not math.isfinite(value):
             raise SspError(f"{slave.name}.{name} = {value!r} is not finite", where)
+        if type_ == "Integer" and not INT_MIN <= value <= INT_MAX:
+            raise SspError(f"{slave.name}.{name} = {value!r} is outside the range of an FMI Integer (32 bits)", where)
+        if type_ in ("Real", "Integer"):  # the model description's declared range
+            low, high = _bound(var.min), _bound(var.max)
+            if (low is not None and value < low) or (high is not None and value > high):
+                raise SspError(
+                    f"{slave.name}.{name} = {value!r} is outside its declared range [{var.min}, {var.max}]", where
+                )
 
     def _check_inputs(self) -> None:
         """Inputs nothing declares or feeds keep their start values; with ``strict_inputs`` that is an error."""
@@ -362,35 +367,48 @@ class Execution:
                 f"cannot {what} {name!r}: no such output, input or system connector (known: e.g. {self.recordable[:5]})"
             ) from None
 
+    def resolve_parameter(self, key: str, value):
+        """``(component or None, variable, value)`` of a ``parameters`` entry, the value converted to
+        the variable's type and checked (settable, finite, in range); else ``SspError``."""
+        where = f"parameter {key}"
+        if "." not in key:
+            conn = self.system.connectors.get(key)
+            if conn is None or conn.kind == "output":
+                raise SspError(
+                    f"{where}: no component.variable and no system input {key!r} (system inputs: "
+                    f"{self.system_inputs}){did_you_mean(key, self.system_inputs)}"
+                )
+            return None, key, coerce_to(self.slots[key].type, value, where)
+        cname, _, vname = key.partition(".")
+        if cname not in self.slaves:
+            raise SspError(
+                f"{where}: no component {cname!r}; components are {sorted(self.slaves)}"
+                f"{did_you_mean(cname, self.slaves)}"
+            )
+        var = self.slaves[cname].variables.get(vname)
+        if var is None:
+            raise SspError(
+                f"{where}: component {cname!r} has no variable {vname!r}"
+                f"{did_you_mean(vname, self.slaves[cname].variables)}"
+            )
+        value = coerce(var, value, where)
+        self._check_parameter(self.slaves[cname], vname, STORE_TYPE[var.type], value, where)
+        return cname, vname, value
+
     def _apply_parameters(self) -> None:
         """Sort ``parameters`` into component variables (set in initialisation) and system inputs."""
         self.component_values: dict[str, dict] = {name: {} for name in self.slaves}
         for key, value in self.extra_parameters.items():
-            where = f"parameter {key}"
-            if "." not in key:
-                conn = self.system.connectors.get(key)
-                if conn is None or conn.kind == "output":
-                    raise SspError(
-                        f"{where}: no component.variable and no system input {key!r} (system inputs: "
-                        f"{self.system_inputs})"
-                    )
+            cname, vname, value = self.resolve_parameter(key, value)
+            if cname is None:
                 slot = self.slots[key]
-                value = coerce_to(slot.type, value, where)
                 self.stores[slot.type][slot.index] = value
                 continue
-            cname, _, vname = key.partition(".")
-            if cname not in self.slaves:
-                raise SspError(f"{where}: no component {cname!r}; components are {sorted(self.slaves)}")
-            var = self.slaves[cname].variables.get(vname)
-            if var is None:
-                raise SspError(f"{where}: component {cname!r} has no variable {vname!r}")
-            value = coerce(var, value, where)
-            self._check_parameter(self.slaves[cname], vname, STORE_TYPE[var.type], value, where)
             if key in self.fed_inputs:
                 if not self.override_connections:
                     raise SspError(
-                        f"{where}: {key} is connected (from {self.fed_by[key].start}); setting it would "
-                        "be overwritten at every step. Set the source, or pass --override-connections "
+                        f"parameter {key}: {key} is connected (from {self.fed_by[key].start}); setting it "
+                        "would be overwritten at every step. Set the source, or pass --override-connections "
                         "to cut the connection and hold this value"
                     )
                 self.links = [ln for ln in self.links if ln.target != self.slots[key]]
@@ -561,6 +579,16 @@ def _start_value(var, type_: str):
     return coerce_to(type_, var.start, f"start value of {var.name}")
 
 
+INT_MIN, INT_MAX = -(2**31), 2**31 - 1  # fmi2Integer is a C int
+
+
+def _bound(text) -> float | None:
+    try:
+        return float(text) if text is not None else None
+    except ValueError:
+        return None
+
+
 def coerce_to(type_: str, value, where: str):
     """Convert a value (or a command-line string) to a store type."""
     try:
@@ -568,10 +596,16 @@ def coerce_to(type_: str, value, where: str):
             return float(value)
         if type_ == "Integer":
             if isinstance(value, str):
-                return int(value)
-            if isinstance(value, float) and not value.is_integer():
+                number = int(value.strip())
+            elif isinstance(value, float) and not value.is_integer():
                 raise ValueError(value)
-            return int(value)
+            else:
+                number = int(value)
+            if not INT_MIN <= number <= INT_MAX:
+                raise SspError(
+                    f"{value!r} is outside the range of an FMI Integer (32 bits: {INT_MIN} to {INT_MAX})", where
+                )
+            return number
         if type_ == "Boolean":
             if isinstance(value, str):
                 if value.lower() in ("true", "1"):
@@ -581,7 +615,7 @@ def coerce_to(type_: str, value, where: str):
                 raise ValueError(value)
             return bool(value)
         return str(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise SspError(f"{value!r} is not a valid {type_}", where) from None
 
 

@@ -162,7 +162,7 @@ def python_runtime() -> dict:
     folders = [*site.getsitepackages(), str(Path(numpy.__file__).resolve().parents[1])]
     return {
         "version": sys.version.split()[0],
-        "executable": sys.executable,
+        "prefix": sys.prefix,  # the environment (not sys.executable: python and python3 name one interpreter)
         "home": sys.base_prefix,
         "libpython": libpython,
         "soname": soname,

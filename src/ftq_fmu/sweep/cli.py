@@ -7,7 +7,9 @@ finished case, shows progress, prints a summary table and plots metrics against 
 parameters (a heat map for two parameters).  ``DIR`` is keyed by the specification's hash: a folder
 holding another specification's results is refused (``--fresh`` discards them).  Exit codes: 0
 every case ran and succeeded, 1 some cases failed (all rows are stored) or another error, 2 bad
-specification or a stale results folder.
+specification or a stale results folder, 4 the results folder is being written by another sweep
+or cannot be written, 130/143 interrupted by SIGINT/SIGTERM (the workers are stopped, every
+finished case is stored, and the same command continues where it stopped).
 """
 
 from __future__ import annotations
@@ -16,9 +18,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..errors import FtqError
+from ..errors import FtqError, Interrupted, OptionError
+from ..interrupts import handled
 from .engine import plot, run_sweep, summary
-from .spec import load_spec
+from .spec import MAX_CASES, load_spec
 from .study import GENERIC, Study
 
 
@@ -36,11 +39,25 @@ def main(argv=None, study: Study = GENERIC, prog: str = "python -m ftq_fmu.sweep
     )
     ap.add_argument("--scheduler", help="address of a dask.distributed scheduler, e.g. tcp://10.0.0.5:8786")
     ap.add_argument("--fresh", action="store_true", help="discard the results already in --out")
+    ap.add_argument(
+        "--max-cases",
+        type=int,
+        default=MAX_CASES,
+        help="refuse a sweep of more cases than this before generating them (default %(default)s)",
+    )
     ap.add_argument("--no-plot", action="store_true")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
+    with handled():
+        return _main(a, study)
+
+
+def _main(a, study: Study) -> int:
+    out = a.out
     try:
-        spec = load_spec(a.spec, study.options)
+        if a.workers < 1:
+            raise OptionError(f"--workers must be >= 1, got {a.workers}")
+        spec = load_spec(a.spec, study.options, a.max_cases)
         out = a.out or Path("results") / spec.name
         executor = a.executor or ("dask" if a.scheduler else "process")
         store = run_sweep(spec, out, study, executor, a.workers, a.scheduler, progress=not a.quiet, fresh=a.fresh)
@@ -52,6 +69,10 @@ def main(argv=None, study: Study = GENERIC, prog: str = "python -m ftq_fmu.sweep
             for p in plot(store, params, study.plot_metrics):
                 if not a.quiet:
                     print(f"plot: {p}")
+    except Interrupted as exc:
+        where = f"; the finished cases are in {out / 'metrics.csv'}, the same command continues" if out else ""
+        print(f"error: {exc}{where}", file=sys.stderr)
+        return exc.exit_code
     except FtqError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code

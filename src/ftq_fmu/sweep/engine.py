@@ -7,25 +7,46 @@ its row records come from the ``Study`` it is given (``study.py``), so nothing h
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
+from ..errors import OptionError
+from ..outputs import OutputFile
 from .executors import run_dask, run_processes, run_serial
-from .spec import SweepSpec
+from .spec import SPECIAL, SweepSpec
 from .store import ResultsStore, digest
 from .study import GENERIC, Study
 
 
 def check_spec(sd: dict, cases, study: Study = GENERIC) -> None:
-    """Every swept name is a settable variable of the base system, with a value of its type
-    (checked on the FMUs' model descriptions, nothing instantiated); else SspError (exit 2)."""
+    """Every swept name is a settable variable of the base system, and every one of its values is
+    of its type and range; every (step, stop) divides the experiment (checked on the FMUs' model
+    descriptions, nothing instantiated) - all before the first case runs; else SspError (exit 2)."""
     from ..cosim.execution import Execution
     from ..cosim.run import open_model
+    from ..cosim.slave import FmuCache
 
-    with open_model(sd["base_path"], sd.get("parameter_set")) as system:
-        for case in cases[:1] or [None]:
-            params = study.case_parameters(sd.get("options", {}), case.params) if case else {}
-            ex = Execution(system, stop=sd.get("stop"), step=sd.get("step"), parameters=params)
-            ex.close()
+    if not cases:
+        return
+    first = cases[0].params
+    names = [n for n in first if n not in SPECIAL]
+    distinct = {n: list({_key(c.params[n]): c.params[n] for c in cases}.values()) for n in names}
+    experiments = {(c.params.get("step", sd.get("step")), c.params.get("stop", sd.get("stop"))) for c in cases}
+    cache = FmuCache()
+    try:
+        with open_model(sd["base_path"], sd.get("parameter_set")) as system:
+            params = study.case_parameters(sd.get("options", {}), first)
+            for i, (step, stop) in enumerate(sorted(experiments, key=repr)):
+                with Execution(system, stop=stop, step=step, parameters=params, fmu_cache=cache) as ex:
+                    for name, values in distinct.items() if i == 0 else ():
+                        for value in values:
+                            ex.resolve_parameter(name, value)
+    finally:
+        cache.close()
+
+
+def _key(value):
+    return (type(value).__name__, repr(value))
 
 
 def run_sweep(
@@ -44,30 +65,35 @@ def run_sweep(
     names = list(cases[0].params) if cases else []
     sd = {**spec.to_dict(), "base_path": str(base), "base_kind": "fmu" if base.suffix.lower() == ".fmu" else "ssp"}
     check_spec(sd, cases, study)
-    spec_hash = digest({**{k: v for k, v in spec.to_dict().items() if k != "root"}, "study": study.name})
-    store = ResultsStore(out, names, study.columns, spec_hash, fresh)
-    store.write_meta(spec.to_dict())
-    done = store.done(cases)
-    todo = [c for c in cases if c.id not in done]
-    params = {c.id: c.params for c in cases}
-    if executor == "serial" or not todo:
-        it = run_serial(sd, todo, str(out), study)
-    elif executor == "process":
-        it = run_processes(sd, todo, str(out), workers, study)
-    elif executor == "dask":
-        it = run_dask(sd, todo, str(out), workers, scheduler, study)
-    else:
-        raise ValueError(f"unknown executor {executor!r}")
-    from tqdm import tqdm
+    hashed = {k: v for k, v in spec.to_dict().items() if k not in ("root", "max_cases")}
+    spec_hash = digest({**hashed, "study": study.name})
+    if executor not in ("serial", "process", "dask"):
+        raise OptionError(f"unknown executor {executor!r}; choose serial, process or dask")
+    store = ResultsStore(out, names, study.columns, spec_hash, fresh)  # locks the folder: one sweep at a time
+    with store:
+        store.write_meta(spec.to_dict())
+        done = store.done(cases)
+        todo = [c for c in cases if c.id not in done]
+        params = {c.id: c.params for c in cases}
+        if executor == "serial" or not todo:
+            it = run_serial(sd, todo, str(out), study)
+        elif executor == "process":
+            it = run_processes(sd, todo, str(out), workers, study)
+        else:
+            it = run_dask(sd, todo, str(out), workers, scheduler, study)
+        from tqdm import tqdm
 
-    with tqdm(
-        total=len(cases), initial=len(cases) - len(todo), unit="case", disable=not progress, desc=spec.name
-    ) as bar:
-        for row in it:
-            store.add(row, params[row["case"]])
-            bar.update(1)
-            if row["status"] != "ok":
-                bar.write(f"{row['case']} failed: {row['error'][:200]}")
+        with tqdm(
+            total=len(cases), initial=len(cases) - len(todo), unit="case", disable=not progress, desc=spec.name
+        ) as bar:
+            try:
+                for row in it:
+                    store.add(row, params[row["case"]])
+                    bar.update(1)
+                    if row["status"] != "ok":
+                        bar.write(f"{row['case']} failed: {row['error'][:200]}")
+            finally:
+                it.close()  # an interrupt: the workers are stopped before the store is released
     return store
 
 
@@ -126,10 +152,12 @@ def plot(store: ResultsStore, params: list[str], metrics=("sim_time",)) -> list[
             ax.bar(range(len(vals)), vals)
             ax.set(xlabel="case", ylabel=metric)
         fig.tight_layout()
-        path = store.dir / f"{metric}.png"
-        fig.savefig(path, dpi=100)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=100)
         plt.close(fig)
-        out.append(path)
+        with OutputFile(store.dir / f"{metric}.png", "plot") as png:
+            png.write_bytes(buf.getvalue())
+        out.append(png.path)
     return out
 
 

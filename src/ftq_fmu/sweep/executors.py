@@ -14,10 +14,13 @@ the client's store.  A worker machine needs the package installed, nothing else.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+from ..errors import OptionError
+from ..outputs import OutputFile
 from .runner import MODEL_KEY, TIMESERIES_KEY, model_bytes, run_case, run_shipped_case
 from .study import GENERIC, Study
 
@@ -28,11 +31,59 @@ def run_serial(spec: dict, cases, out_dir: str | None, study: Study = GENERIC) -
 
 
 def run_processes(spec: dict, cases, out_dir: str | None, workers: int, study: Study = GENERIC) -> Iterator[dict]:
+    """A local pool of ``workers`` processes.  The workers ignore SIGINT (the sweep decides) and die
+    with the sweep: on an interrupt or any error they are killed here, and if the sweep's process is
+    killed outright (SIGKILL), each notices within a second that its parent is gone and exits."""
     # spawn: a clean interpreter per worker, never a fork of a process that has FMUs loaded
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+    pool = ProcessPoolExecutor(
+        max_workers=workers, mp_context=mp.get_context("spawn"), initializer=worker_init, initargs=(os.getpid(),)
+    )
+    finished = False
+    try:
         futures = [pool.submit(run_case, spec, c.id, c.params, out_dir, study) for c in cases]
         for f in as_completed(futures):
             yield f.result()
+        finished = True
+    finally:
+        if not finished:
+            stop_pool(pool)
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Kill a pool's workers now (their running cases are lost, as on a crash; nothing is stored)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        if proc.is_alive():
+            proc.kill()
+    for proc in procs:
+        proc.join(5)
+
+
+def worker_init(parent: int) -> None:
+    """In each pool worker: ignore SIGINT, and exit when the sweep process ``parent`` is gone."""
+    import signal
+    import threading
+    import time
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:  # Linux: the kernel sends SIGKILL when the parent dies
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+    def watch() -> None:  # anywhere: poll for the parent (reparented when it dies)
+        while True:
+            if os.getppid() != parent:
+                os._exit(1)
+            time.sleep(0.5)
+
+    if os.getppid() != parent:
+        os._exit(1)
+    threading.Thread(target=watch, name="ftq-parent-watch", daemon=True).start()
 
 
 def run_dask(
@@ -42,7 +93,7 @@ def run_dask(
         from distributed import Client, LocalCluster
         from distributed import as_completed as dask_completed
     except ImportError as exc:  # pragma: no cover - the cluster extra
-        raise RuntimeError("the Dask executor needs `pip install -e '.[cluster]'` (dask.distributed)") from exc
+        raise OptionError("the Dask executor needs `pip install 'ftq-fmu[cluster]'` (dask.distributed)") from exc
     cluster = None
     if scheduler:
         client = Client(scheduler)
@@ -72,9 +123,8 @@ def run_dask(
             row = f.result()
             text = row.pop(TIMESERIES_KEY, None)
             if text is not None:
-                path = Path(out_dir) / "cases" / f"{row['case']}.csv"
-                path.parent.mkdir(parents=True, exist_ok=True)
-                path.write_text(text)
+                with OutputFile(Path(out_dir) / "cases" / f"{row['case']}.csv", "case time series") as csv:
+                    csv.write_text(text)
             yield row
     finally:
         client.close()

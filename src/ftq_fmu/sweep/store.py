@@ -1,26 +1,33 @@
 """A results store that loses nothing and shows nothing stale.
 
 One CSV row per finished case, appended as it completes: each row is written with a single
-``write`` of one line followed by fsync, so a killed sweep leaves only whole rows; a torn last line
-(if any) is ignored on reading.  The store is keyed by a hash of the specification
-(``sweep.json`` holds it): a folder that holds another specification's results is refused, with
-the way out in the message.  Each row carries the hash of its case's parameters; rerunning the same
-sweep skips exactly the cases whose rows match (finished or failed).
+``write`` of one line followed by fsync, so a killed sweep leaves at most one torn last line.  On
+opening, a torn last line, and any row whose field count is not the header's, is cut from the file
+(with a warning naming the case), so its case runs again and nothing is glued onto it.  The store is
+keyed by a hash of the specification (``sweep.json`` holds it): a folder that holds another
+specification's results is refused, with the way out in the message.  Each row carries the hash of
+its case's parameters; rerunning the same sweep skips exactly the cases whose rows match (finished
+or failed).  One sweep at a time writes a folder: the store holds an exclusive lock on
+``DIR/.sweep.lock`` while it is open, and a second sweep on the same folder is refused
+(``OutputError``, exit code 4) instead of running every case twice.
 """
 
 from __future__ import annotations
 
 import csv
+import fcntl
 import hashlib
 import io
 import json
 import os
 import shutil
+import sys
 from pathlib import Path
 
-from ..errors import FtqError
+from ..errors import FtqError, OutputError
 
 COLUMNS_FIXED = ["case", "case_hash", "status", "error", "wall_s"]
+LOCK_NAME = ".sweep.lock"
 
 
 class StaleStoreError(FtqError):
@@ -40,11 +47,11 @@ class ResultsStore:
         self.path = self.dir / "metrics.csv"
         self.meta = self.dir / "sweep.json"
         self.spec_hash = spec_hash
+        self._lock()
         if fresh and self.dir.exists():
             for f in (self.path, self.meta):
                 f.unlink(missing_ok=True)
             shutil.rmtree(self.dir / "cases", ignore_errors=True)
-        self.dir.mkdir(parents=True, exist_ok=True)
         self.columns = COLUMNS_FIXED + list(param_names) + list(metric_names)
         held = None
         if self.meta.exists():
@@ -62,9 +69,69 @@ class ResultsStore:
             with self.path.open(newline="") as fh:
                 header = next(csv.reader(fh), None)
             if header != self.columns:
-                raise StaleStoreError(f"{self.path} has columns {header[:6]}...; use another --out or --fresh")
+                raise StaleStoreError(f"{self.path} has columns {(header or [])[:6]}...; use another --out or --fresh")
+            self.repaired = self._repair()
         else:
+            self.path.unlink(missing_ok=True)
             self._append(self.columns)
+
+    def _lock(self) -> None:
+        self._lock_fd = None
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            self._lock_fd = os.open(self.dir / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        except OSError as exc:
+            raise OutputError(f"results folder {self.dir}: cannot write: {exc.strerror or exc}") from None
+        try:
+            fcntl.flock(self._lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.pread(self._lock_fd, 64, 0).decode(errors="replace").strip()
+            os.close(self._lock_fd)
+            self._lock_fd = None
+            raise OutputError(
+                f"results folder {self.dir} is being written by another sweep ({holder or 'pid unknown'}); "
+                "wait for it, or use another --out"
+            ) from None
+        os.ftruncate(self._lock_fd, 0)
+        os.pwrite(self._lock_fd, f"pid {os.getpid()}\n".encode(), 0)
+
+    def close(self) -> None:
+        """Release the folder's lock (also at exit, or when the store is collected)."""
+        fd, self._lock_fd = getattr(self, "_lock_fd", None), None
+        if fd is not None:
+            os.close(fd)
+
+    def __del__(self) -> None:
+        self.close()
+
+    def __enter__(self) -> ResultsStore:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _repair(self) -> list[str]:
+        """Cut a torn last line and rows of the wrong width from the file; return the cases dropped."""
+        data = self.path.read_bytes()
+        lines = data.decode("utf-8", "replace").splitlines(keepends=True)
+        keep, dropped = [], []
+        for i, line in enumerate(lines):
+            fields = next(csv.reader([line]), [])
+            whole = line.endswith("\n") and len(fields) == len(self.columns)
+            if i == 0 or whole:
+                keep.append(line)
+            else:
+                dropped.append(fields[0] if fields else f"line {i + 1}")
+        if dropped:
+            tmp = self.path.with_name(self.path.name + ".repair")
+            tmp.write_text("".join(keep), newline="")
+            os.replace(tmp, self.path)
+            print(
+                f"warning: {self.path}: dropped {len(dropped)} torn or malformed row(s) ({', '.join(dropped[:5])}); "
+                "those cases run again",
+                file=sys.stderr,
+            )
+        return dropped
 
     def _append(self, row: list) -> None:
         buf = io.StringIO()
@@ -77,13 +144,19 @@ class ResultsStore:
             os.close(fd)
 
     def rows(self) -> list[dict]:
+        """The stored rows (the last one per case), whole rows only."""
         if not self.path.exists():
             return []
         text = self.path.read_text()
         if not text.endswith("\n"):
             text = text[: text.rfind("\n") + 1]  # a torn last line from a kill
-        rows = list(csv.DictReader(io.StringIO(text)))
-        return [r for r in rows if r.get("case")]
+        reader = csv.reader(io.StringIO(text))
+        header = next(reader, None) or []
+        latest = {}
+        for fields in reader:
+            if len(fields) == len(header) and fields[0]:
+                latest[fields[0]] = dict(zip(header, fields))
+        return list(latest.values())
 
     def done(self, cases=()) -> set[str]:
         """Ids of the given cases (``Case`` objects) whose stored row has their parameters' hash."""
@@ -96,7 +169,9 @@ class ResultsStore:
 
     def write_meta(self, spec_dict: dict) -> None:
         meta = {**spec_dict, "spec_hash": self.spec_hash}
-        self.meta.write_text(json.dumps(meta, indent=2, default=str) + "\n")
+        tmp = self.meta.with_name(self.meta.name + ".part")
+        tmp.write_text(json.dumps(meta, indent=2, default=str) + "\n")
+        os.replace(tmp, self.meta)
 
 
 def case_hash(params: dict) -> str:
