@@ -15,6 +15,7 @@ from pathlib import Path
 
 from .errors import FtqError, Interrupted, OutputError, SspError
 from .outputs import OutputFile
+from .ssp.archive import DEFAULT_LIMITS, Limits
 
 
 def _parse_set(items) -> dict[str, str]:
@@ -100,6 +101,13 @@ def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
         help="hold an input at V for T0 <= t < T1 (repeatable)",
     )
     ap.add_argument("--plot", type=Path, help="write a PNG: the quadrotor figure, or the recorded outputs")
+    ap.add_argument(
+        "--limit",
+        action="append",
+        metavar="NAME=VALUE",
+        help="raise a limit of what a run may extract and parse (repeatable): "
+        + ", ".join(f"{n} (default {getattr(DEFAULT_LIMITS, n):g})" for n in Limits.names()),
+    )
     ap.add_argument("--no-build", action="store_true", help="do not (re)build this project's FMUs and archives")
     ap.add_argument("--strict-inputs", action="store_true", help="make unconnected inputs an error (default: warn)")
     ap.add_argument("--no-progress", action="store_true")
@@ -140,6 +148,7 @@ def _run_main(argv, project: bool) -> int:
     try:
         options["parameters"] = _parse_set(args.set)
         options["overrides"] = [_parse_override(o) for o in args.override or []]
+        options["limits"] = DEFAULT_LIMITS.with_text(args.limit)
         # every file the command writes is checked (and locked) before anything is built or run
         options["output"] = OutputFile(out, "CSV output")
         reserved.append(options["output"])

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from ..errors import SspError
 from ..outputs import OutputFile
+from ..ssp.archive import Limits, use_limits
 from ..ssp.model import Component, DefaultExperiment, System
 from ..timeseries import TimeSeries
 from .execution import Execution
@@ -42,14 +43,24 @@ class CosimResult:
 
 
 def fmu_system(path: Path) -> System:
+    import zipfile
+
     from fmpy import read_model_description
 
+    from ..ssp.archive import check_model_description
+    from .slave import check_fmu_description
+
     try:
+        with zipfile.ZipFile(path) as zf:
+            check_model_description(zf.getinfo("modelDescription.xml").file_size, str(path))
+            data = zf.read("modelDescription.xml")
+        check_model_description(data, str(path))
         md = read_model_description(str(path))
-    except Exception as exc:  # noqa: BLE001 - fmpy raises several types
+    except SspError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - zipfile and fmpy raise several types
         raise SspError(f"not a readable FMU: {exc}", str(path)) from None
-    if md.coSimulation is None:
-        raise SspError("the FMU does not support co-simulation", str(path))
+    check_fmu_description(md, "the FMU", str(path))
     name = md.coSimulation.modelIdentifier
     de = md.defaultExperiment
     start = float(de.startTime) if de is not None and de.startTime is not None else 0.0
@@ -65,12 +76,21 @@ def fmu_system(path: Path) -> System:
 
 
 @contextmanager
-def open_model(path: str | Path, parameter_set: str | None = None):
+def open_model(path: str | Path, parameter_set: str | None = None, limits: Limits | None = None):
     """Yield the ``System`` of an ``.ssp`` archive, an SSP folder or an ``.fmu``, with the SSD's
-    parameter sets named ``parameter_set`` applied (default: each component's first set)."""
+    parameter sets named ``parameter_set`` applied (default: each component's first set).
+
+    Everything extracted while the block runs (the archive, every component's FMU) draws on one
+    budget of ``limits`` (``ssp.archive.Limits``; default its documented defaults)."""
+    with use_limits(limits):
+        with _open_model(Path(path), parameter_set) as system:
+            yield system
+
+
+@contextmanager
+def _open_model(path: Path, parameter_set: str | None):
     from ..ssp.reader import load_system, open_package
 
-    path = Path(path)
     if not path.exists():
         raise SspError("no such file or folder", str(path))
     if path.suffix.lower() == ".fmu" and path.is_file():
@@ -181,11 +201,13 @@ def simulate(
     scenario: str | Path | None = None,
     overrides: list[ScheduledOverride] | None = None,
     parameter_set: str | None = None,
+    limits: Limits | None = None,
     **kwargs,
 ) -> CosimResult:
-    """Run an SSP or FMU with the parameter sets named ``parameter_set``; ``kwargs`` as for ``run_system``."""
+    """Run an SSP or FMU with the parameter sets named ``parameter_set``, within ``limits``
+    (``ssp.archive.Limits``); ``kwargs`` as for ``run_system``."""
     manipulators = list(overrides or [])
     if scenario:
         manipulators += load_scenario(scenario)
-    with open_model(path, parameter_set) as system:
+    with open_model(path, parameter_set, limits) as system:
         return run_system(system, manipulators=manipulators, **kwargs)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -36,7 +37,7 @@ from fmpy.fmi2 import (
 )
 
 from ..errors import FmuError, SspError
-from ..ssp.archive import safe_extract
+from ..ssp.archive import check_model_description, safe_extract
 
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 #: how each FMI type is stored and exchanged (Enumeration travels as Integer)
@@ -243,17 +244,40 @@ def _raise_status(fname: str, status: int):
 
 
 def extract_and_read(fmu_path: Path, dest: Path, name: str, label: str):
-    """Safely extract an FMU and read its model description (FMI 2.0 co-simulation only)."""
+    """Safely extract an FMU and read its model description (FMI 2.0 co-simulation only), within
+    the run's limits (``ssp.archive``); the binary it names must be a file inside the FMU."""
     safe_extract(fmu_path, dest, label)
+    md_path = dest / "modelDescription.xml"
     try:
-        md = read_model_description(str(dest / "modelDescription.xml"))
+        data = md_path.read_bytes()
+    except OSError:
+        raise SspError(f"component {name!r}: the FMU has no modelDescription.xml", label) from None
+    check_model_description(data, f"{label}: modelDescription.xml")
+    try:
+        md = read_model_description(str(md_path))
     except Exception as exc:  # noqa: BLE001 - fmpy raises several types
         raise SspError(f"component {name!r}: invalid modelDescription.xml: {exc}", label) from None
-    if md.coSimulation is None:
-        raise SspError(f"component {name!r}: the FMU does not support co-simulation", label)
-    if not md.fmiVersion.startswith("2."):
-        raise SspError(f"component {name!r}: FMI {md.fmiVersion} is not supported (2.0 only)", label)
+    check_fmu_description(md, f"component {name!r}", label)
     return md
+
+
+#: FMI 2.0: the modelIdentifier is a C name (it names the binary and prefixes its functions)
+_C_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def check_fmu_description(md, what: str, label: str) -> None:
+    """Co-simulation, FMI 2.0, and a modelIdentifier that is a C name (never a path out of the FMU)."""
+    if md.coSimulation is None:
+        raise SspError(f"{what}: the FMU does not support co-simulation", label)
+    if not md.fmiVersion.startswith("2."):
+        raise SspError(f"{what}: FMI {md.fmiVersion} is not supported (2.0 only)", label)
+    identifier = md.coSimulation.modelIdentifier or ""
+    if not _C_NAME.fullmatch(identifier):
+        raise SspError(
+            f"{what}: modelIdentifier {identifier!r} is not a C identifier (FMI 2.0, 2.2.1); it names the FMU's "
+            "binary, so it could point outside the FMU",
+            label,
+        )
 
 
 class FmuCache:

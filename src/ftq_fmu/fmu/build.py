@@ -317,8 +317,12 @@ def _guid(root) -> str:
     return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "ftq-fmu:" + digest)) + "}"
 
 
-def finish(fmu: Path, values: dict | None = None, native: dict[str, bytes] | None = None, label: str = "") -> Path:
-    """Rewrite ``fmu`` in place: start values, description, GUID, documentation, native loader."""
+def finished_bytes(
+    fmu: Path, values: dict | None = None, native: dict[str, bytes] | None = None, label: str = ""
+) -> bytes:
+    """The FMU ``fmu`` with start values, description, GUID, documentation and native loader, as bytes."""
+    import io
+
     from fmpy import read_model_description
     from lxml import etree
 
@@ -341,19 +345,26 @@ def finish(fmu: Path, values: dict | None = None, native: dict[str, bytes] | Non
     root.set("guid", _guid(root))
     entries["modelDescription.xml"] = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     entries[f"resources/{START_VALUES_FILE}"] = (json.dumps(starts, indent=1) + "\n").encode()
-    tmp = fmu.with_name(f".{fmu.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
-            for fname, data in entries.items():
-                if not fname.startswith("documentation/"):
-                    zf.writestr(fname, data)
-        md = read_model_description(str(tmp))
-        with zipfile.ZipFile(tmp, "a", zipfile.ZIP_DEFLATED) as zf:
-            zf.writestr("documentation/index.html", index_html(md, runtime))
-        os.replace(tmp, fmu)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return fmu
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        for fname, data in entries.items():
+            if not fname.startswith("documentation/"):
+                zf.writestr(fname, data)
+    buf.seek(0)
+    md = read_model_description(buf)
+    with zipfile.ZipFile(buf, "a", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("documentation/index.html", index_html(md, runtime))
+    return buf.getvalue()
+
+
+def finish(fmu: Path, values: dict | None = None, native: dict[str, bytes] | None = None, label: str = "") -> Path:
+    """Rewrite ``fmu`` in place (atomically): start values, description, GUID, documentation, native loader."""
+    from ..outputs import OutputFile
+
+    data = finished_bytes(fmu, values, native, label)
+    with OutputFile(fmu, "FMU") as out:
+        out.write_bytes(data)
+    return Path(fmu)
 
 
 def read_start_values(fmu: Path) -> dict:

@@ -37,10 +37,8 @@ def from_result(result) -> dict:
     return c
 
 
-def write(cert: dict, path: str | Path) -> Path:
-    path = Path(path)
-    path.write_text(json.dumps(cert, indent=2) + "\n")
-    return path
+def dumps(cert: dict) -> str:
+    return json.dumps(cert, indent=2) + "\n"
 
 
 def read(path: str | Path) -> dict:

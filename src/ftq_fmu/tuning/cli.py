@@ -7,45 +7,59 @@
 ``--fmu`` writes the certified L, L_psi, mu, alpha and method into the FMU as its start values (the
 FMU gets a new GUID and is validated with fmpy).
 ``--m all`` tunes both channels of the differentiator FMU (X, Y, Z: m = 4; psi: m = 2) with the
-same alpha.  Exit codes: 0 certified, 1 no certified gain found, 2 bad arguments.
+same alpha.  Every output path is checked (and locked) before the solve, and the outputs are written
+all or none.  Exit codes: 0 certified, 1 no certified gain found, 2 bad arguments, 4 an output
+cannot be written, 130/143 interrupted (nothing written).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import zipfile
 from pathlib import Path
 
+from ..errors import FtqError, OptionError
+from ..interrupts import handled
+from ..outputs import OutputSet
 from . import certificate
 from .certificate import TUNED_METHOD
-from .tuner import TuningError, ssv_parameters, tune
+from .tuner import ssv_parameters, tune
 
 
-def write_ssv(path: Path, certs: list[dict], zero_initial_errors: bool = False) -> Path:
-    """Write certified gains into the differentiator's parameter set ``path``, and each chain's
-    certificate next to it (certificate.path_for).
-
-    An existing set keeps its other parameters (initial estimates, sub-steps, ...) in order; the
-    gains, mu, alpha and the integration method are replaced or added.
-    """
-    from ..ssp.reader import read_ssv, ssv_name
+def ssv_content(path: Path, certs: list[dict], zero_initial_errors: bool = False, kept: dict | None = None) -> bytes:
+    """The differentiator's parameter set ``path`` with certified gains: an existing set (``kept``,
+    its parameters as read before the solve) keeps its other parameters (initial estimates,
+    sub-steps, ...) in order; the gains, mu, alpha and the integration method are replaced or added."""
     from ..ssp.writer import ssv_document
 
-    params: dict = {}
-    name = path.stem
-    if path.exists():
-        params = {p.name: p.value for p in read_ssv(path, str(path))}
-        name = ssv_name(path) or name
-    params.update(fmu_start_values(certs))
+    name, params = kept if kept is not None else read_existing_ssv(path)
+    params = {**params, **fmu_start_values(certs)}
     if zero_initial_errors:
         from ..core.differentiator import ESTIMATE_NAMES
 
         params.update({f"{n}0": 0.0 for n in ESTIMATE_NAMES})
-    path.write_bytes(ssv_document(name, params))
-    for c in certs:
-        certificate.write(c, certificate.path_for(path, c["m"]))
+    return ssv_document(name, params)
+
+
+def read_existing_ssv(path: Path) -> tuple[str, dict]:
+    """(set name, parameters) of the SSV ``path`` if it exists, else (its stem, {}); bad SSV: SspError."""
+    from ..ssp.reader import read_ssv, ssv_name
+
+    if not path.exists():
+        return path.stem, {}
+    return ssv_name(path) or path.stem, {p.name: p.value for p in read_ssv(path, str(path))}
+
+
+def write_ssv(path: Path, certs: list[dict], zero_initial_errors: bool = False) -> Path:
+    """Write certified gains into the parameter set ``path`` and each chain's certificate next to it
+    (certificate.path_for), all or none of them."""
+    with OutputSet() as outs:
+        outs.add(path, "SSV").write_bytes(ssv_content(path, certs, zero_initial_errors))
+        for c in certs:
+            outs.add(certificate.path_for(path, c["m"]), "certificate").write_text(certificate.dumps(c))
     return path
 
 
@@ -54,35 +68,68 @@ def fmu_start_values(certs: list[dict]) -> dict:
     return {**ssv_parameters(certs), "method": TUNED_METHOD}
 
 
-def write_fmu(path: Path, certs: list[dict]) -> int:
-    """Make the certified gains the start values of the differentiator FMU ``path`` (new GUID), validated."""
-    from ..fmu.build import FmuBuildError, set_start_values
+def check_fmu(path: Path, names) -> None:
+    """``--fmu``: an FMU whose variables include ``names`` (checked before the solve); else OptionError."""
+    from ..fmu.build import read_start_values
 
     if not path.is_file():
-        print(f"error: --fmu {path}: no such file", file=sys.stderr)
-        return 2
+        raise OptionError(f"--fmu {path}: no such file")
     try:
-        problems = set_start_values(path, fmu_start_values(certs))
-    except (FmuBuildError, KeyError, OSError, zipfile.BadZipFile) as exc:
-        print(f"error: --fmu {path}: {exc}", file=sys.stderr)
-        return 2
-    if problems:
-        print(f"error: --fmu {path} does not validate after writing the start values: {problems}", file=sys.stderr)
-        return 1
-    return 0
+        starts = read_start_values(path)
+    except (FtqError, KeyError, OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise OptionError(f"--fmu {path}: not a readable FMU: {exc}") from None
+    missing = [n for n in names if n not in starts]
+    if missing:
+        raise OptionError(f"--fmu {path}: has no variable(s) {missing}: not an FtqDifferentiator FMU")
 
 
-def write_outputs(a, certs: list[dict]) -> int:
-    """--json (one certificate, or a list), --ssv and --fmu."""
-    if a.json:
-        a.json.write_text(json.dumps(certs[0] if len(certs) == 1 else certs, indent=2) + "\n")
-    if a.ssv:
-        write_ssv(a.ssv, certs, a.zero_initial_errors)
+def reserve_outputs(a, ms: list[int]) -> tuple[OutputSet, tuple | None]:
+    """Every file the command will write, checked and locked before it computes (``outputs``)."""
+    kept = None
+    names = list(fmu_start_values([{"m": m, "L": [1.0] * m, "mu": a.mu, "alpha": 1.0} for m in ms]))
     for fmu in a.fmu or []:
-        rc = write_fmu(fmu, certs)
-        if rc:
-            return rc
+        check_fmu(fmu, names)
+    if a.ssv:
+        kept = read_existing_ssv(a.ssv)  # a broken SSV stops the command now, not after the solve
+    outs = OutputSet()
+    try:
+        if a.json:
+            outs.add(a.json, "--json")
+        if a.ssv:
+            outs.add(a.ssv, "--ssv")
+            for m in ms:
+                outs.add(certificate.path_for(a.ssv, m), "certificate")
+        for fmu in a.fmu or []:
+            outs.add(fmu, "--fmu")
+    except BaseException:
+        outs.discard()
+        raise
+    return outs, kept
+
+
+def write_outputs(a, certs: list[dict], outs: OutputSet, kept=None) -> int:
+    """--json (one certificate, or a list), --ssv with its certificates, --fmu: all or none."""
+    from ..fmu.build import finished_bytes, validate
+
+    with outs:
+        if a.json:
+            outs.add(a.json).write_text(json.dumps(certs[0] if len(certs) == 1 else certs, indent=2) + "\n")
+        if a.ssv:
+            outs.add(a.ssv).write_bytes(ssv_content(a.ssv, certs, a.zero_initial_errors, kept))
+            for c in certs:
+                outs.add(certificate.path_for(a.ssv, c["m"])).write_text(certificate.dumps(c))
+        for fmu in a.fmu or []:
+            out = outs.add(fmu)
+            out.write_bytes(finished_bytes(fmu, fmu_start_values(certs), label=f"start values for {fmu.name}"))
+            problems = validate(out.part)
+            if problems:
+                raise FtqError(f"--fmu {fmu} does not validate after writing the start values: {problems}")
     return 0
+
+
+def _positive(name: str, value) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise OptionError(f"{name} must be a positive finite number, got {value}")
 
 
 def main(argv=None) -> int:
@@ -124,21 +171,38 @@ def main(argv=None) -> int:
         a = ap.parse_args(argv)
     except SystemExit as exc:
         return 2 if exc.code else 0
+    with handled():
+        try:
+            return _main(a, alpha0)
+        except FtqError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return exc.exit_code
+
+
+def _main(a, alpha0: float) -> int:
     if a.m not in ("4", "2", "all"):
-        print(f"error: --m must be 4, 2 or all, got {a.m!r}", file=sys.stderr)
-        return 2
+        raise OptionError(f"--m must be 4, 2 or all, got {a.m!r}")
+    for name in ("alpha", "tmax", "noise", "h"):
+        _positive(f"--{name}", getattr(a, name))
+    if not (math.isfinite(a.mu) and 0 < a.mu < 1):
+        raise OptionError(f"--mu must lie in (0, 1), got {a.mu}")
     ms = [4, 2] if a.m == "all" else [int(a.m)]
     alpha = a.alpha if a.alpha is not None or a.tmax is not None else alpha0
     if a.tmax is not None:
         from .lmi import Chain
 
-        if not a.tmax > 0:
-            print(f"error: --tmax must be > 0, got {a.tmax}", file=sys.stderr)
-            return 2
         alpha = Chain(max(ms), a.mu).alpha_for(a.tmax)  # the slowest channel sets T_max
     say = (lambda msg: None) if a.quiet else (lambda msg: print(msg, file=sys.stderr))
-    if a.scale_from is not None:
-        return scale_main(a, ms, alpha)
+    outs, kept = reserve_outputs(a, ms)  # every output path is checked before the solve
+    try:
+        if a.scale_from is not None:
+            return scale_main(a, ms, alpha, outs, kept)
+        return tune_main(a, ms, alpha, say, outs, kept)
+    finally:
+        outs.discard()
+
+
+def tune_main(a, ms, alpha, say, outs: OutputSet, kept) -> int:
     results = []
     try:
         for m in ms:
@@ -153,22 +217,17 @@ def main(argv=None) -> int:
                     f"{r.time_s:.1f} s"
                 )
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except TuningError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
-    return write_outputs(a, [certificate.from_result(r) for r in results])
+        raise OptionError(str(exc)) from None
+    return write_outputs(a, [certificate.from_result(r) for r in results], outs, kept)
 
 
-def scale_main(a, ms, alpha) -> int:
+def scale_main(a, ms, alpha, outs: OutputSet, kept) -> int:
     """``--scale-from``: certificates of another alpha, scaled (no LMI solve)."""
     certs = []
     for m in ms:
         src = certificate.path_for(a.scale_from, m)
         if not src.is_file():
-            print(f"error: no certificate {src} for m={m}", file=sys.stderr)
-            return 2
+            raise OptionError(f"no certificate {src} for m={m}")
         c = certificate.scaled(certificate.read(src), alpha)
         certs.append(c)
         if not a.quiet:
@@ -177,7 +236,7 @@ def scale_main(a, ms, alpha) -> int:
                 f"{c['margin']:.3g} (scaled from alpha = {c['scaled_from']:g}), noise: RMS of the top estimate "
                 f"{c['noise_rms']:.4g}"
             )
-    return write_outputs(a, certs)
+    return write_outputs(a, certs, outs, kept)
 
 
 if __name__ == "__main__":
