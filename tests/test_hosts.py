@@ -10,7 +10,6 @@ from __future__ import annotations
 import csv
 import os
 import shutil
-import stat
 import subprocess
 import sys
 import sysconfig
@@ -19,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ecos_host import ecos_binary, ecos_env
 from fmpy import read_model_description, simulate_fmu
 
 import ftq_fmu
@@ -123,27 +123,6 @@ def test_loader_without_numpy_returns_null_and_says_how_to_fix(fmus, c_host, tmp
 # -- ecos (the C++ co-simulation engine shipped in the ecospy wheel) -------------------------------
 
 
-def ecos_binary(tmp_path: Path) -> Path:
-    ecospy = pytest.importorskip("ecospy")  # in the test extra
-    src = Path(ecospy.__file__).parent / "binaries" / "ecos"
-    if not src.is_file():
-        pytest.skip(f"ecospy {getattr(ecospy, '__version__', '')} has no Linux ecos binary")
-    exe = tmp_path / "ecos"
-    shutil.copy2(src, exe)  # the wheel installs it without its run bit
-    exe.chmod(exe.stat().st_mode | stat.S_IXUSR)
-    missing = [
-        ln
-        for ln in subprocess.run(["ldd", str(exe)], capture_output=True, text=True).stdout.splitlines()
-        if "not found" in ln
-    ]
-    if missing:
-        pytest.skip(
-            f"ecos needs system libraries that are missing ({'; '.join(m.strip() for m in missing)}): "
-            "install Debian's libtbb12"
-        )
-    return exe
-
-
 def read_ecos_csv(path: Path) -> dict[str, np.ndarray]:
     """ecos's CSV: ``instance::name[TYPE]`` columns; the Real ones as arrays."""
     with open(path) as f:
@@ -176,7 +155,7 @@ def test_ecos_runs_system_ssp_with_a_parameter_set(tmp_path, parameter_set):
         "--parameterSet",
         parameter_set,
     ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=BARE_ENV, timeout=600)
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=ecos_env(BARE_ENV), timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     theirs = read_ecos_csv(tmp_path / "system.csv")
     ours = ftq_fmu.run(archive, parameter_set=parameter_set, stop=stop, variables="all")
@@ -188,6 +167,41 @@ def test_ecos_runs_system_ssp_with_a_parameter_set(tmp_path, parameter_set):
         assert np.ptp(theirs["differentiator.X_hat"]) > 0.5  # it moved: the estimate converged from 1 m
     else:  # the noise is there, and the same draws
         assert np.std(theirs["plant.X_meas"] - theirs["plant.X"]) > 4e-4
+
+
+ECOSPY_SCRIPT = """
+import sys
+sys.path.insert(0, sys.argv[2])
+from ecos_host import import_ecospy
+ecospy = import_ecospy()
+with ecospy.EcosSimulation(step_size=1e-3, ssp_path=sys.argv[1]) as sim:
+    sim.init(parameter_set="paper")
+    sim.step_until(0.1)
+    print(sim.get_time(), *[sim.get_real(f"differentiator::{n}") for n in ("X_hat", "dX_hat", "psi_hat")])
+"""
+
+
+def test_ecospy_in_process_equals_our_master(tmp_path):
+    """ecos through its Python API (libecosc.so in this Python; libtbb from the tbb wheel), in a
+    process of its own: the estimates while they converge equal our master's."""
+    from ftq_fmu.systems import REPO, ensure_system
+
+    ecos_binary(tmp_path)  # skips, with the reason, where ecos cannot load
+    archive = ensure_system(REPO / "system.ssp")
+    script = tmp_path / "ecospy_run.py"
+    script.write_text(ECOSPY_SCRIPT)
+    tests = str(Path(__file__).parent)
+    proc = subprocess.run(
+        [sys.executable, str(script), str(archive), tests], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    t, *theirs = map(float, proc.stdout.split())
+    ours = ftq_fmu.run(archive, stop=0.2, variables="all", build=False)
+    k = int(np.argmin(np.abs(ours.results.time - t)))
+    assert abs(ours.results.time[k] - t) < 1e-9
+    mine = [ours[f"differentiator.{n}"][k] for n in ("X_hat", "dX_hat", "psi_hat")]
+    assert abs(mine[1]) > 0.1  # still converging: the comparison means something
+    assert np.allclose(theirs, mine, rtol=1e-12, atol=1e-15)
 
 
 def test_every_first_set_is_the_paper_and_variants_are_named():

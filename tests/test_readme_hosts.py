@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from ecos_host import ecos_binary
 
 from ftq_fmu.fmu.build import build, c_compiler
 from ftq_fmu.systems import REPO, ensure_system
@@ -67,12 +68,8 @@ def test_libcosimpy_recipe(workdir):
 
 
 @pytest.mark.slow
-def test_ecos_recipe(workdir):
-    ecospy = pytest.importorskip("ecospy")
-    exe = Path(ecospy.__file__).parent / "binaries" / "ecos"
-    ldd = subprocess.run(["ldd", str(exe)], capture_output=True, text=True).stdout
-    if "not found" in ldd:
-        pytest.skip("ecos needs Debian's libtbb12, which is not installed")
+def test_ecos_recipe(workdir, tmp_path):
+    ecos_binary(tmp_path)  # skips, with the reason, where ecos cannot run at all
     proc = run(*_block("--parameterSet paper"), workdir)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert len((workdir / "system.csv").read_text().splitlines()) == 3002  # header + 3001 rows
