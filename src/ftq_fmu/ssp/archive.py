@@ -3,9 +3,10 @@
 Refused, before anything is written where possible: entries with absolute paths, drive letters,
 backslashes or ``..`` components (zip-slip); symbolic links; more than ``Limits.entries`` entries;
 an archive whose declared sizes exceed what is left of the run's budget; an entry of more than
-64 KiB, or a whole archive of more than 16 MiB, whose compression ratio exceeds ``Limits.ratio``
-(zip bombs, also one made of many small entries).  While decompressing, the bytes are counted, not
-trusted from the headers: an entry that inflates beyond its declared size is refused.
+64 KiB, or the smaller entries together when they hold more than 16 MiB, whose compression ratio
+exceeds ``Limits.ratio`` (zip bombs, also one made of many small entries).  While decompressing,
+the bytes are counted, not trusted from the headers: an entry that inflates beyond its declared
+size is refused.
 
 **The budget is per run**: every extraction in one run (the SSP archive and each of its
 components' FMUs, also several components of one FMU) draws on one ``extract_bytes`` budget.
@@ -17,7 +18,8 @@ limits on a ``modelDescription.xml`` (size, number of variables) before it is pa
 |----------------------------|-----------|--------------------------------------------------------------|
 | ``extract_bytes``          | 1 GiB     | bytes extracted per run, archive and every FMU together      |
 | ``entries``                | 10 000    | entries of one archive                                       |
-| ``ratio``                  | 200       | compression ratio of an entry over 64 KiB, or of an archive  |
+| ``ratio``                  | 200       | compression ratio of an entry over 64 KiB, or of the smaller |
+|                            |           | entries together                                             |
 | ``model_description_bytes``| 32 MiB    | size of one ``modelDescription.xml``                         |
 | ``variables``              | 100 000   | variables of one FMU                                         |
 
@@ -142,22 +144,23 @@ def _check_sizes(infos, budget: Budget, label: str) -> None:
     limits = budget.limits
     if len(infos) > limits.entries:
         raise SspError(f"{len(infos)} entries exceed the limit of {limits.entries} (--limit entries=...)", label)
-    declared = packed = 0
+    declared = small = small_packed = n_small = 0
     for info in infos:
         if info.is_dir():
             continue
         declared += info.file_size
-        packed += info.compress_size
-        if info.file_size > _RATIO_ENTRY and info.file_size > limits.ratio * max(info.compress_size, 1):
+        if info.file_size <= _RATIO_ENTRY:  # too small to judge alone: judged together below
+            small, small_packed, n_small = small + info.file_size, small_packed + info.compress_size, n_small + 1
+        elif info.file_size > limits.ratio * max(info.compress_size, 1):
             raise SspError(
                 f"entry {info.filename!r} has a suspicious compression ratio ({info.file_size:,} bytes from "
                 f"{info.compress_size:,}; zip bomb?, --limit ratio=... raises the limit of {limits.ratio:g})",
                 label,
             )
-    if declared > _RATIO_ARCHIVE and declared > limits.ratio * max(packed, 1):
+    if small > _RATIO_ARCHIVE and small > limits.ratio * max(small_packed, 1):
         raise SspError(
-            f"the archive has a suspicious compression ratio ({declared:,} bytes in {len(infos)} entries from "
-            f"{packed:,}; zip bomb?, --limit ratio=... raises the limit of {limits.ratio:g})",
+            f"the archive has a suspicious compression ratio ({small:,} bytes in {n_small} small entries from "
+            f"{small_packed:,}; zip bomb?, --limit ratio=... raises the limit of {limits.ratio:g})",
             label,
         )
     budget.take(declared, label, f"extracting {declared:,} bytes", keep=False)  # counted as the bytes arrive

@@ -100,7 +100,7 @@ def ssd_document(spec: SystemSpec) -> bytes:
             source=f"resources/{c.fmu}",
             type="application/x-fmu-sharedlibrary",
         )
-        connectors = etree.SubElement(comp, _q(SSD_NS, "Connectors"))
+        connectors = etree.SubElement(comp, _q(SSD_NS, "Connectors")) if c.inputs or c.outputs else None
         for kind, group in (("input", c.inputs), ("output", c.outputs)):
             for cname, ctype in group.items():
                 el = etree.SubElement(connectors, _q(SSD_NS, "Connector"), name=cname, kind=kind)
@@ -109,7 +109,7 @@ def ssd_document(spec: SystemSpec) -> bytes:
             bindings = etree.SubElement(comp, _q(SSD_NS, "ParameterBindings"))
             for ssv in c.parameter_sets:
                 etree.SubElement(bindings, _q(SSD_NS, "ParameterBinding"), source=f"resources/{ssv}")
-    conns = etree.SubElement(system, _q(SSD_NS, "Connections"))
+    conns = etree.SubElement(system, _q(SSD_NS, "Connections")) if spec.connections else None  # the XSD: 1 or more
     for a, ac, b, bc in spec.connections:
         attrs = {"startElement": a, "startConnector": ac, "endElement": b, "endConnector": bc}
         etree.SubElement(conns, _q(SSD_NS, "Connection"), attrs)

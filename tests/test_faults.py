@@ -1,0 +1,704 @@
+"""Faults and hostile inputs (issue 19): each case asserts the exit code, the message and what is on
+disk afterwards.  A result file is whole or absent; an interrupt ends with 130/143 and the rows up
+to the last communication point in place; concurrent writers are refused; nothing escapes the
+extraction folder or exhausts memory and disk; bad values are refused before any work starts."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import pytest
+
+import ftq_fmu
+from ftq_fmu.errors import FtqError, OptionError, OutputError, SspError
+from ftq_fmu.ssp.archive import Limits, safe_extract
+from ftq_fmu.ssp.writer import ComponentSpec, SystemSpec, ssd_document
+from ftq_fmu.sweep.store import ResultsStore
+from ftq_fmu.systems import REPO, build_system
+
+RUN = [sys.executable, str(REPO / "master" / "run.py")]
+TUNE = [sys.executable, "-m", "ftq_fmu.tuning.cli"]
+SWEEP = [sys.executable, "-m", "ftq_fmu.studies"]
+
+
+@pytest.fixture(scope="module")
+def archive():
+    return build_system("system")
+
+
+@pytest.fixture
+def private_tmp(tmp_path):
+    """A TMPDIR of the test's own: every extraction folder goes there, so leaks are seen."""
+    d = tmp_path / "tmp"
+    d.mkdir()
+    return d
+
+
+def env_with(tmpdir: Path, **extra) -> dict:
+    return {**os.environ, "TMPDIR": str(tmpdir), **extra}
+
+
+def csv_rows(path: Path) -> list[list[str]]:
+    with path.open(newline="") as fh:
+        return list(csv.reader(fh))
+
+
+def assert_whole(path: Path) -> list[list[str]]:
+    """A complete CSV: header, rows of one width, a newline at the end, no part file beside it."""
+    assert path.is_file(), path
+    assert not path.with_name(path.name + ".part").exists()
+    assert path.read_bytes().endswith(b"\n")
+    rows = csv_rows(path)
+    assert rows[0][0] == "time" and len({len(r) for r in rows}) == 1
+    return rows
+
+
+def wait_for(predicate, timeout: float = 120.0, what: str = "") -> None:
+    deadline = time.time() + timeout
+    while not predicate():
+        if time.time() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.05)
+
+
+def part_has_rows(out: Path):
+    part = out.with_name(out.name + ".part")
+    return lambda: part.exists() and part.stat().st_size > 50_000
+
+
+# -- interrupts -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("to", ["group", "pid"])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupt_commits_the_rows_up_to_the_last_point(archive, tmp_path, private_tmp, sig, to):
+    """Ctrl-C (SIGINT to the terminal's process group), SIGINT to the master alone, SIGTERM (timeout)."""
+    out = tmp_path / "run.csv"
+    proc = subprocess.Popen(
+        [*RUN, str(archive), "-o", str(out), "--no-progress", "--no-build"],
+        env=env_with(private_tmp),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    wait_for(part_has_rows(out), what="the first rows")
+    if to == "group":
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + sig, err
+    m = re.search(rf"interrupted by {sig.name} at t = ([0-9.e+-]+) s", err)
+    assert m, err
+    assert f"results up to t = {m.group(1)} s written to {out}" in err
+    rows = assert_whole(out)
+    assert float(rows[-1][0]) == pytest.approx(float(m.group(1)), abs=1e-9)
+    assert 1000 < len(rows) < 40_000  # stopped early, every point from t = 0 there
+    times = [float(r[0]) for r in rows[1:]]
+    assert times[0] == 0.0 and all(b > a for a, b in zip(times, times[1:]))
+    assert list(private_tmp.iterdir()) == []  # every extraction folder removed
+
+
+# -- result files: whole or absent ------------------------------------------------------------
+
+
+def test_a_full_disk_leaves_no_file(archive, tmp_path, private_tmp):
+    """ENOSPC while the CSV is written (a 300 KiB tmpfs): exit 4, a message, nothing under the name."""
+    if os.geteuid() != 0 or shutil.which("unshare") is None:
+        pytest.skip("needs root and unshare(1) to mount a small tmpfs")
+    small = tmp_path / "small"
+    small.mkdir()
+    out = small / "out.csv"
+    script = (
+        f"mount -t tmpfs -o size=300k tmpfs {small} && {sys.executable} {RUN[1]} {archive} "
+        f"--stop 3 --no-build --no-progress -o {out}; "
+    )
+    proc = subprocess.run(
+        ["unshare", "-m", "sh", "-c", script + f"echo rc=$?; ls -A {small}"],
+        env=env_with(private_tmp),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    if "mount:" in proc.stderr:
+        pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()}")
+    assert "No space left on device; no result file written" in proc.stderr, proc.stderr
+    assert str(out) in proc.stderr
+    assert proc.stdout.strip().splitlines() == ["rc=4"]  # and `ls` of the tmpfs shows nothing
+    assert list(private_tmp.iterdir()) == []
+
+
+def test_a_failing_write_is_an_output_error(tmp_path, monkeypatch):
+    """The same in-process: a write error leaves neither the file nor its part (RLIMIT-free: a mock)."""
+    from ftq_fmu.timeseries import CsvSink, TimeSeries
+
+    out = tmp_path / "o.csv"
+    sink = CsvSink(out, ["time", "x"], ["Real", "Real"])
+    monkeypatch.setattr(sink.fh, "write", lambda s: (_ for _ in ()).throw(OSError(28, "No space left on device")))
+    block = TimeSeries(["time", "x"], __import__("numpy").zeros((3, 2)))
+    with pytest.raises(OutputError, match="No space left on device; no result file written"):
+        sink.write(block)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_concurrent_writers_to_one_output_are_refused(archive, tmp_path, private_tmp):
+    """A second and third run with the same --output are refused at once; the first run's file is whole."""
+    out = tmp_path / "same.csv"
+    first = subprocess.Popen(
+        [*RUN, str(archive), "-o", str(out), "--no-progress", "--no-build"],
+        env=env_with(private_tmp),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    wait_for(part_has_rows(out), what="the first run's rows")
+    others = [
+        subprocess.Popen(
+            [*RUN, str(archive), "-o", str(out), "--stop", "1", "--no-progress", "--no-build"],
+            env=env_with(private_tmp),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(2)
+    ]
+    for p in others:
+        stdout, err = p.communicate(timeout=120)
+        assert p.returncode == 4, err
+        assert f"CSV output {out} is being written by another run" in err and "steps of" not in stdout
+    first.send_signal(signal.SIGTERM)
+    _, err = first.communicate(timeout=120)
+    assert first.returncode == 143, err
+    rows = assert_whole(out)
+    assert float(rows[-1][0]) > 0.5
+    assert list(private_tmp.iterdir()) == []
+
+
+def test_an_output_that_is_a_folder_is_refused_before_the_run(archive, tmp_path, private_tmp):
+    proc = subprocess.run(
+        [*RUN, str(archive), "-o", str(tmp_path), "--no-progress", "--no-build"],
+        env=env_with(private_tmp),
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 4 and f"CSV output {tmp_path} is a folder" in proc.stderr
+    assert "steps of" not in proc.stdout  # nothing ran
+    assert list(private_tmp.iterdir()) == []
+
+
+def test_a_bad_plot_path_is_refused_before_the_run(archive, tmp_path):
+    out = tmp_path / "r.csv"
+    proc = subprocess.run(
+        [*RUN, str(archive), "-o", str(out), "--plot", str(tmp_path / "fig.pgn"), "--no-build"],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2 and "unknown image format 'pgn'" in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_an_observer_failing_at_the_end_still_closes_the_fmus(archive, tmp_path, private_tmp, monkeypatch):
+    """An error while the CSV is closed: the FMUs are terminated and freed, their folders removed."""
+    import tempfile
+
+    from ftq_fmu.cosim import slave as slave_mod
+    from ftq_fmu.timeseries import CsvSink
+
+    monkeypatch.setattr(tempfile, "tempdir", str(private_tmp))
+    closed = []
+    real_close = slave_mod.Slave.close
+    monkeypatch.setattr(slave_mod.Slave, "close", lambda self: (closed.append(self.name), real_close(self))[1])
+
+    def broken(self):
+        raise OutputError("CSV output: writing failed: simulated")
+
+    monkeypatch.setattr(CsvSink, "close", broken)
+    with pytest.raises(OutputError, match="simulated"):
+        ftq_fmu.run(archive, stop=0.05, output=tmp_path / "x.csv", build=False)
+    assert sorted(set(closed)) == ["controller", "differentiator", "plant", "reference"]
+    assert list(private_tmp.iterdir()) == []
+    assert not (tmp_path / "x.csv").exists()
+
+
+# -- sweeps -----------------------------------------------------------------------------------
+
+
+def _spec(tmp_path: Path, archive: Path, values: str, stop: float = 20.0) -> Path:
+    spec = tmp_path / "sweep.toml"
+    spec.write_text(f'base = "{archive}"\nstop = {stop}\n[parameters]\n"plant.noise_seed" = {{ values = {values} }}\n')
+    return spec
+
+
+def _workers(pid: int) -> list[int]:
+    """The pool workers of a sweep process: its children running multiprocessing's spawn_main (not
+    the resource tracker)."""
+    kids = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            kids += [int(k) for k in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    out = []
+    for k in kids:
+        try:
+            if b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes():
+                out.append(k)
+        except OSError:
+            pass
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads the process tree from /proc")
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_a_killed_sweep_takes_its_workers_with_it(archive, tmp_path, sig):
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [*SWEEP, str(_spec(tmp_path, archive, "[1, 2, 3, 4, 5, 6]")), "--out", str(out), "--quiet", "--no-plot"],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    wait_for(lambda: len(_workers(proc.pid)) == 2, what="two pool workers")
+    workers = _workers(proc.pid)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == (-9 if sig == signal.SIGKILL else 143), err
+    if sig == signal.SIGTERM:
+        assert "interrupted by SIGTERM" in err and "the same command continues" in err
+    wait_for(lambda: not any(_alive(w) for w in workers), timeout=10, what="the workers to exit")
+    rows = csv_rows(out / "metrics.csv")
+    assert len({len(r) for r in rows}) == 1  # whole rows only
+
+
+def test_two_sweeps_on_one_folder_do_not_run_a_case_twice(archive, tmp_path):
+    out = tmp_path / "out"
+    spec = _spec(tmp_path, archive, "[1, 2, 3, 4]", stop=3.0)
+    first = subprocess.Popen([*SWEEP, str(spec), "--out", str(out), "--quiet", "--no-plot"], stderr=subprocess.PIPE)
+    wait_for(lambda: (out / ".sweep.lock").exists(), what="the first sweep's lock")
+    time.sleep(0.5)
+    second = subprocess.run([*SWEEP, str(spec), "--out", str(out), "--quiet", "--no-plot"], capture_output=True)
+    assert second.returncode == 4, second.stderr
+    assert b"is being written by another sweep (pid" in second.stderr
+    assert first.wait(timeout=300) == 0
+    rows = csv_rows(out / "metrics.csv")[1:]
+    assert sorted(r[0] for r in rows) == ["c0000", "c0001", "c0002", "c0003"]  # each case once
+
+
+def test_a_torn_row_is_cut_and_its_case_runs_again(tmp_path, capsys):
+    store = ResultsStore(tmp_path, ["p"], ["m"], "h")
+    store.write_meta({})
+    store.add({"case": "c0000", "status": "ok", "p": 1, "m": 0.5}, {"p": 1})
+    store.add({"case": "c0001", "status": "ok", "p": 2, "m": 0.25}, {"p": 2})
+    store.close()
+    with (tmp_path / "metrics.csv").open("a") as fh:
+        fh.write("c0002,abc,ok,,0.1")  # a crash in the middle of a row
+    store = ResultsStore(tmp_path, ["p"], ["m"], "h")
+    assert "dropped 1 torn or malformed row(s) (c0002)" in capsys.readouterr().err
+    store.add({"case": "c0003", "status": "ok", "p": 4, "m": 0.125}, {"p": 4})
+    rows = csv_rows(tmp_path / "metrics.csv")
+    assert len({len(r) for r in rows}) == 1 and [r[0] for r in rows[1:]] == ["c0000", "c0001", "c0003"]
+    from ftq_fmu.sweep.spec import Case
+
+    assert store.done([Case("c0002", {"p": 3}), Case("c0000", {"p": 1})]) == {"c0000"}  # c0002 reruns
+    store.close()
+
+
+@pytest.mark.parametrize("values", ['[1, "many"]', '["many", 1]'])
+def test_every_swept_value_is_checked_before_the_first_case(archive, tmp_path, values):
+    out = tmp_path / "out"
+    spec = tmp_path / "s.toml"
+    spec.write_text(f'base = "{archive}"\nstop = 0.1\n[parameters]\n"plant.substeps" = {{ values = {values} }}\n')
+    proc = subprocess.run(
+        [*SWEEP, str(spec), "--out", str(out), "--quiet", "--no-plot"], capture_output=True, text=True
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "parameter plant.substeps: 'many' is not a valid Integer" in proc.stderr
+    assert not (out / "metrics.csv").exists() or len(csv_rows(out / "metrics.csv")) <= 1  # no case ran
+
+
+def test_a_huge_grid_is_refused_before_it_is_generated(archive, tmp_path):
+    spec = tmp_path / "big.toml"
+    spec.write_text(
+        f'base = "{archive}"\n[parameters]\n'
+        '"plant.X0" = { grid = { start = 0, stop = 1, num = 10000 } }\n'
+        '"plant.Y0" = { grid = { start = 0, stop = 1, num = 10000 } }\n'
+    )
+    t0 = time.perf_counter()
+    proc = subprocess.run([*SWEEP, str(spec), "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert proc.returncode == 2 and "the sweep has 100,000,000 cases" in proc.stderr
+    assert "--max-cases" in proc.stderr and "Traceback" not in proc.stderr
+    assert time.perf_counter() - t0 < 60  # not a MemoryError after minutes
+
+
+def test_unknown_keys_of_a_sweep_name_the_closest(tmp_path):
+    from ftq_fmu.sweep.spec import SweepSpecError, load_spec
+
+    spec = tmp_path / "s.toml"
+    spec.write_text('base = "system.ssp"\nstpo = 1\n')
+    with pytest.raises(SweepSpecError, match="unknown key 'stpo'; did you mean stop"):
+        load_spec(spec)
+    spec.write_text('base = "system.ssp"\n[parameters]\n"plant.X0" = { grid = { start = 0, stop = 1, nmu = 3 } }\n')
+    with pytest.raises(SweepSpecError, match="unknown key 'nmu' of 'grid'; did you mean num"):
+        load_spec(spec)
+
+
+# -- the tuner ----------------------------------------------------------------------------------
+
+
+def _set_with_certificates(tmp_path: Path) -> Path:
+    src = REPO / "ssp" / "parameters"
+    for name in ("differentiator.ssv", "differentiator.m4.cert.json", "differentiator.m2.cert.json"):
+        shutil.copy(src / name, tmp_path / name.replace("differentiator", "a"))
+    return tmp_path / "a.ssv"
+
+
+def _digests(folder: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+@pytest.mark.parametrize("solve", [False, True], ids=["scaled", "solved"])
+def test_the_tuner_checks_every_output_before_it_computes(tmp_path, solve):
+    ssv = _set_with_certificates(tmp_path)
+    before = _digests(tmp_path)
+    how = ["--m", "2"] if solve else ["--m", "all", "--scale-from", str(ssv)]
+    proc = subprocess.run(
+        [*TUNE, *how, "--alpha", "8", "--ssv", str(ssv), "--fmu", str(tmp_path / "missing.fmu")],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2 and f"--fmu {tmp_path / 'missing.fmu'}: no such file" in proc.stderr
+    assert "m=" not in proc.stdout  # nothing was computed
+    assert _digests(tmp_path) == before  # the set and its certificates untouched
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    proc = subprocess.run(
+        [*TUNE, *how, "--alpha", "8", "--ssv", str(blocker / "b.ssv")], capture_output=True, text=True
+    )
+    assert proc.returncode == 4 and f"--ssv {blocker / 'b.ssv'}: cannot create its folder" in proc.stderr
+    assert "m=" not in proc.stdout and "Traceback" not in proc.stderr
+
+
+def test_the_tuner_writes_all_its_outputs_or_none(tmp_path):
+    ssv = _set_with_certificates(tmp_path)
+    proc = subprocess.run(
+        [*TUNE, "--m", "all", "--alpha", "8", "--scale-from", str(ssv), "--ssv", str(tmp_path / "b.ssv")],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert {"b.ssv", "b.m4.cert.json", "b.m2.cert.json"} <= set(os.listdir(tmp_path))
+    assert not [p for p in os.listdir(tmp_path) if p.endswith(".part")]
+
+
+@pytest.mark.parametrize("value", ["-1", "nan", "inf", "0"])
+def test_the_tuner_refuses_a_bad_alpha(value):
+    proc = subprocess.run([*TUNE, f"--alpha={value}", "--json", os.devnull], capture_output=True, text=True)
+    assert proc.returncode == 2 and "--alpha must be a positive finite number" in proc.stderr
+
+
+# -- hostile inputs ---------------------------------------------------------------------------
+
+
+@pytest.fixture
+def folder(archive, tmp_path):
+    d = tmp_path / "sys"
+    safe_extract(archive, d)
+    return d
+
+
+def rewrite_fmu(fmu: Path, edit=None, add: dict | None = None, compress=zipfile.ZIP_DEFLATED) -> None:
+    """Rewrite an FMU: ``edit(modelDescription text) -> text``; ``add``: extra entries."""
+    with zipfile.ZipFile(fmu) as zf:
+        entries = {i.filename: zf.read(i) for i in zf.infolist()}
+    if edit:
+        entries["modelDescription.xml"] = edit(entries["modelDescription.xml"].decode()).encode()
+    with zipfile.ZipFile(fmu, "w", compress) as zf:
+        for name, data in entries.items():
+            zf.writestr(name, data)
+        for name, data in (add or {}).items():
+            zf.writestr(name, data)
+
+
+def expect_ssp_error(target, message: str, private_tmp: Path, monkeypatch, **kwargs):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(private_tmp))
+    with pytest.raises(SspError, match=message) as info:
+        ftq_fmu.run(target, stop=0.01, build=False, **kwargs)
+    assert info.value.exit_code == 2
+    assert list(private_tmp.iterdir()) == []  # nothing left behind
+    return info.value
+
+
+def test_a_model_identifier_that_is_a_path_is_refused(folder, tmp_path, private_tmp, monkeypatch):
+    evil = tmp_path / "elsewhere"
+    evil.mkdir()
+    rewrite_fmu(
+        folder / "resources" / "FtqPlant.fmu",
+        lambda md: md.replace('modelIdentifier="FtqPlant"', 'modelIdentifier="../../../../../elsewhere/evil"'),
+    )
+    expect_ssp_error(
+        folder, r"modelIdentifier '../../../../../elsewhere/evil' is not a C identifier", private_tmp, monkeypatch
+    )
+
+
+def test_many_small_entries_of_zeros_are_a_bomb(folder, tmp_path, private_tmp, monkeypatch):
+    """Entries too small for the per-entry check: the whole archive's ratio refuses them."""
+    ssp = tmp_path / "many.ssp"
+    shutil.make_archive(str(ssp.with_suffix("")), "zip", folder)
+    ssp.with_suffix(".zip").rename(ssp)
+    with zipfile.ZipFile(ssp, "a", zipfile.ZIP_DEFLATED) as zf:
+        for i in range(2000):
+            zf.writestr(f"resources/zeros/{i}.bin", b"\0" * (16 << 10))
+    expect_ssp_error(ssp, "the archive has a suspicious compression ratio", private_tmp, monkeypatch)
+
+
+@pytest.mark.slow
+def test_1900_entries_of_one_mib_of_zeros_are_a_bomb(folder, tmp_path, private_tmp, monkeypatch):
+    """The issue's case: 1.9 GB of zeros in a small SSP (each entry exactly 1 MiB)."""
+    ssp = tmp_path / "bomb.ssp"
+    shutil.make_archive(str(ssp.with_suffix("")), "zip", folder)
+    ssp.with_suffix(".zip").rename(ssp)
+    with zipfile.ZipFile(ssp, "a", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+        for i in range(1900):
+            zf.writestr(f"resources/zeros/{i}.bin", b"\0" * (1 << 20))
+    expect_ssp_error(ssp, "suspicious compression ratio", private_tmp, monkeypatch)
+
+
+def _shared_fmu_system(tmp_path: Path, fmu: Path, n: int) -> Path:
+    d = tmp_path / "shared"
+    (d / "resources").mkdir(parents=True)
+    shutil.copy(fmu, d / "resources" / fmu.name)
+    spec = SystemSpec("shared", [ComponentSpec(f"c{i}", fmu.name) for i in range(n)], [], stop_time=0.1, step_size=0.01)
+    (d / "SystemStructure.ssd").write_bytes(ssd_document(spec))
+    return d
+
+
+@pytest.mark.slow
+def test_components_sharing_a_zero_filled_fmu_are_refused(faulty_fmu, tmp_path, private_tmp, monkeypatch):
+    """The issue's case: 4 components of one FMU that holds 500 MiB of zeros."""
+    fmu = tmp_path / faulty_fmu.name
+    shutil.copy(faulty_fmu, fmu)
+    with zipfile.ZipFile(fmu, "a", zipfile.ZIP_DEFLATED) as zf:
+        with zf.open("resources/zeros.bin", "w", force_zip64=True) as f:
+            for _ in range(500):
+                f.write(b"\0" * (1 << 20))
+    expect_ssp_error(_shared_fmu_system(tmp_path, fmu, 4), "suspicious compression ratio", private_tmp, monkeypatch)
+
+
+def test_the_extraction_budget_is_shared_by_the_components_of_a_run(faulty_fmu, tmp_path, private_tmp, monkeypatch):
+    """4 components of one FMU with 3 MiB that do not compress: each fits a 10 MiB budget, all do not."""
+    fmu = tmp_path / faulty_fmu.name
+    shutil.copy(faulty_fmu, fmu)
+    with zipfile.ZipFile(fmu, "a", zipfile.ZIP_STORED) as zf:
+        zf.writestr("resources/noise.bin", os.urandom(3 << 20))
+    d = _shared_fmu_system(tmp_path, fmu, 4)
+    ftq_fmu.run(_shared_fmu_system(tmp_path / "one", fmu, 1), build=False, limits=Limits(extract_bytes=10 << 20))
+    err = expect_ssp_error(
+        d, "over the limit of 10,485,760", private_tmp, monkeypatch, limits=Limits(extract_bytes=10 << 20)
+    )
+    assert "component 'c2'" in str(err) or "component 'c3'" in str(err)  # the first ones fitted
+
+
+def test_a_model_description_with_a_million_variables_is_refused(folder, tmp_path, private_tmp, monkeypatch):
+    variables = "".join(
+        f'<ScalarVariable name="v{i}" valueReference="{i}" causality="local"><Real/></ScalarVariable>\n'
+        for i in range(1_000_000)
+    )
+    rewrite_fmu(
+        folder / "resources" / "FtqPlant.fmu", lambda md: md.replace("<ModelVariables>", "<ModelVariables>" + variables)
+    )
+    ssp = tmp_path / "many_vars.ssp"
+    shutil.make_archive(str(ssp.with_suffix("")), "zip", folder)
+    ssp.with_suffix(".zip").rename(ssp)
+    assert ssp.stat().st_size < 20 << 20
+    t0 = time.perf_counter()
+    expect_ssp_error(ssp, "compression ratio|exceeds the limit|variables, over the limit", private_tmp, monkeypatch)
+    assert time.perf_counter() - t0 < 20  # refused, not parsed (28 s and 2.4 GB before)
+
+
+@pytest.mark.parametrize(
+    "limit,message",
+    [
+        ("variables=50", r"declares \d+ variables, over the limit of 50 \(--limit variables=...\)"),
+        ("model_description_bytes=2KiB", "exceeds the limit of 2,048"),
+        ("entries=3", "entries exceed the limit of 3"),
+        ("extract_bytes=100k", "over the limit of 100,000"),
+        ("nonsense=1", "expected NAME=VALUE with NAME one of extract_bytes"),
+        ("ratio=-4", "is not a positive amount"),
+    ],
+)
+def test_limits_are_options(archive, tmp_path, limit, message):
+    proc = subprocess.run(
+        [*RUN, str(archive), "--stop", "0.01", "--no-build", "-o", str(tmp_path / "o.csv"), "--limit", limit],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2 and re.search(message, proc.stderr), proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "value,message",
+    [
+        ("4294967298", "outside the range of an FMI Integer"),
+        ("2147483648", "outside the range of an FMI Integer"),
+        ("99999999999999999999", "outside the range of an FMI Integer"),
+        ("-2147483649", "outside the range of an FMI Integer"),
+        ("inf", "is not a valid Integer"),
+        ("2.5", "is not a valid Integer"),
+    ],
+)
+def test_integer_values_outside_the_fmi_range_are_refused(archive, value, message):
+    proc = subprocess.run(
+        [*RUN, str(archive), "--stop", "0.01", "--no-build", "--set", f"plant.substeps={value}", "-o", os.devnull],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2 and "plant.substeps" in proc.stderr and message in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        (
+            '[[override]]\ntarget = "plant.Fx"\nvalue = 8\nstrat = 0.4\n',
+            "unknown key of override #1 'strat'; did you mean start",
+        ),
+        ('[[overide]]\ntarget = "plant.Fx"\nvalue = 8\n', "unknown key 'overide'; did you mean override"),
+        (
+            '[[override]]\ntarget = "plant.Fx"\nvalue = 8\nstart = 0.0105\nend = 0.0109\n',
+            "contains no communication point",
+        ),
+    ],
+    ids=["strat", "overide", "window between two steps"],
+)
+def test_scenario_mistakes_are_errors(archive, tmp_path, text, message):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(text)
+    proc = subprocess.run(
+        [*RUN, str(archive), "--stop", "0.1", "--no-build", "--scenario", str(scenario), "-o", os.devnull],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2 and message in proc.stderr and "steps of" not in proc.stdout, proc.stderr
+
+
+@pytest.mark.parametrize("window", ["0.0105:0.0109", "0.2", "0.0991"])
+def test_an_override_window_with_no_communication_point_is_an_error(archive, window):
+    proc = subprocess.run(
+        [*RUN, str(archive), "--stop", "0.1", "--no-build", "--override", f"plant.Fx=80@{window}", "-o", os.devnull],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2 and "contains no communication point of the run" in proc.stderr, proc.stderr
+
+
+def test_an_override_window_holding_one_point_applies(archive):
+    res = ftq_fmu.run(archive, stop=0.1, build=False, overrides=[], variables="all")
+    pushed = ftq_fmu.run(
+        archive,
+        stop=0.1,
+        build=False,
+        variables="all",
+        overrides=[
+            __import__("ftq_fmu.cosim.manipulators", fromlist=["x"]).ScheduledOverride("plant.Fx", 80.0, 0.05, 0.0505)
+        ],
+    )
+    assert abs(pushed["plant.Vx"][-1] - res["plant.Vx"][-1]) > 1e-3  # one step of 80 N moved it
+
+
+def test_an_unknown_algorithm_is_an_option_error(archive):
+    with pytest.raises(OptionError, match="unknown algorithm 'ecco'; choose jacobi or gauss-seidel") as info:
+        ftq_fmu.run(archive, algorithm="ecco", build=False)
+    assert info.value.exit_code == 2
+
+
+def test_every_error_type_is_an_ftq_error():
+    from ftq_fmu.closed_loop import ClosedLoopError
+    from ftq_fmu.fmu.build import FmuBuildError
+    from ftq_fmu.tuning.tuner import TuningError
+
+    for cls in (ClosedLoopError, FmuBuildError, TuningError, OptionError, OutputError):
+        assert issubclass(cls, FtqError), cls
+
+
+def test_no_working_compiler_is_a_named_build_error(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "ftq_fmu.fmu.build", "FtqReference", "--dest", str(tmp_path)],
+        env={**os.environ, "CC": "/bin/false"},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert "compiling FtqReference.so with /bin/false failed" in proc.stderr
+    assert not list(tmp_path.glob("*.fmu"))
+
+
+@pytest.mark.slow
+def test_no_working_compiler_in_the_main_command(tmp_path):
+    proc = subprocess.run(
+        [*RUN, "system.ssp", "--stop", "0.01", "-o", str(tmp_path / "o.csv")],
+        env={**os.environ, "CC": "/bin/false", "FTQ_BUILD_DIR": str(tmp_path / "build")},
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert "with /bin/false failed" in proc.stderr
+    assert not (tmp_path / "o.csv").exists() and not (tmp_path / "o.csv.part").exists()
+
+
+def test_python_and_python3_build_the_same_fmus():
+    """`python master/run.py` then `python3 master/run.py` (one interpreter): no rebuild, same GUIDs."""
+    folder = Path(sys.executable).parent
+    names = [n for n in ("python", "python3") if (folder / n).exists()]
+    if len(names) < 2:
+        pytest.skip(f"{folder} does not have both python and python3")
+    code = "from ftq_fmu.fmu.build import SPECS, source_hash; print([source_hash(s) for s in SPECS.values()])"
+    hashes = {
+        subprocess.run([str(folder / n), "-c", code], capture_output=True, text=True, check=True).stdout for n in names
+    }
+    assert len(hashes) == 1
+
+
+def test_a_stale_part_file_does_not_block_the_next_run(archive, tmp_path):
+    """A run killed with SIGKILL leaves its .part; the next run with that output takes it over."""
+    out = tmp_path / "o.csv"
+    (tmp_path / "o.csv.part").write_text("a torn leftover")
+    res = ftq_fmu.run(archive, stop=0.05, output=out, build=False)
+    assert res.n_steps == 50 and len(assert_whole(out)) == 52
+    assert sorted(os.listdir(tmp_path)) == ["o.csv"]
+
+
+def test_io_helpers_round_trip(tmp_path):
+    from ftq_fmu.outputs import OutputFile, OutputSet
+
+    with OutputSet() as outs:
+        outs.add(tmp_path / "a.txt").write_text("a")
+        outs.add(tmp_path / "b" / "c.txt").write_text("c")
+        assert not (tmp_path / "a.txt").exists()  # nothing in place before the commit
+    assert (tmp_path / "a.txt").read_text() == "a" and (tmp_path / "b" / "c.txt").read_text() == "c"
+    with pytest.raises(RuntimeError), OutputFile(tmp_path / "d.txt") as f:
+        f.write_bytes(io.BytesIO(b"d").getvalue())
+        raise RuntimeError("fails before the commit")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b"]
