@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from .cosim.algorithm import make_algorithm
 from .cosim.run import CosimResult, simulate
 from .metrics import MetricsAccumulator, RunMetrics
 from .outputs import OutputFile
@@ -60,6 +61,8 @@ def run(ssp: str | Path = "system.ssp", *, build: bool = True, keep_results: boo
     failing run's partial results are in ``exc.partial`` (a ``TimeSeries``).
     """
     ssp = Path(ssp)
+    if isinstance(kwargs.get("algorithm"), str):
+        make_algorithm(kwargs["algorithm"])  # a bad name is an OptionError before anything is built
     output = kwargs.get("output")
     if output is not None and not isinstance(output, OutputFile):
         kwargs["output"] = OutputFile(output, "CSV output")  # checked before anything is built or run

@@ -29,7 +29,7 @@ RUNTIME_FILE = "ftq_runtime.json"
 PATH_ENV = "FTQ_FMU_PYTHONPATH"
 ERROR_ENV = "FTQ_FMU_ERROR"
 
-_RESOURCES = Path(__file__).resolve().parents[1]
+_RESOURCES = Path(__file__).resolve().parents[2]  # resources/ftqcore_<fmu>/fmu/_runtime.py
 try:
     BUILT_WITH: dict = json.loads((_RESOURCES / RUNTIME_FILE).read_text())
 except (OSError, ValueError):
