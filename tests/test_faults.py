@@ -77,6 +77,20 @@ def part_has_rows(out: Path):
     return lambda: part.exists() and part.stat().st_size > 50_000
 
 
+def start_long_run(archive: Path, out: Path, tmpdir: Path, **popen) -> subprocess.Popen:
+    """The 40 s default run writing ``out``, returned once its first rows are in ``out.part``."""
+    proc = subprocess.Popen(
+        [*RUN, str(archive), "-o", str(out), "--no-progress", "--no-build"],
+        env=env_with(tmpdir),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **popen,
+    )
+    wait_for(part_has_rows(out), what="the run's first rows")
+    return proc
+
+
 # -- interrupts -------------------------------------------------------------------------------
 
 
@@ -85,15 +99,7 @@ def part_has_rows(out: Path):
 def test_an_interrupt_commits_the_rows_up_to_the_last_point(archive, tmp_path, private_tmp, sig, to):
     """Ctrl-C (SIGINT to the terminal's process group), SIGINT to the master alone, SIGTERM (timeout)."""
     out = tmp_path / "run.csv"
-    proc = subprocess.Popen(
-        [*RUN, str(archive), "-o", str(out), "--no-progress", "--no-build"],
-        env=env_with(private_tmp),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-    wait_for(part_has_rows(out), what="the first rows")
+    proc = start_long_run(archive, out, private_tmp, start_new_session=True)
     if to == "group":
         os.killpg(proc.pid, sig)
     else:
@@ -156,14 +162,7 @@ def test_a_failing_write_is_an_output_error(tmp_path, monkeypatch):
 def test_concurrent_writers_to_one_output_are_refused(archive, tmp_path, private_tmp):
     """A second and third run with the same --output are refused at once; the first run's file is whole."""
     out = tmp_path / "same.csv"
-    first = subprocess.Popen(
-        [*RUN, str(archive), "-o", str(out), "--no-progress", "--no-build"],
-        env=env_with(private_tmp),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    wait_for(part_has_rows(out), what="the first run's rows")
+    first = start_long_run(archive, out, private_tmp)
     others = [
         subprocess.Popen(
             [*RUN, str(archive), "-o", str(out), "--stop", "1", "--no-progress", "--no-build"],

@@ -37,21 +37,23 @@ class OutputFile:
         self.fd: int | None = None
         if self.path.is_dir():
             raise OutputError(f"{what} {self.path} is a folder; give a file name")
+        self.made = [p for p in (self.path.parent, *self.path.parent.parents) if not p.exists()]  # to undo
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
+            self._unmake()
             raise OutputError(f"{what} {self.path}: cannot create its folder: {_reason(exc)}") from None
-        if self.path.exists() and not os.access(self.path, os.W_OK) and not os.access(self.path.parent, os.W_OK):
-            raise OutputError(f"{what} {self.path}: not writable")
         while True:
             try:
                 fd = os.open(self.part, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
             except OSError as exc:
+                self._unmake()
                 raise OutputError(f"{what} {self.path}: cannot write {self.part.name}: {_reason(exc)}") from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as exc:
                 os.close(fd)
+                self._unmake()
                 if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
                     raise OutputError(
                         f"{what} {self.path} is being written by another run (its {self.part.name} is locked); "
@@ -113,7 +115,8 @@ class OutputFile:
         return self.path
 
     def discard(self) -> None:
-        """Remove the part (if it is still ours) and release the lock; never raises."""
+        """Remove the part (if it is still ours) and the folders made for it, and release the lock;
+        never raises."""
         if self.fd is None:
             return
         try:
@@ -123,6 +126,15 @@ class OutputFile:
             pass
         os.close(self.fd)
         self.fd = None
+        self._unmake()
+
+    def _unmake(self) -> None:
+        for folder in self.made:  # innermost first; only while empty
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        self.made = []
 
     def __enter__(self) -> OutputFile:
         return self

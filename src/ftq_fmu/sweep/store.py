@@ -136,12 +136,17 @@ class ResultsStore:
     def _append(self, row: list) -> None:
         buf = io.StringIO()
         csv.writer(buf).writerow(row)
-        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        data = buf.getvalue().encode()
         try:
-            os.write(fd, buf.getvalue().encode())
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+            fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            try:
+                if os.write(fd, data) != len(data):
+                    raise OSError(28, "a short write (the disk full?)")
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        except OSError as exc:  # a torn row is cut when the folder is next opened
+            raise OutputError(f"{self.path}: writing a row failed: {exc.strerror or exc}") from None
 
     def rows(self) -> list[dict]:
         """The stored rows (the last one per case), whole rows only."""
