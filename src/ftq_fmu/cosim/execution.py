@@ -32,7 +32,7 @@ import numpy as np
 from .. import interrupts
 from ..errors import FmuError, SspError, did_you_mean
 from ..ssp.model import System
-from ..ssp.reader import check_connection_types
+from ..ssp.reader import INT_MAX, INT_MIN, check_connection_types
 from .algorithm import make_algorithm
 from .connections import DTYPES, Link, Slot
 from .slave import STORE_TYPE, Slave, Terminated
@@ -243,8 +243,6 @@ class Execution:
             raise SspError(f"{slave.name}.{name} is {var.type} but the binding gives {type_}", where)
         if type_ == "Real" and not math.isfinite(value):
             raise SspError(f"{slave.name}.{name} = {value!r} is not finite", where)
-        if type_ == "Integer" and not INT_MIN <= value <= INT_MAX:
-            raise SspError(f"{slave.name}.{name} = {value!r} is outside the range of an FMI Integer (32 bits)", where)
         if type_ in ("Real", "Integer"):  # the model description's declared range
             low, high = _bound(var.min), _bound(var.max)
             if (low is not None and value < low) or (high is not None and value > high):
@@ -577,9 +575,6 @@ def _start_value(var, type_: str):
     if var is None or var.start is None:
         return _DEFAULT[type_]
     return coerce_to(type_, var.start, f"start value of {var.name}")
-
-
-INT_MIN, INT_MAX = -(2**31), 2**31 - 1  # fmi2Integer is a C int
 
 
 def _bound(text) -> float | None:

@@ -73,15 +73,21 @@ def _float(text: str | None, what: str, where: str) -> float:
     return value
 
 
+INT_MIN, INT_MAX = -(2**31), 2**31 - 1  # fmi2Integer is a C int
+
+
 def parse_value(type_: str, text: str | None, where: str):
     """The Python value of an ssv value attribute of the given SSP type."""
     if type_ == "Real":
         return _float(text, "value", where)
     if type_ in ("Integer", "Enumeration"):
         try:
-            return int(text)
+            value = int(text)
         except (TypeError, ValueError):
             raise SspError(f"{type_} value {text!r} is not an integer", where) from None
+        if not INT_MIN <= value <= INT_MAX:
+            raise SspError(f"{type_} value {text!r} is outside the range of an FMI Integer (32 bits)", where)
+        return value
     if type_ == "Boolean":
         if text in ("true", "1"):
             return True
