@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -30,8 +31,11 @@ import numpy as np
 from .core.differentiator import settling_time_bound
 from .core.trajectory import OUTPUT_CHANNELS
 from .errors import FtqError
+from .interrupts import handled
 from .metrics import run_metrics
+from .outputs import OutputSet
 from .plots import pyplot, save
+from .sweep.executors import worker_init
 from .systems import NOISE_SET, REPO, SSP_DIR, archive_path, noise_alpha
 
 CH = tuple(ch for ch, _ in OUTPUT_CHANNELS)
@@ -513,7 +517,8 @@ def _execute_in_fresh_process(run: Run, tries: int = 2) -> Run:
 
     for attempt in range(tries):
         try:
-            with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+            context = multiprocessing.get_context("spawn")  # the worker dies with this process (worker_init)
+            with ProcessPoolExecutor(1, context, initializer=worker_init, initargs=(os.getpid(),)) as pool:
                 return pool.submit(execute, run).result()
         except BrokenProcessPool as exc:
             if attempt + 1 == tries:
@@ -538,9 +543,19 @@ def run_isolated(todo: list[Run], workers: int = 2):
 
 def build_all(out: Path, workers: int = 2, progress: bool = True, robustness: bool = True) -> dict:
     """Run every scenario, draw every figure, write report.md and report.json; return what was made."""
+    out = Path(out)
+    outs = OutputSet()  # the reports are checked and locked before the runs, written at the end
+    outs.add(out / "report.md", "report")
+    outs.add(out / "report.json", "report")
+    try:
+        return _build_all(out, workers, progress, robustness, outs)
+    finally:
+        outs.discard()
+
+
+def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: OutputSet) -> dict:
     from tqdm import tqdm
 
-    out = Path(out)
     res = {}
     todo = runs()
     with tqdm(total=len(todo) + 1 + robustness, desc="scenarios", unit="run", disable=not progress) as bar:
@@ -598,7 +613,7 @@ def build_all(out: Path, workers: int = 2, progress: bool = True, robustness: bo
         ]
     report += [f"![{f.name}]({f.path.name})" for f in figs] + ["![sensitivity](sensitivity.png)"]
     report += ["![robustness](robustness.png)", ""] if rob is not None else [""]
-    (out / "report.md").write_text("\n".join(report))
+    outs.add(out / "report.md").write_text("\n".join(report))
     data = {
         "scenarios": [report_entry(r) for r in res.values()],
         "noise_alpha40_evidence": evidence,
@@ -613,7 +628,8 @@ def build_all(out: Path, workers: int = 2, progress: bool = True, robustness: bo
             "passed": rob["passed"].tolist(),
             "largest_passing_alpha": {str(k): v for k, v in rob["largest_passing_alpha"].items()},
         }
-    (out / "report.json").write_text(json.dumps(data, indent=2) + "\n")
+    outs.add(out / "report.json").write_text(json.dumps(data, indent=2) + "\n")
+    outs.commit()
     return {
         "runs": res,
         "figures": {f.name: f for f in figs},
@@ -634,7 +650,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     try:
-        done = build_all(a.out, a.workers, progress=not a.quiet, robustness=not a.no_robustness)
+        with handled():
+            done = build_all(a.out, a.workers, progress=not a.quiet, robustness=not a.no_robustness)
     except FtqError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code
