@@ -111,10 +111,12 @@ def test_impulse_is_felt_and_the_loop_recovers(done):
     assert np.max(worst[t > IMPULSE_WINDOW[1] + RECOVERY_S]) < 1e-2
 
 
-def test_sensitivity_grid_has_stable_and_unstable_regions(done):
-    s = done["sensitivity"]["stable"]
-    assert s.any() and not s.all()
-    assert s.shape == (2, 3, 4)  # implicit Euler, RK4
+def test_every_cell_of_the_sensitivity_grid_tracks_and_its_radius_is_below_one(done):
+    """Through the FMUs: every (scheme, sub-steps, h) tracks since the sub-steps see the ramp between
+    samples, and the loop's one-step map agrees (ftq_fmu.stability; the flat-sample cells diverged)."""
+    s, rho = done["sensitivity"]["stable"], done["sensitivity"]["radius"]
+    assert s.shape == rho.shape == (2, 3, 4)  # implicit Euler, RK4
+    assert s.all() and (rho < 1.0).all()
 
 
 def test_figures_show_the_runs_data(done):

@@ -60,6 +60,7 @@ class LoopConfig:
     diff_method: str = "rk4"
     diff_substeps: int = 1
     diff_linear: bool = False
+    diff_hold: str = "first"  # "zero": the sub-steps hold the sample flat (the scheme before, for analysis)
     plant_substeps: int = 1
     noise_amplitude: float = 0.0
     noise_seed: int = 0
@@ -113,12 +114,28 @@ def build_blocks(cfg: LoopConfig):
         raise ValueError(f"controller must be 'fl' or 'pid', got {cfg.controller!r}")
     diff = None
     if cfg.mode == "estimated":
-        diff = FixedTimeDifferentiator(cfg.diff_gains, cfg.z0, cfg.diff_method, cfg.diff_substeps, cfg.diff_linear)
+        diff = FixedTimeDifferentiator(
+            cfg.diff_gains, cfg.z0, cfg.diff_method, cfg.diff_substeps, cfg.diff_linear, cfg.diff_hold
+        )
     hold = cfg.hold_until
     if hold is None:
         hold = diff.t_max if diff is not None else 0.0
     ctrl = FLController(cfg.params, cfg.fl_gains, cfg.mode, cfg.t_start + hold, cfg.zeta0, cfg.eta0)
     return plant, diff, ctrl
+
+
+def loop_step(plant, diff, ctrl, t: float, h: float, ref, dist) -> None:
+    """One communication step of the Jacobi-coupled loop from t to t + h (``ref``, ``dist`` at t):
+    every block advances from what the others published at t (the plant under the command computed
+    at t - h, the differentiator with y(t) and the v of t - h), then the controller computes the
+    command of t from the estimates (or the state) of t and integrates its dynamic extension."""
+    y = plant.y
+    meas = plant.x if diff is None else diff.z
+    plant.step(ctrl.u, dist, h)
+    if diff is not None:
+        diff.step(y, ctrl.v, h)
+    ctrl.compute(t, meas, ref)
+    ctrl.advance(h)
 
 
 def simulate(cfg: LoopConfig) -> LoopResult:
@@ -153,13 +170,7 @@ def simulate(cfg: LoopConfig) -> LoopResult:
             data[k] = row
             if k == n:
                 break
-            y = plant.y
-            meas = plant.x if true_mode else z
-            plant.step(u, dist_fn(t) if dist_fn else zero_dist, h)
-            if not true_mode:
-                diff.step(y, v, h)
-            ctrl.compute(t, meas, r)
-            ctrl.advance(h)
+            loop_step(plant, diff, ctrl, t, h, r, dist_fn(t) if dist_fn else zero_dist)
     except Exception as exc:  # keep what was computed
         result = LoopResult(cols, data[: k + 1], exc)
         raise ClosedLoopError(

@@ -291,11 +291,21 @@ def sensitivity(out: Path, workers: int = 2):
         k = methods.index(r["differentiator.method"])
         i, j = ns.index(int(float(r["differentiator.substeps"]))), hs.index(float(r["step"]))
         stable[k, i, j] = 1.0 if r["status"] == "ok" and r["passed"] == "True" else 0.0
+    from .stability import radius_map
+    from .systems import tuned_differentiator
+
+    radii = radius_map(tuned_differentiator()[0], hs, ns, methods, points=("hover",))
+    radius = np.array([[[radii[(m, n, h)][0] for h in hs] for n in ns] for m in methods])
     plt = pyplot()
 
-    mfig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    mfig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
     for k, ax in enumerate(axes):
-        lab = np.where(stable[k] > 0, "stable", "unstable")
+        lab = np.array(
+            [
+                [f"{'stable' if stable[k, i, j] else 'unstable'}\nρ = {radius[k, i, j]:.5f}" for j in range(len(hs))]
+                for i in range(len(ns))
+            ]
+        )
         _heat(
             ax,
             stable[k],
@@ -307,16 +317,28 @@ def sensitivity(out: Path, workers: int = 2):
             methods[k],
         )
     mfig.suptitle(
-        "Sampling-time sensitivity (certified gains, alpha = 40, 12 s, RMS <= 1e-2)\n" + SENSITIVITY_NOTE, fontsize=9
+        "Sampling-time sensitivity (certified gains, alpha = 40, 12 s, RMS <= 1e-2); rho: spectral radius of the\n"
+        "loop's one-step map at hover, injection linearised at |sigma| = 1 (ftq_fmu.stability)",
+        fontsize=9,
     )
     mfig.tight_layout()
     path = save(mfig, out / "sensitivity.png")
-    return {"steps": hs, "substeps": ns, "methods": methods, "stable": stable, "rows": rows, "path": path}
+    return {
+        "steps": hs,
+        "substeps": ns,
+        "methods": methods,
+        "stable": stable,
+        "radius": radius,
+        "rows": rows,
+        "path": path,
+    }
 
 
 SENSITIVITY_NOTE = (
-    "Cause: a sampled-data loop with a high-gain observer. The controller acts on estimates one step late; "
-    "explicit RK4 of the stiff observer is unstable or amplifies the held measurement, implicit Euler damps it."
+    "The differentiator's sub-steps see the measurement as the ramp between two samples (a first-order "
+    "hold). Holding each sample flat over the sub-steps, as before, made the near-infinitely stiff "
+    "injection follow the staircase of the samples, and the loop diverged with 2 or more sub-steps and "
+    "with RK4 (spectral radius of the one-step map above 1, python -m ftq_fmu.stability --hold zero)."
 )
 
 

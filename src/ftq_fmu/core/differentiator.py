@@ -15,8 +15,15 @@ same L gives the linear high-gain observer dz/dt = A z + B v + L sigma.
 The settling-time bound for gains certified by the LMIs of Theorem 4.1 is
 T_max = 2 (1 + (m - 1) mu) / (alpha mu)  (2.65 s for m = 4, mu = 0.02, alpha = 40).
 
-The measured y and v are held constant over a communication step (zero-order hold) and the
-observer is integrated with ``substeps`` internal steps of one of ``METHODS``.
+Sampling (``ChainDifferentiator.step``).  The observer is integrated with ``substeps`` internal
+steps of one of ``METHODS`` over each communication step, from the previous sample y_{k-1} to the
+current one y_k: the sub-steps see y as the ramp between the two (a first-order hold), and the model
+input v held.  One sub-step sees y_k at its end, which is the certified scheme (implicit Euler,
+``substeps = 1``) unchanged.  Holding y_k flat over the sub-steps instead (``hold="zero"``, the
+scheme before) makes the near-infinitely stiff injection of eq. (12) follow the staircase of the
+samples: the higher estimates then differentiate the staircase, and the closed loop, which
+reconstructs attitude from them, diverges for 2 or more sub-steps at every step size
+(``stability.py`` gives the spectral radius of the loop's one-step map for both holds).
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ from .trajectory import OUTPUT_CHANNELS, derivative_names
 from .variables import Table, Variable, family, vector_parameters
 
 METHODS = ("rk4", "implicit_euler")
+HOLDS = ("first", "zero")  # how the sub-steps see the measurement between samples (``ChainDifferentiator.step``)
 CHANNELS = tuple(ch for ch, _ in OUTPUT_CHANNELS)
 CHANNEL_ORDERS = tuple(r for _, r in OUTPUT_CHANNELS)  # one chain of m = r integrators per output
 ESTIMATE_NAMES = tuple(n for ch, m in zip(CHANNELS, CHANNEL_ORDERS) for n in derivative_names(f"{ch}_hat", m - 1))
@@ -72,6 +80,7 @@ class ChainDifferentiator:
         method: str = "rk4",
         substeps: int = 1,
         linear: bool = False,
+        hold: str = "first",
     ) -> None:
         self.gains = tuple(float(g) for g in gains)
         self.m = len(self.gains)
@@ -85,6 +94,10 @@ class ChainDifferentiator:
             raise ValueError(f"differentiator method must be one of {METHODS}, got {method!r}")
         if int(substeps) < 1:
             raise ValueError(f"differentiator substeps must be >= 1, got {substeps!r}")
+        if hold not in HOLDS:
+            raise ValueError(f"differentiator hold must be one of {HOLDS}, got {hold!r}")
+        self.hold = hold
+        self.y_prev: float | None = None  # the previous sample (the start of the ramp)
         self.mu = float(mu)
         self.method = method
         self.substeps = int(substeps)
@@ -103,24 +116,30 @@ class ChainDifferentiator:
         return [(z[i + 1] if i + 1 < m else v) + g[i] for i in range(m)]
 
     def step(self, y: float, v: float, h: float) -> None:
-        """Advance the estimate over one communication step h with y and v held (ZOH)."""
-        if self.substeps == 1 and self.method == "implicit_euler":  # the certified configuration
+        """Advance the estimate over one communication step h: the sub-steps see y as the ramp from
+        the previous sample to ``y`` (first-order hold; flat at ``y`` with ``hold="zero"``), v held."""
+        start = y if self.y_prev is None or self.hold == "zero" else self.y_prev
+        self.y_prev = y
+        n = self.substeps
+        if n == 1 and self.method == "implicit_euler":  # the certified configuration: y at the end
             self._implicit_euler(y, v, h)
             return
-        dt = h / self.substeps
+        dt = h / n
+        ramp = [y if j == n else start + (y - start) * (j / n) for j in range(n + 1)]  # y at the sub-step ends
         if self.method == "rk4":
-            for _ in range(self.substeps):
-                self._rk4(y, v, dt)
+            for j in range(n):
+                self._rk4(ramp[j], 0.5 * (ramp[j] + ramp[j + 1]), ramp[j + 1], v, dt)
         else:
-            for _ in range(self.substeps):
-                self._implicit_euler(y, v, dt)
+            for j in range(1, n + 1):
+                self._implicit_euler(ramp[j], v, dt)
 
-    def _rk4(self, y: float, v: float, dt: float) -> None:
+    def _rk4(self, y0: float, y_mid: float, y1: float, v: float, dt: float) -> None:
+        """One classical RK4 step with y at the start, middle and end of the step."""
         z, m, f = self.z, self.m, self.rhs
-        k1 = f(z, y, v)
-        k2 = f([z[i] + 0.5 * dt * k1[i] for i in range(m)], y, v)
-        k3 = f([z[i] + 0.5 * dt * k2[i] for i in range(m)], y, v)
-        k4 = f([z[i] + dt * k3[i] for i in range(m)], y, v)
+        k1 = f(z, y0, v)
+        k2 = f([z[i] + 0.5 * dt * k1[i] for i in range(m)], y_mid, v)
+        k3 = f([z[i] + 0.5 * dt * k2[i] for i in range(m)], y_mid, v)
+        k4 = f([z[i] + dt * k3[i] for i in range(m)], y1, v)
         self.z = [z[i] + dt / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(m)]
 
     def _implicit_euler(self, y: float, v: float, dt: float) -> None:
@@ -264,6 +283,7 @@ class FixedTimeDifferentiator:
         method: str = "rk4",
         substeps: int = 1,
         linear: bool = False,
+        hold: str = "first",
     ) -> None:
         self.gains = gains or DifferentiatorGains()
         z0 = [0.0] * 14 if z0 is None else [float(v) for v in z0]
@@ -278,6 +298,7 @@ class FixedTimeDifferentiator:
                 method,
                 substeps,
                 linear,
+                hold,
             )
             for o, m in zip(offsets, CHANNEL_ORDERS)
         ]

@@ -43,7 +43,10 @@ T_max = 2 (1 + (m - 1) &mu;) / (&alpha; &mu;)
 L_psi are the LMI tuner's certified gains for &mu; = 0.02, &alpha; = 40 (T_max = 2.65 s for m = 4),
 integrated with the implicit Euler scheme they were certified with (<code>method</code>); with other
 gains the settling-time bound T_max holds only if they satisfy the certificate (<code>ftq-tune</code>).
-Output <code>T_max</code> is the bound for the current &mu;, &alpha;.</p>""",
+Output <code>T_max</code> is the bound for the current &mu;, &alpha;. Each communication step is
+integrated in <code>substeps</code> sub-steps from the previous sample of y to the current one, the
+sub-steps seeing y as the ramp between the two and v held; one sub-step sees the current sample at its
+end.</p>""",
     "FtqController": """
 <p>Dynamic feedback-linearising controller (Secs. 3, 4.2, 4.3). The dynamic extension u1 = &zeta;,
 &zeta;' = &eta;, &eta;' = &ubar;<sub>1</sub> makes the outputs [X, Y, Z, &psi;] have relative degrees
