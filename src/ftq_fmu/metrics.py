@@ -2,7 +2,9 @@
 
 - RMS and max tracking error of X, Y, Z, psi from a given time on;
 - the differentiator's measured settling time per channel: the last time the estimate of the output
-  or of its first derivative is farther than ``tol`` from the plant's true value (0 if never);
+  or of its first derivative is farther than ``tol`` from the plant's true value (0 if never); inf
+  when it never stays within ``tol`` (under measurement noise, say), reported as "n/a" with the
+  estimation error's floor (its largest value after ``t_from``) beside it;
 - max |theta|, |phi|.
 """
 
@@ -36,6 +38,23 @@ class RunMetrics:
     max_theta: float | None = None
     max_phi: float | None = None
     t_from: float = 0.0
+    floor: dict[str, float] = field(default_factory=dict)  # largest estimation error after t_from
+    tol: float = 1e-3
+
+    def settling_text(self, ch: str) -> str:
+        """The settling time of ``ch`` as a person reads it: a time, or n/a with the error's floor."""
+        ts = self.settling[ch]
+        if not self.settles(ch):
+            floor = self.floor.get(ch)
+            where = f"its floor after {self.t_from:.3g} s is {floor:.2e}" if floor is not None else "to the end"
+            return f"n/a: the estimation error does not stay below {self.tol:g} ({where})"
+        verdict = "" if self.t_max is None else ("  within T_max" if ts <= self.t_max else "  > T_max")
+        return f"{ts:.3f} s{verdict}"
+
+    def settles(self, ch: str) -> bool:
+        """Whether a settling time means something: the error stays within ``tol`` after ``t_from``
+        (under noise it may dip below the tolerance at the last sample and still not settle)."""
+        return self.settling[ch] != float("inf") and self.floor.get(ch, 0.0) <= self.tol
 
     def lines(self) -> list[str]:
         out = []
@@ -44,10 +63,8 @@ class RunMetrics:
             out += [f"  {ch:>3}: {self.rms[ch]:.3e} / {self.max_error[ch]:.3e}" for ch in self.rms]
         if self.settling:
             tm = f"{self.t_max:.3f} s" if self.t_max is not None else "n/a"
-            out.append(f"differentiator settling time (|error| < 1e-3 on value and rate) vs T_max = {tm}:")
-            for ch, ts in self.settling.items():
-                verdict = "" if self.t_max is None else ("  within T_max" if ts <= self.t_max else "  > T_max")
-                out.append(f"  {ch:>3}: {ts:.3f} s{verdict}")
+            out.append(f"differentiator settling time (|error| < {self.tol:g} on value and rate) vs T_max = {tm}:")
+            out += [f"  {ch:>3}: {self.settling_text(ch)}" for ch in self.settling]
         if self.max_theta is not None:
             out.append(
                 f"max |theta| = {np.degrees(self.max_theta):.3f} deg, max |phi| = {np.degrees(self.max_phi):.3f} deg"
@@ -79,6 +96,7 @@ class MetricsAccumulator:
         self.first_t: float | None = None
         self.last_bad_next: dict[str, float | None] = {}  # time of the sample after the last bad one
         self.ends_bad: dict[str, bool] = {}
+        self.floor: dict[str, float] = {}
         self.max_theta = self.max_phi = None
 
     def update(self, ts: TimeSeries) -> None:
@@ -106,6 +124,8 @@ class MetricsAccumulator:
                 dest, dtrue = _col(ts, f"differentiator.d{ch}_hat"), _col(ts, f"plant.{rate}") if rate else None
                 if dest is not None and dtrue is not None:
                     err = np.maximum(err, np.abs(dest - dtrue))
+                if np.any(sel):
+                    self.floor[ch] = max(self.floor.get(ch, 0.0), float(np.max(err[sel])))
                 bad = np.nonzero(~(err <= self.tol))[0]
                 self.last_bad_next.setdefault(ch, None)
                 if len(bad):
@@ -121,7 +141,8 @@ class MetricsAccumulator:
             self.max_phi = max(self.max_phi or 0.0, float(np.max(np.abs(ph))))
 
     def result(self) -> RunMetrics:
-        m = RunMetrics(t_max=self.t_max, t_from=self.t_from if self.t_from is not None else 0.0)
+        t_from = self.t_from if self.t_from is not None else 0.0
+        m = RunMetrics(t_max=self.t_max, t_from=t_from, floor=dict(self.floor), tol=self.tol)
         for ch, _ in CHANNELS:
             if ch in self.n:
                 m.rms[ch] = float(np.sqrt(self.sq[ch] / self.n[ch]))

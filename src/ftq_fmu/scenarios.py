@@ -461,6 +461,7 @@ def report_entry(run: Run) -> dict:
         "max_error_after_10s": {ch: fin(m.max_error.get(ch)) for ch in CH},
         "rms_error_after_10s": {ch: fin(m.rms.get(ch)) for ch in CH},
         "settling_s": {ch: fin(m.settling.get(ch)) for ch in CH},
+        "estimation_error_floor": {ch: fin(m.floor.get(ch)) for ch in CH},
         "end_time": float(ts.time[-1]) if len(ts.time) else None,
         "exit_status": run.status,
         "error": run.error,
@@ -480,9 +481,14 @@ def scenario_table(name: str, run: Run) -> list[str]:
     for ch in CH:
         st = m.settling.get(ch)
         tm = f"{m.t_max:.3f}" if m.t_max is not None else "–"
+        if st is None:
+            settle = "–"
+        elif not m.settles(ch):  # under noise the error never stays below the tolerance: say so, with its floor
+            settle = f"n/a (error floor {m.floor.get(ch, math.nan):.2e} > {m.tol:g})"
+        else:
+            settle = f"{st:.3f}"
         lines.append(
-            f"| {ch} | {m.rms.get(ch, math.nan):.3e} | {m.max_error.get(ch, math.nan):.3e} | "
-            f"{'–' if st is None else f'{st:.3f}'} | {tm} |"
+            f"| {ch} | {m.rms.get(ch, math.nan):.3e} | {m.max_error.get(ch, math.nan):.3e} | {settle} | {tm} |"
         )
     if m.max_theta is not None:
         lines += ["", f"max |θ| = {math.degrees(m.max_theta):.3f}°, max |φ| = {math.degrees(m.max_phi):.3f}°"]

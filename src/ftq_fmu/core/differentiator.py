@@ -30,7 +30,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from math import comb, copysign, exp, log
-from operator import mul
 
 from .plant import MEASURED_NAMES, MEASURED_UNITS
 from .trajectory import OUTPUT_CHANNELS, derivative_names
@@ -44,6 +43,15 @@ ESTIMATE_NAMES = tuple(n for ch, m in zip(CHANNELS, CHANNEL_ORDERS) for n in der
 
 
 ESTIMATE_UNITS = ("m", "m/s", "m/s2", "m/s3") * 3 + ("rad", "rad/s")
+
+
+def dot(a, b) -> float:
+    """sum_i a_i b_i added left to right.  Not ``sum()``: from Python 3.12 on it compensates the
+    rounding of floats, so the same FMU would give other bits in another host Python."""
+    acc = 0.0
+    for x, y in zip(a, b):
+        acc += x * y
+    return acc
 
 
 def settling_time_bound(m: int, mu: float, alpha: float) -> float:
@@ -154,7 +162,7 @@ class ChainDifferentiator:
         if dt != self._dt:
             self._prepare(dt)
         z = self.z
-        w = y - self._dtm * v - sum(map(mul, self._dtp, z))
+        w = y - self._dtm * v - dot(self._dtp, z)
         a = self._root(abs(w))
         # G_i(s) = 1/2 L_i (a^(1 - r_i) + a^(1 + r_i)) sign(s) = 1/2 L_i a (q^i + p^i), p = a^r_1 = 1/q
         if a > 0.0 and not self.linear:
@@ -184,7 +192,7 @@ class ChainDifferentiator:
         self._half_gains = [0.5 * g for g in self.gains]
         coeffs = [dt ** (i + 1) * 0.5 * self.gains[i] for i in range(m)]
         self._coeffs = coeffs
-        self._den = 1.0 + 2.0 * sum(coeffs)  # the root's slope when every exponent is zero
+        self._den = 1.0 + 2.0 * dot(coeffs, (1.0,) * m)  # the root's slope when every exponent is zero
         self._r1 = self.exponents[0]
         self._rcoef = [ci * ri for ci, ri in zip(coeffs, self.exponents)]
         self._sums = {4: _sums4, 2: _sums2}.get(m, _sums)
