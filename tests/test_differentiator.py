@@ -179,3 +179,12 @@ def test_fast_implicit_euler_equals_the_reference_scheme(m):
 
 def _rel(new, ref, before) -> float:
     return max(abs(a - b) / max(abs(b), abs(c), 1e-300) for a, b, c in zip(new, ref, before))
+
+
+def test_dot_products_add_left_to_right_in_every_python():
+    """Not sum(): Python 3.12 compensates float sums (it would give 1.0 here), so FMUs in another host
+    Python gave other bits.  Measured: 5 s of the four channels, bit-identical on 3.11, 3.12, 3.13."""
+    from ftq_fmu.core.differentiator import dot
+
+    assert dot((1e16, 1.0, -1e16), (1.0, 1.0, 1.0)) == 0.0
+    assert dot((0.1, 0.2, 0.3), (1.0, 1.0, 1.0)) == (0.1 + 0.2) + 0.3
