@@ -253,7 +253,8 @@ def _heat(ax, grid, xt, yt, labels, xlabel, ylabel, title):
     ax.set_xticks(range(len(xt)), xt)
     ax.set_yticks(range(len(yt)), yt)
     for (i, j), text in np.ndenumerate(labels):
-        ax.text(j, i, text, ha="center", va="center", fontsize=7)
+        dark = not 0.25 < grid[i, j] < 0.75  # the ends of RdYlGn are dark: white text there
+        ax.text(j, i, text, ha="center", va="center", fontsize=8, color="white" if dark else "black")
     ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
 
 
