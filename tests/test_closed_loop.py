@@ -136,3 +136,16 @@ def test_csv_output(tmp_path, estimated_run):
 def test_bad_step_sizes(h, t_end):
     with pytest.raises(ValueError, match="step"):
         simulate(LoopConfig(h=h, t_end=t_end))
+
+
+def test_the_pid_gains_place_the_poles_the_rule_states():
+    """PD loops: double poles at the FL outer loop's -2; roll/pitch PID: a triple pole at -8."""
+    from ftq_fmu.core.controller import FLGains
+    from ftq_fmu.core.linearization import outer_loop_gains_from_poles
+    from ftq_fmu.core.pid import INNER_POLE, OUTER_POLE, PIDGains
+
+    assert FLGains().K == tuple(outer_loop_gains_from_poles((-OUTER_POLE,) * 4, (-OUTER_POLE,) * 2))
+    g = PIDGains()
+    for kp, kd in ((g.kp_xy, g.kd_xy), (g.kp_z, g.kd_z), (g.kp_yaw, g.kd_yaw)):
+        assert np.allclose(np.roots([1.0, kd, kp]), -OUTER_POLE)
+    assert np.allclose(np.roots([1.0, g.kd_att, g.kp_att, g.ki_att]), -INNER_POLE, atol=1e-4)

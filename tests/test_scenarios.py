@@ -21,13 +21,70 @@ def rms_after(ts, ch, t0):
     return float(np.sqrt(np.mean(err(ts, ch)[sel] ** 2)))
 
 
-def test_fl_beats_pid_after_10s(done):
+def test_fig4_against_the_pole_matched_pid(done):
+    """With a PID whose outer loops have the FL outer loop's poles (-2), the FL controller on the
+    estimates tracks psi better, the PID (second-order channels, no observer lag) X, Y and Z."""
     fl, pid = done["runs"]["fl"].result.results, done["runs"]["pid"].result.results
-    for ch in CH:
-        if ch == "Z":  # the PID's altitude loop has no attitude coupling: compare X, Y, psi and the total
-            continue
-        assert rms_after(fl, ch, 10.0) < rms_after(pid, ch, 10.0), ch
-    assert sum(rms_after(fl, c, 10.0) for c in CH) < sum(rms_after(pid, c, 10.0) for c in CH)
+    assert rms_after(fl, "psi", 10.0) < rms_after(pid, "psi", 10.0)
+    for ch in ("X", "Y", "Z"):
+        assert rms_after(pid, ch, 10.0) < rms_after(fl, ch, 10.0), ch
+
+
+def _two_percent_time(poly_order: int, lam: float = 2.0) -> float:
+    """The time an error e0 (1 + s + ... + s^(n-1)/(n-1)!) e^-s, s = lam t, falls to 2 % of e0."""
+    from math import exp, factorial
+
+    from scipy.optimize import brentq
+
+    return brentq(
+        lambda t: sum((lam * t) ** j / factorial(j) for j in range(poly_order)) * exp(-lam * t) - 0.02, 0.1, 20
+    )
+
+
+def test_convergence_from_an_offset_matches_the_designed_poles(done):
+    """Independent truth: FL's channels are chains of 4 (psi: 2) poles at -2, the PID's outer loops
+    double poles at -2 (a cascade: a little slower).  The claim's verdict follows from the times."""
+    from ftq_fmu.claims import convergence_times
+
+    fl = convergence_times(done["runs"]["offset_fl_true"].result.results)
+    est = convergence_times(done["runs"]["offset_fl"].result.results)
+    pid = convergence_times(done["runs"]["offset_pid"].result.results)
+    for ch in ("X", "Y", "Z"):
+        assert fl[ch] == pytest.approx(_two_percent_time(4), abs=5e-3), ch
+        assert est[ch] == pytest.approx(fl[ch], abs=5e-3), ch  # exact estimates: the same loop, one step later
+        assert _two_percent_time(2) - 5e-3 < pid[ch] < 1.3 * _two_percent_time(2), ch
+    assert fl["psi"] == pytest.approx(_two_percent_time(2), abs=5e-3)
+    claim = next(c for c in done["claims"] if c["claim"].startswith("the FL controller converges faster"))
+    slower = [ch for ch in ("X", "Y", "Z", "psi") if est[ch] >= pid[ch]]
+    assert ("contradicted" in claim["verdict"]) == bool(slower)
+
+
+def test_fl_leaves_the_small_angle_zone_where_the_pid_cannot(done):
+    from ftq_fmu.claims import tilt_metrics
+
+    runs = done["runs"]
+    fl, flt, pid = (tilt_metrics(runs[n]) for n in ("tilt6_fl", "tilt6_fl_true", "tilt6_pid"))
+    assert fl.status == "ok" and fl.tilt_deg > 30.0 and fl.max_position_error < 0.05
+    assert flt.max_position_error < fl.max_position_error  # the estimates' lag costs accuracy
+    assert pid.max_position_error > 20 * fl.max_position_error  # its planner clamps the commanded attitude
+    big = tilt_metrics(runs["tilt40_fl"])
+    assert big.status == "ok" and big.tilt_deg > 70.0  # far beyond any small-angle zone
+    stop = runs["tilt80_fl"]
+    assert stop.status.startswith("failed") and "SingularityError" in stop.error  # the reconstruction's bound
+    assert runs["tilt80_fl_true"].status == "ok"
+    claim = next(c for c in done["claims"] if c["claim"].startswith("no small-angle"))
+    assert claim["verdict"] == "supported" and "singularity stops FL" in claim["numbers"]
+
+
+def test_every_claim_has_a_verdict_in_the_reports(done):
+    data = json.loads(done["report_json"].read_text())
+    assert len(data["claims"]) == len(done["claims"]) >= 6
+    text = done["report"].read_text()
+    for c in done["claims"]:
+        assert c["verdict"].startswith(("supported", "contradicted", "not supported", "not addressed")), c
+        assert c["claim"] in text
+    names = {s["name"] for s in data["scenarios"]}
+    assert {"offset_fl", "offset_pid", "tilt6_fl", "tilt80_fl"} <= names
 
 
 def test_estimation_errors_below_1e3_after_tmax(done):

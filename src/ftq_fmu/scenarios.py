@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import claims
 from .core.differentiator import settling_time_bound
 from .core.trajectory import OUTPUT_CHANNELS
 from .errors import FtqError
@@ -94,6 +95,7 @@ class Figure:
     log: bool = False
     vlines: dict = field(default_factory=dict)  # label -> x
     note: str = ""
+    log_panels: tuple = ()  # panels with a log y axis (``log``: all)
 
 
 def runs() -> list[Run]:
@@ -176,7 +178,7 @@ def figures(res: dict) -> list[Figure]:
     tag = f"noise 0.001, certified gains at alpha = {noise_alpha():g} (T_max = {na:.2f} s)"
     f = Figure(
         "fig08",
-        f"Fig. 8: estimation errors, {tag}, zero initial errors",
+        f"Fig. 8: errors with measurement noise, {tag}, zero initial errors",
         note="derivative truths: central differences of the plant's noise-free output",
     )
     names = ("", "d", "d2", "d3")
@@ -188,19 +190,22 @@ def figures(res: dict) -> list[Figure]:
             est = noise[f"differentiator.{names[k]}{ch}_hat"]
             panel[ch] = (tn, est - true_derivative(noise, ch, k))
         f.lines[f"{names[k] or 'y'}_hat - {names[k] or 'y'} (order {k})"] = panel
+    f.lines["tracking errors"] = {ch: (tn, err(noise, ch)) for ch in CH}
+    f.lines["pitch and roll [rad]"] = {"theta": (tn, noise["plant.theta"]), "phi": (tn, noise["plant.phi"])}
     figs.append(f)
-    for name, chans in (("fig09", ("X", "Y")), ("fig10", ("Z", "psi"))):
-        f = Figure(name, f"Fig. {name[-2:].lstrip('0')}: {' and '.join(chans)}, {tag}")
-        for ch in chans:
-            f.lines[ch] = {ch: (tn, noise[f"plant.{ch}"]), f"{ch}_d": (tn, noise[f"reference.{ch}_d"])}
-        figs.append(f)
-    f = Figure("fig11", f"Fig. 11: tracking errors, {tag}")
-    for ch in CH:
+    for n, ch in zip(range(9, 13), CH):  # the paper: one figure per channel
+        f = Figure(f"fig{n:02d}", f"Fig. {n}: channel {ch} with measurement noise, {tag}")
+        f.lines[ch] = {ch: (tn, noise[f"plant.{ch}"]), f"{ch}_d": (tn, noise[f"reference.{ch}_d"])}
         f.lines[f"e_{ch}"] = {"error": (tn, err(noise, ch))}
-    figs.append(f)
-    f = Figure("fig12", f"Fig. 12: pitch and roll, {tag}")
-    f.lines["attitude [rad]"] = {"theta": (tn, noise["plant.theta"]), "phi": (tn, noise["plant.phi"])}
-    figs.append(f)
+        orders = dict(OUTPUT_CHANNELS)[ch]
+        f.lines[f"estimation errors of {ch}"] = {
+            f"{names[k] or ''}{ch}_hat": (
+                tn,
+                noise[f"differentiator.{names[k]}{ch}_hat"] - true_derivative(noise, ch, k),
+            )
+            for k in range(min(orders, 2))
+        }
+        figs.append(f)
     ti = imp.time
     f = Figure(
         "fig13",
@@ -234,6 +239,9 @@ def draw(fig: Figure, out: Path) -> Path:
         if fig.log:
             ax.set_yscale("log")
             ax.set_ylim(1e-9, None)
+        elif panel in fig.log_panels:
+            ax.set_yscale("log")
+            ax.set_ylim(1e-7, None)
         for label, x in fig.vlines.items():
             ax.axvline(x, color="k", ls=":", lw=1, label=label)
         if fig.name == "fig13":
@@ -586,7 +594,7 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
     from tqdm import tqdm
 
     res = {}
-    todo = runs()
+    todo = runs() + claims.runs(Run, archive_path)
     with tqdm(total=len(todo) + 1 + robustness, desc="scenarios", unit="run", disable=not progress) as bar:
         for r in run_isolated(todo, workers):
             res[r.name] = r
@@ -595,7 +603,7 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
         bar.update(1)
         rob = robustness_map(out, workers) if robustness else None
         bar.update(1)
-    figs = figures(res)
+    figs = figures(res) + claims.figures(res, Figure)
     for f in figs:
         draw(f, out)
     report = [
@@ -605,8 +613,11 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
         "",
     ]
     res = {r.name: res[r.name] for r in todo}  # in the table's order
+    claimed = claims.claims(res, sens)
+    report += claims.report_lines(claimed)
     for name, run in res.items():
-        report += scenario_table(TITLES[name].format(noise_alpha=noise_alpha()), run)
+        if name in TITLES:
+            report += scenario_table(TITLES[name].format(noise_alpha=noise_alpha()), run)
     n40 = res["noise_alpha40"].result.results
     acc = n40["differentiator.d2X_hat"] - true_derivative(n40, "X", 2) if len(n40.time) > 2 else np.array([np.nan])
     evidence = {
@@ -644,6 +655,7 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
     report += ["![robustness](robustness.png)", ""] if rob is not None else [""]
     outs.add(out / "report.md").write_text("\n".join(report))
     data = {
+        "claims": [{k: _jsonable(v) for k, v in c.items()} for c in claimed],
         "scenarios": [report_entry(r) for r in res.values()],
         "noise_alpha40_evidence": evidence,
         "noise_note": NOISE_NOTE,
@@ -667,7 +679,21 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
         "report": out / "report.md",
         "report_json": out / "report.json",
         "evidence": evidence,
+        "claims": claimed,
     }
+
+
+def _jsonable(value):
+    """JSON data: inf and nan as None, numpy numbers as floats."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
 
 
 def main(argv=None) -> int:

@@ -7,6 +7,16 @@ phi, theta, psi errors with the derivative acting on the body rates p, q, r.
 
 Small-angle model (z down, u1 ~ m g): X'' ~ -g (theta C psi + phi S psi),
 Y'' ~ -g (theta S psi - phi C psi).
+
+**Gains by a stated rule** (``pole_matched_gains``), so that the comparison with the FL controller
+is fair: every outer loop gets the closed-loop poles of the FL outer loop (all at -2 rad/s,
+``controller.FLGains``): X, Y, Z and psi are double integrators under the PD, e'' + kd e' + kp e = 0,
+so kp = 4, kd = 4 put both poles at -2.  The roll/pitch loop it commands must be faster than the
+outer loop (a cascade): its PID on the double integrator, s^3 + kd s^2 + kp s + ki, gets a triple
+pole at -8 rad/s (4 x the outer loop): kd = 24, kp = 192, ki = 512.  Yaw is a PD at -2, -2 like the
+FL's psi channel, which has no integral action either (ki_yaw = 0).  (Before, hand-picked gains
+put the X, Y poles at -1 and the roll/pitch loop at about -6: the PID lost to FL on X, Y partly
+because it was slower by design.)
 """
 
 from __future__ import annotations
@@ -19,19 +29,44 @@ from .plant import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS
 from .trajectory import REF, REFERENCE_NAMES, REFERENCE_UNITS
 from .variables import Table, Variable, dataclass_parameters, family, parameter_field
 
+OUTER_POLE = 2.0  # rad/s: the FL outer loop's poles (controller.FLGains, all at -2)
+INNER_POLE = 8.0  # rad/s: the roll/pitch loop, 4 x faster than the outer loops it serves
+
+
+def pole_matched_gains(outer: float = OUTER_POLE, inner: float = INNER_POLE) -> dict[str, float]:
+    """The rule of the module docstring: PD double poles at -outer, a roll/pitch PID triple pole at -inner."""
+    pd = {"kp": outer**2, "kd": 2.0 * outer}  # (s + outer)^2
+    return {
+        "kp_xy": pd["kp"],
+        "kd_xy": pd["kd"],
+        "kp_z": pd["kp"],
+        "kd_z": pd["kd"],
+        "kp_att": 3.0 * inner**2,  # (s + inner)^3 = s^3 + 3 inner s^2 + 3 inner^2 s + inner^3
+        "ki_att": inner**3,
+        "kd_att": 3.0 * inner,
+        "kp_yaw": pd["kp"],
+        "ki_yaw": 0.0,
+        "kd_yaw": pd["kd"],
+    }
+
+
+_RULE = pole_matched_gains()
+
 
 @dataclass(frozen=True)
 class PIDGains:
-    kp_xy: float = parameter_field(1.0, "1/s2", "X, Y position gain")
-    kd_xy: float = parameter_field(2.0, "1/s", "X, Y velocity gain")
-    kp_z: float = parameter_field(4.0, "1/s2", "Z position gain")
-    kd_z: float = parameter_field(4.0, "1/s", "Z velocity gain")
-    kp_att: float = parameter_field(36.0, "1/s2", "roll, pitch proportional gain")
-    ki_att: float = parameter_field(2.0, "1/s3", "roll, pitch integral gain")
-    kd_att: float = parameter_field(12.0, "1/s", "roll, pitch rate gain")
-    kp_yaw: float = parameter_field(16.0, "1/s2", "yaw proportional gain")
-    ki_yaw: float = parameter_field(1.0, "1/s3", "yaw integral gain")
-    kd_yaw: float = parameter_field(8.0, "1/s", "yaw rate gain")
+    """Defaults: ``pole_matched_gains()`` (the module docstring's rule)."""
+
+    kp_xy: float = parameter_field(_RULE["kp_xy"], "1/s2", "X, Y position gain (poles at -2)")
+    kd_xy: float = parameter_field(_RULE["kd_xy"], "1/s", "X, Y velocity gain (poles at -2)")
+    kp_z: float = parameter_field(_RULE["kp_z"], "1/s2", "Z position gain (poles at -2)")
+    kd_z: float = parameter_field(_RULE["kd_z"], "1/s", "Z velocity gain (poles at -2)")
+    kp_att: float = parameter_field(_RULE["kp_att"], "1/s2", "roll, pitch proportional gain (poles at -8)")
+    ki_att: float = parameter_field(_RULE["ki_att"], "1/s3", "roll, pitch integral gain (poles at -8)")
+    kd_att: float = parameter_field(_RULE["kd_att"], "1/s", "roll, pitch rate gain (poles at -8)")
+    kp_yaw: float = parameter_field(_RULE["kp_yaw"], "1/s2", "yaw proportional gain (poles at -2)")
+    ki_yaw: float = parameter_field(_RULE["ki_yaw"], "1/s3", "yaw integral gain (0: a PD, as the FL psi channel)")
+    kd_yaw: float = parameter_field(_RULE["kd_yaw"], "1/s", "yaw rate gain (poles at -2)")
     max_tilt_deg: float = parameter_field(20.0, "deg", "clamp of the commanded roll and pitch")
 
 
