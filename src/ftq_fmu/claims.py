@@ -155,7 +155,7 @@ def _err(ts, ch):
     return ts[f"plant.{ch}"] - ts[f"reference.{ch}_d"]
 
 
-def claims(res: dict, sensitivity: dict | None) -> list[dict]:
+def claims(res: dict, sensitivity: dict | None, impulse_window=(15.0, 15.1)) -> list[dict]:
     """Each claim of the paper with its verdict and the numbers behind it."""
     conv = {k: convergence_times(res[k].result.results) for k in ("offset_fl", "offset_fl_true", "offset_pid")}
     fl, pid = conv["offset_fl"], conv["offset_pid"]
@@ -262,6 +262,21 @@ def claims(res: dict, sensitivity: dict | None) -> list[dict]:
             "data": {"max_error": noisy.max_error, "alpha40_status": res["noise_alpha40"].status},
         }
     )
+    if "impulse" in res:
+        ts = res["impulse"].result.results
+        worst = np.max(np.abs(np.array([_err(ts, ch) for ch in CH])), axis=0)
+        after = ts.time >= impulse_window[1]
+        over = np.nonzero(after & (worst > 1e-2))[0]
+        back = float(ts.time[over[-1] + 1] - impulse_window[1]) if len(over) and over[-1] + 1 < len(ts.time) else 0.0
+        peak = float(np.max(worst[after])) if np.any(after) else math.nan
+        out.append(
+            {
+                "claim": "the closed loop recovers from an impulsive perturbation (Fig. 13)",
+                "verdict": "supported" if len(over) == 0 or over[-1] + 1 < len(ts.time) else "contradicted",
+                "numbers": f"peak tracking error {peak:.3g} after the kick, back below 1e-2 {back:.2f} s after it ends",
+                "data": {"peak": peak, "recovery_s": back},
+            }
+        )
     out.append(
         {
             "claim": "the FL trajectory is smoother than the PID's (Sec. 5.1)",

@@ -9,6 +9,10 @@ Every scenario runs through the real FMUs and master:
 | noise         | ``system.ssp --parameter-set noise`` (noise 0.001 on the differentiator's inputs) | fig08 ... fig12 |
 | impulse       | ``system.ssp --scenario ssp/scenarios/impulse.toml``                  | fig13          |
 | sensitivity   | a sweep of ``system.ssp`` over the step h and the differentiator sub-steps | sensitivity |
+| claims        | ``claims.py``: convergence from an offset, a lateral move far beyond small angles | claim_offset, claim_tilt |
+
+The figure numbers are the paper's (Figs. 9-12: one channel each); report.md opens with the
+claims table (``claims.claims``).
 
 ``ftq-figures --out DIR`` runs them all and writes ``DIR/figNN.png`` (and ``.pdf``) and
 ``DIR/report.md``.  ``build_all`` returns, for each figure, the arrays it plotted, so tests can
@@ -613,7 +617,7 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
         "",
     ]
     res = {r.name: res[r.name] for r in todo}  # in the table's order
-    claimed = claims.claims(res, sens)
+    claimed = claims.claims(res, sens, IMPULSE_WINDOW)
     report += claims.report_lines(claimed)
     for name, run in res.items():
         if name in TITLES:
