@@ -9,7 +9,7 @@ Every scenario runs through the real FMUs and master:
 | noise         | ``system.ssp --parameter-set noise`` (noise 0.001 on the differentiator's inputs) | fig08 ... fig12 |
 | impulse       | ``system.ssp --scenario ssp/scenarios/impulse.toml``                  | fig13          |
 | sensitivity   | a sweep of ``system.ssp`` over the step h and the differentiator sub-steps | sensitivity |
-| claims        | ``claims.py``: convergence from an offset, a lateral move far beyond small angles | claim_offset, claim_tilt |
+| claims        | ``claims.py``: convergence from an offset, a fast lateral move      | claim_offset, claim_tilt |
 
 The figure numbers are the paper's (Figs. 9-12: one channel each); report.md opens with the
 claims table (``claims.claims``).
