@@ -43,7 +43,7 @@ def _two_percent_time(poly_order: int, lam: float = 2.0) -> float:
 
 def test_convergence_from_an_offset_matches_the_designed_poles(done):
     """Independent truth: FL's channels are chains of 4 (psi: 2) poles at -2, the PID's outer loops
-    double poles at -2 (a cascade: a little slower).  The claim's verdict follows from the times."""
+    double poles at -2 (within 10 %: its attitude loop is a cascade).  The verdict follows from the times."""
     from ftq_fmu.claims import convergence_times
 
     fl = convergence_times(done["runs"]["offset_fl_true"].result.results)
@@ -52,7 +52,7 @@ def test_convergence_from_an_offset_matches_the_designed_poles(done):
     for ch in ("X", "Y", "Z"):
         assert fl[ch] == pytest.approx(_two_percent_time(4), abs=5e-3), ch
         assert est[ch] == pytest.approx(fl[ch], abs=5e-3), ch  # exact estimates: the same loop, one step later
-        assert _two_percent_time(2) - 5e-3 < pid[ch] < 1.3 * _two_percent_time(2), ch
+        assert pid[ch] == pytest.approx(_two_percent_time(2), rel=0.1), ch  # 2.917 s for ideal double poles
     assert fl["psi"] == pytest.approx(_two_percent_time(2), abs=5e-3)
     claim = next(c for c in done["claims"] if c["claim"].startswith("the FL controller converges faster"))
     slower = [ch for ch in ("X", "Y", "Z", "psi") if est[ch] >= pid[ch]]
@@ -178,7 +178,7 @@ def test_every_cell_of_the_sensitivity_grid_tracks_and_its_radius_is_below_one(d
 
 def test_figures_show_the_runs_data(done):
     figs = done["figures"]
-    assert sorted(figs) == [f"fig{n:02d}" for n in range(4, 14)]
+    assert sorted(figs) == ["claim_offset", "claim_tilt", *(f"fig{n:02d}" for n in range(4, 14))]
     runs = {k: r.result.results for k, r in done["runs"].items()}
     for fig in figs.values():
         assert fig.path.is_file() and fig.path.stat().st_size > 10_000

@@ -26,6 +26,7 @@ import json
 import math
 import os
 import sys
+import textwrap
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -235,7 +236,7 @@ def draw(fig: Figure, out: Path) -> Path:
     n = len(fig.lines)
     cols = 2 if n > 1 else 1
     rows = math.ceil(n / cols)
-    mfig, axes = plt.subplots(rows, cols, figsize=(6 * cols, 3.2 * rows), squeeze=False)
+    mfig, axes = plt.subplots(rows, cols, figsize=(6 * cols, 3.2 * rows), squeeze=False, layout="constrained")
     for ax, (panel, lines) in zip(axes.flat, fig.lines.items()):
         for label, (x, y) in lines.items():
             ax.plot(x, y, label=label, lw=1.2)
@@ -254,8 +255,9 @@ def draw(fig: Figure, out: Path) -> Path:
         ax.legend(fontsize=8)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
-    mfig.suptitle(fig.title + (f"\n{fig.note}" if fig.note else ""), fontsize=10)
-    mfig.tight_layout()
+    width = int(15 * 6 * cols)  # characters of 10 pt text across the figure: every word inside the image
+    text = "\n".join([*textwrap.wrap(fig.title, width), *textwrap.wrap(fig.note, width)])
+    mfig.suptitle(text, fontsize=10)
     fig.path = save(mfig, out / f"{fig.name}.png", pdf=True)
     return fig.path
 
