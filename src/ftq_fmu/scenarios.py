@@ -255,7 +255,7 @@ def draw(fig: Figure, out: Path) -> Path:
         ax.legend(fontsize=8)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
-    width = int(15 * 6 * cols)  # characters of 10 pt text across the figure: every word inside the image
+    width = int(12 * 6 * cols)  # characters of 10 pt text across the figure: every word inside the image
     text = "\n".join([*textwrap.wrap(fig.title, width), *textwrap.wrap(fig.note, width)])
     mfig.suptitle(text, fontsize=10)
     fig.path = save(mfig, out / f"{fig.name}.png", pdf=True)
