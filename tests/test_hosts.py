@@ -8,7 +8,9 @@ has to find its Python by itself.  fmpy (in this Python process) is the referenc
 from __future__ import annotations
 
 import csv
+import html.entities
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -304,6 +306,8 @@ def test_fmus_carry_documentation_and_runtime_requirements(fmus):
         with zipfile.ZipFile(path) as zf:
             page = zf.read("documentation/index.html").decode()
         assert "Equations" in page and "Runtime requirements" in page and "one-step delay" in page
+        unknown = {e for e in re.findall(r"&([A-Za-z][A-Za-z0-9]*);", page) if e + ";" not in html.entities.html5}
+        assert not unknown, f"{path.name}: entities no browser knows: {unknown}"  # (&ubar; was one)
         for v in md.modelVariables:
             assert f"<td>{v.name}</td>" in page or f"<td>{v.name.replace('&', '&amp;')}</td>" in page
 

@@ -49,10 +49,10 @@ sub-steps seeing y as the ramp between the two and v held; one sub-step sees the
 end.</p>""",
     "FtqController": """
 <p>Dynamic feedback-linearising controller (Secs. 3, 4.2, 4.3). The dynamic extension u1 = &zeta;,
-&zeta;' = &eta;, &eta;' = &ubar;<sub>1</sub> makes the outputs [X, Y, Z, &psi;] have relative degrees
+&zeta;' = &eta;, &eta;' = &#363;<sub>1</sub> makes the outputs [X, Y, Z, &psi;] have relative degrees
 (4, 4, 4, 2), and</p>
 <pre>
-[X'''' Y'''' Z'''' &psi;''] = b(x, &zeta;, &eta;) + &Delta;(x, &zeta;) &ubar;,   &ubar; = &Delta;^-1 (v - b)
+[X'''' Y'''' Z'''' &psi;''] = b(x, &zeta;, &eta;) + &Delta;(x, &zeta;) &#363;,   &#363; = &Delta;^-1 (v - b)
 v_j = y_d,j^(r_j) - &sum;_k K_jk (y_j^(k) - y_d,j^(k))        (outer loop, Sec. 4.3)
 </pre>
 <p>In <code>mode = estimated</code> the inputs are the differentiator's estimates, and &theta;, &phi;, p, q,
