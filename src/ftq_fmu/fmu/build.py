@@ -224,6 +224,8 @@ def _build_here(spec: FmuSpec, dest: Path) -> Path:
             project_files=[pkg, stage / HASH_FILE, stage / RUNTIME_FILE],
             needsExecutionTool="true",
             canHandleVariableCommunicationStepSize="true",
+            canGetAndSetFMUstate="true",  # the whole slave (slave_base: _get_fmu_state), not only its variables
+            canSerializeFMUstate="true",
         )
     return Path(out)
 

@@ -20,14 +20,23 @@ Behaviour every slave inherits:
 - start values: the build (and ``ftq-tune --fmu``) writes the FMU's start values into its
   ``modelDescription.xml`` and into ``resources/ftq_start_values.json``; a declared variable takes
   its start from that file where it has one, so the FMU runs with the start values it declares;
-- ``_runtime`` (imported first) makes the interpreter find numpy; the slave logs which Python runs it.
+- ``_runtime`` (imported first) makes the interpreter find numpy; the slave logs which Python runs it;
+- **FMU state** (``canGetAndSetFMUstate``, ``canSerializeFMUstate``): ``fmi2GetFMUstate`` captures the
+  whole slave, not only its registered variables (pythonfmu's default): every value, the time and
+  flags, and the core objects ``build`` made (the plant's state and noise generator, the
+  differentiator's chains and previous samples, the controller's dynamic extension), as deep
+  copies; serialized with pickle.  Stepping on from a restored state, in the same process or in a
+  new one from the serialized bytes, gives the outputs of the run that never stopped, bit for bit.
+  (Deserialize only states you serialized yourself: pickle runs what the bytes say.)
 """
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
+import pickle
 import traceback
 from xml.etree.ElementTree import Element, SubElement
 
@@ -96,6 +105,29 @@ class BlockSlave(Fmi2Slave):
         self._where = {g: _slice_or_list(vrs) for g, vrs in signals.items()}
         self._real_out = _slice_or_list(self._real_outputs)
         self.log(f"{self.instance_name}: {_runtime.describe()}", category="logAll")
+        # what is configuration (the same in every state of this instance); the rest is state
+        self._config = frozenset(vars(self)) - set(self._STATE) | {"_config"}
+
+    # -- FMU state -----------------------------------------------------------------------------
+    _STATE = ("_x", "_dirty", "_initializing", "_failed", "start_time", "time")
+
+    def _get_fmu_state(self) -> dict:
+        """The whole state (see the module docstring), as deep copies: later steps do not change it."""
+        return {k: copy.deepcopy(v) for k, v in vars(self).items() if k not in self._config}
+
+    def _set_fmu_state(self, state: dict) -> None:
+        for k in [k for k in vars(self) if k not in self._config and k not in state]:
+            delattr(self, k)  # made after the state was taken (e.g. by a later build)
+        for k, v in state.items():
+            setattr(self, k, copy.deepcopy(v))  # the state stays reusable
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict) -> bytes:
+        return pickle.dumps(state, protocol=4)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> dict:
+        return pickle.loads(data)  # noqa: S301 - the host's own serialized state
 
     # -- declaration -------------------------------------------------------------------------
     _KINDS = {
