@@ -93,6 +93,46 @@ def test_loader_without_python_returns_null_and_says_why(fmus, c_host, tmp_path)
     assert "FTQ_FMU_LIBPYTHON" in proc.stderr
 
 
+def test_a_python_without_its_standard_library_returns_null_instead_of_killing_the_host(fmus, c_host, tmp_path):
+    """PYTHONHOME pointing at an empty folder used to abort the host ("Fatal Python error ...
+    encodings", exit 1); now fmi2Instantiate returns NULL and says where it looked."""
+    md = read_model_description(str(fmus["FtqPlant"]))
+    fmu_dir = unzip(fmus["FtqPlant"], tmp_path / "fmu")
+    empty = tmp_path / "empty_home"
+    empty.mkdir()
+    proc = run_c_host(c_host, fmu_dir, md, 0.01, {**BARE_ENV, "PYTHONHOME": str(empty)})
+    assert proc.returncode == 4, proc.stderr  # fmi2Instantiate returned NULL
+    assert "Fatal Python error" not in proc.stderr
+    assert "has no standard library" in proc.stderr and f"{empty}/lib/python3." in proc.stderr
+    assert "PYTHONHOME" in proc.stderr
+
+
+def test_a_relocated_libpython_finds_the_standard_library_of_its_prefix(fmus, c_host, tmp_path):
+    """FTQ_FMU_LIBPYTHON naming a libpython in <prefix>/lib: that prefix is the interpreter's home
+    when it holds the standard library (a relocated Python), and nothing else is tried."""
+    md = read_model_description(str(fmus["FtqPlant"]))
+    fmu_dir = unzip(fmus["FtqPlant"], tmp_path / "fmu")
+    prefix = _python_home_without_site_packages(tmp_path / "prefix")
+    lib = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
+    if not lib.is_file():
+        pytest.skip(f"this Python has no shared library at {lib}")
+    (prefix / "lib" / lib.name).symlink_to(lib)
+    import numpy
+
+    env = {
+        **BARE_ENV,
+        "FTQ_FMU_LIBPYTHON": str(prefix / "lib" / lib.name),
+        "FTQ_FMU_PYTHONPATH": str(Path(numpy.__file__).resolve().parents[1]),
+    }
+    proc = run_c_host(c_host, fmu_dir, md, 0.01, env)
+    assert proc.returncode == 0, proc.stderr
+    bare = tmp_path / "bare"
+    (bare / "lib").mkdir(parents=True)
+    (bare / "lib" / lib.name).symlink_to(lib)
+    proc = run_c_host(c_host, fmu_dir, md, 0.01, {**env, "FTQ_FMU_LIBPYTHON": str(bare / "lib" / lib.name)})
+    assert proc.returncode == 0, proc.stderr  # no stdlib beside it: the recorded home is the fallback
+
+
 def _python_home_without_site_packages(dest: Path) -> Path:
     """A PYTHONHOME with this Python's standard library (symlinked) and no site-packages."""
     stdlib = Path(sysconfig.get_paths()["stdlib"])

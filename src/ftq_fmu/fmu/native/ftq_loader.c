@@ -9,9 +9,12 @@
  *      resolve their Py* symbols: $FTQ_FMU_LIBPYTHON if it is set (and then only that), else the
  *      library recorded at build time (FTQ_LIBPYTHON), else its soname on the loader's search path
  *      (FTQ_LIBPYTHON_SONAME).
- *      With the recorded library it also sets that Python's home (FTQ_PYTHONHOME, unless
- *      PYTHONHOME is set): an embedded interpreter would otherwise search for its standard library
- *      from the host's executable and may pick another Python's;
+ *      Before it starts that interpreter it chooses its home, the first of $PYTHONHOME, the prefix
+ *      the library lies in (<prefix>/lib/libpython3.x.so) and the recorded home (FTQ_PYTHONHOME)
+ *      that holds the standard library (<home>/lib/python3.x/encodings), and sets it: an embedded
+ *      interpreter would otherwise search from the host's executable and may pick another Python's,
+ *      and one that finds no standard library aborts the whole host ("Fatal Python error").  With no
+ *      such home it unloads the library, says which folders it looked in, and returns NULL;
  *   2. dlopens libftq_exitfix.so (RTLD_GLOBAL: a fix for pythonfmu's exit-time use-after-free, see
  *      ftq_exitfix.c) and the pythonfmu binary next to it (<model>.pythonfmu.so), and forwards
  *      every FMI call to it.
@@ -72,6 +75,102 @@ static void say(const fmi2CallbackFunctions *f, fmi2String instance, fmi2Status 
         fprintf(stderr, "%s: %s\n", instance ? instance : FTQ_MODEL, message);
 }
 
+/* "3.11" from ".../libpython3.11.so.1.0" into version[]; 0 if the name says no version. */
+static int python_version(const char *path, char *version, size_t size)
+{
+    const char *base = strrchr(path, '/');
+    const char *v = strstr(base ? base : path, "libpython");
+    if (!v)
+        return 0;
+    v += strlen("libpython");
+    size_t n = 0;
+    while (v[n] && (v[n] == '.' || (v[n] >= '0' && v[n] <= '9')) && n + 1 < size)
+        ++n;
+    while (n && v[n - 1] == '.') /* "3.11.so": the dot before "so" */
+        --n;
+    if (!n || !strchr(v, '.'))
+        return 0;
+    memcpy(version, v, n);
+    version[n] = 0;
+    return strchr(version, '.') != NULL;
+}
+
+/* Whether <home>/lib/python<version> holds the standard library (its encodings package). */
+static int has_stdlib(const char *home, const char *version)
+{
+    char probe[4096];
+    snprintf(probe, sizeof probe, "%s/lib/python%s/encodings/__init__.py", home, version);
+    FILE *f = fopen(probe, "r");
+    if (f) {
+        fclose(f);
+        return 1;
+    }
+    char digits[16] = "";
+    size_t k = 0;
+    for (const char *c = version; *c && k + 1 < sizeof digits; ++c)
+        if (*c != '.')
+            digits[k++] = *c;
+    digits[k] = 0;
+    snprintf(probe, sizeof probe, "%s/lib/python%s.zip", home, digits); /* a zipped standard library */
+    f = fopen(probe, "r");
+    if (f) {
+        fclose(f);
+        return 1;
+    }
+    return 0;
+}
+
+/* The home for the interpreter of the library at path (see the header); NULL, with tried[] filled,
+   if no candidate holds its standard library.  "" when the version cannot be told (no check). */
+static const char *choose_home(void *lib, const char *path, char *tried, size_t size)
+{
+    static char found[4096];
+    char version[16];
+    Dl_info info; /* where the library really is (a bare soname was found on the search path) */
+    void *symbol = dlsym(lib, "Py_IsInitialized");
+    if (symbol && dladdr(symbol, &info) && info.dli_fname)
+        path = info.dli_fname;
+    if (!python_version(path, version, sizeof version))
+        return "";
+    char prefix[4096] = "";
+    char *real = realpath(path, NULL);
+    if (real) {
+        char *slash = strrchr(real, '/');
+        if (slash) {
+            *slash = 0;
+            size_t n = strlen(real);
+            if (n >= 4 && strcmp(real + n - 4, "/lib") == 0) {
+                real[n - 4] = 0;
+                snprintf(prefix, sizeof prefix, "%s", real);
+            }
+        }
+        free(real);
+    }
+    char env[4096] = "";
+    if (getenv("PYTHONHOME")) { /* PYTHONHOME may be prefix:exec_prefix */
+        snprintf(env, sizeof env, "%s", getenv("PYTHONHOME"));
+        char *colon = strchr(env, ':');
+        if (colon)
+            *colon = 0;
+    }
+    const char *candidates[3] = {env, prefix, FTQ_PYTHONHOME};
+    tried[0] = 0;
+    for (int i = 0; i < 3; ++i) {
+        const char *home = candidates[i];
+        if (!*home)
+            continue;
+        if (has_stdlib(home, version)) {
+            snprintf(found, sizeof found, "%s", home);
+            return found;
+        }
+        size_t used = strlen(tried);
+        snprintf(tried + used, size - used, "\n  %s/lib/python%s%s", home, version, i == 0 ? " (PYTHONHOME)" : "");
+        if (i == 0)
+            break; /* an explicit PYTHONHOME is the only candidate */
+    }
+    return NULL;
+}
+
 /* Make a CPython runtime available with global symbols; message[] says what happened. */
 static int ensure_python(char *message, size_t size)
 {
@@ -88,7 +187,19 @@ static int ensure_python(char *message, size_t size)
             continue;
         void *lib = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
         if (lib) {
-            const char *home = i == 1 && *FTQ_PYTHONHOME && !getenv("PYTHONHOME") ? FTQ_PYTHONHOME : NULL;
+            char looked[2048];
+            const char *home = choose_home(lib, path, looked, sizeof looked);
+            if (!home) { /* starting it would abort the host: unload it and say why */
+                dlclose(lib);
+                snprintf(message, size,
+                         FTQ_MODEL ": the Python runtime %s has no standard library in any of:%s\n"
+                                   "Set PYTHONHOME to the prefix of the Python that library belongs to "
+                                   "(or FTQ_FMU_LIBPYTHON to another Python's library).",
+                         path, looked);
+                return 0;
+            }
+            if (!*home)
+                home = NULL; /* a library name without a version: leave the search to Python */
             if (home) {
                 /* Py_SetPythonHome keeps the pointer: a static buffer */
                 static wchar_t whome[4096];
