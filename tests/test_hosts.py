@@ -339,6 +339,28 @@ def test_tuner_writes_certified_start_values_into_an_fmu(fmus, tmp_path):
     assert tune_main(["--m", "4", "--scale-from", str(ssv), "--fmu", str(tmp_path / "missing.fmu")]) == 2
 
 
+VOID = {"meta", "br", "hr", "img", "input", "link", "col", "area", "base", "wbr"}
+
+
+def assert_balanced_html(page: str, label: str) -> None:
+    """Every element that is opened is closed, in order (html.parser; a small validity check)."""
+    from html.parser import HTMLParser
+
+    stack: list[str] = []
+
+    class Checker(HTMLParser):
+        def handle_starttag(self, tag, attrs):
+            if tag not in VOID:
+                stack.append(tag)
+
+        def handle_endtag(self, tag):
+            assert stack and stack[-1] == tag, f"{label}: </{tag}> closes {stack[-1:] or 'nothing'}"
+            stack.pop()
+
+    Checker().feed(page)
+    assert not stack, f"{label}: unclosed {stack}"
+
+
 def test_fmus_carry_documentation_and_runtime_requirements(fmus):
     for path in fmus.values():
         md = read_model_description(str(path))
@@ -348,6 +370,12 @@ def test_fmus_carry_documentation_and_runtime_requirements(fmus):
         assert "Equations" in page and "Runtime requirements" in page and "one-step delay" in page
         unknown = {e for e in re.findall(r"&([A-Za-z][A-Za-z0-9]*);", page) if e + ";" not in html.entities.html5}
         assert not unknown, f"{path.name}: entities no browser knows: {unknown}"  # (&ubar; was one)
+        assert_balanced_html(page, path.name)
+        for text in (page, md.description):  # a colleague's machine has none of the build machine's paths
+            assert str(Path.home()) not in text and sys.prefix not in text and "site-packages" not in text
+        assert "glibc >= 2." in md.description and "GLIBCXX_3.4." in md.description  # the platform floor
+        with zipfile.ZipFile(path) as zf:  # what the page points to is inside the FMU
+            assert any(n.startswith("resources/ftqcore_") and "/core/" in n for n in zf.namelist())
         for v in md.modelVariables:
             assert f"<td>{v.name}</td>" in page or f"<td>{v.name.replace('&', '&amp;')}</td>" in page
 

@@ -171,19 +171,45 @@ def python_runtime() -> dict:
     }
 
 
-def runtime_requirements(native: bool) -> str:
-    """The sentence every FMU's description and documentation carry."""
+def runtime_requirements(native: bool, binaries: dict[str, bytes] | None = None) -> str:
+    """The sentence every FMU's description and documentation carry: what it needs to run, with no
+    path of the build machine (those are in the FMU's ``resources/ftq_runtime.json``), and the
+    platform floor its Linux binaries need (``platform_floor``)."""
     rt = python_runtime()
     major_minor = ".".join(rt["version"].split(".")[:2])
     if native:
         how = (
-            f"The linux64 binary loads libpython itself when its host has no Python: {rt['libpython'] or rt['soname']}"
-            f" (override: FTQ_FMU_LIBPYTHON), with numpy from {rt['site_packages'][0]} (override: "
-            "FTQ_FMU_PYTHONPATH). In a Python host it uses that host's interpreter, which must import numpy."
+            f"The linux64 binary loads libpython itself when its host has no Python: {rt['soname']} of CPython "
+            f"{major_minor}, where that Python was installed when the FMU was built (recorded in "
+            "resources/ftq_runtime.json; override: FTQ_FMU_LIBPYTHON), with numpy from the environment it was "
+            "built in (override: FTQ_FMU_PYTHONPATH). In a Python host it uses that host's interpreter, which "
+            "must import numpy."
         )
     else:
         how = "It loads only in a process that already runs that Python (built without a C compiler)."
-    return f"Runtime: Linux x86_64 (or win64 in a Python host), CPython {major_minor} with numpy. {how}"
+    floor = platform_floor(binaries or {})
+    return f"Runtime: Linux x86_64{floor} (or win64 in a Python host), CPython {major_minor} with numpy. {how}"
+
+
+_SYMBOL_VERSION = re.compile(rb"(GLIBC|GLIBCXX|CXXABI)_([0-9]+(?:\.[0-9]+)+)")
+
+
+def platform_floor(binaries: dict[str, bytes]) -> str:
+    """The newest glibc, libstdc++ (GLIBCXX) and C++ ABI symbol versions the Linux binaries ask for,
+    as ``" with glibc >= 2.34, GLIBCXX_3.4.30"``: the oldest system that can load the FMU."""
+    newest: dict[str, tuple[int, ...]] = {}
+    for name, data in binaries.items():
+        if not name.startswith("binaries/linux64/") or not name.endswith(".so"):
+            continue
+        for lib, version in _SYMBOL_VERSION.findall(data):
+            key, v = lib.decode(), tuple(int(x) for x in version.decode().split("."))
+            newest[key] = max(newest.get(key, v), v)
+    parts = []
+    if "GLIBC" in newest:
+        parts.append("glibc >= " + ".".join(map(str, newest["GLIBC"])))
+    if "GLIBCXX" in newest:
+        parts.append("libstdc++ with GLIBCXX_" + ".".join(map(str, newest["GLIBCXX"])))
+    return " with " + ", ".join(parts) if parts else ""
 
 
 def built_hash(fmu: Path) -> str | None:
@@ -341,7 +367,7 @@ def finished_bytes(
         entries.update({f"binaries/linux64/{f}": data for f, data in native.items()})
     has_loader = f"binaries/linux64/{name}.pythonfmu.so" in entries
     starts = _set_starts(root, values or {}, label or str(fmu))
-    runtime = runtime_requirements(has_loader)
+    runtime = runtime_requirements(has_loader, entries)
     base = (root.get("description") or "").split(" Runtime: ")[0].removesuffix(".")
     root.set("description", f"{base}. {runtime}")
     root.set("guid", _guid(root))

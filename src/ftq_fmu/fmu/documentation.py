@@ -11,9 +11,9 @@ from html import escape
 
 PAPER = (
     "<em>Quadrotor trajectory tracking by using fixed-time differentiator</em> (International Journal of "
-    "Control). The equation numbers below are the paper's; the project's <code>docs/</code> and "
-    "<code>src/ftq_fmu/core/</code> docstrings give each equation as implemented, with the paper's typos "
-    "corrected."
+    "Control). The equation numbers below are the paper's. This FMU carries the code that implements them: "
+    "the docstrings of <code>resources/ftqcore_*/core/*.py</code> inside it give each equation as implemented, "
+    "with the paper's typos corrected."
 )
 
 EQUATIONS = {
