@@ -126,12 +126,12 @@ class ChainDifferentiator:
     def step(self, y: float, v: float, h: float) -> None:
         """Advance the estimate over one communication step h: the sub-steps see y as the ramp from
         the previous sample to ``y`` (first-order hold; flat at ``y`` with ``hold="zero"``), v held."""
-        start = y if self.y_prev is None or self.hold == "zero" else self.y_prev
-        self.y_prev = y
+        prev, self.y_prev = self.y_prev, y
         n = self.substeps
         if n == 1 and self.method == "implicit_euler":  # the certified configuration: y at the end
             self._implicit_euler(y, v, h)
             return
+        start = y if prev is None or self.hold == "zero" else prev
         dt = h / n
         ramp = [y if j == n else start + (y - start) * (j / n) for j in range(n + 1)]  # y at the sub-step ends
         if self.method == "rk4":
