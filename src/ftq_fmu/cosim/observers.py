@@ -25,13 +25,13 @@ class Recorder(Observer):
     every component and every system connector; or a function that picks from that list.
 
     Rows are gathered in blocks of ``block`` rows; each full block goes to ``consumers`` (functions
-    of a ``TimeSeries``), to the CSV at ``path`` (written as the run goes, in a process of its own
+    of a ``TimeSeries``), to the CSV ``output`` (written as the run goes, in a process of its own
     when the file will be large) and, with ``keep``, into ``result``.  With ``keep=False`` memory
     stays flat in the run's length.  The file is complete also when the run fails or is
     interrupted, up to the last good communication point, so nothing computed is lost
     (``result.error`` is then set); only when the file itself cannot be written (``OutputError``)
     is nothing left under its name.  ``output``: an ``outputs.OutputFile`` reserved before the run
-    (else ``path`` is reserved when the recording starts).  ``committed`` is the file once in place.
+    (the recorder commits or discards it), or None.  ``committed`` is the file once in place.
     """
 
     BACKGROUND_VALUES = 200_000  # from this many values on, the CSV is formatted in another process
@@ -40,18 +40,16 @@ class Recorder(Observer):
         self,
         variables=None,
         decimation: int = 1,
-        path: str | Path | None = None,
+        output=None,
         keep: bool = True,
         block: int = 2048,
         consumers=(),
-        output=None,
     ):
         if int(decimation) < 1:
             raise SspError(f"decimation must be a whole number >= 1, got {decimation!r}")
         self.variables = variables
         self.decimation = int(decimation)
         self.output = output
-        self.path = output.path if output is not None else (Path(path) if path else None)
         self.committed: Path | None = None
         self.keep = keep
         self.block = int(block)
@@ -84,10 +82,10 @@ class Recorder(Observer):
         self.count = 0
         self.kept: list[TimeSeries] = []
         self.sink = None
-        if self.path is not None:
+        if self.output is not None:
             values = (view.n_steps // self.decimation + 1) * len(self.columns)
             types = ["Real", *self.types]
-            self.sink = CsvSink(self.path, self.columns, types, values >= self.BACKGROUND_VALUES, self.output)
+            self.sink = CsvSink(self.output.path, self.columns, types, values >= self.BACKGROUND_VALUES, self.output)
 
     def observe(self, view, k: int, t: float, force: bool = False) -> None:
         if k % self.decimation == 0 or force:

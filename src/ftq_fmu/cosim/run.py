@@ -154,7 +154,7 @@ def run_system(
     ``keep=False`` keeps no results in memory (they stream to ``output``); ``consumers`` get the
     recorded rows block by block (``Recorder``)."""
     reserved = output if isinstance(output, OutputFile) or output is None else OutputFile(output, "CSV output")
-    recorder = Recorder(variables, decimation, keep=keep, consumers=consumers, output=reserved)
+    recorder = Recorder(variables, decimation, reserved, keep=keep, consumers=consumers)
     observers = [recorder] + ([ProgressObserver()] if progress else [])
     try:
         ex = Execution(

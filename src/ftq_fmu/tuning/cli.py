@@ -29,13 +29,14 @@ from .certificate import TUNED_METHOD
 from .tuner import ssv_parameters, tune
 
 
-def ssv_content(path: Path, certs: list[dict], zero_initial_errors: bool = False, kept: dict | None = None) -> bytes:
-    """The differentiator's parameter set ``path`` with certified gains: an existing set (``kept``,
-    its parameters as read before the solve) keeps its other parameters (initial estimates,
-    sub-steps, ...) in order; the gains, mu, alpha and the integration method are replaced or added."""
+def ssv_content(certs: list[dict], kept: tuple[str, dict], zero_initial_errors: bool = False) -> bytes:
+    """The differentiator's parameter set with certified gains: the existing set ``kept`` (its name
+    and parameters, ``read_existing_ssv`` before the solve) keeps its other parameters (initial
+    estimates, sub-steps, ...) in order; the gains, mu, alpha and the integration method are
+    replaced or added."""
     from ..ssp.writer import ssv_document
 
-    name, params = kept if kept is not None else read_existing_ssv(path)
+    name, params = kept
     params = {**params, **fmu_start_values(certs)}
     if zero_initial_errors:
         from ..core.differentiator import ESTIMATE_NAMES
@@ -51,16 +52,6 @@ def read_existing_ssv(path: Path) -> tuple[str, dict]:
     if not path.exists():
         return path.stem, {}
     return ssv_name(path) or path.stem, {p.name: p.value for p in read_ssv(path, str(path))}
-
-
-def write_ssv(path: Path, certs: list[dict], zero_initial_errors: bool = False) -> Path:
-    """Write certified gains into the parameter set ``path`` and each chain's certificate next to it
-    (certificate.path_for), all or none of them."""
-    with OutputSet() as outs:
-        outs.add(path, "SSV").write_bytes(ssv_content(path, certs, zero_initial_errors))
-        for c in certs:
-            outs.add(certificate.path_for(path, c["m"]), "certificate").write_text(certificate.dumps(c))
-    return path
 
 
 def fmu_start_values(certs: list[dict]) -> dict:
@@ -115,7 +106,7 @@ def write_outputs(a, certs: list[dict], outs: OutputSet, kept=None) -> int:
         if a.json:
             outs.add(a.json).write_text(json.dumps(certs[0] if len(certs) == 1 else certs, indent=2) + "\n")
         if a.ssv:
-            outs.add(a.ssv).write_bytes(ssv_content(a.ssv, certs, a.zero_initial_errors, kept))
+            outs.add(a.ssv).write_bytes(ssv_content(certs, kept, a.zero_initial_errors))
             for c in certs:
                 outs.add(certificate.path_for(a.ssv, c["m"])).write_text(certificate.dumps(c))
         for fmu in a.fmu or []:
