@@ -282,6 +282,7 @@ def _sweep_rows(spec, out: Path, workers: int) -> list[dict]:
 
 def sensitivity(out: Path, workers: int = 2):
     """h x differentiator sub-steps x integration scheme on the default system (certified gains)."""
+    from .stability import SENS_METHODS, SENS_STEPS, SENS_SUBSTEPS
     from .studies import OPTIONS
     from .sweep.spec import SweepSpec
 
@@ -292,15 +293,15 @@ def sensitivity(out: Path, workers: int = 2):
         name="sensitivity",
         options={**OPTIONS, "pass_rms": 1e-2},
         parameters={
-            "step": {"values": [0.0005, 0.001, 0.002, 0.004]},
-            "differentiator.substeps": {"values": [1, 2, 4]},
-            "differentiator.method": {"values": ["implicit_euler", "rk4"]},
+            "step": {"values": list(SENS_STEPS)},
+            "differentiator.substeps": {"values": list(SENS_SUBSTEPS)},
+            "differentiator.method": {"values": list(SENS_METHODS)},
         },
     )
     rows = _sweep_rows(spec, out, workers)
     hs = sorted({float(r["step"]) for r in rows})
     ns = sorted({int(float(r["differentiator.substeps"])) for r in rows})
-    methods = ("implicit_euler", "rk4")
+    methods = SENS_METHODS
     stable = np.zeros((len(methods), len(ns), len(hs)))
     for r in rows:
         k = methods.index(r["differentiator.method"])

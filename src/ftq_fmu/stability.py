@@ -35,6 +35,10 @@ from .closed_loop import LoopConfig, build_blocks, loop_step
 from .core.plant import DISTURBANCE_NAMES
 
 EPS = 1e-7
+#: the sensitivity grid (``scenarios.sensitivity`` sweeps it through the FMUs)
+SENS_STEPS = (0.0005, 0.001, 0.002, 0.004)
+SENS_SUBSTEPS = (1, 2, 4)
+SENS_METHODS = ("implicit_euler", "rk4")
 _ZERO_DIST = (0.0,) * len(DISTURBANCE_NAMES)
 
 
@@ -144,12 +148,6 @@ def main(argv=None) -> int:
         for (method, n, h), (rh, rt) in radius_map(gains, SENS_STEPS, SENS_SUBSTEPS, SENS_METHODS, hold).items():
             print(f"  {method:15s} sub-steps {n}  h = {h * 1e3:g} ms: {rh:.6f} / {rt:.6f}")
     return 0
-
-
-#: the sensitivity grid of ``scenarios.sensitivity``
-SENS_STEPS = (0.0005, 0.001, 0.002, 0.004)
-SENS_SUBSTEPS = (1, 2, 4)
-SENS_METHODS = ("implicit_euler", "rk4")
 
 
 if __name__ == "__main__":
