@@ -20,16 +20,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from c_host import BARE_ENV, H, compile_c_host, run_c_host, unzip
 from ecos_host import ecos_binary, ecos_env
 from fmpy import read_model_description, simulate_fmu
 
 import ftq_fmu
-from ftq_fmu.fmu.build import SPECS, build, c_compiler
-
-HERE = Path(__file__).parent
-H = 1e-3
-#: a minimal environment: no PYTHONHOME/PYTHONPATH/VIRTUAL_ENV, no LD_PRELOAD
-BARE_ENV = {"PATH": "/usr/bin:/bin", "LANG": "C.UTF-8"}
+from ftq_fmu.fmu.build import build, c_compiler
 
 pytestmark = pytest.mark.skipif(c_compiler() is None, reason="no C compiler (cc) for the native loader and host")
 
@@ -41,47 +37,7 @@ def fmus():
 
 @pytest.fixture(scope="session")
 def c_host(tmp_path_factory) -> Path:
-    import fmpy
-
-    out = tmp_path_factory.mktemp("c_host") / "fmi2_host"
-    headers = Path(fmpy.__file__).parent / "c-code"
-    cmd = [c_compiler(), "-O2", "-Wall", f"-I{headers}", "-o", str(out), str(HERE / "hosts" / "fmi2_host.c"), "-ldl"]
-    subprocess.run(cmd, check=True, capture_output=True, text=True)
-    needed = subprocess.run(["readelf", "-d", str(out)], capture_output=True, text=True).stdout
-    assert "libpython" not in needed
-    return out
-
-
-def unzip(fmu: Path, dest: Path) -> Path:
-    with zipfile.ZipFile(fmu) as zf:
-        zf.extractall(dest)
-    return dest
-
-
-def real_outputs(md) -> list:
-    return [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
-
-
-def run_c_host(host: Path, fmu_dir: Path, md, stop: float, env: dict | None = None):
-    vrs = ",".join(str(v.valueReference) for v in real_outputs(md))
-    cmd = [str(host), str(fmu_dir), md.coSimulation.modelIdentifier, md.guid, str(H), str(stop), vrs]
-    return subprocess.run(cmd, capture_output=True, text=True, env=env or BARE_ENV, timeout=120)
-
-
-@pytest.mark.parametrize("name", sorted(SPECS))
-def test_c_host_runs_each_fmu_like_fmpy(fmus, c_host, tmp_path, name):
-    """1 s of each FMU, with its default (paper) start values and inputs, in the C host and in fmpy."""
-    md = read_model_description(str(fmus[name]))
-    proc = run_c_host(c_host, unzip(fmus[name], tmp_path / name), md, 1.0)
-    assert proc.returncode == 0, proc.stderr
-    theirs = np.loadtxt(proc.stdout.splitlines(), delimiter=",", ndmin=2)
-    ours = simulate_fmu(str(fmus[name]), stop_time=1.0, output_interval=H, output=[v.name for v in real_outputs(md)])
-    assert theirs.shape == (1001, 1 + len(real_outputs(md)))
-    np.testing.assert_allclose(theirs[:, 0], ours["time"], rtol=0, atol=1e-12)
-    mine = np.column_stack([ours[v.name] for v in real_outputs(md)])
-    assert np.max(np.abs(theirs[:, 1:] - mine)) <= 1e-12  # measured: 0 (the same steps as fmpy's)
-    if name == "FtqPlant":  # it moved: with zero thrust it falls (z down)
-        assert theirs[-1, 1 + [v.name for v in real_outputs(md)].index("Z")] == pytest.approx(9.81 / 2, rel=1e-3)
+    return compile_c_host(tmp_path_factory.mktemp("c_host") / "fmi2_host", c_compiler())
 
 
 def test_loader_without_python_returns_null_and_says_why(fmus, c_host, tmp_path):
@@ -94,22 +50,28 @@ def test_loader_without_python_returns_null_and_says_why(fmus, c_host, tmp_path)
 
 
 def test_a_python_without_its_standard_library_returns_null_instead_of_killing_the_host(fmus, c_host, tmp_path):
-    """PYTHONHOME pointing at an empty folder used to abort the host ("Fatal Python error ...
-    encodings", exit 1); now fmi2Instantiate returns NULL and says where it looked."""
+    """A libpython chosen with FTQ_FMU_LIBPYTHON whose home (PYTHONHOME: an empty folder) has no
+    standard library used to abort the host ("Fatal Python error ... encodings", exit 1); now
+    fmi2Instantiate returns NULL and says where it looked.  The interpreter the FMU carries ignores
+    PYTHONHOME (an isolated configuration): without FTQ_FMU_LIBPYTHON the same environment runs."""
     md = read_model_description(str(fmus["FtqPlant"]))
     fmu_dir = unzip(fmus["FtqPlant"], tmp_path / "fmu")
     empty = tmp_path / "empty_home"
     empty.mkdir()
-    proc = run_c_host(c_host, fmu_dir, md, 0.01, {**BARE_ENV, "PYTHONHOME": str(empty)})
+    lib = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
+    env = {**BARE_ENV, "PYTHONHOME": str(empty), "PYTHONPATH": str(empty)}
+    proc = run_c_host(c_host, fmu_dir, md, 0.01, {**env, "FTQ_FMU_LIBPYTHON": str(lib)})
     assert proc.returncode == 4, proc.stderr  # fmi2Instantiate returned NULL
     assert "Fatal Python error" not in proc.stderr
     assert "has no standard library" in proc.stderr and f"{empty}/lib/python3." in proc.stderr
     assert "PYTHONHOME" in proc.stderr
+    proc = run_c_host(c_host, fmu_dir, md, 0.01, env)
+    assert proc.returncode == 0, proc.stderr
 
 
 def test_a_relocated_libpython_finds_the_standard_library_of_its_prefix(fmus, c_host, tmp_path):
-    """FTQ_FMU_LIBPYTHON naming a libpython in <prefix>/lib: that prefix is the interpreter's home
-    when it holds the standard library (a relocated Python), and nothing else is tried."""
+    """FTQ_FMU_LIBPYTHON naming a libpython in <prefix>/lib (not the interpreter the FMU carries): that
+    prefix is the interpreter's home when it holds the standard library (a relocated Python)."""
     md = read_model_description(str(fmus["FtqPlant"]))
     fmu_dir = unzip(fmus["FtqPlant"], tmp_path / "fmu")
     prefix = _python_home_without_site_packages(tmp_path / "prefix")
@@ -117,13 +79,7 @@ def test_a_relocated_libpython_finds_the_standard_library_of_its_prefix(fmus, c_
     if not lib.is_file():
         pytest.skip(f"this Python has no shared library at {lib}")
     (prefix / "lib" / lib.name).symlink_to(lib)
-    import numpy
-
-    env = {
-        **BARE_ENV,
-        "FTQ_FMU_LIBPYTHON": str(prefix / "lib" / lib.name),
-        "FTQ_FMU_PYTHONPATH": str(Path(numpy.__file__).resolve().parents[1]),
-    }
+    env = {**BARE_ENV, "FTQ_FMU_LIBPYTHON": str(prefix / "lib" / lib.name)}
     proc = run_c_host(c_host, fmu_dir, md, 0.01, env)
     assert proc.returncode == 0, proc.stderr
     bare = tmp_path / "bare"
@@ -142,24 +98,6 @@ def _python_home_without_site_packages(dest: Path) -> Path:
         if entry.name != "site-packages":
             (lib / entry.name).symlink_to(entry)
     return dest
-
-
-def test_loader_without_numpy_returns_null_and_says_how_to_fix(fmus, c_host, tmp_path):
-    """An interpreter that cannot import numpy: NULL with the fix; FTQ_FMU_PYTHONPATH is that fix."""
-    md = read_model_description(str(fmus["FtqPlant"]))
-    fmu_dir = unzip(fmus["FtqPlant"], tmp_path / "fmu")
-    (fmu_dir / "resources" / "ftq_runtime.json").write_text('{"site_packages": []}')  # forget the build env
-    home = _python_home_without_site_packages(tmp_path / "home")
-    proc = run_c_host(c_host, fmu_dir, md, 0.01, {**BARE_ENV, "PYTHONHOME": str(home)})
-    assert proc.returncode == 4, proc.stderr
-    assert "needs numpy" in proc.stderr and "FTQ_FMU_PYTHONPATH" in proc.stderr
-
-    import numpy
-
-    site_dir = str(Path(numpy.__file__).resolve().parents[1])
-    env = {**BARE_ENV, "PYTHONHOME": str(home), "FTQ_FMU_PYTHONPATH": site_dir}
-    proc = run_c_host(c_host, fmu_dir, md, 0.01, env)
-    assert proc.returncode == 0, proc.stderr
 
 
 # -- ecos (the C++ co-simulation engine shipped in the ecospy wheel) -------------------------------
@@ -261,12 +199,10 @@ def test_every_first_set_is_the_paper_and_variants_are_named():
 
 
 def test_pythonpath_of_this_process_is_untouched_by_an_fmu(fmus):
-    """In a Python host that imports numpy, an FMU adds no site folder to sys.path (pythonfmu itself
-    puts the FMU's resources folder there)."""
+    """In a Python host, an FMU adds no folder to sys.path but its resources (pythonfmu puts them there)."""
     before = set(sys.path)
     simulate_fmu(str(fmus["FtqReference"]), stop_time=0.01, output_interval=H)
     assert [p for p in sys.path if p not in before and Path(p).name != "resources"] == []
-    assert os.environ.get("FTQ_FMU_ERROR") is None
 
 
 # -- the FMUs' own start values: the paper's configuration, the certified gains ---------------------
@@ -364,7 +300,7 @@ def assert_balanced_html(page: str, label: str) -> None:
 def test_fmus_carry_documentation_and_runtime_requirements(fmus):
     for path in fmus.values():
         md = read_model_description(str(path))
-        assert "Runtime:" in md.description and "numpy" in md.description
+        assert "Runtime:" in md.description and "Self-contained" in md.description
         with zipfile.ZipFile(path) as zf:
             page = zf.read("documentation/index.html").decode()
         assert "Equations" in page and "Runtime requirements" in page and "one-step delay" in page

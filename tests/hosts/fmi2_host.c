@@ -1,11 +1,13 @@
 /*
  * A minimal FMI 2.0 Co-Simulation host in C, for the tests: no libpython linked, no LD_PRELOAD.
  *
- *   fmi2_host <unzipped FMU dir> <modelIdentifier> <guid> <step> <stop> <vr,vr,...>
+ *   fmi2_host (<unzipped FMU dir> <modelIdentifier> <guid> <step> <stop> <vr,vr,...>)...
  *
- * dlopens <dir>/binaries/linux64/<modelIdentifier>.so (RTLD_LOCAL, as FMI hosts do), runs
- * instantiate, setupExperiment, enter/exitInitializationMode, doStep to <stop>, terminate and
- * freeInstance, and prints a CSV of the given Real variables (time first) with 17 digits.
+ * For each FMU (up to 16; the same FMU twice is two instances) dlopens
+ * <dir>/binaries/linux64/<modelIdentifier>.so (RTLD_LOCAL, as FMI hosts do) and runs instantiate,
+ * setupExperiment, enter/exitInitializationMode; then steps them all together with the first FMU's
+ * step to its stop, and terminates and frees them.  It prints a CSV: time, then the given Real
+ * variables of each FMU in turn, with 17 digits.
  * Exit codes: 0 ok, 2 usage, 3 load failure, 4 instantiate returned NULL, 5 a call failed.
  */
 #include <dlfcn.h>
@@ -40,55 +42,75 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
         return 5;                                                                                  \
     }
 
+#define MAX_FMUS 16
+
 int main(int argc, char **argv)
 {
-    if (argc != 7) {
-        fprintf(stderr, "usage: %s <fmu dir> <modelIdentifier> <guid> <step> <stop> <vr,vr,...>\n", argv[0]);
+    if (argc < 7 || (argc - 1) % 6 != 0 || (argc - 1) / 6 > MAX_FMUS) {
+        fprintf(stderr, "usage: %s (<fmu dir> <modelIdentifier> <guid> <step> <stop> <vr,vr,...>)...\n", argv[0]);
         return 2;
     }
-    const char *dir = argv[1], *model = argv[2], *guid = argv[3];
-    double step = atof(argv[4]), stop = atof(argv[5]);
-    fmi2ValueReference vrs[512];
-    size_t n = 0;
-    for (char *tok = strtok(argv[6], ","); tok && n < 512; tok = strtok(NULL, ","))
-        vrs[n++] = (fmi2ValueReference)strtoul(tok, NULL, 10);
-
-    char path[4096], resources[4200];
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, model);
-    snprintf(resources, sizeof resources, "file://%s/resources", dir);
-    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!lib) {
-        fprintf(stderr, "Failed to load shared library %s: %s\n", path, dlerror());
-        return 3;
-    }
-    LOAD(fmi2Instantiate) LOAD(fmi2SetupExperiment) LOAD(fmi2EnterInitializationMode)
-    LOAD(fmi2ExitInitializationMode) LOAD(fmi2DoStep) LOAD(fmi2GetReal) LOAD(fmi2Terminate)
-    LOAD(fmi2FreeInstance)
-
+    int count = (argc - 1) / 6;
+    double step = atof(argv[4]), stop = atof(argv[5]); /* the first FMU's: every FMU steps with it */
+    fmi2Component c[MAX_FMUS];
+    fmi2DoStepTYPE *doStep[MAX_FMUS];
+    fmi2GetRealTYPE *getReal[MAX_FMUS];
+    fmi2TerminateTYPE *terminate[MAX_FMUS];
+    fmi2FreeInstanceTYPE *freeInstance[MAX_FMUS];
+    fmi2ValueReference vrs[MAX_FMUS][512];
+    size_t n[MAX_FMUS];
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
-    fmi2Component c = fmi2Instantiate("host", fmi2CoSimulation, guid, resources, &callbacks, fmi2False, fmi2False);
-    if (!c) {
-        fprintf(stderr, "fmi2Instantiate returned NULL\n");
-        return 4;
+    for (int f = 0; f < count; ++f) { /* load and instantiate all, then step all: one process */
+        char **a = argv + 1 + 6 * f;
+        const char *dir = a[0], *model = a[1], *guid = a[2];
+        n[f] = 0;
+        for (char *tok = strtok(a[5], ","); tok && n[f] < 512; tok = strtok(NULL, ","))
+            vrs[f][n[f]++] = (fmi2ValueReference)strtoul(tok, NULL, 10);
+        char path[4096], resources[4200], name[32];
+        snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, model);
+        snprintf(resources, sizeof resources, "file://%s/resources", dir);
+        snprintf(name, sizeof name, "host%d", f);
+        void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+        if (!lib) {
+            fprintf(stderr, "Failed to load shared library %s: %s\n", path, dlerror());
+            return 3;
+        }
+        LOAD(fmi2Instantiate) LOAD(fmi2SetupExperiment) LOAD(fmi2EnterInitializationMode)
+        LOAD(fmi2ExitInitializationMode) LOAD(fmi2DoStep) LOAD(fmi2GetReal) LOAD(fmi2Terminate)
+        LOAD(fmi2FreeInstance)
+        doStep[f] = fmi2DoStep;
+        getReal[f] = fmi2GetReal;
+        terminate[f] = fmi2Terminate;
+        freeInstance[f] = fmi2FreeInstance;
+        c[f] = fmi2Instantiate(name, fmi2CoSimulation, guid, resources, &callbacks, fmi2False, fmi2False);
+        if (!c[f]) {
+            fprintf(stderr, "fmi2Instantiate returned NULL\n");
+            return 4;
+        }
+        CHECK(fmi2SetupExperiment(c[f], fmi2False, 0.0, 0.0, fmi2True, stop))
+        CHECK(fmi2EnterInitializationMode(c[f]))
+        CHECK(fmi2ExitInitializationMode(c[f]))
     }
-    CHECK(fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2True, stop))
-    CHECK(fmi2EnterInitializationMode(c))
-    CHECK(fmi2ExitInitializationMode(c))
     fmi2Real values[512];
     long steps = (long)(stop / step + 0.5);
     for (long k = 0;; ++k) {
         double t = k * step;
-        CHECK(fmi2GetReal(c, vrs, n, values))
         printf("%.17g", t);
-        for (size_t i = 0; i < n; ++i)
-            printf(",%.17g", values[i]);
+        for (int f = 0; f < count; ++f) {
+            CHECK(getReal[f](c[f], vrs[f], n[f], values))
+            for (size_t i = 0; i < n[f]; ++i)
+                printf(",%.17g", values[i]);
+        }
         printf("\n");
         if (k == steps)
             break;
         /* the step to the next point t_{k+1} = (k + 1) step, computed as fmpy does */
-        CHECK(fmi2DoStep(c, t, (k + 1) * step - t, fmi2True))
+        for (int f = 0; f < count; ++f)
+            CHECK(doStep[f](c[f], t, (k + 1) * step - t, fmi2True))
     }
-    CHECK(fmi2Terminate(c))
-    fmi2FreeInstance(c);
+    for (int f = 0; f < count; ++f) {
+        CHECK(terminate[f](c[f]))
+        freeInstance[f](c[f]);
+    }
     return 0;
 }

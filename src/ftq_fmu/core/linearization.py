@@ -8,8 +8,6 @@ from __future__ import annotations
 
 from math import cos, sin
 
-import numpy as np
-
 from .params import QuadrotorParams, SingularityError
 from .trajectory import OUTPUT_CHANNELS, REF, derivative_names
 from .variables import Index, signal_slice
@@ -160,6 +158,15 @@ def control_law(x14, b, v, params: QuadrotorParams, R=None) -> list[float]:
     return [-m * w[2], m * ix * w[1] / (zeta * d), u3, u4]
 
 
+def monic_polynomial(roots) -> list[complex]:
+    """Coefficients of prod(s - r), highest power first, as ``numpy.poly``: the product built one
+    factor (s - r) at a time, c_i <- c_i - r c_(i-1).  Plain Python (the controller FMU carries no numpy)."""
+    c = [complex(1.0)]
+    for r in roots:
+        c = [c[0], *(c[i] - r * c[i - 1] for i in range(1, len(c))), -r * c[-1]]
+    return c
+
+
 def outer_loop_gains_from_poles(poles4=(-2.0,) * 4, poles2=(-2.0,) * 2) -> tuple[float, ...]:
     """K1..K6 of the outer loop (Sec. 4.3) from the desired closed-loop poles.
 
@@ -168,10 +175,11 @@ def outer_loop_gains_from_poles(poles4=(-2.0,) * 4, poles2=(-2.0,) * 2) -> tuple
     """
     if len(poles4) != 4 or len(poles2) != 2:
         raise ValueError("pole placement needs 4 poles for X, Y, Z and 2 for psi")
-    if np.any(np.real(poles4) >= 0) or np.any(np.real(poles2) >= 0):
+    poles4, poles2 = [complex(p) for p in poles4], [complex(p) for p in poles2]
+    if any(p.real >= 0 for p in poles4 + poles2):
         raise ValueError(f"poles must be in the open left half plane, got {poles4}, {poles2}")
-    c4 = np.real(np.poly(poles4))
-    c2 = np.real(np.poly(poles2))
+    c4 = [c.real for c in monic_polynomial(poles4)]
+    c2 = [c.real for c in monic_polynomial(poles2)]
     return tuple(float(c) for c in (c4[4], c4[3], c4[2], c4[1], c2[2], c2[1]))
 
 

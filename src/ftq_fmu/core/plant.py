@@ -10,8 +10,7 @@ from __future__ import annotations
 
 from math import cos, sin, tan
 
-import numpy as np
-
+from .noise import UniformNoise
 from .params import MODEL_PARAMETERS, QuadrotorParams
 from .variables import Table, Variable, family
 
@@ -92,8 +91,8 @@ class Plant:
     """The quadrotor advanced over communication steps with inputs held constant (ZOH).
 
     ``noise_amplitude`` a > 0 adds noise drawn uniformly from [-a, a] to each measured output,
-    redrawn at every communication point from ``numpy.random.default_rng(noise_seed)``, so a run
-    is reproducible.
+    redrawn at every communication point from ``noise.UniformNoise(noise_seed)`` (the draws of
+    ``numpy.random.default_rng(noise_seed)``), so a run is reproducible, in every host.
     """
 
     def __init__(
@@ -111,7 +110,7 @@ class Plant:
             raise ValueError(f"Plant noise_amplitude must be >= 0, got {noise_amplitude!r}")
         self.substeps = int(substeps)
         self.noise_amplitude = float(noise_amplitude)
-        self._rng = np.random.default_rng(int(noise_seed))
+        self._rng = UniformNoise(int(noise_seed))
         x0 = [0.0] * 12 if x0 is None else [float(v) for v in x0]
         if len(x0) != 12:
             raise ValueError(f"Plant initial state needs 12 entries {STATE_NAMES}, got {len(x0)}")
@@ -128,7 +127,7 @@ class Plant:
         y = self.x[:4]
         if self.noise_amplitude > 0.0:
             n = self._rng.uniform(-self.noise_amplitude, self.noise_amplitude, 4)
-            y = [y[i] + float(n[i]) for i in range(4)]
+            y = [y[i] + n[i] for i in range(4)]
         return y
 
     def step(self, u, dist, h: float) -> None:

@@ -41,7 +41,6 @@ import json
 import os
 import re
 import shutil
-import site
 import subprocess
 import sys
 import sysconfig
@@ -129,16 +128,18 @@ def vendor(text: str, package: str, label: str) -> str:
 
 
 def _sources(spec: FmuSpec) -> list[Path]:
-    fixed = [HERE / "slaves" / spec.script, HERE / "build.py", HERE / "documentation.py"]
+    fixed = [HERE / "slaves" / spec.script, HERE / "build.py", HERE / "documentation.py", HERE / "interpreter.py"]
     return [*fixed, *vendored_files().values(), *sorted(NATIVE.glob("*.c"))]
 
 
-def source_hash(spec: FmuSpec) -> str:
-    """What a built FMU depends on: its sources, its start values, pythonfmu and the building Python."""
+def source_hash(spec: FmuSpec, light: bool = False) -> str:
+    """What a built FMU depends on: its sources, its start values, pythonfmu, the building Python and
+    whether it carries that Python (``light``: it does not)."""
     import pythonfmu
 
     h = hashlib.sha256()
-    h.update(f"pythonfmu {pythonfmu.__version__}\n{spec}\n{json.dumps(python_runtime(), sort_keys=True)}\n".encode())
+    runtime = json.dumps(python_runtime(), sort_keys=True)
+    h.update(f"pythonfmu {pythonfmu.__version__}\n{spec}\n{runtime}\nlight={light}\n".encode())
     for p in [*_sources(spec), *filter(None, [paper_set(spec.name)])]:
         h.update(p.name.encode())
         h.update(p.read_bytes() if p.is_file() else b"missing")
@@ -157,38 +158,38 @@ def python_runtime() -> dict:
     if sysconfig.get_config_var("MULTIARCH"):
         dirs.insert(1, os.path.join(dirs[0], sysconfig.get_config_var("MULTIARCH")))
     libpython = next((os.path.join(d, soname) for d in dirs if soname and os.path.isfile(os.path.join(d, soname))), "")
-    import numpy
-
-    folders = [*site.getsitepackages(), str(Path(numpy.__file__).resolve().parents[1])]
     return {
         "version": sys.version.split()[0],
         "prefix": sys.prefix,  # the environment (not sys.executable: python and python3 name one interpreter)
         "home": sys.base_prefix,
         "libpython": libpython,
         "soname": soname,
-        "site_packages": list(dict.fromkeys(folders)),
-        "numpy": numpy.__version__,
     }
 
 
-def runtime_requirements(native: bool, binaries: dict[str, bytes] | None = None) -> str:
+def runtime_requirements(native: bool, binaries: dict[str, bytes] | None = None, carried: bool = False) -> str:
     """The sentence every FMU's description and documentation carry: what it needs to run, with no
     path of the build machine (those are in the FMU's ``resources/ftq_runtime.json``), and the
     platform floor its Linux binaries need (``platform_floor``)."""
     rt = python_runtime()
     major_minor = ".".join(rt["version"].split(".")[:2])
-    if native:
+    host = "In a Python host it runs in that host's interpreter (CPython 3.10 or newer, no package needed)."
+    if carried:
+        how = (
+            f"Self-contained: in a host with no Python the linux64 binary starts the CPython {major_minor} "
+            "interpreter the FMU carries (resources/python: its shared library and the standard-library modules "
+            f"the FMU uses). {host}"
+        )
+    elif native:
         how = (
             f"The linux64 binary loads libpython itself when its host has no Python: {rt['soname']} of CPython "
             f"{major_minor}, where that Python was installed when the FMU was built (recorded in "
-            "resources/ftq_runtime.json; override: FTQ_FMU_LIBPYTHON), with numpy from the environment it was "
-            "built in (override: FTQ_FMU_PYTHONPATH). In a Python host it uses that host's interpreter, which "
-            "must import numpy."
+            f"resources/ftq_runtime.json; override: FTQ_FMU_LIBPYTHON). {host}"
         )
     else:
-        how = "It loads only in a process that already runs that Python (built without a C compiler)."
+        how = f"It loads only in a process that already runs Python (built without a C compiler). {host}"
     floor = platform_floor(binaries or {})
-    return f"Runtime: Linux x86_64{floor} (or win64 in a Python host), CPython {major_minor} with numpy. {how}"
+    return f"Runtime: Linux x86_64{floor} (or win64 in a Python host). {how}"
 
 
 _SYMBOL_VERSION = re.compile(rb"(GLIBC|GLIBCXX|CXXABI)_([0-9]+(?:\.[0-9]+)+)")
@@ -225,7 +226,7 @@ def default_fmu_dir() -> Path:
     return fmu_dir()
 
 
-def _build_here(spec: FmuSpec, dest: Path) -> Path:
+def _build_here(spec: FmuSpec, dest: Path, light: bool = False) -> Path:
     """Package one FMU with pythonfmu (runs in the child process)."""
     from pythonfmu.builder import FmuBuilder
 
@@ -235,14 +236,14 @@ def _build_here(spec: FmuSpec, dest: Path) -> Path:
         for sub in ("core", "fmu"):
             (pkg / sub).mkdir(parents=True)
             (pkg / sub / "__init__.py").write_text("")
-        # importing anything of the package first makes numpy importable (_runtime.py)
+        # importing anything of the package first checks the Python (_runtime.py)
         (pkg / "__init__.py").write_text("from .fmu import _runtime  # noqa: F401\n")
         for rel, src in vendored_files().items():
             (pkg / rel).write_text(vendor(src.read_text(), spec.package, str(src)))
         script = stage / spec.script
         source = HERE / "slaves" / spec.script
         script.write_text(vendor(source.read_text(), spec.package, str(source)))
-        (stage / HASH_FILE).write_text(source_hash(spec) + "\n")
+        (stage / HASH_FILE).write_text(source_hash(spec, light) + "\n")
         (stage / RUNTIME_FILE).write_text(json.dumps(python_runtime(), indent=1) + "\n")
         out = FmuBuilder.build_FMU(
             script,
@@ -263,24 +264,32 @@ def c_compiler() -> str | None:
     return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
 
 
-def compile_native(name: str, out_dir: Path) -> dict[str, bytes]:
-    """The FMU's linux64 loader and exit fix, compiled for this Python: {file name: bytes}."""
+def compile_native(name: str, out_dir: Path, carried: bool = False) -> dict[str, bytes]:
+    """The FMU's linux64 loader and exit fix, compiled for this Python: {file name: bytes}.
+
+    ``carried``: the loader starts the interpreter the FMU carries (``interpreter.py``), compiled
+    against this Python's headers for its ``PyConfig``."""
     import fmpy
+
+    from . import interpreter
 
     cc = c_compiler()
     rt = python_runtime()
-    headers = Path(fmpy.__file__).parent / "c-code"
+    includes = [f"-I{Path(fmpy.__file__).parent / 'c-code'}"]
     defines = {
         "FTQ_MODEL": name,
         "FTQ_LIBPYTHON": rt["libpython"],
         "FTQ_LIBPYTHON_SONAME": rt["soname"],
         "FTQ_PYTHONHOME": rt["home"],
     }
+    if carried:
+        includes.append(f"-I{interpreter.headers()}")
+        defines.update(FTQ_CARRIED_LIB=interpreter.libpython().name, FTQ_CARRIED_VERSION=interpreter.VERSION)
     flags = ["-shared", "-fPIC", "-O2", "-Wall", "-Wno-format-truncation"]
     jobs = {
         f"{name}.so": [
             *flags,
-            f"-I{headers}",
+            *includes,
             *(f"-D{k}={json.dumps(v)}" for k, v in defines.items()),
             str(NATIVE / "ftq_loader.c"),
             "-ldl",
@@ -346,14 +355,20 @@ def _guid(root) -> str:
 
 
 def finished_bytes(
-    fmu: Path, values: dict | None = None, native: dict[str, bytes] | None = None, label: str = ""
+    fmu: Path,
+    values: dict | None = None,
+    native: dict[str, bytes] | None = None,
+    label: str = "",
+    carried: dict[str, bytes] | None = None,
 ) -> bytes:
-    """The FMU ``fmu`` with start values, description, GUID, documentation and native loader, as bytes."""
+    """The FMU ``fmu`` with start values, description, GUID, documentation, native loader and (``carried``:
+    {path: bytes} under resources/) the interpreter it carries, as bytes."""
     import io
 
     from fmpy import read_model_description
     from lxml import etree
 
+    from . import interpreter
     from .documentation import index_html
 
     fmu = Path(fmu)
@@ -365,9 +380,13 @@ def finished_bytes(
     if native is not None:
         entries[f"binaries/linux64/{name}.pythonfmu.so"] = entries.pop(binary)
         entries.update({f"binaries/linux64/{f}": data for f, data in native.items()})
+    entries.update(carried or {})
     has_loader = f"binaries/linux64/{name}.pythonfmu.so" in entries
+    self_contained = has_loader and any(f.startswith(f"{interpreter.HOME}/lib/libpython") for f in entries)
+    # a self-contained FMU needs no tool of its exporter; a light one needs an installed Python
+    root.find("CoSimulation").set("needsExecutionTool", "false" if self_contained else "true")
     starts = _set_starts(root, values or {}, label or str(fmu))
-    runtime = runtime_requirements(has_loader, entries)
+    runtime = runtime_requirements(has_loader, entries, self_contained)
     base = (root.get("description") or "").split(" Runtime: ")[0].removesuffix(".")
     root.set("description", f"{base}. {runtime}")
     root.set("guid", _guid(root))
@@ -385,11 +404,18 @@ def finished_bytes(
     return buf.getvalue()
 
 
-def finish(fmu: Path, values: dict | None = None, native: dict[str, bytes] | None = None, label: str = "") -> Path:
-    """Rewrite ``fmu`` in place (atomically): start values, description, GUID, documentation, native loader."""
+def finish(
+    fmu: Path,
+    values: dict | None = None,
+    native: dict[str, bytes] | None = None,
+    label: str = "",
+    carried: dict[str, bytes] | None = None,
+) -> Path:
+    """Rewrite ``fmu`` in place (atomically): start values, description, GUID, documentation, native
+    loader, carried interpreter."""
     from ..outputs import OutputFile
 
-    data = finished_bytes(fmu, values, native, label)
+    data = finished_bytes(fmu, values, native, label, carried)
     with OutputFile(fmu, "FMU") as out:
         out.write_bytes(data)
     return Path(fmu)
@@ -428,8 +454,21 @@ def validate(fmu: Path) -> list[str]:
     return validate_fmu(str(fmu))
 
 
-def build(names=None, dest: Path | None = None, force: bool = False, quiet: bool = False) -> list[Path]:
-    """Build (in a child process) the named FMUs, or all, that are missing or stale; finish and validate them."""
+def carries_interpreter(light: bool = False) -> bool:
+    """Whether a build here makes self-contained FMUs: not ``light``, a C compiler for the loader, and a
+    building Python with a shared library to carry."""
+    from . import interpreter
+
+    return not light and c_compiler() is not None and interpreter.libpython() is not None
+
+
+def build(
+    names=None, dest: Path | None = None, force: bool = False, quiet: bool = False, light: bool = False
+) -> list[Path]:
+    """Build (in a child process) the named FMUs, or all, that are missing or stale; finish and validate them.
+
+    Self-contained FMUs (they carry their interpreter) unless ``light`` or this machine cannot make them."""
+    light = not carries_interpreter(light)
     dest = Path(dest or default_fmu_dir())
     dest.mkdir(parents=True, exist_ok=True)
     names = list(names or SPECS)
@@ -437,16 +476,17 @@ def build(names=None, dest: Path | None = None, force: bool = False, quiet: bool
     if unknown:
         raise FmuBuildError(f"unknown FMU name(s) {unknown}; known: {sorted(SPECS)}")
     with build_lock(dest):  # concurrent first runs: one builds, the others then find the FMUs current
-        stale = [n for n in names if force or built_hash(dest / SPECS[n].filename) != source_hash(SPECS[n])]
+        stale = [n for n in names if force or built_hash(dest / SPECS[n].filename) != source_hash(SPECS[n], light)]
         if stale:
-            _build_into(dest, stale, quiet)
+            _build_into(dest, stale, quiet, light)
     return [dest / SPECS[n].filename for n in names]
 
 
-def _build_into(dest: Path, stale: list[str], quiet: bool) -> None:
+def _build_into(dest: Path, stale: list[str], quiet: bool, light: bool) -> None:
     """Build, finish and validate in a private folder, then move each FMU into ``dest`` atomically."""
     if not quiet:
-        print(f"building FMUs {', '.join(stale)} into {dest}", file=sys.stderr)
+        kind = "light" if light else "self-contained"
+        print(f"building {kind} FMUs {', '.join(stale)} into {dest}", file=sys.stderr)
     if c_compiler() is None:
         print(
             "warning: no C compiler (cc): the FMUs get no native loader and load only in Python hosts", file=sys.stderr
@@ -454,17 +494,43 @@ def _build_into(dest: Path, stale: list[str], quiet: bool) -> None:
     with tempfile.TemporaryDirectory(prefix=".ftq_build_", dir=dest) as tmp:
         tmp = Path(tmp)
         cmd = [sys.executable, "-m", "ftq_fmu.fmu.build", "--child", "--dest", str(tmp), *stale]
+        cmd += ["--light"] if light else []
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
             raise FmuBuildError(f"building {stale} failed:\n{proc.stdout}\n{proc.stderr}")
         for n in stale:
             path = tmp / SPECS[n].filename
-            native = compile_native(n, tmp) if c_compiler() else None
-            finish(path, paper_values(n), native, label=f"{PAPER_SETS[n] or 'defaults'} -> {SPECS[n].filename}")
+            native = compile_native(n, tmp, carried=not light) if c_compiler() else None
+            carried = None if light else carried_files(path, SPECS[n])
+            label = f"{PAPER_SETS[n] or 'defaults'} -> {SPECS[n].filename}"
+            finish(path, paper_values(n), native, label, carried)
             problems = validate(path)
             if problems:
                 raise FmuBuildError(f"{SPECS[n].filename} does not validate: {problems}")
             os.replace(path, dest / SPECS[n].filename)
+
+
+def carried_files(fmu: Path, spec: FmuSpec) -> dict[str, bytes]:
+    """What a self-contained FMU adds to pythonfmu's package, {path inside the FMU: bytes}: the interpreter
+    (``interpreter.bundle``), its resources precompiled, and pythonfmu's ``__init__`` without the builder
+    (an FMU builds nothing; the builder alone imports zipfile, argparse, hashlib and ctypes)."""
+    from . import interpreter
+
+    with tempfile.TemporaryDirectory(prefix="ftq_carried_") as tmp:
+        tmp = Path(tmp)
+        with zipfile.ZipFile(fmu) as zf:
+            zf.extractall(tmp, [n for n in zf.namelist() if n.startswith("resources/")])
+        resources = tmp / "resources"
+        init = resources / "pythonfmu" / "__init__.py"
+        text = init.read_text()
+        init.write_text(re.sub(r"^from \.builder import FmuBuilder\n", "", text, flags=re.M))
+        try:
+            out = interpreter.bundle(resources, Path(spec.script).stem)
+        except interpreter.BundleError as exc:
+            raise FmuBuildError(f"{spec.filename}: {exc}") from None
+        for path in [init, *resources.rglob("__pycache__/*.pyc")]:
+            out[path.relative_to(tmp).as_posix()] = path.read_bytes()
+    return out
 
 
 ensure_fmus = build
@@ -475,14 +541,20 @@ def main(argv=None) -> int:
     ap.add_argument("names", nargs="*", help=f"FMUs to build (default all: {', '.join(SPECS)})")
     ap.add_argument("--dest", type=Path, default=None, help="output folder (default: %(default)s)")
     ap.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    ap.add_argument(
+        "--light",
+        action="store_true",
+        help="FMUs that use an installed Python where the host has none, instead of carrying their own (~0.3 MB, "
+        "not ~2.5 MB)",
+    )
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
         for n in a.names:
-            _build_here(SPECS[n], a.dest)
+            _build_here(SPECS[n], a.dest, a.light)
         return 0
     try:
-        for path in build(a.names, a.dest, a.force):
+        for path in build(a.names, a.dest, a.force, light=a.light):
             print(path)
     except FmuBuildError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -3,34 +3,51 @@
  *
  * A pythonfmu binary runs the slave inside an embedded CPython, but it is not linked to libpython:
  * it loads only in a process that already runs Python.  This loader is the FMU's
- * binaries/linux64/<model>.so.  On the first fmi2Instantiate it
- *   1. uses the Python already in the process, if there is one (fmpy, libcosimpy, ...), or else
- *      dlopens libpython with RTLD_GLOBAL, so that the interpreter's extension modules (math, numpy)
- *      resolve their Py* symbols: $FTQ_FMU_LIBPYTHON if it is set (and then only that), else the
- *      library recorded at build time (FTQ_LIBPYTHON), else its soname on the loader's search path
- *      (FTQ_LIBPYTHON_SONAME).
- *      Before it starts that interpreter it chooses its home, the first of $PYTHONHOME, the prefix
- *      the library lies in (<prefix>/lib/libpython3.x.so) and the recorded home (FTQ_PYTHONHOME)
- *      that holds the standard library (<home>/lib/python3.x/encodings), and sets it: an embedded
- *      interpreter would otherwise search from the host's executable and may pick another Python's,
- *      and one that finds no standard library aborts the whole host ("Fatal Python error").  With no
- *      such home it unloads the library, says which folders it looked in, and returns NULL;
- *   2. dlopens libftq_exitfix.so (RTLD_GLOBAL: a fix for pythonfmu's exit-time use-after-free, see
- *      ftq_exitfix.c) and the pythonfmu binary next to it (<model>.pythonfmu.so), and forwards
- *      every FMI call to it.
- * If no libpython can be loaded, fmi2Instantiate logs what is missing and how to fix it, and
- * returns NULL; it never crashes the host.  No Python symbol is referenced here.
+ * binaries/linux64/<model>.so.  On the first fmi2Instantiate it makes a CPython runtime available,
+ * the first of:
+ *   1. the Python already in the process, if there is one (fmpy, libcosimpy, a stdlib-only host):
+ *      the FMU's code is plain Python and runs in any CPython >= 3.10;
+ *   2. $FTQ_FMU_LIBPYTHON, if it is set (and then only that; see 4 for how it is started);
+ *   3. the interpreter the FMU carries (a self-contained build, FTQ_CARRIED_LIB defined): the
+ *      library <fmu>/resources/python/lib/FTQ_CARRIED_LIB with its trimmed standard library beside
+ *      it, dlopened with RTLD_GLOBAL (the interpreter's extension modules resolve their Py* symbols
+ *      in it) and started with Py_InitializeFromConfig in an isolated configuration: no
+ *      environment variable (PYTHONHOME, PYTHONPATH) of the host changes it, no site, UTF-8 mode,
+ *      no signal handlers (the host owns them), no byte code written, the search path set to its
+ *      standard library.  A failure there is a status, never an abort: it is logged and
+ *      fmi2Instantiate returns NULL (and keeps returning NULL: a half-started runtime is not reused);
+ *   4. (a light build) the library recorded at build time (FTQ_LIBPYTHON), else its soname on the
+ *      loader's search path (FTQ_LIBPYTHON_SONAME).  Before such a library of unknown layout is
+ *      started (Py_InitializeEx) its home is chosen, the first of $PYTHONHOME, the prefix the
+ *      library lies in (<prefix>/lib/libpython3.x.so) and the recorded home (FTQ_PYTHONHOME) that
+ *      holds the standard library (<home>/lib/python3.x/encodings): an interpreter that finds no
+ *      standard library would abort the whole host ("Fatal Python error").  With no such home it
+ *      unloads the library, says which folders it looked in, and returns NULL.
+ * It then dlopens libftq_exitfix.so (RTLD_GLOBAL: a fix for pythonfmu's exit-time use-after-free,
+ * see ftq_exitfix.c) and the pythonfmu binary next to it (<model>.pythonfmu.so), and forwards every
+ * FMI call to it.  If no runtime can be started, fmi2Instantiate logs what is missing and how to
+ * fix it, and returns NULL; it never crashes the host.  No Python symbol is linked: the PyConfig
+ * types come from the carried version's headers, the functions from dlsym.
  *
  * Compiled by ftq_fmu.fmu.build with the system C compiler:
- *   cc -shared -fPIC -O2 -I<fmpy>/c-code -DFTQ_MODEL=... -DFTQ_LIBPYTHON=... -DFTQ_LIBPYTHON_SONAME=... -ldl
+ *   cc -shared -fPIC -O2 -I<fmpy>/c-code [-I<python>/include -DFTQ_CARRIED_LIB=...] -DFTQ_MODEL=... -ldl
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <elf.h>
 #include <pthread.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <wchar.h>
+
+#include <unistd.h>
+
+#ifdef FTQ_CARRIED_LIB
+#define PY_SSIZE_T_CLEAN
+#include <Python.h> /* PyConfig, PyPreConfig, PyStatus of the carried version: types only */
+#endif
 
 #include "fmi2Functions.h"
 
@@ -171,6 +188,152 @@ static const char *choose_home(void *lib, const char *path, char *tried, size_t 
     return NULL;
 }
 
+/* <folder of this binary>/../../resources/python into home[]; 0 if the loader cannot locate itself. */
+static int carried_home(char *home, size_t size)
+{
+    Dl_info self;
+    if (!dladdr((void *)&fmi2Instantiate, &self) || !self.dli_fname)
+        return 0;
+    char *real = realpath(self.dli_fname, NULL);
+    if (!real)
+        return 0;
+    for (int up = 0; up < 3; ++up) { /* binaries/linux64/<model>.so -> the FMU's folder */
+        char *slash = strrchr(real, '/');
+        if (slash)
+            *slash = 0;
+    }
+    snprintf(home, size, "%s/resources/python", real);
+    free(real);
+    return 1;
+}
+
+/* Whether every loadable segment of the ELF file at path lies inside the file: dlopen of a truncated
+   library (an interrupted copy or download) maps pages past its end and dies of SIGBUS. */
+static int elf_complete(const char *path, char *why, size_t size)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) {
+        snprintf(why, size, "cannot open it");
+        return 0;
+    }
+    Elf64_Ehdr eh;
+    int ok = fread(&eh, sizeof eh, 1, f) == 1 && memcmp(eh.e_ident, ELFMAG, SELFMAG) == 0 &&
+             eh.e_ident[EI_CLASS] == ELFCLASS64 && eh.e_phentsize == sizeof(Elf64_Phdr);
+    if (!ok) {
+        snprintf(why, size, "not a 64-bit ELF library");
+        fclose(f);
+        return 0;
+    }
+    fseek(f, 0, SEEK_END);
+    long length = ftell(f);
+    for (int i = 0; ok && i < eh.e_phnum; ++i) {
+        Elf64_Phdr ph;
+        ok = fseek(f, (long)(eh.e_phoff + (Elf64_Off)i * sizeof ph), SEEK_SET) == 0 && fread(&ph, sizeof ph, 1, f) == 1;
+        if (ok && ph.p_type == PT_LOAD && ph.p_offset + ph.p_filesz > (Elf64_Off)length) {
+            snprintf(why, size, "truncated: %ld bytes, a segment ends at byte %llu", length,
+                     (unsigned long long)(ph.p_offset + ph.p_filesz));
+            ok = 0;
+        } else if (!ok) {
+            snprintf(why, size, "its program headers cannot be read");
+        }
+    }
+    fclose(f);
+    return ok;
+}
+
+#ifdef FTQ_CARRIED_LIB
+#define FTQ_PY(ret, name, args) ret(*name) args = (ret(*) args)dlsym(lib, #name)
+
+static int status_failed(PyStatus status, int (*exception)(PyStatus), char *message, size_t size, const char *what)
+{
+    if (!exception(status))
+        return 0;
+    snprintf(message, size, FTQ_MODEL ": the Python interpreter it carries did not start (%s): %s%s%s", what,
+             status.func ? status.func : "", status.func ? ": " : "", status.err_msg ? status.err_msg : "exit");
+    return 1;
+}
+
+/* Start the carried interpreter; -1 if this FMU carries none, else 1 (started) or 0 (message[] says why). */
+static int start_carried(char *message, size_t size)
+{
+    char home[4096], path[4096];
+    if (!carried_home(home, sizeof home))
+        return -1;
+    snprintf(path, sizeof path, "%s/lib/%s", home, FTQ_CARRIED_LIB);
+    if (access(path, R_OK) != 0)
+        return -1;
+    char why[512];
+    if (!elf_complete(path, why, sizeof why)) {
+        snprintf(message, size, FTQ_MODEL ": cannot load the Python interpreter it carries, %s: %s", path, why);
+        return 0;
+    }
+    void *lib = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
+    if (!lib) {
+        snprintf(message, size, FTQ_MODEL ": cannot load the Python interpreter it carries, %s: %s", path, dlerror());
+        return 0;
+    }
+    FTQ_PY(void, PyPreConfig_InitIsolatedConfig, (PyPreConfig *));
+    FTQ_PY(PyStatus, Py_PreInitialize, (const PyPreConfig *));
+    FTQ_PY(void, PyConfig_InitIsolatedConfig, (PyConfig *));
+    FTQ_PY(PyStatus, PyConfig_SetBytesString, (PyConfig *, wchar_t **, const char *));
+    FTQ_PY(PyStatus, PyWideStringList_Append, (PyWideStringList *, const wchar_t *));
+    FTQ_PY(PyStatus, Py_InitializeFromConfig, (const PyConfig *));
+    FTQ_PY(void, PyConfig_Clear, (PyConfig *));
+    FTQ_PY(int, PyStatus_Exception, (PyStatus));
+    FTQ_PY(void *, PyEval_SaveThread, (void));
+    if (!PyPreConfig_InitIsolatedConfig || !Py_PreInitialize || !PyConfig_InitIsolatedConfig ||
+        !PyConfig_SetBytesString || !PyWideStringList_Append || !Py_InitializeFromConfig || !PyConfig_Clear ||
+        !PyStatus_Exception || !PyEval_SaveThread) {
+        snprintf(message, size, FTQ_MODEL ": %s is not the CPython " PY_VERSION " runtime it was built with", path);
+        return 0;
+    }
+    PyPreConfig pre;
+    PyPreConfig_InitIsolatedConfig(&pre);
+    pre.utf8_mode = 1; /* the host's locale does not choose the encodings */
+    if (status_failed(Py_PreInitialize(&pre), PyStatus_Exception, message, size, "pre-initialisation"))
+        return 0;
+    PyConfig config;
+    PyConfig_InitIsolatedConfig(&config);
+    config.install_signal_handlers = 0;
+    config.site_import = 0;
+    config.write_bytecode = 0;
+    config.parse_argv = 0;
+    config.module_search_paths_set = 1;
+    char folders[2][4096];
+    snprintf(folders[0], sizeof folders[0], "%s/lib/python%s", home, FTQ_CARRIED_VERSION);
+    snprintf(folders[1], sizeof folders[1], "%s/lib/python%s/lib-dynload", home, FTQ_CARRIED_VERSION);
+    int failed = status_failed(PyConfig_SetBytesString(&config, &config.home, home), PyStatus_Exception, message,
+                               size, "home") ||
+                 status_failed(PyConfig_SetBytesString(&config, &config.program_name, FTQ_MODEL), PyStatus_Exception,
+                               message, size, "program name");
+    for (int i = 0; i < 2 && !failed; ++i) {
+        static wchar_t wide[4096];
+        if (mbstowcs(wide, folders[i], 4095) == (size_t)-1) {
+            snprintf(message, size, FTQ_MODEL ": the path %s cannot be decoded", folders[i]);
+            failed = 1;
+        } else {
+            failed = status_failed(PyWideStringList_Append(&config.module_search_paths, wide), PyStatus_Exception,
+                                   message, size, "search path");
+        }
+    }
+    if (!failed)
+        failed = status_failed(Py_InitializeFromConfig(&config), PyStatus_Exception, message, size, home);
+    PyConfig_Clear(&config);
+    if (failed)
+        return 0;
+    PyEval_SaveThread(); /* release the GIL: pythonfmu takes it per call (PyGILState_Ensure) */
+    snprintf(message, size, FTQ_MODEL ": started the Python " PY_VERSION " interpreter it carries, home %s", home);
+    return 1;
+}
+#else
+static int start_carried(char *message, size_t size)
+{
+    (void)message;
+    (void)size;
+    return -1; /* a light build: it carries no interpreter */
+}
+#endif
+
 /* Make a CPython runtime available with global symbols; message[] says what happened. */
 static int ensure_python(char *message, size_t size)
 {
@@ -179,6 +342,11 @@ static int ensure_python(char *message, size_t size)
         return 1;
     }
     const char *chosen = getenv("FTQ_FMU_LIBPYTHON"); /* an explicit choice is the only candidate */
+    if (!(chosen && *chosen)) {
+        int carried = start_carried(message, size);
+        if (carried >= 0)
+            return carried;
+    }
     const char *candidates[3] = {chosen, FTQ_LIBPYTHON, FTQ_LIBPYTHON_SONAME};
     char tried[2048] = "";
     for (int i = 0; i < (chosen && *chosen ? 1 : 3); ++i) {
@@ -231,7 +399,7 @@ static int ensure_python(char *message, size_t size)
              FTQ_MODEL " needs the CPython shared library it was built with (" FTQ_LIBPYTHON_SONAME
                        "), and none could be loaded:%s\n"
                        "Install that Python (with its shared library), or set FTQ_FMU_LIBPYTHON to the "
-                       "full path of a libpython3.x.so of a Python that has numpy.",
+                       "full path of a libpython3.x.so (CPython 3.10 or newer).",
              tried);
     return 0;
 }
@@ -269,6 +437,25 @@ static int load_pythonfmu(char *message, size_t size)
     return 1;
 }
 
+/* A logger that keeps the last error message (in struct captured) instead of printing it. */
+struct captured {
+    char text[8192];
+};
+
+static void capture(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status, fmi2String category,
+                    fmi2String message, ...)
+{
+    (void)instance;
+    (void)category;
+    if (status < fmi2Warning || !message)
+        return;
+    struct captured *c = (struct captured *)env;
+    va_list args;
+    va_start(args, message);
+    vsnprintf(c->text, sizeof c->text, message, args);
+    va_end(args);
+}
+
 FMI2_Export const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 FMI2_Export const char *fmi2GetVersion(void) { return fmi2Version; }
 
@@ -276,15 +463,20 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
                                           fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                                           fmi2Boolean visible, fmi2Boolean loggingOn)
 {
+    static char failure[8192]; /* why the first start failed: a half-started runtime is not retried */
     char message[8192] = "";
     pthread_mutex_lock(&load_lock);
     int ok = loaded;
-    if (!ok) {
+    if (!ok && failure[0]) {
+        snprintf(message, sizeof message, "%s", failure);
+    } else if (!ok) {
         ok = ensure_python(message, sizeof message);
         if (ok && loggingOn)
             say(functions, instanceName, fmi2OK, "logAll", message);
         ok = ok && load_pythonfmu(message, sizeof message);
         loaded = ok;
+        if (!ok)
+            snprintf(failure, sizeof failure, "%s", message);
     }
     pthread_mutex_unlock(&load_lock);
     if (!ok) {
@@ -293,18 +485,23 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     }
     fmi2Component c = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, functions, visible,
                                         loggingOn);
-    if (!c) {
-        /* the slave's _runtime.py leaves the reason here when the interpreter cannot import numpy */
-        const char *why = getenv("FTQ_FMU_ERROR");
-        if (why && *why) {
-            say(functions, instanceName, fmi2Error, "logError", why);
-            unsetenv("FTQ_FMU_ERROR");
-        } else {
-            say(functions, instanceName, fmi2Error, "logError",
-                FTQ_MODEL ": the Python slave could not be instantiated (FTQ_FMU_PYTHONPATH adds folders "
-                          "where its packages can be found)");
-        }
+    if (!c && !loggingOn) {
+        /* pythonfmu logs why (a Python exception) only with logging on: ask again, with a logger that
+           keeps the message, and pass that on as an error.  A second try that succeeds is undone. */
+        struct captured why = {""};
+        fmi2CallbackFunctions keep = *functions;
+        keep.logger = capture;
+        keep.componentEnvironment = &why;
+        fmi2Component again = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, &keep, visible,
+                                                fmi2True);
+        if (again)
+            p_fmi2FreeInstance(again); /* it holds &keep, which is about to go */
+        if (why.text[0])
+            say(functions, instanceName, fmi2Error, "logError", why.text);
     }
+    if (!c)
+        say(functions, instanceName, fmi2Error, "logError",
+            FTQ_MODEL ": the Python slave could not be instantiated (its error is logged above)");
     return c;
 }
 

@@ -1,0 +1,211 @@
+"""The CPython an FMU carries, so that it runs in a host with no Python at all.
+
+A self-contained FMU has, under ``resources/python/`` (the interpreter's home):
+
+- ``lib/libpython3.X.so.1.0``: the building Python's shared library, stripped of its symbol tables
+  (``strip --strip-unneeded``; 23 MB -> 5.7 MB for 3.11 here);
+- ``lib/python3.X/``: the standard-library modules the FMU's slave imports and nothing else, as
+  byte code without source (``.pyc``), and the extension modules among them (``lib-dynload/``,
+  stripped too) that need nothing beyond the C library (``_uuid`` needs libuuid: left out, and
+  the probe runs again without it, since ``uuid`` then imports ``random`` instead).
+
+Which modules the slave imports is measured, not listed: ``imported_modules`` runs the FMU's slave
+through a whole life (instantiate, initialise, step, get and set every variable, save, serialize and
+restore its state, terminate) in ``python -I -S`` with only the FMU's resources on the path, and
+reads ``sys.modules`` afterwards.  That run is also the proof that the FMU needs nothing outside
+the standard library: with ``-S`` there is no site-packages (no numpy).
+
+The native loader (``native/ftq_loader.c``) starts this interpreter with ``Py_InitializeFromConfig``
+in an isolated configuration (no environment variables, no site, UTF-8 mode, no signal handlers,
+no byte code written, the search path set to the two folders above), only where the host process
+has no Python of its own; a Python host runs the FMU in its own interpreter.  The FMU's own
+modules (``resources/*.py``, its core package, pythonfmu's package) are also precompiled for the
+bundled version (checked-hash ``.pyc`` in ``__pycache__``), so a start compiles nothing.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import py_compile
+import re
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+from pathlib import Path
+
+HOME = "resources/python"  # inside the FMU
+VERSION = f"{sys.version_info.major}.{sys.version_info.minor}"
+#: modules the interpreter itself may need besides what the probe sees: codecs a host's locale or a
+#: file name may ask for (UTF-8 mode makes UTF-8 the default)
+ALWAYS = ("encodings", "encodings.aliases", "encodings.utf_8", "encodings.ascii", "encodings.latin_1")
+#: shared libraries every Linux system has: an extension module that needs another is left out
+_SYSTEM_LIBRARY = re.compile(r"^(linux-vdso|libc|libm|libpthread|libdl|librt|ld-linux[-\w]*)\.so")
+
+#: run by ``imported_modules`` as ``python -I -S -c PROBE resources module``: the slave's whole life
+PROBE = r"""
+import inspect, json, sys
+resources, module, left_out = sys.argv[1], sys.argv[2], set(json.loads(sys.argv[3]))
+
+
+class LeftOut:  # the modules the bundle leaves out cannot be imported here either
+    @staticmethod
+    def find_spec(name, path=None, target=None):
+        if name in left_out:
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+
+
+sys.meta_path.insert(0, LeftOut)
+sys.path.insert(0, resources)
+m = __import__(module)
+from pythonfmu import Fmi2Slave
+cls = next(c for c in vars(m).values() if inspect.isclass(c) and issubclass(c, Fmi2Slave) and c.__module__ == module)
+s = cls(instance_name="probe", resources=resources, visible=False, logger=None)
+s._get_log_queue() if hasattr(s, "_get_log_queue") else None
+s.setup_experiment(0.0)
+s.enter_initialization_mode()
+by_type = {}
+for vr, v in s.vars.items():
+    by_type.setdefault(type(v).__name__, []).append(vr)
+getters = {"Real": (s.get_real, s.set_real), "Integer": (s.get_integer, s.set_integer),
+           "Boolean": (s.get_boolean, s.set_boolean), "String": (s.get_string, s.set_string)}
+for kind, vrs in by_type.items():
+    get, put = getters[kind]
+    values = get(vrs)
+    settable = [(vr, x) for vr, x in zip(vrs, values) if s.vars[vr].causality.name in ("parameter", "input")]
+    if settable:
+        put([vr for vr, _ in settable], [x for _, x in settable])
+s.exit_initialization_mode()
+state = s._get_fmu_state()
+s.do_step(0.0, 1e-3)
+s._set_fmu_state(s._fmu_state_from_bytes(s._fmu_state_to_bytes(state)))
+s.do_step(0.0, 1e-3)
+s.terminate()
+out = {}
+for name, mod in sorted(sys.modules.items()):
+    spec = getattr(mod, "__spec__", None)  # a frozen module (os, codecs...) has its source's __file__ too
+    out[name] = getattr(mod, "__file__", None) or getattr(spec, "origin", None)
+print(json.dumps(out))
+"""
+
+
+class BundleError(RuntimeError):
+    """The interpreter cannot be bundled (the building Python has no shared library, a module is missing)."""
+
+
+def stdlib_dir() -> Path:
+    return Path(sysconfig.get_paths()["stdlib"])
+
+
+def libpython() -> Path | None:
+    """The building Python's shared library, or None (a statically linked Python cannot be bundled)."""
+    soname = sysconfig.get_config_var("INSTSONAME") or ""
+    if not sysconfig.get_config_var("Py_ENABLE_SHARED") or not soname:
+        return None
+    for d in (sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LIBPL")):
+        if d and (Path(d) / soname).is_file():
+            return Path(d) / soname
+    return None
+
+
+def headers() -> Path:
+    """The building Python's C headers: the loader is compiled against the PyConfig of this version."""
+    return Path(sysconfig.get_paths()["include"])
+
+
+def imported_modules(resources: Path, module: str, left_out: frozenset = frozenset()) -> dict[str, str | None]:
+    """{module name: origin} of everything the slave ``module`` imports in its life (see the module doc),
+    where the modules ``left_out`` cannot be imported (as in the bundle)."""
+    proc = subprocess.run(
+        [sys.executable, "-I", "-S", "-c", PROBE, str(resources), module, json.dumps(sorted(left_out))],
+        capture_output=True,
+        text=True,
+        env={"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "LANG": "C.UTF-8"},
+        timeout=300,
+    )
+    if proc.returncode != 0:
+        raise BundleError(
+            f"the slave {module} does not run on the standard library alone (python -I -S, only the FMU's "
+            f"resources on the path):\n{proc.stderr.strip()}"
+        )
+    return json.loads(proc.stdout.splitlines()[-1])
+
+
+def _needs_only_system_libraries(path: Path) -> bool:
+    ldd = shutil.which("ldd")
+    if ldd is None:
+        return True
+    proc = subprocess.run([ldd, str(path)], capture_output=True, text=True)
+    names = [Path(line.split()[0]).name for line in proc.stdout.splitlines() if line.strip()]
+    return all(_SYSTEM_LIBRARY.match(n) or n == "statically" for n in names)
+
+
+def _stripped(lib: Path, dest: Path) -> None:
+    shutil.copyfile(lib, dest)
+    strip = shutil.which("strip")
+    if strip:
+        subprocess.run([strip, "--strip-unneeded", str(dest)], check=True, capture_output=True)
+    os.chmod(dest, 0o755)
+
+
+def bundle(resources: Path, module: str) -> dict[str, bytes]:
+    """The files of the FMU's interpreter, {path inside the FMU: bytes}; precompiles ``resources`` in place.
+
+    ``resources`` is the FMU's extracted resources folder and ``module`` its slave's module name.
+    """
+    lib = libpython()
+    if lib is None:
+        raise BundleError(
+            f"this Python ({sys.executable}) has no shared library (libpython{VERSION}.so): it cannot be "
+            "carried by an FMU; build with --light, or with a Python configured --enable-shared"
+        )
+    stdlib = stdlib_dir().resolve()
+    left_out: frozenset = frozenset()
+    while True:  # leaving an extension module out may make the slave import others instead (uuid: random)
+        modules = imported_modules(resources, module, left_out)
+        for name in ALWAYS:
+            spec = importlib.util.find_spec(name)
+            modules.setdefault(name, spec.origin if spec else None)
+        files = {name: Path(origin).resolve() for name, origin in modules.items() if origin and os.path.isabs(origin)}
+        files = {name: path for name, path in files.items() if path.is_relative_to(stdlib)}  # not the FMU's own
+        more = {n for n, p in files.items() if p.suffix == ".so" and not _needs_only_system_libraries(p)}
+        if more <= left_out:
+            break
+        left_out |= more
+    out: dict[str, bytes] = {}
+    prefix = f"{HOME}/lib/python{VERSION}"
+    with tempfile.TemporaryDirectory(prefix="ftq_bundle_") as tmp:
+        tmp = Path(tmp)
+        for name, path in sorted(files.items()):
+            rel = path.relative_to(stdlib)
+            if path.suffix == ".py":
+                pyc = tmp / f"{len(out)}.pyc"
+                py_compile.compile(str(path), cfile=str(pyc), dfile=f"<stdlib>/{rel}", doraise=True)
+                out[f"{prefix}/{rel.with_suffix('.pyc')}"] = pyc.read_bytes()
+            elif path.suffix == ".so" and name not in left_out:
+                so = tmp / path.name
+                _stripped(path, so)
+                out[f"{prefix}/{rel}"] = so.read_bytes()
+        stripped = tmp / lib.name
+        _stripped(lib, stripped)
+        out[f"{HOME}/lib/{lib.name}"] = stripped.read_bytes()
+    precompile(resources)
+    return out
+
+
+def precompile(resources: Path) -> None:
+    """Byte-compile the FMU's own Python files for this version (checked hash: an edit is seen)."""
+    for py in sorted(resources.rglob("*.py")):
+        if HOME.split("/")[-1] in py.relative_to(resources).parts[:1]:
+            continue
+        cache = importlib.util.cache_from_source(str(py))
+        py_compile.compile(
+            str(py),
+            cfile=cache,
+            dfile=str(py.relative_to(resources)),
+            doraise=True,
+            invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH,
+        )
