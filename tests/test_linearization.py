@@ -131,3 +131,18 @@ def test_outer_loop_is_the_restored_law():
     e = phi[0:4] - ref[0:4]
     assert v[0] == pytest.approx(ref[4] - 4 * e[3] - 3 * e[2] - 2 * e[1] - 1 * e[0])
     assert v[3] == pytest.approx(ref[17] - 6 * (phi[13] - ref[16]) - 5 * (phi[12] - ref[15]))
+
+
+def test_gains_from_poles_are_numpys_poly():
+    """The controller's numpy-free pole placement (monic_polynomial) equals numpy.poly on real and
+    complex-conjugate pole sets, and all poles at -2 give the paper's gains."""
+    from ftq_fmu.core.linearization import monic_polynomial, outer_loop_gains_from_poles
+
+    assert outer_loop_gains_from_poles() == (16.0, 32.0, 24.0, 8.0, 4.0, 4.0)
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        re, im = -rng.uniform(0.1, 10, 3), rng.uniform(0, 5)
+        for poles in ([complex(re[0], im), complex(re[0], -im), re[1], re[2]], list(re) + [-1.5]):
+            assert [c.real for c in monic_polynomial(poles)] == np.real(np.poly(poles)).tolist()
+    with pytest.raises(ValueError, match="left half plane"):
+        outer_loop_gains_from_poles((-1.0, -1.0, 0.5, -1.0))

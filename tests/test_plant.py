@@ -86,3 +86,17 @@ def test_bad_arguments(kwargs):
 def test_bad_parameters():
     with pytest.raises(ValueError, match="QuadrotorParams.m"):
         QuadrotorParams(m=-1.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 7, 42, 2**32 - 1, 2**32, 2**64 + 5, 10**30, 2**160 + 3])
+def test_noise_draws_are_numpys_bit_for_bit(seed):
+    """The plant's numpy-free generator (core/noise.py) draws what numpy.random.default_rng(seed).uniform
+    draws, for seeds of one to six 32-bit words (the seed pool's two mixing loops)."""
+    from ftq_fmu.core.noise import UniformNoise
+
+    ours, theirs = UniformNoise(seed), np.random.default_rng(seed)
+    for amplitude in (1e-3, 0.5, 3.0):
+        for _ in range(200):
+            assert ours.uniform(-amplitude, amplitude, 4) == theirs.uniform(-amplitude, amplitude, 4).tolist()
+    with pytest.raises(ValueError, match="seed must be >= 0"):
+        UniformNoise(-1)
