@@ -87,14 +87,22 @@ def python_installations() -> tuple[list[str], list[str]]:
     return sorted(folders), sorted(files)
 
 
-def without_python(cmd: list[str], env: dict | None = None, timeout: float = 300):
-    """Run ``cmd`` where no Python exists (see the module docstring); skips where that cannot be made."""
-    if os.geteuid() != 0 or shutil.which("unshare") is None:
-        pytest.skip("hiding every Python needs root and unshare (a mount namespace)")
+def no_python_command(cmd: list[str]) -> list[str]:
+    """``cmd`` wrapped to run in a mount namespace where no Python exists (needs root and unshare)."""
     folders, files = python_installations()
     script = ["set -e"]
     script += [f"mount -t tmpfs tmpfs '{f}'" for f in folders]
     script += [f"mount --bind /dev/null '{f}'" for f in files]
     script += ['exec "$@"']
-    full = ["unshare", "-m", "bash", "-c", "\n".join(script), "bash", *cmd]
-    return subprocess.run(full, capture_output=True, text=True, env=env or BARE_ENV, timeout=timeout)
+    return ["unshare", "-m", "bash", "-c", "\n".join(script), "bash", *cmd]
+
+
+def can_hide_python() -> bool:
+    return os.geteuid() == 0 and shutil.which("unshare") is not None
+
+
+def without_python(cmd: list[str], env: dict | None = None, timeout: float = 300):
+    """Run ``cmd`` where no Python exists (see the module docstring); skips where that cannot be made."""
+    if not can_hide_python():
+        pytest.skip("hiding every Python needs root and unshare (a mount namespace)")
+    return subprocess.run(no_python_command(cmd), capture_output=True, text=True, env=env or BARE_ENV, timeout=timeout)

@@ -240,3 +240,28 @@ def test_the_fmus_code_needs_no_package_but_the_standard_library():
     code = "import sys, ftq_fmu.core.plant, ftq_fmu.core.controller; print('numpy' in sys.modules)"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.stdout.strip() == "False", proc.stderr
+
+
+def test_a_state_serialized_in_one_process_resumes_in_another_with_no_python(unzipped, c_host, tmp_path):
+    """The plant with noise in the C host on its carried interpreter: serialize the state at step 300
+    into a file; a new process deserializes it and runs on: the same rows, bit for bit."""
+    fmu_dir = tmp_path / "FtqPlant"
+    shutil.copytree(unzipped["FtqPlant"][0], fmu_dir)
+    md = unzipped["FtqPlant"][1]
+    import json
+
+    starts = fmu_dir / "resources" / "ftq_start_values.json"  # noise on: the generator's state must travel
+    values = json.loads(starts.read_text())
+    starts.write_text(json.dumps({**values, "noise_amplitude": 0.01, "noise_seed": 5}))
+    state = tmp_path / "plant.state"
+    whole = without_python(
+        [str(c_host), *host_args(fmu_dir, md, STOP)], env={**BARE_ENV, "FMI2_HOST_SAVE": f"300:{state}"}
+    )
+    assert whole.returncode == 0, whole.stderr
+    resumed = without_python(
+        [str(c_host), *host_args(fmu_dir, md, STOP)], env={**BARE_ENV, "FMI2_HOST_RESUME": f"300:{state}"}
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    a, b = parse(whole.stdout), parse(resumed.stdout)
+    assert np.ptp(a[:, 1] - a[0, 1]) > 0  # the noise is on
+    assert_same_bits(b, a[300:], "resumed from the serialized state")

@@ -8,6 +8,11 @@
  * setupExperiment, enter/exitInitializationMode; then steps them all together with the first FMU's
  * step to its stop, and terminates and frees them.  It prints a CSV: time, then the given Real
  * variables of each FMU in turn, with 17 digits.
+ *
+ * FMU state, of the first FMU (fmi2GetFMUstate and the serialization functions):
+ *   FMI2_HOST_SAVE=<k>:<file>    at step k, serialize the state into <file> (and run on);
+ *   FMI2_HOST_RESUME=<k>:<file>  after initialisation, deserialize <file>, set that state and run
+ *                                from step k (the rows before k are not printed).
  * Exit codes: 0 ok, 2 usage, 3 load failure, 4 instantiate returned NULL, 5 a call failed.
  */
 #include <dlfcn.h>
@@ -60,6 +65,12 @@ int main(int argc, char **argv)
     fmi2ValueReference vrs[MAX_FMUS][512];
     size_t n[MAX_FMUS];
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+    fmi2GetFMUstateTYPE *getState = NULL;
+    fmi2SetFMUstateTYPE *setState = NULL;
+    fmi2FreeFMUstateTYPE *freeState = NULL;
+    fmi2SerializedFMUstateSizeTYPE *stateSize = NULL;
+    fmi2SerializeFMUstateTYPE *serialize = NULL;
+    fmi2DeSerializeFMUstateTYPE *deserialize = NULL;
     for (int f = 0; f < count; ++f) { /* load and instantiate all, then step all: one process */
         char **a = argv + 1 + 6 * f;
         const char *dir = a[0], *model = a[1], *guid = a[2];
@@ -78,6 +89,16 @@ int main(int argc, char **argv)
         LOAD(fmi2Instantiate) LOAD(fmi2SetupExperiment) LOAD(fmi2EnterInitializationMode)
         LOAD(fmi2ExitInitializationMode) LOAD(fmi2DoStep) LOAD(fmi2GetReal) LOAD(fmi2Terminate)
         LOAD(fmi2FreeInstance)
+        if (f == 0) {
+            LOAD(fmi2GetFMUstate) LOAD(fmi2SetFMUstate) LOAD(fmi2FreeFMUstate) LOAD(fmi2SerializedFMUstateSize)
+            LOAD(fmi2SerializeFMUstate) LOAD(fmi2DeSerializeFMUstate)
+            getState = fmi2GetFMUstate;
+            setState = fmi2SetFMUstate;
+            freeState = fmi2FreeFMUstate;
+            stateSize = fmi2SerializedFMUstateSize;
+            serialize = fmi2SerializeFMUstate;
+            deserialize = fmi2DeSerializeFMUstate;
+        }
         doStep[f] = fmi2DoStep;
         getReal[f] = fmi2GetReal;
         terminate[f] = fmi2Terminate;
@@ -91,10 +112,41 @@ int main(int argc, char **argv)
         CHECK(fmi2EnterInitializationMode(c[f]))
         CHECK(fmi2ExitInitializationMode(c[f]))
     }
+    long save_at = -1, k0 = 0;
+    char save_file[4096] = "", resume_file[4096] = "";
+    if (getenv("FMI2_HOST_SAVE"))
+        sscanf(getenv("FMI2_HOST_SAVE"), "%ld:%4095s", &save_at, save_file);
+    if (getenv("FMI2_HOST_RESUME") && sscanf(getenv("FMI2_HOST_RESUME"), "%ld:%4095s", &k0, resume_file) == 2) {
+        FILE *in = fopen(resume_file, "rb");
+        static char bytes[1 << 24];
+        size_t size = in ? fread(bytes, 1, sizeof bytes, in) : 0;
+        if (in)
+            fclose(in);
+        fmi2FMUstate state = NULL;
+        CHECK(deserialize(c[0], bytes, size, &state))
+        CHECK(setState(c[0], state))
+        CHECK(freeState(c[0], &state))
+    }
     fmi2Real values[512];
     long steps = (long)(stop / step + 0.5);
-    for (long k = 0;; ++k) {
+    for (long k = k0;; ++k) {
         double t = k * step;
+        if (k == save_at) {
+            fmi2FMUstate state = NULL;
+            size_t size = 0;
+            CHECK(getState(c[0], &state))
+            CHECK(stateSize(c[0], state, &size))
+            char *bytes = malloc(size);
+            CHECK(serialize(c[0], state, bytes, size))
+            FILE *out = fopen(save_file, "wb");
+            if (!out || fwrite(bytes, 1, size, out) != size) {
+                fprintf(stderr, "cannot write %s\n", save_file);
+                return 5;
+            }
+            fclose(out);
+            free(bytes);
+            CHECK(freeState(c[0], &state))
+        }
         printf("%.17g", t);
         for (int f = 0; f < count; ++f) {
             CHECK(getReal[f](c[f], vrs[f], n[f], values))

@@ -3,8 +3,8 @@
 Each FMU is built from its slave script in ``slaves/`` plus a private copy of the numerical core
 (``ftq_fmu/core``, all of it) and the adapter (``slave_base.py``, ``_runtime.py``), bundled as the
 package ``ftqcore_<fmu>``: the slave imports ``ftq_fmu.core...`` and ``ftq_fmu.fmu.slave_base`` by
-their real names, and the build rewrites that one import root (``vendor``).  A built FMU needs
-only Python and numpy, and two FMUs never share a module name.  The build runs in a child
+their real names, and the build rewrites that one import root (``vendor``).  The code needs only
+Python's standard library, and two FMUs never share a module name.  The build runs in a child
 process, because pythonfmu imports the slave script to read its variables and that copy must not
 stay in the process that later runs the FMUs.
 
@@ -19,10 +19,14 @@ After packaging, the build finishes each FMU (``finish``):
   description, so it changes whenever the description does.
 - **Native loader** (Linux): pythonfmu's binary runs only in a process that already has Python.
   ``native/ftq_loader.c``, compiled here with the system C compiler, becomes
-  ``binaries/linux64/<model>.so``; it starts the CPython the FMU was built with where the host has
-  none, and forwards every FMI call to pythonfmu's binary (``<model>.pythonfmu.so``).  The embedded
-  interpreter finds numpy through ``_runtime.py`` and ``resources/ftq_runtime.json``.  Without a C
-  compiler the FMU keeps pythonfmu's binary alone (Python hosts only) and the build says so.
+  ``binaries/linux64/<model>.so``; where the host has no Python it starts the interpreter the FMU
+  carries, and it forwards every FMI call to pythonfmu's binary (``<model>.pythonfmu.so``).
+  Without a C compiler the FMU keeps pythonfmu's binary alone (Python hosts only) and the build
+  says so.
+- **Carried interpreter** (``carried_files``, ``interpreter.py``): the building CPython's library
+  and the standard-library modules the slave imports, under ``resources/python``; the FMU then
+  says ``needsExecutionTool="false"``.  ``--light`` (or a Python without a shared library) leaves
+  it out: the loader then starts the Python recorded at build time (``resources/ftq_runtime.json``).
 - **Documentation**: ``documentation/index.html`` (``documentation.py``).
 
 Every FMU is then checked with ``fmpy.validate_fmu`` and a build is refused if it reports any
@@ -463,12 +467,16 @@ def carries_interpreter(light: bool = False) -> bool:
 
 
 def build(
-    names=None, dest: Path | None = None, force: bool = False, quiet: bool = False, light: bool = False
+    names=None, dest: Path | None = None, force: bool = False, quiet: bool = False, light: bool | None = None
 ) -> list[Path]:
     """Build (in a child process) the named FMUs, or all, that are missing or stale; finish and validate them.
 
-    Self-contained FMUs (they carry their interpreter) unless ``light`` or this machine cannot make them."""
-    light = not carries_interpreter(light)
+    ``light``: True builds FMUs that use an installed Python, False self-contained ones (they carry
+    their interpreter, where this machine can make them), None (the default, as every run asks)
+    keeps current FMUs of either kind and builds missing or stale ones self-contained."""
+    can_carry = carries_interpreter()
+    kinds = ({True, False} if can_carry else {True}) if light is None else {bool(light) or not can_carry}
+    light = bool(light) or not can_carry
     dest = Path(dest or default_fmu_dir())
     dest.mkdir(parents=True, exist_ok=True)
     names = list(names or SPECS)
@@ -476,7 +484,8 @@ def build(
     if unknown:
         raise FmuBuildError(f"unknown FMU name(s) {unknown}; known: {sorted(SPECS)}")
     with build_lock(dest):  # concurrent first runs: one builds, the others then find the FMUs current
-        stale = [n for n in names if force or built_hash(dest / SPECS[n].filename) != source_hash(SPECS[n], light)]
+        current = {n: {source_hash(SPECS[n], k) for k in kinds} for n in names}
+        stale = [n for n in names if force or built_hash(dest / SPECS[n].filename) not in current[n]]
         if stale:
             _build_into(dest, stale, quiet, light)
     return [dest / SPECS[n].filename for n in names]

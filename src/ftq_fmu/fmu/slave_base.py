@@ -20,7 +20,7 @@ Behaviour every slave inherits:
 - start values: the build (and ``ftq-tune --fmu``) writes the FMU's start values into its
   ``modelDescription.xml`` and into ``resources/ftq_start_values.json``; a declared variable takes
   its start from that file where it has one, so the FMU runs with the start values it declares;
-- ``_runtime`` (imported first) makes the interpreter find numpy; the slave logs which Python runs it;
+- ``_runtime`` (imported first) checks the Python running it (3.10 or newer); the slave logs which one;
 - **FMU state** (``canGetAndSetFMUstate``, ``canSerializeFMUstate``): ``fmi2GetFMUstate`` captures the
   whole slave, not only its registered variables (pythonfmu's default): every value, the time and
   flags, and the core objects ``build`` made (the plant's state and noise generator, the
@@ -43,7 +43,7 @@ from xml.etree.ElementTree import Element, SubElement
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
-from . import _runtime  # makes numpy importable, or fails with a clear message
+from . import _runtime  # refuses a Python too old for this code, with a clear message
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CASTS = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
