@@ -175,6 +175,10 @@ def _remove_encodings(home: Path) -> None:
     shutil.rmtree(next((home / "lib").glob("python3.*")) / "encodings")
 
 
+def _remove_the_interpreter(home: Path) -> None:
+    shutil.rmtree(home)
+
+
 def _remove_a_module(home: Path) -> None:
     (next((home / "lib").glob("python3.*")) / "dataclasses.pyc").unlink()
 
@@ -185,8 +189,9 @@ def _remove_a_module(home: Path) -> None:
         (_truncate_library, "cannot load the Python interpreter it carries"),
         (_remove_encodings, "the Python interpreter it carries did not start"),
         (_remove_a_module, "No module named 'dataclasses'"),
+        (_remove_the_interpreter, "needs the CPython shared library it was built with"),  # and none exists
     ],
-    ids=["library", "encodings", "module"],
+    ids=["library", "encodings", "module", "no-interpreter"],
 )
 def test_a_broken_carried_interpreter_returns_null_and_says_why(unzipped, c_host, tmp_path, damage, says):
     copy, md = broken_copy(unzipped, tmp_path, damage)
