@@ -6,8 +6,10 @@
    process (load, start the interpreter, 1000 steps, exit): the self-contained FMU on a machine
    with no Python (a mount namespace hiding every Python, where this runs as root), the light FMU
    with the installed Python (target <= 0.5 s).
-3. **Stepping**: ``python master/run.py system.ssp`` with either kind of FMU, alternating, wall
-   time.  In a Python host both run in the host's interpreter, so the figures should agree.
+3. **Stepping**: ``system.ssp`` (40 s at 1 ms) with either kind of FMU, alternating: the stepping
+   alone (initialisation excluded) and ``python master/run.py system.ssp`` in wall time.  In a
+   Python host both kinds run in the host's interpreter, so the stepping should agree; the whole
+   run also unpacks the bigger archive.
 
 Every figure is the best of ``--repeat`` runs; the machine is shared, so compare the ratios.
 """
@@ -74,16 +76,35 @@ def main() -> None:
         )
 
         run = [sys.executable, str(ROOT / "master" / "run.py"), "system.ssp", "-q"]
-        times = {k: [] for k in kinds}
-        for _ in range(a.repeat):
+        step = [sys.executable, "-c", STEPPING]
+        times = {k: {"wall": [], "stepping": []} for k in kinds}
+        for _ in range(a.repeat):  # alternating: the machine is noisy
             for kind in kinds:
                 env = {**os.environ, "FTQ_BUILD_DIR": str(tmp / kind)}
-                times[kind].append(best([*run, "-o", str(tmp / kind / "run.csv")], 1, env))
-        s, lt = min(times["self-contained"]), min(times["light"])
-        print(
-            f"3. python master/run.py system.ssp (40 s): self-contained {s:.2f} s, light {lt:.2f} s, ratio {s / lt:.3f}"
-        )
+                times[kind]["wall"].append(best([*run, "-o", str(tmp / kind / "run.csv")], 1, env))
+                out = subprocess.run(step, capture_output=True, text=True, env=env, check=True).stdout
+                times[kind]["stepping"].append(float(out.split()[-1]))
+        for what in ("stepping", "wall"):
+            s, lt = min(times["self-contained"][what]), min(times["light"][what])
+            label = "stepping (40 000 steps, initialisation excluded)" if what == "stepping" else "whole run"
+            print(f"3. system.ssp, {label}: self-contained {s:.2f} s, light {lt:.2f} s, ratio {s / lt:.3f}")
 
+
+#: the stepping of system.ssp (40 s at 1 ms) in a child process, initialisation excluded
+STEPPING = """
+import time
+from ftq_fmu.cosim.execution import Execution
+from ftq_fmu.cosim.run import open_model
+from ftq_fmu.systems import build_system
+with open_model(build_system("system")) as system:
+    ex = Execution(system, stop=40.0)
+    ex.initialize()
+    t0 = time.perf_counter()
+    for k in range(ex.n_steps):
+        ex.algorithm.step(ex, k, ex.t0 + k * ex.h, ex.h)
+    print(time.perf_counter() - t0)
+    ex.close()
+"""
 
 if __name__ == "__main__":
     main()

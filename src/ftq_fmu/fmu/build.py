@@ -200,11 +200,13 @@ _SYMBOL_VERSION = re.compile(rb"(GLIBC|GLIBCXX|CXXABI)_([0-9]+(?:\.[0-9]+)+)")
 
 
 def platform_floor(binaries: dict[str, bytes]) -> str:
-    """The newest glibc, libstdc++ (GLIBCXX) and C++ ABI symbol versions the Linux binaries ask for,
-    as ``" with glibc >= 2.34, GLIBCXX_3.4.30"``: the oldest system that can load the FMU."""
+    """The newest glibc, libstdc++ (GLIBCXX) and C++ ABI symbol versions the Linux binaries ask for
+    (the loader, pythonfmu's binary, the carried libpython and extension modules), as
+    ``" with glibc >= 2.35, GLIBCXX_3.4.30"``: the oldest system that can load the FMU."""
     newest: dict[str, tuple[int, ...]] = {}
     for name, data in binaries.items():
-        if not name.startswith("binaries/linux64/") or not name.endswith(".so"):
+        linux = name.startswith(("binaries/linux64/", "resources/python/"))  # the carried interpreter too
+        if not linux or not name.endswith(".so") and ".so." not in name:
             continue
         for lib, version in _SYMBOL_VERSION.findall(data):
             key, v = lib.decode(), tuple(int(x) for x in version.decode().split("."))
