@@ -28,6 +28,19 @@ def _parse_set(items) -> dict[str, str]:
     return out
 
 
+def _parse_step_sizes(items) -> dict[str, float]:
+    out = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise SspError(f"--step-size {item!r}: expected component=seconds (a multiple of the base step)")
+    return out
+
+
 def _parse_override(item: str):
     from .cosim.manipulators import ScheduledOverride
 
@@ -67,6 +80,13 @@ def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
     ap.add_argument("--start", type=float, help="start time [s] (default: DefaultExperiment)")
     ap.add_argument("--stop", type=float, help="stop time [s] (default: DefaultExperiment)")
     ap.add_argument("--step", type=float, help="communication step [s] (default: OSP baseStepSize)")
+    ap.add_argument(
+        "--step-size",
+        action="append",
+        metavar="COMP=SECONDS",
+        help="step a component at a multiple of the base step (Jacobi; repeatable; default: the SSD's "
+        "osp:StepSizeHint)",
+    )
     ap.add_argument("--algorithm", default="jacobi", choices=["jacobi", "gauss-seidel"])
     ap.add_argument(
         "--parameter-set",
@@ -147,6 +167,7 @@ def _run_main(argv, project: bool) -> int:
     reserved = []
     try:
         options["parameters"] = _parse_set(args.set)
+        options["step_sizes"] = _parse_step_sizes(args.step_size)
         options["overrides"] = [_parse_override(o) for o in args.override or []]
         options["limits"] = DEFAULT_LIMITS.with_text(args.limit)
         # every file the command writes is checked (and locked) before anything is built or run

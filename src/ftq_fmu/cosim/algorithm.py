@@ -11,6 +11,14 @@ compiles them into transfers; ``initialize`` exchanges initial values; ``step`` 
 
 A component that asks to terminate during a step (``Terminated``) lets the others finish that
 step; the request is raised once all have stepped and their outputs are read.
+
+**Multi-rate** (Jacobi only), as libcosim's ``fixed_step_algorithm``: a component with step factor
+n (its step is n base steps: ``osp:StepSizeHint`` in the SSD, or ``step_sizes`` for a run) steps at
+every n-th communication point from t_k over n h, with the inputs it was given then, held over its
+whole step; its outputs are read when that step ends (they are held in between, for the others
+and for the recording); a link carries a value at the points that are multiples of the least
+common multiple of its source's and target's factors.  A last step that would pass the stop time is
+shortened to end there.
 """
 
 from __future__ import annotations
@@ -31,6 +39,11 @@ class FixedStepAlgorithm:
         self.links = list(links)
         self.names = list(ex.slaves)
         self.all = Transfer(self.links)
+        self.factors = {name: ex.step_factors.get(name, 1) for name in self.names}
+        self.multi_rate = any(f > 1 for f in self.factors.values())
+        periods = sorted({ln.period for ln in self.links})
+        self.by_period = [(p, Transfer([ln for ln in self.links if ln.period == p])) for p in periods]
+        self.n_steps = ex.n_steps
 
     def initialize(self, ex, t0: float) -> None:
         """Exchange outputs to inputs until the inputs no longer change (one round per component
@@ -64,6 +77,8 @@ class JacobiAlgorithm(FixedStepAlgorithm):
     name = "jacobi"
 
     def step(self, ex, k: int, t: float, h: float) -> None:
+        if self.multi_rate:
+            return self._step_multi_rate(ex, k, t, h)
         self.all.apply(ex.stores)
         ex.apply_manipulators(k, t)
         names = self.names
@@ -77,6 +92,30 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         t1 = t + h
         for name in names:
             ex.get_outputs(name, t1)
+        ex.check_finite(t1)
+        if stop is not None:
+            raise stop
+
+    def _step_multi_rate(self, ex, k: int, t: float, h: float) -> None:
+        for period, transfer in self.by_period:
+            if k % period == 0:
+                transfer.apply(ex.stores)
+        ex.apply_manipulators(k, t)
+        factors, last = self.factors, self.n_steps
+        stepping = [name for name in self.names if k % factors[name] == 0]
+        for name in stepping:
+            ex.set_inputs(name, t)
+        stop = None
+        for name in stepping:
+            n = min(factors[name], last - k)  # the last step ends at the stop time
+            try:
+                ex.do_step(name, t, n * h)  # as libcosim: the base step times the factor
+            except Terminated as exc:
+                stop = stop or exc
+        t1 = t + h
+        for name in self.names:
+            if (k + 1) % factors[name] == 0 or k + 1 == last:
+                ex.get_outputs(name, t1)
         ex.check_finite(t1)
         if stop is not None:
             raise stop
@@ -106,6 +145,12 @@ class GaussSeidelAlgorithm(FixedStepAlgorithm):
 
     def prepare(self, ex, links) -> None:
         super().prepare(ex, links)
+        if self.multi_rate:
+            slow = {n: f for n, f in self.factors.items() if f > 1}
+            raise OptionError(
+                f"Gauss-Seidel steps every component at the base step; components {slow} ask for multiples "
+                "of it (osp:StepSizeHint or --step-size): run them with the Jacobi algorithm"
+            )
         if self.order is None:
             self.order = gauss_seidel_order(list(ex.slaves), ex.system.connections)
         into = {name: {slot for group in ex.in_ops[name].values() for _, slot in group} for name in ex.slaves}

@@ -32,6 +32,9 @@ class Link:
     target: Slot
     transformation: Transformation | None = None
     label: str = ""  # the connection, for messages
+    #: multi-rate: the link carries a value every ``period`` base steps (libcosim's rule: the least
+    #: common multiple of its source's and target's step factors)
+    period: int = 1
 
 
 class Transfer:

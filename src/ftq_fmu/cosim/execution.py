@@ -142,6 +142,7 @@ class Execution:
         strict_inputs: bool = False,
         fmu_cache=None,
         override_connections: bool = False,
+        step_sizes: dict[str, float] | None = None,
     ) -> None:
         self.system = system
         exp = system.experiment
@@ -173,6 +174,7 @@ class Execution:
         self.strict_inputs = strict_inputs
         self.override_connections = override_connections
         self.fmu_cache = fmu_cache
+        self.step_factors = self._step_factors(dict(step_sizes or {}))
         self.slaves: dict[str, Slave] = {}
         self.time = self.t0
         self.step_index = 0
@@ -184,6 +186,39 @@ class Execution:
         except BaseException:
             self.close()
             raise
+
+    def _step_factors(self, step_sizes: dict[str, float]) -> dict[str, int]:
+        """Each component's step as a multiple of the base step (multi-rate, ``algorithm``): its SSD
+        ``osp:StepSizeHint``, or ``step_sizes[name]`` for this run.  As libcosim, a step that is not
+        a whole multiple is rounded down to one (at least the base step), with a warning."""
+        import warnings
+
+        label = self.system.ssd_path.name
+        unknown = [n for n in step_sizes if n not in self.system.components]
+        if unknown:
+            raise SspError(
+                f"step size for {unknown[0]!r}: no such component (components: {sorted(self.system.components)})"
+                f"{did_you_mean(unknown[0], self.system.components)}",
+                label,
+            )
+        factors = {}
+        for name, comp in self.system.components.items():
+            size = step_sizes.get(name, comp.step_size_hint)
+            if size is None:
+                continue
+            size = float(size)
+            if not (math.isfinite(size) and size > 0):
+                raise SspError(f"step size of {name!r}: {size!r} is not a positive number", label)
+            n = max(1, math.floor(size / self.h + 1e-9))
+            if abs(n * self.h - size) > 1e-9 * size:
+                warnings.warn(
+                    f"{label}: component {name!r} steps at {n * self.h!r} s, the multiple of the base step "
+                    f"{self.h!r} s below its step size {size!r} s",
+                    stacklevel=3,
+                )
+            if n > 1:
+                factors[name] = n
+        return factors
 
     # -- setup ---------------------------------------------------------------------------------
     def _setup(self) -> None:
@@ -328,7 +363,8 @@ class Execution:
                 self.var_types[c.end] = self.var_types.get(c.start, src_t)
                 self.recordable.append(c.end)
                 continue
-            self.links.append(Link(self.slots[c.start], self.slots[c.end], c.transformation, str(c)))
+            period = math.lcm(self.step_factors.get(c.start_element, 1), self.step_factors.get(c.end_element, 1))
+            self.links.append(Link(self.slots[c.start], self.slots[c.end], c.transformation, str(c), period))
             if c.start_element is None:
                 self.fanout.setdefault(c.start, []).append(self.slots[c.end])
         self.recordable += [n for n in self.system_inputs if n not in self.recordable]

@@ -148,11 +148,13 @@ def run_system(
     fmu_cache=None,
     keep: bool = True,
     consumers=(),
+    step_sizes: dict[str, float] | None = None,
 ) -> CosimResult:
     """Run a loaded system; a failing run's partial results are in ``exc.partial``.
 
     ``keep=False`` keeps no results in memory (they stream to ``output``); ``consumers`` get the
-    recorded rows block by block (``Recorder``)."""
+    recorded rows block by block (``Recorder``); ``step_sizes`` {component: seconds} steps components
+    at multiples of the base step (multi-rate, ``algorithm``)."""
     reserved = output if isinstance(output, OutputFile) or output is None else OutputFile(output, "CSV output")
     recorder = Recorder(variables, decimation, reserved, keep=keep, consumers=consumers)
     observers = [recorder] + ([ProgressObserver()] if progress else [])
@@ -169,6 +171,7 @@ def run_system(
             strict_inputs=strict_inputs,
             fmu_cache=fmu_cache,
             override_connections=override_connections,
+            step_sizes=step_sizes,
         )
     except BaseException:
         if reserved is not None:

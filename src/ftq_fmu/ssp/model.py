@@ -39,6 +39,9 @@ class Component:
     connectors: dict[str, Connector] = field(default_factory=dict)
     parameters: dict[str, Parameter] = field(default_factory=dict)
     line: int | None = None
+    #: the step this component asks for (``osp:StepSizeHint`` in its ``com.opensimulationplatform``
+    #: annotation, as libcosim reads it); None: the base step
+    step_size_hint: float | None = None
 
 
 @dataclass(frozen=True)

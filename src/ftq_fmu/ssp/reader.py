@@ -168,6 +168,10 @@ def _connector(el, label: str) -> Connector:
     return Connector(el.get("name"), el.get("kind"), types[0] if types else None, _line(el))
 
 
+#: where libcosim reads its extensions: the base step (DefaultExperiment), a component's step (StepSizeHint)
+_OSP_ANNOTATION = "ssd:Annotations/ssc:Annotation[@type='com.opensimulationplatform']"
+
+
 def _experiment(root_el, label: str) -> DefaultExperiment:
     de = root_el.find("ssd:DefaultExperiment", NS)
     if de is None:
@@ -176,9 +180,7 @@ def _experiment(root_el, label: str) -> DefaultExperiment:
     start = _float(de.get("startTime", "0"), "startTime", where)
     stop = _float(de.get("stopTime"), "stopTime", where) if de.get("stopTime") is not None else None
     step = None
-    for fs in de.iterfind(
-        "ssd:Annotations/ssc:Annotation[@type='com.opensimulationplatform']/osp:Algorithm/osp:FixedStepAlgorithm", NS
-    ):
+    for fs in de.iterfind(f"{_OSP_ANNOTATION}/osp:Algorithm/osp:FixedStepAlgorithm", NS):
         step = _float(fs.get("baseStepSize"), "baseStepSize", f"{label}:{_line(fs)} (osp:FixedStepAlgorithm)")
     return DefaultExperiment(start, stop, step)
 
@@ -211,6 +213,13 @@ def load_system(root: str | Path, ssd_name: str = SSD_NAME, parameter_set: str |
         src = el.get("source")
         fmu = _inside(root, src, f"component {name!r}: source", where)
         comp = Component(name, src, fmu, line=_line(el))
+        for hint in el.iterfind(
+            "ssd:Annotations/ssc:Annotation[@type='com.opensimulationplatform']/osp:StepSizeHint", NS
+        ):
+            hwhere = f"{label}:{_line(hint)} (component {name!r}, osp:StepSizeHint)"
+            comp.step_size_hint = _float(hint.get("value"), "value", hwhere)
+            if not (math.isfinite(comp.step_size_hint) and comp.step_size_hint > 0):
+                raise SspError(f"step size hint {comp.step_size_hint!r} must be a positive number", hwhere)
         for c in el.iterfind("ssd:Connectors/ssd:Connector", NS):
             conn = _connector(c, label)
             if conn.name in comp.connectors:
