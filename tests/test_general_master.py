@@ -25,8 +25,11 @@ H = 0.01
 N = 50
 
 
-def ssp(tmp: Path, fmu: Path, body: str, connectors: str = "", instances=("a", "b"), typed: bool = True) -> Path:
-    """An .ssp with instances of the types FMU (connectors declared, typed or not) and ``body``."""
+def ssp(
+    tmp: Path, fmu: Path, body: str, connectors: str = "", instances=("a", "b"), typed: bool = True, hints=None
+) -> Path:
+    """An .ssp with instances of the types FMU (connectors declared, typed or not) and ``body``;
+    ``hints`` {instance: seconds} gives instances an ``osp:StepSizeHint`` (multi-rate)."""
     kinds = {
         "u": ("input", "Real"),
         "inc": ("input", "Integer"),
@@ -42,9 +45,19 @@ def ssp(tmp: Path, fmu: Path, body: str, connectors: str = "", instances=("a", "
         f'<ssd:Connector name="{n}" kind="{k}">' + (f"<ssc:{t}/>" if typed else "") + "</ssd:Connector>"
         for n, (k, t) in kinds.items()
     )
+    hints = hints or {}
+
+    def hint(i: str) -> str:
+        if i not in hints:
+            return ""
+        osp = (
+            f'<ssc:Annotation type="com.opensimulationplatform"><osp:StepSizeHint value="{hints[i]}"/></ssc:Annotation>'
+        )
+        return f"<ssd:Annotations>{osp}</ssd:Annotations>"
+
     comps = "".join(
         f'<ssd:Component name="{i}" source="resources/types.fmu"><ssd:Connectors>{decl}</ssd:Connectors>'
-        "</ssd:Component>"
+        f"{hint(i)}</ssd:Component>"
         for i in instances
     )
     sysconn = f"<ssd:Connectors>{connectors}</ssd:Connectors>" if connectors else ""
@@ -131,6 +144,51 @@ def test_every_type_through_connections_matches_libcosim(types_fmu, tmp_path):
     assert np.max(np.abs(mine - theirs)) <= 1e-12
     assert ours["b.count"][-1] > 100 and ours["b.label"][-1].startswith("n=")  # b.tag came from a.label
     assert libcosimpy is not None
+
+
+def test_multi_rate_matches_libcosim(types_fmu, tmp_path):
+    """a steps every 2 base steps, b every 3 (osp:StepSizeHint), c every one: a -> b -> c.  libcosim's
+    rule (a link carries a value at multiples of the lcm of its ends' factors; a slow component's
+    inputs held over its step) gives c's trajectory at every point; a and b agree where all have
+    finished a step (libcosim's observer shows a slow component's outputs from the end of the step it
+    is in, ours the last finished step's)."""
+    libcosimpy = pytest.importorskip("libcosimpy")
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimObserver import CosimObserver
+
+    body = conn("a", "count", "b", "inc") + conn("a", "x", "b", "u") + conn("b", "x", "c", "u")
+    archive = ssp(tmp_path, types_fmu, body, instances=("a", "b", "c"), hints={"a": 2 * H, "b": 3 * H})
+    ours = simulate(archive, parameters={"a.u": 0.5})
+    ex = CosimExecution.from_ssp_file(str(archive))
+    idx = {s.name.decode(): s.index for s in ex.slave_infos()}
+    vr = {v.name.decode(): v.reference for v in ex.slave_variables(idx["a"])}
+    ex.real_initial_value(idx["a"], vr["u"], 0.5)
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    rows = []
+    for _ in range(N):
+        assert ex.step()
+        rows.append([obs.last_real_values(idx[i], [vr["x"]])[0] for i in "abc"])
+    theirs = np.array(rows)
+    mine = np.column_stack([ours[f"{i}.x"][1:] for i in "abc"])
+    assert np.max(np.abs(mine[:, 2] - theirs[:, 2])) <= 1e-12  # c, at every point
+    common = np.arange(5, N, 6)  # after steps 6, 12, ...: a and b have both just finished a step
+    assert np.max(np.abs(mine[common] - theirs[common])) <= 1e-12
+    single = simulate(archive, parameters={"a.u": 0.5}, step_sizes={"a": H, "b": H})
+    assert np.max(np.abs(single["c.x"] - ours["c.x"])) > 1e-4  # the rates changed the result
+    changes = np.flatnonzero(np.diff(ours["b.x"])) + 1  # b's output is held between its steps
+    assert changes.size > 5 and np.all(changes[:-1] % 3 == 0) and changes[-1] == N  # the last step: shortened
+    assert libcosimpy is not None
+
+
+def test_multi_rate_refusals_and_rounding(types_fmu, tmp_path):
+    archive = ssp(tmp_path, types_fmu, conn("a", "x", "b", "u"), hints={"b": 2 * H})
+    with pytest.raises(Exception, match="Gauss-Seidel steps every component at the base step"):
+        simulate(archive, algorithm="gauss-seidel")
+    with pytest.raises(SspError, match="step size for 'bb': no such component.*did you mean b"):
+        simulate(archive, step_sizes={"bb": 0.02})
+    with pytest.warns(UserWarning, match="steps at 0.02 s"):  # libcosim's rule: round down to a multiple
+        simulate(archive, step_sizes={"b": 0.025})
 
 
 def _jacobi_model(steps: int, a_u: float, speed: float):

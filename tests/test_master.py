@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 import tempfile
+import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -60,15 +62,37 @@ def test_true_state_cosimulation_matches_continuous_solution(archives):
         assert np.max(np.abs(err - analytic_tracking_error(t, e0, 2.0, order))) < 5e-4
 
 
+def with_step_size_hint(archive: Path, component: str, seconds: float, dest: Path) -> Path:
+    """A copy of ``archive`` whose SSD gives ``component`` an ``osp:StepSizeHint`` (libcosim's multi-rate)."""
+    with zipfile.ZipFile(archive) as zf:
+        entries = {i.filename: zf.read(i) for i in zf.infolist()}
+    ssd = entries["SystemStructure.ssd"].decode()
+    at = ssd.index("</ssd:Component>", ssd.index(f'<ssd:Component name="{component}"'))
+    hint = (
+        '<ssd:Annotations><ssc:Annotation type="com.opensimulationplatform">'
+        f'<osp:StepSizeHint value="{seconds!r}"/></ssc:Annotation></ssd:Annotations>'
+    )
+    entries["SystemStructure.ssd"] = (ssd[:at] + hint + ssd[at:]).encode()
+    with zipfile.ZipFile(dest, "w") as zf:
+        for name, data in entries.items():
+            zf.writestr(name, data)
+    return dest
+
+
 @pytest.mark.slow
-def test_libcosim_runs_the_same_system(archives):
-    """libcosim (a second, independent FMI host) gives the same trajectory as our Jacobi master."""
+@pytest.mark.parametrize("controller_step", [None, 5e-3], ids=["single-rate", "controller-at-5ms"])
+def test_libcosim_runs_the_same_system(archives, tmp_path, controller_step):
+    """libcosim (a second, independent FMI host) gives the same trajectory as our Jacobi master, also
+    with the controller stepping every 5 ms (osp:StepSizeHint, read by both)."""
     libcosimpy = pytest.importorskip("libcosimpy")  # in the test extra
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimObserver import CosimObserver
 
     n = 3000  # 3 s: through the hover hold and into tracking
-    ex = CosimExecution.from_ssp_file(str(archives["system"]))
+    archive = archives["system"]
+    if controller_step:
+        archive = with_step_size_hint(archive, "controller", controller_step, tmp_path / "multi_rate.ssp")
+    ex = CosimExecution.from_ssp_file(str(archive))
     obs = CosimObserver.create_last_value()
     ex.add_observer(obs)
     idx = {s.name.decode(): s.index for s in ex.slave_infos()}
@@ -77,16 +101,21 @@ def test_libcosim_runs_the_same_system(archives):
         "differentiator": ["X_hat", "d3X_hat", "psi_hat"],
         "controller": ["u1", "u2", "v1"],
     }
+    if controller_step:  # libcosim's observer shows a slow component's outputs early (see test_general_master)
+        del names["controller"]
     vrs = {c: {v.name.decode(): v.reference for v in ex.slave_variables(idx[c])} for c in names}
     rows = []
     for _ in range(n):
         assert ex.step()
         rows.append([x for c, ns in names.items() for x in obs.last_real_values(idx[c], [vrs[c][v] for v in ns])])
-    ours = ftq_fmu.run(archives["system"], stop=n * 1e-3, variables="all")
+    ours = ftq_fmu.run(archive, stop=n * 1e-3, variables="all", build=controller_step is None)
     cols = [f"{c}.{v}" for c, ns in names.items() for v in ns]
     mine = np.array([ours[c][1:] for c in cols]).T
     theirs = np.array(rows)
-    assert np.max(np.abs(mine - theirs)) <= 1e-9
+    assert np.max(np.abs(mine - theirs)) <= 1e-9  # measured: 4e-11 with the controller at 5 ms
+    if controller_step:
+        single = ftq_fmu.run(archives["system"], stop=n * 1e-3, variables=cols, build=False)
+        assert np.max(np.abs(np.array([single[c][1:] for c in cols]).T - mine)) > 1e-5  # the rate mattered
     assert np.max(np.abs(theirs[:, 0])) > 1e-6  # it moved
     assert libcosimpy is not None
 
