@@ -128,6 +128,24 @@ def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
         help="raise a limit of what a run may extract and parse (repeatable): "
         + ", ".join(f"{n} (default {getattr(DEFAULT_LIMITS, n):g})" for n in Limits.names()),
     )
+    ap.add_argument(
+        "--checkpoint",
+        type=Path,
+        metavar="FILE",
+        help="write the run's whole state to FILE every --checkpoint-every seconds (replaced atomically)",
+    )
+    ap.add_argument(
+        "--checkpoint-every",
+        type=float,
+        metavar="SECONDS",
+        help="simulated seconds between checkpoints (default: a tenth of the run)",
+    )
+    ap.add_argument(
+        "--resume",
+        type=Path,
+        metavar="FILE",
+        help="start from a checkpoint; an existing --output keeps its rows before the checkpoint's time",
+    )
     ap.add_argument("--no-build", action="store_true", help="do not (re)build this project's FMUs and archives")
     ap.add_argument("--strict-inputs", action="store_true", help="make unconnected inputs an error (default: warn)")
     ap.add_argument("--no-progress", action="store_true")
@@ -168,6 +186,12 @@ def _run_main(argv, project: bool) -> int:
     try:
         options["parameters"] = _parse_set(args.set)
         options["step_sizes"] = _parse_step_sizes(args.step_size)
+        if args.checkpoint_every is not None and args.checkpoint is None:
+            raise SspError("--checkpoint-every needs --checkpoint FILE")
+        if args.checkpoint is not None:
+            options["checkpoint"] = (args.checkpoint, args.checkpoint_every)
+        if args.resume is not None:
+            options["resume"] = args.resume
         options["overrides"] = [_parse_override(o) for o in args.override or []]
         options["limits"] = DEFAULT_LIMITS.with_text(args.limit)
         # every file the command writes is checked (and locked) before anything is built or run

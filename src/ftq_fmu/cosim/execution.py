@@ -143,6 +143,8 @@ class Execution:
         fmu_cache=None,
         override_connections: bool = False,
         step_sizes: dict[str, float] | None = None,
+        checkpoint=None,
+        resume=None,
     ) -> None:
         self.system = system
         exp = system.experiment
@@ -175,6 +177,14 @@ class Execution:
         self.override_connections = override_connections
         self.fmu_cache = fmu_cache
         self.step_factors = self._step_factors(dict(step_sizes or {}))
+        # checkpoint: (path, every seconds) - the run writes its state there every so often (checkpoint.py)
+        self.checkpoint_path, self.checkpoint_every = checkpoint if checkpoint else (None, None)
+        self.resume_from = None
+        if resume is not None:
+            from .checkpoint import Checkpoint
+
+            self.resume_from = resume if isinstance(resume, Checkpoint) else Checkpoint.read(resume)
+        self.checkpoints_written = 0
         self.slaves: dict[str, Slave] = {}
         self.time = self.t0
         self.step_index = 0
@@ -259,6 +269,20 @@ class Execution:
                 m.check_schedule(self.t0, self.h, self.n_steps)
         self._apply_parameters()
         self._check_inputs()
+        self._check_checkpointing()
+
+    def _check_checkpointing(self) -> None:
+        from .checkpoint import check_compatible, check_state_support
+
+        if self.checkpoint_path is not None:
+            every = self.checkpoint_every if self.checkpoint_every is not None else (self.t_end - self.t0) / 10
+            if not (isinstance(every, (int, float)) and math.isfinite(every) and every > 0):
+                raise SspError(f"checkpoint interval {every!r} must be a positive number of seconds")
+            self.checkpoint_steps = max(1, round(every / self.h))
+            check_state_support(self, "writing checkpoints")
+        if self.resume_from is not None:
+            check_state_support(self, "resuming from a checkpoint")
+            check_compatible(self, self.resume_from, "resume")
 
     @staticmethod
     def _check_parameter(slave: Slave, name: str, type_: str, value, where: str) -> None:
@@ -553,16 +577,24 @@ class Execution:
         try:
             self.initialize()
             view, observers = self.view, self.observers
+            first = 0
+            if self.resume_from is not None:
+                from .checkpoint import restore
+
+                restore(self, self.resume_from)
+                first = self.resume_from.step
             for ob in observers:
                 ob.start(view)
             h, t0 = self.h, self.t0
-            for k in range(self.n_steps + 1):
+            for k in range(first, self.n_steps + 1):
                 t = t0 + k * h
                 self.time, self.step_index = t, k
                 for ob in observers:
                     ob.observe(view, k, t)
                 if k == self.n_steps:
                     break
+                if self.checkpoint_path is not None and k > first and k % self.checkpoint_steps == 0:
+                    self.write_checkpoint(k, t)
                 if pending():
                     interrupts.check(t)
                 try:
@@ -588,6 +620,16 @@ class Execution:
                             raise
             finally:
                 self.close()  # the FMUs are terminated and freed, their folders removed, whatever happened
+
+    def write_checkpoint(self, k: int, t: float) -> None:
+        """The run's state at t_k into ``checkpoint_path``, atomically (the previous one stays until then)."""
+        from ..outputs import OutputFile
+        from .checkpoint import capture
+
+        data = capture(self, k, t).to_json().encode()
+        with OutputFile(self.checkpoint_path, "checkpoint") as out:
+            out.write_bytes(data)
+        self.checkpoints_written += 1
 
     def close(self) -> None:
         for s in self.slaves.values():

@@ -44,6 +44,7 @@ class Recorder(Observer):
         keep: bool = True,
         block: int = 2048,
         consumers=(),
+        keep_rows_before: float | None = None,
     ):
         if int(decimation) < 1:
             raise SspError(f"decimation must be a whole number >= 1, got {decimation!r}")
@@ -57,6 +58,9 @@ class Recorder(Observer):
         self.result: TimeSeries | None = None
         self.columns: list[str] = []
         self.last_time: float | None = None  # of the last recorded point
+        # a resumed run (checkpoint.py): the rows before this time come from the file ``output`` names
+        self.keep_rows_before = keep_rows_before
+        self.prefix = None
 
     def start(self, view) -> None:
         known = view.names()
@@ -82,6 +86,8 @@ class Recorder(Observer):
         self.count = 0
         self.kept: list[TimeSeries] = []
         self.sink = None
+        if self.output is not None and self.keep_rows_before is not None:
+            self.prefix = _earlier_rows(self.output.path, self.columns, self.keep_rows_before)
         if self.output is not None:
             values = (view.n_steps // self.decimation + 1) * len(self.columns)
             types = ["Real", *self.types]
@@ -135,6 +141,8 @@ class Recorder(Observer):
             raise
         if self.sink is not None:
             self.committed = self.sink.close()
+            if self.prefix is not None:
+                _prepend(self.committed, self.prefix)
         elif self.output is not None:
             self.output.discard()
         if self.keep:
@@ -143,6 +151,51 @@ class Recorder(Observer):
             text = {n: [v for b in blocks for v in b.text[n]] for n in self.text_names}
             self.result = TimeSeries(self.columns, data, error, ["Real", *self.types], text)
             self.kept = []
+
+
+def _earlier_rows(path: Path, columns: list[str], before: float):
+    """The rows of an earlier run's CSV ``path`` with time < ``before``, in a temporary file (None if
+    ``path`` does not exist); the file must have this run's columns."""
+    import tempfile
+
+    from ..timeseries import header
+
+    if not path.is_file():
+        return None
+    with open(path) as old:
+        if old.readline() != header(columns):
+            raise SspError(
+                f"{path} has other columns than this run records: resume into another --output, or record "
+                "the same variables"
+            )
+        kept = tempfile.TemporaryFile("w+")
+        last = None
+        for line in old:
+            last = float(line.split(",", 1)[0])
+            if last >= before:
+                break
+            kept.write(line)
+        else:  # the file ends before the checkpoint: the rows in between were never written
+            kept.close()
+            raise SspError(
+                f"{path} ends at t = {last!r} s, before the checkpoint's time: the rows in between are in no "
+                "file; resume into another --output (it then starts at the checkpoint)"
+            )
+    kept.seek(0)
+    return kept
+
+
+def _prepend(path: Path, earlier) -> None:
+    """``path`` with the rows of ``earlier`` put after its header (atomically)."""
+    import shutil
+
+    from ..outputs import OutputFile
+
+    with OutputFile(path, "CSV output") as out, open(path) as new, out.text() as fh:
+        fh.write(new.readline())
+        shutil.copyfileobj(earlier, fh)
+        shutil.copyfileobj(new, fh)
+    earlier.close()
 
 
 class ProgressObserver(Observer):

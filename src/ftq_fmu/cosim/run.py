@@ -149,14 +149,22 @@ def run_system(
     keep: bool = True,
     consumers=(),
     step_sizes: dict[str, float] | None = None,
+    checkpoint: tuple | None = None,
+    resume: str | Path | None = None,
 ) -> CosimResult:
     """Run a loaded system; a failing run's partial results are in ``exc.partial``.
 
     ``keep=False`` keeps no results in memory (they stream to ``output``); ``consumers`` get the
     recorded rows block by block (``Recorder``); ``step_sizes`` {component: seconds} steps components
-    at multiples of the base step (multi-rate, ``algorithm``)."""
+    at multiples of the base step (multi-rate, ``algorithm``).  ``checkpoint=(path, seconds)`` writes the
+    run's state to ``path`` every so many seconds; ``resume=path`` starts from such a checkpoint (its
+    rows before the checkpoint's time are kept from the existing ``output``: ``checkpoint.py``)."""
+    from .checkpoint import Checkpoint
+
+    resume = Checkpoint.read(resume) if resume is not None and not isinstance(resume, Checkpoint) else resume
     reserved = output if isinstance(output, OutputFile) or output is None else OutputFile(output, "CSV output")
-    recorder = Recorder(variables, decimation, reserved, keep=keep, consumers=consumers)
+    earlier = resume.time - 0.5 * resume.h if resume is not None else None
+    recorder = Recorder(variables, decimation, reserved, keep=keep, consumers=consumers, keep_rows_before=earlier)
     observers = [recorder] + ([ProgressObserver()] if progress else [])
     try:
         ex = Execution(
@@ -172,6 +180,8 @@ def run_system(
             fmu_cache=fmu_cache,
             override_connections=override_connections,
             step_sizes=step_sizes,
+            checkpoint=checkpoint,
+            resume=resume,
         )
     except BaseException:
         if reserved is not None:

@@ -204,6 +204,23 @@ class Slave:
                 raise Terminated(self.name, stopped if t <= stopped <= t + h else t)
         self.call("fmi2DoStep", lambda: _raise_status("fmi2DoStep", status), t)
 
+    # -- FMU state (checkpoints) ------------------------------------------------------------------
+    def serialized_state(self, t: float) -> bytes:
+        """The FMU's state now, serialized (fmi2GetFMUstate, fmi2SerializeFMUstate, fmi2FreeFMUstate)."""
+        state = self.call("fmi2GetFMUstate", self.fmu.getFMUState, t)
+        try:
+            return self.call("fmi2SerializeFMUstate", lambda: self.fmu.serializeFMUState(state), t)
+        finally:
+            self.call("fmi2FreeFMUstate", lambda: self.fmu.freeFMUState(state), t)
+
+    def restore_serialized_state(self, data: bytes, t: float) -> None:
+        """Set the FMU's state from bytes ``serialized_state`` gave (fmi2DeSerializeFMUstate, fmi2SetFMUstate)."""
+        state = self.call("fmi2DeSerializeFMUstate", lambda: self.fmu.deSerializeFMUstate(data), t)
+        try:
+            self.call("fmi2SetFMUstate", lambda: self.fmu.setFMUState(state), t)
+        finally:
+            self.call("fmi2FreeFMUstate", lambda: self.fmu.freeFMUState(state), t)
+
     def close(self) -> None:
         """terminate + freeInstance where allowed; never raises."""
         if _ROUTES.get(self.name) is self:
