@@ -212,3 +212,28 @@ def test_dask_workers_get_the_model_by_content_and_send_the_time_series_back(tmp
     series = sorted((tmp_path / "dask" / "cases").glob("*.csv"))
     assert [p.stem for p in series] == ["c0000", "c0001", "c0002", "c0003"]
     assert len(series[0].read_text().splitlines()) == 1 + 1501  # 1.5 s at 1 ms, header
+
+
+def test_a_sweep_varies_a_components_step_size(tmp_path):
+    """``step_size.<component>`` sweeps a component's own step (multi-rate): each case equals the
+    single run with that ``step_sizes``; a misspelt component stops the sweep before any case."""
+    import ftq_fmu
+
+    spec = small(
+        base="system.ssp",
+        stop=3.0,
+        options={**OPTIONS, "t_from": 2.7},
+        parameters={"step_size.controller": {"values": [0.001, 0.01]}},
+    )
+    rows = {r["case"]: r for r in run_sweep(spec, tmp_path / "s", "serial", progress=False).rows()}
+    assert [rows[c]["status"] for c in ("c0000", "c0001")] == ["ok", "ok"]
+    assert float(rows["c0000"]["rms_Z"]) != float(rows["c0001"]["rms_Z"])
+    alone = ftq_fmu.run(REPO / "system.ssp", stop=3.0, step_sizes={"controller": 0.01}, build=False)
+    from ftq_fmu.studies import QUADROTOR
+
+    expected = QUADROTOR.metrics(alone.results, {**OPTIONS, "t_from": 2.7})
+    assert float(rows["c0001"]["rms_Z"]) == pytest.approx(expected["rms_Z"], rel=1e-12)
+    bad = small(base="system.ssp", stop=3.0, parameters={"step_size.controler": {"values": [0.01]}})
+    with pytest.raises(Exception, match="step size for 'controler': no such component.*did you mean controller"):
+        run_sweep(bad, tmp_path / "bad", "serial", progress=False)
+    assert not (tmp_path / "bad" / "metrics.csv").exists()

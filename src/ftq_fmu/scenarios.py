@@ -350,6 +350,49 @@ def sensitivity(out: Path, workers: int = 2):
     }
 
 
+#: the FL controller's sampling periods of the multi-rate sweep (plant and differentiator at 1 ms)
+CONTROLLER_STEPS = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1)
+
+
+def controller_sampling(out: Path, workers: int = 2, steps=CONTROLLER_STEPS, stop: float = 20.0):
+    """The paper's "highly sensitive to sampling time" (Sec. 5), asked of the controller alone: the FL
+    controller sampled at 1 to 100 ms (a multi-rate run: ``step_size.controller``) while the plant and
+    the differentiator step at 1 ms; the tracking RMS of each case after the hold (t >= T_max + 5 s)."""
+    from .studies import OPTIONS
+    from .sweep.spec import SweepSpec
+
+    spec = SweepSpec(
+        base="system.ssp",
+        stop=stop,
+        root=str(REPO or SSP_DIR),
+        name="controller_sampling",
+        options={**OPTIONS, "pass_rms": 1e-2},
+        parameters={"step_size.controller": {"values": list(steps)}},
+    )
+    rows = sorted(_sweep_rows(spec, out, workers), key=lambda r: float(r["step_size.controller"]))
+    periods = [float(r["step_size.controller"]) for r in rows]
+    channels = ("X", "Y", "Z", "psi")
+    rms = {ch: [float(r[f"rms_{ch}"]) if r["status"] == "ok" else math.nan for r in rows] for ch in channels}
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for ch in channels:
+        ax.loglog([p * 1e3 for p in periods], rms[ch], "o-", label=ch)
+    failed = [p * 1e3 for p, r in zip(periods, rows) if r["status"] != "ok"]
+    for p in failed:
+        ax.axvline(p, color="red", ls="--", lw=1)
+    ax.set(
+        xlabel="FL controller sampling period [ms] (plant, differentiator: 1 ms)",
+        ylabel="tracking RMS after the hold [m, rad]",
+        title="Sensitivity to the controller's sampling time (multi-rate co-simulation)"
+        + ("\nred: the run failed" if failed else ""),
+    )
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path = save(fig, out / "controller_sampling.png")
+    return {"periods": periods, "rms": rms, "status": [r["status"] for r in rows], "rows": rows, "path": path}
+
+
 SENSITIVITY_NOTE = (
     "The differentiator's sub-steps see the measurement as the ramp between two samples (a first-order "
     "hold). Holding each sample flat over the sub-steps, as before, made the near-infinitely stiff "
@@ -602,11 +645,13 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
 
     res = {}
     todo = runs() + claims.runs(Run, archive_path)
-    with tqdm(total=len(todo) + 1 + robustness, desc="scenarios", unit="run", disable=not progress) as bar:
+    with tqdm(total=len(todo) + 2 + robustness, desc="scenarios", unit="run", disable=not progress) as bar:
         for r in run_isolated(todo, workers):
             res[r.name] = r
             bar.update(1)
         sens = sensitivity(out, workers)
+        bar.update(1)
+        sampling = controller_sampling(out, workers)
         bar.update(1)
         rob = robustness_map(out, workers) if robustness else None
         bar.update(1)
@@ -649,6 +694,20 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
         + SENSITIVITY_NOTE,
         "",
     ]
+    worst = {p: max(sampling["rms"][ch][i] for ch in sampling["rms"]) for i, p in enumerate(sampling["periods"])}
+    report += [
+        "### the controller's sampling time (multi-rate)",
+        "",
+        "The FL controller sampled every 1 to 100 ms while the plant and the differentiator step at 1 ms "
+        "(`step_size.controller`, a multi-rate co-simulation as libcosim runs it); largest tracking RMS "
+        "after the hold: "
+        + ", ".join(
+            f"{p * 1e3:g} ms: {'failed' if st != 'ok' else f'{worst[p]:.3g}'}"
+            for p, st in zip(sampling["periods"], sampling["status"])
+        )
+        + ". See `controller_sampling.png`.",
+        "",
+    ]
     if rob is not None:
         report += [
             "### robustness map (beyond the paper)",
@@ -659,6 +718,7 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
             "",
         ]
     report += [f"![{f.name}]({f.path.name})" for f in figs] + ["![sensitivity](sensitivity.png)"]
+    report += ["![controller sampling](controller_sampling.png)"]
     report += ["![robustness](robustness.png)", ""] if rob is not None else [""]
     outs.add(out / "report.md").write_text("\n".join(report))
     data = {
@@ -667,6 +727,11 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
         "noise_alpha40_evidence": evidence,
         "noise_note": NOISE_NOTE,
         "impulse_note": IMPULSE_NOTE,
+        "controller_sampling": {
+            "periods": sampling["periods"],
+            "rms": {ch: [_jsonable(v) for v in vs] for ch, vs in sampling["rms"].items()},
+            "status": sampling["status"],
+        },
     }
     if rob is not None:
         data["robustness"] = {
@@ -682,6 +747,7 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
         "runs": res,
         "figures": {f.name: f for f in figs},
         "sensitivity": sens,
+        "controller_sampling": sampling,
         "robustness": rob,
         "report": out / "report.md",
         "report_json": out / "report.json",

@@ -13,7 +13,7 @@ from pathlib import Path
 from ..errors import OptionError
 from ..outputs import OutputFile
 from .executors import run_dask, run_processes, run_serial
-from .spec import SPECIAL, SweepSpec
+from .spec import SweepSpec, is_experiment, step_sizes
 from .store import ResultsStore, digest
 from .study import GENERIC, Study
 
@@ -29,15 +29,19 @@ def check_spec(sd: dict, cases, study: Study = GENERIC) -> None:
     if not cases:
         return
     first = cases[0].params
-    names = [n for n in first if n not in SPECIAL]
+    names = [n for n in first if not is_experiment(n)]
     distinct = {n: list({_key(c.params[n]): c.params[n] for c in cases}.values()) for n in names}
-    experiments = {(c.params.get("step", sd.get("step")), c.params.get("stop", sd.get("stop"))) for c in cases}
+    experiments = {
+        (p.get("step", sd.get("step")), p.get("stop", sd.get("stop")), tuple(step_sizes(p).items()))
+        for p in (c.params for c in cases)
+    }
     cache = FmuCache()
     try:
         with open_model(sd["base_path"], sd.get("parameter_set")) as system:
             params = study.case_parameters(sd.get("options", {}), first)
-            for i, (step, stop) in enumerate(sorted(experiments, key=repr)):
-                with Execution(system, stop=stop, step=step, parameters=params, fmu_cache=cache) as ex:
+            for i, (step, stop, sizes) in enumerate(sorted(experiments, key=repr)):
+                kw = dict(stop=stop, step=step, parameters=params, fmu_cache=cache, step_sizes=dict(sizes))
+                with Execution(system, **kw) as ex:
                     for name, values in distinct.items() if i == 0 else ():
                         for value in values:
                             ex.resolve_parameter(name, value)

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from ..errors import FtqError
+from .spec import step_sizes
 from .study import GENERIC, Study
 
 _WORKER: dict = {}
@@ -116,7 +117,10 @@ def run_case(spec: dict, case_id: str, params: dict, out_dir: str | None = None,
         stop = params.get("stop", spec.get("stop"))
         path = Path(out_dir) / "cases" / f"{case_id}.csv" if out_dir and spec.get("timeseries") else None
         parameters = study.case_parameters(options, params)
-        res = run_system(system, stop=stop, step=step, parameters=parameters, output=path, fmu_cache=cache)
+        sizes = step_sizes(params)
+        res = run_system(
+            system, stop=stop, step=step, parameters=parameters, output=path, fmu_cache=cache, step_sizes=sizes
+        )
         row.update(study.metrics(res.results, options))
         row["sim_time"] = float(res.results.time[-1])
         row["status"] = "ok"

@@ -18,6 +18,7 @@ TOML (or JSON) file, e.g. ``sweeps/smoke.toml``::
     "plant.noise_seed" = { random = { low = 0, high = 1000, n = 8, integer = true } }
     "differentiator.substeps" = { values = [1, 2] }
     "step" = { grid = { start = 0.001, stop = 0.004, num = 4 } }   # "step": the communication step
+    "step_size.controller" = { values = [0.002, 0.005] }          # a component's own step (multi-rate)
 
 Case ids are stable: ``c0000``, ``c0001``, ... in the order the cases are generated.
 """
@@ -35,6 +36,19 @@ from ..config import load_mapping
 from ..errors import FtqError, did_you_mean
 
 SPECIAL = ("step", "stop")  # swept names that vary the experiment, not an FMU parameter
+STEP_SIZE = "step_size."  # "step_size.<component>": that component's step (multi-rate), not a parameter
+
+
+def is_experiment(name: str) -> bool:
+    """Whether a swept name varies the experiment (step, stop, a component's step size)."""
+    return name in SPECIAL or name.startswith(STEP_SIZE)
+
+
+def step_sizes(params: dict) -> dict[str, float]:
+    """{component: seconds} of a case's ``step_size.<component>`` entries."""
+    return {k[len(STEP_SIZE) :]: float(v) for k, v in params.items() if k.startswith(STEP_SIZE)}
+
+
 MAX_CASES = 100_000  # default limit of a sweep's size (``--max-cases``)
 #: the kinds of a swept parameter and the keys of each (None: a plain list)
 KINDS = {"values": None, "grid": ("start", "stop", "num", "log"), "random": ("low", "high", "n", "integer")}

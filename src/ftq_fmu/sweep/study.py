@@ -15,12 +15,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .spec import SPECIAL
+from .spec import is_experiment
 
 
 def swept_parameters(options: dict, params: dict) -> dict:
-    """A case's FMU parameters: its swept values, without ``step`` and ``stop`` (the engine's own)."""
-    return {k: v for k, v in params.items() if k not in SPECIAL}
+    """A case's FMU parameters: its swept values, without ``step``, ``stop`` and ``step_size.*`` (the
+    engine's own)."""
+    return {k: v for k, v in params.items() if not is_experiment(k)}
 
 
 def no_metrics(results, options: dict) -> dict:
