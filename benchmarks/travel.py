@@ -101,7 +101,7 @@ with open_model(build_system("system")) as system:
     ex.initialize()
     t0 = time.perf_counter()
     for k in range(ex.n_steps):
-        ex.algorithm.step(ex, k, ex.t0 + k * ex.h, ex.h)
+        ex.algorithm.do_step(ex.t0 + k * ex.h)
     print(time.perf_counter() - t0)
     ex.close()
 """

@@ -212,13 +212,13 @@ def test_an_observer_failing_at_the_end_still_closes_the_fmus(archive, tmp_path,
     """An error while the CSV is closed: the FMUs are terminated and freed, their folders removed."""
     import tempfile
 
-    from ftq_fmu.cosim import slave as slave_mod
+    from ftq_fmu.cosim import simulator as slave_mod
     from ftq_fmu.timeseries import CsvSink
 
     monkeypatch.setattr(tempfile, "tempdir", str(private_tmp))
     closed = []
-    real_close = slave_mod.Slave.close
-    monkeypatch.setattr(slave_mod.Slave, "close", lambda self: (closed.append(self.name), real_close(self))[1])
+    real_close = slave_mod.Simulator.close
+    monkeypatch.setattr(slave_mod.Simulator, "close", lambda self: (closed.append(self.name), real_close(self))[1])
 
     def broken(self):
         raise OutputError("CSV output: writing failed: simulated")

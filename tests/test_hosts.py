@@ -324,10 +324,14 @@ def test_master_defuses_pythonfmus_exit_time_use_after_free(types_fmu, tmp_path)
     found corrupted ("corrupted double-linked list", seen once in CI).  The master preloads the fix
     before it loads a pythonfmu FMU that is not ours."""
 
+    from ftq_fmu.fmu.native import exitfix_library
+
+    assert exitfix_library() is not None  # the FMU build compiles it; the master only loads it
+
     def invalid_accesses_at_exit(preload: bool) -> int:
         code = (
             "import ftq_fmu.fmu.native as n\n"
-            + ("" if preload else "n.preload_exitfix = lambda: False\n")
+            + ("" if preload else "n.preload_exitfix = lambda build=True: False\n")
             + f"from ftq_fmu.cosim.run import simulate\nsimulate({str(types_fmu)!r}, stop=0.01)\n"
         )
         proc = subprocess.run(

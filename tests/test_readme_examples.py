@@ -48,11 +48,11 @@ def _env() -> dict:
 
 
 def test_the_examples_are_there():
-    assert len(commands()) == 7
+    assert len(commands()) == 10
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("index", range(7))
+@pytest.mark.parametrize("index", range(10))
 def test_running_systems_example(workdir, index):
     cmd = commands()[index]
     args = shlex.split(cmd, comments=True)

@@ -1,17 +1,21 @@
 """A fixed-step co-simulation master for FMI 2.0 CS FMUs described by an SSP, built on fmpy.
 
-Shaped like libcosim: an ``Execution`` owns the instantiated components (their FMI lifecycle is on
-``Slave``), their values and time; an algorithm (``JacobiAlgorithm``, ``GaussSeidelAlgorithm``) owns
-the connections and steps the components; observers record or report and manipulators inject
+Shaped like libcosim: the system's ``Wiring`` (checks, stores, links; nothing instantiated), one
+``Simulator`` per FMU instance (its FMI calls, its batched get/set, its state), an algorithm
+(``JacobiAlgorithm``, multi-rate; ``GaussSeidelAlgorithm``) that owns the simulators and the
+transfers and answers ``do_step(t)`` with the step it took, and a thin ``Execution`` (lifecycle,
+loop, observers, manipulators, checkpoints).  Observers record or report and manipulators inject
 scenarios, both through a narrow ``View``.  ``simulate`` runs any SSP or FMU.  It knows nothing
 about quadrotors.
 """
 
 from .algorithm import GaussSeidelAlgorithm, JacobiAlgorithm
-from .execution import Execution, View, simulate_system
+from .execution import Execution, View
 from .manipulators import ScheduledOverride, load_scenario
 from .observers import Observer, ProgressObserver, Recorder
 from .run import CosimResult, open_model, run_system, simulate
+from .simulator import Simulator
+from .wiring import Wiring
 
 __all__ = [
     "CosimResult",
@@ -26,6 +30,7 @@ __all__ = [
     "load_scenario",
     "open_model",
     "run_system",
+    "Simulator",
+    "Wiring",
     "simulate",
-    "simulate_system",
 ]

@@ -1,7 +1,14 @@
 """Fixed-step co-simulation algorithms.  Time is t_k = t0 + k h (no accumulated drift).
 
-As in libcosim, the algorithm owns the connections: ``prepare`` receives the execution's links and
-compiles them into transfers; ``initialize`` exchanges initial values; ``step`` advances.
+As in libcosim (``cosim::algorithm``), an algorithm owns the simulators and the transfers between
+them: ``setup`` hands it the simulators, the wiring's links and the stores; ``initialize(t0)``
+exchanges initial values; ``do_step(t)`` advances every simulator that is due from t and returns
+the step it took (the base step h).  Its step counter (libcosim's ``stepCounter_``) is its whole
+state (``export_state``/``import_state``: checkpoints).  ``manipulate(t)`` is called where the
+inputs are about to be set: the execution's manipulators change them there.
+
+To write an algorithm: subclass ``FixedStepAlgorithm``, implement ``do_step`` (and ``setup``
+where it needs more than the links), and register it in ``ALGORITHMS``.
 
 - ``JacobiAlgorithm`` (default): every component advances from t_k with inputs taken from the
   outputs all components published at t_k; one batched set, doStep and get per FMU per step.
@@ -25,48 +32,75 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import OptionError
+from ..errors import FmuError, OptionError
 from .connections import Transfer
-from .slave import Terminated
+from .simulator import Simulator, Terminated
 
 
 class FixedStepAlgorithm:
-    """Shared parts: the links, the initial exchange, stepping one component."""
+    """Shared parts: the simulators, the transfers, the initial exchange, the finiteness check."""
 
     name = "fixed-step"
 
-    def prepare(self, ex, links) -> None:
-        self.links = list(links)
-        self.names = list(ex.slaves)
+    def setup(self, simulators: dict[str, Simulator], wiring, stores: dict, manipulate, h: float, n_steps: int):
+        self.simulators = simulators
+        self.names = list(simulators)
+        self.wiring, self.stores, self.manipulate = wiring, stores, manipulate
+        self.h, self.n_steps = h, n_steps
+        self.links = list(wiring.links)
         self.all = Transfer(self.links)
-        self.factors = {name: ex.step_factors.get(name, 1) for name in self.names}
+        self.factors = {name: wiring.step_factors.get(name, 1) for name in self.names}
         self.multi_rate = any(f > 1 for f in self.factors.values())
         periods = sorted({ln.period for ln in self.links})
         self.by_period = [(p, Transfer([ln for ln in self.links if ln.period == p])) for p in periods]
-        self.n_steps = ex.n_steps
+        self.counter = 0
 
-    def initialize(self, ex, t0: float) -> None:
+    def export_state(self) -> dict:
+        return {"type": self.name, "step_counter": self.counter}
+
+    def import_state(self, state: dict) -> None:
+        self.counter = int(state["step_counter"])
+
+    def initialize(self, t0: float) -> None:
         """Exchange outputs to inputs until the inputs no longer change (one round per component
         is enough for any chain of direct feedthrough)."""
         previous = None
+        sims = self.simulators.values()
         for _ in range(len(self.names) + 1):
-            for name in self.names:
-                ex.get_outputs(name, t0)
-            self.all.apply(ex.stores)
-            ex.apply_manipulators(0, t0)
-            current = [np.copy(v) if isinstance(v, np.ndarray) else list(v) for v in ex.stores.values()]
+            for sim in sims:
+                sim.read_outputs(t0)
+            self.all.apply(self.stores)
+            self.manipulate(t0)
+            current = [np.copy(v) if isinstance(v, np.ndarray) else list(v) for v in self.stores.values()]
             if previous is not None and all(np.array_equal(a, b) for a, b in zip(previous, current)):
                 break
             previous = current
-            for name in self.names:
-                ex.set_inputs(name, t0)
+            for sim in sims:
+                sim.write_inputs(t0)
+
+    def do_step(self, t: float) -> float:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def check_finite(self, t: float) -> None:
+        """Stop with an FmuError naming the component and outputs if any Real value is NaN or infinite."""
+        real = self.stores["Real"]
+        if np.isfinite(real.sum()) or np.all(np.isfinite(real)):
+            return
+        for name in self.names:
+            bad = [
+                n
+                for n, sl in self.wiring.slots.items()
+                if n.partition(".")[0] == name and sl.type == "Real" and not np.isfinite(real[sl.index])
+            ]
+            if bad:
+                raise FmuError(name, "fmi2GetReal", t, f"non-finite output(s) {bad}", self.simulators[name].log)
 
     @staticmethod
-    def _step_all(ex, names, t: float, h: float) -> None:
+    def _step_all(sims, t: float, h: float) -> None:
         stop = None
-        for name in names:
+        for sim in sims:
             try:
-                ex.do_step(name, t, h)
+                sim.do_step(t, h)
             except Terminated as exc:
                 stop = stop or exc
         if stop is not None:
@@ -76,49 +110,55 @@ class FixedStepAlgorithm:
 class JacobiAlgorithm(FixedStepAlgorithm):
     name = "jacobi"
 
-    def step(self, ex, k: int, t: float, h: float) -> None:
+    def do_step(self, t: float) -> float:
         if self.multi_rate:
-            return self._step_multi_rate(ex, k, t, h)
-        self.all.apply(ex.stores)
-        ex.apply_manipulators(k, t)
-        names = self.names
-        for name in names:
-            ex.set_inputs(name, t)
+            return self._do_step_multi_rate(t)
+        h = self.h
+        self.all.apply(self.stores)
+        self.manipulate(t)
+        sims = self.simulators.values()
+        for sim in sims:
+            sim.write_inputs(t)
         stop = None
         try:
-            self._step_all(ex, names, t, h)
+            self._step_all(sims, t, h)
         except Terminated as exc:
             stop = exc
         t1 = t + h
-        for name in names:
-            ex.get_outputs(name, t1)
-        ex.check_finite(t1)
+        for sim in sims:
+            sim.read_outputs(t1)
+        self.counter += 1
+        self.check_finite(t1)
         if stop is not None:
             raise stop
+        return h
 
-    def _step_multi_rate(self, ex, k: int, t: float, h: float) -> None:
+    def _do_step_multi_rate(self, t: float) -> float:
+        k, h = self.counter, self.h
         for period, transfer in self.by_period:
             if k % period == 0:
-                transfer.apply(ex.stores)
-        ex.apply_manipulators(k, t)
+                transfer.apply(self.stores)
+        self.manipulate(t)
         factors, last = self.factors, self.n_steps
-        stepping = [name for name in self.names if k % factors[name] == 0]
-        for name in stepping:
-            ex.set_inputs(name, t)
+        stepping = [self.simulators[name] for name in self.names if k % factors[name] == 0]
+        for sim in stepping:
+            sim.write_inputs(t)
         stop = None
-        for name in stepping:
-            n = min(factors[name], last - k)  # the last step ends at the stop time
+        for sim in stepping:
+            n = min(factors[sim.name], last - k)  # the last step ends at the stop time
             try:
-                ex.do_step(name, t, n * h)  # as libcosim: the base step times the factor
+                sim.do_step(t, n * h)  # as libcosim: the base step times the factor
             except Terminated as exc:
                 stop = stop or exc
         t1 = t + h
         for name in self.names:
             if (k + 1) % factors[name] == 0 or k + 1 == last:
-                ex.get_outputs(name, t1)
-        ex.check_finite(t1)
+                self.simulators[name].read_outputs(t1)
+        self.counter += 1
+        self.check_finite(t1)
         if stop is not None:
             raise stop
+        return h
 
 
 def gauss_seidel_order(components: list[str], connections) -> list[str]:
@@ -143,8 +183,8 @@ class GaussSeidelAlgorithm(FixedStepAlgorithm):
     def __init__(self, order: list[str] | None = None) -> None:
         self.order = order
 
-    def prepare(self, ex, links) -> None:
-        super().prepare(ex, links)
+    def setup(self, simulators, wiring, stores, manipulate, h, n_steps) -> None:
+        super().setup(simulators, wiring, stores, manipulate, h, n_steps)
         if self.multi_rate:
             slow = {n: f for n, f in self.factors.items() if f > 1}
             raise OptionError(
@@ -152,27 +192,31 @@ class GaussSeidelAlgorithm(FixedStepAlgorithm):
                 "of it (osp:StepSizeHint or --step-size): run them with the Jacobi algorithm"
             )
         if self.order is None:
-            self.order = gauss_seidel_order(list(ex.slaves), ex.system.connections)
-        into = {name: {slot for group in ex.in_ops[name].values() for _, slot in group} for name in ex.slaves}
+            self.order = gauss_seidel_order(self.names, wiring.system.connections)
+        into = {name: {slot for group in wiring.inputs[name].values() for _, slot in group} for name in self.names}
         self.transfers = {name: Transfer([ln for ln in self.links if ln.target in into[name]]) for name in self.order}
 
-    def step(self, ex, k: int, t: float, h: float) -> None:
+    def do_step(self, t: float) -> float:
+        h = self.h
         t1 = t + h
         stop = None
         for name in self.order:
             transfer = self.transfers[name]
             if not transfer.empty:
-                transfer.apply(ex.stores)
-            ex.apply_manipulators(k, t)
-            ex.set_inputs(name, t)
+                transfer.apply(self.stores)
+            self.manipulate(t)
+            sim = self.simulators[name]
+            sim.write_inputs(t)
             try:
-                ex.do_step(name, t, h)
+                sim.do_step(t, h)
             except Terminated as exc:
                 stop = stop or exc
-            ex.get_outputs(name, t1)
-        ex.check_finite(t1)
+            sim.read_outputs(t1)
+        self.counter += 1
+        self.check_finite(t1)
         if stop is not None:
             raise stop
+        return h
 
 
 ALGORITHMS = {"jacobi": JacobiAlgorithm, "gauss-seidel": GaussSeidelAlgorithm, "gauss_seidel": GaussSeidelAlgorithm}

@@ -88,7 +88,7 @@ def check_state_support(ex, what: str) -> None:
     """Refuse, naming them, the components whose FMUs cannot get, set and serialize their state."""
     missing = [
         f"{name} ({s.md.coSimulation.modelIdentifier})"
-        for name, s in ex.slaves.items()
+        for name, s in ex.simulators.items()
         if not (s.md.coSimulation.canGetAndSetFMUstate and s.md.coSimulation.canSerializeFMUstate)
     ]
     if missing:
@@ -101,20 +101,21 @@ def check_state_support(ex, what: str) -> None:
 
 def capture(ex, k: int, t: float) -> Checkpoint:
     """The execution's state at the communication point t_k (before the step from it)."""
-    fmus = {name: {"guid": s.md.guid, "state": s.serialized_state(t)} for name, s in ex.slaves.items()}
+    fmus = {name: {"guid": s.md.guid, "state": s.serialized_state(t)} for name, s in ex.simulators.items()}
     stores = {kind: (v.tolist() if isinstance(v, np.ndarray) else list(v)) for kind, v in ex.stores.items()}
     return Checkpoint(ex.system.ssd_path.name, t, k, ex.t0, ex.h, dict(ex.step_factors), fmus, stores)
+    # (the algorithm's state is its step counter, k: restore sets it)
 
 
 def check_compatible(ex, cp: Checkpoint, label: str) -> None:
     """The checkpoint was taken in a run of this system, in the same time frame."""
     problems = []
-    if set(cp.fmus) != set(ex.slaves):
-        problems.append(f"its components {sorted(cp.fmus)} are not the system's {sorted(ex.slaves)}")
+    if set(cp.fmus) != set(ex.simulators):
+        problems.append(f"its components {sorted(cp.fmus)} are not the system's {sorted(ex.simulators)}")
     else:
         problems += [
             f"component {n!r} was FMU {cp.fmus[n]['guid']}, now {s.md.guid}"
-            for n, s in ex.slaves.items()
+            for n, s in ex.simulators.items()
             if cp.fmus[n]["guid"] != s.md.guid
         ]
     if not math.isclose(cp.t0, ex.t0, abs_tol=1e-12) or not math.isclose(cp.h, ex.h, rel_tol=1e-12):
@@ -129,8 +130,9 @@ def check_compatible(ex, cp: Checkpoint, label: str) -> None:
 
 def restore(ex, cp: Checkpoint) -> None:
     """Set every FMU's state and the stores from ``cp`` (after ``ex.initialize``)."""
-    for name, s in ex.slaves.items():
+    for name, s in ex.simulators.items():
         s.restore_serialized_state(cp.fmus[name]["state"], cp.time)
+    ex.algorithm.import_state({"step_counter": cp.step})
     for kind, values in cp.stores.items():
         store = ex.stores[kind]
         if len(values) != len(store):

@@ -59,13 +59,13 @@ class ScheduledOverride:
 
     def bind(self, view) -> None:
         """Resolve the target (called once, in initialisation)."""
-        from .execution import coerce_to
+        from .wiring import coerce_to
 
         self.input = view.input(self.target)
         self.value = coerce_to(self.input.slot.type, self.value, f"override of {self.target}")
         self.base = self.input.get()
 
-    def apply(self, view, k: int, t: float) -> None:
+    def apply(self, view, t: float) -> None:
         if self.start - _EPS <= t < self.end - _EPS:
             self.input.set(self.value)
         elif not self.input.fed:

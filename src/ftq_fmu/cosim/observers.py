@@ -1,4 +1,9 @@
-"""Observers see every communication point through the execution's ``View``: record, report."""
+"""Observers see every communication point through the execution's ``View``: record, report.
+
+An observer works on time: ``observe(view, t)`` at every communication point (``view.step_size`` is
+the step just taken, ``view.base_step`` the base step), ``force=True`` at a final point a terminate
+request made.  To write one: subclass ``Observer`` and give it to ``Execution(observers=...)`` or
+``run_system(consumers=...)`` for recorded blocks."""
 
 from __future__ import annotations
 
@@ -14,7 +19,7 @@ from ..timeseries import CsvSink, TimeSeries
 class Observer:
     def start(self, view) -> None: ...
 
-    def observe(self, view, k: int, t: float, force: bool = False) -> None: ...
+    def observe(self, view, t: float, force: bool = False) -> None: ...
 
     def finish(self, view, error: BaseException | None) -> None: ...
 
@@ -89,12 +94,13 @@ class Recorder(Observer):
         if self.output is not None and self.keep_rows_before is not None:
             self.prefix = _earlier_rows(self.output.path, self.columns, self.keep_rows_before)
         if self.output is not None:
-            values = (view.n_steps // self.decimation + 1) * len(self.columns)
+            points = round((view.stop_time - view.start_time) / view.base_step)
+            values = (points // self.decimation + 1) * len(self.columns)
             types = ["Real", *self.types]
             self.sink = CsvSink(self.output.path, self.columns, types, values >= self.BACKGROUND_VALUES, self.output)
 
-    def observe(self, view, k: int, t: float, force: bool = False) -> None:
-        if k % self.decimation == 0 or force:
+    def observe(self, view, t: float, force: bool = False) -> None:
+        if force or round((t - view.start_time) / view.base_step) % self.decimation == 0:
             self.last_time = t
             row = self.rows[self.count]
             row[0] = t
@@ -208,11 +214,12 @@ class ProgressObserver(Observer):
     def start(self, view) -> None:
         from tqdm import tqdm
 
-        self.bar = tqdm(total=view.n_steps, unit="step", desc="co-simulation", disable=self.disable, mininterval=0.5)
+        self.n = round((view.stop_time - view.start_time) / view.base_step)
+        self.bar = tqdm(total=self.n, unit="step", desc="co-simulation", disable=self.disable, mininterval=0.5)
         self.last = 0
-        self.n = view.n_steps
 
-    def observe(self, view, k: int, t: float, force: bool = False) -> None:
+    def observe(self, view, t: float, force: bool = False) -> None:
+        k = round((t - view.start_time) / view.base_step)
         if k - self.last >= self.every or k == self.n or force:
             self.bar.update(k - self.last)
             self.bar.set_postfix_str(f"t={t:.3f}s", refresh=False)

@@ -24,6 +24,7 @@ from ..timeseries import TimeSeries
 from .execution import Execution
 from .manipulators import ScheduledOverride, load_scenario
 from .observers import ProgressObserver, Recorder
+from .wiring import Wiring
 
 
 @dataclass
@@ -48,7 +49,7 @@ def fmu_system(path: Path) -> System:
     from fmpy import read_model_description
 
     from ..ssp.archive import check_model_description
-    from .slave import check_fmu_description
+    from .simulator import check_fmu_description
 
     try:
         with zipfile.ZipFile(path) as zf:
@@ -115,19 +116,28 @@ def check_system(root: str | Path, ssd_name: str = "SystemStructure.ssd") -> tup
     parameter against its FMU's variables: name, causality, type), once for the default sets and once
     per named parameter set; return the set names.  The first problem is an ``SspError``."""
     from ..ssp.reader import load_system
-    from .slave import FmuCache
+    from .simulator import FmuCache
 
     cache = FmuCache()  # each FMU is extracted once for all the sets
     try:
         names = load_system(root, ssd_name).parameter_sets
         for name in (None, *names):
-            system = load_system(root, ssd_name, name)
-            exp = system.experiment
-            stop = exp.stop_time if exp.stop_time is not None else exp.start_time + 1.0
-            Execution(system, stop=stop, step=exp.step_size or stop - exp.start_time, fmu_cache=cache).close()
+            check_wiring(load_system(root, ssd_name, name), cache)
     finally:
         cache.close()
     return names
+
+
+def check_wiring(system: System, cache, step: float | None = None, **kwargs) -> Wiring:
+    """The system's ``Wiring`` from its FMUs' model descriptions (extracted once into ``cache``),
+    nothing instantiated: every problem a run would find before it loads a binary is an ``SspError``."""
+    label = system.ssd_path.name
+    descriptions = {
+        name: cache.get(comp.fmu_path, name, f"{label}:{comp.line} (component {name!r}, {comp.source})")[1]
+        for name, comp in system.components.items()
+    }
+    exp = system.experiment
+    return Wiring(system, descriptions, step or exp.step_size or 1.0, **kwargs)
 
 
 def run_system(

@@ -22,9 +22,9 @@ def check_spec(sd: dict, cases, study: Study = GENERIC) -> None:
     """Every swept name is a settable variable of the base system, and every one of its values is
     of its type and range; every (step, stop) divides the experiment (checked on the FMUs' model
     descriptions, nothing instantiated) - all before the first case runs; else SspError (exit 2)."""
-    from ..cosim.execution import Execution
-    from ..cosim.run import open_model
-    from ..cosim.slave import FmuCache
+    from ..cosim.execution import experiment_frame
+    from ..cosim.run import check_wiring, open_model
+    from ..cosim.simulator import FmuCache
 
     if not cases:
         return
@@ -40,11 +40,11 @@ def check_spec(sd: dict, cases, study: Study = GENERIC) -> None:
         with open_model(sd["base_path"], sd.get("parameter_set")) as system:
             params = study.case_parameters(sd.get("options", {}), first)
             for i, (step, stop, sizes) in enumerate(sorted(experiments, key=repr)):
-                kw = dict(stop=stop, step=step, parameters=params, fmu_cache=cache, step_sizes=dict(sizes))
-                with Execution(system, **kw) as ex:
-                    for name, values in distinct.items() if i == 0 else ():
-                        for value in values:
-                            ex.resolve_parameter(name, value)
+                h = experiment_frame(system, None, stop, step)[2]
+                wiring = check_wiring(system, cache, h, parameters=params, step_sizes=dict(sizes))
+                for name, values in distinct.items() if i == 0 else ():
+                    for value in values:
+                        wiring.resolve_parameter(name, value)
     finally:
         cache.close()
 

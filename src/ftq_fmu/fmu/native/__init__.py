@@ -20,18 +20,21 @@ HERE = Path(__file__).resolve().parent
 _LOADED: list = []
 
 
-def exitfix_library() -> Path | None:
-    """``libftq_exitfix.so`` for this machine, compiled once into the user cache; None without cc."""
+def exitfix_library(build: bool = True) -> Path | None:
+    """``libftq_exitfix.so`` for this machine in the user cache, compiled there once (by the FMU
+    build); ``build=False`` (the master) only finds it.  None without it (or without cc)."""
     from ...paths import build_lock, cache_dir
     from ..build import c_compiler
 
-    cc = c_compiler()
-    if cc is None:
-        return None
     source = HERE / "ftq_exitfix.c"
     tag = hashlib.sha256(source.read_bytes()).hexdigest()[:12]
     folder = cache_dir() / "native"
     lib = folder / f"libftq_exitfix-{tag}.so"
+    if not build:
+        return lib if lib.is_file() else None
+    cc = c_compiler()
+    if cc is None:
+        return None
     with build_lock(folder):
         if not lib.is_file():
             fd, tmp = tempfile.mkstemp(suffix=".so", dir=folder)
@@ -44,11 +47,12 @@ def exitfix_library() -> Path | None:
     return lib
 
 
-def preload_exitfix() -> bool:
-    """Load the exit fix into this process with RTLD_GLOBAL (once); False where it cannot be built."""
+def preload_exitfix(build: bool = True) -> bool:
+    """Load the exit fix into this process with RTLD_GLOBAL (once); False where there is none
+    (``build=False``: where the FMU build has not compiled it)."""
     if _LOADED:
         return True
-    lib = exitfix_library()
+    lib = exitfix_library(build)
     if lib is None:
         return False
     _LOADED.append(ctypes.CDLL(str(lib), mode=ctypes.RTLD_GLOBAL))

@@ -1,4 +1,6 @@
-"""One FMU instance: extraction, instantiation with a capturing logger, the FMI 2.0 lifecycle.
+"""The master's handle on one FMU instance (``Simulator``): extraction, instantiation with a
+capturing logger, the FMI 2.0 lifecycle, the batched exchange of its values with the master's
+stores, and its FMU state.  (The FMU's own side, inside the FMU, is ``ftq_fmu.fmu.slave_base``.)
 
 Every FMI call goes through ``call``: a failing status becomes an ``FmuError`` naming the
 component, the call and the time, with the messages the FMU logged; after ``fmi2Fatal`` (or an
@@ -38,6 +40,7 @@ from fmpy.fmi2 import (
 
 from ..errors import FmuError, SspError
 from ..ssp.archive import check_model_description, safe_extract
+from .quirks import quirks_for
 
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 #: how each FMI type is stored and exchanged (Enumeration travels as Integer)
@@ -61,7 +64,7 @@ _libc.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
 _libc.free.argtypes = [ctypes.c_void_p]
 
 
-class Slave:
+class Simulator:
     """An FMI 2.0 co-simulation FMU instance named after its SSP component."""
 
     def __init__(self, name: str, fmu_path: Path, source_label: str, cache: FmuCache | None = None) -> None:
@@ -78,15 +81,15 @@ class Slave:
         self.cache = cache
         if cache is not None:
             self.unzip_dir, self.md = cache.get(self.fmu_path, name, source_label)
-            self.variables = {v.name: v for v in self.md.modelVariables}
-            return
-        self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"ftq_fmu_{name}_"))
-        try:
-            self.md = extract_and_read(self.fmu_path, self.unzip_dir, name, source_label)
-            self.variables = {v.name: v for v in self.md.modelVariables}
-        except BaseException:
-            self.cleanup_files()
-            raise
+        else:
+            self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"ftq_fmu_{name}_"))
+            try:
+                self.md = extract_and_read(self.fmu_path, self.unzip_dir, name, source_label)
+            except BaseException:
+                self.cleanup_files()
+                raise
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.quirks = quirks_for(self.md)
 
     # -- lifecycle -----------------------------------------------------------------------------
     def _record(self, status: int, message: bytes | None) -> None:
@@ -95,10 +98,7 @@ class Slave:
         self.log.append(f"[{label}] {text}")
 
     def instantiate(self) -> None:
-        if (self.md.generationTool or "").startswith("PythonFMU"):
-            from ..fmu.native import preload_exitfix  # before the binary loads: see that module
-
-            preload_exitfix()
+        self.quirks.before_load()
         cwd = os.getcwd()
         try:
             self.fmu = FMU2Slave(
@@ -232,11 +232,8 @@ class Slave:
             except Exception:  # noqa: BLE001
                 pass
             try:
-                if self.initialized or not (self.md.generationTool or "").startswith("PythonFMU"):
-                    self.fmu.freeInstance()
-                # else: pythonfmu 0.7.0 crashes (SIGSEGV in PySlaveInstance::clearLogBuffer) freeing an
-                # instance that never left instantiation while another pythonfmu FMU is loaded (measured);
-                # that instance is left to the process exit
+                if self.initialized or self.quirks.free_before_initialization:
+                    self.fmu.freeInstance()  # (else left to the process exit: quirks.py)
             except Exception:  # noqa: BLE001
                 pass
         self.instantiated = self.initialized = False
@@ -247,7 +244,48 @@ class Slave:
         if self.cache is None:  # a cache owns (and later removes) its folders
             shutil.rmtree(self.unzip_dir, ignore_errors=True)
 
-    # -- batched numeric access ----------------------------------------------------------------
+    # -- batched exchange with the master's stores ----------------------------------------------
+    def bind_exchange(self, stores: dict, outputs: dict, inputs: dict) -> None:
+        """Bind one batched fmi2Get/Set call per type, straight into ``stores``: ``outputs`` and
+        ``inputs`` map a store type to [(value reference, Slot), ...] (contiguous slots)."""
+        self.stores = stores
+        self.get_ops = self._ops(outputs, "Get")
+        self.set_ops = self._ops(inputs, "Set")
+
+    def _ops(self, groups: dict, op: str) -> list:
+        ops = []
+        for t, entries in groups.items():
+            vrs = [vr for vr, _ in entries]
+            idx = [slot.index for _, slot in entries]
+            if t == "String":
+                ops.append(("String", vrs, idx))
+                continue
+            first = idx[0]
+            if idx != list(range(first, first + len(idx))):  # pragma: no cover - the wiring makes them contiguous
+                raise AssertionError("non-contiguous slots")
+            arr, n, ptr = self.access(t, vrs, self.stores[t], first)
+            ops.append((f"fmi2{op}{t}", arr, n, ptr))
+        return ops
+
+    def read_outputs(self, t: float | None) -> None:
+        """The FMU's outputs into their slots."""
+        for op in self.get_ops:
+            if op[0] == "String":
+                store = self.stores["String"]
+                for i, v in zip(op[2], self.get_strings(op[1], t)):
+                    store[i] = v
+            else:
+                self.fast_call(op[0], t, op[1], op[2], op[3])
+
+    def write_inputs(self, t: float | None) -> None:
+        """The values in the input slots into the FMU."""
+        for op in self.set_ops:
+            if op[0] == "String":
+                store = self.stores["String"]
+                self.set_strings(op[1], [store[i] for i in op[2]], t)
+            else:
+                self.fast_call(op[0], t, op[1], op[2], op[3])
+
     def access(self, type_: str, vrs: list[int], buffer, offset: int):
         """(vr array, n, pointer into ``buffer`` at ``offset``) for repeated fmi2Get/Set<type_>."""
         arr = (fmi2ValueReference * len(vrs))(*vrs)
@@ -320,7 +358,7 @@ class FmuCache:
 # One logger for every instance: fmpy's printf-formatting proxy keeps a single Python callback per
 # process, and the FMI 2 logger receives the componentEnvironment, not the instance, so messages are
 # routed by instance name (the SSP component name; one live instance per name in a process).
-_ROUTES: dict[str, Slave] = {}
+_ROUTES: dict[str, Simulator] = {}
 
 
 def _route(environment, instance_name, status, category, message):
