@@ -344,3 +344,19 @@ def test_a_sweep_can_vary_a_system_input(types_fmu, tmp_path):
     rows = run_sweep(spec, tmp_path / "out", executor="serial", progress=False).rows()
     assert [r["status"] for r in rows] == ["ok", "ok"] and [r["speed"] for r in rows] == ["1.0", "2.0"]
     assert all(float(r["sim_time"]) > 0 for r in rows) and "rms_X" not in rows[0]
+
+
+def test_the_generic_master_imports_no_project_module(types_fmu, tmp_path):
+    """``python -m ftq_fmu.cosim`` runs an FMU with nothing of the project loaded: no model core,
+    no FMU build, no quadrotor metrics, plots or systems."""
+    code = (
+        "import sys\nfrom ftq_fmu.cosim.cli import run_main\n"
+        f"code = run_main([{str(types_fmu)!r}, '--stop', '0.05', '-q', '-o', {str(tmp_path / 'a.csv')!r}])\n"
+        "generic = ('ftq_fmu.cosim', 'ftq_fmu.ssp', 'ftq_fmu.errors', 'ftq_fmu.outputs', 'ftq_fmu.interrupts',\n"
+        "           'ftq_fmu.timeseries', 'ftq_fmu.config', 'ftq_fmu.paths')\n"
+        "print(code, sorted(m for m in sys.modules if m.startswith('ftq_fmu.') and not m.startswith(generic)))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split()[0] == "0" and proc.stdout.strip().endswith("[]"), proc.stdout
+    assert (tmp_path / "a.csv").is_file()

@@ -330,8 +330,8 @@ def test_master_defuses_pythonfmus_exit_time_use_after_free(types_fmu, tmp_path)
 
     def invalid_accesses_at_exit(preload: bool) -> int:
         code = (
-            "import ftq_fmu.fmu.native as n\n"
-            + ("" if preload else "n.preload_exitfix = lambda build=True: False\n")
+            "import ftq_fmu.cosim.quirks as q\n"
+            + ("" if preload else "q.load_exit_fix = lambda: False\n")
             + f"from ftq_fmu.cosim.run import simulate\nsimulate({str(types_fmu)!r}, stop=0.01)\n"
         )
         proc = subprocess.run(

@@ -6,70 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import OptionError
-from .outputs import OutputFile
+from .cosim.plotting import FORMATS, plot_outputs, pyplot, reserve, save  # noqa: F401 - the figures' tools
 from .timeseries import TimeSeries
-
-
-def pyplot():
-    """matplotlib.pyplot on the file-only Agg backend (no display needed)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-FORMATS = ("png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp")
-
-
-def reserve(path: str | Path) -> OutputFile:
-    """Check a figure's path before any work (a known format, a writable place, no other writer)."""
-    fmt = Path(path).suffix.lower().lstrip(".")
-    if fmt not in FORMATS:
-        raise OptionError(f"plot {path}: unknown image format {fmt!r}; use one of {', '.join(FORMATS)}")
-    return OutputFile(path, "plot")
-
-
-def save(fig, path, pdf: bool = False, dpi: int = 100) -> Path:
-    """Write ``fig`` to ``path`` (a path, or an ``OutputFile`` reserved by ``reserve``), whole or not at
-    all, in the format its suffix names (and a PDF beside it), creating the folder; close it."""
-    import io
-
-    outs = [path if isinstance(path, OutputFile) else reserve(path)]
-    try:
-        if pdf:
-            outs.append(reserve(outs[0].path.with_suffix(".pdf")))
-        for out in outs:
-            buf = io.BytesIO()
-            fig.savefig(buf, format=out.path.suffix.lower().lstrip("."), dpi=dpi)
-            out.write_bytes(buf.getvalue())
-        for out in outs:
-            out.commit()
-    finally:
-        for out in outs:
-            out.discard()
-        pyplot().close(fig)
-    return outs[0].path
-
-
-def plot_outputs(ts: TimeSeries, path: str | Path, title: str = "", limit: int = 12) -> Path:
-    """The recorded numeric columns over time, one panel each (the first ``limit``), for any model."""
-    plt = pyplot()
-    names = [c for c, t in zip(ts.columns, ts.types) if c != "time" and t != "String"][:limit]
-    cols = 3 if len(names) > 4 else max(1, len(names))
-    rows = max(1, -(-len(names) // cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 2.6 * rows), squeeze=False)
-    for ax, name in zip(axes.flat, names):
-        ax.plot(ts.time, ts[name], drawstyle="steps-post" if ts.types[ts.columns.index(name)] != "Real" else None)
-        ax.set_title(name, fontsize=9)
-        ax.set_xlabel("t [s]")
-    for ax in list(axes.flat)[len(names) :]:
-        ax.axis("off")
-    fig.suptitle(title or "recorded outputs")
-    fig.tight_layout()
-    return save(fig, path)
 
 
 def plot_run(ts: TimeSeries, path: str | Path, title: str = "") -> Path:

@@ -34,13 +34,30 @@ class Quirks:
 
     def before_load(self) -> None:
         if self.exit_fix:
-            from ..fmu.native import preload_exitfix
-
-            preload_exitfix(build=False)
+            load_exit_fix()
 
 
 NONE = Quirks()
 PYTHONFMU = Quirks("pythonfmu", exit_fix=True, free_before_initialization=False)
+
+
+_LOADED: list = []
+
+
+def load_exit_fix() -> bool:
+    """Load pythonfmu's exit-time fix with RTLD_GLOBAL (once), from where the FMU build compiled it
+    (``<cache>/native/libftq_exitfix-<hash>.so``, ``ftq_fmu.fmu.native``); False if there is none."""
+    import ctypes
+
+    from ..paths import cache_dir
+
+    if _LOADED:
+        return True
+    found = sorted((cache_dir() / "native").glob("libftq_exitfix-*.so"), key=lambda p: p.stat().st_mtime)
+    if not found:
+        return False
+    _LOADED.append(ctypes.CDLL(str(found[-1]), mode=ctypes.RTLD_GLOBAL))
+    return True
 
 
 def quirks_for(md) -> Quirks:

@@ -1,15 +1,15 @@
 """Native helpers of the FMUs: the loader (``ftq_loader.c``) and the pythonfmu exit fix
 (``ftq_exitfix.c``), compiled with the system C compiler.
 
-``preload_exitfix`` is for hosts: a Python process that loads any pythonfmu 0.7.0 FMU (ours carry
+``exitfix_library`` is for hosts: a Python process that loads any pythonfmu 0.7.0 FMU (ours carry
 the fix in their loader, other people's do not) can abort at exit with "corrupted double-linked
-list" (measured: the master running a plain pythonfmu test FMU, then matplotlib).  Loading the fix
-with RTLD_GLOBAL before the first such FMU binds that FMU's destructor to the no-op.
+list" (measured: the master running a plain pythonfmu test FMU, then matplotlib).  The FMU build
+compiles the fix once into the user cache; the master loads it from there with RTLD_GLOBAL before
+the first such FMU (``ftq_fmu.cosim.quirks``), which binds that FMU's destructor to the no-op.
 """
 
 from __future__ import annotations
 
-import ctypes
 import hashlib
 import os
 import subprocess
@@ -17,7 +17,6 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-_LOADED: list = []
 
 
 def exitfix_library(build: bool = True) -> Path | None:
@@ -45,15 +44,3 @@ def exitfix_library(build: bool = True) -> Path | None:
                 return None
             os.replace(tmp, lib)
     return lib
-
-
-def preload_exitfix(build: bool = True) -> bool:
-    """Load the exit fix into this process with RTLD_GLOBAL (once); False where there is none
-    (``build=False``: where the FMU build has not compiled it)."""
-    if _LOADED:
-        return True
-    lib = exitfix_library(build)
-    if lib is None:
-        return False
-    _LOADED.append(ctypes.CDLL(str(lib), mode=ctypes.RTLD_GLOBAL))
-    return True
