@@ -626,7 +626,9 @@ def test_an_override_window_holding_one_point_applies(archive):
 
 
 def test_an_unknown_algorithm_is_an_option_error(archive):
-    with pytest.raises(OptionError, match="unknown algorithm 'ecco'; choose jacobi or gauss-seidel") as info:
+    with pytest.raises(
+        OptionError, match="unknown algorithm 'ecco'; choose one of .'gauss-seidel', 'gauss_seidel', 'jacobi'."
+    ) as info:
         ftq_fmu.run(archive, algorithm="ecco", build=False)
     assert info.value.exit_code == 2
 

@@ -226,4 +226,4 @@ def make_algorithm(name: str):
     try:
         return ALGORITHMS[name.lower()]()
     except KeyError:
-        raise OptionError(f"unknown algorithm {name!r}; choose jacobi or gauss-seidel") from None
+        raise OptionError(f"unknown algorithm {name!r}; choose one of {sorted(ALGORITHMS)}") from None

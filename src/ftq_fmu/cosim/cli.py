@@ -85,7 +85,9 @@ def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
         help="step a component at a multiple of the base step (Jacobi; repeatable; default: the SSD's "
         "osp:StepSizeHint)",
     )
-    ap.add_argument("--algorithm", default="jacobi", choices=["jacobi", "gauss-seidel"])
+    from .algorithm import ALGORITHMS
+
+    ap.add_argument("--algorithm", default="jacobi", choices=sorted({a.name for a in ALGORITHMS.values()}))
     ap.add_argument(
         "--parameter-set",
         metavar="NAME",

@@ -161,6 +161,7 @@ def run_system(
     step_sizes: dict[str, float] | None = None,
     checkpoint: tuple | None = None,
     resume: str | Path | None = None,
+    observers=(),
 ) -> CosimResult:
     """Run a loaded system; a failing run's partial results are in ``exc.partial``.
 
@@ -168,14 +169,16 @@ def run_system(
     recorded rows block by block (``Recorder``); ``step_sizes`` {component: seconds} steps components
     at multiples of the base step (multi-rate, ``algorithm``).  ``checkpoint=(path, seconds)`` writes the
     run's state to ``path`` every so many seconds; ``resume=path`` starts from such a checkpoint (its
-    rows before the checkpoint's time are kept from the existing ``output``: ``checkpoint.py``)."""
+    rows before the checkpoint's time are kept from the existing ``output``: ``checkpoint.py``).
+    ``observers``: more observers of the run (``observers.Observer``); ``algorithm``: a name of
+    ``algorithm.ALGORITHMS`` or an algorithm object."""
     from .checkpoint import Checkpoint
 
     resume = Checkpoint.read(resume) if resume is not None and not isinstance(resume, Checkpoint) else resume
     reserved = output if isinstance(output, OutputFile) or output is None else OutputFile(output, "CSV output")
     earlier = resume.time - 0.5 * resume.h if resume is not None else None
     recorder = Recorder(variables, decimation, reserved, keep=keep, consumers=consumers, keep_rows_before=earlier)
-    observers = [recorder] + ([ProgressObserver()] if progress else [])
+    observers = [recorder, *observers] + ([ProgressObserver()] if progress else [])
     try:
         ex = Execution(
             system,
