@@ -360,3 +360,23 @@ def test_the_generic_master_imports_no_project_module(types_fmu, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split()[0] == "0" and proc.stdout.strip().endswith("[]"), proc.stdout
     assert (tmp_path / "a.csv").is_file()
+
+
+def test_checking_a_system_instantiates_nothing(types_fmu, tmp_path, monkeypatch):
+    """``check_system`` (the archive build's check) and the sweep's spec check read the model
+    descriptions only: no FMU binary is loaded, and a mistake is still found."""
+    from ftq_fmu.cosim import simulator
+    from ftq_fmu.cosim.run import check_system
+    from ftq_fmu.ssp.reader import open_package
+
+    def refuse(self):
+        raise AssertionError(f"{self.name} was instantiated")
+
+    monkeypatch.setattr(simulator.Simulator, "instantiate", refuse)
+    good = ssp(tmp_path, types_fmu, conn("a", "x", "b", "u"))
+    with open_package(good) as root:
+        assert check_system(root) == ()
+    (tmp_path / "bad").mkdir()
+    bad = ssp(tmp_path / "bad", types_fmu, conn("a", "x", "b", "uu"))
+    with open_package(bad) as root, pytest.raises(SspError, match="uu"):
+        check_system(root)
