@@ -2,6 +2,7 @@
 
 import zipfile
 
+import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd, read_ssv
 from lxml import etree
@@ -51,10 +52,10 @@ def test_default_system_structure(archives):
         assert sys_.components["differentiator"].parameters[name].value == tuned[name]
     assert tuned["method"] == "implicit_euler" and tuned["L[4]"] > 1e7  # certified, not the untuned 20736
     # a set states only what differs from the FMUs' start values (the blocks' tables)
-    assert set(sys_.components["controller"].parameters) == {"hold_until"}
+    assert set(sys_.components["controller"].parameters) == {"hold_for_convergence"}
     assert sys_.components["reference"].parameters == {}
     assert sys_.parameter_sets == ("paper", "noise")
-    assert len(sys_.connections) == 18 + 4 + 14 + 4 + 4
+    assert len(sys_.connections) == 18 + 4 + 14 + 4 + 4 + 1  # + the differentiator's T_max to the controller
     # the open inputs are declared (and left unconnected): the disturbances and the true-state inputs
     assert {"Fx", "Mr"} <= set(sys_.components["plant"].connectors) and "X" in sys_.components["controller"].connectors
 
@@ -66,12 +67,12 @@ def test_parameter_sets_are_chosen_by_name(archives):
         value = lambda comp, name: noise[comp].parameters[name].value  # noqa: E731
         assert value("plant", "noise_amplitude") == 1e-3 and value("plant", "noise_seed") == 1
         assert value("differentiator", "alpha") == 8.0 and value("differentiator", "X_hat0") == 0.0
-        assert value("controller", "hold_until") == 0.0 and noise["reference"].parameters == {}
+        assert value("controller", "hold_for_convergence") is False and noise["reference"].parameters == {}
         with pytest.raises(SspError, match="no parameter set named 'nosie'; the system has: paper, noise"):
             load_system(root, parameter_set="nosie")
     with open_package(archives["system_true"]) as root:
         ctrl = load_system(root).components["controller"]
-    assert ctrl.parameters["mode"].value == "true" and ctrl.parameters["hold_until"].value == 0.0
+    assert ctrl.parameters["mode"].value == "true" and ctrl.parameters["hold_for_convergence"].value is False
 
 
 def test_set_selection_follows_libcosim():
@@ -131,10 +132,19 @@ def read_ssv_params(path):
     return _read_ssv(path, str(path))
 
 
-def test_the_paper_hover_hold_ends_at_the_paper_differentiators_t_max():
-    """controller.ssv's hold_until is T_max of the gains differentiator.ssv certifies (Sec. 4.1's safe mode)."""
+def test_the_hover_hold_follows_the_differentiators_t_max(archives):
+    """The hold has one home: the differentiator's T_max (eq. 14), connected to the controller
+    (Sec. 4.1's safe mode).  A retune (alpha 40 -> 80) halves T_max and the hold with it, with no
+    other edit; no parameter set holds a copy of the time."""
+    import ftq_fmu
     from ftq_fmu.core.differentiator import settling_time_bound
 
+    for f in (SSP_DIR / "parameters").glob("controller*.ssv"):
+        assert "hold_until" not in {p.name for p in read_ssv_params(f)}, f.name
     diff = {p.name: p.value for p in read_ssv_params(SSP_DIR / "parameters" / "differentiator.ssv")}
-    ctrl = {p.name: p.value for p in read_ssv_params(SSP_DIR / "parameters" / "controller.ssv")}
-    assert ctrl["hold_until"] == pytest.approx(settling_time_bound(4, diff["mu"], diff["alpha"]), rel=1e-12)
+    for alpha in (diff["alpha"], 2 * diff["alpha"]):
+        res = ftq_fmu.run(archives["system"], stop=3.0, variables="all", parameters={"differentiator.alpha": alpha})
+        t_max = settling_time_bound(4, diff["mu"], alpha)
+        released = res.results.time[np.argmax(res["controller.holding"] == 0.0)]
+        assert res["differentiator.T_max"][0] == pytest.approx(t_max, rel=1e-12)
+        assert released == pytest.approx(t_max, abs=1.5e-3)

@@ -40,7 +40,7 @@ def offset_parameters(estimates: bool) -> dict:
 
         p.update({f"differentiator.{n}0": 0.0 for n in ESTIMATE_NAMES})
         p.update({f"differentiator.{ch}_hat0": v for ch, v in OFFSET.items()})
-        p["controller.hold_until"] = 0.0  # exact estimates: nothing to wait for
+        p["controller.hold_for_convergence"] = False  # exact estimates: nothing to wait for
     return p
 
 

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from . import claims
-from .core.differentiator import settling_time_bound
+from .core.differentiator import DifferentiatorGains, settling_time_bound
 from .core.trajectory import OUTPUT_CHANNELS
 from .errors import FtqError
 from .interrupts import handled
@@ -401,6 +401,10 @@ SENSITIVITY_NOTE = (
 )
 
 
+#: T_max * alpha of the certified chain (m = 4, the table's mu): the robustness map's alpha axis in seconds
+T_MAX_TIMES_ALPHA = settling_time_bound(4, DifferentiatorGains().mu, 1.0)
+
+
 def robustness_map(out: Path, workers: int = 2, alphas=ALPHAS, amplitudes=AMPLITUDES, stop: float = 40.0):
     """Beyond the paper: alpha x noise amplitude with certified gains (the committed certificate scaled),
     zero initial errors; pass = max tracking error after 10 s below CRITERION on every channel."""
@@ -446,7 +450,7 @@ def robustness_map(out: Path, workers: int = 2, alphas=ALPHAS, amplitudes=AMPLIT
     ax.set_xticks(range(len(alphas)), [f"{a:g}" for a in alphas])
     ax.set_yticks(range(len(amplitudes)), [f"{a:g}" for a in amplitudes])
     ax.set(
-        xlabel="alpha (certified gains scaled; T_max = 106 / alpha s)",
+        xlabel=f"alpha (certified gains scaled; T_max = {T_MAX_TIMES_ALPHA:g} / alpha s)",
         ylabel="noise amplitude",
         title=f"Robustness: max tracking error after 10 s (pass < {CRITERION:g}), zero initial errors",
     )

@@ -75,6 +75,10 @@ class FLController:
     eta0: float = 0.0
     zeta_min: float = 1e-3
     cos_min: float = 1e-3
+    #: hold hover also until ``t_max``, the differentiator's certified settling bound (eq. 14), which
+    #: the controller receives from it (the FMU's ``T_max`` input): a retune moves the hold with it
+    hold_for_convergence: bool = False
+    t_max: float = 0.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -98,7 +102,13 @@ class FLController:
             p["zeta0"] if p["zeta0"] != 0.0 else None,
             p["eta0"],
             p["zeta_min"],
+            hold_for_convergence=p["hold_for_convergence"],
         )
+
+    @property
+    def hold_end(self) -> float:
+        """When the hover hold ends: ``hold_until``, or later ``t_max`` with ``hold_for_convergence``."""
+        return max(self.hold_until, self.t_max) if self.hold_for_convergence else self.hold_until
 
     def compute(self, t: float, meas, ref) -> None:
         """Evaluate eq. (7) with the outer loop of Sec. 4.3 at time t.
@@ -108,7 +118,7 @@ class FLController:
         Raises ``SingularityError`` outside the domain where Delta is invertible.
         """
         p = self.params
-        self.holding = t < self.hold_until - TIME_TOLERANCE
+        self.holding = t < self.hold_end - TIME_TOLERANCE
         if self.holding:  # the estimates may still be peaking: no reconstruction, no law
             self.ubar = [0.0] * 4
             self.v = [0.0] * 4
@@ -152,12 +162,20 @@ VARIABLES = Table(
         *vector_parameters("K", FLGains().K, "K", "outer-loop gain K{i} (Sec. 4.3)"),
         Variable("mode", "parameter", "estimated", "", "estimated: use X_hat..; true: use the plant state X..r"),
         Variable("hold_until", "parameter", 0.0, "s", "hover hold (ubar = 0, v = 0) while time < hold_until"),
+        Variable(
+            "hold_for_convergence",
+            "parameter",
+            False,
+            "",
+            "also hold hover while time < the T_max input (the differentiator's certified settling bound)",
+        ),
         Variable("zeta0", "parameter", 0.0, "N", "initial thrust state zeta; 0 means hover thrust m g"),
         Variable("eta0", "parameter", 0.0, "N/s", "initial eta = d zeta / dt"),
         Variable("zeta_min", "parameter", 1e-3, "N", "singularity guard: zeta <= zeta_min stops the run"),
         *family(ESTIMATE_NAMES, "input", "z", ESTIMATE_UNITS, "estimate {} (estimated mode)"),
         *family(REFERENCE_NAMES, "input", "ref", REFERENCE_UNITS, "reference {}"),
         *family(STATE_NAMES, "input", "x", STATE_UNITS, "plant state {} (true mode only)"),
+        Variable("T_max", "input", 0.0, "s", "the differentiator's T_max (eq. 14), connected from it", "t_max"),
         *family(INPUT_NAMES, "output", "u", INPUT_UNITS, "command {}"),
         *family(VIRTUAL_INPUT_NAMES, "output", "v", VIRTUAL_INPUT_UNITS, "virtual input {}"),
         *family([f"{n}_hat" for n in RECONSTRUCTED_NAMES], "output", "recon", RECONSTRUCTED_UNITS, "reconstructed {}"),

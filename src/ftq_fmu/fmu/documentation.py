@@ -57,8 +57,10 @@ v_j = y_d,j^(r_j) - &sum;_k K_jk (y_j^(k) - y_d,j^(k))        (outer loop, Sec. 
 </pre>
 <p>In <code>mode = estimated</code> the inputs are the differentiator's estimates, and &theta;, &phi;, p, q,
 r are reconstructed from them (Sec. 4.2); in <code>mode = true</code> the inputs are the plant's state.
-Until <code>hold_until</code> (T_max) the controller holds hover (u = [m g, 0, 0, 0], v = 0) while the
-differentiator converges. &Delta; is singular at &zeta; = 0 and &theta; = &plusmn;&pi;/2: the FMU then
+With <code>hold_for_convergence</code> the controller holds hover (u = [m g, 0, 0, 0], v = 0) until the
+<code>T_max</code> input, the differentiator's certified settling bound (eq. 14, connected from it), while
+the differentiator converges; <code>hold_until</code> gives a fixed time instead. &Delta; is singular at
+&zeta; = 0 and &theta; = &plusmn;&pi;/2: the FMU then
 discards the step with a logged error.</p>""",
     "FtqReference": """
 <p>Reference trajectory (Sec. 5) with derivatives up to order 4 for X, Y, Z and order 2 for &psi;:

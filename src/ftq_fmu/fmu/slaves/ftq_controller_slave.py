@@ -13,6 +13,10 @@ class FtqController(SampledControllerSlave):
         self.ctrl = FLController.from_parameters(p)
         self.measured = "x" if self.ctrl.mode == "true" else "z"
 
+    def _compute(self, t):
+        self.ctrl.t_max = self.read("t_max")[0]  # the differentiator's bound: the hold follows a retune
+        super()._compute(t)
+
     def publish(self):
         c = self.ctrl
         self.write("u", c.u)
