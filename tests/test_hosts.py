@@ -234,12 +234,14 @@ def test_every_fmu_defaults_to_its_table_and_the_paper_set(fmus):
     """With no SSP around it, an FMU's start values are its block's table defaults with the paper's
     parameter set over them (an FMU without one: the defaults)."""
     from ftq_fmu.core.variables import all_tables
-    from ftq_fmu.fmu.build import PAPER_SETS, paper_values, read_start_values
+    from ftq_fmu.fmu.build import paper_sets, paper_values, read_start_values
 
     blocks = {"FtqPlant": "plant", "FtqDifferentiator": "differentiator", "FtqController": "controller"}
     blocks.update({"FtqReference": "reference", "FtqPid": "pid"})
     tables = all_tables()
-    for name, ssv in PAPER_SETS.items():
+    sets = paper_sets()  # read from the SSDs: each component's first binding
+    assert sets["FtqController"] == "controller.ssv" and sets["FtqReference"] is None
+    for name, ssv in sets.items():
         starts = read_start_values(fmus[name])
         values = paper_values(name)
         assert bool(values) == bool(ssv), name

@@ -17,6 +17,7 @@ At t_0 the controller's outputs come from its inputs at t_0 (the initialisation 
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -32,8 +33,19 @@ from .core.trajectory import REFERENCE_NAMES, Reference, paper_reference
 from .errors import FtqError
 from .timeseries import TimeSeries
 
-#: Initial differentiation errors of Sec. 5.2: 1 m on X and Y, 0 on Z, 0.1 rad on psi.
-PAPER_INITIAL_ESTIMATE = (1.0, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0, 0.1, 0)
+
+@functools.lru_cache(maxsize=1)
+def paper_initial_estimate() -> tuple[float, ...]:
+    """The differentiator's initial estimates of Sec. 5.2 (errors of 1 m on X and Y, 0 on Z, 0.1 rad
+    on psi): from its paper parameter set (``ssp/parameters/differentiator.ssv``, their one home)
+    over the block table's zeros."""
+    from .core.differentiator import VARIABLES
+    from .fmu.build import paper_set
+    from .ssp.reader import read_ssv
+
+    path = paper_set("FtqDifferentiator")
+    values = {p.name: p.value for p in read_ssv(path, str(path))}
+    return tuple(float(values.get(n, VARIABLES[n].default)) for n in VARIABLES.group("z0"))
 
 
 @dataclass
@@ -52,7 +64,7 @@ class LoopConfig:
     t_end: float = 40.0
     h: float = 1e-3
     x0: tuple = (0.0,) * 12
-    z0: tuple = PAPER_INITIAL_ESTIMATE
+    z0: tuple = field(default_factory=paper_initial_estimate)
     reference: Reference = field(default_factory=paper_reference)
     fl_gains: FLGains = field(default_factory=FLGains)
     pid_gains: PIDGains = field(default_factory=PIDGains)

@@ -34,7 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from . import claims
-from .core.differentiator import DifferentiatorGains, settling_time_bound
+from .core.differentiator import GAIN_GROUPS, DifferentiatorGains, settling_time_bound
+from .core.differentiator import VARIABLES as DIFFERENTIATOR
 from .core.trajectory import OUTPUT_CHANNELS
 from .errors import FtqError
 from .interrupts import handled
@@ -476,10 +477,10 @@ def _differentiator_config(run: Run, diff: dict | None, plant: dict) -> dict | N
         return None
     p = dict(diff)
     p.update({k.split(".", 1)[1]: v for k, v in run.parameters.items() if k.startswith("differentiator.")})
-    L = [p[f"L[{i}]"] for i in range(1, 5)]
+    L, L_psi = ([p[n] for n in DIFFERENTIATOR.group(GAIN_GROUPS[m])] for m in (4, 2))
     cfg = {
         "L": L,
-        "L_psi": [p[f"L_psi[{i}]"] for i in range(1, 3)],
+        "L_psi": L_psi,
         "mu": p["mu"],
         "alpha": p["alpha"],
         "T_max": settling_time_bound(4, p["mu"], p["alpha"]),

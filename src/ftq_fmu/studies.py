@@ -57,13 +57,14 @@ def _unit_gains(m: int, mu: float) -> tuple[float, ...]:
 
 def tuned_parameters(mu: float, alpha: float) -> dict:
     """Certified differentiator gains for (mu, alpha): one certificate per mu, scaled to alpha."""
+    from .core.differentiator import GAIN_GROUPS, VARIABLES
     from .tuning.certificate import TUNED_METHOD
     from .tuning.lmi import scale
 
     out = {"differentiator.mu": mu, "differentiator.alpha": alpha, "differentiator.method": TUNED_METHOD}
-    for m, key in ((4, "L"), (2, "L_psi")):
-        for j, v in enumerate(scale(_unit_gains(m, float(mu)), None, alpha)[0], 1):
-            out[f"differentiator.{key}[{j}]"] = float(v)
+    for m, key in GAIN_GROUPS.items():
+        for name, v in zip(VARIABLES.group(key), scale(_unit_gains(m, float(mu)), None, alpha)[0], strict=True):
+            out[f"differentiator.{name}"] = float(v)
     return out
 
 

@@ -3,7 +3,7 @@
 Sources (edited by hand, XSD-validated, checked against the FMUs when an archive is built):
 ``ssp/systems/<name>.ssd``, one per topology, and the parameter sets ``ssp/parameters/*.ssv``
 they bind.  A set states only what differs from the FMUs' start values (each block's table in
-``ftq_fmu.core``, over which the FMU build lays the paper's sets, ``fmu.build.PAPER_SETS``).
+``ftq_fmu.core``, over which the FMU build lays the paper's sets, ``fmu.build.paper_sets``).
 Variants of a topology are parameter sets chosen by name (``--parameter-set``; a component's
 first set is its default): the default system's ``noise`` set is the noise experiment.
 

@@ -251,6 +251,10 @@ def _sums2(p: float, q: float, c, rc) -> tuple[float, float]:
     return 1.0 + c[0] * (q + p) + c[1] * (q2 + p2), rc[0] * (p - q) + rc[1] * (p2 - q2)
 
 
+#: the block's gain signal of each chain order m: the X, Y, Z chains (m = 4) and psi's (m = 2)
+GAIN_GROUPS = {4: "L", 2: "L_psi"}
+
+
 @dataclass(frozen=True)
 class DifferentiatorGains:
     """Gains of the four channel differentiators: L4 for X, Y, Z (m = 4), L2 for psi (m = 2).
@@ -269,7 +273,7 @@ class DifferentiatorGains:
     @classmethod
     def from_parameters(cls, p: dict) -> DifferentiatorGains:
         """The gains among a differentiator's block parameters (``VARIABLES``)."""
-        L4, L2 = (tuple(p[n] for n in VARIABLES.group(g)) for g in ("L", "L_psi"))
+        L4, L2 = (tuple(p[n] for n in VARIABLES.group(GAIN_GROUPS[m])) for m in (4, 2))
         return cls(L4, L2, p["mu"], p["alpha"])
 
     @property
@@ -340,8 +344,8 @@ VARIABLES = Table(
     "differentiator",
     "Fixed-time differentiator (eq. 12) for X, Y, Z (4 integrators) and psi (2)",
     (
-        *vector_parameters("L", _DEFAULT.L4, "L", "gain L_{i} of the X, Y, Z differentiators"),
-        *vector_parameters("L_psi", _DEFAULT.L2, "L_psi", "gain L_{i} of the psi differentiator"),
+        *vector_parameters(GAIN_GROUPS[4], _DEFAULT.L4, GAIN_GROUPS[4], "gain L_{i} of the X, Y, Z differentiators"),
+        *vector_parameters(GAIN_GROUPS[2], _DEFAULT.L2, GAIN_GROUPS[2], "gain L_{i} of the psi differentiator"),
         Variable("mu", "parameter", _DEFAULT.mu, "", "homogeneity parameter mu in (0, 1)"),
         Variable("alpha", "parameter", _DEFAULT.alpha, "", "alpha of Theorem 4.1 the gains were tuned for"),
         Variable("substeps", "parameter", 1, "", "integration sub-steps per communication step"),

@@ -15,6 +15,8 @@ from __future__ import annotations
 import sys
 
 OLDEST_PYTHON = (3, 10)
+#: the FMU's start values, under resources/: written by the build (fmu/build.py), read by the slave
+START_VALUES_FILE = "ftq_start_values.json"
 
 if sys.version_info < OLDEST_PYTHON:
     _message = (

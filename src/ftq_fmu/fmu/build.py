@@ -11,7 +11,7 @@ stay in the process that later runs the FMUs.
 After packaging, the build finishes each FMU (``finish``):
 
 - **Start values**: the block's table defaults (``ftq_fmu.core.variables``) with the paper's
-  parameter set of the component over them (``PAPER_SETS``, the sets ``ssp/systems/system.ssd``
+  parameter set of the component over them (``paper_sets``, the sets ``ssp/systems/system.ssd``
   binds first: the certified differentiator gains among them) become the FMU's start values, in
   ``modelDescription.xml`` and in ``resources/ftq_start_values.json`` (which the slave reads), so
   an FMU used with no SSP around it runs the paper's configuration.
@@ -56,6 +56,7 @@ from pathlib import Path
 
 from ..errors import FtqError
 from ..paths import SSP_DIR, build_lock, fmu_dir
+from ._runtime import START_VALUES_FILE  # read by slave_base.py inside the FMU
 
 HERE = Path(__file__).resolve().parent
 CORE = HERE.parent / "core"
@@ -63,7 +64,6 @@ NATIVE = HERE / "native"
 PARAMETERS = SSP_DIR / "parameters"
 HASH_FILE = "ftq_build_hash.txt"
 RUNTIME_FILE = "ftq_runtime.json"  # read by _runtime.py inside the FMU
-START_VALUES_FILE = "ftq_start_values.json"  # read by slave_base.py inside the FMU
 EXITFIX = "libftq_exitfix.so"
 
 
@@ -89,15 +89,28 @@ SPECS = {
     )
 }
 
-#: the parameter set (under ssp/parameters/) that, over the block's table defaults, gives each FMU its
-#: start values: the paper's set of the component in ``ssp/systems/system.ssd`` (None: the defaults)
-PAPER_SETS = {
-    "FtqPlant": "plant.ssv",
-    "FtqDifferentiator": "differentiator.ssv",
-    "FtqController": "controller.ssv",
-    "FtqReference": None,
-    "FtqPid": None,
-}
+PAPER_SYSTEM = "system.ssd"  # the paper's system: its components' first sets are the FMUs' start values
+
+
+@functools.lru_cache(maxsize=1)
+def paper_sets() -> dict[str, str | None]:
+    """{FMU name: the parameter set (under ssp/parameters/) that, over the block's table defaults, gives
+    it its start values}: the first set its component binds in the paper's system
+    (``ssp/systems/system.ssd``), else in the first other system that uses it; None: the defaults.
+    Read from the SSDs, which are the one home of what binds what."""
+    from ..ssp.model import NS
+    from ..ssp.xmlsafe import parse_file
+
+    systems = SSP_DIR / "systems"
+    ssds = [systems / PAPER_SYSTEM, *sorted(p for p in systems.glob("*.ssd") if p.name != PAPER_SYSTEM)]
+    out: dict[str, str | None] = {}
+    for ssd in ssds:
+        for comp in parse_file(ssd).iterfind(".//ssd:Component", NS):
+            name = Path(comp.get("source", "")).stem
+            if name in SPECS and name not in out:
+                binding = comp.find("ssd:ParameterBindings/ssd:ParameterBinding", NS)
+                out[name] = Path(binding.get("source")).name if binding is not None else None
+    return {name: out.get(name) for name in SPECS}
 
 
 class FmuBuildError(FtqError):
@@ -151,7 +164,8 @@ def source_hash(spec: FmuSpec, light: bool = False) -> str:
 
 
 def paper_set(name: str) -> Path | None:
-    return PARAMETERS / PAPER_SETS[name] if PAPER_SETS[name] else None
+    first = paper_sets()[name]
+    return PARAMETERS / first if first else None
 
 
 @functools.lru_cache(maxsize=1)
@@ -437,7 +451,7 @@ def read_start_values(fmu: Path) -> dict:
 
 
 def paper_values(name: str) -> dict:
-    """The values of the FMU's paper parameter set (``PAPER_SETS``)."""
+    """The values of the FMU's paper parameter set (``paper_sets``)."""
     from ..ssp.reader import read_ssv
 
     path = paper_set(name)
@@ -517,7 +531,7 @@ def _build_into(dest: Path, stale: list[str], quiet: bool, light: bool) -> None:
             path = tmp / SPECS[n].filename
             native = compile_native(n, tmp, carried=not light) if c_compiler() else None
             carried = None if light else carried_files(path, SPECS[n])
-            label = f"{PAPER_SETS[n] or 'defaults'} -> {SPECS[n].filename}"
+            label = f"{paper_sets()[n] or 'defaults'} -> {SPECS[n].filename}"
             finish(path, paper_values(n), native, label, carried)
             problems = validate(path)
             if problems:

@@ -47,7 +47,7 @@ from . import _runtime  # refuses a Python too old for this code, with a clear m
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CASTS = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
-START_VALUES_FILE = "ftq_start_values.json"
+START_VALUES_FILE = _runtime.START_VALUES_FILE
 
 
 def _start_values(resources) -> dict:

@@ -363,12 +363,14 @@ def tune(
 
 def ssv_parameters(certs: list[dict]) -> dict:
     """The differentiator FMU's parameters for certified channels (m = 4 -> L[..], m = 2 -> L_psi[..])."""
+    from ..core.differentiator import GAIN_GROUPS, VARIABLES
+
     out: dict = {}
     for c in certs:
-        key = {4: "L", 2: "L_psi"}.get(c["m"])
+        key = GAIN_GROUPS.get(c["m"])
         if key is None:
             raise TuningError(f"the differentiator FMU has channels with m = 4 and m = 2, not {c['m']}")
-        out.update({f"{key}[{i}]": float(v) for i, v in enumerate(c["L"], 1)})
+        out.update({n: float(v) for n, v in zip(VARIABLES.group(key), c["L"], strict=True)})
     mus = {c["mu"] for c in certs}
     if len(mus) != 1:
         raise TuningError(f"all channels share one mu in the FMU; got {sorted(mus)}")
