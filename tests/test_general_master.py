@@ -114,14 +114,11 @@ def test_csv_keeps_each_type_in_fmpys_format(types_fmu, tmp_path):
     assert back.types[3] == "Boolean" and list(back["FtqTypes.label"]) == ["n=0", "k,11", "k,12"]
 
 
-def test_every_type_through_connections_matches_libcosim(types_fmu, tmp_path):
-    """Integer, Boolean, String and Real (with a linear transformation) from a to b, against libcosim."""
-    libcosimpy = pytest.importorskip("libcosimpy")
+def libcosim_rows(archive: Path, read) -> np.ndarray:
+    """N steps of ``archive`` in libcosim with a.u = 0.5; ``read(observer, index, value refs)`` per step."""
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimObserver import CosimObserver
 
-    archive = ssp(tmp_path, types_fmu, SAME_TYPES)
-    ours = simulate(archive, parameters={"a.u": 0.5})
     ex = CosimExecution.from_ssp_file(str(archive))
     idx = {s.name.decode(): s.index for s in ex.slave_infos()}
     vr = {v.name.decode(): v.reference for v in ex.slave_variables(idx["a"])}
@@ -131,15 +128,26 @@ def test_every_type_through_connections_matches_libcosim(types_fmu, tmp_path):
     rows = []
     for _ in range(N):
         assert ex.step()
+        rows.append(read(obs, idx, vr))
+    return np.array(rows, dtype=float)
+
+
+def test_every_type_through_connections_matches_libcosim(types_fmu, tmp_path):
+    """Integer, Boolean, String and Real (with a linear transformation) from a to b, against libcosim."""
+    libcosimpy = pytest.importorskip("libcosimpy")
+
+    archive = ssp(tmp_path, types_fmu, SAME_TYPES)
+    ours = simulate(archive, parameters={"a.u": 0.5})
+
+    def b_values(obs, idx, vr):
         b = idx["b"]
-        rows.append(
-            [
-                obs.last_real_values(b, [vr["x"]])[0],
-                obs.last_integer_values(b, [vr["count"]])[0],
-                obs.last_boolean_values(b, [vr["odd"]])[0],
-            ]
-        )
-    theirs = np.array(rows, dtype=float)
+        return [
+            obs.last_real_values(b, [vr["x"]])[0],
+            obs.last_integer_values(b, [vr["count"]])[0],
+            obs.last_boolean_values(b, [vr["odd"]])[0],
+        ]
+
+    theirs = libcosim_rows(archive, b_values)
     mine = np.column_stack([ours["b.x"][1:], ours["b.count"][1:], ours["b.odd"][1:]])
     assert np.max(np.abs(mine - theirs)) <= 1e-12
     assert ours["b.count"][-1] > 100 and ours["b.label"][-1].startswith("n=")  # b.tag came from a.label
@@ -153,23 +161,11 @@ def test_multi_rate_matches_libcosim(types_fmu, tmp_path):
     finished a step (libcosim's observer shows a slow component's outputs from the end of the step it
     is in, ours the last finished step's)."""
     libcosimpy = pytest.importorskip("libcosimpy")
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimObserver import CosimObserver
 
     body = conn("a", "count", "b", "inc") + conn("a", "x", "b", "u") + conn("b", "x", "c", "u")
     archive = ssp(tmp_path, types_fmu, body, instances=("a", "b", "c"), hints={"a": 2 * H, "b": 3 * H})
     ours = simulate(archive, parameters={"a.u": 0.5})
-    ex = CosimExecution.from_ssp_file(str(archive))
-    idx = {s.name.decode(): s.index for s in ex.slave_infos()}
-    vr = {v.name.decode(): v.reference for v in ex.slave_variables(idx["a"])}
-    ex.real_initial_value(idx["a"], vr["u"], 0.5)
-    obs = CosimObserver.create_last_value()
-    ex.add_observer(obs)
-    rows = []
-    for _ in range(N):
-        assert ex.step()
-        rows.append([obs.last_real_values(idx[i], [vr["x"]])[0] for i in "abc"])
-    theirs = np.array(rows)
+    theirs = libcosim_rows(archive, lambda obs, idx, vr: [obs.last_real_values(idx[i], [vr["x"]])[0] for i in "abc"])
     mine = np.column_stack([ours[f"{i}.x"][1:] for i in "abc"])
     assert np.max(np.abs(mine[:, 2] - theirs[:, 2])) <= 1e-12  # c, at every point
     common = np.arange(5, N, 6)  # after steps 6, 12, ...: a and b have both just finished a step

@@ -95,6 +95,14 @@ class FixedStepAlgorithm:
             if bad:
                 raise FmuError(name, "fmi2GetReal", t, f"non-finite output(s) {bad}", self.simulators[name].log)
 
+    def _finish(self, t1: float, stop: Terminated | None) -> float:
+        """The end of every step: count it, check the outputs, pass on a terminate request."""
+        self.counter += 1
+        self.check_finite(t1)
+        if stop is not None:
+            raise stop
+        return self.h
+
     @staticmethod
     def _step_all(sims, t: float, h: float) -> None:
         stop = None
@@ -127,11 +135,7 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         t1 = t + h
         for sim in sims:
             sim.read_outputs(t1)
-        self.counter += 1
-        self.check_finite(t1)
-        if stop is not None:
-            raise stop
-        return h
+        return self._finish(t1, stop)
 
     def _do_step_multi_rate(self, t: float) -> float:
         k, h = self.counter, self.h
@@ -154,11 +158,7 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         for name in self.names:
             if (k + 1) % factors[name] == 0 or k + 1 == last:
                 self.simulators[name].read_outputs(t1)
-        self.counter += 1
-        self.check_finite(t1)
-        if stop is not None:
-            raise stop
-        return h
+        return self._finish(t1, stop)
 
 
 def gauss_seidel_order(components: list[str], connections) -> list[str]:
@@ -212,11 +212,7 @@ class GaussSeidelAlgorithm(FixedStepAlgorithm):
             except Terminated as exc:
                 stop = stop or exc
             sim.read_outputs(t1)
-        self.counter += 1
-        self.check_finite(t1)
-        if stop is not None:
-            raise stop
-        return h
+        return self._finish(t1, stop)
 
 
 ALGORITHMS = {"jacobi": JacobiAlgorithm, "gauss-seidel": GaussSeidelAlgorithm, "gauss_seidel": GaussSeidelAlgorithm}
