@@ -228,7 +228,9 @@ def test_a_sweep_varies_a_components_step_size(tmp_path):
     rows = {r["case"]: r for r in run_sweep(spec, tmp_path / "s", "serial", progress=False).rows()}
     assert [rows[c]["status"] for c in ("c0000", "c0001")] == ["ok", "ok"]
     assert float(rows["c0000"]["rms_Z"]) != float(rows["c0001"]["rms_Z"])
-    alone = ftq_fmu.run(REPO / "system.ssp", stop=3.0, step_sizes={"controller": 0.01}, build=False)
+    from ftq_fmu.systems import ensure_system
+
+    alone = ftq_fmu.run(ensure_system(REPO / "system.ssp"), stop=3.0, step_sizes={"controller": 0.01}, build=False)
     from ftq_fmu.studies import QUADROTOR
 
     expected = QUADROTOR.metrics(alone.results, {**OPTIONS, "t_from": 2.7})
