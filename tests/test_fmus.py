@@ -51,7 +51,9 @@ def test_model_description_has_units_and_initial_unknowns(fmus):
     md = read_model_description(str(fmus["FtqPlant"]))
     units = {v.name: v.unit for v in md.modelVariables}
     assert units["X"] == "m" and units["Vx"] == "m/s" and units["u1"] == "N" and units["Mp"] == "N.m"
-    assert len(md.initialUnknowns) == len(md.outputs) == 16
+    from ftq_fmu.core.plant import VARIABLES
+
+    assert len(md.initialUnknowns) == len(md.outputs) == len(VARIABLES.of("output"))  # every output, once
     assert all(v.description for v in md.modelVariables)
 
 

@@ -37,7 +37,12 @@ def test_slaves_import_the_core_and_the_adapter_by_their_real_names():
         mods = {m for _, m in imports(path)}
         assert mods <= {m for m in mods if m.startswith("ftq_fmu.core.")} | {"ftq_fmu.fmu.slave_base"}, path.name
         assert "ftq_fmu.fmu.slave_base" in mods and any(m.startswith("ftq_fmu.core.") for m in mods), path.name
-        assert len(path.read_text().splitlines()) <= 35, f"{path.name}: a slave is a few lines over its table"
+        # a slave is one adapter class over its table: it declares the table and the adapter's hooks only
+        tree = ast.parse(path.read_text())
+        classes = [n for n in tree.body if isinstance(n, ast.ClassDef)]
+        assert len(classes) == 1, f"{path.name}: one slave class"
+        members = {n.name for n in classes[0].body if isinstance(n, ast.FunctionDef)}
+        assert members <= {"build", "publish", "publish_initial", "step", "_compute"}, f"{path.name}: {members}"
 
 
 def test_an_fmu_carries_exactly_the_core_and_the_adapter():

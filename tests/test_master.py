@@ -266,9 +266,24 @@ def test_default_recording_is_what_the_summary_and_figure_need(archives, tmp_pat
 
     few = ftq_fmu.run(archives["system"], stop=1.0)
     every = ftq_fmu.run(archives["system"], stop=1.0, variables="all")
-    assert few.results.columns[1:] == list(DEFAULT_COLUMNS) and len(every.results.columns) == 66
+    from ftq_fmu.ssp.reader import load_system, open_package
+
+    def outputs(archive):  # every output of every component, from the FMUs in the archive
+        from fmpy import read_model_description
+
+        with open_package(archive) as root:
+            system = load_system(root)
+            return [
+                f"{name}.{v.name}"
+                for name, comp in system.components.items()
+                for v in read_model_description(str(comp.fmu_path)).modelVariables
+                if v.causality == "output"
+            ]
+
+    assert few.results.columns[1:] == list(DEFAULT_COLUMNS) and every.results.columns[1:] == outputs(archives["system"])
     assert few.metrics == run_metrics(every.results)  # the summary needs nothing more
-    assert len(ftq_fmu.run(archives["system_pid"], stop=0.1).results.columns) == 1 + 9 + 4 + 4  # what it has
+    pid = ftq_fmu.run(archives["system_pid"], stop=0.1).results.columns[1:]
+    assert pid == [c for c in DEFAULT_COLUMNS if c in outputs(archives["system_pid"])]  # what it has of them
 
 
 def test_streamed_run_keeps_memory_flat_and_gives_the_same_file_and_metrics(archives, tmp_path):

@@ -55,9 +55,22 @@ def test_default_system_structure(archives):
     assert set(sys_.components["controller"].parameters) == {"hold_for_convergence"}
     assert sys_.components["reference"].parameters == {}
     assert sys_.parameter_sets == ("paper", "noise")
-    assert len(sys_.connections) == 18 + 4 + 14 + 4 + 4 + 1  # + the differentiator's T_max to the controller
-    # the open inputs are declared (and left unconnected): the disturbances and the true-state inputs
-    assert {"Fx", "Mr"} <= set(sys_.components["plant"].connectors) and "X" in sys_.components["controller"].connectors
+    # every connection joins an output to an input, and every input the estimated loop reads is fed;
+    # the open inputs are declared and left unconnected: exactly the disturbances and the true state
+    from ftq_fmu.core import controller, differentiator, plant
+
+    comps = sys_.components
+    for c in sys_.connections:
+        assert comps[c.start_element].connectors[c.start_connector].kind == "output", c
+        assert comps[c.end_element].connectors[c.end_connector].kind == "input", c
+    fed = {c.end for c in sys_.connections}
+    declared = {f"{n}.{k}" for n, comp in comps.items() for k, conn in comp.connectors.items() if conn.kind == "input"}
+    tables = {"plant": plant.VARIABLES, "differentiator": differentiator.VARIABLES, "controller": controller.VARIABLES}
+    open_on_purpose = {f"plant.{n}" for n in plant.VARIABLES.group("dist")}
+    open_on_purpose |= {f"controller.{n}" for n in controller.VARIABLES.group("x")}
+    assert declared - fed == open_on_purpose
+    for name, table in tables.items():  # and every input of the blocks is declared in the SSD
+        assert {f"{name}.{v.name}" for v in table.of("input")} <= declared, name
 
 
 def test_parameter_sets_are_chosen_by_name(archives):
