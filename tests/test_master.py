@@ -305,3 +305,36 @@ def test_streamed_run_keeps_memory_flat_and_gives_the_same_file_and_metrics(arch
     blocks = acc.result()
     assert blocks.settling == whole.settling and blocks.max_error == whole.max_error
     assert blocks.rms == pytest.approx(whole.rms, rel=1e-12)
+
+
+def test_a_renamed_component_keeps_its_metrics_and_figure(archives, tmp_path):
+    """The project finds its parts by role (the FMU a component runs), not by the SSD's names: with
+    the plant called ``quad`` and the controller ``fl`` the run records ``quad.X``, and its metrics
+    and run figure are the original's."""
+    with zipfile.ZipFile(archives["system"]) as zf:
+        entries = {i.filename: zf.read(i) for i in zf.infolist()}
+    ssd = entries["SystemStructure.ssd"].decode()
+    for old, new in (("plant", "quad"), ("controller", "fl")):
+        ssd = ssd.replace(f'name="{old}"', f'name="{new}"').replace(f'Element="{old}"', f'Element="{new}"')
+    entries["SystemStructure.ssd"] = ssd.encode()
+    renamed = tmp_path / "renamed.ssp"
+    with zipfile.ZipFile(renamed, "w") as zf:
+        for name, data in entries.items():
+            zf.writestr(name, data)
+    ours = ftq_fmu.run(renamed, stop=4.0, build=False)
+    theirs = ftq_fmu.run(archives["system"], stop=4.0, build=False)
+    assert "quad.X" in ours.results.columns and "plant.X" not in ours.results.columns
+    assert ours.roles == {
+        "reference": "reference",
+        "plant": "quad",
+        "differentiator": "differentiator",
+        "controller": "fl",
+    }
+    assert ours.metrics is not None and ours.metrics == theirs.metrics
+    assert np.array_equal(ours["quad.X"], theirs["plant.X"])
+    cmd = [sys.executable, str(REPO / "master" / "run.py"), str(renamed), "--no-build", "--stop", "4", "--plot"]
+    proc = subprocess.run(
+        [*cmd, str(tmp_path / "r.png"), "-o", str(tmp_path / "r.csv")], capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "settling time" in proc.stdout and (tmp_path / "r.png").stat().st_size > 10_000

@@ -2,6 +2,12 @@
 
 It adds what this project knows: its own archives and FMUs are (re)built when missing or stale,
 and the quadrotor metrics are computed when the quadrotor's columns are recorded.
+
+**Roles.** The metrics, the run figure and the default recording name the quadrotor's parts by
+role (``plant.X``, ``reference.X_d``, ``differentiator.X_hat``, ``controller.u1``).  Which
+component plays a role is read from the system: the component whose FMU is the project's FMU of
+that role (``ROLES``, by model identifier), whatever the SSD calls it; so a system that names its
+plant ``quad`` keeps its metrics and figures (``component_roles``).
 """
 
 from __future__ import annotations
@@ -15,6 +21,14 @@ from .metrics import MetricsAccumulator, RunMetrics
 from .outputs import OutputFile
 from .systems import ensure_system
 
+#: the role each of the project's FMUs plays (by model identifier)
+ROLES = {
+    "FtqPlant": "plant",
+    "FtqReference": "reference",
+    "FtqDifferentiator": "differentiator",
+    "FtqController": "controller",
+    "FtqPid": "controller",
+}
 #: the columns that make a run a quadrotor run
 QUADROTOR_COLUMNS = ("plant.X", "plant.Y", "plant.Z", "plant.psi", "reference.X_d")
 #: what the project records by default: the columns the summary (metrics.py) and the run figure
@@ -38,11 +52,73 @@ def default_columns(names: list[str]) -> list[str]:
 @dataclass
 class RunResult(CosimResult):
     metrics: RunMetrics | None = None
+    roles: dict[str, str] | None = None  # {role: component name} (``component_roles``)
+
+    def by_role(self):
+        """The recorded results with their columns named by role (``plant.X``, ...), for the figures."""
+        return renamed(self.results, {v: k for k, v in (self.roles or {}).items()})
 
 
 def is_quadrotor(columns) -> bool:
-    """Whether recorded columns (a list, or a TimeSeries) are a quadrotor run's."""
+    """Whether recorded columns (a list, or a TimeSeries), named by role, are a quadrotor run's."""
     return columns is not None and all(c in columns for c in QUADROTOR_COLUMNS)
+
+
+def component_roles(path: str | Path, limits=None) -> dict[str, str]:
+    """{role: component name} of an SSP archive or folder: each component whose FMU is one of the
+    project's (``ROLES``, by model identifier) plays that FMU's role; {} for a bare FMU or a model
+    that cannot be read (the run then says why).  ``limits``: the run's (``ssp.archive.Limits``)."""
+    from .errors import SspError
+    from .ssp.archive import use_limits
+    from .ssp.reader import load_system, open_package
+
+    path = Path(path)
+    if path.suffix.lower() == ".fmu":
+        return {}
+    roles: dict[str, str] = {}
+    try:
+        with use_limits(limits), open_package(path) as root:
+            for name, comp in load_system(root).components.items():
+                role = ROLES.get(model_identifier(comp.fmu_path))
+                if role is not None:
+                    roles.setdefault(role, name)
+    except (SspError, OSError):
+        return {}
+    return roles
+
+
+def model_identifier(fmu: Path) -> str | None:
+    """The co-simulation model identifier of an FMU, read from the start of its model description
+    only (the element comes before the variables): cheap and safe whatever follows."""
+    import zipfile
+
+    from lxml import etree
+
+    try:
+        with zipfile.ZipFile(fmu) as zf, zf.open("modelDescription.xml") as md:
+            for _, el in etree.iterparse(md, events=("start",), resolve_entities=False, no_network=True):
+                if el.tag == "CoSimulation":
+                    return el.get("modelIdentifier")
+                if el.tag == "ModelVariables":
+                    return None
+    except (OSError, KeyError, zipfile.BadZipFile, etree.XMLSyntaxError):
+        return None
+    return None
+
+
+def _rename(name: str, mapping: dict[str, str]) -> str:
+    component, sep, var = name.partition(".")
+    return f"{mapping.get(component, component)}{sep}{var}" if sep else name
+
+
+def renamed(ts, mapping: dict[str, str]):
+    """A ``TimeSeries`` with each ``component.`` prefix in ``mapping`` replaced (the data shared)."""
+    from .timeseries import TimeSeries
+
+    if ts is None or not mapping:
+        return ts
+    columns = [_rename(c, mapping) for c in ts.columns]
+    return TimeSeries(columns, ts.data, ts.error, ts.types, {_rename(k, mapping): v for k, v in ts.text.items()})
 
 
 def run(ssp: str | Path = "system.ssp", *, build: bool = True, keep_results: bool = True, **kwargs) -> RunResult:
@@ -69,11 +145,16 @@ def run(ssp: str | Path = "system.ssp", *, build: bool = True, keep_results: boo
     try:
         if build:
             ssp = ensure_system(ssp)
-        if kwargs.get("variables") is None:
-            kwargs["variables"] = default_columns
+        roles = component_roles(ssp, kwargs.get("limits")) if ssp.exists() else {}
+        to_role = {name: role for role, name in roles.items()}
+        if kwargs.get("variables") is None:  # the default recording, by role, in the system's names
+            kwargs["variables"] = lambda names: [
+                _rename(c, roles) for c in default_columns([_rename(n, to_role) for n in names])
+            ]
         acc = MetricsAccumulator()
-        res = simulate(ssp, keep=keep_results, consumers=[acc.update], **kwargs)
+        res = simulate(ssp, keep=keep_results, consumers=[lambda block: acc.update(renamed(block, to_role))], **kwargs)
     finally:
         if isinstance(kwargs.get("output"), OutputFile):
             kwargs["output"].discard()  # a no-op once the run committed it
-    return RunResult(**vars(res), metrics=acc.result() if is_quadrotor(res.columns) else None)
+    quadrotor = res.columns is not None and is_quadrotor([_rename(c, to_role) for c in res.columns])
+    return RunResult(**vars(res), metrics=acc.result() if quadrotor else None, roles=roles)

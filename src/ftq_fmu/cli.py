@@ -29,7 +29,8 @@ class ProjectHost(Host):
         from .api import is_quadrotor
         from .plots import plot_outputs, plot_run
 
-        return (plot_run if is_quadrotor(res.columns) else plot_outputs)(res.results, path, title)
+        by_role = res.by_role()  # the run figure names the parts by role (api.component_roles)
+        return (plot_run if is_quadrotor(by_role.columns) else plot_outputs)(by_role, path, title)
 
 
 def run_main(argv=None, project: bool = True) -> int:
