@@ -23,8 +23,8 @@ class SsdOrder(FixedStepAlgorithm):
 
     name = "ssd-order"
 
-    def setup(self, simulators, wiring, stores, manipulate, h, n_steps):
-        super().setup(simulators, wiring, stores, manipulate, h, n_steps)
+    def setup(self, simulators, wiring, stores, manipulate, t0, h, n_steps):
+        super().setup(simulators, wiring, stores, manipulate, t0, h, n_steps)
         self.order = list(wiring.system.components)  # the SSD's order
         into = {n: {slot for group in wiring.inputs[n].values() for _, slot in group} for n in self.order}
         self.into = {n: Transfer([ln for ln in self.links if ln.target in into[n]]) for n in self.order}
@@ -37,7 +37,6 @@ class SsdOrder(FixedStepAlgorithm):
             sim.write_inputs(t)
             sim.do_step(t, self.h)
             sim.read_outputs(t + self.h)
-        self.counter += 1
         self.check_finite(t + self.h)
         return self.h
 

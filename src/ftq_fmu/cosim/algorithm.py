@@ -3,9 +3,10 @@
 As in libcosim (``cosim::algorithm``), an algorithm owns the simulators and the transfers between
 them: ``setup`` hands it the simulators, the wiring's links and the stores; ``initialize(t0)``
 exchanges initial values; ``do_step(t)`` advances every simulator that is due from t and returns
-the step it took (the base step h).  Its step counter (libcosim's ``stepCounter_``) is its whole
-state (``export_state``/``import_state``: checkpoints).  ``manipulate(t)`` is called where the
-inputs are about to be set: the execution's manipulators change them there.
+the step it took (the base step h).  It keeps no state of its own: the point's index, libcosim's
+step counter, is k = (t - t0) / h, so a run resumed from a checkpoint needs nothing of it.
+``manipulate(t)`` is called where the inputs are about to be set: the execution's manipulators
+change them there.
 
 To write an algorithm: subclass ``FixedStepAlgorithm``, implement ``do_step`` (and ``setup``
 where it needs more than the links), and register it in ``ALGORITHMS``.
@@ -42,24 +43,19 @@ class FixedStepAlgorithm:
 
     name = "fixed-step"
 
-    def setup(self, simulators: dict[str, Simulator], wiring, stores: dict, manipulate, h: float, n_steps: int):
+    def setup(
+        self, simulators: dict[str, Simulator], wiring, stores: dict, manipulate, t0: float, h: float, n_steps: int
+    ):
         self.simulators = simulators
         self.names = list(simulators)
         self.wiring, self.stores, self.manipulate = wiring, stores, manipulate
-        self.h, self.n_steps = h, n_steps
+        self.t0, self.h, self.n_steps = t0, h, n_steps
         self.links = list(wiring.links)
         self.all = Transfer(self.links)
         self.factors = {name: wiring.step_factors.get(name, 1) for name in self.names}
         self.multi_rate = any(f > 1 for f in self.factors.values())
         periods = sorted({ln.period for ln in self.links})
         self.by_period = [(p, Transfer([ln for ln in self.links if ln.period == p])) for p in periods]
-        self.counter = 0
-
-    def export_state(self) -> dict:
-        return {"type": self.name, "step_counter": self.counter}
-
-    def import_state(self, state: dict) -> None:
-        self.counter = int(state["step_counter"])
 
     def initialize(self, t0: float) -> None:
         """Exchange outputs to inputs until the inputs no longer change (one round per component
@@ -96,23 +92,20 @@ class FixedStepAlgorithm:
                 raise FmuError(name, "fmi2GetReal", t, f"non-finite output(s) {bad}", self.simulators[name].log)
 
     def _finish(self, t1: float, stop: Terminated | None) -> float:
-        """The end of every step: count it, check the outputs, pass on a terminate request."""
-        self.counter += 1
+        """The end of every step: check the outputs, pass on a terminate request."""
         self.check_finite(t1)
         if stop is not None:
             raise stop
         return self.h
 
     @staticmethod
-    def _step_all(sims, t: float, h: float) -> None:
-        stop = None
-        for sim in sims:
-            try:
-                sim.do_step(t, h)
-            except Terminated as exc:
-                stop = stop or exc
-        if stop is not None:
-            raise stop
+    def _step(sim, t: float, h: float, stop: Terminated | None) -> Terminated | None:
+        """One simulator's step; a terminate request is kept (the first one) for the end of the step."""
+        try:
+            sim.do_step(t, h)
+        except Terminated as exc:
+            return stop or exc
+        return stop
 
 
 class JacobiAlgorithm(FixedStepAlgorithm):
@@ -128,17 +121,16 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         for sim in sims:
             sim.write_inputs(t)
         stop = None
-        try:
-            self._step_all(sims, t, h)
-        except Terminated as exc:
-            stop = exc
+        for sim in sims:
+            stop = self._step(sim, t, h, stop)
         t1 = t + h
         for sim in sims:
             sim.read_outputs(t1)
         return self._finish(t1, stop)
 
     def _do_step_multi_rate(self, t: float) -> float:
-        k, h = self.counter, self.h
+        h = self.h
+        k = round((t - self.t0) / h)
         for period, transfer in self.by_period:
             if k % period == 0:
                 transfer.apply(self.stores)
@@ -150,10 +142,7 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         stop = None
         for sim in stepping:
             n = min(factors[sim.name], last - k)  # the last step ends at the stop time
-            try:
-                sim.do_step(t, n * h)  # as libcosim: the base step times the factor
-            except Terminated as exc:
-                stop = stop or exc
+            stop = self._step(sim, t, n * h, stop)  # as libcosim: the base step times the factor
         t1 = t + h
         for name in self.names:
             if (k + 1) % factors[name] == 0 or k + 1 == last:
@@ -183,8 +172,8 @@ class GaussSeidelAlgorithm(FixedStepAlgorithm):
     def __init__(self, order: list[str] | None = None) -> None:
         self.order = order
 
-    def setup(self, simulators, wiring, stores, manipulate, h, n_steps) -> None:
-        super().setup(simulators, wiring, stores, manipulate, h, n_steps)
+    def setup(self, simulators, wiring, stores, manipulate, t0, h, n_steps) -> None:
+        super().setup(simulators, wiring, stores, manipulate, t0, h, n_steps)
         if self.multi_rate:
             slow = {n: f for n, f in self.factors.items() if f > 1}
             raise OptionError(
@@ -207,10 +196,7 @@ class GaussSeidelAlgorithm(FixedStepAlgorithm):
             self.manipulate(t)
             sim = self.simulators[name]
             sim.write_inputs(t)
-            try:
-                sim.do_step(t, h)
-            except Terminated as exc:
-                stop = stop or exc
+            stop = self._step(sim, t, h, stop)
             sim.read_outputs(t1)
         return self._finish(t1, stop)
 

@@ -104,7 +104,6 @@ def capture(ex, k: int, t: float) -> Checkpoint:
     fmus = {name: {"guid": s.md.guid, "state": s.serialized_state(t)} for name, s in ex.simulators.items()}
     stores = {kind: (v.tolist() if isinstance(v, np.ndarray) else list(v)) for kind, v in ex.stores.items()}
     return Checkpoint(ex.system.ssd_path.name, t, k, ex.t0, ex.h, dict(ex.step_factors), fmus, stores)
-    # (the algorithm's state is its step counter, k: restore sets it)
 
 
 def check_compatible(ex, cp: Checkpoint, label: str) -> None:
@@ -132,7 +131,6 @@ def restore(ex, cp: Checkpoint) -> None:
     """Set every FMU's state and the stores from ``cp`` (after ``ex.initialize``)."""
     for name, s in ex.simulators.items():
         s.restore_serialized_state(cp.fmus[name]["state"], cp.time)
-    ex.algorithm.import_state({"step_counter": cp.step})
     for kind, values in cp.stores.items():
         store = ex.stores[kind]
         if len(values) != len(store):

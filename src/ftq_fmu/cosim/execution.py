@@ -29,7 +29,7 @@ from ..errors import SspError
 from ..ssp.model import System
 from .algorithm import make_algorithm
 from .simulator import Simulator, Terminated
-from .wiring import Wiring, coerce, coerce_to  # noqa: F401 - coerce, coerce_to: part of this module's API
+from .wiring import Wiring
 
 
 class View:
@@ -156,7 +156,6 @@ class Execution:
             from .checkpoint import Checkpoint
 
             self.resume_from = resume if isinstance(resume, Checkpoint) else Checkpoint.read(resume)
-        self.checkpoints_written = 0
         self.simulators: dict[str, Simulator] = {}
         self.time = self.t0
         self.step_size = self.h  # the last step taken
@@ -197,9 +196,6 @@ class Execution:
     def unconnected_inputs(self) -> list[str]:
         return self.wiring.unconnected_inputs
 
-    def resolve_parameter(self, key: str, value):
-        return self.wiring.resolve_parameter(key, value)
-
     def _check_checkpointing(self) -> None:
         from .checkpoint import check_compatible, check_state_support
 
@@ -231,7 +227,7 @@ class Execution:
             sim.set_values(values, t0)
         for m in self.manipulators:
             m.bind(self.view)
-        self.algorithm.setup(self.simulators, wiring, self.stores, self.apply_manipulators, self.h, self.n_steps)
+        self.algorithm.setup(self.simulators, wiring, self.stores, self.apply_manipulators, t0, self.h, self.n_steps)
         self.algorithm.initialize(t0)
         for sim in self.simulators.values():
             sim.exit_initialization_mode(t0)
@@ -308,7 +304,6 @@ class Execution:
         data = capture(self, k, t).to_json().encode()
         with OutputFile(self.checkpoint_path, "checkpoint") as out:
             out.write_bytes(data)
-        self.checkpoints_written += 1
 
     def close(self) -> None:
         for sim in self.simulators.values():

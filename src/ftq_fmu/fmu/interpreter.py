@@ -199,8 +199,6 @@ def bundle(resources: Path, module: str) -> dict[str, bytes]:
 def precompile(resources: Path) -> None:
     """Byte-compile the FMU's own Python files for this version (checked hash: an edit is seen)."""
     for py in sorted(resources.rglob("*.py")):
-        if HOME.split("/")[-1] in py.relative_to(resources).parts[:1]:
-            continue
         cache = importlib.util.cache_from_source(str(py))
         py_compile.compile(
             str(py),
