@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .cosim.algorithm import make_algorithm
-from .cosim.run import CosimResult, simulate
+from .cosim.run import CosimResult, open_model, run_system, scheduled
 from .metrics import MetricsAccumulator, RunMetrics
 from .outputs import OutputFile
 from .systems import ensure_system
@@ -64,26 +64,14 @@ def is_quadrotor(columns) -> bool:
     return columns is not None and all(c in columns for c in QUADROTOR_COLUMNS)
 
 
-def component_roles(path: str | Path, limits=None) -> dict[str, str]:
-    """{role: component name} of an SSP archive or folder: each component whose FMU is one of the
-    project's (``ROLES``, by model identifier) plays that FMU's role; {} for a bare FMU or a model
-    that cannot be read (the run then says why).  ``limits``: the run's (``ssp.archive.Limits``)."""
-    from .errors import SspError
-    from .ssp.archive import use_limits
-    from .ssp.reader import load_system, open_package
-
-    path = Path(path)
-    if path.suffix.lower() == ".fmu":
-        return {}
+def component_roles(system) -> dict[str, str]:
+    """{role: component name} of a loaded ``System``: each component whose FMU is one of the
+    project's (``ROLES``, by model identifier) plays that FMU's role (the first such component)."""
     roles: dict[str, str] = {}
-    try:
-        with use_limits(limits), open_package(path) as root:
-            for name, comp in load_system(root).components.items():
-                role = ROLES.get(model_identifier(comp.fmu_path))
-                if role is not None:
-                    roles.setdefault(role, name)
-    except (SspError, OSError):
-        return {}
+    for name, comp in system.components.items():
+        role = ROLES.get(model_identifier(comp.fmu_path))
+        if role is not None:
+            roles.setdefault(role, name)
     return roles
 
 
@@ -145,14 +133,17 @@ def run(ssp: str | Path = "system.ssp", *, build: bool = True, keep_results: boo
     try:
         if build:
             ssp = ensure_system(ssp)
-        roles = component_roles(ssp, kwargs.get("limits")) if ssp.exists() else {}
-        to_role = {name: role for role, name in roles.items()}
-        if kwargs.get("variables") is None:  # the default recording, by role, in the system's names
-            kwargs["variables"] = lambda names: [
-                _rename(c, roles) for c in default_columns([_rename(n, to_role) for n in names])
-            ]
-        acc = MetricsAccumulator()
-        res = simulate(ssp, keep=keep_results, consumers=[lambda block: acc.update(renamed(block, to_role))], **kwargs)
+        manipulators = scheduled(kwargs.pop("scenario", None), kwargs.pop("overrides", None))
+        with open_model(ssp, kwargs.pop("parameter_set", None), kwargs.pop("limits", None)) as system:
+            roles = component_roles(system)
+            to_role = {name: role for role, name in roles.items()}
+            if kwargs.get("variables") is None:  # the default recording, by role, in the system's names
+                kwargs["variables"] = lambda names: [
+                    _rename(c, roles) for c in default_columns([_rename(n, to_role) for n in names])
+                ]
+            acc = MetricsAccumulator()
+            consume = [lambda block: acc.update(renamed(block, to_role))]
+            res = run_system(system, manipulators=manipulators, keep=keep_results, consumers=consume, **kwargs)
     finally:
         if isinstance(kwargs.get("output"), OutputFile):
             kwargs["output"].discard()  # a no-op once the run committed it

@@ -16,27 +16,26 @@ from ..outputs import OutputFile
 from ..ssp.archive import DEFAULT_LIMITS, Limits
 
 
-def _parse_set(items) -> dict[str, str]:
+def _pairs(items, option: str, expected: str, convert=str.strip) -> dict:
+    """``KEY=VALUE`` options (repeatable) as {key: convert(value)}; a malformed one is an ``SspError``."""
     out = {}
     for item in items or []:
         key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise SspError(f"--set {item!r}: expected component.variable=value (or system_input=value)")
-        out[key.strip()] = value.strip()
+        try:
+            if not sep or not key.strip():
+                raise ValueError(item)
+            out[key.strip()] = convert(value)
+        except ValueError:
+            raise SspError(f"{option} {item!r}: expected {expected}") from None
     return out
+
+
+def _parse_set(items) -> dict[str, str]:
+    return _pairs(items, "--set", "component.variable=value (or system_input=value)")
 
 
 def _parse_step_sizes(items) -> dict[str, float]:
-    out = {}
-    for item in items or []:
-        name, sep, value = item.partition("=")
-        try:
-            out[name.strip()] = float(value)
-        except ValueError:
-            sep = ""
-        if not sep or not name.strip():
-            raise SspError(f"--step-size {item!r}: expected component=seconds (a multiple of the base step)")
-    return out
+    return _pairs(items, "--step-size", "component=seconds (a multiple of the base step)", float)
 
 
 def _parse_override(item: str):

@@ -232,8 +232,11 @@ def simulate(
 ) -> CosimResult:
     """Run an SSP or FMU with the parameter sets named ``parameter_set``, within ``limits``
     (``ssp.archive.Limits``); ``kwargs`` as for ``run_system``."""
-    manipulators = list(overrides or [])
-    if scenario:
-        manipulators += load_scenario(scenario)
+    manipulators = scheduled(scenario, overrides)
     with open_model(path, parameter_set, limits) as system:
         return run_system(system, manipulators=manipulators, **kwargs)
+
+
+def scheduled(scenario: str | Path | None, overrides: list[ScheduledOverride] | None) -> list:
+    """The input overrides of a run: ``overrides``, then those of the ``scenario`` file."""
+    return list(overrides or []) + (load_scenario(scenario) if scenario else [])
