@@ -117,6 +117,30 @@ def test_an_interrupt_commits_the_rows_up_to_the_last_point(archive, tmp_path, p
     assert list(private_tmp.iterdir()) == []  # every extraction folder removed
 
 
+@pytest.mark.slow
+def test_ctrl_c_while_the_fmus_build_leaves_no_file_and_no_fmu(tmp_path, private_tmp):
+    """Ctrl-C in a first run, while its FMUs are being built: exit 130, "no results written", no
+    result file or folder, no half-built FMU or build folder; the next run builds and runs."""
+    work, build = tmp_path / "work", tmp_path / "build"
+    work.mkdir()
+    env = {**env_with(private_tmp), "FTQ_BUILD_DIR": str(build)}
+    cmd = [sys.executable, RUN[1], "system.ssp", "--stop", "0.1", "--no-progress"]
+    proc = subprocess.Popen(cmd, cwd=work, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    wait_for(lambda: any((build / "fmus").glob(".ftq_build_*")), what="the FMU build")
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted by SIGINT" in err and "no results written to results/system.csv" in err
+    assert not (work / "results").exists()
+    assert (
+        sorted(p.name for p in (build / "fmus").iterdir() if p.suffix == ".fmu" or p.name.startswith(".ftq_build_"))
+        == []
+    )
+    again = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert (work / "results" / "system.csv").is_file()
+
+
 # -- result files: whole or absent ------------------------------------------------------------
 
 

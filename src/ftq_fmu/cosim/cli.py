@@ -232,8 +232,8 @@ def _run_main(argv, host: Host) -> int:
         end, written = getattr(exc, "partial_end", None), getattr(exc, "partial_file", None)
         if written is not None and end is not None:
             print(f"results up to t = {end:.9g} s written to {written}", file=sys.stderr)
-        elif hasattr(exc, "partial_file") and not isinstance(exc, OutputError):  # the run had started
-            print(f"no results written to {out}", file=sys.stderr)
+        elif (hasattr(exc, "partial_file") and not isinstance(exc, OutputError)) or isinstance(exc, Interrupted):
+            print(f"no results written to {out}", file=sys.stderr)  # the run had started, or was stopped before
         return exc.exit_code
     except BaseException:
         for r in reserved:
