@@ -233,21 +233,19 @@ def test_differentiator_fmu_start_values_pass_the_certificate_check(fmus, m):
 def test_every_fmu_defaults_to_its_table_and_the_paper_set(fmus):
     """With no SSP around it, an FMU's start values are its block's table defaults with the paper's
     parameter set over them (an FMU without one: the defaults)."""
-    from ftq_fmu.core.variables import all_tables
+    from ftq_fmu.blocks import table_of
     from ftq_fmu.fmu.build import paper_sets, paper_values, read_start_values
+    from ftq_fmu.fmu.declaration import flat_defaults
 
-    blocks = {"FtqPlant": "plant", "FtqDifferentiator": "differentiator", "FtqController": "controller"}
-    blocks.update({"FtqReference": "reference", "FtqPid": "pid"})
-    tables = all_tables()
     sets = paper_sets()  # read from the SSDs: each component's first binding
     assert sets["FtqController"] == "controller.ssv" and sets["FtqReference"] is None
     for name, ssv in sets.items():
         starts = read_start_values(fmus[name])
         values = paper_values(name)
         assert bool(values) == bool(ssv), name
-        expected = {**tables[blocks[name]].defaults(), **values}
+        expected = {**flat_defaults(table_of(name)), **values}
         assert {k: starts[k] for k in expected} == expected, name
-        inputs = {v.name for v in tables[blocks[name]].of("input")}
+        inputs = {v.name for v in table_of(name).of("input")}
         assert set(starts) == set(expected) | inputs, name
 
 

@@ -4,6 +4,8 @@ real name, the sweep engine knows no model, and ``core/`` is exactly what an FMU
 import ast
 from pathlib import Path
 
+import pytest
+
 import ftq_fmu
 from ftq_fmu.fmu.build import core_files, vendored_files
 
@@ -23,7 +25,7 @@ def imports(path: Path) -> list[tuple[int, str]]:
 
 
 def test_the_core_imports_only_itself_and_numerics():
-    allowed = {"numpy", "scipy", "math", "operator", "dataclasses", "collections", "__future__", "argparse"}
+    allowed = {"numpy", "scipy", "math", "operator", "dataclasses", "collections", "__future__"}
     for path in sorted((PKG / "core").glob("*.py")):
         for level, mod in imports(path):
             if level == 0:
@@ -50,8 +52,43 @@ def test_an_fmu_carries_exactly_the_core_and_the_adapter():
     assert {p.relative_to(PKG).as_posix() for p in vendored_files().values()} == {
         *(f"core/{p.name}" for p in core_files()),
         "fmu/slave_base.py",
+        "fmu/declaration.py",
         "fmu/_runtime.py",
     }
+
+
+def _code_words(path: Path) -> set[str]:
+    """The identifiers and string constants of a module's code (docstrings and comments left out)."""
+    tree = ast.parse(path.read_text())
+    docstrings = {
+        id(n.body[0].value)
+        for n in ast.walk(tree)
+        if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef)) and ast.get_docstring(n) is not None
+    }
+    words = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Name):
+            words.add(node.id)
+        elif isinstance(node, ast.Attribute):
+            words.add(node.attr)
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+            words.add(node.value)
+    return words
+
+
+def test_the_core_speaks_no_fmi():
+    """The core states names, kinds, units, defaults and meanings: FMI's causalities, type names,
+    array naming (``L[1]``) and host time handling live in fmu/ (declaration.py, slave_base.py)."""
+    fmi = ("causality", "Fmi", "fmi", "Real", "Integer", "Boolean", "[{", "TOLERANCE")
+    for path in sorted((PKG / "core").glob("*.py")):
+        found = sorted(w for w in _code_words(path) for f in fmi if f in w)
+        assert not found, f"core/{path.name} speaks FMI: {found}"
+    # and the rule that did live there is enforced by the adapter: an FMU input is Real
+    from ftq_fmu.core.variables import Table, Variable
+    from ftq_fmu.fmu.declaration import scalars
+
+    with pytest.raises(ValueError, match="input 'n' is Integer"):
+        scalars(Table("b", "", [Variable("n", "input", 1)]))
 
 
 def test_the_sweep_engine_imports_nothing_of_the_project_layer():

@@ -75,6 +75,6 @@ def test_fmus_give_the_same_bits_in_another_python(fmus, version, tmp_path_facto
     work = tmp_path_factory.mktemp("work")
     theirs = outputs(python, fmus, work)
     ours = outputs(sys.executable, fmus, work)
-    assert sorted(theirs) == sorted(ours) and len(ours) == 5
+    assert sorted(theirs) == sorted(ours) and len(ours) == len(fmus)  # every FMU built
     differ = {fmu: [n for n in ours[fmu] if ours[fmu][n] != theirs[fmu][n]] for fmu in ours}
     assert not any(differ.values()), f"Python {version} gives other bits: {differ}"

@@ -80,4 +80,7 @@ def test_c_host_recipe(workdir):
     proc = run(*_block("fmi2_host"), workdir)
     assert proc.returncode == 0, proc.stderr
     rows = (workdir / "plant.csv").read_text().splitlines()
-    assert len(rows) == 1001 and len(rows[0].split(",")) == 17  # time + 16 outputs
+    from ftq_fmu.core.plant import VARIABLES
+
+    header = rows[0].split(",")
+    assert len(rows) == 1001 and header[1:] == [v.name for v in VARIABLES.of("output")]  # time + every output

@@ -15,28 +15,25 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from .core.channels import CHANNELS
+from .core.channels import NAMES as CHANNEL_NAMES
 from .cosim.algorithm import make_algorithm
 from .cosim.run import CosimResult, open_model, run_system, scheduled
+from .fmu.catalog import SPECS
 from .metrics import MetricsAccumulator, RunMetrics
 from .outputs import OutputFile
 from .systems import ensure_system
 
-#: the role each of the project's FMUs plays (by model identifier)
-ROLES = {
-    "FtqPlant": "plant",
-    "FtqReference": "reference",
-    "FtqDifferentiator": "differentiator",
-    "FtqController": "controller",
-    "FtqPid": "controller",
-}
+#: the role each of the project's FMUs plays (by model identifier), as its slave class declares it
+ROLES = {spec.name: spec.role for spec in SPECS.values() if spec.role}
 #: the columns that make a run a quadrotor run
 QUADROTOR_COLUMNS = ("plant.X", "plant.Y", "plant.Z", "plant.psi", "reference.X_d")
 #: what the project records by default: the columns the summary (metrics.py) and the run figure
 #: (plots.plot_run) read; ``variables="all"`` records every output
 DEFAULT_COLUMNS = (
-    *(f"plant.{n}" for n in ("X", "Y", "Z", "psi", "theta", "phi", "Vx", "Vy", "Vz")),
-    *(f"reference.{c}_d" for c in ("X", "Y", "Z", "psi")),
-    *(f"differentiator.{p}{c}_hat" for c in ("X", "Y", "Z", "psi") for p in ("", "d")),
+    *(f"plant.{n}" for n in (*CHANNEL_NAMES, "theta", "phi", *(c.rate for c in CHANNELS if c.rate))),
+    *(f"reference.{c}_d" for c in CHANNEL_NAMES),
+    *(f"differentiator.{n}" for c in CHANNELS for n in c.names("_hat", 1)),
     "differentiator.T_max",
     *(f"controller.u{i}" for i in range(1, 5)),
 )

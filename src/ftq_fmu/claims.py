@@ -22,9 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .core.trajectory import OUTPUT_CHANNELS
+from .core.channels import CHANNELS
+from .core.channels import NAMES as CH
 
-CH = tuple(ch for ch, _ in OUTPUT_CHANNELS)
+POSITIONS = tuple(c.name for c in CHANNELS if c.unit == "m")
 OFFSET = {"X": 1.0, "Y": 1.0, "Z": 1.0, "psi": 0.3}  # the initial tracking error (z down: Z = 1 is 1 m low)
 CONVERGED = 0.02  # converged: |error| below 2 % of the initial offset from then on
 MOVE_START, MOVE_DURATION = 3.0, 3.0  # the lateral move starts after T_max = 2.65 s
@@ -98,7 +99,7 @@ def tilt_metrics(run) -> TiltMetrics:
     t = ts.time
     th, ph = ts["plant.theta"], ts["plant.phi"]
     tilt = np.degrees(np.arccos(np.clip(np.cos(th) * np.cos(ph), -1.0, 1.0)))
-    e = np.sqrt(sum((ts[f"plant.{c}"] - ts[f"reference.{c}_d"]) ** 2 for c in ("X", "Y", "Z")))
+    e = np.sqrt(sum((ts[f"plant.{c}"] - ts[f"reference.{c}_d"]) ** 2 for c in POSITIONS))
     sel = t >= MOVE_START
     return TiltMetrics(
         float(np.max(tilt)),
@@ -143,7 +144,7 @@ def figures(res: dict, Figure) -> list:
         tilt_panel[label] = (ts.time, np.degrees(np.arccos(np.clip(np.cos(th) * np.cos(ph), -1, 1))))
         err_panel[label] = (
             ts.time,
-            np.sqrt(sum((ts[f"plant.{c}"] - ts[f"reference.{c}_d"]) ** 2 for c in ("X", "Y", "Z"))),
+            np.sqrt(sum((ts[f"plant.{c}"] - ts[f"reference.{c}_d"]) ** 2 for c in POSITIONS)),
         )
     g.lines["tilt of the thrust axis [deg]"] = tilt_panel
     g.lines["position error [m]"] = err_panel

@@ -23,12 +23,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .core.controller import VARIABLES as FL_VARIABLES
 from .core.controller import FLController, FLGains
 from .core.differentiator import ESTIMATE_NAMES, DifferentiatorGains, FixedTimeDifferentiator
 from .core.params import QuadrotorParams
+from .core.pid import VARIABLES as PID_VARIABLES
 from .core.pid import PIDController, PIDGains
 from .core.plant import DISTURBANCE_NAMES, OUTPUT_NAMES, STATE_NAMES, Plant
-from .core.reconstruction import RECONSTRUCTED_NAMES
 from .core.trajectory import REFERENCE_NAMES, Reference, paper_reference
 from .errors import FtqError
 from .timeseries import TimeSeries
@@ -40,7 +41,7 @@ def paper_initial_estimate() -> tuple[float, ...]:
     on psi): from its paper parameter set (``ssp/parameters/differentiator.ssv``, their one home)
     over the block table's zeros."""
     from .core.differentiator import VARIABLES
-    from .fmu.build import paper_set
+    from .fmu.catalog import paper_set
     from .ssp.reader import read_ssv
 
     path = paper_set("FtqDifferentiator")
@@ -97,12 +98,11 @@ def column_names(cfg: LoopConfig) -> list[str]:
     cols += [f"plant.{n}_meas" for n in OUTPUT_NAMES]
     if cfg.controller == "fl" and cfg.mode == "estimated":
         cols += [f"differentiator.{n}" for n in ESTIMATE_NAMES]
-    if cfg.controller == "fl":
-        cols += [f"controller.u{i}" for i in range(1, 5)] + [f"controller.v{i}" for i in range(1, 5)]
-        cols += [f"controller.{n}_hat" for n in RECONSTRUCTED_NAMES]
-        cols += ["controller.zeta", "controller.eta"]
+    if cfg.controller == "fl":  # the FL controller's outputs as its table names them
+        signals = ("u", "v", "recon", "extension")
+        cols += [f"controller.{n}" for g in signals for n in FL_VARIABLES.group(g)]
     else:
-        cols += [f"controller.u{i}" for i in range(1, 5)]
+        cols += [f"controller.{n}" for n in PID_VARIABLES.group("u")]
     return cols
 
 

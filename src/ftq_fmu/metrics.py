@@ -14,12 +14,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .core.trajectory import OUTPUT_CHANNELS
+from .core.channels import CHANNELS as _CHANNELS
 from .timeseries import TimeSeries
 
 #: each output with the plant state that is its rate (psi's rate is not a state: none)
-RATE_STATES = {"X": "Vx", "Y": "Vy", "Z": "Vz", "psi": None}
-CHANNELS = tuple((ch, RATE_STATES[ch]) for ch, _ in OUTPUT_CHANNELS)
+CHANNELS = tuple((c.name, c.rate) for c in _CHANNELS)
 
 
 def _col(ts: TimeSeries, *names):

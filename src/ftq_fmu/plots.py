@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .core.channels import CHANNELS, NAMES
 from .cosim.plotting import FORMATS, plot_outputs, pyplot, reserve, save  # noqa: F401 - the figures' tools
 from .timeseries import TimeSeries
 
@@ -17,18 +18,21 @@ def plot_run(ts: TimeSeries, path: str | Path, title: str = "") -> Path:
     has_est = "differentiator.X_hat" in ts
     fig, axes = plt.subplots(2, 3 if has_est else 2, figsize=(14 if has_est else 10, 6.5), squeeze=False)
     ax = axes[0, 0]
-    for ch, c in zip(("X", "Y", "Z"), ("C0", "C1", "C2")):
+    positions = [c.name for c in CHANNELS if c.unit == "m"]
+    angles = [c.name for c in CHANNELS if c.unit == "rad"]
+    for ch, c in zip(positions, ("C0", "C1", "C2")):
         ax.plot(t, ts[f"plant.{ch}"], color=c, label=ch)
         ax.plot(t, ts[f"reference.{ch}_d"], color=c, ls="--", lw=1, label=f"{ch}_d")
     ax.set(title="position [m] (z down)", xlabel="t [s]")
     ax.legend(ncol=2, fontsize=8)
     ax = axes[0, 1]
-    ax.plot(t, ts["plant.psi"], label="psi")
-    ax.plot(t, ts["reference.psi_d"], ls="--", label="psi_d")
+    for ch in angles:
+        ax.plot(t, ts[f"plant.{ch}"], label=ch)
+        ax.plot(t, ts[f"reference.{ch}_d"], ls="--", label=f"{ch}_d")
     ax.set(title="yaw [rad]", xlabel="t [s]")
     ax.legend(fontsize=8)
     ax = axes[1, 0]
-    for ch in ("X", "Y", "Z", "psi"):
+    for ch in NAMES:
         e = np.abs(ts[f"plant.{ch}"] - ts[f"reference.{ch}_d"])
         ax.semilogy(t, np.maximum(e, 1e-16), label=ch)
     ax.set(title="|tracking error|", xlabel="t [s]")
@@ -40,7 +44,7 @@ def plot_run(ts: TimeSeries, path: str | Path, title: str = "") -> Path:
     ax.legend(fontsize=8)
     if has_est:
         ax = axes[0, 2]
-        for ch in ("X", "Y", "Z", "psi"):
+        for ch in NAMES:
             e = np.abs(ts[f"differentiator.{ch}_hat"] - ts[f"plant.{ch}"])
             ax.semilogy(t, np.maximum(e, 1e-16), label=f"{ch}_hat - {ch}")
         if "differentiator.T_max" in ts:

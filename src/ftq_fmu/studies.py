@@ -13,6 +13,7 @@ import math
 from functools import lru_cache
 from pathlib import Path
 
+from .core.channels import NAMES as CHANNEL_NAMES
 from .sweep import cli, engine
 from .sweep import load_spec as _load_spec
 from .sweep.study import Study, swept_parameters
@@ -58,12 +59,13 @@ def _unit_gains(m: int, mu: float) -> tuple[float, ...]:
 def tuned_parameters(mu: float, alpha: float) -> dict:
     """Certified differentiator gains for (mu, alpha): one certificate per mu, scaled to alpha."""
     from .core.differentiator import GAIN_GROUPS, VARIABLES
+    from .fmu.declaration import gain_names
     from .tuning.certificate import TUNED_METHOD
     from .tuning.lmi import scale
 
     out = {"differentiator.mu": mu, "differentiator.alpha": alpha, "differentiator.method": TUNED_METHOD}
     for m, key in GAIN_GROUPS.items():
-        for name, v in zip(VARIABLES.group(key), scale(_unit_gains(m, float(mu)), None, alpha)[0], strict=True):
+        for name, v in zip(gain_names(VARIABLES, key), scale(_unit_gains(m, float(mu)), None, alpha)[0], strict=True):
             out[f"differentiator.{name}"] = float(v)
     return out
 
@@ -86,7 +88,7 @@ def quadrotor_metrics(results, options: dict) -> dict:
 
     m = run_metrics(results, options.get("t_from"))
     row = {}
-    for ch in ("X", "Y", "Z", "psi"):
+    for ch in CHANNEL_NAMES:
         row[f"rms_{ch}"] = m.rms.get(ch, math.nan)
         row[f"max_{ch}"] = m.max_error.get(ch, math.nan)
         row[f"settle_{ch}"] = m.settling.get(ch, math.nan)

@@ -3,7 +3,7 @@
 Sources (edited by hand, XSD-validated, checked against the FMUs when an archive is built):
 ``ssp/systems/<name>.ssd``, one per topology, and the parameter sets ``ssp/parameters/*.ssv``
 they bind.  A set states only what differs from the FMUs' start values (each block's table in
-``ftq_fmu.core``, over which the FMU build lays the paper's sets, ``fmu.build.paper_sets``).
+``ftq_fmu.core``, over which the FMU build lays the paper's sets, ``fmu.catalog.paper_sets``).
 Variants of a topology are parameter sets chosen by name (``--parameter-set``; a component's
 first set is its default): the default system's ``noise`` set is the noise experiment.
 
@@ -31,8 +31,9 @@ from pathlib import Path
 from .core.differentiator import VARIABLES as DIFFERENTIATOR
 from .core.differentiator import DifferentiatorGains
 from .errors import SspError
-from .fmu.build import SPECS, built_hash, default_fmu_dir
 from .fmu.build import build as build_fmus
+from .fmu.build import built_hash, default_fmu_dir
+from .fmu.catalog import SPECS
 from .paths import CHECKOUT, SSP_DIR, archive_dir, build_dir, build_lock
 from .ssp.writer import write_archive
 
@@ -161,7 +162,9 @@ def tuned_differentiator(path: Path | None = None):
     from .ssp.reader import read_ssv
 
     path = Path(path or SSP_DIR / "parameters" / TUNED_SSV)
-    p = {**DIFFERENTIATOR.defaults(), **{x.name: x.value for x in read_ssv(path, str(path))}}
+    from .fmu.declaration import core_parameters
+
+    p = core_parameters(DIFFERENTIATOR, {x.name: x.value for x in read_ssv(path, str(path))})
     return DifferentiatorGains.from_parameters(p), p["method"]
 
 

@@ -41,11 +41,12 @@ from .params import MODEL_PARAMETERS, QuadrotorParams
 from .plant import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS
 from .reconstruction import RECONSTRUCTED_NAMES, RECONSTRUCTED_UNITS, reconstruct
 from .trajectory import REFERENCE_NAMES, REFERENCE_UNITS
-from .variables import Table, Variable, family, vector_parameters
+from .variables import Table, Variable, family, vector_parameter
 
-#: instants closer than this are the same (hosts pass t = t0 + k h, or a sum of k steps: 2.65 or
-#: 2.6499999999998 at k = 2650), so the hover hold ends at the same communication point in every host
-TIME_TOLERANCE = 1e-9
+#: the hold's end is a computed bound (T_max = 2 (1 + (m - 1) mu) / (alpha mu)), which lands a few
+#: ulps beside the instant it names (3.4000000000000004 for 3.4): instants closer than this are one,
+#: so the hold ends at that instant.  (Host time is snapped to its grid by the FMU adapter.)
+SAME_INSTANT = 1e-9
 
 MODES = ("true", "estimated")
 #: where theta, phi, p, q, r sit in the extended state
@@ -96,7 +97,7 @@ class FLController:
         """The controller configured by its block parameters (``VARIABLES``); zeta0 = 0 means m g."""
         return cls(
             QuadrotorParams.from_parameters(p),
-            FLGains(tuple(p[n] for n in VARIABLES.group("K"))),
+            FLGains(tuple(p["K"])),
             p["mode"],
             p["hold_until"],
             p["zeta0"] if p["zeta0"] != 0.0 else None,
@@ -118,7 +119,7 @@ class FLController:
         Raises ``SingularityError`` outside the domain where Delta is invertible.
         """
         p = self.params
-        self.holding = t < self.hold_end - TIME_TOLERANCE
+        self.holding = t < self.hold_end - SAME_INSTANT
         if self.holding:  # the estimates may still be peaking: no reconstruction, no law
             self.ubar = [0.0] * 4
             self.v = [0.0] * 4
@@ -159,7 +160,7 @@ VARIABLES = Table(
     "Feedback-linearising quadrotor controller (eq. 7, Secs. 4.2-4.3) with dynamic extension zeta, eta",
     (
         *MODEL_PARAMETERS,
-        *vector_parameters("K", FLGains().K, "K", "outer-loop gain K{i} (Sec. 4.3)"),
+        vector_parameter("K", FLGains().K, "outer-loop gain K{i} (Sec. 4.3)"),
         Variable("mode", "parameter", "estimated", "", "estimated: use X_hat..; true: use the plant state X..r"),
         Variable("hold_until", "parameter", 0.0, "s", "hover hold (ubar = 0, v = 0) while time < hold_until"),
         Variable(

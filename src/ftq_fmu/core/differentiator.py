@@ -31,18 +31,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from math import comb, copysign, exp, log
 
+from .channels import CHANNELS as _CHANNELS
+from .channels import GAIN_GROUPS, flattened  # GAIN_GROUPS: the gain signal of each chain order m
 from .plant import MEASURED_NAMES, MEASURED_UNITS
-from .trajectory import OUTPUT_CHANNELS, derivative_names
-from .variables import Table, Variable, family, vector_parameters
+from .variables import Table, Variable, family, vector_parameter
 
 METHODS = ("rk4", "implicit_euler")
 HOLDS = ("first", "zero")  # how the sub-steps see the measurement between samples (``ChainDifferentiator.step``)
-CHANNELS = tuple(ch for ch, _ in OUTPUT_CHANNELS)
-CHANNEL_ORDERS = tuple(r for _, r in OUTPUT_CHANNELS)  # one chain of m = r integrators per output
-ESTIMATE_NAMES = tuple(n for ch, m in zip(CHANNELS, CHANNEL_ORDERS) for n in derivative_names(f"{ch}_hat", m - 1))
-
-
-ESTIMATE_UNITS = ("m", "m/s", "m/s2", "m/s3") * 3 + ("rad", "rad/s")
+CHANNEL_ORDERS = tuple(c.order for c in _CHANNELS)  # one chain of m = r integrators per output
+ESTIMATE_NAMES, ESTIMATE_UNITS = flattened("_hat", -1)
 
 
 def dot(a, b) -> float:
@@ -251,10 +248,6 @@ def _sums2(p: float, q: float, c, rc) -> tuple[float, float]:
     return 1.0 + c[0] * (q + p) + c[1] * (q2 + p2), rc[0] * (p - q) + rc[1] * (p2 - q2)
 
 
-#: the block's gain signal of each chain order m: the X, Y, Z chains (m = 4) and psi's (m = 2)
-GAIN_GROUPS = {4: "L", 2: "L_psi"}
-
-
 @dataclass(frozen=True)
 class DifferentiatorGains:
     """Gains of the four channel differentiators: L4 for X, Y, Z (m = 4), L2 for psi (m = 2).
@@ -273,7 +266,7 @@ class DifferentiatorGains:
     @classmethod
     def from_parameters(cls, p: dict) -> DifferentiatorGains:
         """The gains among a differentiator's block parameters (``VARIABLES``)."""
-        L4, L2 = (tuple(p[n] for n in VARIABLES.group(GAIN_GROUPS[m])) for m in (4, 2))
+        L4, L2 = (tuple(p[GAIN_GROUPS[m]]) for m in (4, 2))
         return cls(L4, L2, p["mu"], p["alpha"])
 
     @property
@@ -344,8 +337,8 @@ VARIABLES = Table(
     "differentiator",
     "Fixed-time differentiator (eq. 12) for X, Y, Z (4 integrators) and psi (2)",
     (
-        *vector_parameters(GAIN_GROUPS[4], _DEFAULT.L4, GAIN_GROUPS[4], "gain L_{i} of the X, Y, Z differentiators"),
-        *vector_parameters(GAIN_GROUPS[2], _DEFAULT.L2, GAIN_GROUPS[2], "gain L_{i} of the psi differentiator"),
+        vector_parameter(GAIN_GROUPS[4], _DEFAULT.L4, "gain L_{i} of the X, Y, Z differentiators"),
+        vector_parameter(GAIN_GROUPS[2], _DEFAULT.L2, "gain L_{i} of the psi differentiator"),
         Variable("mu", "parameter", _DEFAULT.mu, "", "homogeneity parameter mu in (0, 1)"),
         Variable("alpha", "parameter", _DEFAULT.alpha, "", "alpha of Theorem 4.1 the gains were tuned for"),
         Variable("substeps", "parameter", 1, "", "integration sub-steps per communication step"),

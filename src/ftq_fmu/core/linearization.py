@@ -8,8 +8,9 @@ from __future__ import annotations
 
 from math import cos, sin
 
+from .channels import CHANNELS, NAMES, flattened
 from .params import QuadrotorParams, SingularityError
-from .trajectory import OUTPUT_CHANNELS, REF, derivative_names
+from .trajectory import REF
 from .variables import Index, signal_slice
 
 EXTENDED_STATE_NAMES = (
@@ -29,15 +30,15 @@ EXTENDED_STATE_NAMES = (
     "r",
 )
 #: Relative degrees of the outputs X, Y, Z, psi (Sec. 3.2.1): 4 + 4 + 4 + 2 = 14, no zero dynamics.
-RELATIVE_DEGREES = tuple(r for _, r in OUTPUT_CHANNELS)
+RELATIVE_DEGREES = tuple(c.order for c in CHANNELS)
 #: Names of Phi(x), eq. (4): each output and its derivatives up to order r_i - 1.
-OUTPUTS = tuple(ch for ch, _ in OUTPUT_CHANNELS)
-PHI_NAMES = tuple(n for ch, r in OUTPUT_CHANNELS for n in derivative_names(ch, r - 1))
+OUTPUTS = NAMES
+PHI_NAMES = flattened("", -1)[0]
 #: positions in the extended state (``XI.zeta``, ``XI.theta``, ...)
 XI = Index(EXTENDED_STATE_NAMES)
 #: where each output's y, y', ..., y^(r-1) sit in Phi (and in the estimates z); with the reference's
 #: ``trajectory.REF``, the outer loop, the reconstruction and the PID read their signals by name
-PHI = {ch: signal_slice(PHI_NAMES, derivative_names(ch, r - 1)) for ch, r in OUTPUT_CHANNELS}
+PHI = {c.name: signal_slice(PHI_NAMES, c.names("", c.order - 1)) for c in CHANNELS}
 
 
 def extend_state(x12, zeta: float, eta: float) -> list[float]:

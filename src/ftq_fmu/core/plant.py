@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from math import cos, sin, tan
 
+from .channels import CHANNELS, NAMES
 from .noise import UniformNoise
 from .params import MODEL_PARAMETERS, QuadrotorParams
 from .variables import Table, Variable, family
@@ -17,13 +18,13 @@ from .variables import Table, Variable, family
 STATE_NAMES = ("X", "Y", "Z", "psi", "theta", "phi", "Vx", "Vy", "Vz", "p", "q", "r")
 INPUT_NAMES = ("u1", "u2", "u3", "u4")
 DISTURBANCE_NAMES = ("Fx", "Fy", "Fz", "Mp", "Mq", "Mr")
-OUTPUT_NAMES = ("X", "Y", "Z", "psi")
+OUTPUT_NAMES = NAMES  # the flat outputs (``channels.CHANNELS``)
 STATE_UNITS = ("m", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
 INPUT_UNITS = ("N", "N", "N", "N")
 DISTURBANCE_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
 #: the measured outputs y of eq. (2), as the plant publishes and the differentiator reads them
 MEASURED_NAMES = tuple(f"{n}_meas" for n in OUTPUT_NAMES)
-MEASURED_UNITS = STATE_UNITS[: len(OUTPUT_NAMES)]
+MEASURED_UNITS = tuple(c.unit for c in CHANNELS)
 
 #: the plant block's variables (FMU ``FtqPlant``): signals ``u`` and ``dist`` in, ``y`` and ``x`` out
 VARIABLES = Table(

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from math import cos, pi, sin
 
+from .channels import CHANNELS, NAMES, flattened
 from .variables import Table, Variable, family, signal_slice
 
 #: the paper's smoothstep lasts 30 s (Sec. 5); circles and figure-eights default to a 20 s period
@@ -17,21 +18,12 @@ PAPER_DURATION = 30.0
 DEFAULT_PERIOD = 20.0
 
 
-def derivative_names(base: str, order: int) -> list[str]:
-    """``[base, dbase, d2base, ...]`` up to the given derivative order."""
-    return [base] + [f"d{base}" if k == 1 else f"d{k}{base}" for k in range(1, order + 1)]
-
-
-#: the one channel table: the flat outputs and their relative degrees (Sec. 3.2.1).  The reference
-#: carries each output to its order r, Phi(x) and the differentiator's estimates to r - 1.
-OUTPUT_CHANNELS = (("X", 4), ("Y", 4), ("Z", 4), ("psi", 2))
-REFERENCE_NAMES = tuple(n for ch, order in OUTPUT_CHANNELS for n in derivative_names(f"{ch}_d", order))
+#: the reference carries each channel (``channels.CHANNELS``) to its relative degree r
+REFERENCE_NAMES, REFERENCE_UNITS = flattened("_d", 0)
 #: where each channel's y_d, y_d', ..., y_d^(r) sit in the reference vector
-REF = {ch: signal_slice(REFERENCE_NAMES, derivative_names(f"{ch}_d", r)) for ch, r in OUTPUT_CHANNELS}
+REF = {c.name: signal_slice(REFERENCE_NAMES, c.names("_d", c.order)) for c in CHANNELS}
 
 # s(tau) = 126 tau^5 - 420 tau^6 + 540 tau^7 - 315 tau^8 + 70 tau^9 (docs/EQUATIONS.md, section 5)
-REFERENCE_UNITS = ("m", "m/s", "m/s2", "m/s3", "m/s4") * 3 + ("rad", "rad/s", "rad/s2")
-
 _SMOOTHSTEP = (0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0)
 
 
@@ -212,8 +204,8 @@ def reference_from_parameters(p: dict) -> Reference:
     )
 
 
-_CHANNEL_UNITS = ("m", "m", "m", "rad")
-_CHANNELS = tuple(ch for ch, _ in OUTPUT_CHANNELS)
+_CHANNEL_UNITS = tuple(c.unit for c in CHANNELS)
+_CHANNELS = NAMES
 
 #: the reference block's variables (FMU ``FtqReference``): signal ``ref`` out
 VARIABLES = Table(

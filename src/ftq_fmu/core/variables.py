@@ -1,11 +1,13 @@
-"""Variable tables: the one home of each block's names, units, causalities, defaults and descriptions.
+"""Variable tables: the one home of each block's names, units, defaults and meanings.
 
 Every block of the core (``plant``, ``differentiator``, ``controller``, ``trajectory``, ``pid``)
-publishes a ``VARIABLES`` table.  The FMU adapter (``ftq_fmu.fmu.slave_base``) turns it into FMI
-variables, the FMU build takes the start values from it (overlaid with the paper's parameter set),
-the SSP parameter sets state only what differs from it, and ``python -m ftq_fmu.core.variables``
-prints it.  A variable's ``group`` is the named signal it belongs to (``u``, ``dist``, ``y``, ...):
-the vector the core reads or writes as one.
+publishes a ``VARIABLES`` table: what the block reads (``input``), writes (``output``) and is
+configured with (``parameter``), with units, defaults and descriptions.  It states the physics
+only: how a table becomes FMI variables (types, the names of a vector's entries, which variables an
+FMU may declare) is the FMU adapter's business (``ftq_fmu.fmu.declaration``); ``python -m
+ftq_fmu.blocks`` prints the tables.  A variable's ``group`` is the named signal it belongs to (``u``,
+``dist``, ``y``, ...): the vector the core reads or writes as one.  A **vector parameter** (the
+gains ``L``, ``K``) is one variable whose default is a tuple; the core gets it as one tuple.
 
 Parameters held in a dataclass (``QuadrotorParams``, ``PIDGains``) are declared on its fields with
 ``parameter_field``; ``dataclass_parameters`` reads them back, so adding a model parameter is one
@@ -16,39 +18,42 @@ from __future__ import annotations
 
 from dataclasses import MISSING, dataclass, field, fields
 
-CAUSALITIES = ("parameter", "input", "output")
-_TYPES = ((bool, "Boolean"), (int, "Integer"), (str, "String"), (float, "Real"))
+KINDS = ("parameter", "input", "output")  # what the block does with the variable
+_SCALARS = (bool, int, float, str)
 
 
 @dataclass(frozen=True)
 class Variable:
-    """One variable of a block: what its FMU declares and its SSP parameter sets may set."""
+    """One variable of a block: a parameter, an input or an output, with its unit and meaning.
+
+    A vector parameter has a tuple default; ``description`` may name its entry as ``{i}``."""
 
     name: str
-    causality: str
-    default: float | int | bool | str = 0.0
+    kind: str
+    default: float | int | bool | str | tuple = 0.0
     unit: str = ""
     description: str = ""
     group: str = ""
 
     def __post_init__(self) -> None:
-        if self.causality not in CAUSALITIES:
-            raise ValueError(f"variable {self.name!r}: causality {self.causality!r} is not one of {CAUSALITIES}")
-        if self.causality == "input" and self.type != "Real":
-            raise ValueError(f"variable {self.name!r}: inputs are Real, not {self.type}")
+        if self.kind not in KINDS:
+            raise ValueError(f"variable {self.name!r}: kind {self.kind!r} is not one of {KINDS}")
+        values = self.default if isinstance(self.default, tuple) else (self.default,)
+        if not values or not all(isinstance(v, _SCALARS) for v in values):
+            raise ValueError(f"variable {self.name!r}: default {self.default!r} is not a number, flag or text")
+        if isinstance(self.default, tuple) and self.kind != "parameter":
+            raise ValueError(f"variable {self.name!r}: only parameters are vectors")
 
     @property
-    def type(self) -> str:
-        """The FMI type, from the default's Python type (bool before int: a bool is an int)."""
-        return next(t for py, t in _TYPES if isinstance(self.default, py))
+    def size(self) -> int | None:
+        """The number of entries of a vector parameter; None for a scalar."""
+        return len(self.default) if isinstance(self.default, tuple) else None
 
 
-def family(names, causality: str, group: str, units=None, description: str = "{}", default=0.0) -> tuple:
+def family(names, kind: str, group: str, units=None, description: str = "{}", default=0.0) -> tuple:
     """Variables that form one named signal: ``description`` is formatted with each name."""
     units = units or ("",) * len(names)
-    return tuple(
-        Variable(n, causality, default, u, description.format(n), group) for n, u in zip(names, units, strict=True)
-    )
+    return tuple(Variable(n, kind, default, u, description.format(n), group) for n, u in zip(names, units, strict=True))
 
 
 def parameter_field(default, unit: str = "", description: str = ""):
@@ -67,12 +72,9 @@ def dataclass_parameters(cls, group: str) -> tuple[Variable, ...]:
     return tuple(out)
 
 
-def vector_parameters(base: str, values, group: str, description: str, unit: str = "") -> tuple[Variable, ...]:
-    """``base[1]``, ``base[2]``, ... for the entries of a vector parameter (FMI array naming)."""
-    return tuple(
-        Variable(f"{base}[{i}]", "parameter", float(v), unit, description.format(i=i), group)
-        for i, v in enumerate(values, 1)
-    )
+def vector_parameter(name: str, values, description: str, unit: str = "") -> Variable:
+    """A vector parameter (its own signal): ``description`` names entry i as ``{i}``."""
+    return Variable(name, "parameter", tuple(float(v) for v in values), unit, description, name)
 
 
 class Index:
@@ -113,8 +115,8 @@ class Table:
         except KeyError:
             raise KeyError(f"{self.block} has no variable {name!r}; known: {sorted(self._by_name)}") from None
 
-    def of(self, causality: str) -> tuple[Variable, ...]:
-        return tuple(v for v in self.variables if v.causality == causality)
+    def of(self, kind: str) -> tuple[Variable, ...]:
+        return tuple(v for v in self.variables if v.kind == kind)
 
     def group(self, group: str) -> tuple[str, ...]:
         """The names of one named signal, in order."""
@@ -126,41 +128,3 @@ class Table:
     def defaults(self) -> dict:
         """{parameter name: default value}."""
         return {v.name: v.default for v in self.of("parameter")}
-
-    def markdown(self) -> str:
-        """The table as a Markdown table (``python -m ftq_fmu.core.variables`` prints it)."""
-        rows = [
-            f"## {self.block}: {self.description}",
-            "",
-            "| name | causality | type | default | unit | description |",
-        ]
-        rows.append("|---|---|---|---|---|---|")
-        for v in self.variables:
-            default = "" if v.causality == "output" else repr(v.default)
-            rows.append(f"| `{v.name}` | {v.causality} | {v.type} | {default} | {v.unit} | {v.description} |")
-        return "\n".join(rows)
-
-
-def all_tables() -> dict[str, Table]:
-    """Every block's table, by block name."""
-    from . import controller, differentiator, pid, plant, trajectory
-
-    return {m.VARIABLES.block: m.VARIABLES for m in (plant, differentiator, controller, trajectory, pid)}
-
-
-def main(argv=None) -> int:
-    import argparse
-
-    tables = all_tables()
-    ap = argparse.ArgumentParser(description="Print the variable tables of the core blocks (names, units, defaults).")
-    ap.add_argument("blocks", nargs="*", help=f"blocks (default all: {', '.join(tables)})")
-    a = ap.parse_args(argv)
-    unknown = [b for b in a.blocks if b not in tables]
-    if unknown:
-        ap.error(f"unknown block(s) {unknown}; known: {', '.join(tables)}")
-    print("\n\n".join(tables[b].markdown() for b in (a.blocks or tables)))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

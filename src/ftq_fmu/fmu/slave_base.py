@@ -4,8 +4,9 @@ Slaves import it, and the core, by their real names (``ftq_fmu.fmu.slave_base``,
 ``ftq_fmu.core.plant``); the build vendors both into the FMU under that FMU's own import root
 (``ftqcore_<fmu>``), so two FMUs never share a module name.  It holds no model equations: a slave
 names its block's variable table (``variables``, from ``ftq_fmu.core``), which this class turns into
-FMI variables, and implements ``build(p)`` (create the core object from the parameter values),
-``publish`` (write the outputs) and ``step``, reading and writing the table's named signals.
+FMI variables by the rules of ``declaration.py`` (types, vector entries, Real inputs), and
+implements ``build(p)`` (create the core object from the parameter values), ``publish`` (write the
+outputs) and ``step``, reading and writing the table's named signals.
 
 Behaviour every slave inherits:
 - values live in one list indexed by value reference; ``get_real``/``set_real`` are overridden to
@@ -44,6 +45,7 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variab
 from pythonfmu.enums import Fmi2Status
 
 from . import _runtime  # refuses a Python too old for this code, with a clear message
+from .declaration import scalars
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CASTS = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
@@ -76,6 +78,7 @@ class BlockSlave(Fmi2Slave):
     author = "ftq-fmu"
     license = "MIT"
     variables = None  # the block's Table
+    role: str | None = None  # how the project layer finds the component (``fmu.catalog``, ``api.ROLES``)
 
     def __init_subclass__(cls, **kwargs) -> None:
         super().__init_subclass__(**kwargs)
@@ -89,7 +92,7 @@ class BlockSlave(Fmi2Slave):
         self._units: dict[str, str] = {}
         self._real_outputs: list[int] = []
         self._real_vrs: set[int] = set()
-        self._parameters: list[str] = []
+        self._parameters: dict[str, int | slice] = {}  # core name -> where it sits in _x
         self._dirty = True
         self._initializing = False
         self._failed: str | None = None
@@ -97,10 +100,13 @@ class BlockSlave(Fmi2Slave):
         self.time = 0.0
         self._starts = _start_values(self.resources)
         signals: dict[str, list[int]] = {}
-        for v in self.variables:
-            vr = self._declare(v)
+        for s in scalars(self.variables):
+            vr = self._declare(s)
+            v = s.variable
             if v.group:
                 signals.setdefault(v.group, []).append(vr)
+            if v.kind == "parameter":
+                self._parameters[v.name] = vr if s.index is None else slice(vr - s.index + 1, vr + 1)
         # where each signal (and the set of Real outputs) sits in _x: a slice, as in our tables, or a list
         self._where = {g: _slice_or_list(vrs) for g, vrs in signals.items()}
         self._real_out = _slice_or_list(self._real_outputs)
@@ -135,16 +141,17 @@ class BlockSlave(Fmi2Slave):
         "input": {"causality": Fmi2Causality.input, "variability": Fmi2Variability.continuous},
     }
 
-    def _declare(self, v) -> int:
-        """Register the table's variable ``v``; its start is the built FMU's start value, else the default."""
+    def _declare(self, s) -> int:
+        """Register the FMI scalar ``s`` (``declaration.Scalar``); its start is the built FMU's start
+        value, else the table's default."""
         vr = len(self._x)
-        type_ = v.type
-        self._x.append(_CASTS[type_](self._starts.get(v.name, v.default)))
+        type_ = s.type
+        self._x.append(_CASTS[type_](self._starts.get(s.name, s.default)))
         if type_ == "Real":
             self._real_vrs.add(vr)
-        self._vr[v.name] = vr
-        if v.unit:
-            self._units[v.name] = v.unit
+        self._vr[s.name] = vr
+        if s.variable.unit:
+            self._units[s.name] = s.variable.unit
 
         def getter(vr=vr):  # used by pythonfmu for start values; getReal goes through get_real
             return self._x[vr]
@@ -153,7 +160,8 @@ class BlockSlave(Fmi2Slave):
             self._x[vr] = value
             self._dirty = True
 
-        if v.causality == "output":
+        kind_ = s.variable.kind
+        if kind_ == "output":
             discrete = type_ != "Real"
             kind = {
                 "causality": Fmi2Causality.output,
@@ -163,19 +171,17 @@ class BlockSlave(Fmi2Slave):
             if not discrete:
                 self._real_outputs.append(vr)
         else:
-            kind = self._KINDS[v.causality]
-            if v.causality == "parameter":
-                self._parameters.append(v.name)
-        var = _TYPES[type_](v.name, description=v.description, getter=getter, setter=setter, **kind)
+            kind = self._KINDS[kind_]
+        var = _TYPES[type_](s.name, description=s.description, getter=getter, setter=setter, **kind)
         self.register_variable(var)
         assert var.value_reference == vr
         return vr
 
     # -- value access for subclasses -----------------------------------------------------------
     def parameters(self) -> dict:
-        """{parameter name: current value}: what ``build`` gets."""
-        x, vr = self._x, self._vr
-        return {n: x[vr[n]] for n in self._parameters}
+        """{parameter name: current value} (a vector as one tuple): what ``build`` gets."""
+        x = self._x
+        return {n: tuple(x[i]) if i.__class__ is slice else x[i] for n, i in self._parameters.items()}
 
     def _gather(self, where) -> list:
         x = self._x
@@ -197,12 +203,19 @@ class BlockSlave(Fmi2Slave):
         for i, v in zip(where, values, strict=True):
             x[i] = v
 
-    def communication_point(self, t: float, h: float) -> float:
-        """The end of the step: t0 + (k + 1) h exactly when that is what a fixed-step host means
-        (t + h can differ from it in the last bit)."""
-        n = (t + h - self.start_time) / h
+    def on_grid(self, t: float, h: float) -> float:
+        """The host's time ``t`` as t0 + k h exactly, when that is what a fixed-step host means.
+
+        The one place host time is snapped: a host that adds up its steps passes 2.6499999999998
+        for t0 + 2650 h; the core always sees the grid instant (``do_step``'s time, and the end of
+        the step through ``communication_point``)."""
+        n = (t - self.start_time) / h
         k = round(n)
-        return self.start_time + k * h if abs(n - k) < 1e-9 else t + h
+        return self.start_time + k * h if abs(n - k) < 1e-9 else t
+
+    def communication_point(self, t: float, h: float) -> float:
+        """The end of the step from ``t``: t0 + (k + 1) h on a fixed-step grid (``on_grid``)."""
+        return self.on_grid(t + h, h)
 
     # -- hooks ---------------------------------------------------------------------------------
     def build(self, p: dict) -> None:
@@ -252,7 +265,7 @@ class BlockSlave(Fmi2Slave):
             return False
         self.time = float(current_time)
         try:
-            self.step(self.time, float(step_size))
+            self.step(self.on_grid(self.time, float(step_size)), float(step_size))
             # one check in the common case: a NaN or an infinity makes the sum non-finite
             total = sum(self._gather(self._real_out))
             if not math.isfinite(total):

@@ -61,7 +61,7 @@ def fmu_start_values(certs: list[dict]) -> dict:
 
 def check_fmu(path: Path, names) -> None:
     """``--fmu``: an FMU whose variables include ``names`` (checked before the solve); else OptionError."""
-    from ..fmu.build import read_start_values
+    from ..fmu.model_description import read_start_values
 
     if not path.is_file():
         raise OptionError(f"--fmu {path}: no such file")
@@ -100,7 +100,7 @@ def reserve_outputs(a, ms: list[int]) -> tuple[OutputSet, tuple | None]:
 
 def write_outputs(a, certs: list[dict], outs: OutputSet, kept=None) -> int:
     """--json (one certificate, or a list), --ssv with its certificates, --fmu: all or none."""
-    from ..fmu.build import finished_bytes, validate
+    from ..fmu.model_description import finished_bytes, validate
 
     with outs:
         if a.json:

@@ -212,6 +212,109 @@ def _zoom(chain: Chain, P, L, alpha, piece, lams, gams, mg, count: int, n: int =
     return low
 
 
+ALPHA0 = 1.0  # the reference scale of the search: gains for another alpha are scaled from it (lmi.scale)
+
+
+class _Search:
+    """The search of ``tune`` at the reference scale ``ALPHA0``: the solve grid grows by the exchange
+    step (``passes``), each pole-placement member is certified by alternating the two LMIs
+    (``certify``), and ``run`` walks the omega grid down to the floor in rounds."""
+
+    def __init__(self, chain, n_start, per_round, check, coarse, t_req, t_check, progress) -> None:
+        self.chain, self.per_round, self.check, self.coarse = chain, per_round, check, coarse
+        self.t_req, self.t_check = t_req, t_check
+        self.say = progress or (lambda msg: None)
+        self.t0 = time.perf_counter()
+        self.points = _grid(chain, n_start)
+        self.iterations: list[dict] = []
+
+    def passes(self, L, P, grid) -> float:
+        """The exchange step: where the check fails, its worst points join the solve grid."""
+        margin, bad = dense_check(self.chain, P, L, ALPHA0, *grid, worst=self.per_round, below=self.t_check)
+        self.points.extend(bad)
+        return margin
+
+    def certify(self, L, P, label):
+        """Alternate A (tau, t with L fixed) and B (P, t) until the margin and the coarse check hold."""
+        m, t_req = self.chain.m, self.t_req
+        t_prev, iters = -np.inf, 12
+        for it in range(iters):
+            sol = _Solver(self.chain, ALPHA0, self.points, lambda_max(P))
+            taus, _ = sol.step_multipliers(P, L, t_cap=4 * t_req)
+            if taus is None:
+                return None
+            P_new, t = sol.step_lyapunov(L, taus, P)
+            if P_new is None:
+                return None
+            P = P_new
+            if t >= t_req:
+                if self.passes(L, P, self.coarse) > self.t_check:
+                    self.say(f"m={m} {label}: certified after {it + 1} iterations (margin {t:.3f})")
+                    return P
+            elif it >= 4 and t + (iters - 1 - it) * max(t - t_prev, 0.0) < t_req:
+                break  # at its current rate of progress the margin cannot reach t_req
+            t_prev = t
+        self.say(f"m={m} {label}: not certified")
+        return None
+
+    def certified(self, w, label):
+        """(omega, L, P) when the pole-placement member at omega is certified, else None."""
+        L, P = initial_guess(self.chain, omega=w)
+        P = self.certify(L, P, f"{label} omega {w:.4g} ({len(self.points)} points)")
+        return None if P is None else (w, L, P)
+
+    def floor(self, omegas, start: int, refine: int, label: str):
+        """Down the grid from ``start`` to the first omega that cannot be certified, then ``refine``
+        bisections (in log omega) between it and the last certified one: the slowest certified."""
+        best = fail = None
+        for w in omegas[start:]:
+            got = self.certified(w, label)
+            if got is None:
+                fail = w
+                break
+            best = got
+        if best is None:
+            return None
+        for _ in range(refine if fail is not None else 0):
+            mid = float(np.sqrt(best[0] * fail))
+            got = self.certified(mid, f"{label} bisection")
+            best, fail = (got, fail) if got is not None else (best, mid)
+        return best
+
+    def run(self, omegas, rounds: int, refine: int):
+        """(omega, L, P, dense-check margin) of the certified winner; TuningError if there is none."""
+        m, check, t_check = self.chain.m, self.check, self.t_check
+        best, start, margin = None, 0, -np.inf
+        for rnd in range(1, rounds + 1):
+            best = self.floor(omegas, start, refine, f"round {rnd}")
+            if best is None:
+                break
+            w, L, P = best
+            margin = self.passes(L, P, check)
+            self.iterations.append(
+                {
+                    "round": rnd,
+                    "omega": w,
+                    "points": len(self.points),
+                    "check_margin": margin,
+                    "time_s": round(time.perf_counter() - self.t0, 3),
+                }
+            )
+            self.say(f"m={m} round {rnd}: omega {w:.4g}, dense check on {check[0]}x{check[1]} x2: margin {margin:.4g}")
+            if margin > t_check:
+                break
+            P = self.certify(L, P, f"round {rnd} omega {w:.4g} on the refined grid")
+            margin = self.passes(L, P, check) if P is not None else -np.inf
+            if margin > t_check:
+                break
+            faster = [i for i, o in enumerate(omegas) if o > w]
+            best, start = None, faster[-1] if faster else 0  # resume one grid omega faster, on the refined grid
+        if best is None or margin <= t_check:
+            raise TuningError(f"no certified gain for m={m}, mu={self.chain.mu} ({self.iterations})")
+        w, L, _ = best
+        return w, L, P, margin
+
+
 def tune(
     m: int = 4,
     mu: float = 0.02,
@@ -256,86 +359,9 @@ def tune(
         raise TuningError(f"alpha must be a positive number, got {alpha}")
     if solver != "CLARABEL":
         raise TuningError(f"the tuner solves its LMIs with CLARABEL, not {solver}")
-    say = progress or (lambda msg: None)
-    t0 = time.perf_counter()
-    alpha0 = 1.0
-    s = alpha / alpha0
-
-    def noise_of(L):  # the noise figure of the gains at the target alpha
-        return top_estimate_noise(scale(L, None, s)[0], mu, noise_amplitude, h)
-
-    points = _grid(chain, n_start)
-    iterations: list[dict] = []
-
-    def passes(L, P, grid):  # the exchange step: where the check fails, its worst points join the solve grid
-        margin, bad = dense_check(chain, P, L, alpha0, *grid, worst=per_round, below=t_check)
-        points.extend(bad)
-        return margin
-
-    def certify(L, P, label):
-        """Alternate A (tau, t with L fixed) and B (P, t) until the margin and the coarse check hold."""
-        t_prev, iters = -np.inf, 12
-        for it in range(iters):
-            sol = _Solver(chain, alpha0, points, lambda_max(P))
-            taus, _ = sol.step_multipliers(P, L, t_cap=4 * t_req)
-            if taus is None:
-                return None
-            P_new, t = sol.step_lyapunov(L, taus, P)
-            if P_new is None:
-                return None
-            P = P_new
-            if t >= t_req:
-                if passes(L, P, coarse) > t_check:
-                    say(f"m={m} {label}: certified after {it + 1} iterations (margin {t:.3f})")
-                    return P
-            elif it >= 4 and t + (iters - 1 - it) * max(t - t_prev, 0.0) < t_req:
-                break  # at its current rate of progress the margin cannot reach t_req
-            t_prev = t
-        say(f"m={m} {label}: not certified")
-        return None
-
-    def certified(w, label):  # (omega, L, P) when the pole-placement member at omega is certified
-        L, P = initial_guess(chain, omega=w)
-        P = certify(L, P, f"{label} omega {w:.4g} ({len(points)} points)")
-        return None if P is None else (w, L, P)
-
-    best, start, margin = None, 0, -np.inf
-    for rnd in range(1, rounds + 1):
-        best = fail = None
-        for w in omegas[start:]:  # down the grid to the first omega that cannot be certified
-            got = certified(w, f"round {rnd}")
-            if got is None:
-                fail = w
-                break
-            best = got
-        if best is None:
-            break
-        for _ in range(refine if fail is not None else 0):  # bisect the floor in log omega
-            mid = float(np.sqrt(best[0] * fail))
-            got = certified(mid, f"round {rnd} bisection")
-            best, fail = (got, fail) if got is not None else (best, mid)
-        w, L, P = best
-        margin = passes(L, P, check)
-        iterations.append(
-            {
-                "round": rnd,
-                "omega": w,
-                "points": len(points),
-                "check_margin": margin,
-                "time_s": round(time.perf_counter() - t0, 3),
-            }
-        )
-        say(f"m={m} round {rnd}: omega {w:.4g}, dense check on {check[0]}x{check[1]} x2: margin {margin:.4g}")
-        if margin > t_check:
-            break
-        P = certify(L, P, f"round {rnd} omega {w:.4g} on the refined grid")
-        margin = passes(L, P, check) if P is not None else -np.inf
-        if margin > t_check:
-            break
-        faster = [i for i, o in enumerate(omegas) if o > w]
-        best, start = None, faster[-1] if faster else 0  # resume one grid omega faster, on the refined grid
-    if best is None or margin <= t_check:
-        raise TuningError(f"no certified gain for m={m}, mu={mu} ({iterations})")
+    search = _Search(chain, n_start, per_round, check, coarse, t_req, t_check, progress)
+    w, L, P, margin = search.run(omegas, rounds, refine)
+    s = alpha / ALPHA0
     L_out, P_out = scale(L, P, s)
     return TuneResult(
         m=m,
@@ -346,17 +372,17 @@ def tune(
         P=P_out.tolist(),
         feasible=True,
         solver=solver,
-        time_s=round(time.perf_counter() - t0, 3),
+        time_s=round(time.perf_counter() - search.t0, 3),
         margin=float(margin * s),
         solve_grid=[n_start, n_start],
-        solve_points=len(points),
+        solve_points=len(search.points),
         check_grid=list(check),
-        iterations=iterations,
+        iterations=search.iterations,
         lambda_max=lambda_max(P_out),
         noise_amplitude=noise_amplitude,
         h=h,
         omega=float(w * s),
-        noise_figure=noise_of(L),
+        noise_figure=top_estimate_noise(scale(L, None, s)[0], mu, noise_amplitude, h),  # at the target alpha
         noise_rms=simulated_top_estimate_noise(L_out, mu, noise_amplitude, h),
     )
 
@@ -364,13 +390,14 @@ def tune(
 def ssv_parameters(certs: list[dict]) -> dict:
     """The differentiator FMU's parameters for certified channels (m = 4 -> L[..], m = 2 -> L_psi[..])."""
     from ..core.differentiator import GAIN_GROUPS, VARIABLES
+    from ..fmu.declaration import gain_names
 
     out: dict = {}
     for c in certs:
         key = GAIN_GROUPS.get(c["m"])
         if key is None:
             raise TuningError(f"the differentiator FMU has channels with m = 4 and m = 2, not {c['m']}")
-        out.update({n: float(v) for n, v in zip(VARIABLES.group(key), c["L"], strict=True)})
+        out.update({n: float(v) for n, v in zip(gain_names(VARIABLES, key), c["L"], strict=True)})
     mus = {c["mu"] for c in certs}
     if len(mus) != 1:
         raise TuningError(f"all channels share one mu in the FMU; got {sorted(mus)}")

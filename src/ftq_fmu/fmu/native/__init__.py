@@ -23,7 +23,7 @@ def exitfix_library(build: bool = True) -> Path | None:
     """``libftq_exitfix.so`` for this machine in the user cache, compiled there once (by the FMU
     build); ``build=False`` (the master) only finds it.  None without it (or without cc)."""
     from ...paths import build_lock, cache_dir
-    from ..build import c_compiler
+    from ..toolchain import c_compiler
 
     source = HERE / "ftq_exitfix.c"
     tag = hashlib.sha256(source.read_bytes()).hexdigest()[:12]

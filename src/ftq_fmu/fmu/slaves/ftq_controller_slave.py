@@ -8,6 +8,7 @@ class FtqController(SampledControllerSlave):
     """Dynamic feedback linearisation (eq. 7), outer loop (Sec. 4.3), reconstruction (Sec. 4.2)."""
 
     variables = VARIABLES
+    role = "controller"  # what the project's metrics and figures find it as (``fmu.catalog``)
 
     def build(self, p):
         self.ctrl = FLController.from_parameters(p)

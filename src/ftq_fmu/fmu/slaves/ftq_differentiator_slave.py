@@ -8,6 +8,7 @@ class FtqDifferentiator(BlockSlave):
     """Four channel differentiators (X, Y, Z: m = 4; psi: m = 2): measured ``y`` and ``v`` in, ``z`` out."""
 
     variables = VARIABLES
+    role = "differentiator"  # what the project's metrics and figures find it as (``fmu.catalog``)
 
     def build(self, p):
         self.diff = FixedTimeDifferentiator.from_parameters(p)

@@ -8,6 +8,7 @@ class FtqPid(SampledControllerSlave):
     """Hierarchical PID: PD position loop, small-angle attitude planner, PID attitude loop."""
 
     variables = VARIABLES
+    role = "controller"  # what the project's metrics and figures find it as (``fmu.catalog``)
 
     def build(self, p):
         self.ctrl = PIDController.from_parameters(p)

@@ -8,6 +8,7 @@ class FtqPlant(BlockSlave):
     """Quadrotor plant: commands ``u`` and disturbances ``dist`` in, measured ``y`` and true ``x`` out."""
 
     variables = VARIABLES
+    role = "plant"  # what the project's metrics and figures find it as (``fmu.catalog``)
 
     def build(self, p):
         self.plant = Plant.from_parameters(p)

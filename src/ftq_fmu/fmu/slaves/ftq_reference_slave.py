@@ -8,6 +8,7 @@ class FtqReference(BlockSlave):
     """Reference X_d, Y_d, Z_d (with 4 derivatives) and psi_d (with 2) as the output signal ``ref``."""
 
     variables = VARIABLES
+    role = "reference"  # what the project's metrics and figures find it as (``fmu.catalog``)
 
     def build(self, p):
         self.ref = reference_from_parameters(p)

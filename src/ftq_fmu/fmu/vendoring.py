@@ -1,0 +1,109 @@
+"""Packaging a block as a pythonfmu FMU: its slave script with a private copy of the code it runs.
+
+An FMU carries its slave script (``slaves/``), all of ``ftq_fmu/core`` and the adapter
+(``slave_base.py``, ``declaration.py``, ``_runtime.py``), bundled as the package
+``ftqcore_<block>``: the slave imports ``ftq_fmu.core...`` and ``ftq_fmu.fmu.slave_base`` by their
+real names, and ``vendor`` rewrites that one import root, so two FMUs never share a module name.
+The code needs only Python's standard library.  ``package`` runs in a child process of the build
+(pythonfmu imports the slave script to read its variables, and that copy must not stay in the
+process that later runs the FMUs).  ``carried_files`` is what a self-contained FMU adds: the
+interpreter (``interpreter.py``) and its resources precompiled.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import tempfile
+import zipfile
+from pathlib import Path
+
+from .catalog import SLAVES, FmuBuildError, FmuSpec
+
+HERE = Path(__file__).resolve().parent
+CORE = HERE.parent / "core"
+HASH_FILE = "ftq_build_hash.txt"
+RUNTIME_FILE = "ftq_runtime.json"  # read by _runtime.py inside the FMU
+
+#: the adapter modules an FMU carries (under fmu/ of its vendored package), besides its script and
+#: all of ``ftq_fmu/core`` (under core/)
+VENDORED_ADAPTER = ("slave_base.py", "declaration.py", "_runtime.py")
+
+IMPORT_ROOT = "ftq_fmu"
+
+_IMPORT = re.compile(rf"^(\s*)(from|import) {IMPORT_ROOT}(?=[.\s])", re.M)
+
+
+def core_files() -> list[Path]:
+    """The core modules: every FMU carries all of them (and nothing else of the package but the adapter)."""
+    return sorted(CORE.glob("*.py"))
+
+
+def vendored_files() -> dict[str, Path]:
+    """{path inside the vendored package: source} for everything an FMU carries but its script."""
+    out = {f"core/{p.name}": p for p in core_files()}
+    out.update({f"fmu/{name}": HERE / name for name in VENDORED_ADAPTER})
+    return out
+
+
+def vendor(text: str, package: str, label: str) -> str:
+    """``text`` with its ``ftq_fmu`` imports moved to the import root ``package``."""
+    out = _IMPORT.sub(rf"\1\2 {package}", text)
+    if re.search(rf"^\s*(from|import) {IMPORT_ROOT}\b", out, re.M):
+        raise FmuBuildError(f"{label}: an import of {IMPORT_ROOT} is left after vendoring")
+    return out
+
+
+def package(spec: FmuSpec, dest: Path, stamp: str, runtime: dict) -> Path:
+    """Package one FMU with pythonfmu (runs in the build's child process); ``stamp``: its source hash,
+    ``runtime``: the building Python (``toolchain.python_runtime``)."""
+    from pythonfmu.builder import FmuBuilder
+
+    with tempfile.TemporaryDirectory(prefix=f"ftq_{spec.name}_") as tmp:
+        stage = Path(tmp)
+        pkg = stage / spec.package
+        for sub in ("core", "fmu"):
+            (pkg / sub).mkdir(parents=True)
+            (pkg / sub / "__init__.py").write_text("")
+        # importing anything of the package first checks the Python (_runtime.py)
+        (pkg / "__init__.py").write_text("from .fmu import _runtime  # noqa: F401\n")
+        for rel, src in vendored_files().items():
+            (pkg / rel).write_text(vendor(src.read_text(), spec.package, str(src)))
+        script = stage / spec.script
+        source = SLAVES / spec.script
+        script.write_text(vendor(source.read_text(), spec.package, str(source)))
+        (stage / HASH_FILE).write_text(stamp + "\n")
+        (stage / RUNTIME_FILE).write_text(json.dumps(runtime, indent=1) + "\n")
+        out = FmuBuilder.build_FMU(
+            script,
+            dest=dest / spec.filename,
+            project_files=[pkg, stage / HASH_FILE, stage / RUNTIME_FILE],
+            needsExecutionTool="true",
+            canHandleVariableCommunicationStepSize="true",
+            canGetAndSetFMUstate="true",  # the whole slave (slave_base: _get_fmu_state), not only its variables
+            canSerializeFMUstate="true",
+        )
+    return Path(out)
+
+
+def carried_files(fmu: Path, spec: FmuSpec) -> dict[str, bytes]:
+    """What a self-contained FMU adds to pythonfmu's package, {path inside the FMU: bytes}: the interpreter
+    (``interpreter.bundle``), its resources precompiled, and pythonfmu's ``__init__`` without the builder
+    (an FMU builds nothing; the builder alone imports zipfile, argparse, hashlib and ctypes)."""
+    from . import interpreter
+
+    with tempfile.TemporaryDirectory(prefix="ftq_carried_") as tmp:
+        tmp = Path(tmp)
+        with zipfile.ZipFile(fmu) as zf:
+            zf.extractall(tmp, [n for n in zf.namelist() if n.startswith("resources/")])
+        resources = tmp / "resources"
+        init = resources / "pythonfmu" / "__init__.py"
+        text = init.read_text()
+        init.write_text(re.sub(r"^from \.builder import FmuBuilder\n", "", text, flags=re.M))
+        try:
+            out = interpreter.bundle(resources, Path(spec.script).stem)
+        except interpreter.BundleError as exc:
+            raise FmuBuildError(f"{spec.filename}: {exc}") from None
+        for path in [init, *resources.rglob("__pycache__/*.pyc")]:
+            out[path.relative_to(tmp).as_posix()] = path.read_bytes()
+    return out
