@@ -80,12 +80,16 @@ class TimeSeries:
         return cls(columns, data, None, types, text)
 
 
+#: the integer types of FMI 2.0 and 3.0 (written without a fraction)
+_INTEGERS = {"Integer", "Enumeration", *(f"{u}Int{n}" for u in ("", "U") for n in (8, 16, 32, 64))}
+
+
 def _formatters(types: list[str]):
     out = []
     for type_ in types:
         if type_ == "String":
             out.append(None)
-        elif type_ in ("Integer", "Enumeration"):
+        elif type_ in _INTEGERS:
             out.append(lambda v: str(int(v)))
         elif type_ == "Boolean":
             out.append(lambda v: "True" if v else "False")
@@ -101,6 +105,8 @@ def format_rows(data: np.ndarray, types: list[str], columns: list[str], text: di
         return "".join(",".join(map(repr, row)) + "\n" for row in rows)
     fmts = _formatters(types)
     text_cols = [(j, (text or {})[c]) for j, c in enumerate(columns) if c in (text or {})]
+    for j, _ in text_cols:  # written from the exact values (strings, 64-bit integers)
+        fmts[j] = None
     out = []
     for i, row in enumerate(rows):
         cells = [f(v) if f is not None else "" for f, v in zip(fmts, row)]

@@ -68,7 +68,7 @@ def _literal(text: str):
 def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog=prog,
-        description="Co-simulate an SSP system or one FMU (FMI 2.0 CS) with a fixed communication step.",
+        description="Co-simulate an SSP system or one FMU (FMI 2.0 or 3.0 CS) with a fixed communication step.",
         epilog="exit codes: 0 success (also when an FMU asked to terminate), 1 other error, 2 bad "
         "SSP/SSD/SSV/FMU/option, 3 an FMU failed, 4 the output cannot be written (nothing left under its "
         "name), 130/143 interrupted by SIGINT/SIGTERM (the rows up to the last communication point in place)",

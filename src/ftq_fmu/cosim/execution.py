@@ -28,7 +28,8 @@ from .. import interrupts
 from ..errors import SspError
 from ..ssp.model import System
 from .algorithm import make_algorithm
-from .simulator import Simulator, Terminated
+from .connections import EXACT
+from .simulator import Simulator, Terminated, open_simulator
 from .wiring import Wiring
 
 
@@ -66,6 +67,9 @@ class View:
     def type_of(self, name: str) -> str:
         return self._ex.wiring.var_types[name]
 
+    def store_type_of(self, name: str) -> str:
+        return self._ex.wiring.slot(name, "record").type
+
     def get(self, name: str):
         slot = self._ex.wiring.slot(name, "read")
         return self._ex.stores[slot.type][slot.index]
@@ -75,20 +79,21 @@ class View:
         return InputHandle(self._ex, name)
 
     def reader(self, names: list[str]):
-        """A function that returns the current values of ``names``: (numeric values, strings).
+        """A function that returns the current values of ``names``: (numeric values, exact values).
 
-        The numeric values come as one float array in the order of the non-String names."""
+        The numeric values come as one float array in the order of the other names; strings and
+        64-bit integers (FMI 3.0: a float would round them) come as they are (``EXACT``)."""
         ex = self._ex
         slots = [ex.wiring.slot(n, "record") for n in names]
         stores = ex.stores
-        numeric = [(pos, s) for pos, s in enumerate(s for s in slots if s.type != "String")]
+        numeric = [(pos, s) for pos, s in enumerate(s for s in slots if s.type not in EXACT)]
         groups: dict[str, tuple[list, list]] = {}
         for pos, s in numeric:
             at, idx = groups.setdefault(s.type, ([], []))
             at.append(pos)
             idx.append(s.index)
         plan = [(t, np.array(at, np.intp), np.array(idx, np.intp)) for t, (at, idx) in groups.items()]
-        text = [s.index for s in slots if s.type == "String"]
+        text = [(stores[s.type], s.index) for s in slots if s.type in EXACT]
         only_real = len(plan) == 1 and plan[0][0] == "Real" and np.array_equal(plan[0][1], np.arange(len(numeric)))
 
         def read(out: np.ndarray) -> list:
@@ -97,7 +102,7 @@ class View:
             else:
                 for t, at, idx in plan:
                     out[at] = stores[t][idx]
-            return [stores["String"][i] for i in text] if text else []
+            return [store[i] if store.__class__ is list else int(store[i]) for store, i in text] if text else []
 
         return read
 
@@ -166,7 +171,7 @@ class Execution:
             label = system.ssd_path.name
             for comp in system.components.values():
                 where = f"{label}:{comp.line} (component {comp.name!r}, {comp.source})"
-                self.simulators[comp.name] = Simulator(comp.name, comp.fmu_path, where, fmu_cache)
+                self.simulators[comp.name] = open_simulator(comp.name, comp.fmu_path, where, fmu_cache)
             targets = [t for m in self.manipulators for t in m.targets()]
             self.wiring = Wiring(
                 system,

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..errors import SspError
 from ..timeseries import CsvSink, TimeSeries
+from .connections import EXACT
 
 
 class Observer:
@@ -84,8 +85,9 @@ class Recorder(Observer):
         self.columns = ["time", *names]
         self.types = [view.type_of(n) for n in names]
         self.read = view.reader(names)
-        self.text_names = [n for n, t in zip(names, self.types) if t == "String"]
-        self.numeric_at = [i + 1 for i, t in enumerate(self.types) if t != "String"]
+        exact = [view.store_type_of(n) in EXACT for n in names]  # strings and 64-bit integers
+        self.text_names = [n for n, x in zip(names, exact) if x]
+        self.numeric_at = [i + 1 for i, x in enumerate(exact) if not x]
         self.rows = np.empty((self.block, len(self.numeric_at) + 1))
         self.text: list[list] = []
         self.count = 0

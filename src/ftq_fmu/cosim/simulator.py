@@ -43,8 +43,13 @@ from ..ssp.archive import check_model_description, safe_extract
 from .quirks import quirks_for
 
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
-#: how each FMI type is stored and exchanged (Enumeration travels as Integer)
+#: how each FMI type is stored and exchanged (Enumeration travels as Integer); FMI 3.0's types: fmi3.py
 STORE_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
+STORE_TYPE.update(
+    {t: "Real" for t in ("Float64", "Float32")}
+    | {t: "Integer" for t in ("Int8", "UInt8", "Int16", "UInt16", "Int32")}
+    | {t: "Int64" for t in ("UInt32", "Int64", "UInt64")}
+)
 _CTYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
 _FAST = [f"fmi2{op}{t}" for op in ("Get", "Set") for t in _CTYPE] + ["fmi2DoStep"]
 
@@ -321,11 +326,16 @@ _C_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
 def check_fmu_description(md, what: str, label: str) -> None:
-    """Co-simulation, FMI 2.0, and a modelIdentifier that is a C name (never a path out of the FMU)."""
+    """Co-simulation, FMI 2.0 or 3.0 (``fmi3.check_description``), and a modelIdentifier that is a C
+    name (never a path out of the FMU)."""
+    if md.fmiVersion.startswith("3."):
+        from .fmi3 import check_description
+
+        check_description(md, what, label)
+    elif not md.fmiVersion.startswith("2."):
+        raise SspError(f"{what}: FMI {md.fmiVersion} is not supported (2.0 and 3.0 are)", label)
     if md.coSimulation is None:
         raise SspError(f"{what}: the FMU does not support co-simulation", label)
-    if not md.fmiVersion.startswith("2."):
-        raise SspError(f"{what}: FMI {md.fmiVersion} is not supported (2.0 only)", label)
     identifier = md.coSimulation.modelIdentifier or ""
     if not _C_NAME.fullmatch(identifier):
         raise SspError(
@@ -333,6 +343,16 @@ def check_fmu_description(md, what: str, label: str) -> None:
             "binary, so it could point outside the FMU",
             label,
         )
+
+
+def open_simulator(name: str, fmu_path: Path, source_label: str, cache: FmuCache | None = None) -> Simulator:
+    """A ``Simulator`` for an FMI 2.0 FMU, a ``fmi3.Simulator3`` for an FMI 3.0 one."""
+    sim = Simulator(name, fmu_path, source_label, cache)
+    if sim.md.fmiVersion.startswith("3."):
+        from .fmi3 import Simulator3
+
+        sim.__class__ = Simulator3  # the same handle; the FMI 3.0 calls
+    return sim
 
 
 class FmuCache:

@@ -40,7 +40,9 @@ _KIND_TO_CAUSALITY = {
     "calculatedParameter": "calculatedParameter",
     "inout": "inout",
 }
-_DEFAULT = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}
+_DEFAULT = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": "", "Int64": 0}
+STORES = ("Real", "Integer", "Boolean", "String", "Int64")  # Int64: FMI 3.0's 64-bit integers (fmi3.py)
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 
 
 class Wiring:
@@ -146,7 +148,7 @@ class Wiring:
             raise SspError(f"{component}.{name} is {var.type} but the binding gives {type_}", where)
         if type_ == "Real" and not math.isfinite(value):
             raise SspError(f"{component}.{name} = {value!r} is not finite", where)
-        if type_ in ("Real", "Integer"):  # the model description's declared range
+        if type_ in ("Real", "Integer", "Int64"):  # the model description's declared range
             low, high = _bound(var.min), _bound(var.max)
             if (low is not None and value < low) or (high is not None and value > high):
                 raise SspError(
@@ -155,7 +157,7 @@ class Wiring:
 
     # -- layout ----------------------------------------------------------------------------------
     def _layout(self, manipulator_targets: list[str]) -> None:
-        values: dict[str, list] = {t: [] for t in ("Real", "Integer", "Boolean", "String")}
+        values: dict[str, list] = {t: [] for t in STORES}
         self.slots: dict[str, Slot] = {}
         self.var_types: dict[str, str] = {}  # FMI type of every recordable name
 
@@ -208,7 +210,7 @@ class Wiring:
         self.inputs: dict[str, dict] = {name: {} for name in self.descriptions}
         for cname, variables in self.variables.items():  # per component and type: each batch is contiguous
             mine = [variables[t.partition(".")[2]] for t in wanted if t.partition(".")[0] == cname]
-            for t in ("Real", "Integer", "Boolean", "String"):
+            for t in STORES:
                 for var in (v for v in mine if STORE_TYPE[v.type] == t):
                     slot = alloc(f"{cname}.{var.name}", t, _start_value(var, t))
                     self.inputs[cname].setdefault(t, []).append((var.valueReference, slot))
@@ -339,16 +341,17 @@ def coerce_to(type_: str, value, where: str):
     try:
         if type_ == "Real":
             return float(value)
-        if type_ == "Integer":
+        if type_ in ("Integer", "Int64"):
+            low, high, bits = (INT_MIN, INT_MAX, 32) if type_ == "Integer" else (INT64_MIN, INT64_MAX, 64)
             if isinstance(value, str):
                 number = int(value.strip())
             elif isinstance(value, float) and not value.is_integer():
                 raise ValueError(value)
             else:
                 number = int(value)
-            if not INT_MIN <= number <= INT_MAX:
+            if not low <= number <= high:
                 raise SspError(
-                    f"{value!r} is outside the range of an FMI Integer (32 bits: {INT_MIN} to {INT_MAX})", where
+                    f"{value!r} is outside the range of an FMI Integer ({bits} bits: {low} to {high})", where
                 )
             return number
         if type_ == "Boolean":
