@@ -114,3 +114,12 @@ def test_a_system_mixes_fmi2_and_fmi3_fmus(fmu3, types_fmu, tmp_path):
         assert float(b["three.x"]) == float(a["three.x"]) + h * float(a["two.x"])
         assert b["three.label"] == f"{a['two.label']}{b['three.count']}"
     assert float(rows[-1]["three.x"]) > 0 and int(rows[-1]["three.count"]) > 1000
+
+
+def test_the_command_line_runs_an_fmi3_fmu_and_exits_cleanly(fmu3, tmp_path):
+    """pythonfmu3's binary has pythonfmu's use-after-free at process exit; the exit fix covers it."""
+    out = tmp_path / "cli.csv"
+    cmd = [sys.executable, str(REPO / "master" / "run.py"), str(fmu3), "--stop", "0.01", "-o", str(out), "--quiet"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr  # 134 (abort in free) without the fix
+    assert out.read_text().splitlines()[0].startswith('"time","FtqTypes3.x","FtqTypes3.y[1]"')

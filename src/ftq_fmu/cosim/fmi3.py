@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -138,19 +137,7 @@ class Simulator3(Simulator):
     def instantiate(self) -> None:
         from fmpy.fmi3 import FMU3Slave
 
-        self.quirks.before_load()
-        cwd = os.getcwd()
-        try:
-            self.fmu = FMU3Slave(
-                guid=self.md.guid,
-                unzipDirectory=str(self.unzip_dir),
-                modelIdentifier=self.md.coSimulation.modelIdentifier,
-                instanceName=self.name,
-            )
-        except Exception as exc:  # noqa: BLE001
-            raise FmuError(self.name, "loading the shared library", None, str(exc)) from None
-        finally:
-            os.chdir(cwd)
+        self.load(FMU3Slave)
 
         def log(environment, status, category, message):  # FMI 3.0 gives every instance its own logger
             self._record(status, message)
@@ -265,18 +252,3 @@ class Simulator3(Simulator):
             self.call("fmi3SetFMUState", lambda: self.fmu.setFMUState(state), t)
         finally:
             self.call("fmi3FreeFMUState", lambda: self.fmu.freeFMUState(state), t)
-
-    def close(self) -> None:
-        if self.fmu is not None and self.instantiated and not self.dead:
-            try:
-                if self.initialized and not self.errored:
-                    self.fmu.terminate()
-            except Exception:  # noqa: BLE001
-                pass
-            try:
-                self.fmu.freeInstance()
-            except Exception:  # noqa: BLE001
-                pass
-        self.instantiated = self.initialized = False
-        self.fmu = None
-        self.cleanup_files()

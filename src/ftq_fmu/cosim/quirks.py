@@ -62,5 +62,4 @@ def load_exit_fix() -> bool:
 
 def quirks_for(md) -> Quirks:
     """The quirks of the FMU described by ``md`` (a fmpy model description)."""
-    tool = md.generationTool or ""
-    return PYTHONFMU if tool.startswith("PythonFMU") and not tool.startswith("PythonFMU3") else NONE
+    return PYTHONFMU if (md.generationTool or "").startswith("PythonFMU") else NONE  # pythonfmu3's too

@@ -102,11 +102,12 @@ class Simulator:
         label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
         self.log.append(f"[{label}] {text}")
 
-    def instantiate(self) -> None:
+    def load(self, slave_class) -> None:
+        """Load the FMU's shared library as fmpy's ``slave_class`` (FMU2Slave, FMU3Slave)."""
         self.quirks.before_load()
         cwd = os.getcwd()
         try:
-            self.fmu = FMU2Slave(
+            self.fmu = slave_class(
                 guid=self.md.guid,
                 unzipDirectory=str(self.unzip_dir),
                 modelIdentifier=self.md.coSimulation.modelIdentifier,
@@ -116,6 +117,9 @@ class Simulator:
             raise FmuError(self.name, "loading the shared library", None, str(exc)) from None
         finally:
             os.chdir(cwd)  # fmpy changes into binaries/ and does not change back when loading fails
+
+    def instantiate(self) -> None:
+        self.load(FMU2Slave)
         _ROUTES[self.name] = self
         self.call("fmi2Instantiate", lambda: self.fmu.instantiate(callbacks=_CALLBACKS, loggingOn=True))
         self.instantiated = True
