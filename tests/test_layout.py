@@ -52,6 +52,7 @@ def test_an_fmu_carries_exactly_the_core_and_the_adapter():
     assert {p.relative_to(PKG).as_posix() for p in vendored_files().values()} == {
         *(f"core/{p.name}" for p in core_files()),
         "fmu/slave_base.py",
+        "fmu/block.py",
         "fmu/declaration.py",
         "fmu/_runtime.py",
     }

@@ -1,7 +1,7 @@
 """Packaging a block as a pythonfmu FMU: its slave script with a private copy of the code it runs.
 
 An FMU carries its slave script (``slaves/``), all of ``ftq_fmu/core`` and the adapter
-(``slave_base.py``, ``declaration.py``, ``_runtime.py``), bundled as the package
+(``slave_base.py``, ``block.py``, ``declaration.py``, ``_runtime.py``), bundled as the package
 ``ftqcore_<block>``: the slave imports ``ftq_fmu.core...`` and ``ftq_fmu.fmu.slave_base`` by their
 real names, and ``vendor`` rewrites that one import root, so two FMUs never share a module name.
 The code needs only Python's standard library.  ``package`` runs in a child process of the build
@@ -27,7 +27,7 @@ RUNTIME_FILE = "ftq_runtime.json"  # read by _runtime.py inside the FMU
 
 #: the adapter modules an FMU carries (under fmu/ of its vendored package), besides its script and
 #: all of ``ftq_fmu/core`` (under core/)
-VENDORED_ADAPTER = ("slave_base.py", "declaration.py", "_runtime.py")
+VENDORED_ADAPTER = ("slave_base.py", "block.py", "declaration.py", "_runtime.py")
 
 IMPORT_ROOT = "ftq_fmu"
 
