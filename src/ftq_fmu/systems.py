@@ -107,16 +107,21 @@ def _archive_hash(ssd: Path, fmus: list[str], ssvs: list[str], fmu_dir: Path) ->
     return h.hexdigest()
 
 
-def build_system(name: str, dest: Path | None = None, fmu_dir: Path | None = None, force: bool = False) -> Path:
-    """Package ``ssp/systems/<name>.ssd`` with its parameter sets and FMUs into an .ssp archive."""
+def build_system(
+    name: str, dest: Path | None = None, fmu_dir: Path | None = None, force: bool = False, fmi: int = 2
+) -> Path:
+    """Package ``ssp/systems/<name>.ssd`` with its parameter sets and FMUs into an .ssp archive;
+    ``fmi=3``: with the FMI 3.0 builds of the FMUs (the same SSD: their variables have the same names)."""
     ssd = SSP_DIR / "systems" / f"{name}.ssd"
     if not ssd.is_file():
         raise SspError(f"no system source {ssd.name} in {ssd.parent}")
-    fmu_dir = Path(fmu_dir or default_fmu_dir())
+    fmu_dir = Path(fmu_dir or (default_fmu_dir() / "fmi3" if fmi == 3 else default_fmu_dir()))
+    if dest is None and fmi == 3:
+        raise SspError(f"an FMI 3.0 build of {name}.ssp needs a destination (the default is the FMI 2.0 archive's)")
     dest = Path(dest or archive_path(name))
     fmus, ssvs = _ssd_resources(ssd)
     by_file = {s.filename: s.name for s in SPECS.values()}
-    build_fmus([by_file[f] for f in fmus if f in by_file], fmu_dir)
+    build_fmus([by_file[f] for f in fmus if f in by_file], fmu_dir, fmi=fmi)
     with build_lock(dest.parent):  # concurrent first runs: one builds, the others find it current
         digest = _archive_hash(ssd, fmus, ssvs, fmu_dir)
         if not force and dest.is_file():

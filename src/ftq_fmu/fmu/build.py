@@ -32,21 +32,29 @@ from .vendoring import HASH_FILE, carried_files, core_files, package, vendored_f
 HERE = Path(__file__).resolve().parent
 
 
-def _sources(spec: FmuSpec) -> list[Path]:
+def _sources(spec: FmuSpec, fmi: int = 2) -> list[Path]:
     here = [HERE / name for name in ("build.py", "vendoring.py", "toolchain.py", "model_description.py")]
     fixed = [SLAVES / spec.script, *here, HERE / "documentation.py", HERE / "interpreter.py"]
-    return [*fixed, *vendored_files().values(), *sorted(NATIVE.glob("*.c"))]
+    return [*fixed, *vendored_files(fmi).values(), *sorted(NATIVE.glob("*.c"))]
 
 
-def source_hash(spec: FmuSpec, light: bool = False) -> str:
-    """What a built FMU depends on: its sources, its start values, pythonfmu, the building Python and
-    whether it carries that Python (``light``: it does not)."""
+def _exporter(fmi: int) -> str:
+    if fmi == 3:
+        import pythonfmu3
+
+        return f"pythonfmu3 {pythonfmu3.__version__}"
     import pythonfmu
 
+    return f"pythonfmu {pythonfmu.__version__}"
+
+
+def source_hash(spec: FmuSpec, light: bool = False, fmi: int = 2) -> str:
+    """What a built FMU depends on: its sources, its start values, the exporter (pythonfmu or
+    pythonfmu3), the building Python and whether it carries that Python (``light``: it does not)."""
     h = hashlib.sha256()
     runtime = json.dumps(python_runtime(), sort_keys=True)
-    h.update(f"pythonfmu {pythonfmu.__version__}\n{spec}\n{runtime}\nlight={light}\n".encode())
-    for p in [*_sources(spec), *filter(None, [paper_set(spec.name)])]:
+    h.update(f"{_exporter(fmi)}\n{spec}\n{runtime}\nlight={light}\nfmi={fmi}\n".encode())
+    for p in [*_sources(spec, fmi), *filter(None, [paper_set(spec.name)])]:
         h.update(p.name.encode())
         h.update(p.read_bytes() if p.is_file() else b"missing")
     return h.hexdigest()
@@ -73,36 +81,48 @@ def carries_interpreter(light: bool = False) -> bool:
     return not light and c_compiler() is not None and interpreter.libpython() is not None
 
 
+FMI_VERSIONS = (2, 3)
+
+
 def build(
-    names=None, dest: Path | None = None, force: bool = False, quiet: bool = False, light: bool | None = None
+    names=None,
+    dest: Path | None = None,
+    force: bool = False,
+    quiet: bool = False,
+    light: bool | None = None,
+    fmi: int = 2,
 ) -> list[Path]:
     """Build (in a child process) the named FMUs, or all, that are missing or stale; finish and validate them.
 
     ``light``: True builds FMUs that use an installed Python, False self-contained ones (they carry
     their interpreter, where this machine can make them), None (the default, as every run asks)
-    keeps current FMUs of either kind and builds missing or stale ones self-contained."""
-    can_carry = carries_interpreter()
+    keeps current FMUs of either kind and builds missing or stale ones self-contained.  ``fmi=3``
+    builds FMI 3.0 FMUs (pythonfmu3) into ``<fmus>/fmi3/``; they are light (no native loader and
+    no carried interpreter yet: they run in Python hosts)."""
+    if fmi not in FMI_VERSIONS:
+        raise FmuBuildError(f"FMI version {fmi!r}: this project builds FMI {' and '.join(map(str, FMI_VERSIONS))}")
+    can_carry = carries_interpreter() and fmi == 2
     kinds = ({True, False} if can_carry else {True}) if light is None else {bool(light) or not can_carry}
     light = bool(light) or not can_carry
-    dest = Path(dest or default_fmu_dir())
+    dest = Path(dest or (default_fmu_dir() / "fmi3" if fmi == 3 else default_fmu_dir()))
     dest.mkdir(parents=True, exist_ok=True)
     names = list(names or SPECS)
     unknown = [n for n in names if n not in SPECS]
     if unknown:
         raise FmuBuildError(f"unknown FMU name(s) {unknown}; known: {sorted(SPECS)}")
     with build_lock(dest):  # concurrent first runs: one builds, the others then find the FMUs current
-        current = {n: {source_hash(SPECS[n], k) for k in kinds} for n in names}
+        current = {n: {source_hash(SPECS[n], k, fmi) for k in kinds} for n in names}
         stale = [n for n in names if force or built_hash(dest / SPECS[n].filename) not in current[n]]
         if stale:
-            _build_into(dest, stale, quiet, light)
+            _build_into(dest, stale, quiet, light, fmi)
     return [dest / SPECS[n].filename for n in names]
 
 
-def _build_into(dest: Path, stale: list[str], quiet: bool, light: bool) -> None:
+def _build_into(dest: Path, stale: list[str], quiet: bool, light: bool, fmi: int = 2) -> None:
     """Build, finish and validate in a private folder, then move each FMU into ``dest`` atomically."""
     if not quiet:
         kind = "light" if light else "self-contained"
-        print(f"building {kind} FMUs {', '.join(stale)} into {dest}", file=sys.stderr)
+        print(f"building {kind} FMI {fmi}.0 FMUs {', '.join(stale)} into {dest}", file=sys.stderr)
     if c_compiler() is None:
         print(
             "warning: no C compiler (cc): the FMUs get no native loader and load only in Python hosts", file=sys.stderr
@@ -114,13 +134,13 @@ def _build_into(dest: Path, stale: list[str], quiet: bool, light: bool) -> None:
     with tempfile.TemporaryDirectory(prefix=".ftq_build_", dir=dest) as tmp:
         tmp = Path(tmp)
         cmd = [sys.executable, "-m", "ftq_fmu.fmu.build", "--child", "--dest", str(tmp), *stale]
-        cmd += ["--light"] if light else []
+        cmd += (["--light"] if light else []) + ["--fmi", str(fmi)]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
             raise FmuBuildError(f"building {stale} failed:\n{proc.stdout}\n{proc.stderr}")
         for n in stale:
             path = tmp / SPECS[n].filename
-            native = compile_native(n, tmp, carried=not light) if c_compiler() else None
+            native = compile_native(n, tmp, carried=not light) if c_compiler() and fmi == 2 else None
             carried = None if light else carried_files(path, SPECS[n])
             label = f"{paper_sets()[n] or 'defaults'} -> {SPECS[n].filename}"
             finish(path, paper_values(n), native, label, carried)
@@ -144,14 +164,21 @@ def main(argv=None) -> int:
         help="FMUs that use an installed Python where the host has none, instead of carrying their own (~0.3 MB, "
         "not ~2.5 MB)",
     )
+    ap.add_argument(
+        "--fmi",
+        type=int,
+        choices=FMI_VERSIONS,
+        default=2,
+        help="FMI version: 2 (default; fmus/) or 3 (pythonfmu3, light; fmus/fmi3/)",
+    )
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
         for n in a.names:
-            package(SPECS[n], a.dest, source_hash(SPECS[n], a.light), python_runtime())
+            package(SPECS[n], a.dest, source_hash(SPECS[n], a.light, a.fmi), python_runtime(), a.fmi)
         return 0
     try:
-        for path in build(a.names, a.dest, a.force, light=a.light):
+        for path in build(a.names, a.dest, a.force, light=a.light, fmi=a.fmi):
             print(path)
     except FmuBuildError as exc:
         print(f"error: {exc}", file=sys.stderr)

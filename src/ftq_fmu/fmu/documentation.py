@@ -99,6 +99,9 @@ def index_html(md, runtime: str) -> str:
             + "</tr>"
         )
     table = "\n".join(rows)
+    fmi3 = md.fmiVersion.startswith("3")
+    exporter, token = ("pythonfmu3", "instantiation token") if fmi3 else ("pythonfmu", "GUID")
+    guid = escape(md.guid)
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{escape(name)}</title>
 <style>body{{font-family:sans-serif;max-width:60em;margin:auto}}td,th{{padding:2px 8px;text-align:left}}
@@ -106,7 +109,7 @@ pre{{background:#f4f4f4;padding:6px}}</style></head>
 <body>
 <h1>{escape(name)}</h1>
 <p>{escape(md.description or "")}</p>
-<p>FMI 2.0 Co-Simulation, built by ftq-fmu with pythonfmu; GUID <code>{escape(md.guid)}</code>.</p>
+<p>FMI {escape(md.fmiVersion)} Co-Simulation, built by ftq-fmu with {exporter}; {token} <code>{guid}</code>.</p>
 <h2>Equations</h2>
 {EQUATIONS.get(name, "")}
 <h2>Coupling</h2>

@@ -41,30 +41,93 @@ def _parse(text: str, type_: str):
     return int(text) if type_ in ("Integer", "Enumeration") else text
 
 
+#: FMI 3.0's types as the start-value code of FMI 2.0 reads them
+_FMI3_AS_FMI2 = {"Float64": "Real", "Float32": "Real", "Boolean": "Boolean", "String": "String"} | {
+    f"{u}Int{n}": "Integer" for u in ("", "U") for n in (8, 16, 32, 64)
+}
+
+
+def is_fmi3(root) -> bool:
+    return (root.get("fmiVersion") or "").startswith("3")
+
+
+def _elements(root) -> dict:
+    """{element name: (variable element, index or None, FMI 2.0 type)} of a model description:
+    FMI 2.0's scalar variables, FMI 3.0's variables with an array's entries named ``x[1]``, ``x[2]``
+    ... (as the FMI 2.0 build names them), so one start-value file serves both versions."""
+    out = {}
+    fmi3 = (root.get("fmiVersion") or "").startswith("3")
+    for sv in root.find("ModelVariables"):
+        name = sv.get("name")
+        if not fmi3:
+            out[name] = (sv, None, next(iter(sv)).tag)
+            continue
+        type_ = _FMI3_AS_FMI2.get(sv.tag, sv.tag)
+        dims = sv.findall("Dimension")
+        if not dims:
+            out[name] = (sv, None, type_)
+            continue
+        n = 1
+        for d in dims:
+            n *= int(d.get("start"))
+        out.update({f"{name}[{i + 1}]": (sv, i, type_) for i in range(n)})
+    return out
+
+
+def _get_start(sv, fmi3: bool):
+    """The start attribute's text (FMI 3.0: a String's is its ``<Start value>``)."""
+    if not fmi3:
+        return next(iter(sv)).get("start")
+    if sv.tag == "String":
+        start = sv.find("Start")
+        return None if start is None else start.get("value")
+    return sv.get("start")
+
+
+def _put_start(sv, fmi3: bool, text: str) -> None:
+    if not fmi3:
+        next(iter(sv)).set("start", text)
+    elif sv.tag == "String":
+        from lxml import etree
+
+        start = sv.find("Start")
+        (start if start is not None else etree.SubElement(sv, "Start")).set("value", text)
+    else:
+        sv.set("start", text)
+
+
 def _set_starts(root, values: dict, label: str) -> dict:
-    """Write ``values`` as start attributes; return every start value of the description, typed."""
-    variables = {sv.get("name"): sv for sv in root.find("ModelVariables")}
+    """Write ``values`` as start attributes; return every start value of the description, typed.
+    Names are elements (``_elements``): ``L[2]`` is an entry of FMI 3.0's array ``L``."""
+    fmi3 = (root.get("fmiVersion") or "").startswith("3")
+    variables = _elements(root)
     unknown = sorted(set(values) - set(variables))
     if unknown:
         raise FmuBuildError(f"{label}: no variable(s) {unknown} in the FMU; known: {sorted(variables)}")
     starts = {}
-    for name, sv in variables.items():
-        typed = next(iter(sv))
-        type_ = typed.tag
+    for name, (sv, index, type_) in variables.items():
         if name in values:
             if sv.get("causality") not in ("parameter", "input"):
                 raise FmuBuildError(f"{label}: {name} is a {sv.get('causality')}, not a parameter or input")
-            typed.set("start", _format(values[name], type_))
-        if typed.get("start") is not None:
-            starts[name] = _parse(typed.get("start"), type_)
+            text = _format(values[name], type_)
+            if index is not None:  # one entry of an array's space-separated start
+                entries = (_get_start(sv, fmi3) or "").split()
+                entries[index] = text
+                text = " ".join(entries)
+            _put_start(sv, fmi3, text)
+        start = _get_start(sv, fmi3)
+        if start is not None:
+            starts[name] = _parse(start if index is None else start.split()[index], type_)
     return starts
 
 
 def _guid(root) -> str:
-    """A GUID that is a hash of the model description without it: it changes with the description."""
+    """A GUID (FMI 3.0: instantiationToken) that is a hash of the model description without it: it
+    changes with the description."""
     from lxml import etree
 
-    root.set("guid", "")
+    attribute = "instantiationToken" if (root.get("fmiVersion") or "").startswith("3") else "guid"
+    root.set(attribute, "")
     stamp = root.attrib.pop("generationDateAndTime", None)  # not content: a rebuild keeps its GUID
     digest = hashlib.sha256(etree.tostring(root, method="c14n")).hexdigest()
     if stamp is not None:
@@ -104,10 +167,10 @@ def finished_bytes(
     # a self-contained FMU needs no tool of its exporter; a light one needs an installed Python
     root.find("CoSimulation").set("needsExecutionTool", "false" if self_contained else "true")
     starts = _set_starts(root, values or {}, label or str(fmu))
-    runtime = runtime_requirements(has_loader, entries, self_contained)
+    runtime = runtime_requirements(has_loader, entries, self_contained, fmi=3 if is_fmi3(root) else 2)
     base = (root.get("description") or "").split(" Runtime: ")[0].removesuffix(".")
     root.set("description", f"{base}. {runtime}")
-    root.set("guid", _guid(root))
+    root.set("instantiationToken" if is_fmi3(root) else "guid", _guid(root))
     entries["modelDescription.xml"] = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     entries[f"resources/{START_VALUES_FILE}"] = (json.dumps(starts, indent=1) + "\n").encode()
     buf = io.BytesIO()

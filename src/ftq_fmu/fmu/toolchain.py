@@ -41,7 +41,9 @@ def python_runtime() -> dict:
     }
 
 
-def runtime_requirements(native: bool, binaries: dict[str, bytes] | None = None, carried: bool = False) -> str:
+def runtime_requirements(
+    native: bool, binaries: dict[str, bytes] | None = None, carried: bool = False, fmi: int = 2
+) -> str:
     """The sentence every FMU's description and documentation carry: what it needs to run, with no
     path of the build machine (those are in the FMU's ``resources/ftq_runtime.json``), and the
     platform floor its Linux binaries need (``platform_floor``)."""
@@ -60,6 +62,8 @@ def runtime_requirements(native: bool, binaries: dict[str, bytes] | None = None,
             f"{major_minor}, where that Python was installed when the FMU was built (recorded in "
             f"resources/ftq_runtime.json; override: FTQ_FMU_LIBPYTHON). {host}"
         )
+    elif fmi == 3:
+        how = f"The FMI 3.0 build loads in a process that runs Python (no native loader for it yet). {host}"
     else:
         how = f"It loads only in a process that already runs Python (built without a C compiler). {host}"
     floor = platform_floor(binaries or {})
@@ -75,7 +79,7 @@ def platform_floor(binaries: dict[str, bytes]) -> str:
     ``" with glibc >= 2.35, GLIBCXX_3.4.30"``: the oldest system that can load the FMU."""
     newest: dict[str, tuple[int, ...]] = {}
     for name, data in binaries.items():
-        linux = name.startswith(("binaries/linux64/", "resources/python/"))  # the carried interpreter too
+        linux = name.startswith(("binaries/linux64/", "binaries/x86_64-linux/", "resources/python/"))
         if not linux or not name.endswith(".so") and ".so." not in name:
             continue
         for lib, version in _SYMBOL_VERSION.findall(data):

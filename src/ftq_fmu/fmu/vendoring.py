@@ -39,11 +39,23 @@ def core_files() -> list[Path]:
     return sorted(CORE.glob("*.py"))
 
 
-def vendored_files() -> dict[str, Path]:
-    """{path inside the vendored package: source} for everything an FMU carries but its script."""
+def vendored_files(fmi: int = 2) -> dict[str, Path]:
+    """{path inside the vendored package: source} for everything an FMU carries but its script; an
+    FMI 3.0 FMU carries the FMI 3.0 adapter as its ``fmu/slave_base.py``."""
     out = {f"core/{p.name}": p for p in core_files()}
     out.update({f"fmu/{name}": HERE / name for name in VENDORED_ADAPTER})
+    if fmi == 3:
+        out["fmu/slave_base.py"] = HERE / "slave_base3.py"
     return out
+
+
+def packaged_names(spec: FmuSpec, fmi: int) -> tuple[str, str]:
+    """(script file, core package) inside the FMU: FMI 3.0 builds use their own module names
+    (``ftq3_plant_slave``, ``ftqcore3_plant``), so a 2.0 and a 3.0 build of one block can run in one
+    Python process."""
+    if fmi == 2:
+        return spec.script, spec.package
+    return spec.script.replace("ftq_", "ftq3_", 1), spec.package.replace("ftqcore_", "ftqcore3_", 1)
 
 
 def vendor(text: str, package: str, label: str) -> str:
@@ -54,34 +66,50 @@ def vendor(text: str, package: str, label: str) -> str:
     return out
 
 
-def package(spec: FmuSpec, dest: Path, stamp: str, runtime: dict) -> Path:
-    """Package one FMU with pythonfmu (runs in the build's child process); ``stamp``: its source hash,
-    ``runtime``: the building Python (``toolchain.python_runtime``)."""
-    from pythonfmu.builder import FmuBuilder
+def _for_pythonfmu3(text: str) -> str:
+    """pythonfmu3's builder finds the slave class by a base named ``Fmi3Slave`` in the script's text:
+    name it beside ``BlockSlave`` (which derives from it, so the class is the same)."""
+    out, n = re.subn(r"^class (\w+)\((\w+)\):", r"class \1(\2, Fmi3Slave):", text, count=1, flags=re.M)
+    if n != 1:
+        raise FmuBuildError("the slave script has no class to build")
+    return out.replace("\nclass ", "\nfrom pythonfmu3 import Fmi3Slave  # noqa: E402\n\n\nclass ", 1)
 
+
+def package(spec: FmuSpec, dest: Path, stamp: str, runtime: dict, fmi: int = 2) -> Path:
+    """Package one FMU with pythonfmu, or pythonfmu3 for ``fmi=3`` (runs in the build's child
+    process); ``stamp``: its source hash, ``runtime``: the building Python (``toolchain.python_runtime``)."""
+    if fmi == 3:
+        from pythonfmu3.builder import FmuBuilder
+
+        options = {"canGetAndSetFMUState": "true", "canSerializeFMUState": "true"}
+    else:
+        from pythonfmu.builder import FmuBuilder
+
+        options = {"canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true"}
+    script_name, package_name = packaged_names(spec, fmi)
     with tempfile.TemporaryDirectory(prefix=f"ftq_{spec.name}_") as tmp:
         stage = Path(tmp)
-        pkg = stage / spec.package
+        pkg = stage / package_name
         for sub in ("core", "fmu"):
             (pkg / sub).mkdir(parents=True)
             (pkg / sub / "__init__.py").write_text("")
         # importing anything of the package first checks the Python (_runtime.py)
         (pkg / "__init__.py").write_text("from .fmu import _runtime  # noqa: F401\n")
-        for rel, src in vendored_files().items():
-            (pkg / rel).write_text(vendor(src.read_text(), spec.package, str(src)))
-        script = stage / spec.script
+        for rel, src in vendored_files(fmi).items():
+            (pkg / rel).write_text(vendor(src.read_text(), package_name, str(src)))
+        script = stage / script_name
         source = SLAVES / spec.script
-        script.write_text(vendor(source.read_text(), spec.package, str(source)))
+        text = vendor(source.read_text(), package_name, str(source))
+        script.write_text(_for_pythonfmu3(text) if fmi == 3 else text)
         (stage / HASH_FILE).write_text(stamp + "\n")
         (stage / RUNTIME_FILE).write_text(json.dumps(runtime, indent=1) + "\n")
         out = FmuBuilder.build_FMU(
             script,
-            dest=dest / spec.filename,
+            dest=dest if fmi == 3 else dest / spec.filename,  # pythonfmu3 takes the folder
             project_files=[pkg, stage / HASH_FILE, stage / RUNTIME_FILE],
             needsExecutionTool="true",
             canHandleVariableCommunicationStepSize="true",
-            canGetAndSetFMUstate="true",  # the whole slave (slave_base: _get_fmu_state), not only its variables
-            canSerializeFMUstate="true",
+            **options,  # FMU state: the whole slave (block.Block._get_fmu_state), not only its variables
         )
     return Path(out)
 

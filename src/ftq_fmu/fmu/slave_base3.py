@@ -1,0 +1,128 @@
+"""The FMI 3.0 adapter (pythonfmu3) over a core block: ``BlockSlave``, as ``slave_base.py`` is for 2.0.
+
+The same slave scripts, the same tables and cores: the FMI 3.0 build carries this module under
+the name ``fmu/slave_base.py`` of the FMU's private package, so a script's
+``from ftq_fmu.fmu.slave_base import BlockSlave`` gets this class.  ``block.Block`` holds the
+values, signals, time, error discipline and FMU state; this class declares them in FMI 3.0's own
+terms:
+
+- a **vector parameter** (the differentiator's gains ``L`` and ``L_psi``, the controller's ``K``)
+  is one array variable with a ``<Dimension>``, its entries in one value reference (a master
+  reaches ``L[2]`` as the second value of ``L``); every other variable is a scalar with the name
+  its FMI 2.0 twin has, so the SSDs connect either build;
+- Real -> ``Float64`` (with its unit), Integer -> ``Int32``, Boolean and String as themselves;
+  inputs are continuous Float64 (``declaration.py``), outputs ``initial="calculated"``;
+- in initialization mode a read recomputes the outputs (``get_float64``), as in FMI 2.0;
+- **FMU state**: ``canGetAndSetFMUState`` / ``canSerializeFMUState``, the whole slave (pythonfmu3's
+  default saves the registered variables only).
+
+Arrays are declared without numpy (pythonfmu3 asks for numpy only when a variable is made with
+dimensions; the dimension is added after), so the FMU needs the standard library only.
+"""
+
+from __future__ import annotations
+
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu3 import (
+    Boolean,
+    Dimension,
+    Float64,
+    Fmi3Causality,
+    Fmi3Initial,
+    Fmi3Slave,
+    Fmi3Status,
+    Fmi3Variability,
+    Int32,
+    String,
+)
+
+from . import _runtime  # refuses a Python too old for this code, with a clear message
+from .block import Block, SampledController
+
+_TYPES = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
+C, V = Fmi3Causality, Fmi3Variability
+
+
+class BlockSlave(Block, Fmi3Slave):
+    """Base class of the FMI 3.0 slaves (``block.Block``'s hooks: ``build``, ``publish``, ``step``)."""
+
+    _ERROR = Fmi3Status.error
+
+    def __init__(self, **kwargs) -> None:
+        Fmi3Slave.__init__(self, **kwargs)
+        self.author, self.license = "ftq-fmu", "MIT"
+        self.description = self.variables.description
+        self._units: set[str] = set()
+        found = self._layout(self.resources)
+        self.register_variable(Float64("time", causality=C.independent, variability=V.continuous))
+        for v in self.variables:
+            entries = [s for s in found if s.variable is v]
+            self._declare(v, self._index[entries[0].name], len(entries), entries[0].type)
+        self.log(f"{self.instance_name}: {_runtime.describe()}", category="logAll")
+        self._freeze_config()
+
+    def _declare(self, v, first: int, n: int, type_: str) -> None:
+        """Register the table's variable ``v``: its values are ``_x[first : first + n]``."""
+        x = self._x
+        if v.size is None:
+
+            def getter(i=first):
+                return x[i]
+
+            def setter(value, i=first):
+                x[i] = value
+                self._dirty = True
+        else:
+
+            def getter(a=first, b=first + n):
+                return x[a:b]
+
+            def setter(values, a=first, b=first + n):
+                x[a:b] = list(values)
+                self._dirty = True
+
+        if v.kind == "output":
+            kind = {
+                "causality": C.output,
+                "variability": V.continuous if type_ == "Real" else V.discrete,
+                "initial": Fmi3Initial.calculated,
+            }
+        elif v.kind == "input":
+            kind = {"causality": C.input, "variability": V.continuous}
+        else:
+            kind = {"causality": C.parameter, "variability": V.fixed}
+        extra = {"unit": v.unit} if type_ == "Real" and v.unit else {}
+        description = v.description.replace("{i}", "i")
+        var = _TYPES[type_](v.name, description=description, getter=getter, setter=setter, **kind, **extra)
+        if v.size is not None:
+            var._dimensions = [Dimension(start=str(n))]  # after construction: no numpy needed
+        if extra:
+            self._units.add(v.unit)
+        self.register_variable(var)
+
+    # -- FMI callbacks -------------------------------------------------------------------------
+    def setup_experiment(self, start_time):
+        self.start_time = self.time = float(start_time)
+
+    def do_step(self, current_time, step_size):
+        return self._step(current_time, step_size)
+
+    def get_float64(self, vrs):
+        if self._initializing and self._dirty:
+            self._refresh()
+        return super().get_float64(vrs)
+
+    # -- model description ------------------------------------------------------------------------
+    def to_xml(self, model_options=None) -> Element:
+        root = super().to_xml(model_options or {})
+        if self._units:
+            units = Element("UnitDefinitions")
+            for u in sorted(self._units):
+                SubElement(units, "Unit", name=u)
+            root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
+        return root
+
+
+class SampledControllerSlave(SampledController, BlockSlave):
+    """A sampled-data controller (``block.SampledController``) as an FMI 3.0 slave."""
