@@ -64,22 +64,22 @@ class BlockSlave(Block, Fmi3Slave):
 
     def _declare(self, v, first: int, n: int, type_: str) -> None:
         """Register the table's variable ``v``: its values are ``_x[first : first + n]``."""
-        x = self._x
+        # self._x looked up at each call: restoring an FMU state replaces the list
         if v.size is None:
 
             def getter(i=first):
-                return x[i]
+                return self._x[i]
 
             def setter(value, i=first):
-                x[i] = value
+                self._x[i] = value
                 self._dirty = True
         else:
 
             def getter(a=first, b=first + n):
-                return x[a:b]
+                return self._x[a:b]
 
             def setter(values, a=first, b=first + n):
-                x[a:b] = list(values)
+                self._x[a:b] = list(values)
                 self._dirty = True
 
         if v.kind == "output":
