@@ -189,9 +189,17 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="Build the .ssp archives of the project's systems (ssp/systems/*.ssd).")
     ap.add_argument("names", nargs="*", help=f"systems (default all: {', '.join(system_names())})")
     ap.add_argument("--force", action="store_true")
+    ap.add_argument(
+        "--fmi",
+        type=int,
+        choices=(2, 3),
+        default=2,
+        help="3: the archives with the FMI 3.0 builds of the FMUs, as <name>-fmi3.ssp beside the 2.0 ones",
+    )
     a = ap.parse_args(argv)
     for name in a.names or system_names():
-        print(build_system(name, force=a.force))
+        dest = None if a.fmi == 2 else archive_path(name).with_name(f"{name}-fmi3.ssp")
+        print(build_system(name, dest=dest, force=a.force, fmi=a.fmi))
     return 0
 
 

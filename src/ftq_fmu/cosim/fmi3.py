@@ -23,6 +23,7 @@ scheduled execution), Binary variables, and FMUs without a co-simulation interfa
 
 from __future__ import annotations
 
+import ctypes
 import itertools
 import math
 from dataclasses import dataclass
@@ -30,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import FmuError, SspError
-from .simulator import STORE_TYPE, Simulator, Terminated
+from .simulator import STORE_TYPE, Simulator, Terminated, _raise_status
 
 #: the FMI 3.0 types and the store each travels in (simulator.STORE_TYPE)
 STORE_TYPES = {
@@ -144,6 +145,7 @@ class Simulator3(Simulator):
 
         self.call("fmi3InstantiateCoSimulation", lambda: self.fmu.instantiate(loggingOn=True, logMessage=log))
         self.instantiated = True
+        self._bind_step()
         self._by_vr = {}
         for e in self.md.modelVariables:
             self._by_vr.setdefault(e.valueReference, []).append(e)
@@ -194,25 +196,46 @@ class Simulator3(Simulator):
 
     def bind_exchange(self, stores: dict, outputs: dict, inputs: dict) -> None:
         self.stores = stores
-        self.get_ops = self._ops3(outputs)
-        self.set_ops = self._ops3(inputs)
+        self.get_ops = self._ops3(outputs, "Get")
+        self.set_ops = self._ops3(inputs, "Set")
 
-    def _ops3(self, groups: dict) -> list:
-        """One call per FMI 3.0 type: (type, store, value references, number of values, slots)."""
+    def _ops3(self, groups: dict, op: str) -> list:
+        """One call per FMI 3.0 type: (type, store, value references, number of values, slots), or for
+        Float64 values in consecutive slots of the Real store, a raw call straight into the store
+        (as FMI 2.0's ``fast_call``): ("raw", function, vr array, nvr, pointer, n, name)."""
         ops: dict[str, tuple] = {}
         for store_type, entries in groups.items():
             seen = set()
             for vr, slot in entries:
                 type_ = self._by_vr[vr][0].type
-                op = ops.setdefault(type_, (type_, store_type, [], [], []))
+                entry = ops.setdefault(type_, (type_, store_type, [], [], []))
                 if vr not in seen:
                     seen.add(vr)
-                    op[2].append(vr)
-                op[4].append(slot.index)
-        return [(t, s, vrs, len(idx), np.array(idx, np.intp)) for t, s, vrs, _, idx in ops.values()]
+                    entry[2].append(vr)
+                entry[4].append(slot.index)
+        out = []
+        for type_, store_type, vrs, _, idx in ops.values():
+            consecutive = idx == list(range(idx[0], idx[0] + len(idx)))
+            if type_ == "Float64" and consecutive:
+                name = f"fmi3{op}Float64"
+                arr, _, ptr = self.access("Real", vrs, self.stores["Real"], idx[0])
+                out.append(("raw", getattr(self.fmu.dll, name), arr, len(vrs), ptr, len(idx), name))
+            else:
+                out.append((type_, store_type, vrs, len(idx), np.array(idx, np.intp)))
+        return out
+
+    def _raw(self, op: tuple, t) -> None:
+        _, fn, arr, nvr, ptr, n, name = op
+        status = fn(self.fmu.component, arr, nvr, ptr, n) if not self.dead else 5
+        if status > 1:
+            self.call(name, lambda: _raise_status(name, status), t)
 
     def read_outputs(self, t: float | None) -> None:
-        for type_, store_type, vrs, n, idx in self.get_ops:
+        for op in self.get_ops:
+            if op[0] == "raw":
+                self._raw(op, t)
+                continue
+            type_, store_type, vrs, n, idx = op
             values = self._get(type_, vrs, n, t)
             store = self.stores[store_type]
             if store_type == "String":
@@ -222,17 +245,32 @@ class Simulator3(Simulator):
                 store[idx] = values
 
     def write_inputs(self, t: float | None) -> None:
-        for type_, store_type, vrs, _, idx in self.set_ops:
+        for op in self.set_ops:
+            if op[0] == "raw":
+                self._raw(op, t)
+                continue
+            type_, store_type, vrs, _, idx = op
             store = self.stores[store_type]
             values = [store[i] for i in idx] if store_type == "String" else store[idx].tolist()
             self._set(type_, vrs, values, t, "inputs")
 
     # -- stepping and state ------------------------------------------------------------------------
+    def _bind_step(self) -> None:
+        """The raw fmi3DoStep and its four out-arguments, made once (fmpy's doStep makes them per call)."""
+        from fmpy.fmi3 import fmi3Boolean, fmi3Float64
+
+        self._flags = [fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()]
+        self._step_args = [ctypes.byref(f) for f in self._flags]
+        self._do_step = self.fmu.dll.fmi3DoStep
+
     def do_step(self, t: float, h: float) -> None:
         """fmi3DoStep(t, h); ``Terminated`` for terminateSimulation, ``FmuError`` on failure."""
-        _, terminate, early, reached = self.call(
-            "fmi3DoStep", lambda: self.fmu.doStep(t, h, noSetFMUStatePriorToCurrentPoint=True), t
-        )
+        if self.dead:
+            self.call("fmi3DoStep", lambda: None, t)
+        status = self._do_step(self.fmu.component, t, h, True, *self._step_args)
+        if status > 1:
+            self.call("fmi3DoStep", lambda: _raise_status("fmi3DoStep", status), t)
+        terminate, early, reached = self._flags[1].value, self._flags[2].value, self._flags[3].value
         if terminate:
             raise Terminated(self.name, reached if t <= reached <= t + h else t)
         if early and reached < t + h - 1e-9 * max(1.0, abs(t + h)):

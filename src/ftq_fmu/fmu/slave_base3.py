@@ -54,6 +54,7 @@ class BlockSlave(Block, Fmi3Slave):
         self.author, self.license = "ftq-fmu", "MIT"
         self.description = self.variables.description
         self._units: set[str] = set()
+        self._float64: dict[int, slice] = {}  # value reference -> its values in _x (Float64 variables)
         found = self._layout(self.resources)
         self.register_variable(Float64("time", causality=C.independent, variability=V.continuous))
         for v in self.variables:
@@ -100,6 +101,8 @@ class BlockSlave(Block, Fmi3Slave):
         if extra:
             self._units.add(v.unit)
         self.register_variable(var)
+        if type_ == "Real":
+            self._float64[var.value_reference] = slice(first, first + n)
 
     # -- FMI callbacks -------------------------------------------------------------------------
     def setup_experiment(self, start_time):
@@ -109,9 +112,31 @@ class BlockSlave(Block, Fmi3Slave):
         return self._step(current_time, step_size)
 
     def get_float64(self, vrs):
+        """Straight from the value list (one Python call per batch, as FMI 2.0's ``get_real``)."""
         if self._initializing and self._dirty:
             self._refresh()
-        return super().get_float64(vrs)
+        spans, x = self._float64, self._x
+        if len(vrs) == 1 and vrs[0] in spans:
+            return x[spans[vrs[0]]]
+        out = []
+        for vr in vrs:
+            span = spans.get(vr)
+            if span is None:
+                return super().get_float64(vrs)  # the independent variable time, or a wrong type
+            out += x[span]
+        return out
+
+    def set_float64(self, vrs, values):
+        spans, x = self._float64, self._x
+        if not all(vr in spans for vr in vrs):
+            return super().set_float64(vrs, values)
+        at = 0
+        for vr in vrs:
+            span = spans[vr]
+            n = span.stop - span.start
+            x[span] = values[at : at + n]
+            at += n
+        self._dirty = True
 
     # -- model description ------------------------------------------------------------------------
     def to_xml(self, model_options=None) -> Element:
