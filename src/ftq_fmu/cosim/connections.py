@@ -18,7 +18,7 @@ from ..ssp.model import Transformation
 
 DTYPES = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32, "Int64": np.int64}
 #: the store types recorded as they are, not through a float array (a float would round a 64-bit integer)
-EXACT = ("String", "Int64")
+EXACT = ("String", "Int64", "Binary")
 
 
 class Slot(NamedTuple):
@@ -48,7 +48,7 @@ class Transfer:
         self.scalar: list[Link] = []  # mappings and strings: one Python assignment each
         for ln in links:
             t = ln.transformation
-            if ln.source.type == "String" or (t is not None and t.kind != "linear"):
+            if ln.source.type in ("String", "Binary") or (t is not None and t.kind != "linear"):
                 self.scalar.append(ln)
             elif t is None:
                 src, dst = plain.setdefault((ln.source.type, ln.target.type), ([], []))

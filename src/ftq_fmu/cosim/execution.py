@@ -102,9 +102,18 @@ class View:
             else:
                 for t, at, idx in plan:
                     out[at] = stores[t][idx]
-            return [store[i] if store.__class__ is list else int(store[i]) for store, i in text] if text else []
+            return [_exact(store[i]) for store, i in text] if text else []
 
         return read
+
+
+def _exact(value):
+    """A recorded exact value: a string, an int (64 bits), a byte string as its hexadecimal digits."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, (bytes, bytearray)):
+        return value.hex()
+    return int(value)
 
 
 class InputHandle:

@@ -37,11 +37,11 @@ from .simulator import STORE_TYPE, Simulator, Terminated, _raise_status
 STORE_TYPES = {
     t: STORE_TYPE[t]
     for t in ("Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16", "Int32", "Enumeration")
-    + ("UInt32", "Int64", "UInt64", "Boolean", "String")
+    + ("UInt32", "Int64", "UInt64", "Boolean", "String", "Binary")
 }
 #: the fmpy accessor of each type (Enumeration values are Int64 in FMI 3.0)
 _ACCESSOR = {t: t for t in STORE_TYPES} | {"Enumeration": "Int64"}
-_REFUSED = {"Binary": "Binary variables", "Clock": "clocks"}
+_REFUSED = {"Clock": "clocks"}
 _INT64_MAX = 2**63 - 1
 
 
@@ -146,9 +146,11 @@ class Simulator3(Simulator):
         self.call("fmi3InstantiateCoSimulation", lambda: self.fmu.instantiate(loggingOn=True, logMessage=log))
         self.instantiated = True
         self._bind_step()
-        self._by_vr = {}
+        self._by_vr = {}  # value reference -> the elements of the (first) variable that has it
         for e in self.md.modelVariables:
-            self._by_vr.setdefault(e.valueReference, []).append(e)
+            first = self._by_vr.setdefault(e.valueReference, [e])[0]
+            if e.variable == first.variable and e.index:
+                self._by_vr[e.valueReference].append(e)
 
     def setup_experiment(self, t0: float, t_end: float | None) -> None:
         self._experiment = (t0, t_end)  # FMI 3.0 takes them when initialisation begins
@@ -171,6 +173,8 @@ class Simulator3(Simulator):
         values = self.call(f"fmi3Get{_ACCESSOR[type_]}", lambda: fn(vrs, n), t)
         if type_ == "String":
             return [v.decode() if isinstance(v, bytes) else v for v in values]
+        if type_ == "Binary":
+            return [bytes(v) for v in values]
         if type_ == "UInt64" and any(v > _INT64_MAX for v in values):
             raise FmuError(self.name, "fmi3GetUInt64", t, "a UInt64 value above 2**63 - 1: the master stores 64 bits")
         return values
@@ -205,23 +209,28 @@ class Simulator3(Simulator):
         (as FMI 2.0's ``fast_call``): ("raw", function, vr array, nvr, pointer, n, name)."""
         ops: dict[str, tuple] = {}
         for store_type, entries in groups.items():
-            seen = set()
+            seen: dict[int, int] = {}  # value reference -> entries of it so far (arrays, aliases)
             for vr, slot in entries:
-                type_ = self._by_vr[vr][0].type
-                entry = ops.setdefault(type_, (type_, store_type, [], [], []))
-                if vr not in seen:
-                    seen.add(vr)
-                    entry[2].append(vr)
-                entry[4].append(slot.index)
+                elements = self._by_vr[vr]
+                type_ = elements[0].type
+                vrs, offsets, positions, idx, sizes = ops.setdefault(type_, ([], {}, [], [], store_type))[:5]
+                if vr not in offsets:
+                    offsets[vr] = sum(len(self._by_vr[r]) for r in vrs)
+                    vrs.append(vr)
+                k = seen.get(vr, 0)
+                seen[vr] = k + 1
+                positions.append(offsets[vr] + k % len(elements))  # an alias reads the same values again
+                idx.append(slot.index)
         out = []
-        for type_, store_type, vrs, _, idx in ops.values():
-            consecutive = idx == list(range(idx[0], idx[0] + len(idx)))
-            if type_ == "Float64" and consecutive:
+        for type_, (vrs, _, positions, idx, store_type) in ops.items():
+            n = sum(len(self._by_vr[r]) for r in vrs)
+            plain = positions == list(range(n)) and idx == list(range(idx[0], idx[0] + len(idx)))
+            if type_ == "Float64" and plain:
                 name = f"fmi3{op}Float64"
                 arr, _, ptr = self.access("Real", vrs, self.stores["Real"], idx[0])
-                out.append(("raw", getattr(self.fmu.dll, name), arr, len(vrs), ptr, len(idx), name))
+                out.append(("raw", getattr(self.fmu.dll, name), arr, len(vrs), ptr, n, name))
             else:
-                out.append((type_, store_type, vrs, len(idx), np.array(idx, np.intp)))
+                out.append((type_, store_type, vrs, n, np.array(idx, np.intp), np.array(positions, np.intp)))
         return out
 
     def _raw(self, op: tuple, t) -> None:
@@ -235,23 +244,26 @@ class Simulator3(Simulator):
             if op[0] == "raw":
                 self._raw(op, t)
                 continue
-            type_, store_type, vrs, n, idx = op
+            type_, store_type, vrs, n, idx, positions = op
             values = self._get(type_, vrs, n, t)
             store = self.stores[store_type]
-            if store_type == "String":
-                for i, v in zip(idx, values):
-                    store[i] = v
+            if store_type in ("String", "Binary"):
+                for i, p in zip(idx, positions):
+                    store[i] = values[p]
             else:
-                store[idx] = values
+                store[idx] = np.asarray(values)[positions]
 
     def write_inputs(self, t: float | None) -> None:
         for op in self.set_ops:
             if op[0] == "raw":
                 self._raw(op, t)
                 continue
-            type_, store_type, vrs, _, idx = op
+            type_, store_type, vrs, n, idx, positions = op
             store = self.stores[store_type]
-            values = [store[i] for i in idx] if store_type == "String" else store[idx].tolist()
+            values = [None] * n  # each value once, from its first slot
+            for i, p in zip(idx.tolist(), positions.tolist()):
+                if values[p] is None:
+                    values[p] = store[i] if store_type in ("String", "Binary") else store[i].item()
             self._set(type_, vrs, values, t, "inputs")
 
     # -- stepping and state ------------------------------------------------------------------------

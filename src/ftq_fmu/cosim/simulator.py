@@ -49,6 +49,7 @@ STORE_TYPE.update(
     {t: "Real" for t in ("Float64", "Float32")}
     | {t: "Integer" for t in ("Int8", "UInt8", "Int16", "UInt16", "Int32")}
     | {t: "Int64" for t in ("UInt32", "Int64", "UInt64")}
+    | {"Binary": "Binary"}
 )
 _CTYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
 _FAST = [f"fmi2{op}{t}" for op in ("Get", "Set") for t in _CTYPE] + ["fmi2DoStep"]

@@ -40,8 +40,9 @@ _KIND_TO_CAUSALITY = {
     "calculatedParameter": "calculatedParameter",
     "inout": "inout",
 }
-_DEFAULT = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": "", "Int64": 0}
-STORES = ("Real", "Integer", "Boolean", "String", "Int64")  # Int64: FMI 3.0's 64-bit integers (fmi3.py)
+_DEFAULT = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": "", "Int64": 0, "Binary": b""}
+#: Int64: FMI 3.0's 64-bit integers, Binary: its byte strings (fmi3.py)
+STORES = ("Real", "Integer", "Boolean", "String", "Int64", "Binary")
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 
 
@@ -362,6 +363,8 @@ def coerce_to(type_: str, value, where: str):
                     return False
                 raise ValueError(value)
             return bool(value)
+        if type_ == "Binary":  # bytes, or their hexadecimal digits (a command line's --set)
+            return bytes(value) if isinstance(value, (bytes, bytearray)) else bytes.fromhex(str(value))
         return str(value)
     except (TypeError, ValueError, OverflowError):
         raise SspError(f"{value!r} is not a valid {type_}", where) from None
