@@ -158,17 +158,26 @@ class Wiring:
 
     # -- layout ----------------------------------------------------------------------------------
     def _layout(self, manipulator_targets: list[str]) -> None:
-        values: dict[str, list] = {t: [] for t in STORES}
+        """Slots for every output, system connector and fed input, then the links between them."""
+        self.initial_values: dict[str, list] = {t: [] for t in STORES}
         self.slots: dict[str, Slot] = {}
         self.var_types: dict[str, str] = {}  # FMI type of every recordable name
+        self._layout_outputs()
+        self._layout_system_inputs()
+        self._layout_inputs(manipulator_targets)
+        self._layout_links()
+        self.unconnected_inputs = self._unconnected_inputs()
 
-        def alloc(name: str, type_: str, value) -> Slot:
-            slot = Slot(type_, len(values[type_]))
-            values[type_].append(value)
-            self.slots[name] = slot
-            return slot
+    def _alloc(self, name: str, type_: str, value) -> Slot:
+        values = self.initial_values[type_]
+        slot = Slot(type_, len(values))
+        values.append(value)
+        self.slots[name] = slot
+        return slot
 
-        # outputs of every component, per type, in model-description order
+    def _layout_outputs(self) -> None:
+        """The outputs of every component, per type, in model-description order."""
+        alloc = self._alloc
         self.outputs: dict[str, dict] = {}
         for name, md in self.descriptions.items():
             groups: dict[str, list] = {}
@@ -179,7 +188,9 @@ class Wiring:
                     self.var_types[f"{name}.{v.name}"] = v.type
             self.outputs[name] = groups
         self.recordable = list(self.var_types)
-        # the system's own connectors: inputs and parameters are sources, outputs alias their source
+
+    def _layout_system_inputs(self) -> None:
+        """The system's own connectors: inputs and parameters are sources, outputs alias their source."""
         feeds: dict[str, list] = {}
         for c in self.system.connections:
             feeds.setdefault(c.start, []).append(c)
@@ -191,11 +202,14 @@ class Wiring:
             first = self.variables[targets[0].end_element][targets[0].end_connector] if targets else None
             type_ = STORE_TYPE[conn.type] if conn.type else (STORE_TYPE[first.type] if first else "Real")
             start = _start_value(first, type_) if first is not None else _DEFAULT[type_]
-            alloc(cname, type_, start)
+            self._alloc(cname, type_, start)
             self.connector_types[cname] = type_
             self.var_types[cname] = type_
             self.system_inputs.append(cname)
-        # component inputs that connections or manipulators feed
+
+    def _layout_inputs(self, manipulator_targets: list[str]) -> None:
+        """The component inputs that connections or manipulators feed (per component and type: each
+        batch is contiguous)."""
         wanted = [c.end for c in self.system.connections if c.end_element is not None]
         for target in manipulator_targets:
             if target in self.system.connectors:
@@ -213,10 +227,12 @@ class Wiring:
             mine = [variables[t.partition(".")[2]] for t in wanted if t.partition(".")[0] == cname]
             for t in STORES:
                 for var in (v for v in mine if STORE_TYPE[v.type] == t):
-                    slot = alloc(f"{cname}.{var.name}", t, _start_value(var, t))
+                    slot = self._alloc(f"{cname}.{var.name}", t, _start_value(var, t))
                     self.inputs[cname].setdefault(t, []).append((var.valueReference, slot))
         self.input_names = set(wanted) | set(self.system_inputs)
-        # links, and the system's outputs (recorded under their own names)
+
+    def _layout_links(self) -> None:
+        """The links of the connections, and the system's outputs (recorded under their own names)."""
         self.links: list[Link] = []
         self.fanout: dict[str, list[Slot]] = {}
         for c in self.system.connections:
@@ -235,11 +251,12 @@ class Wiring:
         self.recordable += [n for n in self.system_inputs if n not in self.recordable]
         self.fed_by = {c.end: c for c in self.system.connections if c.end_element is not None}
         self.fed_inputs = set(self.fed_by)
-        self.initial_values = values
-        # inputs nothing feeds and the SSD does not declare (a bare FMU's inputs are open by nature);
-        # an input the SSD declares as a connector and leaves unconnected is open on purpose
+
+    def _unconnected_inputs(self) -> list[str]:
+        """Inputs nothing feeds and the SSD does not declare (a bare FMU's inputs are open by nature);
+        an input the SSD declares as a connector and leaves unconnected is open on purpose."""
         declared = {f"{c.name}.{k}" for c in self.system.components.values() for k in c.connectors}
-        self.unconnected_inputs = (
+        return (
             []
             if self.system.kind == "fmu"
             else [
