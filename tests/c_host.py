@@ -27,11 +27,13 @@ H = 1e-3
 BARE_ENV = {"PATH": "/usr/bin:/bin", "LANG": "C.UTF-8"}
 
 
-def compile_c_host(out: Path, cc: str) -> Path:
+def compile_c_host(out: Path, cc: str, fmi: int = 2) -> Path:
+    """tests/hosts/fmi2_host.c (or fmi3_host.c) compiled to ``out``, checked to link no libpython."""
     import fmpy
 
     headers = Path(fmpy.__file__).parent / "c-code"
-    cmd = [cc, "-O2", "-Wall", f"-I{headers}", "-o", str(out), str(HERE / "hosts" / "fmi2_host.c"), "-ldl"]
+    source = HERE / "hosts" / f"fmi{fmi}_host.c"
+    cmd = [cc, "-O2", "-Wall", f"-I{headers}", "-o", str(out), str(source), "-ldl"]
     subprocess.run(cmd, check=True, capture_output=True, text=True)
     needed = subprocess.run(["readelf", "-d", str(out)], capture_output=True, text=True).stdout
     assert "libpython" not in needed
@@ -45,7 +47,8 @@ def unzip(fmu: Path, dest: Path) -> Path:
 
 
 def real_outputs(md) -> list:
-    return [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    """The real outputs (FMI 2.0 Real, FMI 3.0 Float64), in model-description order."""
+    return [v for v in md.modelVariables if v.causality == "output" and v.type in ("Real", "Float64")]
 
 
 def host_args(fmu_dir: Path, md, stop: float) -> list[str]:

@@ -146,3 +146,25 @@ def test_the_sweep_engine_runs_an_fmi3_system_unchanged(fmus3, tmp_path):
         rows[fmi] = {r["case"]: {k: v for k, v in r.items() if k not in ("wall_s", "wall")} for r in store.rows()}
     assert len(rows[3]) == 4 and all(r["status"] == "ok" for r in rows[3].values())
     assert rows[2] == rows[3]
+
+
+def test_the_fmi3_fmus_run_in_a_c_host_with_no_python_with_the_bits_of_their_fmi2_builds(fmus2, fmus3, tmp_path):
+    """Self-contained FMI 3.0 builds (native/ftq_loader3.c starts the CPython each carries) in a C host
+    (tests/hosts/fmi3_host.c) where no Python exists, against the FMI 2.0 builds in the FMI 2.0 C host."""
+    from c_host import compile_c_host, host_args, unzip, without_python
+
+    from ftq_fmu.fmu.build import c_compiler
+
+    host2 = compile_c_host(tmp_path / "fmi2_host", c_compiler())
+    host3 = compile_c_host(tmp_path / "fmi3_host", c_compiler(), fmi=3)
+    for name in sorted(SPECS):
+        with zipfile.ZipFile(fmus3[name]) as zf:
+            assert 'needsExecutionTool="false"' in zf.read("modelDescription.xml").decode(), name
+        runs = {}
+        for fmi, host, fmus in ((2, host2, fmus2), (3, host3, fmus3)):
+            md = read_model_description(str(fmus[name]))
+            folder = unzip(fmus[name], tmp_path / f"{name}{fmi}")
+            proc = without_python([str(host), *host_args(folder, md, 1.0)])
+            assert proc.returncode == 0, f"{name} FMI {fmi}.0: {proc.stderr[-2000:]}"
+            runs[fmi] = proc.stdout
+        assert len(runs[3].splitlines()) == 1001 and runs[3] == runs[2], name

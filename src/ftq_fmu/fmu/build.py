@@ -8,7 +8,7 @@ documentation) and refuses any that ``fmpy.validate_fmu`` finds a problem in.  F
 private folder and moved into place one by one, atomically, under a lock: concurrent first runs
 build once.
 
-Command line: ``python -m ftq_fmu.fmu.build [--dest DIR] [--force] [--light] [NAME ...]``.
+Command line: ``python -m ftq_fmu.fmu.build [--dest DIR] [--force] [--light] [--fmi 3] [NAME ...]``.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ HERE = Path(__file__).resolve().parent
 def _sources(spec: FmuSpec, fmi: int = 2) -> list[Path]:
     here = [HERE / name for name in ("build.py", "vendoring.py", "toolchain.py", "model_description.py")]
     fixed = [SLAVES / spec.script, *here, HERE / "documentation.py", HERE / "interpreter.py"]
-    return [*fixed, *vendored_files(fmi).values(), *sorted(NATIVE.glob("*.c"))]
+    return [*fixed, *vendored_files(fmi).values(), *sorted(NATIVE.glob("*.[ch]"))]
 
 
 def _exporter(fmi: int) -> str:
@@ -97,11 +97,10 @@ def build(
     ``light``: True builds FMUs that use an installed Python, False self-contained ones (they carry
     their interpreter, where this machine can make them), None (the default, as every run asks)
     keeps current FMUs of either kind and builds missing or stale ones self-contained.  ``fmi=3``
-    builds FMI 3.0 FMUs (pythonfmu3) into ``<fmus>/fmi3/``; they are light (no native loader and
-    no carried interpreter yet: they run in Python hosts)."""
+    builds the FMI 3.0 FMUs (pythonfmu3, ``native/ftq_loader3.c``) into ``<fmus>/fmi3/``."""
     if fmi not in FMI_VERSIONS:
         raise FmuBuildError(f"FMI version {fmi!r}: this project builds FMI {' and '.join(map(str, FMI_VERSIONS))}")
-    can_carry = carries_interpreter() and fmi == 2
+    can_carry = carries_interpreter()
     kinds = ({True, False} if can_carry else {True}) if light is None else {bool(light) or not can_carry}
     light = bool(light) or not can_carry
     dest = Path(dest or (default_fmu_dir() / "fmi3" if fmi == 3 else default_fmu_dir()))
@@ -140,8 +139,8 @@ def _build_into(dest: Path, stale: list[str], quiet: bool, light: bool, fmi: int
             raise FmuBuildError(f"building {stale} failed:\n{proc.stdout}\n{proc.stderr}")
         for n in stale:
             path = tmp / SPECS[n].filename
-            native = compile_native(n, tmp, carried=not light) if c_compiler() and fmi == 2 else None
-            carried = None if light else carried_files(path, SPECS[n])
+            native = compile_native(n, tmp, carried=not light, fmi=fmi) if c_compiler() else None
+            carried = None if light else carried_files(path, SPECS[n], fmi)
             label = f"{paper_sets()[n] or 'defaults'} -> {SPECS[n].filename}"
             finish(path, paper_values(n), native, label, carried)
             problems = validate(path)
@@ -169,7 +168,7 @@ def main(argv=None) -> int:
         type=int,
         choices=FMI_VERSIONS,
         default=2,
-        help="FMI version: 2 (default; fmus/) or 3 (pythonfmu3, light; fmus/fmi3/)",
+        help="FMI version: 2 (default; fmus/) or 3 (pythonfmu3; fmus/fmi3/)",
     )
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)

@@ -61,23 +61,30 @@ class LeftOut:  # the modules the bundle leaves out cannot be imported here eith
 sys.meta_path.insert(0, LeftOut)
 sys.path.insert(0, resources)
 m = __import__(module)
-from pythonfmu import Fmi2Slave
-cls = next(c for c in vars(m).values() if inspect.isclass(c) and issubclass(c, Fmi2Slave) and c.__module__ == module)
-s = cls(instance_name="probe", resources=resources, visible=False, logger=None)
+fmi3 = sys.argv[4] == "3"
+if fmi3:
+    from pythonfmu3 import Fmi3Slave as Slave
+else:
+    from pythonfmu import Fmi2Slave as Slave
+cls = next(c for c in vars(m).values() if inspect.isclass(c) and issubclass(c, Slave) and c.__module__ == module)
+extra = {} if fmi3 else {"logger": None}
+s = cls(instance_name="probe", resources=resources, visible=False, **extra)
 s._get_log_queue() if hasattr(s, "_get_log_queue") else None
 s.setup_experiment(0.0)
 s.enter_initialization_mode()
 by_type = {}
 for vr, v in s.vars.items():
     by_type.setdefault(type(v).__name__, []).append(vr)
-getters = {"Real": (s.get_real, s.set_real), "Integer": (s.get_integer, s.set_integer),
-           "Boolean": (s.get_boolean, s.set_boolean), "String": (s.get_string, s.set_string)}
+names = {"Float64": "float64", "Int32": "int32", "Real": "real", "Integer": "integer"}
+getters = {k: (getattr(s, "get_" + names.get(k, k.lower())), getattr(s, "set_" + names.get(k, k.lower())))
+           for k in by_type}
 for kind, vrs in by_type.items():
     get, put = getters[kind]
-    values = get(vrs)
-    settable = [(vr, x) for vr, x in zip(vrs, values) if s.vars[vr].causality.name in ("parameter", "input")]
-    if settable:
-        put([vr for vr, _ in settable], [x for _, x in settable])
+    for vr in vrs:  # one at a time: an array is several values of one reference
+        if s.vars[vr].causality.name in ("parameter", "input"):
+            put([vr], get([vr]))
+        else:
+            get([vr])
 s.exit_initialization_mode()
 state = s._get_fmu_state()
 s.do_step(0.0, 1e-3)
@@ -116,11 +123,14 @@ def headers() -> Path:
     return Path(sysconfig.get_paths()["include"])
 
 
-def imported_modules(resources: Path, module: str, left_out: frozenset = frozenset()) -> dict[str, str | None]:
-    """{module name: origin} of everything the slave ``module`` imports in its life (see the module doc),
-    where the modules ``left_out`` cannot be imported (as in the bundle)."""
+def imported_modules(
+    resources: Path, module: str, left_out: frozenset = frozenset(), fmi: int = 2
+) -> dict[str, str | None]:
+    """{module name: origin} of everything the slave ``module`` (pythonfmu, or pythonfmu3 for
+    ``fmi=3``) imports in its life (see the module doc), where the modules ``left_out`` cannot be
+    imported (as in the bundle)."""
     proc = subprocess.run(
-        [sys.executable, "-I", "-S", "-c", PROBE, str(resources), module, json.dumps(sorted(left_out))],
+        [sys.executable, "-I", "-S", "-c", PROBE, str(resources), module, json.dumps(sorted(left_out)), str(fmi)],
         capture_output=True,
         text=True,
         env={"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "LANG": "C.UTF-8"},
@@ -151,7 +161,7 @@ def _stripped(lib: Path, dest: Path) -> None:
     os.chmod(dest, 0o755)
 
 
-def bundle(resources: Path, module: str) -> dict[str, bytes]:
+def bundle(resources: Path, module: str, fmi: int = 2) -> dict[str, bytes]:
     """The files of the FMU's interpreter, {path inside the FMU: bytes}; precompiles ``resources`` in place.
 
     ``resources`` is the FMU's extracted resources folder and ``module`` its slave's module name.
@@ -165,7 +175,7 @@ def bundle(resources: Path, module: str) -> dict[str, bytes]:
     stdlib = stdlib_dir().resolve()
     left_out: frozenset = frozenset()
     while True:  # leaving an extension module out may make the slave import others instead (uuid: random)
-        modules = imported_modules(resources, module, left_out)
+        modules = imported_modules(resources, module, left_out, fmi)
         for name in ALWAYS:
             spec = importlib.util.find_spec(name)
             modules.setdefault(name, spec.origin if spec else None)

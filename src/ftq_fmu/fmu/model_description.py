@@ -157,17 +157,18 @@ def finished_bytes(
         entries = {i.filename: zf.read(i) for i in zf.infolist()}
     root = etree.fromstring(entries["modelDescription.xml"])
     name = root.find("CoSimulation").get("modelIdentifier")
-    binary = f"binaries/linux64/{name}.so"
+    platform = "binaries/x86_64-linux" if is_fmi3(root) else "binaries/linux64"  # FMI 3.0's platform tuple
+    binary = f"{platform}/{name}.so"
     if native is not None:
-        entries[f"binaries/linux64/{name}.pythonfmu.so"] = entries.pop(binary)
-        entries.update({f"binaries/linux64/{f}": data for f, data in native.items()})
+        entries[f"{platform}/{name}.pythonfmu.so"] = entries.pop(binary)
+        entries.update({f"{platform}/{f}": data for f, data in native.items()})
     entries.update(carried or {})
-    has_loader = f"binaries/linux64/{name}.pythonfmu.so" in entries
+    has_loader = f"{platform}/{name}.pythonfmu.so" in entries
     self_contained = has_loader and any(f.startswith(f"{interpreter.HOME}/lib/libpython") for f in entries)
     # a self-contained FMU needs no tool of its exporter; a light one needs an installed Python
     root.find("CoSimulation").set("needsExecutionTool", "false" if self_contained else "true")
     starts = _set_starts(root, values or {}, label or str(fmu))
-    runtime = runtime_requirements(has_loader, entries, self_contained, fmi=3 if is_fmi3(root) else 2)
+    runtime = runtime_requirements(has_loader, entries, self_contained)
     base = (root.get("description") or "").split(" Runtime: ")[0].removesuffix(".")
     root.set("description", f"{base}. {runtime}")
     root.set("instantiationToken" if is_fmi3(root) else "guid", _guid(root))

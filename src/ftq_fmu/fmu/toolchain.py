@@ -41,9 +41,7 @@ def python_runtime() -> dict:
     }
 
 
-def runtime_requirements(
-    native: bool, binaries: dict[str, bytes] | None = None, carried: bool = False, fmi: int = 2
-) -> str:
+def runtime_requirements(native: bool, binaries: dict[str, bytes] | None = None, carried: bool = False) -> str:
     """The sentence every FMU's description and documentation carry: what it needs to run, with no
     path of the build machine (those are in the FMU's ``resources/ftq_runtime.json``), and the
     platform floor its Linux binaries need (``platform_floor``)."""
@@ -52,18 +50,16 @@ def runtime_requirements(
     host = "In a Python host it runs in that host's interpreter (CPython 3.10 or newer, no package needed)."
     if carried:
         how = (
-            f"Self-contained: in a host with no Python the linux64 binary starts the CPython {major_minor} "
+            f"Self-contained: in a host with no Python the Linux binary starts the CPython {major_minor} "
             "interpreter the FMU carries (resources/python: its shared library and the standard-library modules "
             f"the FMU uses). {host}"
         )
     elif native:
         how = (
-            f"The linux64 binary loads libpython itself when its host has no Python: {rt['soname']} of CPython "
+            f"The Linux binary loads libpython itself when its host has no Python: {rt['soname']} of CPython "
             f"{major_minor}, where that Python was installed when the FMU was built (recorded in "
             f"resources/ftq_runtime.json; override: FTQ_FMU_LIBPYTHON). {host}"
         )
-    elif fmi == 3:
-        how = f"The FMI 3.0 build loads in a process that runs Python (no native loader for it yet). {host}"
     else:
         how = f"It loads only in a process that already runs Python (built without a C compiler). {host}"
     floor = platform_floor(binaries or {})
@@ -100,8 +96,9 @@ def c_compiler() -> str | None:
     return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
 
 
-def compile_native(name: str, out_dir: Path, carried: bool = False) -> dict[str, bytes]:
-    """The FMU's linux64 loader and exit fix, compiled for this Python: {file name: bytes}.
+def compile_native(name: str, out_dir: Path, carried: bool = False, fmi: int = 2) -> dict[str, bytes]:
+    """The FMU's Linux loader (``ftq_loader.c``; FMI 3.0: ``ftq_loader3.c``) and exit fix, compiled for
+    this Python: {file name: bytes}.
 
     ``carried``: the loader starts the interpreter the FMU carries (``interpreter.py``), compiled
     against this Python's headers for its ``PyConfig``."""
@@ -127,7 +124,7 @@ def compile_native(name: str, out_dir: Path, carried: bool = False) -> dict[str,
             *flags,
             *includes,
             *(f"-D{k}={json.dumps(v)}" for k, v in defines.items()),
-            str(NATIVE / "ftq_loader.c"),
+            str(NATIVE / ("ftq_loader3.c" if fmi == 3 else "ftq_loader.c")),
             "-ldl",
             "-lpthread",
         ],

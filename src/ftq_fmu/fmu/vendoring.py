@@ -114,7 +114,17 @@ def package(spec: FmuSpec, dest: Path, stamp: str, runtime: dict, fmi: int = 2) 
     return Path(out)
 
 
-def carried_files(fmu: Path, spec: FmuSpec) -> dict[str, bytes]:
+_LAZY_CTYPES = """class _LazyCtypes:  # ftq-fmu: ctypes on first use (UInt64 values), not at import
+    def __getattr__(self, name):
+        import ctypes
+
+        return getattr(ctypes, name)
+
+
+ctypes = _LazyCtypes()"""
+
+
+def carried_files(fmu: Path, spec: FmuSpec, fmi: int = 2) -> dict[str, bytes]:
     """What a self-contained FMU adds to pythonfmu's package, {path inside the FMU: bytes}: the interpreter
     (``interpreter.bundle``), its resources precompiled, and pythonfmu's ``__init__`` without the builder
     (an FMU builds nothing; the builder alone imports zipfile, argparse, hashlib and ctypes)."""
@@ -125,13 +135,21 @@ def carried_files(fmu: Path, spec: FmuSpec) -> dict[str, bytes]:
         with zipfile.ZipFile(fmu) as zf:
             zf.extractall(tmp, [n for n in zf.namelist() if n.startswith("resources/")])
         resources = tmp / "resources"
-        init = resources / "pythonfmu" / "__init__.py"
+        init = resources / ("pythonfmu3" if fmi == 3 else "pythonfmu") / "__init__.py"
         text = init.read_text()
         init.write_text(re.sub(r"^from \.builder import FmuBuilder\n", "", text, flags=re.M))
+        patched = [init]
+        if fmi == 3:  # pythonfmu3 needs ctypes (which needs libffi) only for UInt64 values: import it then
+            slave = resources / "pythonfmu3" / "fmi3slave.py"
+            text = re.sub(r"^import ctypes$", _LAZY_CTYPES, slave.read_text(), count=1, flags=re.M)
+            # its annotations name ctypes.c_uint64: not evaluated at import (PEP 563)
+            future = "from __future__ import annotations\n\nimport json"
+            slave.write_text(re.sub(r"^import json$", future, text, count=1, flags=re.M))
+            patched.append(slave)
         try:
-            out = interpreter.bundle(resources, Path(spec.script).stem)
+            out = interpreter.bundle(resources, Path(packaged_names(spec, fmi)[0]).stem, fmi)
         except interpreter.BundleError as exc:
             raise FmuBuildError(f"{spec.filename}: {exc}") from None
-        for path in [init, *resources.rglob("__pycache__/*.pyc")]:
+        for path in [*patched, *resources.rglob("__pycache__/*.pyc")]:
             out[path.relative_to(tmp).as_posix()] = path.read_bytes()
     return out

@@ -1,0 +1,349 @@
+/*
+ * ftq_python.h: the part of the FMUs' native loaders that FMI 2.0 (ftq_loader.c) and FMI 3.0
+ * (ftq_loader3.c) share: making a CPython runtime available in the host process (ensure_python:
+ * the host's own, FTQ_FMU_LIBPYTHON, the carried interpreter, or the recorded one; see
+ * ftq_loader.c) and opening the pythonfmu binary beside the loader with the exit fix
+ * (open_pythonfmu).  Included once by each loader, which defines FTQ_SELF_SYMBOL (a function of
+ * its own, to locate its binary with dladdr) before including it.
+ */
+#ifndef FTQ_SELF_SYMBOL
+#error "FTQ_SELF_SYMBOL (a function of the loader) must be defined"
+#endif
+
+/* "3.11" from ".../libpython3.11.so.1.0" into version[]; 0 if the name says no version. */
+static int python_version(const char *path, char *version, size_t size)
+{
+    const char *base = strrchr(path, '/');
+    const char *v = strstr(base ? base : path, "libpython");
+    if (!v)
+        return 0;
+    v += strlen("libpython");
+    size_t n = 0;
+    while (v[n] && (v[n] == '.' || (v[n] >= '0' && v[n] <= '9')) && n + 1 < size)
+        ++n;
+    while (n && v[n - 1] == '.') /* "3.11.so": the dot before "so" */
+        --n;
+    if (!n || !strchr(v, '.'))
+        return 0;
+    memcpy(version, v, n);
+    version[n] = 0;
+    return strchr(version, '.') != NULL;
+}
+
+/* Whether <home>/lib/python<version> holds the standard library (its encodings package). */
+static int has_stdlib(const char *home, const char *version)
+{
+    char probe[4096];
+    snprintf(probe, sizeof probe, "%s/lib/python%s/encodings/__init__.py", home, version);
+    FILE *f = fopen(probe, "r");
+    if (f) {
+        fclose(f);
+        return 1;
+    }
+    char digits[16] = "";
+    size_t k = 0;
+    for (const char *c = version; *c && k + 1 < sizeof digits; ++c)
+        if (*c != '.')
+            digits[k++] = *c;
+    digits[k] = 0;
+    snprintf(probe, sizeof probe, "%s/lib/python%s.zip", home, digits); /* a zipped standard library */
+    f = fopen(probe, "r");
+    if (f) {
+        fclose(f);
+        return 1;
+    }
+    return 0;
+}
+
+/* The home for the interpreter of the library at path (see the header); NULL, with tried[] filled,
+   if no candidate holds its standard library.  "" when the version cannot be told (no check). */
+static const char *choose_home(void *lib, const char *path, char *tried, size_t size)
+{
+    static char found[4096];
+    char version[16];
+    Dl_info info; /* where the library really is (a bare soname was found on the search path) */
+    void *symbol = dlsym(lib, "Py_IsInitialized");
+    if (symbol && dladdr(symbol, &info) && info.dli_fname)
+        path = info.dli_fname;
+    if (!python_version(path, version, sizeof version))
+        return "";
+    char prefix[4096] = "";
+    char *real = realpath(path, NULL);
+    if (real) {
+        char *slash = strrchr(real, '/');
+        if (slash) {
+            *slash = 0;
+            size_t n = strlen(real);
+            if (n >= 4 && strcmp(real + n - 4, "/lib") == 0) {
+                real[n - 4] = 0;
+                snprintf(prefix, sizeof prefix, "%s", real);
+            }
+        }
+        free(real);
+    }
+    char env[4096] = "";
+    if (getenv("PYTHONHOME")) { /* PYTHONHOME may be prefix:exec_prefix */
+        snprintf(env, sizeof env, "%s", getenv("PYTHONHOME"));
+        char *colon = strchr(env, ':');
+        if (colon)
+            *colon = 0;
+    }
+    const char *candidates[3] = {env, prefix, FTQ_PYTHONHOME};
+    tried[0] = 0;
+    for (int i = 0; i < 3; ++i) {
+        const char *home = candidates[i];
+        if (!*home)
+            continue;
+        if (has_stdlib(home, version)) {
+            snprintf(found, sizeof found, "%s", home);
+            return found;
+        }
+        size_t used = strlen(tried);
+        snprintf(tried + used, size - used, "\n  %s/lib/python%s%s", home, version, i == 0 ? " (PYTHONHOME)" : "");
+        if (i == 0)
+            break; /* an explicit PYTHONHOME is the only candidate */
+    }
+    return NULL;
+}
+
+/* <folder of this binary>/../../resources/python into home[]; 0 if the loader cannot locate itself. */
+static int carried_home(char *home, size_t size)
+{
+    Dl_info self;
+    if (!dladdr((void *)&FTQ_SELF_SYMBOL, &self) || !self.dli_fname)
+        return 0;
+    char *real = realpath(self.dli_fname, NULL);
+    if (!real)
+        return 0;
+    for (int up = 0; up < 3; ++up) { /* binaries/linux64/<model>.so -> the FMU's folder */
+        char *slash = strrchr(real, '/');
+        if (slash)
+            *slash = 0;
+    }
+    snprintf(home, size, "%s/resources/python", real);
+    free(real);
+    return 1;
+}
+
+/* Whether every loadable segment of the ELF file at path lies inside the file: dlopen of a truncated
+   library (an interrupted copy or download) maps pages past its end and dies of SIGBUS. */
+static int elf_complete(const char *path, char *why, size_t size)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) {
+        snprintf(why, size, "cannot open it");
+        return 0;
+    }
+    Elf64_Ehdr eh;
+    int ok = fread(&eh, sizeof eh, 1, f) == 1 && memcmp(eh.e_ident, ELFMAG, SELFMAG) == 0 &&
+             eh.e_ident[EI_CLASS] == ELFCLASS64 && eh.e_phentsize == sizeof(Elf64_Phdr);
+    if (!ok) {
+        snprintf(why, size, "not a 64-bit ELF library");
+        fclose(f);
+        return 0;
+    }
+    fseek(f, 0, SEEK_END);
+    long length = ftell(f);
+    for (int i = 0; ok && i < eh.e_phnum; ++i) {
+        Elf64_Phdr ph;
+        ok = fseek(f, (long)(eh.e_phoff + (Elf64_Off)i * sizeof ph), SEEK_SET) == 0 && fread(&ph, sizeof ph, 1, f) == 1;
+        if (ok && ph.p_type == PT_LOAD && ph.p_offset + ph.p_filesz > (Elf64_Off)length) {
+            snprintf(why, size, "truncated: %ld bytes, a segment ends at byte %llu", length,
+                     (unsigned long long)(ph.p_offset + ph.p_filesz));
+            ok = 0;
+        } else if (!ok) {
+            snprintf(why, size, "its program headers cannot be read");
+        }
+    }
+    fclose(f);
+    return ok;
+}
+
+#ifdef FTQ_CARRIED_LIB
+#define FTQ_PY(ret, name, args) ret(*name) args = (ret(*) args)dlsym(lib, #name)
+
+static int status_failed(PyStatus status, int (*exception)(PyStatus), char *message, size_t size, const char *what)
+{
+    if (!exception(status))
+        return 0;
+    snprintf(message, size, FTQ_MODEL ": the Python interpreter it carries did not start (%s): %s%s%s", what,
+             status.func ? status.func : "", status.func ? ": " : "", status.err_msg ? status.err_msg : "exit");
+    return 1;
+}
+
+/* Start the carried interpreter; -1 if this FMU carries none, else 1 (started) or 0 (message[] says why). */
+static int start_carried(char *message, size_t size)
+{
+    char home[4096], path[4096];
+    if (!carried_home(home, sizeof home))
+        return -1;
+    snprintf(path, sizeof path, "%s/lib/%s", home, FTQ_CARRIED_LIB);
+    if (access(path, R_OK) != 0)
+        return -1;
+    char why[512];
+    if (!elf_complete(path, why, sizeof why)) {
+        snprintf(message, size, FTQ_MODEL ": cannot load the Python interpreter it carries, %s: %s", path, why);
+        return 0;
+    }
+    void *lib = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
+    if (!lib) {
+        snprintf(message, size, FTQ_MODEL ": cannot load the Python interpreter it carries, %s: %s", path, dlerror());
+        return 0;
+    }
+    FTQ_PY(void, PyPreConfig_InitIsolatedConfig, (PyPreConfig *));
+    FTQ_PY(PyStatus, Py_PreInitialize, (const PyPreConfig *));
+    FTQ_PY(void, PyConfig_InitIsolatedConfig, (PyConfig *));
+    FTQ_PY(PyStatus, PyConfig_SetBytesString, (PyConfig *, wchar_t **, const char *));
+    FTQ_PY(PyStatus, PyWideStringList_Append, (PyWideStringList *, const wchar_t *));
+    FTQ_PY(PyStatus, Py_InitializeFromConfig, (const PyConfig *));
+    FTQ_PY(void, PyConfig_Clear, (PyConfig *));
+    FTQ_PY(int, PyStatus_Exception, (PyStatus));
+    FTQ_PY(void *, PyEval_SaveThread, (void));
+    if (!PyPreConfig_InitIsolatedConfig || !Py_PreInitialize || !PyConfig_InitIsolatedConfig ||
+        !PyConfig_SetBytesString || !PyWideStringList_Append || !Py_InitializeFromConfig || !PyConfig_Clear ||
+        !PyStatus_Exception || !PyEval_SaveThread) {
+        snprintf(message, size, FTQ_MODEL ": %s is not the CPython " PY_VERSION " runtime it was built with", path);
+        return 0;
+    }
+    PyPreConfig pre;
+    PyPreConfig_InitIsolatedConfig(&pre);
+    pre.utf8_mode = 1; /* the host's locale does not choose the encodings */
+    if (status_failed(Py_PreInitialize(&pre), PyStatus_Exception, message, size, "pre-initialisation"))
+        return 0;
+    PyConfig config;
+    PyConfig_InitIsolatedConfig(&config);
+    config.install_signal_handlers = 0;
+    config.site_import = 0;
+    config.write_bytecode = 0;
+    config.parse_argv = 0;
+    config.module_search_paths_set = 1;
+    char folders[2][4096];
+    snprintf(folders[0], sizeof folders[0], "%s/lib/python%s", home, FTQ_CARRIED_VERSION);
+    snprintf(folders[1], sizeof folders[1], "%s/lib/python%s/lib-dynload", home, FTQ_CARRIED_VERSION);
+    int failed = status_failed(PyConfig_SetBytesString(&config, &config.home, home), PyStatus_Exception, message,
+                               size, "home") ||
+                 status_failed(PyConfig_SetBytesString(&config, &config.program_name, FTQ_MODEL), PyStatus_Exception,
+                               message, size, "program name");
+    for (int i = 0; i < 2 && !failed; ++i) {
+        static wchar_t wide[4096];
+        if (mbstowcs(wide, folders[i], 4095) == (size_t)-1) {
+            snprintf(message, size, FTQ_MODEL ": the path %s cannot be decoded", folders[i]);
+            failed = 1;
+        } else {
+            failed = status_failed(PyWideStringList_Append(&config.module_search_paths, wide), PyStatus_Exception,
+                                   message, size, "search path");
+        }
+    }
+    if (!failed)
+        failed = status_failed(Py_InitializeFromConfig(&config), PyStatus_Exception, message, size, home);
+    PyConfig_Clear(&config);
+    if (failed)
+        return 0;
+    PyEval_SaveThread(); /* release the GIL: pythonfmu takes it per call (PyGILState_Ensure) */
+    snprintf(message, size, FTQ_MODEL ": started the Python " PY_VERSION " interpreter it carries, home %s", home);
+    return 1;
+}
+#else
+static int start_carried(char *message, size_t size)
+{
+    (void)message;
+    (void)size;
+    return -1; /* a light build: it carries no interpreter */
+}
+#endif
+
+/* Make a CPython runtime available with global symbols; message[] says what happened. */
+static int ensure_python(char *message, size_t size)
+{
+    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
+        snprintf(message, size, FTQ_MODEL ": using the Python runtime of the host process");
+        return 1;
+    }
+    const char *chosen = getenv("FTQ_FMU_LIBPYTHON"); /* an explicit choice is the only candidate */
+    if (!(chosen && *chosen)) {
+        int carried = start_carried(message, size);
+        if (carried >= 0)
+            return carried;
+    }
+    const char *candidates[3] = {chosen, FTQ_LIBPYTHON, FTQ_LIBPYTHON_SONAME};
+    char tried[2048] = "";
+    for (int i = 0; i < (chosen && *chosen ? 1 : 3); ++i) {
+        const char *path = candidates[i];
+        if (!path || !*path)
+            continue;
+        void *lib = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
+        if (lib) {
+            char looked[2048];
+            const char *home = choose_home(lib, path, looked, sizeof looked);
+            if (!home) { /* starting it would abort the host: unload it and say why */
+                dlclose(lib);
+                snprintf(message, size,
+                         FTQ_MODEL ": the Python runtime %s has no standard library in any of:%s\n"
+                                   "Set PYTHONHOME to the prefix of the Python that library belongs to "
+                                   "(or FTQ_FMU_LIBPYTHON to another Python's library).",
+                         path, looked);
+                return 0;
+            }
+            if (!*home)
+                home = NULL; /* a library name without a version: leave the search to Python */
+            if (home) {
+                /* Py_SetPythonHome keeps the pointer: a static buffer */
+                static wchar_t whome[4096];
+                void (*set_home)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(lib, "Py_SetPythonHome");
+                if (set_home && mbstowcs(whome, home, 4095) != (size_t)-1)
+                    set_home(whome);
+                else
+                    setenv("PYTHONHOME", home, 0);
+            }
+            /* Start the interpreter here (no signal handlers: the host owns them) and release the
+               GIL.  pythonfmu then finds it initialised and never finalises it: Py_Finalize at
+               unload corrupts the heap with numpy loaded (measured: abort in libgfortran's fini). */
+            void (*init)(int) = (void (*)(int))dlsym(lib, "Py_InitializeEx");
+            void *(*save)(void) = (void *(*)(void))dlsym(lib, "PyEval_SaveThread");
+            if (!init || !save) {
+                snprintf(message, size, FTQ_MODEL ": %s is not a CPython runtime", path);
+                return 0;
+            }
+            init(0);
+            save();
+            snprintf(message, size, FTQ_MODEL ": loaded the Python runtime %s%s%s%s", path,
+                     i == 0 ? " (from FTQ_FMU_LIBPYTHON)" : "", home ? ", home " : "", home ? home : "");
+            return 1;
+        }
+        size_t used = strlen(tried);
+        snprintf(tried + used, sizeof tried - used, "\n  %s: %s", path, dlerror());
+    }
+    snprintf(message, size,
+             FTQ_MODEL " needs the CPython shared library it was built with (" FTQ_LIBPYTHON_SONAME
+                       "), and none could be loaded:%s\n"
+                       "Install that Python (with its shared library), or set FTQ_FMU_LIBPYTHON to the "
+                       "full path of a libpython3.x.so (CPython 3.10 or newer).",
+             tried);
+    return 0;
+}
+
+/* dlopen <dir of this library>/libftq_exitfix.so, then <FTQ_MODEL>.pythonfmu.so: its handle, or NULL. */
+static void *open_pythonfmu(char *message, size_t size)
+{
+    Dl_info self;
+    if (!dladdr((void *)&FTQ_SELF_SYMBOL, &self) || !self.dli_fname) {
+        snprintf(message, size, FTQ_MODEL ": cannot locate its own binary (dladdr failed)");
+        return NULL;
+    }
+    char path[4096];
+    snprintf(path, sizeof path, "%s", self.dli_fname);
+    char *slash = strrchr(path, '/');
+    size_t dir = slash ? (size_t)(slash - path + 1) : 0;
+    snprintf(path + dir, sizeof path - dir, "%s", "libftq_exitfix.so");
+    if (!dlopen(path, RTLD_NOW | RTLD_GLOBAL)) { /* see ftq_exitfix.c */
+        snprintf(message, size, FTQ_MODEL ": cannot load %s: %s", path, dlerror());
+        return NULL;
+    }
+    snprintf(path + dir, sizeof path - dir, "%s", FTQ_MODEL ".pythonfmu.so");
+    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) {
+        snprintf(message, size, FTQ_MODEL ": cannot load the pythonfmu binary %s: %s", path, dlerror());
+        return NULL;
+    }
+    return lib;
+}
