@@ -80,3 +80,74 @@ for fmu in sorted(folder.glob("*.fmu")):
         + (f"; not compared: {skipped}" if skipped else "")
         + (f"; stopped by {res.stopped_by}" if res.stopped_by else "")
     )
+
+
+def feedthrough_chain(fmu: Path) -> None:
+    """Two Feedthrough instances in one SSP: every type's output of ``a`` feeds ``b``'s input of that type
+    (Float32 ... UInt64, Boolean, String, Binary, Enumeration); ``a``'s inputs are set from the command
+    line.  Jacobi: ``b``'s outputs at t_{k+1} are ``a``'s at t_k."""
+    types = ["Float32_continuous", "Float64_continuous", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32"]
+    types += ["Int64", "UInt64", "Boolean", "String", "Binary", "Enumeration"]
+    ssd = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        '<ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
+        'version="1.0" name="chain"><ssd:System name="chain"><ssd:Elements>',
+    ]
+    for c, kind in (("a", "output"), ("b", "input")):
+        ssd.append(f'<ssd:Component name="{c}" source="resources/Feedthrough.fmu"><ssd:Connectors>')
+        ssd += [f'<ssd:Connector name="{t}_{kind}" kind="{kind}"/>' for t in types]
+        ssd.append("</ssd:Connectors></ssd:Component>")
+    ssd.append("</ssd:Elements><ssd:Connections>")
+    for t in types:
+        ssd.append(
+            f'<ssd:Connection startElement="a" startConnector="{t}_output" endElement="b" endConnector="{t}_input"/>'
+        )
+    ssd.append(
+        '</ssd:Connections></ssd:System><ssd:DefaultExperiment startTime="0" stopTime="0.01"/>'
+        "</ssd:SystemStructureDescription>"
+    )
+    values = {
+        "Float32_continuous_input": 0.1,
+        "Float64_continuous_input": 0.3,
+        "Int8_input": -7,
+        "UInt8_input": 200,
+        "Int16_input": -30000,
+        "UInt16_input": 60000,
+        "Int32_input": -(2**31),
+        "UInt32_input": 2**32 - 1,
+        "Int64_input": -(2**63),
+        "UInt64_input": 2**63 - 1,
+        "Boolean_input": True,
+        "String_input": "héllo",
+        "Binary_input": "c0ffee",
+        "Enumeration_input": 2,
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / "chain"
+        (root / "resources").mkdir(parents=True)
+        (root / "SystemStructure.ssd").write_text("\n".join(ssd))
+        (root / "resources" / "Feedthrough.fmu").write_bytes(fmu.read_bytes())
+        out = Path(tmp) / "chain.csv"
+        with open_model(root) as system:
+            run_system(
+                system,
+                output=out,
+                variables="all",
+                stop=0.01,
+                step=1e-3,
+                parameters={f"a.{k}": v for k, v in values.items()},
+            )
+        rows = list(csv.DictReader(open(out)))
+    bad = [t for t in types for r0, r1 in zip(rows, rows[1:]) if r1[f"b.{t}_output"] != r0[f"a.{t}_output"]]
+    last = rows[-1]
+    print(
+        f"Feedthrough chain (SSP, two instances, {len(types)} types): b follows a one step late: "
+        f"{'yes' if not bad else 'NO ' + str(sorted(set(bad)))}; b at the end: "
+        + ", ".join(
+            f"{t}={last['b.' + t + '_output']}" for t in ("UInt64", "Int32", "String", "Binary", "Float32_continuous")
+        )
+    )
+
+
+if (folder / "Feedthrough.fmu").is_file():
+    feedthrough_chain(folder / "Feedthrough.fmu")
