@@ -33,36 +33,11 @@
  *   cc -shared -fPIC -O2 -I<fmpy>/c-code [-I<python>/include -DFTQ_CARRIED_LIB=...] -DFTQ_MODEL=... -ldl
  */
 #define _GNU_SOURCE
-#include <dlfcn.h>
-#include <elf.h>
-#include <pthread.h>
-#include <stdarg.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include <wchar.h>
-
-#include <unistd.h>
-
-#ifdef FTQ_CARRIED_LIB
-#define PY_SSIZE_T_CLEAN
-#include <Python.h> /* PyConfig, PyPreConfig, PyStatus of the carried version: types only */
-#endif
 
 #include "fmi2Functions.h"
 
-#ifndef FTQ_MODEL
-#error "FTQ_MODEL (the model identifier) must be defined"
-#endif
-#ifndef FTQ_LIBPYTHON
-#define FTQ_LIBPYTHON ""
-#endif
-#ifndef FTQ_LIBPYTHON_SONAME
-#define FTQ_LIBPYTHON_SONAME ""
-#endif
-#ifndef FTQ_PYTHONHOME
-#define FTQ_PYTHONHOME ""
-#endif
+#define FTQ_SELF_SYMBOL fmi2Instantiate
+#include "ftq_python.h" /* the Python start, shared with ftq_loader3.c */
 
 /* Every FMI 2.0 Co-Simulation function that the pythonfmu binary exports, besides the three
    answered here (fmi2GetTypesPlatform, fmi2GetVersion, fmi2Instantiate). */
@@ -91,9 +66,6 @@ static void say(const fmi2CallbackFunctions *f, fmi2String instance, fmi2Status 
     else
         fprintf(stderr, "%s: %s\n", instance ? instance : FTQ_MODEL, message);
 }
-
-#define FTQ_SELF_SYMBOL fmi2Instantiate
-#include "ftq_python.h"
 
 /* Open the pythonfmu binary and resolve its entry points. */
 static int load_pythonfmu(char *message, size_t size)

@@ -19,36 +19,8 @@
  *   cc -shared -fPIC -O2 -I<fmpy>/c-code [-I<python>/include -DFTQ_CARRIED_LIB=...] -DFTQ_MODEL=... -ldl
  */
 #define _GNU_SOURCE
-#include <dlfcn.h>
-#include <elf.h>
-#include <pthread.h>
-#include <stdarg.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include <wchar.h>
-
-#include <unistd.h>
-
-#ifdef FTQ_CARRIED_LIB
-#define PY_SSIZE_T_CLEAN
-#include <Python.h> /* PyConfig, PyPreConfig, PyStatus of the carried version: types only */
-#endif
 
 #include "fmi3Functions.h"
-
-#ifndef FTQ_MODEL
-#error "FTQ_MODEL (the model identifier) must be defined"
-#endif
-#ifndef FTQ_LIBPYTHON
-#define FTQ_LIBPYTHON ""
-#endif
-#ifndef FTQ_LIBPYTHON_SONAME
-#define FTQ_LIBPYTHON_SONAME ""
-#endif
-#ifndef FTQ_PYTHONHOME
-#define FTQ_PYTHONHOME ""
-#endif
 
 #define FTQ_SELF_SYMBOL fmi3InstantiateCoSimulation
 #include "ftq_python.h"

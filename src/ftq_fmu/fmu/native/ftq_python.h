@@ -10,6 +10,35 @@
 #error "FTQ_SELF_SYMBOL (a function of the loader) must be defined"
 #endif
 
+#include <dlfcn.h>
+#include <elf.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <wchar.h>
+
+#include <unistd.h>
+
+#ifdef FTQ_CARRIED_LIB
+#define PY_SSIZE_T_CLEAN
+#include <Python.h> /* PyConfig, PyPreConfig, PyStatus of the carried version: types only */
+#endif
+
+#ifndef FTQ_MODEL
+#error "FTQ_MODEL (the model identifier) must be defined"
+#endif
+#ifndef FTQ_LIBPYTHON
+#define FTQ_LIBPYTHON ""
+#endif
+#ifndef FTQ_LIBPYTHON_SONAME
+#define FTQ_LIBPYTHON_SONAME ""
+#endif
+#ifndef FTQ_PYTHONHOME
+#define FTQ_PYTHONHOME ""
+#endif
+
 /* "3.11" from ".../libpython3.11.so.1.0" into version[]; 0 if the name says no version. */
 static int python_version(const char *path, char *version, size_t size)
 {
