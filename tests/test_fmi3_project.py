@@ -168,3 +168,24 @@ def test_the_fmi3_fmus_run_in_a_c_host_with_no_python_with_the_bits_of_their_fmi
             assert proc.returncode == 0, f"{name} FMI {fmi}.0: {proc.stderr[-2000:]}"
             runs[fmi] = proc.stdout
         assert len(runs[3].splitlines()) == 1001 and runs[3] == runs[2], name
+
+
+def test_ftq_tune_writes_certified_gains_into_an_fmi3_fmu(fmus3, tmp_path):
+    """``ftq-tune --fmu`` on a 3.0 FMU: the gains scaled from the certificate (alpha 40 -> 20: L_j / 2**j)
+    land in the arrays' entries, and fmpy validates the FMU."""
+    from fmpy.validation import validate_fmu
+
+    from ftq_fmu.systems import SSP_DIR
+    from ftq_fmu.tuning.cli import main as tune_main
+
+    fmu = tmp_path / "FtqDifferentiator.fmu"
+    shutil.copy2(fmus3["FtqDifferentiator"], fmu)
+    before = read_start_values(fmu)
+    ssv = SSP_DIR / "parameters" / "differentiator.ssv"
+    assert tune_main(["--m", "all", "--alpha", "20", "--scale-from", str(ssv), "--fmu", str(fmu)]) == 0
+    after = read_start_values(fmu)
+    assert after["alpha"] == 20.0 and validate_fmu(str(fmu)) == []
+    for j in range(1, 5):
+        assert after[f"L[{j}]"] == pytest.approx(before[f"L[{j}]"] / 2**j, rel=1e-12)
+    for j in range(1, 3):
+        assert after[f"L_psi[{j}]"] == pytest.approx(before[f"L_psi[{j}]"] / 2**j, rel=1e-12)
