@@ -3,7 +3,9 @@
 Each host runs in a process of its own, the whole run timed from outside (start-up, loading,
 initialisation, 40 000 steps, its results written where it writes any): our master
 (``python master/run.py system.ssp``, its default recording to CSV), fmpy's ``simulate_ssp``
-(every output kept in memory), libcosim through libcosimpy (no observer), and the ecos command line
+(every output kept in memory; it cannot run the whole 40 s: its doStep is discarded once the
+controller's law starts, it applies no parameter set, so it runs the first ``FMPY_STOP`` s, the hover
+hold, and its per-step cost is from those steps), libcosim through libcosimpy (no observer), and the ecos command line
 (``ecos simulate``, every output to CSV).  Prints each one's wall time and per-step cost; best of
 ``--repeat``, hosts alternating (the machine is noisy).
 
@@ -23,6 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 STOP, H = 40.0, 1e-3
+FMPY_STOP = 2.5  # fmpy's simulate_ssp: inside the hover hold (T_max = 2.65 s)
 
 FMPY = """
 import sys
@@ -64,7 +67,7 @@ def main() -> None:
                 [sys.executable, str(ROOT / "master" / "run.py"), str(archive), "-q", "-o", str(tmp / "ours.csv")],
                 None,
             ),
-            "fmpy simulate_ssp": ([sys.executable, "-c", FMPY, str(archive), str(STOP), str(H)], None),
+            "fmpy simulate_ssp": ([sys.executable, "-c", FMPY, str(archive), str(FMPY_STOP), str(H)], None),
             "libcosim (libcosimpy)": ([sys.executable, "-c", LIBCOSIM, str(archive), str(STOP), str(H)], None),
         }
         try:
@@ -81,16 +84,17 @@ def main() -> None:
         for _ in range(a.repeat):
             for name, (cmd, env) in hosts.items():
                 times[name].append(timed(cmd, tmp, env))
-        n = round(STOP / H)
+        steps = {k: round((FMPY_STOP if k.startswith("fmpy") else STOP) / H) for k in hosts}
         best = {k: min(v) for k, v in times.items()}
-        ours = best["ours (master/run.py)"]
-        print(f"system.ssp, 40 s at 1 ms ({n} steps), whole process, best of {a.repeat}:")
-        print(f"  {'host':24s} {'wall [s]':>9s} {'per step [us]':>14s} {'vs ours':>8s}  runs [s]")
-        for name, t in sorted(best.items(), key=lambda kv: kv[1]):
+        cost = {k: best[k] / steps[k] * 1e6 for k in best}
+        ours = cost["ours (master/run.py)"]
+        print(f"system.ssp at 1 ms, whole process, best of {a.repeat}:")
+        print(f"  {'host':24s} {'steps':>6s} {'wall [s]':>9s} {'per step [us]':>14s} {'vs ours':>8s}  runs [s]")
+        for name in sorted(best, key=cost.get):
             runs = ", ".join(f"{x:.2f}" for x in times[name])
-            print(f"  {name:24s} {t:9.2f} {t / n * 1e6:14.1f} {t / ours:8.2f}  {runs}")
-        fastest = min(best, key=best.get)
-        print(f"fastest: {fastest}")
+            ratio = cost[name] / ours
+            print(f"  {name:24s} {steps[name]:6d} {best[name]:9.2f} {cost[name]:14.1f} {ratio:8.2f}  {runs}")
+        print(f"fastest per step: {min(cost, key=cost.get)}")
 
 
 if __name__ == "__main__":
