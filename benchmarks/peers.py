@@ -3,11 +3,12 @@
 Each host runs in a process of its own, the whole run timed from outside (start-up, loading,
 initialisation, 40 000 steps, its results written where it writes any): our master
 (``python master/run.py system.ssp``, its default recording to CSV), fmpy's ``simulate_ssp``
-(every output kept in memory; it cannot run the whole 40 s: its doStep is discarded once the
-controller's law starts, it applies no parameter set, so it runs the first ``FMPY_STOP`` s, the hover
-hold, and its per-step cost is from those steps), libcosim through libcosimpy (no observer), and the ecos command line
-(``ecos simulate``, every output to CSV).  Prints each one's wall time and per-step cost; best of
-``--repeat``, hosts alternating (the machine is noisy).
+(every output kept in memory; it cannot run the whole 40 s: it couples the components in sequence,
+not as the Jacobi scheme the loop is designed for, and after the hover hold the controller's state
+reconstruction leaves its domain (sin theta = -1.03: its doStep is discarded), so it runs the first
+``FMPY_STOP`` s and its per-step cost is from those steps), libcosim through libcosimpy (no
+observer), and the ecos command line (``ecos simulate``, every output to CSV).  Prints each one's
+wall time and per-step cost; best of ``--repeat``, hosts alternating (the machine is noisy).
 
     python benchmarks/peers.py [--repeat 2]
 """
