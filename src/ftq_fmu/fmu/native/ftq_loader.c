@@ -55,8 +55,6 @@
 FTQ_FORWARDED(FTQ_POINTER)
 static fmi2InstantiateTYPE *p_fmi2Instantiate;
 
-static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
-static int loaded; /* 1 once the pythonfmu binary and all its entry points are resolved */
 
 static void say(const fmi2CallbackFunctions *f, fmi2String instance, fmi2Status status, const char *category,
                 const char *message)
@@ -103,6 +101,20 @@ static void capture(fmi2ComponentEnvironment env, fmi2String instance, fmi2Statu
     va_end(args);
 }
 
+/* ``start_once``'s report of the runtime it started: logged where the host asked for logging. */
+struct start_log {
+    const fmi2CallbackFunctions *functions;
+    fmi2String instance;
+    fmi2Boolean on;
+};
+
+static void log_start(void *ctx, const char *message)
+{
+    struct start_log *log = (struct start_log *)ctx;
+    if (log->on)
+        say(log->functions, log->instance, fmi2OK, "logAll", message);
+}
+
 FMI2_Export const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 FMI2_Export const char *fmi2GetVersion(void) { return fmi2Version; }
 
@@ -110,23 +122,9 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
                                           fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                                           fmi2Boolean visible, fmi2Boolean loggingOn)
 {
-    static char failure[8192]; /* why the first start failed: a half-started runtime is not retried */
     char message[8192] = "";
-    pthread_mutex_lock(&load_lock);
-    int ok = loaded;
-    if (!ok && failure[0]) {
-        snprintf(message, sizeof message, "%s", failure);
-    } else if (!ok) {
-        ok = ensure_python(message, sizeof message);
-        if (ok && loggingOn)
-            say(functions, instanceName, fmi2OK, "logAll", message);
-        ok = ok && load_pythonfmu(message, sizeof message);
-        loaded = ok;
-        if (!ok)
-            snprintf(failure, sizeof failure, "%s", message);
-    }
-    pthread_mutex_unlock(&load_lock);
-    if (!ok) {
+    struct start_log log = {functions, instanceName, loggingOn};
+    if (!start_once(load_pythonfmu, log_start, &log, message, sizeof message)) {
         say(functions, instanceName, fmi2Error, "logError", message);
         return NULL;
     }

@@ -55,8 +55,6 @@ FTQ_FORWARDED(FTQ_TRAMPOLINE)
 
 static fmi3InstantiateCoSimulationTYPE *p_instantiate;
 static fmi3FreeInstanceTYPE *p_free;
-static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
-static int loaded; /* 1 once pythonfmu3's binary and all its entry points are resolved */
 
 static void say(fmi3LogMessageCallback log, fmi3InstanceEnvironment env, fmi3Status status, const char *category,
                 const char *message)
@@ -95,6 +93,20 @@ static void capture(fmi3InstanceEnvironment env, fmi3Status status, fmi3String c
         snprintf((char *)env, 8192, "%s", message);
 }
 
+/* ``start_once``'s report of the runtime it started: logged where the host asked for logging. */
+struct start_log {
+    fmi3LogMessageCallback log;
+    fmi3InstanceEnvironment env;
+    fmi3Boolean on;
+};
+
+static void log_start(void *ctx, const char *message)
+{
+    struct start_log *s = (struct start_log *)ctx;
+    if (s->on)
+        say(s->log, s->env, fmi3OK, "logAll", message);
+}
+
 FMI3_Export const char *fmi3GetVersion(void) { return fmi3Version; }
 
 FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
@@ -104,23 +116,9 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
     fmi3InstanceEnvironment instanceEnvironment, fmi3LogMessageCallback logMessage,
     fmi3IntermediateUpdateCallback intermediateUpdate)
 {
-    static char failure[8192]; /* why the first start failed: a half-started runtime is not retried */
     char message[8192] = "";
-    pthread_mutex_lock(&load_lock);
-    int ok = loaded;
-    if (!ok && failure[0]) {
-        snprintf(message, sizeof message, "%s", failure);
-    } else if (!ok) {
-        ok = ensure_python(message, sizeof message);
-        if (ok && loggingOn)
-            say(logMessage, instanceEnvironment, fmi3OK, "logAll", message);
-        ok = ok && load_pythonfmu3(message, sizeof message);
-        loaded = ok;
-        if (!ok)
-            snprintf(failure, sizeof failure, "%s", message);
-    }
-    pthread_mutex_unlock(&load_lock);
-    if (!ok) {
+    struct start_log log = {logMessage, instanceEnvironment, loggingOn};
+    if (!start_once(load_pythonfmu3, log_start, &log, message, sizeof message)) {
         say(logMessage, instanceEnvironment, fmi3Error, "logStatusError", message);
         return NULL;
     }

@@ -376,3 +376,31 @@ static void *open_pythonfmu(char *message, size_t size)
     }
     return lib;
 }
+
+static int loaded; /* 1 once a runtime is there and the exporter's binary and its entry points are resolved */
+
+/* What both loaders' instantiate functions do first, once per process: make a runtime available
+   (ensure_python), tell ``started`` (with ``ctx``) what was started, then ``load`` the exporter's
+   binary.  A failure is remembered: a half-started runtime is never retried.  1 when ready; else 0
+   with the reason in message[]. */
+static int start_once(int (*load)(char *, size_t), void (*started)(void *, const char *), void *ctx, char *message,
+                      size_t size)
+{
+    static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
+    static char failure[8192];
+    pthread_mutex_lock(&lock);
+    int ok = loaded;
+    if (!ok && failure[0]) {
+        snprintf(message, size, "%s", failure);
+    } else if (!ok) {
+        ok = ensure_python(message, size);
+        if (ok)
+            started(ctx, message);
+        ok = ok && load(message, size);
+        loaded = ok;
+        if (!ok)
+            snprintf(failure, sizeof failure, "%s", message);
+    }
+    pthread_mutex_unlock(&lock);
+    return ok;
+}
