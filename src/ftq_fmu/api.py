@@ -114,6 +114,7 @@ def run(ssp: str | Path = "system.ssp", *, build: bool = True, keep_results: boo
     ``parameters`` (``component.variable`` or a system input, applied after the SSV bindings),
     ``output`` (CSV, also written when the run fails, up to the failure), ``variables`` (default:
     what the summary and the run figure need, ``default_columns``; ``"all"``: every output),
+    ``threads`` (step components at once where their FMUs allow: ``cosim.stepper``),
     ``decimation``, ``scenario``, ``overrides``, ``progress``, ``strict_inputs``,
     ``override_connections``.  ``build`` (re)builds this project's own archives and FMUs when
     missing or stale.  ``keep_results=False`` keeps no time series in memory (``results`` is None;
@@ -122,8 +123,8 @@ def run(ssp: str | Path = "system.ssp", *, build: bool = True, keep_results: boo
     failing run's partial results are in ``exc.partial`` (a ``TimeSeries``).
     """
     ssp = Path(ssp)
-    if isinstance(kwargs.get("algorithm"), str):
-        make_algorithm(kwargs["algorithm"])  # a bad name is an OptionError before anything is built
+    if isinstance(kwargs.get("algorithm"), str):  # a bad name is an OptionError before anything is built
+        make_algorithm(kwargs["algorithm"], kwargs.get("threads", 1))
     output = kwargs.get("output")
     if output is not None and not isinstance(output, OutputFile):
         kwargs["output"] = OutputFile(output, "CSV output")  # checked before anything is built or run

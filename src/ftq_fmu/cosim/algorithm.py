@@ -12,7 +12,10 @@ To write an algorithm: subclass ``FixedStepAlgorithm``, implement ``do_step`` (a
 where it needs more than the links), and register it in ``ALGORITHMS``.
 
 - ``JacobiAlgorithm`` (default): every component advances from t_k with inputs taken from the
-  outputs all components published at t_k; one batched set, doStep and get per FMU per step.
+  outputs all components published at t_k; one batched set, doStep and get per FMU per step,
+  made from C in one call (``stepper.NativeStepper``) where every component is an FMI 2.0 FMU
+  exchanging no strings and a C compiler is there, else from Python.  ``threads`` > 1 (libcosim's
+  worker threads): components step at once where their FMUs do not share a lock (``stepper``).
 - ``GaussSeidelAlgorithm``: components advance one after another in an order taken from the
   connection graph (sources first; a cycle is broken at the component with the fewest inputs still
   waiting, ties in SSD order), each reading the outputs its predecessors just produced for t_{k+1}.
@@ -36,6 +39,10 @@ import numpy as np
 from ..errors import FmuError, OptionError
 from .connections import Transfer
 from .simulator import Simulator, Terminated
+
+
+def no_manipulation(t: float) -> None:
+    """The ``manipulate`` of an execution with no manipulators (an algorithm may skip the call)."""
 
 
 class FixedStepAlgorithm:
@@ -77,6 +84,9 @@ class FixedStepAlgorithm:
     def do_step(self, t: float) -> float:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def close(self) -> None:
+        """Release what ``setup`` made (threads); the simulators are the execution's."""
+
     def check_finite(self, t: float) -> None:
         """Stop with an FmuError naming the component and outputs if any Real value is NaN or infinite."""
         real = self.stores["Real"]
@@ -111,10 +121,106 @@ class FixedStepAlgorithm:
 class JacobiAlgorithm(FixedStepAlgorithm):
     name = "jacobi"
 
+    def __init__(self, threads: int = 1, native: bool = True, isolate=None) -> None:
+        if not (isinstance(threads, int) and threads >= 1):
+            raise OptionError(f"threads must be a whole number >= 1, not {threads!r}")
+        self.threads = threads
+        #: the components given interpreters of their own (None: chosen from measured costs)
+        self.isolate = isolate
+        self.costs: dict[str, float] = {}
+        self.native_wanted = native
+        self.native = None
+        #: why the step is made from Python (None: from C); set by ``setup``
+        self.native_unused: str | None = "not set up"
+
+    def setup(self, simulators, wiring, stores, manipulate, t0, h, n_steps) -> None:
+        from .stepper import NativeStepper, native_available, unsupported
+
+        super().setup(simulators, wiring, stores, manipulate, t0, h, n_steps)
+        self.native = None
+        if not self.native_wanted:
+            self.native_unused = "asked for the Python step"
+        elif self.multi_rate:
+            self.native_unused = "multi-rate steps are made from Python"
+        else:
+            self.native_unused = unsupported(list(simulators.values())) or native_available()
+        if self.native_unused is None:
+            real = stores["Real"]
+            plain = self.all.plain
+            # the links in C too where they are all Real to Real and no manipulator acts between
+            copy = manipulate is no_manipulation and not (self.all.linear or self.all.scalar)
+            copy = copy and all(a == b == "Real" for a, b, _, _ in plain)
+            links = None
+            if copy:
+                src = np.concatenate([s for *_, s, _ in plain] or [np.zeros(0, np.intp)]).astype(np.int64)
+                dst = np.concatenate([d for *_, d in plain] or [np.zeros(0, np.intp)]).astype(np.int64)
+                # one after another in C is numpy's all-at-once only where no link reads another's target
+                links = None if set(src.tolist()) & set(dst.tolist()) else (src, dst)
+            self.native_links = links is not None
+            self.native = NativeStepper(list(simulators.values()), self.threads, real, links)
+        elif self.threads > 1:
+            raise OptionError(f"stepping on {self.threads} threads needs the native step: {self.native_unused}")
+
+    def own_interpreters(self, execution) -> set[str]:
+        """The components whose FMUs are asked for an interpreter of their own, before they are
+        instantiated: none on one thread; ``isolate`` where it was given; else the set the measured
+        step costs say is fastest (``stepper.choose_isolated``, from a short serial run)."""
+        names = list(execution.simulators)
+        if self.threads == 1:
+            return set()
+        if self.isolate is not None:
+            unknown = sorted(set(self.isolate) - set(names))
+            if unknown:
+                raise OptionError(f"no component {unknown} to give an interpreter of its own; components: {names}")
+            return set(self.isolate)
+        from .stepper import CALIBRATION_STEPS, can_isolate, choose_isolated
+
+        able = {name for name, sim in execution.simulators.items() if can_isolate(sim)}
+        self.costs = execution.measure_step_costs(CALIBRATION_STEPS) if able else {}
+        self.isolate = choose_isolated(self.costs, able, self.threads)
+        return set(self.isolate)
+
+    @property
+    def parallel(self) -> bool:
+        """Whether components step at once (threads asked for, and FMUs that do not share a lock)."""
+        return self.native is not None and self.native.parallel
+
+    @property
+    def lanes(self) -> dict[str, int] | str | None:
+        """With threads: {component: lane} where components step at once, else why they do not."""
+        if self.threads == 1:
+            return None
+        if self.parallel:
+            return dict(self.native.placement)
+        if self.costs and not self.isolate:
+            costs = ", ".join(f"{n} {c * 1e6:.0f} us" for n, c in self.costs.items())
+            return (
+                f"{self.threads} threads would not pay here: by the measured step costs ({costs}) no FMU is "
+                "given an interpreter of its own"
+            )
+        return (
+            f"{self.threads} threads change nothing here: every FMU steps under one lock (the host's Python "
+            "interpreter); only self-contained FMUs of this project can be given interpreters of their own"
+        )
+
+    def close(self) -> None:
+        if self.native is not None:
+            self.native.close()  # its threads; what it says about the lanes stays
+
     def do_step(self, t: float) -> float:
         if self.multi_rate:
             return self._do_step_multi_rate(t)
         h = self.h
+        if self.native is not None:
+            if not self.native_links:
+                self.all.apply(self.stores)
+                self.manipulate(t)
+            nonfinite, stop = self.native.step(t, h)
+            if nonfinite:
+                self.check_finite(t + h)
+            if stop is not None:
+                raise stop
+            return h
         self.all.apply(self.stores)
         self.manipulate(t)
         sims = self.simulators.values()
@@ -204,8 +310,14 @@ class GaussSeidelAlgorithm(FixedStepAlgorithm):
 ALGORITHMS = {"jacobi": JacobiAlgorithm, "gauss-seidel": GaussSeidelAlgorithm, "gauss_seidel": GaussSeidelAlgorithm}
 
 
-def make_algorithm(name: str):
+def make_algorithm(name: str, threads: int = 1):
+    """The algorithm of that name; ``threads`` > 1 (Jacobi only) steps components on threads."""
     try:
-        return ALGORITHMS[name.lower()]()
+        cls = ALGORITHMS[name.lower()]
     except KeyError:
         raise OptionError(f"unknown algorithm {name!r}; choose one of {sorted(ALGORITHMS)}") from None
+    if cls is JacobiAlgorithm:
+        return cls(threads=threads)
+    if threads != 1:
+        raise OptionError(f"{cls.name} steps the components one after another: threads need the Jacobi algorithm")
+    return cls()

@@ -88,6 +88,22 @@ def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
 
     ap.add_argument("--algorithm", default="jacobi", choices=sorted({a.name for a in ALGORITHMS.values()}))
     ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        metavar="N",
+        help="step components at once on N threads (Jacobi) where their FMUs do not share a lock: this "
+        "project's self-contained FMUs are then given interpreters of their own where a short serial run's "
+        "step costs say it pays (default 1)",
+    )
+    ap.add_argument(
+        "--own-interpreter",
+        action="append",
+        metavar="COMP",
+        help="with --threads: give this component's FMU an interpreter of its own (repeatable; instead of "
+        "the choice from measured costs)",
+    )
+    ap.add_argument(
         "--parameter-set",
         metavar="NAME",
         help="apply the SSD's parameter sets of this name (default: each component's first set)",
@@ -196,6 +212,8 @@ def _run_main(argv, host: Host) -> int:
         stop=args.stop,
         step=args.step,
         algorithm=args.algorithm,
+        threads=args.threads,
+        own_interpreters=args.own_interpreter,
         variables=_variables(args.variables),
         decimation=args.decimation,
         scenario=args.scenario,
@@ -244,6 +262,15 @@ def _run_main(argv, host: Host) -> int:
             f"{args.ssp}: {res.n_steps} steps of {res.step:g} s ({res.algorithm}) in {res.wall_time:.2f} s wall "
             f"time; results in {out}"
         )
+        if isinstance(res.lanes, dict):
+            by_lane: dict[int, list[str]] = {}
+            for comp, lane in res.lanes.items():
+                by_lane.setdefault(lane, []).append(comp)
+            own = set(res.own_interpreters or [])
+            lanes = "; ".join(", ".join(c + ("*" if c in own else "") for c in cs) for _, cs in sorted(by_lane.items()))
+            print(f"stepped on {len(by_lane)} threads: {lanes} (*: an interpreter of its own)")
+        elif res.lanes:
+            print(f"warning: {res.lanes}", file=sys.stderr)
         if res.stopped_by:
             print(f"stopped at t = {res.end_time:.9g} s: FMU '{res.stopped_by}' asked to terminate the simulation")
         for line in host.summary(res):

@@ -19,18 +19,22 @@ Life of a run (``Execution.run``), after libcosim's ``execution``:
 from __future__ import annotations
 
 import math
+import os
 import signal
 import time as _time
+from contextlib import contextmanager
 
 import numpy as np
 
 from .. import interrupts
 from ..errors import SspError
 from ..ssp.model import System
-from .algorithm import make_algorithm
+from .algorithm import make_algorithm, no_manipulation
 from .connections import EXACT
 from .simulator import Simulator, Terminated, open_simulator
 from .wiring import Wiring
+
+OWN_INTERPRETER = "FTQ_FMU_OWN_INTERPRETER"
 
 
 class View:
@@ -176,6 +180,11 @@ class Execution:
         self.wall_time = 0.0
         self.stopped_by: Terminated | None = None
         self.view = View(self)
+        # what a short serial run of the same system needs (``measure_step_costs``)
+        self._twin = dict(start=start, step=step, parameters=parameters, strict_inputs=strict_inputs)
+        self._twin.update(override_connections=override_connections, step_sizes=step_sizes)
+        if getattr(self.algorithm, "threads", 1) > 1:
+            fmu_cache = None  # an FMU given an interpreter of its own needs a copy of its own
         try:
             label = system.ssd_path.name
             for comp in system.components.values():
@@ -223,6 +232,26 @@ class Execution:
             check_state_support(self, "resuming from a checkpoint")
             check_compatible(self, self.resume_from, "resume")
 
+    def measure_step_costs(self, steps: int) -> dict[str, float]:
+        """{component: seconds per step} of each FMU's set, doStep and get, from the first ``steps``
+        steps of the same system run serially in this process (its own copies of the FMUs, no
+        observers or manipulators), where the native step can make them; {} where it cannot."""
+        from .algorithm import JacobiAlgorithm
+
+        stop = self.t0 + min(steps, self.n_steps) * self.h
+        alg = JacobiAlgorithm()
+        with Execution(self.system, stop=stop, algorithm=alg, **self._twin) as twin:
+            twin.initialize()
+            if alg.native is None:
+                return {}
+            alg.native.plan.timed = 1
+            spent = [0] * alg.native.n
+            for k in range(twin.n_steps):
+                alg.do_step(twin.t0 + k * twin.h)
+                for i, unit in enumerate(alg.native.units):
+                    spent[i] += unit.ns
+            return {sim.name: ns * 1e-9 / twin.n_steps for sim, ns in zip(alg.native.sims, spent)}
+
     def apply_manipulators(self, t: float) -> None:
         for m in self.manipulators:
             m.apply(self.view, t)
@@ -230,8 +259,10 @@ class Execution:
     # -- initialisation ------------------------------------------------------------------------
     def initialize(self) -> None:
         t0, wiring = self.t0, self.wiring
+        own = getattr(self.algorithm, "own_interpreters", lambda ex: set())(self)
         for sim in self.simulators.values():
-            sim.instantiate()
+            with own_interpreters(sim.name in own):
+                sim.instantiate()
             sim.bind_exchange(self.stores, wiring.outputs[sim.name], wiring.inputs[sim.name])
         for name, sim in self.simulators.items():
             sim.setup_experiment(t0, self.t_end)
@@ -241,7 +272,8 @@ class Execution:
             sim.set_values(values, t0)
         for m in self.manipulators:
             m.bind(self.view)
-        self.algorithm.setup(self.simulators, wiring, self.stores, self.apply_manipulators, t0, self.h, self.n_steps)
+        manipulate = self.apply_manipulators if self.manipulators else no_manipulation
+        self.algorithm.setup(self.simulators, wiring, self.stores, manipulate, t0, self.h, self.n_steps)
         self.algorithm.initialize(t0)
         for sim in self.simulators.values():
             sim.exit_initialization_mode(t0)
@@ -320,6 +352,9 @@ class Execution:
             out.write_bytes(data)
 
     def close(self) -> None:
+        close_algorithm = getattr(self.algorithm, "close", None)
+        if close_algorithm is not None:
+            close_algorithm()
         for sim in self.simulators.values():
             sim.close()
 
@@ -329,6 +364,21 @@ class Execution:
     def __exit__(self, *exc):
         self.close()
         return False
+
+
+@contextmanager
+def own_interpreters(wanted: bool):
+    """While FMUs are instantiated for a run on threads: ask this project's self-contained FMUs for an
+    interpreter of their own (``FTQ_FMU_OWN_INTERPRETER=1``, read by their loaders when they start
+    one), so that they do not share the host's lock.  Other FMUs do not read it."""
+    if not wanted or os.environ.get(OWN_INTERPRETER) is not None:
+        yield
+        return
+    os.environ[OWN_INTERPRETER] = "1"
+    try:
+        yield
+    finally:
+        os.environ.pop(OWN_INTERPRETER, None)
 
 
 def experiment_frame(system: System, start, stop, step) -> tuple[float, float, float, int]:

@@ -38,6 +38,11 @@ class CosimResult:
     stopped_by: str | None = None  # the component that asked to terminate, if one did
     end_time: float | None = None
     columns: list[str] | None = None  # what was recorded
+    #: stepping on threads: {component: lane} where components stepped at once, else why not (a
+    #: sentence); None for a run on one thread
+    lanes: dict[str, int] | str | None = None
+    #: stepping on threads: the components whose FMUs had interpreters of their own
+    own_interpreters: list[str] | None = None
 
     def __getitem__(self, name: str):
         return self.results[name]
@@ -147,6 +152,8 @@ def run_system(
     stop: float | None = None,
     step: float | None = None,
     algorithm: str = "jacobi",
+    threads: int = 1,
+    own_interpreters: list[str] | None = None,
     parameters: dict | None = None,
     output: str | Path | None = None,
     variables: list[str] | None = None,
@@ -171,8 +178,16 @@ def run_system(
     run's state to ``path`` every so many seconds; ``resume=path`` starts from such a checkpoint (its
     rows before the checkpoint's time are kept from the existing ``output``: ``checkpoint.py``).
     ``observers``: more observers of the run (``observers.Observer``); ``algorithm``: a name of
-    ``algorithm.ALGORITHMS`` or an algorithm object."""
+    ``algorithm.ALGORITHMS`` or an algorithm object; ``threads`` > 1 (with a name): components step
+    on that many threads where their FMUs allow it (``stepper.py``), ``own_interpreters`` naming the
+    components whose FMUs get interpreters of their own (default: chosen from measured costs)."""
+    from .algorithm import make_algorithm
     from .checkpoint import Checkpoint
+
+    if isinstance(algorithm, str):
+        algorithm = make_algorithm(algorithm, threads)
+        if own_interpreters is not None:
+            algorithm.isolate = set(own_interpreters)
 
     resume = Checkpoint.read(resume) if resume is not None and not isinstance(resume, Checkpoint) else resume
     reserved = output if isinstance(output, OutputFile) or output is None else OutputFile(output, "CSV output")
@@ -218,6 +233,8 @@ def run_system(
         stopped,
         ex.time,
         recorder.columns,
+        getattr(ex.algorithm, "lanes", None),
+        sorted(getattr(ex.algorithm, "isolate", None) or []) or None,
     )
 
 

@@ -64,6 +64,9 @@ class Terminated(Exception):  # noqa: N818 - a request, not an error
         self.time = time
 
 
+#: messages logged by any instance so far (the native step looks at the logs only when it moves)
+_LOGGED = [0]
+
 _libc = ctypes.CDLL(None)
 _libc.calloc.restype = ctypes.c_void_p
 _libc.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
@@ -99,6 +102,7 @@ class Simulator:
 
     # -- lifecycle -----------------------------------------------------------------------------
     def _record(self, status: int, message: bytes | None) -> None:
+        _LOGGED[0] += 1
         text = message.decode("utf-8", "replace") if message else ""
         label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
         self.log.append(f"[{label}] {text}")
@@ -191,12 +195,16 @@ class Simulator:
     def do_step(self, t: float, h: float) -> None:
         """fmi2DoStep(t, h); raises ``Terminated`` for a terminate request, ``FmuError`` on failure."""
         if self.dead:
-            status = 5
+            status, seen = 5, len(self.log)
         else:
             seen = len(self.log)
             status = self._raw["fmi2DoStep"](self.fmu.component, t, h, 1)
-        if status <= 1:
-            return
+        if status > 1:
+            self.step_failed(status, t, h, seen)
+
+    def step_failed(self, status: int, t: float, h: float, seen: int) -> None:
+        """The outcome of fmi2DoStep(t, h) returning ``status`` > fmi2Warning, ``seen`` the length of
+        the log before the call: ``Terminated`` for a terminate request, else ``FmuError``."""
         if status == 5 and not self.dead:
             self.errored = True
             detail = "returned fmi2Pending: asynchronous doStep is not supported by this master"

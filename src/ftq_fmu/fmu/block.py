@@ -138,7 +138,8 @@ class Block:
 
     def read(self, signal: str) -> list:
         """The current values of a named signal (an input group of the table)."""
-        return self._gather(self._where[signal])
+        where, x = self._where[signal], self._x
+        return x[where] if where.__class__ is slice else [x[i] for i in where]
 
     def write(self, signal: str, values) -> None:
         """Set a named signal (an output group of the table)."""
@@ -210,12 +211,13 @@ class Block:
         if self._failed is not None:
             self.log(f"{self.instance_name}: refusing doStep after an earlier error: {self._failed}", self._ERROR)
             return False
-        self.time = float(current_time)
+        t = self.time = float(current_time)
+        h = float(step_size)
         try:
-            self.step(self.on_grid(self.time, float(step_size)), float(step_size))
+            self.step(self.on_grid(t, h), h)
             # one check in the common case: a NaN or an infinity makes the sum non-finite
-            total = sum(self._gather(self._real_out))
-            if not math.isfinite(total):
+            out = self._real_out
+            if not math.isfinite(sum(self._x[out] if out.__class__ is slice else self._gather(out))):
                 x = self._x
                 bad = [n for n, i in self._index.items() if i in self._real_outputs and not math.isfinite(x[i])]
                 if bad:
@@ -223,7 +225,7 @@ class Block:
         except Exception as exc:  # noqa: BLE001
             self._fail(f"doStep({current_time:.9g}, {step_size:.9g})", exc)
             return False
-        self.time = float(current_time) + float(step_size)
+        self.time = t + h
         return True
 
 

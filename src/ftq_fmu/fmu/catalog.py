@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import ast
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import FtqError
@@ -37,6 +37,8 @@ class FmuSpec:
     package: str  # unique name of the bundled core package
     core: str = ""  # the core module whose VARIABLES table the slave declares (``plant``, ``trajectory``)
     role: str | None = None  # the slave class's ``role``: how the project's metrics and figures find it
+    #: the folder the script is in (not part of what a build depends on: the script's text is)
+    folder: Path = field(default=SLAVES, repr=False, compare=False)
 
     @property
     def filename(self) -> str:
@@ -81,7 +83,7 @@ def find_specs(folder: Path = SLAVES) -> dict[str, FmuSpec]:
         block = script.name[len(_SCRIPT_PREFIX) : -len(_SCRIPT_SUFFIX)]
         core = _table_module(ast.parse(script.read_text(), str(script)))
         cls = slave_class(script)
-        spec = FmuSpec(cls.name, script.name, f"ftqcore_{block}", core, _class_constant(cls, "role"))
+        spec = FmuSpec(cls.name, script.name, f"ftqcore_{block}", core, _class_constant(cls, "role"), folder)
         if spec.name in out:
             raise FmuBuildError(f"{script}: model identifier {spec.name} is also {out[spec.name].script}'s")
         out[spec.name] = spec

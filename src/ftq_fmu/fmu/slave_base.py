@@ -11,7 +11,9 @@ signals, time on the grid, the error discipline, the FMU state).  The FMI 3.0 ad
 
 FMI 2.0 specifics here:
 - values live in one list indexed by value reference (the element order of ``Block``);
-  ``get_real``/``set_real`` are overridden to index it directly (one Python call per batch);
+  ``get_real``/``set_real`` are overridden to index it directly (one Python call per batch), a
+  list of value references is checked once (a host asks for the same list every step) and a run of
+  consecutive ones is one slice;
 - ``modelDescription.xml`` carries units, ``<UnitDefinitions>``, and ``<InitialUnknowns>``
   (pythonfmu writes neither);
 - ``_runtime`` (imported first) checks the Python running it (3.10 or newer); the slave logs which one;
@@ -27,7 +29,7 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variab
 from pythonfmu.enums import Fmi2Status
 
 from . import _runtime  # refuses a Python too old for this code, with a clear message
-from .block import START_VALUES_FILE, Block, SampledController  # noqa: F401 - START_VALUES_FILE: API
+from .block import START_VALUES_FILE, Block, SampledController, _slice_or_list  # noqa: F401 - START_VALUES_FILE: API
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 
@@ -50,6 +52,7 @@ class BlockSlave(Block, Fmi2Slave):
         Fmi2Slave.__init__(self, **kwargs)
         self._units: dict[str, str] = {}
         self._real_vrs: set[int] = set()
+        self._get_plan = self._set_plan = (None, [])  # the last value references asked for (get_real)
         for s in self._layout(self.resources):
             self._declare(s)
         self.log(f"{self.instance_name}: {_runtime.describe()}", category="logAll")
@@ -95,23 +98,35 @@ class BlockSlave(Block, Fmi2Slave):
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.start_time = self.time = float(start_time)
 
-    def do_step(self, current_time, step_size):
-        return self._step(current_time, step_size)
+    #: pythonfmu's fmi2DoStep calls do_step(current_time, step_size): the step itself, no wrapper
+    do_step = Block._step
+
+    def _real_plan(self, vrs) -> tuple[list, slice | list]:
+        """(the value references, where they are in _x): checked once for each new list a host asks for."""
+        if not self._real_vrs.issuperset(vrs):
+            raise TypeError(f"valueReferences {sorted(set(vrs) - self._real_vrs)} are not of type Real")
+        vrs = list(vrs)
+        return vrs, _slice_or_list(vrs)
 
     def get_real(self, vrs):
         if self._initializing and self._dirty:
             self._refresh()
-        if not self._real_vrs.issuperset(vrs):
-            raise TypeError(f"valueReferences {sorted(set(vrs) - self._real_vrs)} are not of type Real")
-        x = self._x
-        return [x[vr] for vr in vrs]
+        plan = self._get_plan
+        if vrs != plan[0]:  # a host asks for the same list every step: checked once
+            plan = self._get_plan = self._real_plan(vrs)
+        where, x = plan[1], self._x
+        return x[where] if where.__class__ is slice else [x[vr] for vr in where]
 
     def set_real(self, vrs, values):
-        if not self._real_vrs.issuperset(vrs):
-            raise TypeError(f"valueReferences {sorted(set(vrs) - self._real_vrs)} are not of type Real")
-        x = self._x
-        for vr, v in zip(vrs, values):
-            x[vr] = v
+        plan = self._set_plan
+        if vrs != plan[0]:
+            plan = self._set_plan = self._real_plan(vrs)
+        where, x = plan[1], self._x
+        if where.__class__ is slice and len(values) == where.stop - where.start:
+            x[where] = values
+        else:
+            for vr, v in zip(where, values):
+                x[vr] = v
         self._dirty = True
 
     # -- model description ------------------------------------------------------------------------

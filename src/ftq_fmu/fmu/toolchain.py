@@ -22,6 +22,9 @@ from .catalog import FmuBuildError
 
 NATIVE = Path(__file__).resolve().parent / "native"
 EXITFIX = "libftq_exitfix.so"
+#: a self-contained FMU's first object in a link namespace of its own: the exit fix, linked to the
+#: carried libpython (``ftq_python.h``, ``open_isolated``)
+NAMESPACE = "libftq_namespace.so"
 
 
 @functools.lru_cache(maxsize=1)
@@ -130,6 +133,10 @@ def compile_native(name: str, out_dir: Path, carried: bool = False, fmi: int = 2
         ],
         EXITFIX: [*flags, str(NATIVE / "ftq_exitfix.c")],
     }
+    if carried:  # needs the carried libpython by its soname, found in the FMU's resources/python/lib
+        lib = interpreter.libpython()
+        rpath = "-Wl,-rpath,$ORIGIN/../../resources/python/lib"
+        jobs[NAMESPACE] = [*flags, str(NATIVE / "ftq_exitfix.c"), "-Wl,--no-as-needed", str(lib), rpath]
     out = {}
     for fname, args in jobs.items():
         target = out_dir / fname

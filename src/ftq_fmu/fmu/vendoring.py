@@ -18,7 +18,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from .catalog import SLAVES, FmuBuildError, FmuSpec
+from .catalog import FmuBuildError, FmuSpec
 
 HERE = Path(__file__).resolve().parent
 CORE = HERE.parent / "core"
@@ -98,7 +98,7 @@ def package(spec: FmuSpec, dest: Path, stamp: str, runtime: dict, fmi: int = 2) 
         for rel, src in vendored_files(fmi).items():
             (pkg / rel).write_text(vendor(src.read_text(), package_name, str(src)))
         script = stage / script_name
-        source = SLAVES / spec.script
+        source = spec.folder / spec.script
         text = vendor(source.read_text(), package_name, str(source))
         script.write_text(_for_pythonfmu3(text) if fmi == 3 else text)
         (stage / HASH_FILE).write_text(stamp + "\n")

@@ -22,14 +22,20 @@ HERE = Path(__file__).resolve().parent
 def exitfix_library(build: bool = True) -> Path | None:
     """``libftq_exitfix.so`` for this machine in the user cache, compiled there once (by the FMU
     build); ``build=False`` (the master) only finds it.  None without it (or without cc)."""
+    return cached_library(HERE / "ftq_exitfix.c", build)
+
+
+def cached_library(source: Path, build: bool = True, flags: tuple[str, ...] = ()) -> Path | None:
+    """The shared library compiled from the C file ``source`` (with ``flags``) in the user cache,
+    ``<cache>/native/lib<stem>-<hash of source and flags>.so``, compiled once under a lock;
+    ``build=False`` only finds it.  None where it is not there and cannot be compiled (no cc)."""
     from ...paths import build_lock, cache_dir
     from ..toolchain import c_compiler
 
-    source = HERE / "ftq_exitfix.c"
-    tag = hashlib.sha256(source.read_bytes()).hexdigest()[:12]
+    tag = hashlib.sha256(source.read_bytes() + " ".join(flags).encode()).hexdigest()[:12]
     folder = cache_dir() / "native"
-    lib = folder / f"libftq_exitfix-{tag}.so"
-    if not build:
+    lib = folder / f"lib{source.stem}-{tag}.so"
+    if not build or lib.is_file():
         return lib if lib.is_file() else None
     cc = c_compiler()
     if cc is None:
@@ -38,7 +44,7 @@ def exitfix_library(build: bool = True) -> Path | None:
         if not lib.is_file():
             fd, tmp = tempfile.mkstemp(suffix=".so", dir=folder)
             os.close(fd)
-            proc = subprocess.run([cc, "-shared", "-fPIC", "-O2", str(source), "-o", tmp], capture_output=True)
+            proc = subprocess.run([cc, "-shared", "-fPIC", "-O2", *flags, str(source), "-o", tmp], capture_output=True)
             if proc.returncode != 0:
                 os.unlink(tmp)
                 return None

@@ -39,6 +39,14 @@
 #define FTQ_PYTHONHOME ""
 #endif
 
+/* The link namespace of the interpreter this FMU runs in when it has one of its own (see
+   open_isolated), 0 when it runs in the host's (or a process-wide one). */
+static long own_namespace;
+/* that interpreter's PyGILState_Ensure, PyGILState_Release and PyEval_SaveThread (ftq_fmu_enter) */
+static int (*own_ensure)(void);
+static void (*own_release)(int);
+static void *(*own_save)(void);
+
 /* "3.11" from ".../libpython3.11.so.1.0" into version[]; 0 if the name says no version. */
 static int python_version(const char *path, char *version, size_t size)
 {
@@ -200,8 +208,66 @@ static int status_failed(PyStatus status, int (*exception)(PyStatus), char *mess
     return 1;
 }
 
-/* Start the carried interpreter; -1 if this FMU carries none, else 1 (started) or 0 (message[] says why). */
-static int start_carried(char *message, size_t size)
+/* The folder of this binary into dir[] (with its trailing slash); 0 if it cannot locate itself. */
+static int own_folder(char *dir, size_t size)
+{
+    Dl_info self;
+    if (!dladdr((void *)&FTQ_SELF_SYMBOL, &self) || !self.dli_fname)
+        return 0;
+    snprintf(dir, size, "%s", self.dli_fname);
+    char *slash = strrchr(dir, '/');
+    if (slash)
+        slash[1] = 0;
+    else
+        dir[0] = 0;
+    return 1;
+}
+
+/* Load the carried interpreter at path into a link namespace of its own (dlmopen), so that it has
+   its own lock and can step while other FMUs step (FTQ_FMU_OWN_INTERPRETER=1, set by a master that
+   steps on threads).  The namespace's first object is libftq_namespace.so, the exit fix linked to
+   that libpython: what it and libpython define is that namespace's global scope, where pythonfmu's
+   binary and the interpreter's extension modules find the Py* functions (dlmopen does not take
+   RTLD_GLOBAL).  That namespace has a libc of its own, which numbers its pthread keys from 0 like the
+   host's while both keep the values in the same per-thread slots: the first 64 x namespace keys are
+   taken there first, so the interpreter's keys (its thread states) never meet the host's.  NULL
+   with message[] saying why: no namespace left (glibc has 16, fewer where static TLS runs out:
+   GLIBC_TUNABLES=glibc.rtld.nns=16 reserves room for all). */
+static void *open_isolated(const char *path, char *message, size_t size)
+{
+    char shim[4096];
+    if (!own_folder(shim, sizeof shim - 32)) {
+        snprintf(message, size, FTQ_MODEL ": cannot locate its own binary (dladdr failed)");
+        return NULL;
+    }
+    strcat(shim, "libftq_namespace.so");
+    void *first = dlmopen(LM_ID_NEWLM, shim, RTLD_NOW | RTLD_LOCAL);
+    if (!first) {
+        snprintf(message, size, FTQ_MODEL ": no link namespace of its own for its interpreter: %s", dlerror());
+        return NULL;
+    }
+    Lmid_t id = 0;
+    void *lib = NULL;
+    if (dlinfo(first, RTLD_DI_LMID, &id) == 0)
+        lib = dlmopen(id, path, RTLD_NOW | RTLD_LOCAL); /* already there: the shim needs it */
+    int (*key_create)(pthread_key_t *, void (*)(void *)) =
+        lib ? (int (*)(pthread_key_t *, void (*)(void *)))dlsym(lib, "pthread_key_create") : NULL;
+    pthread_key_t key = 0;
+    int ok = key_create != NULL;
+    while (ok && (long)key + 1 < 64L * (long)id)
+        ok = key_create(&key, NULL) == 0;
+    if (!ok) {
+        snprintf(message, size, FTQ_MODEL ": the link namespace %ld for its interpreter is unusable (%s)", (long)id,
+                 lib ? "its pthread keys cannot be set aside" : dlerror());
+        return NULL;
+    }
+    own_namespace = (long)id;
+    return lib;
+}
+
+/* Start the carried interpreter (isolated: in a link namespace of its own, open_isolated); -1 if this
+   FMU carries none, else 1 (started) or 0 (message[] says why). */
+static int start_carried(char *message, size_t size, int isolated)
 {
     char home[4096], path[4096];
     if (!carried_home(home, sizeof home))
@@ -214,9 +280,11 @@ static int start_carried(char *message, size_t size)
         snprintf(message, size, FTQ_MODEL ": cannot load the Python interpreter it carries, %s: %s", path, why);
         return 0;
     }
-    void *lib = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
+    void *lib = isolated ? open_isolated(path, message, size) : dlopen(path, RTLD_NOW | RTLD_GLOBAL);
     if (!lib) {
-        snprintf(message, size, FTQ_MODEL ": cannot load the Python interpreter it carries, %s: %s", path, dlerror());
+        if (!isolated)
+            snprintf(message, size, FTQ_MODEL ": cannot load the Python interpreter it carries, %s: %s", path,
+                     dlerror());
         return 0;
     }
     FTQ_PY(void, PyPreConfig_InitIsolatedConfig, (PyPreConfig *));
@@ -269,14 +337,26 @@ static int start_carried(char *message, size_t size)
     if (failed)
         return 0;
     PyEval_SaveThread(); /* release the GIL: pythonfmu takes it per call (PyGILState_Ensure) */
-    snprintf(message, size, FTQ_MODEL ": started the Python " PY_VERSION " interpreter it carries, home %s", home);
+    if (isolated) {
+        own_ensure = (int (*)(void))dlsym(lib, "PyGILState_Ensure");
+        own_release = (void (*)(int))dlsym(lib, "PyGILState_Release");
+        own_save = PyEval_SaveThread;
+    }
+    if (own_namespace)
+        snprintf(message, size,
+                 FTQ_MODEL ": started the Python " PY_VERSION " interpreter it carries, home %s, in link namespace %ld "
+                           "(an interpreter of its own)",
+                 home, own_namespace);
+    else
+        snprintf(message, size, FTQ_MODEL ": started the Python " PY_VERSION " interpreter it carries, home %s", home);
     return 1;
 }
 #else
-static int start_carried(char *message, size_t size)
+static int start_carried(char *message, size_t size, int isolated)
 {
     (void)message;
     (void)size;
+    (void)isolated;
     return -1; /* a light build: it carries no interpreter */
 }
 #endif
@@ -284,13 +364,23 @@ static int start_carried(char *message, size_t size)
 /* Make a CPython runtime available with global symbols; message[] says what happened. */
 static int ensure_python(char *message, size_t size)
 {
+    const char *own = getenv("FTQ_FMU_OWN_INTERPRETER"); /* a master that steps FMUs on threads asks */
+    char why[1024] = "";
+    if (own && strcmp(own, "1") == 0) {
+        int started = start_carried(message, size, 1);
+        if (started == 1)
+            return 1;
+        own_namespace = 0; /* whatever was opened there stays unused */
+        snprintf(why, sizeof why, " (no interpreter of its own: %s)",
+                 started < 0 ? "it carries none" : message);
+    }
     if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
-        snprintf(message, size, FTQ_MODEL ": using the Python runtime of the host process");
+        snprintf(message, size, FTQ_MODEL ": using the Python runtime of the host process%s", why);
         return 1;
     }
     const char *chosen = getenv("FTQ_FMU_LIBPYTHON"); /* an explicit choice is the only candidate */
     if (!(chosen && *chosen)) {
-        int carried = start_carried(message, size);
+        int carried = start_carried(message, size, 0);
         if (carried >= 0)
             return carried;
     }
@@ -363,6 +453,13 @@ static void *open_pythonfmu(char *message, size_t size)
     snprintf(path, sizeof path, "%s", self.dli_fname);
     char *slash = strrchr(path, '/');
     size_t dir = slash ? (size_t)(slash - path + 1) : 0;
+    if (own_namespace) { /* beside its interpreter; the exit fix is that namespace's first object */
+        snprintf(path + dir, sizeof path - dir, "%s", FTQ_MODEL ".pythonfmu.so");
+        void *lib = dlmopen((Lmid_t)own_namespace, path, RTLD_NOW | RTLD_LOCAL);
+        if (!lib)
+            snprintf(message, size, FTQ_MODEL ": cannot load the pythonfmu binary %s: %s", path, dlerror());
+        return lib;
+    }
     snprintf(path + dir, sizeof path - dir, "%s", "libftq_exitfix.so");
     if (!dlopen(path, RTLD_NOW | RTLD_GLOBAL)) { /* see ftq_exitfix.c */
         snprintf(message, size, FTQ_MODEL ": cannot load %s: %s", path, dlerror());
@@ -378,6 +475,37 @@ static void *open_pythonfmu(char *message, size_t size)
 }
 
 static int loaded; /* 1 once a runtime is there and the exporter's binary and its entry points are resolved */
+
+/* For a master that steps FMUs on threads: the link namespace of this FMU's own interpreter (its
+   lock is its own), 0 if it runs in the host's interpreter, -1 before one is started. */
+__attribute__((visibility("default"))) long ftq_fmu_interpreter(void);
+long ftq_fmu_interpreter(void) { return loaded ? own_namespace : -1; }
+
+/* For a master that calls this FMU several times in a row (set, step, get) from a thread of its
+   own: ftq_fmu_enter takes the lock of the FMU's own interpreter for the calling thread (giving the
+   thread a thread state there the first time, kept for the thread's life) and returns a token for
+   ftq_fmu_leave, which drops it.  In between, pythonfmu's own PyGILState_Ensure / Release around
+   each call only count: the lock changes hands once, not on every call, and no thread state is
+   created and destroyed per call.  Both do nothing for an FMU in the host's interpreter. */
+__attribute__((visibility("default"))) int ftq_fmu_enter(void);
+__attribute__((visibility("default"))) void ftq_fmu_leave(int token);
+int ftq_fmu_enter(void)
+{
+    static __thread int attached;
+    if (!loaded || !own_namespace || !own_ensure || !own_release)
+        return -1;
+    if (!attached) { /* a thread state of its own there, kept (its count stays above zero) */
+        own_ensure();
+        own_save();
+        attached = 1;
+    }
+    return own_ensure();
+}
+void ftq_fmu_leave(int token)
+{
+    if (token >= 0 && own_release)
+        own_release(token);
+}
 
 /* What both loaders' instantiate functions do first, once per process: make a runtime available
    (ensure_python), tell ``started`` (with ``ctx``) what was started, then ``load`` the exporter's

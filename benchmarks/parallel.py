@@ -1,0 +1,143 @@
+"""Issue 24, items 4 and 5: stepping on threads, how cost grows with the number of FMUs, memory.
+
+4. ``system.ssp`` (self-contained FMUs), stepping (initialisation excluded) on one thread against
+   two threads: with the FMUs the master chooses to give interpreters of their own (from a short
+   serial run's costs), with every FMU given one, and with the best choice of all (every subset
+   tried on a short run, the best measured again); and the recorded outputs of a 2 s run on two
+   threads against one, bit for bit.  Target: <= 0.65 x the serial stepping, identical results.
+5. Stepping time per step for 4, 8 and 16 FMU instances (copies of the plant and the
+   differentiator, each differentiator reading its plant), on one thread and on two; and the main
+   job's peak memory (``python master/run.py system.ssp --stop S``, the default recording to CSV)
+   for 40, 400 and 4000 s (target: flat).
+
+Every figure from one run of this script; ``--repeat`` takes the best of so many runs each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def stepping(path, stop: float, repeat: int = 1, **algorithm) -> tuple[float, object]:
+    """(best stepping time per step, the algorithm of the last run) of ``path`` up to ``stop``."""
+    from ftq_fmu.cosim.algorithm import JacobiAlgorithm
+    from ftq_fmu.cosim.execution import Execution
+    from ftq_fmu.cosim.run import open_model
+
+    best, alg = float("inf"), None
+    for _ in range(repeat):
+        with open_model(path) as system:
+            alg = JacobiAlgorithm(**algorithm)
+            with Execution(system, stop=stop, algorithm=alg) as ex:
+                ex.initialize()
+                t0 = time.perf_counter()
+                for k in range(ex.n_steps):
+                    alg.do_step(ex.t0 + k * ex.h)
+                best = min(best, (time.perf_counter() - t0) / ex.n_steps)
+    return best, alg
+
+
+def copies_system(n_pairs: int, dest: Path) -> Path:
+    """An SSP folder with ``n_pairs`` plants and differentiators, each differentiator on its plant."""
+    from ftq_fmu.core.channels import NAMES
+    from ftq_fmu.paths import fmu_dir
+    from ftq_fmu.ssp.writer import ComponentSpec, SystemSpec, ssd_document
+
+    folder = dest / f"copies{2 * n_pairs}"
+    (folder / "resources").mkdir(parents=True)
+    for name in ("FtqPlant.fmu", "FtqDifferentiator.fmu"):
+        shutil.copy(fmu_dir() / name, folder / "resources" / name)
+    measured = {f"{c}_meas": "Real" for c in NAMES}
+    components, connections = [], []
+    for i in range(n_pairs):
+        components.append(ComponentSpec(f"plant{i}", "FtqPlant.fmu", outputs=measured))
+        components.append(ComponentSpec(f"differentiator{i}", "FtqDifferentiator.fmu", inputs=measured))
+        connections += [(f"plant{i}", c, f"differentiator{i}", c) for c in measured]
+    spec = SystemSpec(f"copies{2 * n_pairs}", components, connections, stop_time=40.0, step_size=1e-3)
+    (folder / "SystemStructure.ssd").write_bytes(ssd_document(spec))
+    return folder
+
+
+def peak_memory(ssp: Path, stop: float, out: Path) -> tuple[float, float]:
+    """(peak RSS in MB of the main job's process, or of its CSV writer if larger; wall time in s) of
+    ``python master/run.py ssp --stop stop``."""
+    from ftq_fmu.systems import REPO
+
+    t0 = time.perf_counter()
+    cmd = [sys.executable, str(REPO / "master" / "run.py"), str(ssp), "--stop", str(stop), "-q", "-o", str(out)]
+    proc = subprocess.Popen(cmd)
+    _, status, usage = os.wait4(proc.pid, 0)  # this child's own figures (and its waited-for children's)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise SystemExit(f"{cmd} failed with {proc.returncode}")
+    return usage.ru_maxrss / 1024, time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--stop", type=float, default=10.0, help="simulated time of each stepping, s")
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--memory", default="40,400,4000", help="stop times of the memory runs, s ('' for none)")
+    a = ap.parse_args()
+    import numpy as np
+
+    import ftq_fmu
+    from ftq_fmu.cosim.algorithm import JacobiAlgorithm
+    from ftq_fmu.systems import build_system
+
+    ssp = build_system("system")
+    us = 1e6
+    print(f"4. system.ssp stepping, {a.stop:g} s at 1 ms, best of {a.repeat}, us per step:")
+    serial, _ = stepping(ssp, a.stop, a.repeat)
+    print(f"   one thread                               {serial * us:7.1f}")
+    chosen, alg = stepping(ssp, a.stop, a.repeat, threads=2)
+    print(f"   two threads, the master's choice         {chosen * us:7.1f}  x{chosen / serial:4.2f}  own: {sorted(alg.isolate)}")
+    names = ["reference", "plant", "differentiator", "controller"]
+    every, _ = stepping(ssp, a.stop, a.repeat, threads=2, isolate=names)
+    print(f"   two threads, every FMU its own           {every * us:7.1f}  x{every / serial:4.2f}")
+    trial = {}
+    for k in range(1, len(names) + 1):
+        for subset in itertools.combinations(names, k):
+            trial[subset] = stepping(ssp, min(2.0, a.stop), 1, threads=2, isolate=subset)[0]
+    best_set = min(trial, key=trial.get)
+    best, _ = stepping(ssp, a.stop, a.repeat, threads=2, isolate=best_set)
+    print(f"   two threads, the best of all choices     {best * us:7.1f}  x{best / serial:4.2f}  own: {list(best_set)}")
+    print(f"   target <= 0.65 x one thread: the master's choice {'meets' if chosen <= 0.65 * serial else 'misses'} it")
+    one = ftq_fmu.run(ssp, stop=2.0, variables="all", keep_results=True)
+    two = ftq_fmu.run(ssp, stop=2.0, variables="all", algorithm=JacobiAlgorithm(threads=2))
+    same = one.results.columns == two.results.columns and np.array_equal(one.results.data, two.results.data)
+    print(f"   2 s, every output, two threads vs one: {'bit-identical' if same else 'DIFFERENT'}")
+
+    print(f"5. stepping per step with N FMU instances (plant + differentiator copies), {a.stop:g} s:")
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in (4, 8, 16):
+            folder = copies_system(n // 2, Path(tmp))
+            one_t, _ = stepping(folder, a.stop, a.repeat)
+            two_t, alg = stepping(folder, a.stop, a.repeat, threads=2)
+            own = len(alg.isolate or ())
+            print(
+                f"   N = {n:2d}: one thread {one_t * us:7.1f} us ({one_t * us / n:5.1f} per FMU), two threads "
+                f"{two_t * us:7.1f} us (x{two_t / one_t:4.2f}, {own} with interpreters of their own, "
+                f"{'parallel' if alg.parallel else 'serial'})"
+            )
+    if a.memory:
+        print("   the main job's peak memory (default recording to CSV):")
+        with tempfile.TemporaryDirectory() as tmp:
+            for stop in (float(s) for s in a.memory.split(",")):
+                out = Path(tmp) / "run.csv"
+                peak, wall = peak_memory(ssp, stop, out)
+                size = out.stat().st_size / 1e6
+                out.unlink()
+                print(f"   {stop:6g} s: peak RSS {peak:6.1f} MB, CSV {size:8.1f} MB, {wall:6.1f} s wall")
+
+
+if __name__ == "__main__":
+    main()

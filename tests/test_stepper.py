@@ -1,0 +1,169 @@
+"""The master's native Jacobi step (cosim/stepper.py) and stepping on threads.
+
+The C step must be the Python step: the same values bit for bit, the same errors and terminate
+requests with the same messages.  On threads, self-contained FMUs get interpreters of their own
+(their loaders' link namespaces) and step at once, with results bit-identical to one thread; where
+the FMUs share the host's interpreter, threads change nothing and the run says so.
+"""
+
+import ctypes
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from test_reliability import faulty_system
+
+import ftq_fmu
+from ftq_fmu.cosim.algorithm import JacobiAlgorithm
+from ftq_fmu.cosim.run import simulate
+from ftq_fmu.errors import FmuError, OptionError
+from ftq_fmu.systems import REPO, build_system
+
+RUN = [sys.executable, str(REPO / "master" / "run.py")]
+
+
+@pytest.fixture(scope="module")
+def system():
+    return build_system("system")
+
+
+def run_with(path, native: bool, threads: int = 1, **kw):
+    alg = JacobiAlgorithm(threads=threads, native=native)
+    return alg, ftq_fmu.run(path, build=False, algorithm=alg, **kw)
+
+
+def test_the_native_step_is_the_python_step(system):
+    alg, native = run_with(system, True, stop=2.0, variables="all")
+    assert alg.native_unused is None and alg.native_links  # the C step, links included
+    alg, python = run_with(system, False, stop=2.0, variables="all")
+    assert alg.native is None and alg.native_unused == "asked for the Python step"
+    assert native.results.columns == python.results.columns
+    assert np.array_equal(native.results.data, python.results.data)  # bit for bit
+
+
+@pytest.mark.parametrize(
+    "params,when",
+    [({"fault": 1, "fail_at": 0.5}, 0.5), ({"fault": 2, "fail_at": 0.5}, 0.5), ({"fault": 3, "fail_at": 0.5}, 0.51)],
+    ids=["discard", "exception", "NaN output (seen at the step's end)"],
+)
+def test_a_fault_is_the_same_error_through_both_steps(tmp_path, faulty_fmu, params, when):
+    d = faulty_system(tmp_path, faulty_fmu, **params)
+    errors = []
+    for native in (True, False):
+        with pytest.raises(FmuError) as info:
+            simulate(d, algorithm=JacobiAlgorithm(native=native), variables=["bad.y"])
+        errors.append((str(info.value), info.value.component, info.value.time))
+        assert np.isfinite(info.value.partial.data).all() and info.value.partial.time[-1] == 0.5
+    assert errors[0] == errors[1]
+    assert errors[0][1:] == ("bad", when)
+
+
+def test_a_terminate_request_ends_both_steps_at_the_same_time(stopper_fmu):
+    ends = [
+        simulate(stopper_fmu, parameters={"FtqStopper.stop_at": 0.1}, step=0.01, algorithm=JacobiAlgorithm(native=n))
+        for n in (True, False)
+    ]
+    assert [r.stopped_by for r in ends] == ["FtqStopper", "FtqStopper"]
+    assert ends[0].end_time == ends[1].end_time == pytest.approx(0.1)
+    assert np.array_equal(ends[0].results.data, ends[1].results.data)
+
+
+def test_threads_step_self_contained_fmus_at_once(system, tmp_path):
+    """FMUs given interpreters of their own (link namespaces of their own), two lanes, the same bytes:
+    by the choice from measured costs, and by the user's (--own-interpreter)."""
+    csv = {}
+    runs = {"serial": ["--threads", "1"], "chosen": ["--threads", "2"]}
+    runs["asked"] = ["--threads", "2", "--own-interpreter", "differentiator", "--own-interpreter", "reference"]
+    for name, extra in runs.items():
+        out = tmp_path / f"{name}.csv"
+        cmd = [*RUN, str(system), "--stop", "3", "--variables", "all", "-o", str(out), *extra]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        csv[name] = out.read_bytes()
+        if name != "serial":
+            line = next(ln for ln in proc.stdout.splitlines() if ln.startswith("stepped on"))
+            assert line.startswith("stepped on 2 threads: ") and "warning" not in proc.stderr, line
+            lanes = line.split(": ", 1)[1].removesuffix(" (*: an interpreter of its own)").split("; ")
+            placed = [c for lane in lanes for c in lane.split(", ")]
+            assert sorted(c.rstrip("*") for c in placed) == ["controller", "differentiator", "plant", "reference"]
+            if name == "asked":
+                assert sorted(c for c in placed if c.endswith("*")) == ["differentiator*", "reference*"]
+    assert csv["serial"] == csv["chosen"] == csv["asked"]
+
+
+def test_an_unknown_component_cannot_have_its_own_interpreter(system, tmp_path):
+    proc = subprocess.run(
+        [*RUN, str(system), "--stop", "0.1", "--threads", "2", "--own-interpreter", "plnat", "-o", str(tmp_path / "x")],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2 and "no component ['plnat']" in proc.stderr, proc.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_threads_change_nothing_where_fmus_share_the_hosts_interpreter(tmp_path, faulty_fmu):
+    """Plain pythonfmu FMUs run in the host's interpreter: one lock, so one lane, and it says so."""
+    d = faulty_system(tmp_path, faulty_fmu)
+    alg = JacobiAlgorithm(threads=2)
+    res = simulate(d, algorithm=alg, variables=["bad.y"])
+    assert not alg.parallel and "change nothing" in res.lanes
+    serial = simulate(d, variables=["bad.y"])
+    assert np.array_equal(res.results.data, serial.results.data)
+
+
+def test_an_fmu_asked_for_its_own_interpreter_gets_one(system, tmp_path):
+    """With FTQ_FMU_OWN_INTERPRETER=1 in a Python host, each self-contained FMU starts the interpreter
+    it carries in a link namespace of its own and says which (``ftq_fmu_interpreter``)."""
+    code = f"""
+import ctypes, sys, zipfile
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+zf = zipfile.ZipFile({str(system)!r}); names = [n for n in zf.namelist() if n.endswith(".fmu")]
+zf.extractall({str(tmp_path)!r})
+out = []
+for n in names:
+    d = extract({str(tmp_path)!r} + "/" + n); md = read_model_description(d)
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier, instanceName="i")
+    s.instantiate()
+    q = s.dll.ftq_fmu_interpreter; q.restype = ctypes.c_long
+    s.setupExperiment(startTime=0); s.enterInitializationMode(); s.exitInitializationMode()
+    for k in range(50):
+        s.doStep(k * 1e-3, 1e-3)
+    vrs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    out.append((q(), s.getReal(vrs)))
+print(repr(out))
+"""
+    results = {}
+    for own in ("1", "0"):
+        env = {**os.environ, "FTQ_FMU_OWN_INTERPRETER": own}
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        results[own] = eval(proc.stdout.strip().splitlines()[-1])  # noqa: S307 - our own output
+    spaces = [ns for ns, _ in results["1"]]
+    assert len(set(spaces)) == len(spaces) and min(spaces) > 0  # one namespace each
+    assert [ns for ns, _ in results["0"]] == [0] * len(spaces)  # the host's interpreter
+    assert [v for _, v in results["1"]] == [v for _, v in results["0"]]  # the same numbers
+
+
+def test_threads_need_the_jacobi_algorithm_and_a_whole_number():
+    from ftq_fmu.cosim.algorithm import make_algorithm
+
+    with pytest.raises(OptionError, match="Jacobi"):
+        make_algorithm("gauss-seidel", threads=2)
+    with pytest.raises(OptionError, match="whole number"):
+        JacobiAlgorithm(threads=0)
+
+
+def test_the_stepper_library_is_compiled_once(tmp_path):
+    from ftq_fmu.cosim.stepper import HERE
+    from ftq_fmu.fmu.native import cached_library
+
+    first = cached_library(HERE / "native" / "ftq_stepper.c", flags=("-pthread",))
+    assert first is not None and first.is_file()
+    mtime = first.stat().st_mtime_ns
+    assert cached_library(HERE / "native" / "ftq_stepper.c", flags=("-pthread",)) == first
+    assert first.stat().st_mtime_ns == mtime
+    lib = ctypes.CDLL(str(first))
+    assert lib.ftq_run and lib.ftq_team_new
