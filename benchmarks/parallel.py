@@ -25,24 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
-
-def stepping(path, stop: float, repeat: int = 1, **algorithm) -> tuple[float, object]:
-    """(best stepping time per step, the algorithm of the last run) of ``path`` up to ``stop``."""
-    from ftq_fmu.cosim.algorithm import JacobiAlgorithm
-    from ftq_fmu.cosim.execution import Execution
-    from ftq_fmu.cosim.run import open_model
-
-    best, alg = float("inf"), None
-    for _ in range(repeat):
-        with open_model(path) as system:
-            alg = JacobiAlgorithm(**algorithm)
-            with Execution(system, stop=stop, algorithm=alg) as ex:
-                ex.initialize()
-                t0 = time.perf_counter()
-                for k in range(ex.n_steps):
-                    alg.do_step(ex.t0 + k * ex.h)
-                best = min(best, (time.perf_counter() - t0) / ex.n_steps)
-    return best, alg
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from split import stepping  # noqa: E402
 
 
 def copies_system(n_pairs: int, dest: Path) -> Path:
@@ -99,7 +83,8 @@ def main() -> None:
     serial, _ = stepping(ssp, a.stop, a.repeat)
     print(f"   one thread                               {serial * us:7.1f}")
     chosen, alg = stepping(ssp, a.stop, a.repeat, threads=2)
-    print(f"   two threads, the master's choice         {chosen * us:7.1f}  x{chosen / serial:4.2f}  own: {sorted(alg.isolate)}")
+    own = sorted(alg.isolate)
+    print(f"   two threads, the master's choice         {chosen * us:7.1f}  x{chosen / serial:4.2f}  own: {own}")
     names = ["reference", "plant", "differentiator", "controller"]
     every, _ = stepping(ssp, a.stop, a.repeat, threads=2, isolate=names)
     print(f"   two threads, every FMU its own           {every * us:7.1f}  x{every / serial:4.2f}")

@@ -84,24 +84,24 @@ def build_null_adapter_system(ssp: Path, dest: Path) -> Path:
     return work / "ssp"
 
 
-def stepping(path, stop: float, repeat: int, **algorithm) -> float:
-    """Best wall time of the co-simulation loop of ``path`` (initialisation excluded), s."""
+def stepping(path, stop: float, repeat: int = 1, **algorithm) -> tuple[float, object]:
+    """(best wall time per step of the co-simulation loop of ``path`` up to ``stop``, initialisation
+    excluded; the algorithm of the last run)."""
     from ftq_fmu.cosim.algorithm import JacobiAlgorithm
     from ftq_fmu.cosim.execution import Execution
     from ftq_fmu.cosim.run import open_model
 
-    best = float("inf")
+    best, alg = float("inf"), None
     for _ in range(repeat):
         with open_model(path) as system:
             alg = JacobiAlgorithm(**algorithm)
-            ex = Execution(system, stop=stop, algorithm=alg)
-            ex.initialize()
-            t0 = time.perf_counter()
-            for k in range(ex.n_steps):
-                alg.do_step(ex.t0 + k * ex.h)
-            best = min(best, time.perf_counter() - t0)
-            ex.close()
-    return best
+            with Execution(system, stop=stop, algorithm=alg) as ex:
+                ex.initialize()
+                t0 = time.perf_counter()
+                for k in range(ex.n_steps):
+                    alg.do_step(ex.t0 + k * ex.h)
+                best = min(best, (time.perf_counter() - t0) / ex.n_steps)
+    return best, alg
 
 
 def math_per_step(stop: float, repeat: int) -> float:
@@ -174,15 +174,13 @@ def main() -> None:
     from ftq_fmu.systems import build_system
 
     ssp = build_system("system")
-    n = round(a.stop / 1e-3)
-    us = 1e6 / n
     with tempfile.TemporaryDirectory() as tmp:
         bridge_ssp = build_null_system(ssp, Path(tmp))
         adapter_ssp = build_null_adapter_system(ssp, Path(tmp))
-        bridge = stepping(bridge_ssp, a.stop, a.repeat) * us
-        adapter = stepping(adapter_ssp, a.stop, a.repeat) * us - bridge
-        ours = stepping(ssp, a.stop, a.repeat) * us
-        python = stepping(ssp, a.stop, a.repeat, native=False) * us
+        bridge = stepping(bridge_ssp, a.stop, a.repeat)[0] * 1e6
+        adapter = stepping(adapter_ssp, a.stop, a.repeat)[0] * 1e6 - bridge
+        ours = stepping(ssp, a.stop, a.repeat)[0] * 1e6
+        python = stepping(ssp, a.stop, a.repeat, native=False)[0] * 1e6
     math = math_per_step(a.stop, a.repeat) * 1e6
     rest = ours - bridge - adapter - math
     print(f"stepping of system.ssp, {a.stop:g} s at 1 ms, best of {a.repeat}, us per step:")

@@ -7,19 +7,25 @@ seconds canonicalising the same few hundred 4 x 4 blocks on every call of the al
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import sparse
 
 
-def svec(M: np.ndarray) -> np.ndarray:
-    """Clarabel's PSD-triangle vector: the upper triangle, column by column, off-diagonals times sqrt 2."""
-    n = M.shape[-1]
+@functools.cache
+def _svec_order(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rows, columns, scale) of Clarabel's PSD-triangle order for n x n matrices (computed once per n)."""
     iu, ju = np.triu_indices(n)
     order = np.lexsort((iu, ju))  # column-major over the upper triangle
     iu, ju = iu[order], ju[order]
-    scale = np.where(iu == ju, 1.0, np.sqrt(2.0))
+    return iu, ju, np.where(iu == ju, 1.0, np.sqrt(2.0))
+
+
+def svec(M: np.ndarray) -> np.ndarray:
+    """Clarabel's PSD-triangle vector: the upper triangle, column by column, off-diagonals times sqrt 2."""
+    iu, ju, scale = _svec_order(M.shape[-1])
     return M[..., iu, ju] * scale
 
 

@@ -16,6 +16,7 @@ reference scale alpha0 = 1 and maps the result to any alpha by the problem's sca
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from math import comb
 
@@ -125,12 +126,23 @@ class _Solver:
             f0 = fn(zero)
             return f0, np.concatenate([np.array([fn(E) - f0 for E in basis]), ref[None]])
 
-        def slice_lmi(P, piece, lam, gam, tau):
-            M, N = slice_matrices(ch, P, L, self.alpha, piece, lam, gam)
-            return M + tau * N
-
-        for (piece, lam, gam), tau in zip(self.points, taus):
-            prob.nsd(*affine(lambda P, a=(piece, lam, gam, tau): slice_lmi(P, *a), P_prev))
+        # the slice LMIs M + tau N, affine in P, for every point and basis matrix at once (broadcast),
+        # added in the points' order
+        blocks = {}
+        for piece in PIECES:
+            at = [j for j, p in enumerate(self.points) if p[0] == piece]
+            if not at:
+                continue
+            lam = np.array([self.points[j][1] for j in at])
+            gam = np.array([self.points[j][2] for j in at])
+            tau = np.array([taus[j] for j in at])[:, None, None]
+            M0, N0 = slice_matrices(ch, zero, L, self.alpha, piece, lam, gam)
+            f0 = M0 + tau * N0  # (points, m, m)
+            M, N = slice_matrices(ch, basis[:, None], L, self.alpha, piece, lam, gam)
+            Fk = (M + tau * N) - f0  # (basis, points, m, m)
+            blocks.update({j: (f0[i], np.concatenate([Fk[:, i], P_prev[None]])) for i, j in enumerate(at)})
+        for j in range(len(self.points)):
+            prob.nsd(*blocks[j])
         E = np.eye(m)[:, 1:]
         for piece in PIECES:
             prob.nsd(*affine(lambda P, piece=piece: limit_matrix(ch, P, self.alpha, piece), E.T @ P_prev @ E))
@@ -183,13 +195,20 @@ def dense_check(
     gams = check_gammas(chain, n_gam)
     LL, GG = np.meshgrid(lams, gams, indexing="ij")
     low = min(limit_margins(chain, P, alpha))
-    points = []
-    for piece in PIECES:
+
+    def piece_check(piece):  # numpy's loops drop the interpreter's lock: the two pieces run at once
         mg = slice_margins(chain, P, L, alpha, piece, LL, GG)
-        for i in np.argsort(mg, axis=None)[:worst]:
-            if mg.flat[i] <= below:
-                points.append((piece, float(LL.flat[i] / lam_hi), float(GG.flat[i])))
-        low = min(low, float(mg.min()), _zoom(chain, P, L, alpha, piece, lams, gams, mg, zoom))
+        bad = [
+            (piece, float(LL.flat[i] / lam_hi), float(GG.flat[i]))
+            for i in np.argsort(mg, axis=None)[:worst]
+            if mg.flat[i] <= below
+        ]
+        return min(float(mg.min()), _zoom(chain, P, L, alpha, piece, lams, gams, mg, zoom)), bad
+
+    with ThreadPoolExecutor(len(PIECES)) as pool:
+        checked = list(pool.map(piece_check, PIECES))
+    low = min(low, *(m for m, _ in checked))
+    points = [pt for _, bad in checked for pt in bad]
     return (low, points) if worst else low
 
 
