@@ -3,8 +3,9 @@
 4. ``system.ssp`` (self-contained FMUs), stepping (initialisation excluded) on one thread against
    two threads: with the FMUs the master chooses to give interpreters of their own (from a short
    serial run's costs), with every FMU given one, and with the best choice of all (every subset
-   tried on a short run, the best measured again); and the recorded outputs of a 2 s run on two
-   threads against one, bit for bit.  Target: <= 0.65 x the serial stepping, identical results.
+   tried once, the best measured again); and the recorded outputs of a 2 s run on two threads
+   against one, bit for bit.  Each stepping figure comes from a process of its own.  Target:
+   <= 0.65 x the serial stepping, identical results.
 5. Stepping time per step for 4, 8 and 16 FMU instances (copies of the plant and the
    differentiator, each differentiator reading its plant), on one thread and on two; and the main
    job's peak memory (``python master/run.py system.ssp --stop S``, the default recording to CSV)
@@ -17,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import os
 import shutil
 import subprocess
 import sys
@@ -25,8 +25,29 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from split import stepping  # noqa: E402
+HERE = Path(__file__).resolve().parent
+
+#: one measurement in a fresh process: glibc's link namespaces are not given back (an interpreter
+#: cannot be unloaded), so a long-lived process has room for only ~10 FMUs of their own over its life
+MEASURE = """
+import json, sys
+sys.path.insert(0, {here!r})
+from split import stepping
+best, alg = stepping({path!r}, {stop!r}, {repeat!r}, **{algorithm!r})
+print(json.dumps([best, sorted(alg.isolate or ()), alg.parallel, alg.lanes if isinstance(alg.lanes, str) else None]))
+"""
+
+
+def stepping(path, stop: float, repeat: int = 1, **algorithm) -> tuple[float, list[str], bool, str | None]:
+    """(best stepping time per step, the FMUs with interpreters of their own, parallel, why not),
+    measured in a process of its own."""
+    import json
+
+    if "isolate" in algorithm:
+        algorithm["isolate"] = list(algorithm["isolate"])
+    code = MEASURE.format(here=str(HERE), path=str(path), stop=stop, repeat=repeat, algorithm=algorithm)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return tuple(json.loads(proc.stdout.strip().splitlines()[-1]))
 
 
 def copies_system(n_pairs: int, dest: Path) -> Path:
@@ -50,6 +71,14 @@ def copies_system(n_pairs: int, dest: Path) -> Path:
     return folder
 
 
+#: runs a command and prints its peak RSS (kB): the command is forked from this small process, not
+#: from the benchmark (a child's peak counts the parent's pages it shares between fork and exec)
+LAUNCH = (
+    "import os, subprocess, sys; p = subprocess.Popen(sys.argv[1:]); _, status, usage = os.wait4(p.pid, 0); "
+    "print(usage.ru_maxrss); sys.exit(os.waitstatus_to_exitcode(status))"
+)
+
+
 def peak_memory(ssp: Path, stop: float, out: Path) -> tuple[float, float]:
     """(peak RSS in MB of the main job's process, or of its CSV writer if larger; wall time in s) of
     ``python master/run.py ssp --stop stop``."""
@@ -57,12 +86,8 @@ def peak_memory(ssp: Path, stop: float, out: Path) -> tuple[float, float]:
 
     t0 = time.perf_counter()
     cmd = [sys.executable, str(REPO / "master" / "run.py"), str(ssp), "--stop", str(stop), "-q", "-o", str(out)]
-    proc = subprocess.Popen(cmd)
-    _, status, usage = os.wait4(proc.pid, 0)  # this child's own figures (and its waited-for children's)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    if proc.returncode != 0:
-        raise SystemExit(f"{cmd} failed with {proc.returncode}")
-    return usage.ru_maxrss / 1024, time.perf_counter() - t0
+    proc = subprocess.run([sys.executable, "-c", LAUNCH, *cmd], capture_output=True, text=True, check=True)
+    return int(proc.stdout.split()[-1]) / 1024, time.perf_counter() - t0
 
 
 def main() -> None:
@@ -80,20 +105,19 @@ def main() -> None:
     ssp = build_system("system")
     us = 1e6
     print(f"4. system.ssp stepping, {a.stop:g} s at 1 ms, best of {a.repeat}, us per step:")
-    serial, _ = stepping(ssp, a.stop, a.repeat)
+    serial = stepping(ssp, a.stop, a.repeat)[0]
     print(f"   one thread                               {serial * us:7.1f}")
-    chosen, alg = stepping(ssp, a.stop, a.repeat, threads=2)
-    own = sorted(alg.isolate)
+    chosen, own, *_ = stepping(ssp, a.stop, a.repeat, threads=2)
     print(f"   two threads, the master's choice         {chosen * us:7.1f}  x{chosen / serial:4.2f}  own: {own}")
     names = ["reference", "plant", "differentiator", "controller"]
-    every, _ = stepping(ssp, a.stop, a.repeat, threads=2, isolate=names)
+    every = stepping(ssp, a.stop, a.repeat, threads=2, isolate=names)[0]
     print(f"   two threads, every FMU its own           {every * us:7.1f}  x{every / serial:4.2f}")
     trial = {}
     for k in range(1, len(names) + 1):
         for subset in itertools.combinations(names, k):
-            trial[subset] = stepping(ssp, min(2.0, a.stop), 1, threads=2, isolate=subset)[0]
+            trial[subset] = stepping(ssp, a.stop, 1, threads=2, isolate=subset)[0]
     best_set = min(trial, key=trial.get)
-    best, _ = stepping(ssp, a.stop, a.repeat, threads=2, isolate=best_set)
+    best = stepping(ssp, a.stop, a.repeat, threads=2, isolate=best_set)[0]
     print(f"   two threads, the best of all choices     {best * us:7.1f}  x{best / serial:4.2f}  own: {list(best_set)}")
     print(f"   target <= 0.65 x one thread: the master's choice {'meets' if chosen <= 0.65 * serial else 'misses'} it")
     one = ftq_fmu.run(ssp, stop=2.0, variables="all", keep_results=True)
@@ -105,13 +129,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for n in (4, 8, 16):
             folder = copies_system(n // 2, Path(tmp))
-            one_t, _ = stepping(folder, a.stop, a.repeat)
-            two_t, alg = stepping(folder, a.stop, a.repeat, threads=2)
-            own = len(alg.isolate or ())
+            one_t = stepping(folder, a.stop, a.repeat)[0]
+            two_t, own, parallel, why = stepping(folder, a.stop, a.repeat, threads=2)
             print(
                 f"   N = {n:2d}: one thread {one_t * us:7.1f} us ({one_t * us / n:5.1f} per FMU), two threads "
-                f"{two_t * us:7.1f} us (x{two_t / one_t:4.2f}, {own} with interpreters of their own, "
-                f"{'parallel' if alg.parallel else 'serial'})"
+                f"{two_t * us:7.1f} us (x{two_t / one_t:4.2f}, {len(own)} with interpreters of their own, "
+                f"{'parallel' if parallel else 'serial: ' + str(why)})"
             )
     if a.memory:
         print("   the main job's peak memory (default recording to CSV):")

@@ -47,12 +47,15 @@ def _env() -> dict:
     return {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
 
 
+EXAMPLES = 11
+
+
 def test_the_examples_are_there():
-    assert len(commands()) == 10
+    assert len(commands()) == EXAMPLES
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("index", range(10))
+@pytest.mark.parametrize("index", range(EXAMPLES))
 def test_running_systems_example(workdir, index):
     cmd = commands()[index]
     args = shlex.split(cmd, comments=True)
@@ -62,6 +65,8 @@ def test_running_systems_example(workdir, index):
     assert "warning" not in proc.stderr and "Traceback" not in proc.stderr
     if "--plot out.png" in cmd:
         assert (workdir / "out.png").stat().st_size > 10_000 and (workdir / "out.csv").is_file()
+    if "--threads 2" in cmd:  # the FMUs it gives interpreters of their own step beside the others
+        assert "stepped on 2 threads: " in proc.stdout and "*" in proc.stdout, proc.stdout
 
 
 @pytest.mark.slow

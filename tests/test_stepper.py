@@ -147,6 +147,31 @@ print(repr(out))
     assert [v for _, v in results["1"]] == [v for _, v in results["0"]]  # the same numbers
 
 
+def test_when_link_namespaces_run_out_the_fmus_run_in_the_hosts_interpreter(system):
+    """glibc's link namespaces are not given back (an interpreter cannot be unloaded): a process
+    that keeps asking runs out of them.  The FMUs then start in the host's interpreter, the run goes
+    on with the same results and says why."""
+    code = f"""
+import numpy as np, ftq_fmu
+from ftq_fmu.cosim.algorithm import JacobiAlgorithm
+serial = ftq_fmu.run({str(system)!r}, build=False, stop=0.05, variables="all")
+names = ["reference", "plant", "differentiator", "controller"]
+for attempt in range(8):
+    alg = JacobiAlgorithm(threads=2, isolate=names)
+    res = ftq_fmu.run({str(system)!r}, build=False, stop=0.05, variables="all", algorithm=alg)
+    assert np.array_equal(res.results.data, serial.results.data)
+    if isinstance(res.lanes, str):
+        print(attempt, res.lanes)
+        break
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    attempt, _, why = proc.stdout.strip().splitlines()[-1].partition(" ")
+    assert 1 <= int(attempt) <= 4, proc.stdout  # 4 namespaces a run: glibc has room for 10 to 15
+    assert "change nothing here" in why and "no interpreter of its own" in why, why
+    assert "namespace" in why or "static TLS" in why, why
+
+
 def test_threads_need_the_jacobi_algorithm_and_a_whole_number():
     from ftq_fmu.cosim.algorithm import make_algorithm
 

@@ -188,10 +188,13 @@ class JacobiAlgorithm(FixedStepAlgorithm):
     @property
     def lanes(self) -> dict[str, int] | str | None:
         """With threads: {component: lane} where components step at once, else why they do not."""
-        if self.threads == 1:
+        if self.threads == 1 or self.native is None:
             return None
         if self.parallel:
             return dict(self.native.placement)
+        refused = [m for sim in self.native.sims for m in sim.log if "no interpreter of its own" in m]
+        if self.isolate and refused:  # glibc's link namespaces ran out, say
+            return f"{self.threads} threads change nothing here: {refused[0].split('] ', 1)[-1]}"
         if self.costs and not self.isolate:
             costs = ", ".join(f"{n} {c * 1e6:.0f} us" for n, c in self.costs.items())
             return (
