@@ -39,15 +39,18 @@ print(json.dumps([best, sorted(alg.isolate or ()), alg.parallel, alg.lanes if is
 
 
 def stepping(path, stop: float, repeat: int = 1, **algorithm) -> tuple[float, list[str], bool, str | None]:
-    """(best stepping time per step, the FMUs with interpreters of their own, parallel, why not),
-    measured in a process of its own."""
+    """(best stepping time per step, the FMUs with interpreters of their own, parallel, why not) of
+    ``repeat`` runs, each in a process of its own."""
     import json
 
     if "isolate" in algorithm:
         algorithm["isolate"] = list(algorithm["isolate"])
-    code = MEASURE.format(here=str(HERE), path=str(path), stop=stop, repeat=repeat, algorithm=algorithm)
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    return tuple(json.loads(proc.stdout.strip().splitlines()[-1]))
+    code = MEASURE.format(here=str(HERE), path=str(path), stop=stop, repeat=1, algorithm=algorithm)
+    runs = []
+    for _ in range(repeat):
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        runs.append(tuple(json.loads(proc.stdout.strip().splitlines()[-1])))
+    return min(runs)
 
 
 def copies_system(n_pairs: int, dest: Path) -> Path:

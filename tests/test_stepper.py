@@ -192,3 +192,17 @@ def test_the_stepper_library_is_compiled_once(tmp_path):
     assert first.stat().st_mtime_ns == mtime
     lib = ctypes.CDLL(str(first))
     assert lib.ftq_run and lib.ftq_team_new
+
+
+def test_the_choice_of_interpreters_of_their_own():
+    from ftq_fmu.cosim.stepper import ISOLATION_COST, OWN_LIMIT, choose_isolated
+
+    two = {"a": 1.0, "b": 1.0}
+    assert len(choose_isolated(two, set(two), 2)) == 1  # one moves: max(1, 1.25) beats 2 and 1.25 for both
+    assert choose_isolated(two, set(two), 1) == set() and choose_isolated(two, set(), 2) == set()
+    assert choose_isolated({"a": 1.0, "b": 0.1}, {"b"}, 2) == {"b"}  # only b can move
+    # moving the big one would cost it ISOLATION_COST x 10 > 10.5 (both together): the small one moves
+    uneven = {"big": 10.0, "small": 0.5}
+    assert ISOLATION_COST * 10.0 > 10.5 and choose_isolated(uneven, set(uneven), 2) == {"small"}
+    many = {f"c{i}": float(i + 1) for i in range(16)}
+    assert choose_isolated(many, set(many), 2) == {f"c{i}" for i in range(16 - OWN_LIMIT, 16)}

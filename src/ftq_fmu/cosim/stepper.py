@@ -109,6 +109,9 @@ CALIBRATION_STEPS = 200
 #: an FMU in an interpreter of its own costs this much more per step than in the host's (measured on
 #: system.ssp: each interpreter is another copy of libpython's code in the caches, +15-30 % a unit)
 ISOLATION_COST = 1.25
+#: at most this many FMUs are given interpreters of their own in one run: glibc's static TLS has room
+#: for about 10 more link namespaces in a process started without GLIBC_TUNABLES=glibc.rtld.nns=16
+OWN_LIMIT = 10
 
 
 def can_isolate(sim: Simulator) -> bool:
@@ -127,13 +130,14 @@ def _lanes_needed(costs: list[float], lanes: int) -> float:
 def choose_isolated(costs: dict[str, float], able: set[str], threads: int) -> set[str]:
     """Which of the FMUs that can (``able``) get interpreters of their own: the set with the
     shortest predicted step, the host's interpreter on one lane and the others on the rest, each
-    FMU costing ``ISOLATION_COST`` times more there.  Every subset where there are at most 12 (else
-    all); none without costs (nothing measured) or with one thread."""
+    FMU costing ``ISOLATION_COST`` times more there.  Every subset of at most ``OWN_LIMIT`` where
+    there are at most 12 (else the ``OWN_LIMIT`` costliest); none without costs (nothing measured)
+    or with one thread."""
     able = sorted(able & set(costs))
     if threads < 2 or not able:
         return set()
-    if len(able) > 12:
-        return set(able)
+    if len(able) > 12:  # the costliest, as many as there is room for
+        return set(sorted(able, key=lambda n: -costs[n])[:OWN_LIMIT])
     host = sum(c for name, c in costs.items() if name not in able)
 
     def predicted(chosen: tuple[str, ...]) -> float:
@@ -143,7 +147,7 @@ def choose_isolated(costs: dict[str, float], able: set[str], threads: int) -> se
             return _lanes_needed(moved, threads)
         return max(stay, _lanes_needed(moved, threads - 1))
 
-    subsets = (c for k in range(len(able) + 1) for c in itertools.combinations(able, k))
+    subsets = (c for k in range(min(len(able), OWN_LIMIT) + 1) for c in itertools.combinations(able, k))
     return set(min(subsets, key=lambda c: (predicted(c), len(c))))
 
 
