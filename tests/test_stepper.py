@@ -206,3 +206,23 @@ def test_the_choice_of_interpreters_of_their_own():
     assert ISOLATION_COST * 10.0 > 10.5 and choose_isolated(uneven, set(uneven), 2) == {"small"}
     many = {f"c{i}": float(i + 1) for i in range(16)}
     assert choose_isolated(many, set(many), 2) == {f"c{i}" for i in range(16 - OWN_LIMIT, 16)}
+
+
+def test_the_worker_threads_are_kept_for_the_next_run(system):
+    """Worker threads that have called other interpreters never exit (their thread-specific memory
+    there is another libc's): a second run on threads takes the first run's idle team."""
+    code = f"""
+import os, ftq_fmu
+from ftq_fmu.cosim.algorithm import JacobiAlgorithm
+counts = []
+for _ in range(3):
+    alg = JacobiAlgorithm(threads=2, isolate=["differentiator"])
+    ftq_fmu.run({str(system)!r}, build=False, stop=0.05, algorithm=alg)
+    assert alg.parallel
+    counts.append(len(os.listdir("/proc/self/task")))
+print(counts)
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    counts = eval(proc.stdout.strip().splitlines()[-1])  # noqa: S307 - our own output
+    assert counts[0] == counts[1] == counts[2], counts

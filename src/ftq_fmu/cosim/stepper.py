@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import ctypes
 import itertools
+import threading
 from pathlib import Path
 
 from .simulator import _LOGGED, Simulator, Terminated
@@ -99,7 +100,6 @@ def _library(kind: type[ctypes.CDLL]):
         lib.ftq_run.restype = ctypes.c_int
         lib.ftq_team_new.argtypes = [ctypes.c_int, ctypes.c_double]
         lib.ftq_team_new.restype = ctypes.c_void_p
-        lib.ftq_team_free.argtypes = [ctypes.c_void_p]
         _LIBRARIES[kind.__name__] = lib
     return _LIBRARIES[kind.__name__]
 
@@ -149,6 +149,30 @@ def choose_isolated(costs: dict[str, float], able: set[str], threads: int) -> se
 
     subsets = (c for k in range(min(len(able), OWN_LIMIT) + 1) for c in itertools.combinations(able, k))
     return set(min(subsets, key=lambda c: (predicted(c), len(c))))
+
+
+_IDLE_TEAMS: dict[int, list[int]] = {}
+_TEAMS_LOCK = threading.Lock()
+
+
+def _take_team(lanes: int) -> int:
+    """A team of ``lanes`` lanes for one run: an idle one of this process, else a new one.  Teams are
+    kept and their worker threads never exit (idle, they sleep on a futex): a thread that has
+    called an interpreter in another link namespace holds a thread-specific block that namespace's
+    libc allocated, which the host's libc would free when the thread exits."""
+    with _TEAMS_LOCK:
+        idle = _IDLE_TEAMS.setdefault(lanes, [])
+        if idle:
+            return idle.pop()
+    team = _library(ctypes.CDLL).ftq_team_new(lanes, SPIN)
+    if not team:
+        raise OSError("the stepper could not start its worker threads")
+    return team
+
+
+def _give_back_team(lanes: int, team: int) -> None:
+    with _TEAMS_LOCK:
+        _IDLE_TEAMS.setdefault(lanes, []).append(team)
 
 
 def native_available() -> str | None:
@@ -232,9 +256,7 @@ class NativeStepper:
         self._logged = -1
         if self.parallel:
             lib = _library(ctypes.CDLL)
-            plan.team = lib.ftq_team_new(self.lanes, SPIN)
-            if not plan.team:
-                raise OSError("the stepper could not start its worker threads")
+            plan.team = _take_team(self.lanes)
             plan.timed = 1
             self._place({i: 1 for i in range(self.n)})  # until the costs are measured
         else:
@@ -313,5 +335,5 @@ class NativeStepper:
 
     def close(self) -> None:
         if self.plan.team:
-            _library(ctypes.CDLL).ftq_team_free(self.plan.team)
+            _give_back_team(self.lanes, self.plan.team)  # kept for the next run (``_take_team``)
             self.plan.team = None

@@ -19,7 +19,9 @@
  * 1..n-1 are worker threads that wait for a step by spinning for a while, then on a futex.  The
  * master puts a unit on a worker lane only where its FMU does not share a lock with the others
  * (an FMU with an interpreter of its own); units that share the host's interpreter stay on lane 0.
- * Results do not depend on the lanes: every unit does the same calls on the same values.
+ * Results do not depend on the lanes: every unit does the same calls on the same values.  A team
+ * is never freed: its threads may have called interpreters in other link namespaces, and must not
+ * exit (the master keeps idle teams for later runs).
  *
  * Compiled by the master on first use (cc -shared -fPIC -O2 -pthread); no FMI header needed.
  */
@@ -294,16 +296,4 @@ int ftq_team_step(ftq_team *T, ftq_unit *u, int n, double t, double h, int timed
         atomic_store(&T->caller_asleep, 0);
     }
     return any_failed(u, n);
-}
-
-void ftq_team_free(ftq_team *T)
-{
-    if (!T)
-        return;
-    atomic_store(&T->quit, 1);
-    atomic_fetch_add(&T->generation, 1);
-    futex(&T->generation, FUTEX_WAKE_PRIVATE, INT_MAX);
-    for (int i = 1; i < T->n_lanes; ++i)
-        pthread_join(T->threads[i], NULL);
-    free(T->threads), free(T->lanes), free(T);
 }
