@@ -93,6 +93,14 @@ def test_threads_step_self_contained_fmus_at_once(system, tmp_path):
     assert csv["serial"] == csv["chosen"] == csv["asked"]
 
 
+def test_threads_where_the_step_cannot_be_made_in_c_are_refused(system, tmp_path):
+    out = tmp_path / "x.csv"
+    cmd = [*RUN, str(system), "--stop", "0.1", "--threads", "2", "--step-size", "controller=0.005", "-o", str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 2 and "needs the native step: multi-rate" in proc.stderr, proc.stderr
+    assert not out.exists()
+
+
 def test_an_unknown_component_cannot_have_its_own_interpreter(system, tmp_path):
     proc = subprocess.run(
         [*RUN, str(system), "--stop", "0.1", "--threads", "2", "--own-interpreter", "plnat", "-o", str(tmp_path / "x")],
