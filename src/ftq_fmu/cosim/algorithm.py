@@ -145,19 +145,10 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         else:
             self.native_unused = unsupported(list(simulators.values())) or native_available()
         if self.native_unused is None:
-            real = stores["Real"]
-            plain = self.all.plain
-            # the links in C too where they are all Real to Real and no manipulator acts between
-            copy = manipulate is no_manipulation and not (self.all.linear or self.all.scalar)
-            copy = copy and all(a == b == "Real" for a, b, _, _ in plain)
-            links = None
-            if copy:
-                src = np.concatenate([s for *_, s, _ in plain] or [np.zeros(0, np.intp)]).astype(np.int64)
-                dst = np.concatenate([d for *_, d in plain] or [np.zeros(0, np.intp)]).astype(np.int64)
-                # one after another in C is numpy's all-at-once only where no link reads another's target
-                links = None if set(src.tolist()) & set(dst.tolist()) else (src, dst)
+            # the links copied in C too, where no manipulator acts between them and the inputs
+            links = self.all.real_copies() if manipulate is no_manipulation else None
             self.native_links = links is not None
-            self.native = NativeStepper(list(simulators.values()), self.threads, real, links)
+            self.native = NativeStepper(list(simulators.values()), self.threads, stores["Real"], links)
         elif self.threads > 1:
             raise OptionError(f"stepping on {self.threads} threads needs the native step: {self.native_unused}")
 

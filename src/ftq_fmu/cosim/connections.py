@@ -67,6 +67,17 @@ class Transfer:
         ]
         self.empty = not (self.plain or self.linear or self.scalar)
 
+    def real_copies(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(source, target) indices into the Real store when every link is a plain Real-to-Real copy
+        and no link reads another's target (so copying them one after another, as the native step
+        does, is this all-at-once assignment); else None."""
+        if self.linear or self.scalar or any(a != "Real" or b != "Real" for a, b, _, _ in self.plain):
+            return None
+        none = np.zeros(0, np.int64)
+        src = np.concatenate([s for _, _, s, _ in self.plain] or [none]).astype(np.int64)
+        dst = np.concatenate([d for _, _, _, d in self.plain] or [none]).astype(np.int64)
+        return None if set(src.tolist()) & set(dst.tolist()) else (src, dst)
+
     def apply(self, stores: dict) -> None:
         for a, b, src, dst in self.plain:
             stores[b][dst] = stores[a][src]

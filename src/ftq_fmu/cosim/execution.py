@@ -244,13 +244,10 @@ class Execution:
             twin.initialize()
             if alg.native is None:
                 return {}
-            alg.native.plan.timed = 1
-            spent = [0] * alg.native.n
+            alg.native.time_units()
             for k in range(twin.n_steps):
                 alg.do_step(twin.t0 + k * twin.h)
-                for i, unit in enumerate(alg.native.units):
-                    spent[i] += unit.ns
-            return {sim.name: ns * 1e-9 / twin.n_steps for sim, ns in zip(alg.native.sims, spent)}
+            return alg.native.step_costs()
 
     def apply_manipulators(self, t: float) -> None:
         for m in self.manipulators:

@@ -250,7 +250,8 @@ class NativeStepper:
         self.lanes = max(1, min(lanes, len(groups) + (0 in self.locks)))
         self.parallel = self.lanes > 1
         self._steps = 0
-        self._spent = [0] * self.n
+        self._spent = [0] * self.n  # ns per unit in this placement window
+        self._total = [0] * self.n  # ns per unit since timing began (``step_costs``)
         self._logs = [sim.log for sim in simulators]
         self._seen = [len(log) for log in self._logs]
         self._logged = -1
@@ -308,14 +309,23 @@ class NativeStepper:
         return flags & 2, (self._failure(t, h) if flags & 1 else None)
 
     def _account(self) -> None:
-        """Add up each unit's time; every ``BALANCE_STEPS`` steps, place the lanes by that window's costs."""
+        """Add up each unit's time; on lanes, every ``BALANCE_STEPS`` steps, place them by that window's costs."""
         self._steps += 1
-        spent = self._spent
+        spent, total = self._spent, self._total
         for i, unit in enumerate(self.units):
             spent[i] += unit.ns
-        if self._steps % BALANCE_STEPS == 0:
+            total[i] += unit.ns
+        if self.parallel and self._steps % BALANCE_STEPS == 0:
             self._place(dict(enumerate(spent)))
             self._spent = [0] * self.n
+
+    def time_units(self) -> None:
+        """Time every unit's calls from the next step on (on lanes they always are)."""
+        self.plan.timed = 1
+
+    def step_costs(self) -> dict[str, float]:
+        """{component: seconds per step in its FMU's calls} over the timed steps so far."""
+        return {sim.name: ns * 1e-9 / max(1, self._steps) for sim, ns in zip(self.sims, self._total)}
 
     def _failure(self, t: float, h: float) -> Terminated | None:
         """The Python path's outcome of the statuses the units recorded."""
