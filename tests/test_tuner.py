@@ -12,7 +12,7 @@ from ftq_fmu.core.differentiator import homogeneity_exponents, injection, settli
 from ftq_fmu.ssp.reader import read_ssv
 from ftq_fmu.systems import SSP_DIR
 from ftq_fmu.tuning import certificate
-from ftq_fmu.tuning.lmi import Chain, lambda_max, limit_margins, slice_margins
+from ftq_fmu.tuning.lmi import Chain, lambda_max, limit_margins, slice_margins, sprocedure_margins
 from ftq_fmu.tuning.noise import simulated_top_estimate_noise
 from ftq_fmu.tuning.tuner import TuningError, check_gammas, dense_check, tune
 
@@ -191,3 +191,69 @@ def test_the_tuners_injection_gain_is_the_differentiators_injection(m, piece):
     for lam in (1e-6, 0.3, 1.0, 7.0, 1e5):
         expected = np.array(injection(lam, L, homogeneity_exponents(m, 0.02))) / (L * lam)
         np.testing.assert_allclose(chain.K(piece, lam, 1.0), expected, rtol=1e-12)
+
+
+def _stored(m):
+    cert = certificate.read(SSP_DIR / "parameters" / f"differentiator.m{m}.cert.json")
+    return Chain(m, cert["mu"]), np.array(cert["P"]), np.array(cert["L"]), cert["alpha"]
+
+
+@pytest.mark.parametrize("m", [4, 2])
+@pytest.mark.parametrize("piece", [0, 1])
+def test_slice_margin_equals_the_s_procedures(m, piece):
+    """The direct maximum over the slice (trust-region secular equation) and the S-procedure's
+    minimisation over tau are the two sides of one lossless duality: the same number inside the
+    slice range (at the tip and at lambda -> 0 the golden search's tau runs to 1e15 and rounds)."""
+    chain, P, L, alpha = _stored(m)
+    lam_hi = lambda_max(P)
+    LL, GG = np.meshgrid(np.geomspace(1e-6, 0.999, 25) * lam_hi, check_gammas(chain, 20), indexing="ij")
+    direct = slice_margins(chain, P, L, alpha, piece, LL, GG)
+    dual = sprocedure_margins(chain, P, L, alpha, piece, LL, GG)
+    np.testing.assert_allclose(direct, dual, rtol=1e-7, atol=1e-9 * np.abs(dual).max())
+
+
+@pytest.mark.parametrize("m", [4, 2])
+def test_slice_margin_is_the_maximum_on_the_slice(m):
+    """Independent truth: points of the slice itself.  No sampled point of the slice is above the
+    maximum, and a local maximisation from the best sample reaches it (to 1e-9)."""
+    from scipy.optimize import minimize
+
+    from ftq_fmu.tuning.lmi import slice_matrices
+
+    chain, P, L, alpha = _stored(m)
+    w, V = np.linalg.eigh(P)
+    S = V @ np.diag(w**-0.5) @ V.T
+    c = S @ chain.C[0]
+    kappa = np.linalg.norm(c)
+    basis = np.linalg.svd((c / kappa)[None, :])[2][1:]  # the plane orthogonal to c
+    rng = np.random.default_rng(7)
+    for piece, rel, gam in [(0, 0.5, 0.3), (1, 0.5, 0.3), (0, 1e-3, 0.0), (1, 0.97, 1.0), (0, 1.0, 0.6)]:
+        lam = rel * lambda_max(P)
+        M, _ = slice_matrices(chain, P, L, alpha, piece, lam, gam)
+        Mn = S @ M @ S
+        a = min(lam / kappa, 1.0)
+        r = np.sqrt(1.0 - a * a)
+
+        def value(y, a=a, r=r, Mn=Mn):
+            y = np.atleast_2d(y)
+            v = a * c / kappa + r * (y / np.linalg.norm(y, axis=1)[:, None]) @ basis
+            return np.einsum("ij,jk,ik->i", v, Mn, v)
+
+        top = -float(slice_margins(chain, P, L, alpha, piece, lam, gam))
+        ys = rng.normal(size=(20000, m - 1))
+        sampled = value(ys)
+        assert sampled.max() <= top + 1e-9 * abs(top)
+        y0 = ys[sampled.argmax()]
+        opts = {"xatol": 1e-12, "fatol": 1e-14}
+        found = -minimize(lambda y, value=value: -value(y)[0], y0, method="Nelder-Mead", options=opts).fun
+        assert found == pytest.approx(top, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("m", [4, 2])
+def test_slice_margin_tends_to_the_limit_margin(m):
+    """As lambda -> 0 the slice tends to eps_1 = 0: the margin tends to ``limit_margins`` (computed on
+    the subspace directly), for every gamma."""
+    chain, P, L, alpha = _stored(m)
+    for piece, limit in zip((0, 1), limit_margins(chain, P, alpha), strict=True):
+        got = slice_margins(chain, P, L, alpha, piece, 1e-24 * lambda_max(P), np.array([0.0, 1e-12, 0.5, 1.0]))
+        np.testing.assert_allclose(got, limit, rtol=1e-9)

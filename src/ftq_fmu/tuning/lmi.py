@@ -111,12 +111,62 @@ def _inv_sqrt(P: np.ndarray) -> np.ndarray:
     return V @ np.diag(w**-0.5) @ V.T
 
 
-def slice_margins(chain: Chain, P, L, alpha, piece: int, lam, gam, iters: int = 48) -> np.ndarray:
-    """Exact S-procedure margin on each slice: -min_tau lambda_max(P^-1/2 (M + tau N) P^-1/2).
+def slice_margins(chain: Chain, P, L, alpha, piece: int, lam, gam, newton: int = 60) -> np.ndarray:
+    """Exact margin on each slice: -max e^T M(lam, gam) e over {e^T P e = 1, e_1 = lam} (DERIVATION.md, Sec. 3).
 
-    Positive means e^T M e < 0 on the slice (the ILF decreases at least at rate alpha there).  The
-    minimisation over tau (a convex function of tau) runs for all points at once, by golden-section
-    search in u with tau = sinh(u) (|tau| up to 1e15).
+    Positive means e^T M e < 0 on the slice (the ILF decreases at least at rate alpha there).  In
+    v = P^1/2 e the slice is {|v| = 1, c.v = lam} with c = P^-1/2 C^T (|c| = lambda_max(P)), so
+    v = a c/|c| + y with a = lam / |c| and y in the plane orthogonal to c, |y| = r = sqrt(1 - a^2):
+    a trust-region problem, max y^T B y + 2 g.y on |y| = r.  Its solution y = (sigma - B)^-1 g,
+    sigma >= the top eigenvalue of B, is the root of the secular equation |y(sigma)| = r, found by
+    Newton's method on 1/|y| (increasing and concave, so the iterates rise to the root from the
+    left).  One small eigendecomposition per point and a few vector operations, where the
+    S-procedure's minimisation over tau (``sprocedure_margins``, the same number) needs 48.
+    """
+    M, _ = slice_matrices(chain, P, L, alpha, piece, lam, gam)
+    S = _inv_sqrt(P)
+    Mn = S @ M @ S
+    Mn = 0.5 * (Mn + np.swapaxes(Mn, -1, -2))
+    c = S @ chain.C[0]
+    kappa = float(np.linalg.norm(c))
+    Q = np.linalg.svd((c / kappa)[None, :])[2]  # an orthonormal basis: Q[0] = +-c/|c|, Q[1:] orthogonal to it
+    R = Q @ Mn @ Q.T
+    mu, B, g0 = R[..., 0, 0], R[..., 1:, 1:], R[..., 1:, 0]
+    a = np.clip(np.asarray(lam, dtype=float) / kappa, 0.0, 1.0)
+    r2 = 1.0 - a * a
+    b, U = np.linalg.eigh(B)  # ascending: b[..., -1] is the top
+    h2 = (np.einsum("...ji,...j->...i", U, g0) * a[..., None]) ** 2
+    d = b[..., -1:] - b  # >= 0, zero for the top
+    r = np.sqrt(r2)
+    live = (r2 > 0)[..., None] & (h2 > 0)  # at the tip (r = 0) the slice is one point and y = 0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        lo = np.where(r > 0, np.sqrt(h2[..., -1]) / r, 0.0)  # the root delta = sigma - b_top lies in [lo, hi]
+        hi = np.where(r > 0, np.sqrt(h2.sum(axis=-1)) / r, 0.0)
+        delta = lo
+        for _ in range(newton):
+            q = np.where(live, h2 / (delta[..., None] + d) ** 2, 0.0)
+            phi = q.sum(axis=-1)  # |y|^2, decreasing in delta
+            left = phi > r2
+            lo, hi = np.where(left, delta, lo), np.where(left, hi, delta)
+            dphi = -2.0 * np.where(live, q / (delta[..., None] + d), 0.0).sum(axis=-1)
+            # Newton on psi = 1/|y| - 1/r (psi' = -phi' / (2 phi^1.5)); bisection where it leaves [lo, hi]
+            new = delta + (phi**-0.5 - 1.0 / r) * 2.0 * phi**1.5 / dphi
+            new = np.where((new > lo) & (new < hi), new, 0.5 * (lo + hi))
+            new = np.where(r > 0, new, 0.0)
+            if np.all(np.abs(new - delta) <= 1e-15 * np.abs(new)):
+                break
+            delta = new
+        tail = np.where(live, h2 / (delta[..., None] + d), 0.0).sum(axis=-1)
+    top = a * a * mu + (b[..., -1] + delta) * r2 + tail
+    return -top
+
+
+def sprocedure_margins(chain: Chain, P, L, alpha, piece: int, lam, gam, iters: int = 48) -> np.ndarray:
+    """The S-procedure side of ``slice_margins``: -min_tau lambda_max(P^-1/2 (M + tau N) P^-1/2).
+
+    The same number by the dual route (DERIVATION.md, Sec. 3), kept as the second computation the
+    tests compare ``slice_margins`` with.  The minimisation over tau (a convex function of tau) runs
+    for all points at once, by golden-section search in u with tau = sinh(u) (|tau| up to 1e15).
     """
     M, N = slice_matrices(chain, P, L, alpha, piece, lam, gam)
     S = _inv_sqrt(P)
