@@ -82,6 +82,7 @@ class Block:
         self._failed: str | None = None
         self.start_time = 0.0
         self.time = 0.0
+        self._now = self._next = self._h = self._k = None  # the step being made (``_step``)
         starts = _start_values(resources)
         signals: dict[str, list[int]] = {}
         found = scalars(self.variables)
@@ -106,7 +107,7 @@ class Block:
         self._config = frozenset(vars(self)) - set(self._STATE) | {"_config"}
 
     # -- FMU state -----------------------------------------------------------------------------
-    _STATE = ("_x", "_dirty", "_initializing", "_failed", "start_time", "time")
+    _STATE = ("_x", "_dirty", "_initializing", "_failed", "start_time", "time", "_now", "_next", "_h", "_k")
 
     def _get_fmu_state(self) -> dict:
         """The whole state (see the module docstring), as deep copies: later steps do not change it."""
@@ -159,12 +160,22 @@ class Block:
         The one place host time is snapped: a host that adds up its steps passes 2.6499999999998
         for t0 + 2650 h; the core always sees the grid instant (``do_step``'s time, and the end of
         the step through ``communication_point``)."""
+        k = self._grid_index(t, h)
+        return t if k is None else self.start_time + k * h
+
+    def _grid_index(self, t: float, h: float) -> int | None:
+        """k where ``t`` is t0 + k h to within 1e-6 of a step, else None.
+
+        A host that adds up N steps of h drifts by about N^2 x 1e-16 steps (N t ulp): 1e-6 of a step
+        keeps such a host on the grid for some 90 000 steps; 1e-9 lost it after 3 000."""
         n = (t - self.start_time) / h
         k = round(n)
-        return self.start_time + k * h if abs(n - k) < 1e-9 else t
+        return k if abs(n - k) < 1e-6 else None
 
     def communication_point(self, t: float, h: float) -> float:
         """The end of the step from ``t``: t0 + (k + 1) h on a fixed-step grid (``on_grid``)."""
+        if t == self._now and h == self._h and self._next is not None:
+            return self._next  # the step being made: its end is known
         return self.on_grid(t + h, h)
 
     # -- hooks ---------------------------------------------------------------------------------
@@ -207,14 +218,27 @@ class Block:
         self._refresh()
 
     def _step(self, current_time, step_size) -> bool:
-        """One communication step; False (the step is discarded) after any error, logged."""
+        """One communication step; False (the step is discarded) after any error, logged.
+
+        A fixed-step host passes t0 + k h (our master), or close to it (a host that adds up its
+        steps): the core sees the grid instant (``on_grid``).  The grid instant the next step
+        starts at is known at the end of this one, so a host passing exactly it skips the snap."""
         if self._failed is not None:
             self.log(f"{self.instance_name}: refusing doStep after an earlier error: {self._failed}", self._ERROR)
             return False
-        t = self.time = float(current_time)
-        h = float(step_size)
+        if current_time == self._next and step_size == self._h:
+            t = t_grid = current_time  # exactly t0 + k h, what on_grid gives
+            k = self._k + 1
+        else:
+            t, h = float(current_time), float(step_size)
+            k = self._grid_index(t, h)
+            t_grid = t if k is None else self.start_time + k * h
+            self._h = h
+        h = self._h
+        self._now, self._k = t_grid, k
+        self._next = None if k is None else self.start_time + (k + 1) * h
         try:
-            self.step(self.on_grid(t, h), h)
+            self.step(t_grid, h)
             # one check in the common case: a NaN or an infinity makes the sum non-finite
             out = self._real_out
             if not math.isfinite(sum(self._x[out] if out.__class__ is slice else self._gather(out))):
@@ -223,6 +247,7 @@ class Block:
                 if bad:
                     raise FloatingPointError(f"non-finite outputs {bad}")
         except Exception as exc:  # noqa: BLE001
+            self.time = t
             self._fail(f"doStep({current_time:.9g}, {step_size:.9g})", exc)
             return False
         self.time = t + h

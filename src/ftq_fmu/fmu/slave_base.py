@@ -97,6 +97,7 @@ class BlockSlave(Block, Fmi2Slave):
     # -- FMI callbacks -------------------------------------------------------------------------
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.start_time = self.time = float(start_time)
+        self._next = None  # the grid moved: the next step is snapped afresh (``Block._step``)
 
     #: pythonfmu's fmi2DoStep calls do_step(current_time, step_size): the step itself, no wrapper
     do_step = Block._step

@@ -107,6 +107,7 @@ class BlockSlave(Block, Fmi3Slave):
     # -- FMI callbacks -------------------------------------------------------------------------
     def setup_experiment(self, start_time):
         self.start_time = self.time = float(start_time)
+        self._next = None  # the grid moved: the next step is snapped afresh (``Block._step``)
 
     def do_step(self, current_time, step_size):
         return self._step(current_time, step_size)
