@@ -111,7 +111,7 @@ def _inv_sqrt(P: np.ndarray) -> np.ndarray:
     return V @ np.diag(w**-0.5) @ V.T
 
 
-def slice_margins(chain: Chain, P, L, alpha, piece: int, lam, gam, newton: int = 60) -> np.ndarray:
+def slice_margins(chain: Chain, P, L, alpha, piece: int, lam, gam, newton: int = 100) -> np.ndarray:
     """Exact margin on each slice: -max e^T M(lam, gam) e over {e^T P e = 1, e_1 = lam} (DERIVATION.md, Sec. 3).
 
     Positive means e^T M e < 0 on the slice (the ILF decreases at least at rate alpha there).  In
@@ -151,10 +151,10 @@ def slice_margins(chain: Chain, P, L, alpha, piece: int, lam, gam, newton: int =
             dphi = -2.0 * np.where(live, q / (delta[..., None] + d), 0.0).sum(axis=-1)
             # Newton on psi = 1/|y| - 1/r (psi' = -phi' / (2 phi^1.5)); bisection where it leaves [lo, hi]
             new = delta + (phi**-0.5 - 1.0 / r) * 2.0 * phi**1.5 / dphi
-            new = np.where((new > lo) & (new < hi), new, 0.5 * (lo + hi))
+            new = np.where((new >= lo) & (new <= hi), new, 0.5 * (lo + hi))
             new = np.where(r > 0, new, 0.0)
-            if np.all(np.abs(new - delta) <= 1e-15 * np.abs(new)):
-                break
+            if np.all(np.abs(new - delta) <= 1e-12 * np.abs(new)):
+                break  # the value is stationary in delta at the root: its error is second order
             delta = new
         tail = np.where(live, h2 / (delta[..., None] + d), 0.0).sum(axis=-1)
     top = a * a * mu + (b[..., -1] + delta) * r2 + tail
