@@ -1,10 +1,11 @@
 """Issue 24, items 4 and 5: stepping on threads, how cost grows with the number of FMUs, memory.
 
 4. ``system.ssp`` (self-contained FMUs), stepping (initialisation excluded) on one thread against
-   two threads: with the FMUs the master chooses to give interpreters of their own (from a short
-   serial run's costs), with every FMU given one, and with the best choice of all (every subset
-   tried once, the best measured again); and the recorded outputs of a 2 s run on two threads
-   against one, bit for bit.  Each stepping figure comes from a process of its own.  Target:
+   two threads: with the master's choices of FMUs in interpreters of their own (made during the
+   run from the measured costs: its first serial steps and its moves are in the stepping time),
+   with every FMU given one, and with the best fixed choice of all (every subset tried once, the
+   best measured again); and the recorded outputs of a 2 s run on two threads against one, bit
+   for bit.  Each stepping figure comes from a process of its own.  Target:
    <= 0.65 x the serial stepping, identical results.
 5. Stepping time per step for 4, 8 and 16 FMU instances (copies of the plant and the
    differentiator, each differentiator reading its plant), on one thread and on two; and the main

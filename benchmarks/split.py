@@ -96,11 +96,8 @@ def stepping(path, stop: float, repeat: int = 1, **algorithm) -> tuple[float, ob
         with open_model(path) as system:
             alg = JacobiAlgorithm(**algorithm)
             with Execution(system, stop=stop, algorithm=alg) as ex:
-                ex.initialize()
-                t0 = time.perf_counter()
-                for k in range(ex.n_steps):
-                    alg.do_step(ex.t0 + k * ex.h)
-                best = min(best, (time.perf_counter() - t0) / ex.n_steps)
+                ex.run()  # no observers: the loop and the algorithm's steps (and its reviews)
+                best = min(best, ex.stepping_time / ex.n_steps)
     return best, alg
 
 

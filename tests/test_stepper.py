@@ -78,7 +78,7 @@ def test_threads_step_self_contained_fmus_at_once(system, tmp_path):
     runs["asked"] = ["--threads", "2", "--own-interpreter", "differentiator", "--own-interpreter", "reference"]
     for name, extra in runs.items():
         out = tmp_path / f"{name}.csv"
-        cmd = [*RUN, str(system), "--stop", "3", "--variables", "all", "-o", str(out), *extra]
+        cmd = [*RUN, str(system), "--variables", "all", "-o", str(out), *extra]  # 40 s: moves pay
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr
         csv[name] = out.read_bytes()
@@ -90,6 +90,9 @@ def test_threads_step_self_contained_fmus_at_once(system, tmp_path):
             assert sorted(c.rstrip("*") for c in placed) == ["controller", "differentiator", "plant", "reference"]
             if name == "asked":
                 assert sorted(c for c in placed if c.endswith("*")) == ["differentiator*", "reference*"]
+                assert "as the measured step costs chose" not in proc.stdout
+            else:  # the first choice after the first 200 steps
+                assert "as the measured step costs chose: t = 0.2 s: " in proc.stdout, proc.stdout
     assert csv["serial"] == csv["chosen"] == csv["asked"]
 
 
@@ -214,6 +217,66 @@ def test_the_choice_of_interpreters_of_their_own():
     assert ISOLATION_COST * 10.0 > 10.5 and choose_isolated(uneven, set(uneven), 2) == {"small"}
     many = {f"c{i}": float(i + 1) for i in range(16)}
     assert choose_isolated(many, set(many), 2) == {f"c{i}" for i in range(16 - OWN_LIMIT, 16)}
+
+
+def test_moves_between_interpreters_during_a_run_keep_the_results(system):
+    """The choice of interpreters changes during a run (``Execution.move``): FMUs move into
+    interpreters of their own, back into the host's (into the instance they left), and into one
+    they had before; every moved FMU steps under the lock it was moved to, and the recorded
+    outputs are the serial run's, bit for bit."""
+    code = f"""
+import numpy as np, ftq_fmu
+from ftq_fmu.cosim.algorithm import JacobiAlgorithm
+PLAN = {{200: {{"differentiator", "reference"}}, 400: {{"controller"}}, 600: {{"differentiator"}}, 800: set()}}
+
+class Planned(JacobiAlgorithm):
+    seen = []
+
+    def review(self, k, to_start, per_step):
+        locks = dict(zip([s.name for s in self.native.sims], self.native.locks))
+        self.seen.append((k, sorted(n for n, lock in locks.items() if lock), to_start(PLAN[k])))
+        super().review(k, to_start, per_step)
+        self.review_at = k + 200 if k < 800 else -1
+        return PLAN[k]
+
+serial = ftq_fmu.run({str(system)!r}, build=False, stop=1.0, variables="all")
+alg = Planned(threads=2)
+res = ftq_fmu.run({str(system)!r}, build=False, stop=1.0, variables="all", algorithm=alg)
+assert np.array_equal(res.results.data, serial.results.data)
+print(([(k, own, round(cost, 3) > 0) for k, own, cost in alg.seen], alg.moves, res.own_interpreters))
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    seen, moves, own = eval(proc.stdout.strip().splitlines()[-1])  # noqa: S307 - our own output
+    assert seen == [
+        (200, [], True),  # two interpreters to start
+        (400, ["differentiator", "reference"], True),  # the controller's is new
+        (600, ["controller"], False),  # the differentiator's is set aside: no cost
+        (800, ["differentiator"], False),  # back to the host's: no interpreter to start
+    ]
+    assert moves == [(0.2, ["differentiator", "reference"]), (0.4, ["controller"]), (0.6, ["differentiator"])] + [
+        (0.8, [])
+    ]
+    assert own is None
+
+
+def test_a_move_is_made_where_it_pays():
+    from ftq_fmu.cosim.stepper import predicted_step, worth_moving
+
+    costs = {"a": 10e-6, "b": 30e-6, "c": 30e-6, "d": 30e-6}
+    free = lambda own: 0.0  # noqa: E731
+    best = worth_moving(costs, set(costs), set(), 2, 40_000, free)
+    assert best is not None and predicted_step(costs, best, 2) < 0.9 * predicted_step(costs, set(), 2)
+    assert worth_moving(costs, set(costs), best, 2, 40_000, free) is None  # the best already
+    # the saving over the steps left is 2 x what starting the interpreters costs, or no move
+    saved = (predicted_step(costs, set(), 2) - predicted_step(costs, best, 2)) * 1000
+    assert worth_moving(costs, set(costs), set(), 2, 1000, lambda own: saved / 2 * 1.01) is None
+    assert worth_moving(costs, set(costs), set(), 2, 1000, lambda own: saved / 2 * 0.99) == best
+    # a change that predicts less than MOVE_GAIN is not made, however long the run
+    near = {"a": 30e-6, "b": 30e-6}
+    assert worth_moving(near, {"a"}, set(), 2, 10**9, free) == {"a"}  # max(30, 37.5) against 60
+    assert worth_moving({"a": 30e-6, "b": 33e-6}, {"a", "b"}, {"a"}, 2, 10**9, free) is None
+    assert worth_moving(costs, set(costs), set(), 1, 10**9, free) is None  # one thread: no move
 
 
 def test_the_worker_threads_are_kept_for_the_next_run(system):

@@ -127,7 +127,14 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         self.threads = threads
         #: the components given interpreters of their own (None: chosen from measured costs)
         self.isolate = isolate
+        #: the step costs the choice was last made from ({component: s per step}, as in the host's interpreter)
         self.costs: dict[str, float] = {}
+        #: the step at which the choice is next reviewed (-1: never; ``review``)
+        self.review_at = -1
+        #: (time, the components with interpreters of their own from then on) of each change of the choice
+        self.moves: list[tuple[float, list[str]]] = []
+        self._able: set[str] = set()
+        self._tried: dict[frozenset, float] = {}  # each choice's wall time per step in its last window
         self.native_wanted = native
         self.native = None
         #: why the step is made from Python (None: from C); set by ``setup``
@@ -149,13 +156,16 @@ class JacobiAlgorithm(FixedStepAlgorithm):
             links = self.all.real_copies() if manipulate is no_manipulation else None
             self.native_links = links is not None
             self.native = NativeStepper(list(simulators.values()), self.threads, stores["Real"], links)
+            if self.review_at >= 0:
+                self.native.time_units()  # the costs ``review`` chooses from
         elif self.threads > 1:
             raise OptionError(f"stepping on {self.threads} threads needs the native step: {self.native_unused}")
 
     def own_interpreters(self, execution) -> set[str]:
-        """The components whose FMUs are asked for an interpreter of their own, before they are
-        instantiated: none on one thread; ``isolate`` where it was given; else the set the measured
-        step costs say is fastest (``stepper.choose_isolated``, from a short serial run)."""
+        """The components whose FMUs are asked for an interpreter of their own when they are first
+        instantiated: none on one thread; ``isolate`` where it was given; else none yet: the run
+        starts with every FMU in the host's interpreter, and ``review`` chooses from the measured
+        step costs after ``CALIBRATION_STEPS`` steps and again every ``REVIEW_STEPS``."""
         names = list(execution.simulators)
         if self.threads == 1:
             return set()
@@ -164,12 +174,31 @@ class JacobiAlgorithm(FixedStepAlgorithm):
             if unknown:
                 raise OptionError(f"no component {unknown} to give an interpreter of its own; components: {names}")
             return set(self.isolate)
-        from .stepper import CALIBRATION_STEPS, can_isolate, choose_isolated
+        from .stepper import CALIBRATION_STEPS, can_isolate
 
-        able = {name for name, sim in execution.simulators.items() if can_isolate(sim)}
-        self.costs = execution.measure_step_costs(CALIBRATION_STEPS) if able else {}
-        self.isolate = choose_isolated(self.costs, able, self.threads)
-        return set(self.isolate)
+        self._able = {name for name, sim in execution.simulators.items() if can_isolate(sim)}
+        self.isolate = set()
+        if self._able and CALIBRATION_STEPS < execution.n_steps:
+            self.review_at = CALIBRATION_STEPS
+        return set()
+
+    def review(self, k: int, to_start, per_step: float) -> set[str] | None:
+        """At step ``k`` (``review_at``): the components to have interpreters of their own from now on,
+        where a change pays by the last window's step costs (``stepper.worth_moving``; ``to_start(s)``:
+        what starting the interpreters set ``s`` lacks would cost, s), else None.  ``per_step``: the
+        window's wall time per step.  A choice already tried is taken again only if its last window
+        was ``MOVE_GAIN`` faster than this one: the costs measured on lanes depend on the placement
+        (caches, memory), and predictions from them alone can swing between two choices."""
+        from .stepper import MOVE_GAIN, REVIEW_STEPS, worth_moving
+
+        self.costs = self.native.window_costs()
+        self._tried[frozenset(self.isolate)] = per_step
+        nxt = k + REVIEW_STEPS
+        self.review_at = nxt if nxt < self.n_steps else -1
+        best = worth_moving(self.costs, self._able, set(self.isolate), self.threads, self.n_steps - k, to_start)
+        if best is not None and self._tried.get(frozenset(best), 0.0) >= (1 - MOVE_GAIN) * per_step:
+            return None
+        return best
 
     @property
     def parallel(self) -> bool:
@@ -186,6 +215,13 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         refused = [m for sim in self.native.sims for m in sim.log if "no interpreter of its own" in m]
         if self.isolate and refused:  # glibc's link namespaces ran out, say
             return f"{self.threads} threads change nothing here: {refused[0].split('] ', 1)[-1]}"
+        if self._able and not self.costs and not self.isolate:
+            from .stepper import CALIBRATION_STEPS
+
+            return (
+                f"{self.threads} threads change nothing here: the run has no more than the {CALIBRATION_STEPS} "
+                "steps whose costs choose which FMUs get interpreters of their own"
+            )
         if self.costs and not self.isolate:
             costs = ", ".join(f"{n} {c * 1e6:.0f} us" for n, c in self.costs.items())
             return (

@@ -93,8 +93,8 @@ def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
         default=1,
         metavar="N",
         help="step components at once on N threads (Jacobi) where their FMUs do not share a lock: this "
-        "project's self-contained FMUs are then given interpreters of their own where a short serial run's "
-        "step costs say it pays (default 1)",
+        "project's self-contained FMUs are then moved into interpreters of their own, during the run, where "
+        "the measured step costs say it pays (default 1)",
     )
     ap.add_argument(
         "--own-interpreter",
@@ -269,6 +269,9 @@ def _run_main(argv, host: Host) -> int:
             own = set(res.own_interpreters or [])
             lanes = "; ".join(", ".join(c + ("*" if c in own else "") for c in cs) for _, cs in sorted(by_lane.items()))
             print(f"stepped on {len(by_lane)} threads: {lanes} (*: an interpreter of its own)")
+            if res.moves:
+                changes = "; ".join(f"t = {t:g} s: {', '.join(own) or 'none'}" for t, own in res.moves)
+                print(f"interpreters of their own, as the measured step costs chose: {changes}")
         elif res.lanes:
             print(f"warning: {res.lanes}", file=sys.stderr)
         if res.stopped_by:

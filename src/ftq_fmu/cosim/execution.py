@@ -11,7 +11,9 @@ Life of a run (``Execution.run``), after libcosim's ``execution``:
    every communication point through a narrow ``View`` (time and the last step size);
    manipulators change inputs before they are set.  An FMU that asks to terminate ends the run
    cleanly at the time it reached (``stopped_by``).  With ``checkpoint`` the run's state is written
-   every so often; with ``resume`` it starts from such a state (``checkpoint.py``).
+   every so often; with ``resume`` it starts from such a state (``checkpoint.py``).  On threads the
+   algorithm reviews which FMUs have interpreters of their own, and ``move`` carries FMUs between
+   the host's interpreter and theirs between two steps.
 4. **close** - always: ``terminate``/``freeInstance`` where the FMI state allows it, temporary
    folders removed.  A failure keeps what the observers recorded up to the last good step.
 """
@@ -178,11 +180,12 @@ class Execution:
         self.time = self.t0
         self.step_size = self.h  # the last step taken
         self.wall_time = 0.0
+        self.stepping_time = 0.0  # the wall time of the run after its initialisation, s
         self.stopped_by: Terminated | None = None
         self.view = View(self)
-        # what a short serial run of the same system needs (``measure_step_costs``)
-        self._twin = dict(start=start, step=step, parameters=parameters, strict_inputs=strict_inputs)
-        self._twin.update(override_connections=override_connections, step_sizes=step_sizes)
+        # instances set aside by ``move`` ({(component, own interpreter asked for): Simulator}), to take back
+        self._parked: dict[tuple[str, bool], Simulator] = {}
+        self._move_cost: float | None = None  # s per interpreter started by a move, as measured
         if getattr(self.algorithm, "threads", 1) > 1:
             fmu_cache = None  # an FMU given an interpreter of its own needs a copy of its own
         try:
@@ -232,23 +235,6 @@ class Execution:
             check_state_support(self, "resuming from a checkpoint")
             check_compatible(self, self.resume_from, "resume")
 
-    def measure_step_costs(self, steps: int) -> dict[str, float]:
-        """{component: seconds per step} of each FMU's set, doStep and get, from the first ``steps``
-        steps of the same system run serially in this process (its own copies of the FMUs, no
-        observers or manipulators), where the native step can make them; {} where it cannot."""
-        from .algorithm import JacobiAlgorithm
-
-        stop = self.t0 + min(steps, self.n_steps) * self.h
-        alg = JacobiAlgorithm()
-        with Execution(self.system, stop=stop, algorithm=alg, **self._twin) as twin:
-            twin.initialize()
-            if alg.native is None:
-                return {}
-            alg.native.time_units()
-            for k in range(twin.n_steps):
-                alg.do_step(twin.t0 + k * twin.h)
-            return alg.native.step_costs()
-
     def apply_manipulators(self, t: float) -> None:
         for m in self.manipulators:
             m.apply(self.view, t)
@@ -258,24 +244,82 @@ class Execution:
         t0, wiring = self.t0, self.wiring
         own = getattr(self.algorithm, "own_interpreters", lambda ex: set())(self)
         for sim in self.simulators.values():
-            with own_interpreters(sim.name in own):
-                sim.instantiate()
-            sim.bind_exchange(self.stores, wiring.outputs[sim.name], wiring.inputs[sim.name])
-        for name, sim in self.simulators.items():
-            sim.setup_experiment(t0, self.t_end)
-            sim.enter_initialization_mode(t0)
-            values = {p: v.value for p, v in self.system.components[name].parameters.items()}
-            values.update(wiring.component_values[name])
-            sim.set_values(values, t0)
+            self._instantiate(sim, sim.name in own)
+        for sim in self.simulators.values():
+            self._enter_initialization(sim)
         for m in self.manipulators:
             m.bind(self.view)
-        manipulate = self.apply_manipulators if self.manipulators else no_manipulation
-        self.algorithm.setup(self.simulators, wiring, self.stores, manipulate, t0, self.h, self.n_steps)
+        self._manipulate = self.apply_manipulators if self.manipulators else no_manipulation
+        self.algorithm.setup(self.simulators, wiring, self.stores, self._manipulate, t0, self.h, self.n_steps)
         self.algorithm.initialize(t0)
         for sim in self.simulators.values():
             sim.exit_initialization_mode(t0)
         for sim in self.simulators.values():
             sim.read_outputs(t0)
+
+    def _instantiate(self, sim: Simulator, own: bool) -> None:
+        with own_interpreters(own):
+            sim.instantiate()
+        sim.bind_exchange(self.stores, self.wiring.outputs[sim.name], self.wiring.inputs[sim.name])
+
+    def _enter_initialization(self, sim: Simulator) -> None:
+        """setupExperiment, enterInitializationMode and the start values (SSV bindings, then ``parameters``)."""
+        sim.setup_experiment(self.t0, self.t_end)
+        sim.enter_initialization_mode(self.t0)
+        values = {p: v.value for p, v in self.system.components[sim.name].parameters.items()}
+        values.update(self.wiring.component_values[sim.name])
+        sim.set_values(values, self.t0)
+
+    # -- moves between interpreters --------------------------------------------------------------
+    def move(self, own: set[str], t: float) -> None:
+        """From the communication point t on, the components in ``own`` step in FMUs with interpreters of
+        their own and the others in the host's: each component that changes hands its state
+        (``fmi2GetFMUstate``/``fmi2SerializeFMUstate``) to an instance of its FMU on the other side -
+        the one it left there before, else a new one (``Simulator.copy``, instantiated and initialised
+        as at the start) - and the one it leaves is set aside, not freed.  The stores are
+        untouched, so the run goes on as if nothing had happened: bit for bit, with FMUs whose state
+        is whole (this project's).  The algorithm is set up again over the new instances."""
+        started, wall = 0, _time.perf_counter()
+        current = set(self.algorithm.isolate or ())
+        for name in [n for n in self.simulators if (n in own) != (n in current)]:
+            old = self.simulators[name]
+            state = old.serialized_state(t)
+            sim = self._parked.pop((name, name in own), None)
+            if sim is None:
+                sim = old.copy()
+                self._parked[(name, name not in own)] = old  # closed with the run, should this fail
+                self._instantiate(sim, name in own)
+                self._enter_initialization(sim)
+                sim.exit_initialization_mode(self.t0)
+                started += 1
+            else:
+                self._parked[(name, name not in own)] = old
+                sim.route_logs()
+            self.simulators[name] = sim
+            sim.restore_serialized_state(state, t)
+        self.algorithm.close()
+        self.algorithm.isolate = set(own)
+        self.algorithm.setup(self.simulators, self.wiring, self.stores, self._manipulate, self.t0, self.h, self.n_steps)
+        if started:
+            self._move_cost = (_time.perf_counter() - wall) / started
+
+    def _to_start(self, own: set[str]) -> float:
+        """What ``move(own)`` would spend starting interpreters, s: one for each component in ``own``
+        that has none set aside, at the cost measured by this run's last move (else ``MOVE_COST``)."""
+        from .stepper import MOVE_COST
+
+        current = set(self.algorithm.isolate or ())
+        new = [n for n in own if n not in current and (n, True) not in self._parked]
+        return len(new) * (MOVE_COST if self._move_cost is None else self._move_cost)
+
+    def _review(self, k: int, t: float) -> None:
+        now = _time.perf_counter()
+        last_k, last_wall = self._window
+        own = self.algorithm.review(k, self._to_start, (now - last_wall) / max(1, k - last_k))
+        if own is not None:
+            self.move(own, t)
+            self.algorithm.moves.append((t, sorted(own)))
+        self._window = (k, _time.perf_counter())
 
     # -- run -----------------------------------------------------------------------------------
     def run(self):
@@ -288,10 +332,11 @@ class Execution:
         """The run, with SIGINT/SIGTERM deferred to the step boundaries (``interrupts``): a signal
         ends it with ``Interrupted`` after the last whole communication point, as any error does."""
         error: BaseException | None = None
-        wall = _time.perf_counter()
+        wall, stepping = _time.perf_counter(), None
         pending = interrupts.pending
         try:
             self.initialize()
+            stepping = _time.perf_counter()
             k = 0
             if self.resume_from is not None:
                 from .checkpoint import restore
@@ -302,6 +347,9 @@ class Execution:
             for ob in observers:
                 ob.start(view)
             h, t0, first = self.h, self.t0, k
+            review = getattr(algorithm, "review_at", -1)  # the step at which the algorithm reviews its choice
+            review = review if review >= 0 else math.inf
+            self._window = (k, _time.perf_counter())  # (step, wall clock) where the review window began
             while True:
                 t = t0 + k * h
                 self.time = t
@@ -313,6 +361,9 @@ class Execution:
                     interrupts.check(t)
                 if self.checkpoint_path is not None and k > first and k % self.checkpoint_steps == 0:
                     self.write_checkpoint(k, t)
+                if k >= review:
+                    self._review(k, t)
+                    review = algorithm.review_at if algorithm.review_at >= 0 else math.inf
                 try:
                     taken = algorithm.do_step(t)
                 except Terminated as stop:
@@ -328,6 +379,8 @@ class Execution:
             raise
         finally:
             self.wall_time = _time.perf_counter() - wall
+            if stepping is not None:
+                self.stepping_time = _time.perf_counter() - stepping
             try:
                 for ob in self.observers:
                     try:
@@ -352,8 +405,9 @@ class Execution:
         close_algorithm = getattr(self.algorithm, "close", None)
         if close_algorithm is not None:
             close_algorithm()
-        for sim in self.simulators.values():
+        for sim in [*self.simulators.values(), *self._parked.values()]:
             sim.close()
+        self._parked.clear()
 
     def __enter__(self):
         return self

@@ -41,8 +41,11 @@ class CosimResult:
     #: stepping on threads: {component: lane} where components stepped at once, else why not (a
     #: sentence); None for a run on one thread
     lanes: dict[str, int] | str | None = None
-    #: stepping on threads: the components whose FMUs had interpreters of their own
+    #: stepping on threads: the components whose FMUs had interpreters of their own at the end
     own_interpreters: list[str] | None = None
+    #: stepping on threads with the master's choice: (time, the components with interpreters of
+    #: their own from then on) of each change of the choice
+    moves: list[tuple[float, list[str]]] | None = None
 
     def __getitem__(self, name: str):
         return self.results[name]
@@ -235,6 +238,7 @@ def run_system(
         recorder.columns,
         getattr(ex.algorithm, "lanes", None),
         sorted(getattr(ex.algorithm, "isolate", None) or []) or None,
+        list(getattr(ex.algorithm, "moves", None) or []) or None,
     )
 
 

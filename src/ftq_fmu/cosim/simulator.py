@@ -76,7 +76,9 @@ _libc.free.argtypes = [ctypes.c_void_p]
 class Simulator:
     """An FMI 2.0 co-simulation FMU instance named after its SSP component."""
 
-    def __init__(self, name: str, fmu_path: Path, source_label: str, cache: FmuCache | None = None) -> None:
+    def __init__(
+        self, name: str, fmu_path: Path, source_label: str, cache: FmuCache | None = None, extracted=None
+    ) -> None:
         self.name = name
         self.fmu_path = Path(fmu_path)
         self.source_label = source_label
@@ -88,7 +90,9 @@ class Simulator:
         self.errored = False
         self.time: float | None = None
         self.cache = cache
-        if cache is not None:
+        if extracted is not None:  # (a folder of its own, the model description): ``copy``
+            self.unzip_dir, self.md = extracted
+        elif cache is not None:
             self.unzip_dir, self.md = cache.get(self.fmu_path, name, source_label)
         else:
             self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"ftq_fmu_{name}_"))
@@ -99,6 +103,30 @@ class Simulator:
                 raise
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.quirks = quirks_for(self.md)
+
+    def copy(self) -> Simulator:
+        """Another, uninstantiated instance of this component's FMU, in a folder of its own made from
+        this one's (not extracted again): ``binaries/`` copied - the loader would hand back this
+        instance's library for the same file - and the rest hard-linked (copied where it cannot be)."""
+
+        def link(src, dst):
+            try:
+                os.link(src, dst)
+            except OSError:
+                shutil.copy2(src, dst)
+
+        src = Path(self.unzip_dir)
+        dest = Path(tempfile.mkdtemp(prefix=f"ftq_fmu_{self.name}_"))
+        try:
+            top = lambda folder, names: ["binaries"] if Path(folder) == src else []  # noqa: E731
+            shutil.copytree(src, dest, dirs_exist_ok=True, copy_function=link, ignore=top)
+            if (src / "binaries").is_dir():
+                shutil.copytree(src / "binaries", dest / "binaries")
+        except BaseException:
+            shutil.rmtree(dest, ignore_errors=True)
+            raise
+        sim = type(self)(self.name, self.fmu_path, self.source_label, extracted=(dest, self.md))
+        return sim
 
     # -- lifecycle -----------------------------------------------------------------------------
     def _record(self, status: int, message: bytes | None) -> None:
@@ -125,10 +153,14 @@ class Simulator:
 
     def instantiate(self) -> None:
         self.load(FMU2Slave)
-        _ROUTES[self.name] = self
+        self.route_logs()
         self.call("fmi2Instantiate", lambda: self.fmu.instantiate(callbacks=_CALLBACKS, loggingOn=True))
         self.instantiated = True
         self.bind_fast_calls()
+
+    def route_logs(self) -> None:
+        """The FMU log messages of this component's name go to this instance (the one stepping)."""
+        _ROUTES[self.name] = self
 
     def call(self, what: str, fn, time: float | None = None):
         """Run one FMI call; turn a failing status or exception into FmuError."""

@@ -104,14 +104,24 @@ def _library(kind: type[ctypes.CDLL]):
     return _LIBRARIES[kind.__name__]
 
 
-#: steps of the serial run whose costs choose which FMUs get interpreters of their own
+#: steps of the run (serial, every FMU in the host's interpreter) whose costs make the first choice
+#: of which FMUs get interpreters of their own
 CALIBRATION_STEPS = 200
+#: after the first choice, the step costs of each window of this many steps review it: a component's
+#: cost changes during a run (the controller's triples when its hover hold ends at T_max)
+REVIEW_STEPS = 1000
 #: an FMU in an interpreter of its own costs this much more per step than in the host's (measured on
 #: system.ssp: each interpreter is another copy of libpython's code in the caches, +15-30 % a unit)
 ISOLATION_COST = 1.25
 #: at most this many FMUs are given interpreters of their own in one run: glibc's static TLS has room
 #: for about 10 more link namespaces in a process started without GLIBC_TUNABLES=glibc.rtld.nns=16
 OWN_LIMIT = 10
+#: the time to give one FMU an interpreter of its own during a run (a folder of its own, start its
+#: interpreter, initialise it, set its state), s: the estimate until a run has measured its own
+#: (0.08 s measured here for system.ssp's FMUs)
+MOVE_COST = 0.1
+#: a new choice must predict a step at least this much shorter than the current one's
+MOVE_GAIN = 0.1
 
 
 def can_isolate(sim: Simulator) -> bool:
@@ -127,28 +137,45 @@ def _lanes_needed(costs: list[float], lanes: int) -> float:
     return max(load)
 
 
+def predicted_step(costs: dict[str, float], chosen, threads: int) -> float:
+    """The step ``costs`` (s per step in the host's interpreter) predict with ``chosen`` in
+    interpreters of their own on ``threads`` lanes: the host's interpreter on one lane, the others,
+    each ``ISOLATION_COST`` times costlier, on the rest (on every lane where none stays)."""
+    stay = sum(c for name, c in costs.items() if name not in chosen)
+    moved = [costs[n] * ISOLATION_COST for n in chosen]
+    if stay == 0:
+        return _lanes_needed(moved, threads)
+    return max(stay, _lanes_needed(moved, threads - 1)) if threads > 1 else stay + sum(moved)
+
+
 def choose_isolated(costs: dict[str, float], able: set[str], threads: int) -> set[str]:
     """Which of the FMUs that can (``able``) get interpreters of their own: the set with the
-    shortest predicted step, the host's interpreter on one lane and the others on the rest, each
-    FMU costing ``ISOLATION_COST`` times more there.  Every subset of at most ``OWN_LIMIT`` where
-    there are at most 12 (else the ``OWN_LIMIT`` costliest); none without costs (nothing measured)
-    or with one thread."""
+    shortest ``predicted_step``.  Every subset of at most ``OWN_LIMIT`` where there are at most 12
+    (else the ``OWN_LIMIT`` costliest); none without costs (nothing measured) or with one thread."""
     able = sorted(able & set(costs))
     if threads < 2 or not able:
         return set()
     if len(able) > 12:  # the costliest, as many as there is room for
         return set(sorted(able, key=lambda n: -costs[n])[:OWN_LIMIT])
-    host = sum(c for name, c in costs.items() if name not in able)
-
-    def predicted(chosen: tuple[str, ...]) -> float:
-        stay = host + sum(costs[n] for n in able if n not in chosen)
-        moved = [costs[n] * ISOLATION_COST for n in chosen]
-        if stay == 0:  # no FMU left on the host's interpreter: the isolated ones use every lane
-            return _lanes_needed(moved, threads)
-        return max(stay, _lanes_needed(moved, threads - 1))
-
     subsets = (c for k in range(min(len(able), OWN_LIMIT) + 1) for c in itertools.combinations(able, k))
-    return set(min(subsets, key=lambda c: (predicted(c), len(c))))
+    return set(min(subsets, key=lambda c: (predicted_step(costs, c, threads), len(c))))
+
+
+def worth_moving(
+    costs: dict[str, float], able: set[str], current: set[str], threads: int, remaining: int, to_start: float
+) -> set[str] | None:
+    """The FMUs to have interpreters of their own from now on, where a change pays (else None):
+    ``choose_isolated``'s set, if it predicts a step ``MOVE_GAIN`` shorter than ``current``'s and
+    the time saved over the ``remaining`` steps is twice the move's, ``to_start(new)`` s (the
+    interpreters it must start; an FMU that had one before gets it back for the cost of its state):
+    the costs measured on lanes predict the step within ~10 % only."""
+    best = choose_isolated(costs, able, threads)
+    if best == current:
+        return None
+    now, then = predicted_step(costs, current, threads), predicted_step(costs, best, threads)
+    if then > (1 - MOVE_GAIN) * now or (now - then) * remaining <= 2 * to_start(best):
+        return None
+    return best
 
 
 _IDLE_TEAMS: dict[int, list[int]] = {}
@@ -252,6 +279,7 @@ class NativeStepper:
         self._steps = 0
         self._spent = [0] * self.n  # ns per unit in this placement window
         self._total = [0] * self.n  # ns per unit since timing began (``step_costs``)
+        self._window = (0, [0] * self.n)  # (steps, totals) where the current review window began
         self._logs = [sim.log for sim in simulators]
         self._seen = [len(log) for log in self._logs]
         self._logged = -1
@@ -326,6 +354,18 @@ class NativeStepper:
     def step_costs(self) -> dict[str, float]:
         """{component: seconds per step in its FMU's calls} over the timed steps so far."""
         return {sim.name: ns * 1e-9 / max(1, self._steps) for sim, ns in zip(self.sims, self._total)}
+
+    def window_costs(self) -> dict[str, float]:
+        """{component: seconds per step in its FMU's calls} since the last call (or since timing
+        began), as in the host's interpreter: a unit in an interpreter of its own is counted
+        ``ISOLATION_COST`` times cheaper; and the next window begins."""
+        steps, totals = self._window
+        n = max(1, self._steps - steps)
+        self._window = (self._steps, list(self._total))
+        return {
+            sim.name: (ns - before) * 1e-9 / n / (ISOLATION_COST if lock else 1.0)
+            for sim, ns, before, lock in zip(self.sims, self._total, totals, self.locks)
+        }
 
     def _failure(self, t: float, h: float) -> Terminated | None:
         """The Python path's outcome of the statuses the units recorded."""
