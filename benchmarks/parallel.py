@@ -35,7 +35,7 @@ import json, sys
 sys.path.insert(0, {here!r})
 from split import stepping
 best, alg = stepping({path!r}, {stop!r}, {repeat!r}, **{algorithm!r})
-print(json.dumps([best, sorted(alg.isolate or ()), alg.parallel, alg.lanes if isinstance(alg.lanes, str) else None]))
+print(json.dumps([best, sorted(alg.own), alg.parallel, alg.lanes if isinstance(alg.lanes, str) else None]))
 """
 
 

@@ -125,8 +125,10 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         if not (isinstance(threads, int) and threads >= 1):
             raise OptionError(f"threads must be a whole number >= 1, not {threads!r}")
         self.threads = threads
-        #: the components given interpreters of their own (None: chosen from measured costs)
+        #: the components the user gives interpreters of their own (None: the run chooses, ``review``)
         self.isolate = isolate
+        #: the components whose FMUs have interpreters of their own now
+        self.own: set[str] = set()
         #: the step costs the choice was last made from ({component: s per step}, as in the host's interpreter)
         self.costs: dict[str, float] = {}
         #: the step at which the choice is next reviewed (-1: never; ``review``)
@@ -167,17 +169,18 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         starts with every FMU in the host's interpreter, and ``review`` chooses from the measured
         step costs after ``CALIBRATION_STEPS`` steps and again every ``REVIEW_STEPS``."""
         names = list(execution.simulators)
+        self.own, self.costs, self.moves, self._tried, self.review_at = set(), {}, [], {}, -1  # a new run
         if self.threads == 1:
             return set()
         if self.isolate is not None:
             unknown = sorted(set(self.isolate) - set(names))
             if unknown:
                 raise OptionError(f"no component {unknown} to give an interpreter of its own; components: {names}")
-            return set(self.isolate)
+            self.own = set(self.isolate)
+            return set(self.own)
         from .stepper import CALIBRATION_STEPS, can_isolate
 
         self._able = {name for name, sim in execution.simulators.items() if can_isolate(sim)}
-        self.isolate = set()
         if self._able and CALIBRATION_STEPS < execution.n_steps:
             self.review_at = CALIBRATION_STEPS
         return set()
@@ -192,10 +195,10 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         from .stepper import MOVE_GAIN, REVIEW_STEPS, worth_moving
 
         self.costs = self.native.window_costs()
-        self._tried[frozenset(self.isolate)] = per_step
+        self._tried[frozenset(self.own)] = per_step
         nxt = k + REVIEW_STEPS
         self.review_at = nxt if nxt < self.n_steps else -1
-        best = worth_moving(self.costs, self._able, set(self.isolate), self.threads, self.n_steps - k, to_start)
+        best = worth_moving(self.costs, self._able, set(self.own), self.threads, self.n_steps - k, to_start)
         if best is not None and self._tried.get(frozenset(best), 0.0) >= (1 - MOVE_GAIN) * per_step:
             return None
         return best
@@ -213,16 +216,16 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         if self.parallel:
             return dict(self.native.placement)
         refused = [m for sim in self.native.sims for m in sim.log if "no interpreter of its own" in m]
-        if self.isolate and refused:  # glibc's link namespaces ran out, say
+        if self.own and refused:  # glibc's link namespaces ran out, say
             return f"{self.threads} threads change nothing here: {refused[0].split('] ', 1)[-1]}"
-        if self._able and not self.costs and not self.isolate:
+        if self._able and not self.costs and not self.own:
             from .stepper import CALIBRATION_STEPS
 
             return (
                 f"{self.threads} threads change nothing here: the run has no more than the {CALIBRATION_STEPS} "
                 "steps whose costs choose which FMUs get interpreters of their own"
             )
-        if self.costs and not self.isolate:
+        if self.costs and not self.own:
             costs = ", ".join(f"{n} {c * 1e6:.0f} us" for n, c in self.costs.items())
             return (
                 f"{self.threads} threads would not pay here: by the measured step costs ({costs}) no FMU is "

@@ -280,7 +280,7 @@ class Execution:
         untouched, so the run goes on as if nothing had happened: bit for bit, with FMUs whose state
         is whole (this project's).  The algorithm is set up again over the new instances."""
         started, wall = 0, _time.perf_counter()
-        current = set(self.algorithm.isolate or ())
+        current = set(self.algorithm.own)
         for name in [n for n in self.simulators if (n in own) != (n in current)]:
             old = self.simulators[name]
             state = old.serialized_state(t)
@@ -298,7 +298,7 @@ class Execution:
             self.simulators[name] = sim
             sim.restore_serialized_state(state, t)
         self.algorithm.close()
-        self.algorithm.isolate = set(own)
+        self.algorithm.own = set(own)
         self.algorithm.setup(self.simulators, self.wiring, self.stores, self._manipulate, self.t0, self.h, self.n_steps)
         if started:
             self._move_cost = (_time.perf_counter() - wall) / started
@@ -308,7 +308,7 @@ class Execution:
         that has none set aside, at the cost measured by this run's last move (else ``MOVE_COST``)."""
         from .stepper import MOVE_COST
 
-        current = set(self.algorithm.isolate or ())
+        current = set(self.algorithm.own)
         new = [n for n in own if n not in current and (n, True) not in self._parked]
         return len(new) * (MOVE_COST if self._move_cost is None else self._move_cost)
 

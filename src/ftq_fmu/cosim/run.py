@@ -237,7 +237,7 @@ def run_system(
         ex.time,
         recorder.columns,
         getattr(ex.algorithm, "lanes", None),
-        sorted(getattr(ex.algorithm, "isolate", None) or []) or None,
+        sorted(getattr(ex.algorithm, "own", None) or []) or None,
         list(getattr(ex.algorithm, "moves", None) or []) or None,
     )
 
