@@ -96,7 +96,7 @@ def peak_memory(ssp: Path, stop: float, out: Path) -> tuple[float, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--stop", type=float, default=10.0, help="simulated time of each stepping, s")
+    ap.add_argument("--stop", type=float, default=40.0, help="simulated time of each stepping, s (system.ssp: 40)")
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--memory", default="40,400,4000", help="stop times of the memory runs, s ('' for none)")
     a = ap.parse_args()

@@ -206,17 +206,65 @@ def test_the_stepper_library_is_compiled_once(tmp_path):
 
 
 def test_the_choice_of_interpreters_of_their_own():
-    from ftq_fmu.cosim.stepper import ISOLATION_COST, OWN_LIMIT, choose_isolated
+    from ftq_fmu.cosim.stepper import OWN_LIMIT, choose_isolated, isolation_cost, predicted_step
 
     two = {"a": 1.0, "b": 1.0}
-    assert len(choose_isolated(two, set(two), 2)) == 1  # one moves: max(1, 1.25) beats 2 and 1.25 for both
+    assert len(choose_isolated(two, set(two), 2)) == 1  # one moves: max(1, 1.2) beats 2 and 1.4 for both
     assert choose_isolated(two, set(two), 1) == set() and choose_isolated(two, set(), 2) == set()
     assert choose_isolated({"a": 1.0, "b": 0.1}, {"b"}, 2) == {"b"}  # only b can move
-    # moving the big one would cost it ISOLATION_COST x 10 > 10.5 (both together): the small one moves
+    # moving the big one would cost it 1.2 x 10 > 10.5 (both together): the small one moves
     uneven = {"big": 10.0, "small": 0.5}
-    assert ISOLATION_COST * 10.0 > 10.5 and choose_isolated(uneven, set(uneven), 2) == {"small"}
+    assert isolation_cost(1) * 10.0 > 10.5 and choose_isolated(uneven, set(uneven), 2) == {"small"}
+    # more interpreters cost more each: of 8 equal FMUs 3 move (max(5, 3 x 1.6)), not 4 (4 x 1.8)
+    eight = {f"c{i}": 1.0 for i in range(8)}
+    assert len(choose_isolated(eight, set(eight), 2)) == 3
+    # more than 12: the costliest first, each one that makes the step shorter, at most OWN_LIMIT: 16, 15
+    # and 14 (max(91, 45 x 1.6)); 13 would make it max(78, 58 x 1.8), and so would 12 down to 6; 5 fits
     many = {f"c{i}": float(i + 1) for i in range(16)}
-    assert choose_isolated(many, set(many), 2) == {f"c{i}" for i in range(16 - OWN_LIMIT, 16)}
+    greedy = choose_isolated(many, set(many), 2)
+    assert greedy == {"c15", "c14", "c13", "c4"} and len(greedy) <= OWN_LIMIT
+    assert predicted_step(many, greedy, 2) < predicted_step(many, set(), 2)
+
+
+def test_the_run_reviews_its_choice():
+    """``InterpreterChoice``: the first choice after the warm-up, a choice measured slower than one
+    tried before is undone, a changed wall time per step makes the choice again, and the steps
+    just after a move (new interpreters warming up) are not measured."""
+    from ftq_fmu.cosim.stepper import CALIBRATION_STEPS, REVIEW_STEPS, WARMUP_STEPS, InterpreterChoice
+
+    free = lambda own: 0.0  # noqa: E731
+    hold = {"ref": 10e-6, "plant": 23e-6, "diff": 33e-6, "ctrl": 15e-6}  # the controller in its hover hold
+    after = {**hold, "ctrl": 34e-6}
+
+    def reviews(c, windows, to_start=free):
+        """[(step, choice or None)] of the reviews with these (costs, wall per step) windows; a
+        settling review (after the start or a move) measures nothing and is given 1 s a step."""
+        k, out = c.next_review(0), []
+        for costs, wall in windows:
+            while c.settling:
+                assert c.review(k, costs, 1.0, to_start) is None
+                k = c.next_review(k)
+            out.append((k, c.review(k, costs, wall, to_start)))
+            k = c.next_review(k)
+        return out
+
+    c = InterpreterChoice(set(hold), 2, 40_000)
+    assert c.next_review(0) == WARMUP_STEPS and c.next_review(WARMUP_STEPS) == CALIBRATION_STEPS
+    got = reviews(c, [(hold, 81e-6), (hold, 50e-6), (hold, 52e-6), (after, 80e-6), (after, 60e-6)])
+    assert got[0] == (CALIBRATION_STEPS, {"diff"})  # max(48, 33 x 1.2) against 81
+    after_move = CALIBRATION_STEPS + WARMUP_STEPS  # the settling window after the move
+    assert got[1] == (after_move + REVIEW_STEPS, None) and got[2][1] is None  # measured as predicted
+    again = got[3][1]  # +54 %: the costs changed, the choice is made again
+    assert again is not None and again != {"diff"} and "ref" in again
+    assert got[4][1] is None
+    # a choice that measures slower than the one before it is undone (its instances were kept)
+    c = InterpreterChoice(set(hold), 2, 40_000)
+    got = reviews(c, [(hold, 81e-6), (hold, 95e-6), (hold, 80e-6)])
+    assert [own for _, own in got] == [{"diff"}, set(), None]  # and it is not tried again
+    assert c.next_review(2200) == 2200 + REVIEW_STEPS and c.next_review(39_500) == -1
+    # a move must pay back twice what starting its interpreters costs over the steps left
+    c = InterpreterChoice(set(hold), 2, 1000)
+    assert reviews(c, [(hold, 81e-6)], lambda own: 0.02) == [(CALIBRATION_STEPS, None)]  # 800 x 33 us < 0.04 s
 
 
 def test_moves_between_interpreters_during_a_run_keep_the_results(system):
@@ -233,10 +281,12 @@ class Planned(JacobiAlgorithm):
     seen = []
 
     def review(self, k, to_start, per_step):
+        super().review(k, to_start, per_step)
+        self.review_at = min((s for s in PLAN if s > k), default=-1)
+        if k not in PLAN:  # the warm-up's end
+            return None
         locks = dict(zip([s.name for s in self.native.sims], self.native.locks))
         self.seen.append((k, sorted(n for n, lock in locks.items() if lock), to_start(PLAN[k])))
-        super().review(k, to_start, per_step)
-        self.review_at = k + 200 if k < 800 else -1
         return PLAN[k]
 
 serial = ftq_fmu.run({str(system)!r}, build=False, stop=1.0, variables="all")
@@ -274,7 +324,7 @@ def test_a_move_is_made_where_it_pays():
     assert worth_moving(costs, set(costs), set(), 2, 1000, lambda own: saved / 2 * 0.99) == best
     # a change that predicts less than MOVE_GAIN is not made, however long the run
     near = {"a": 30e-6, "b": 30e-6}
-    assert worth_moving(near, {"a"}, set(), 2, 10**9, free) == {"a"}  # max(30, 37.5) against 60
+    assert worth_moving(near, {"a"}, set(), 2, 10**9, free) == {"a"}  # max(30, 36) against 60
     assert worth_moving({"a": 30e-6, "b": 33e-6}, {"a", "b"}, {"a"}, 2, 10**9, free) is None
     assert worth_moving(costs, set(costs), set(), 1, 10**9, free) is None  # one thread: no move
 

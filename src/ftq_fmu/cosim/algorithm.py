@@ -136,7 +136,7 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         #: (time, the components with interpreters of their own from then on) of each change of the choice
         self.moves: list[tuple[float, list[str]]] = []
         self._able: set[str] = set()
-        self._tried: dict[frozenset, float] = {}  # each choice's wall time per step in its last window
+        self._choice = None  # the run's ``stepper.InterpreterChoice`` where it chooses
         self.native_wanted = native
         self.native = None
         #: why the step is made from Python (None: from C); set by ``setup``
@@ -169,7 +169,7 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         starts with every FMU in the host's interpreter, and ``review`` chooses from the measured
         step costs after ``CALIBRATION_STEPS`` steps and again every ``REVIEW_STEPS``."""
         names = list(execution.simulators)
-        self.own, self.costs, self.moves, self._tried, self.review_at = set(), {}, [], {}, -1  # a new run
+        self.own, self.costs, self.moves, self._choice, self.review_at = set(), {}, [], None, -1  # a new run
         if self.threads == 1:
             return set()
         if self.isolate is not None:
@@ -178,30 +178,27 @@ class JacobiAlgorithm(FixedStepAlgorithm):
                 raise OptionError(f"no component {unknown} to give an interpreter of its own; components: {names}")
             self.own = set(self.isolate)
             return set(self.own)
-        from .stepper import CALIBRATION_STEPS, can_isolate
+        from .stepper import InterpreterChoice, can_isolate
 
         self._able = {name for name, sim in execution.simulators.items() if can_isolate(sim)}
-        if self._able and CALIBRATION_STEPS < execution.n_steps:
-            self.review_at = CALIBRATION_STEPS
+        if self._able and self.threads > 1:
+            self._choice = InterpreterChoice(self._able, self.threads, execution.n_steps)
+            self.review_at = self._choice.next_review(0)
         return set()
 
     def review(self, k: int, to_start, per_step: float) -> set[str] | None:
         """At step ``k`` (``review_at``): the components to have interpreters of their own from now on,
-        where a change pays by the last window's step costs (``stepper.worth_moving``; ``to_start(s)``:
-        what starting the interpreters set ``s`` lacks would cost, s), else None.  ``per_step``: the
-        window's wall time per step.  A choice already tried is taken again only if its last window
-        was ``MOVE_GAIN`` faster than this one: the costs measured on lanes depend on the placement
-        (caches, memory), and predictions from them alone can swing between two choices."""
-        from .stepper import MOVE_GAIN, REVIEW_STEPS, worth_moving
+        where a change pays (``stepper.InterpreterChoice``, from the window's step costs and its wall
+        time ``per_step``; ``to_start(s)``: what starting the interpreters set ``s`` lacks would cost,
+        s), else None."""
+        from .stepper import CALIBRATION_STEPS
 
-        self.costs = self.native.window_costs()
-        self._tried[frozenset(self.own)] = per_step
-        nxt = k + REVIEW_STEPS
-        self.review_at = nxt if nxt < self.n_steps else -1
-        best = worth_moving(self.costs, self._able, set(self.own), self.threads, self.n_steps - k, to_start)
-        if best is not None and self._tried.get(frozenset(best), 0.0) >= (1 - MOVE_GAIN) * per_step:
-            return None
-        return best
+        costs = self.native.window_costs()
+        if k >= CALIBRATION_STEPS:
+            self.costs = costs
+        own = self._choice.review(k, costs, per_step, to_start)
+        self.review_at = self._choice.next_review(k)
+        return own
 
     @property
     def parallel(self) -> bool:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import ctypes
 import itertools
 import threading
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .simulator import _LOGGED, Simulator, Terminated
@@ -104,15 +105,21 @@ def _library(kind: type[ctypes.CDLL]):
     return _LIBRARIES[kind.__name__]
 
 
-#: steps of the run (serial, every FMU in the host's interpreter) whose costs make the first choice
-#: of which FMUs get interpreters of their own
+#: steps at the start of a run whose costs are not used (the first steps are slow: caches, imports)
+WARMUP_STEPS = 100
+#: steps of the run (serial, every FMU in the host's interpreter) after which the measured costs
+#: make the first choice of which FMUs get interpreters of their own
 CALIBRATION_STEPS = 200
-#: after the first choice, the step costs of each window of this many steps review it: a component's
-#: cost changes during a run (the controller's triples when its hover hold ends at T_max)
+#: after the first choice, each window of this many steps reviews it
 REVIEW_STEPS = 1000
-#: an FMU in an interpreter of its own costs this much more per step than in the host's (measured on
-#: system.ssp: each interpreter is another copy of libpython's code in the caches, +15-30 % a unit)
-ISOLATION_COST = 1.25
+#: a choice is made again from the costs where the wall time per step has changed by this much since
+#: its first window (a component's cost changes during a run: the controller's doubles when its
+#: hover hold ends at T_max)
+REVIEW_CHANGE = 0.25
+#: with n FMUs in interpreters of their own each costs 1 + n x this more per step than in the host's
+#: (each interpreter is another copy of libpython's code and data in the caches; measured on
+#: system.ssp and its 8-FMU copies: 2 interpreters ~1.4x, 4 ~1.8x)
+ISOLATION_STEP = 0.2
 #: at most this many FMUs are given interpreters of their own in one run: glibc's static TLS has room
 #: for about 10 more link namespaces in a process started without GLIBC_TUNABLES=glibc.rtld.nns=16
 OWN_LIMIT = 10
@@ -120,8 +127,13 @@ OWN_LIMIT = 10
 #: interpreter, initialise it, set its state), s: the estimate until a run has measured its own
 #: (0.08 s measured here for system.ssp's FMUs)
 MOVE_COST = 0.1
-#: a new choice must predict a step at least this much shorter than the current one's
+#: a new choice must predict (or a choice tried before must have measured) a step this much shorter
 MOVE_GAIN = 0.1
+
+
+def isolation_cost(n: int) -> float:
+    """How much costlier an FMU steps in an interpreter of its own, with ``n`` such interpreters."""
+    return 1.0 + ISOLATION_STEP * n
 
 
 def can_isolate(sim: Simulator) -> bool:
@@ -140,9 +152,10 @@ def _lanes_needed(costs: list[float], lanes: int) -> float:
 def predicted_step(costs: dict[str, float], chosen, threads: int) -> float:
     """The step ``costs`` (s per step in the host's interpreter) predict with ``chosen`` in
     interpreters of their own on ``threads`` lanes: the host's interpreter on one lane, the others,
-    each ``ISOLATION_COST`` times costlier, on the rest (on every lane where none stays)."""
+    each ``isolation_cost(len(chosen))`` times costlier, on the rest (on every lane where none stays)."""
     stay = sum(c for name, c in costs.items() if name not in chosen)
-    moved = [costs[n] * ISOLATION_COST for n in chosen]
+    factor = isolation_cost(len(chosen))
+    moved = [costs[n] * factor for n in chosen]
     if stay == 0:
         return _lanes_needed(moved, threads)
     return max(stay, _lanes_needed(moved, threads - 1)) if threads > 1 else stay + sum(moved)
@@ -150,19 +163,26 @@ def predicted_step(costs: dict[str, float], chosen, threads: int) -> float:
 
 def choose_isolated(costs: dict[str, float], able: set[str], threads: int) -> set[str]:
     """Which of the FMUs that can (``able``) get interpreters of their own: the set with the
-    shortest ``predicted_step``.  Every subset of at most ``OWN_LIMIT`` where there are at most 12
-    (else the ``OWN_LIMIT`` costliest); none without costs (nothing measured) or with one thread."""
+    shortest ``predicted_step``.  Every subset of at most ``OWN_LIMIT`` where there are at most 12,
+    else greedily (the costliest that shortens the step, one at a time); none without costs
+    (nothing measured) or with one thread."""
     able = sorted(able & set(costs))
     if threads < 2 or not able:
         return set()
-    if len(able) > 12:  # the costliest, as many as there is room for
-        return set(sorted(able, key=lambda n: -costs[n])[:OWN_LIMIT])
+    if len(able) > 12:
+        chosen: list[str] = []
+        for name in sorted(able, key=lambda n: -costs[n]):
+            if len(chosen) < OWN_LIMIT and predicted_step(costs, [*chosen, name], threads) < predicted_step(
+                costs, chosen, threads
+            ):
+                chosen.append(name)
+        return set(chosen)
     subsets = (c for k in range(min(len(able), OWN_LIMIT) + 1) for c in itertools.combinations(able, k))
     return set(min(subsets, key=lambda c: (predicted_step(costs, c, threads), len(c))))
 
 
 def worth_moving(
-    costs: dict[str, float], able: set[str], current: set[str], threads: int, remaining: int, to_start: float
+    costs: dict[str, float], able: set[str], current: set[str], threads: int, remaining: int, to_start
 ) -> set[str] | None:
     """The FMUs to have interpreters of their own from now on, where a change pays (else None):
     ``choose_isolated``'s set, if it predicts a step ``MOVE_GAIN`` shorter than ``current``'s and
@@ -176,6 +196,72 @@ def worth_moving(
     if then > (1 - MOVE_GAIN) * now or (now - then) * remaining <= 2 * to_start(best):
         return None
     return best
+
+
+@dataclass
+class InterpreterChoice:
+    """Which FMUs step in interpreters of their own, chosen during a run (``review`` at each window's end).
+
+    The first choice comes from the costs of the serial steps ``WARMUP_STEPS`` to ``CALIBRATION_STEPS``
+    (``worth_moving``).  Then each window of ``REVIEW_STEPS`` steps (after ``WARMUP_STEPS`` of
+    settling after a move) is measured (its wall time per
+    step), and a choice tried before that measured ``MOVE_GAIN`` faster is taken back (a prediction
+    can be wrong: more interpreters cost more each); where the wall time per step has changed by
+    ``REVIEW_CHANGE`` since the choice's first window, the costs have changed, and the choice is made
+    again from the window's costs (the older measurements are forgotten)."""
+
+    able: set[str]
+    threads: int
+    n_steps: int
+    own: set[str] = field(default_factory=set)
+    tried: dict[frozenset, float] = field(default_factory=dict)  # wall per step of each choice's last window
+    baseline: float | None = None  # the current choice's first window's wall per step
+
+    settling: bool = True  # the steps since the start or the last move are not measured
+
+    def next_review(self, k: int) -> int:
+        """The step of the review after the one at ``k`` (-1: none): ``WARMUP_STEPS`` after the start
+        or a move (new interpreters, caches), ``CALIBRATION_STEPS`` for the first measured window."""
+        if k < CALIBRATION_STEPS:
+            nxt = WARMUP_STEPS if k < WARMUP_STEPS else CALIBRATION_STEPS
+        else:
+            nxt = k + (WARMUP_STEPS if self.settling else REVIEW_STEPS)
+        return nxt if nxt < self.n_steps else -1
+
+    def review(self, k: int, costs: dict[str, float], per_step: float, to_start) -> set[str] | None:
+        """The choice from step ``k`` on, if it changes (else None): ``costs`` the window's s per step
+        per FMU (as in the host's interpreter), ``per_step`` its wall time per step."""
+        if self.settling:
+            self.settling = False
+            return None  # the warm-up: not a window to measure
+        current = frozenset(self.own)
+        remaining = self.n_steps - k
+        if self.baseline is None:
+            self.baseline = per_step
+        elif abs(per_step - self.baseline) > REVIEW_CHANGE * self.baseline:
+            self.tried.clear()  # another phase of the run: what was measured before says little now
+            self.baseline = per_step
+            self.tried[current] = per_step
+            return self._move(self._predicted(costs, remaining, to_start))
+        self.tried[current] = per_step
+        best = min(self.tried, key=self.tried.get)
+        if best != current and self.tried[best] < (1 - MOVE_GAIN) * per_step:
+            if (per_step - self.tried[best]) * remaining > 2 * to_start(set(best)):
+                return self._move(set(best))
+        if len(self.tried) == 1 and not self.own:  # the first choice
+            return self._move(self._predicted(costs, remaining, to_start))
+        return None
+
+    def _predicted(self, costs, remaining: int, to_start) -> set[str] | None:
+        new = worth_moving(costs, self.able, self.own, self.threads, remaining, to_start)
+        if new is not None and frozenset(new) in self.tried:
+            return None  # measured in this phase already, and not faster
+        return new
+
+    def _move(self, new: set[str] | None) -> set[str] | None:
+        if new is not None:
+            self.own, self.baseline, self.settling = set(new), None, True
+        return new
 
 
 _IDLE_TEAMS: dict[int, list[int]] = {}
@@ -245,7 +331,7 @@ class NativeStepper:
         for unit, sim in zip(self.units, simulators):
             unit.component = sim.fmu.component
             unit.do_step = ctypes.cast(sim._raw["fmi2DoStep"], ctypes.c_void_p).value
-            for field, ops in (("set", sim.set_ops), ("get", sim.get_ops)):
+            for side, ops in (("set", sim.set_ops), ("get", sim.get_ops)):
                 arr = (_Op * max(1, len(ops)))()
                 for o, (fname, vrs, n, ptr) in zip(arr, ops):
                     o.fn = ctypes.cast(sim._raw[fname], ctypes.c_void_p).value
@@ -253,8 +339,8 @@ class NativeStepper:
                     o.n = n
                     o.values = ctypes.cast(ptr, ctypes.c_void_p).value
                 self._keep.append(arr)
-                setattr(unit, field, arr)
-                setattr(unit, f"n_{field}", len(ops))
+                setattr(unit, side, arr)
+                setattr(unit, f"n_{side}", len(ops))
         self.plan = plan = _Plan(units=self.units, n=self.n)
         if real is not None:
             plan.real, plan.n_real = real.ctypes.data, real.size
@@ -358,12 +444,13 @@ class NativeStepper:
     def window_costs(self) -> dict[str, float]:
         """{component: seconds per step in its FMU's calls} since the last call (or since timing
         began), as in the host's interpreter: a unit in an interpreter of its own is counted
-        ``ISOLATION_COST`` times cheaper; and the next window begins."""
+        ``isolation_cost`` times cheaper; and the next window begins."""
         steps, totals = self._window
         n = max(1, self._steps - steps)
         self._window = (self._steps, list(self._total))
+        factor = isolation_cost(sum(1 for lock in self.locks if lock))
         return {
-            sim.name: (ns - before) * 1e-9 / n / (ISOLATION_COST if lock else 1.0)
+            sim.name: (ns - before) * 1e-9 / n / (factor if lock else 1.0)
             for sim, ns, before, lock in zip(self.sims, self._total, totals, self.locks)
         }
 
