@@ -262,6 +262,11 @@ def test_the_run_reviews_its_choice():
     got = reviews(c, [(hold, 81e-6), (hold, 95e-6), (hold, 80e-6)])
     assert [own for _, own in got] == [{"diff"}, set(), None]  # and it is not tried again
     assert c.next_review(2200) == 2200 + REVIEW_STEPS and c.next_review(39_500) == -1
+    # a run resumed from a checkpoint at step 5000 settles and measures from there
+    c = InterpreterChoice(set(hold), 2, 40_000)
+    k = c.next_review(5000)
+    assert k == 5000 + WARMUP_STEPS and c.review(k, hold, 1.0, free) is None
+    assert c.next_review(k) == 5000 + CALIBRATION_STEPS and c.review(5200, hold, 81e-6, free) == {"diff"}
     # a move must pay back twice what starting its interpreters costs over the steps left
     c = InterpreterChoice(set(hold), 2, 1000)
     assert reviews(c, [(hold, 81e-6)], lambda own: 0.02) == [(CALIBRATION_STEPS, None)]  # 800 x 33 us < 0.04 s

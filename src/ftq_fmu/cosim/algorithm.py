@@ -183,7 +183,7 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         self._able = {name for name, sim in execution.simulators.items() if can_isolate(sim)}
         if self._able and self.threads > 1:
             self._choice = InterpreterChoice(self._able, self.threads, execution.n_steps)
-            self.review_at = self._choice.next_review(0)
+            self.review_at = self._choice.next_review(getattr(execution.resume_from, "step", 0))
         return set()
 
     def review(self, k: int, to_start, per_step: float) -> set[str] | None:

@@ -221,11 +221,12 @@ class InterpreterChoice:
 
     def next_review(self, k: int) -> int:
         """The step of the review after the one at ``k`` (-1: none): ``WARMUP_STEPS`` after the start
-        or a move (new interpreters, caches), ``CALIBRATION_STEPS`` for the first measured window."""
-        if k < CALIBRATION_STEPS:
-            nxt = WARMUP_STEPS if k < WARMUP_STEPS else CALIBRATION_STEPS
+        (or a resumed start) and after a move (new interpreters, caches), then the first measured
+        window (to ``CALIBRATION_STEPS`` from the start), then every ``REVIEW_STEPS``."""
+        if self.settling:
+            nxt = k + WARMUP_STEPS
         else:
-            nxt = k + (WARMUP_STEPS if self.settling else REVIEW_STEPS)
+            nxt = k + (REVIEW_STEPS if self.tried else CALIBRATION_STEPS - WARMUP_STEPS)
         return nxt if nxt < self.n_steps else -1
 
     def review(self, k: int, costs: dict[str, float], per_step: float, to_start) -> set[str] | None:
