@@ -250,17 +250,21 @@ def test_the_run_reviews_its_choice():
 
     c = InterpreterChoice(set(hold), 2, 40_000)
     assert c.next_review(0) == WARMUP_STEPS and c.next_review(WARMUP_STEPS) == CALIBRATION_STEPS
-    got = reviews(c, [(hold, 81e-6), (hold, 50e-6), (hold, 52e-6), (after, 80e-6), (after, 60e-6)])
+    windows = [(hold, 81e-6), (hold, 50e-6), (hold, 52e-6), (hold, 70e-6), (hold, 51e-6)]
+    windows += [(after, 80e-6), (after, 80e-6), (after, 60e-6)]
+    got = reviews(c, windows)
     assert got[0] == (CALIBRATION_STEPS, {"diff"})  # max(48, 33 x 1.2) against 81
     after_move = CALIBRATION_STEPS + WARMUP_STEPS  # the settling window after the move
     assert got[1] == (after_move + REVIEW_STEPS, None) and got[2][1] is None  # measured as predicted
-    again = got[3][1]  # +54 %: the costs changed, the choice is made again
+    assert got[3][1] is None and got[4][1] is None  # one window 40 % slower: noise, nothing is done
+    assert got[5][1] is None  # +54 % ...
+    again = got[6][1]  # ... twice: the costs changed, the choice is made again
     assert again is not None and again != {"diff"} and "ref" in again
-    assert got[4][1] is None
-    # a choice that measures slower than the one before it is undone (its instances were kept)
+    assert got[7][1] is None
+    # a choice that measures slower than the one before it (twice) is undone (its instances were kept)
     c = InterpreterChoice(set(hold), 2, 40_000)
-    got = reviews(c, [(hold, 81e-6), (hold, 95e-6), (hold, 80e-6)])
-    assert [own for _, own in got] == [{"diff"}, set(), None]  # and it is not tried again
+    got = reviews(c, [(hold, 81e-6), (hold, 95e-6), (hold, 95e-6), (hold, 80e-6), (hold, 80e-6)])
+    assert [own for _, own in got] == [{"diff"}, None, set(), None, None]  # and it is not tried again
     assert c.next_review(2200) == 2200 + REVIEW_STEPS and c.next_review(39_500) == -1
     # a run resumed from a checkpoint at step 5000 settles and measures from there
     c = InterpreterChoice(set(hold), 2, 40_000)

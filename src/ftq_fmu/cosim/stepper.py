@@ -208,7 +208,8 @@ class InterpreterChoice:
     step), and a choice tried before that measured ``MOVE_GAIN`` faster is taken back (a prediction
     can be wrong: more interpreters cost more each); where the wall time per step has changed by
     ``REVIEW_CHANGE`` since the choice's first window, the costs have changed, and the choice is made
-    again from the window's costs (the older measurements are forgotten)."""
+    again from the window's costs (the older measurements are forgotten).  Either needs two windows
+    in a row that ask for it: one may be noise."""
 
     able: set[str]
     threads: int
@@ -216,6 +217,7 @@ class InterpreterChoice:
     own: set[str] = field(default_factory=set)
     tried: dict[frozenset, float] = field(default_factory=dict)  # wall per step of each choice's last window
     baseline: float | None = None  # the current choice's first window's wall per step
+    pending: str | None = None  # what the last window asked for ("change", "back"): done if this one asks too
 
     settling: bool = True  # the steps since the start or the last move are not measured
 
@@ -237,19 +239,29 @@ class InterpreterChoice:
             return None  # the warm-up: not a window to measure
         current = frozenset(self.own)
         remaining = self.n_steps - k
+        asks = None  # what this window asks for: made again from its costs ("change"), or a tried one back
         if self.baseline is None:
             self.baseline = per_step
         elif abs(per_step - self.baseline) > REVIEW_CHANGE * self.baseline:
-            self.tried.clear()  # another phase of the run: what was measured before says little now
-            self.baseline = per_step
+            asks = "change"
+        if asks is None:
             self.tried[current] = per_step
+            best = min(self.tried, key=self.tried.get)
+            if best != current and self.tried[best] < (1 - MOVE_GAIN) * per_step:
+                if (per_step - self.tried[best]) * remaining > 2 * to_start(set(best)):
+                    asks = "back"
+        # one window that asks may be noise (this machine's windows vary by 10-50 %): two in a row act
+        confirmed, self.pending = asks is not None and asks == self.pending, asks
+        if asks is not None and not confirmed:
+            return None
+        self.pending = None
+        if asks == "change":
+            self.tried = {current: per_step}  # another phase of the run: what was measured before says little
+            self.baseline = per_step
             return self._move(self._predicted(costs, remaining, to_start))
-        self.tried[current] = per_step
-        best = min(self.tried, key=self.tried.get)
-        if best != current and self.tried[best] < (1 - MOVE_GAIN) * per_step:
-            if (per_step - self.tried[best]) * remaining > 2 * to_start(set(best)):
-                return self._move(set(best))
-        if len(self.tried) == 1 and not self.own:  # the first choice
+        if asks == "back":
+            return self._move(set(best))
+        if len(self.tried) == 1 and not self.own:  # the first choice (serial still, while no move pays)
             return self._move(self._predicted(costs, remaining, to_start))
         return None
 
