@@ -209,26 +209,26 @@ def test_the_choice_of_interpreters_of_their_own():
     from ftq_fmu.cosim.stepper import OWN_LIMIT, choose_isolated, isolation_cost, predicted_step
 
     two = {"a": 1.0, "b": 1.0}
-    assert len(choose_isolated(two, set(two), 2)) == 1  # one moves: max(1, 1.2) beats 2 and 1.4 for both
+    assert len(choose_isolated(two, set(two), 2)) == 1  # one moves: max(1, 1.06) beats 2 and 1.24 for both
     assert choose_isolated(two, set(two), 1) == set() and choose_isolated(two, set(), 2) == set()
     assert choose_isolated({"a": 1.0, "b": 0.1}, {"b"}, 2) == {"b"}  # only b can move
-    # moving the big one would cost it 1.2 x 10 > 10.5 (both together): the small one moves
+    # moving the big one would cost it 1.06 x 10 > 10.5 (both together): the small one moves
     uneven = {"big": 10.0, "small": 0.5}
     assert isolation_cost(1) * 10.0 > 10.5 and choose_isolated(uneven, set(uneven), 2) == {"small"}
-    # more interpreters cost more each: of 8 equal FMUs 3 move (max(5, 3 x 1.6)), not 4 (4 x 1.8)
+    # more interpreters cost more each: of 8 equal FMUs 3 move (max(5, 3 x 1.54)), not 4 (4 x 1.96)
     eight = {f"c{i}": 1.0 for i in range(8)}
     assert len(choose_isolated(eight, set(eight), 2)) == 3
     # more than 12: the costliest first, each one that makes the step shorter, at most OWN_LIMIT: 16, 15
-    # and 14 (max(91, 45 x 1.6)); 13 would make it max(78, 58 x 1.8), and so would 12 down to 6; 5 fits
+    # and 14 (max(91, 45 x 1.54)); 13 would make it max(78, 58 x 1.96), and so would 12 down to 2; 1 fits
     many = {f"c{i}": float(i + 1) for i in range(16)}
     greedy = choose_isolated(many, set(many), 2)
-    assert greedy == {"c15", "c14", "c13", "c4"} and len(greedy) <= OWN_LIMIT
+    assert greedy == {"c15", "c14", "c13", "c0"} and len(greedy) <= OWN_LIMIT
     assert predicted_step(many, greedy, 2) < predicted_step(many, set(), 2)
 
 
 def test_the_run_reviews_its_choice():
     """``InterpreterChoice``: the first choice after the warm-up, a choice measured slower than one
-    tried before is undone, a changed wall time per step makes the choice again, and the steps
+    tried before is undone, costs whose shares have changed make the choice again, and the steps
     just after a move (new interpreters warming up) are not measured."""
     from ftq_fmu.cosim.stepper import CALIBRATION_STEPS, REVIEW_STEPS, WARMUP_STEPS, InterpreterChoice
 
@@ -250,30 +250,31 @@ def test_the_run_reviews_its_choice():
 
     c = InterpreterChoice(set(hold), 2, 40_000)
     assert c.next_review(0) == WARMUP_STEPS and c.next_review(WARMUP_STEPS) == CALIBRATION_STEPS
-    windows = [(hold, 81e-6), (hold, 50e-6), (hold, 52e-6), (hold, 70e-6), (hold, 51e-6)]
+    slow = {n: 2 * v for n, v in hold.items()}  # the machine slows down: every FMU alike
+    windows = [(hold, 81e-6), (hold, 50e-6), (hold, 52e-6), (hold, 70e-6), (slow, 100e-6), (slow, 100e-6)]
     windows += [(after, 80e-6), (after, 80e-6), (after, 60e-6)]
     got = reviews(c, windows)
-    assert got[0] == (CALIBRATION_STEPS, {"diff"})  # max(48, 33 x 1.2) against 81
+    assert got[0] == (CALIBRATION_STEPS, {"plant", "ctrl"})  # max(43, 38 x 1.24) against 81
     after_move = CALIBRATION_STEPS + WARMUP_STEPS  # the settling window after the move
     assert got[1] == (after_move + REVIEW_STEPS, None) and got[2][1] is None  # measured as predicted
-    assert got[3][1] is None and got[4][1] is None  # one window 40 % slower: noise, nothing is done
-    assert got[5][1] is None  # +54 % ...
-    again = got[6][1]  # ... twice: the costs changed, the choice is made again
-    assert again is not None and again != {"diff"} and "ref" in again
-    assert got[7][1] is None
+    assert [own for _, own in got[3:6]] == [None] * 3  # slower, but the costs' shares are the same
+    assert got[6][1] is None  # the controller's share 19 % -> 34 % ...
+    again = got[7][1]  # ... twice: the costs changed, the choice is made again
+    assert again == {"ctrl", "ref"}  # max(56, 44 x 1.24) against max(43, 57 x 1.24)
+    assert got[8][1] is None
     # a choice that measures slower than the one before it (twice) is undone (its instances were kept)
     c = InterpreterChoice(set(hold), 2, 40_000)
     got = reviews(c, [(hold, 81e-6), (hold, 95e-6), (hold, 95e-6), (hold, 80e-6), (hold, 80e-6)])
-    assert [own for _, own in got] == [{"diff"}, None, set(), None, None]  # and it is not tried again
+    assert [own for _, own in got] == [{"plant", "ctrl"}, None, set(), None, None]  # and it is not tried again
     assert c.next_review(2200) == 2200 + REVIEW_STEPS and c.next_review(39_500) == -1
     # a run resumed from a checkpoint at step 5000 settles and measures from there
     c = InterpreterChoice(set(hold), 2, 40_000)
     k = c.next_review(5000)
     assert k == 5000 + WARMUP_STEPS and c.review(k, hold, 1.0, free) is None
-    assert c.next_review(k) == 5000 + CALIBRATION_STEPS and c.review(5200, hold, 81e-6, free) == {"diff"}
+    assert c.next_review(k) == 5000 + CALIBRATION_STEPS and c.review(5200, hold, 81e-6, free) == {"plant", "ctrl"}
     # a move must pay back twice what starting its interpreters costs over the steps left
     c = InterpreterChoice(set(hold), 2, 1000)
-    assert reviews(c, [(hold, 81e-6)], lambda own: 0.02) == [(CALIBRATION_STEPS, None)]  # 800 x 33 us < 0.04 s
+    assert reviews(c, [(hold, 81e-6)], lambda own: 0.02) == [(CALIBRATION_STEPS, None)]  # 800 x 34 us < 0.04 s
 
 
 def test_moves_between_interpreters_during_a_run_keep_the_results(system):
@@ -333,7 +334,7 @@ def test_a_move_is_made_where_it_pays():
     assert worth_moving(costs, set(costs), set(), 2, 1000, lambda own: saved / 2 * 0.99) == best
     # a change that predicts less than MOVE_GAIN is not made, however long the run
     near = {"a": 30e-6, "b": 30e-6}
-    assert worth_moving(near, {"a"}, set(), 2, 10**9, free) == {"a"}  # max(30, 36) against 60
+    assert worth_moving(near, {"a"}, set(), 2, 10**9, free) == {"a"}  # max(30, 31.8) against 60
     assert worth_moving({"a": 30e-6, "b": 33e-6}, {"a", "b"}, {"a"}, 2, 10**9, free) is None
     assert worth_moving(costs, set(costs), set(), 1, 10**9, free) is None  # one thread: no move
 

@@ -112,14 +112,14 @@ WARMUP_STEPS = 100
 CALIBRATION_STEPS = 200
 #: after the first choice, each window of this many steps reviews it
 REVIEW_STEPS = 1000
-#: a choice is made again from the costs where the wall time per step has changed by this much since
-#: its first window (a component's cost changes during a run: the controller's doubles when its
-#: hover hold ends at T_max)
-REVIEW_CHANGE = 0.25
-#: with n FMUs in interpreters of their own each costs 1 + n x this more per step than in the host's
+#: a choice is made again from the costs where some FMU's share of the step's cost has moved by this
+#: much since the choice's first window (the controller's share goes from ~19 % to ~34 % when its
+#: hover hold ends at T_max); shares, not times: a machine that slows down slows every FMU alike
+REVIEW_SHIFT = 0.1
+#: with n FMUs in interpreters of their own each costs 1 + n^2 x this more per step than in the host's
 #: (each interpreter is another copy of libpython's code and data in the caches; measured on
-#: system.ssp and its 8-FMU copies: 2 interpreters ~1.4x, 4 ~1.8x)
-ISOLATION_STEP = 0.2
+#: system.ssp and its 8-FMU copies: 2 interpreters at most ~1.27x, 3 ~1.7x, 4 ~1.9x)
+ISOLATION_SQUARE = 0.06
 #: at most this many FMUs are given interpreters of their own in one run: glibc's static TLS has room
 #: for about 10 more link namespaces in a process started without GLIBC_TUNABLES=glibc.rtld.nns=16
 OWN_LIMIT = 10
@@ -133,7 +133,7 @@ MOVE_GAIN = 0.1
 
 def isolation_cost(n: int) -> float:
     """How much costlier an FMU steps in an interpreter of its own, with ``n`` such interpreters."""
-    return 1.0 + ISOLATION_STEP * n
+    return 1.0 + ISOLATION_SQUARE * n * n
 
 
 def can_isolate(sim: Simulator) -> bool:
@@ -204,10 +204,10 @@ class InterpreterChoice:
 
     The first choice comes from the costs of the serial steps ``WARMUP_STEPS`` to ``CALIBRATION_STEPS``
     (``worth_moving``).  Then each window of ``REVIEW_STEPS`` steps (after ``WARMUP_STEPS`` of
-    settling after a move) is measured (its wall time per
-    step), and a choice tried before that measured ``MOVE_GAIN`` faster is taken back (a prediction
-    can be wrong: more interpreters cost more each); where the wall time per step has changed by
-    ``REVIEW_CHANGE`` since the choice's first window, the costs have changed, and the choice is made
+    settling after a move) is measured (its wall time per step over the serial step its costs add
+    up to), and a choice tried before that measured ``MOVE_GAIN`` faster is taken back (a prediction
+    can be wrong: more interpreters cost more each); where some FMU's share of the cost has moved by
+    ``REVIEW_SHIFT`` since the choice's first window, the costs have changed, and the choice is made
     again from the window's costs (the older measurements are forgotten).  Either needs two windows
     in a row that ask for it: one may be noise."""
 
@@ -215,8 +215,9 @@ class InterpreterChoice:
     threads: int
     n_steps: int
     own: set[str] = field(default_factory=set)
-    tried: dict[frozenset, float] = field(default_factory=dict)  # wall per step of each choice's last window
-    baseline: float | None = None  # the current choice's first window's wall per step
+    #: each choice's wall time per step over the serial step its costs add up to, in its last window
+    tried: dict[frozenset, float] = field(default_factory=dict)
+    profile: dict[str, float] | None = None  # each FMU's share of the cost in the choice's first window
     pending: str | None = None  # what the last window asked for ("change", "back"): done if this one asks too
 
     settling: bool = True  # the steps since the start or the last move are not measured
@@ -240,15 +241,20 @@ class InterpreterChoice:
         current = frozenset(self.own)
         remaining = self.n_steps - k
         asks = None  # what this window asks for: made again from its costs ("change"), or a tried one back
-        if self.baseline is None:
-            self.baseline = per_step
-        elif abs(per_step - self.baseline) > REVIEW_CHANGE * self.baseline:
+        total = sum(costs.values()) or 1.0
+        shares = {name: c / total for name, c in costs.items()}
+        if self.profile is None:
+            self.profile = shares
+        elif max(abs(shares[n] - self.profile.get(n, 0.0)) for n in shares) > REVIEW_SHIFT:
             asks = "change"
+        # each choice is judged by its wall time per unit of the work it steps (the serial step the
+        # costs add up to): a machine that slows down slows both alike
+        ratio = per_step / total
         if asks is None:
-            self.tried[current] = per_step
+            self.tried[current] = ratio
             best = min(self.tried, key=self.tried.get)
-            if best != current and self.tried[best] < (1 - MOVE_GAIN) * per_step:
-                if (per_step - self.tried[best]) * remaining > 2 * to_start(set(best)):
+            if best != current and self.tried[best] < (1 - MOVE_GAIN) * ratio:
+                if (ratio - self.tried[best]) * total * remaining > 2 * to_start(set(best)):
                     asks = "back"
         # one window that asks may be noise (this machine's windows vary by 10-50 %): two in a row act
         confirmed, self.pending = asks is not None and asks == self.pending, asks
@@ -256,8 +262,8 @@ class InterpreterChoice:
             return None
         self.pending = None
         if asks == "change":
-            self.tried = {current: per_step}  # another phase of the run: what was measured before says little
-            self.baseline = per_step
+            self.tried = {current: ratio}  # another phase of the run: what was measured before says little
+            self.profile = shares
             return self._move(self._predicted(costs, remaining, to_start))
         if asks == "back":
             return self._move(set(best))
@@ -273,7 +279,7 @@ class InterpreterChoice:
 
     def _move(self, new: set[str] | None) -> set[str] | None:
         if new is not None:
-            self.own, self.baseline, self.settling = set(new), None, True
+            self.own, self.profile, self.settling = set(new), None, True
         return new
 
 
