@@ -82,17 +82,29 @@ def test_threads_step_self_contained_fmus_at_once(system, tmp_path):
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr
         csv[name] = out.read_bytes()
-        if name != "serial":
-            line = next(ln for ln in proc.stdout.splitlines() if ln.startswith("stepped on"))
-            assert line.startswith("stepped on 2 threads: ") and "warning" not in proc.stderr, line
-            lanes = line.split(": ", 1)[1].removesuffix(" (*: an interpreter of its own)").split("; ")
-            placed = [c for lane in lanes for c in lane.split(", ")]
-            assert sorted(c.rstrip("*") for c in placed) == ["controller", "differentiator", "plant", "reference"]
-            if name == "asked":
-                assert sorted(c for c in placed if c.endswith("*")) == ["differentiator*", "reference*"]
-                assert "as the measured step costs chose" not in proc.stdout
-            else:  # the first choice after the first 200 steps
-                assert "as the measured step costs chose: t = 0.2 s: " in proc.stdout, proc.stdout
+        said = f"{proc.stdout}\n{proc.stderr}"
+        if name == "serial":
+            continue
+        own = {"differentiator", "reference"}
+        if name == "chosen":
+            # the first choice, after 200 steps, always pays here (~1.3 s saved against ~0.2 s to start
+            # two interpreters); the run may undo it later where it measures slower (the second core
+            # busy for a while), so its end is checked against the choice it says it made last
+            moves = [ln for ln in proc.stdout.splitlines() if ln.startswith("interpreters of their own")]
+            assert len(moves) == 1 and ": t = 0.2 s: " in moves[0], said
+            last = moves[0].rsplit("; ", 1)[-1].split(": ", 1)[1]
+            own = set() if last == "none" else set(last.split(", "))
+            if not own:
+                assert "threads would not pay here" in proc.stderr, said
+                continue
+        else:
+            assert "as the measured step costs chose" not in proc.stdout, said
+        line = [ln for ln in proc.stdout.splitlines() if ln.startswith("stepped on")]
+        assert len(line) == 1 and line[0].startswith("stepped on 2 threads: ") and "warning" not in proc.stderr, said
+        lanes = line[0].split(": ", 1)[1].removesuffix(" (*: an interpreter of its own)").split("; ")
+        placed = [c for lane in lanes for c in lane.split(", ")]
+        assert sorted(c.rstrip("*") for c in placed) == ["controller", "differentiator", "plant", "reference"]
+        assert {c.rstrip("*") for c in placed if c.endswith("*")} == own, said
     assert csv["serial"] == csv["chosen"] == csv["asked"]
 
 
@@ -239,12 +251,13 @@ def test_the_run_reviews_its_choice():
     def reviews(c, windows, to_start=free):
         """[(step, choice or None)] of the reviews with these (costs, wall per step) windows; a
         settling review (after the start or a move) measures nothing and is given 1 s a step."""
-        k, out = c.next_review(0), []
+        k, out, own = c.next_review(0), [], set()
         for costs, wall in windows:
             while c.settling:
-                assert c.review(k, costs, 1.0, to_start) is None
+                assert c.review(k, own, costs, 1.0, to_start) is None
                 k = c.next_review(k)
-            out.append((k, c.review(k, costs, wall, to_start)))
+            out.append((k, c.review(k, own, costs, wall, to_start)))
+            own = own if out[-1][1] is None else out[-1][1]  # the move the run makes
             k = c.next_review(k)
         return out
 
@@ -270,8 +283,9 @@ def test_the_run_reviews_its_choice():
     # a run resumed from a checkpoint at step 5000 settles and measures from there
     c = InterpreterChoice(set(hold), 2, 40_000)
     k = c.next_review(5000)
-    assert k == 5000 + WARMUP_STEPS and c.review(k, hold, 1.0, free) is None
-    assert c.next_review(k) == 5000 + CALIBRATION_STEPS and c.review(5200, hold, 81e-6, free) == {"plant", "ctrl"}
+    assert k == 5000 + WARMUP_STEPS and c.review(k, set(), hold, 1.0, free) is None and c.costs == {}
+    assert c.next_review(k) == 5000 + CALIBRATION_STEPS
+    assert c.review(5200, set(), hold, 81e-6, free) == {"plant", "ctrl"} and c.costs == hold  # measured
     # a move must pay back twice what starting its interpreters costs over the steps left
     c = InterpreterChoice(set(hold), 2, 1000)
     assert reviews(c, [(hold, 81e-6)], lambda own: 0.02) == [(CALIBRATION_STEPS, None)]  # 800 x 34 us < 0.04 s

@@ -129,13 +129,10 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         self.isolate = isolate
         #: the components whose FMUs have interpreters of their own now
         self.own: set[str] = set()
-        #: the step costs the choice was last made from ({component: s per step}, as in the host's interpreter)
-        self.costs: dict[str, float] = {}
         #: the step at which the choice is next reviewed (-1: never; ``review``)
         self.review_at = -1
         #: (time, the components with interpreters of their own from then on) of each change of the choice
         self.moves: list[tuple[float, list[str]]] = []
-        self._able: set[str] = set()
         self._choice = None  # the run's ``stepper.InterpreterChoice`` where it chooses
         self.native_wanted = native
         self.native = None
@@ -169,7 +166,7 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         starts with every FMU in the host's interpreter, and ``review`` chooses from the measured
         step costs after ``CALIBRATION_STEPS`` steps and again every ``REVIEW_STEPS``."""
         names = list(execution.simulators)
-        self.own, self.costs, self.moves, self._choice, self.review_at = set(), {}, [], None, -1  # a new run
+        self.own, self.moves, self._choice, self.review_at = set(), [], None, -1  # a new run
         if self.threads == 1:
             return set()
         if self.isolate is not None:
@@ -180,9 +177,9 @@ class JacobiAlgorithm(FixedStepAlgorithm):
             return set(self.own)
         from .stepper import InterpreterChoice, can_isolate
 
-        self._able = {name for name, sim in execution.simulators.items() if can_isolate(sim)}
-        if self._able and self.threads > 1:
-            self._choice = InterpreterChoice(self._able, self.threads, execution.n_steps)
+        able = {name for name, sim in execution.simulators.items() if can_isolate(sim)}
+        if able:
+            self._choice = InterpreterChoice(able, self.threads, execution.n_steps)
             self.review_at = self._choice.next_review(getattr(execution.resume_from, "step", 0))
         return set()
 
@@ -191,14 +188,15 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         where a change pays (``stepper.InterpreterChoice``, from the window's step costs and its wall
         time ``per_step``; ``to_start(s)``: what starting the interpreters set ``s`` lacks would cost,
         s), else None."""
-        from .stepper import CALIBRATION_STEPS
-
-        costs = self.native.window_costs()
-        if k >= CALIBRATION_STEPS:
-            self.costs = costs
-        own = self._choice.review(k, costs, per_step, to_start)
+        own = self._choice.review(k, self.own, self.native.window_costs(), per_step, to_start)
         self.review_at = self._choice.next_review(k)
         return own
+
+    @property
+    def costs(self) -> dict[str, float]:
+        """The step costs of the choice's last measured window ({component: s per step}, as in the
+        host's interpreter); {} where the run does not choose or has measured none."""
+        return self._choice.costs if self._choice is not None else {}
 
     @property
     def parallel(self) -> bool:
@@ -215,7 +213,7 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         refused = [m for sim in self.native.sims for m in sim.log if "no interpreter of its own" in m]
         if self.own and refused:  # glibc's link namespaces ran out, say
             return f"{self.threads} threads change nothing here: {refused[0].split('] ', 1)[-1]}"
-        if self._able and not self.costs and not self.own:
+        if self._choice is not None and not self.costs and not self.own:
             from .stepper import CALIBRATION_STEPS
 
             return (

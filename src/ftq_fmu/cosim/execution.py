@@ -285,15 +285,14 @@ class Execution:
             old = self.simulators[name]
             state = old.serialized_state(t)
             sim = self._parked.pop((name, name in own), None)
+            self._parked[(name, name not in own)] = old  # closed with the run (close twice is a no-op)
             if sim is None:
                 sim = old.copy()
-                self._parked[(name, name not in own)] = old  # closed with the run, should this fail
                 self._instantiate(sim, name in own)
                 self._enter_initialization(sim)
                 sim.exit_initialization_mode(self.t0)
                 started += 1
             else:
-                self._parked[(name, name not in own)] = old
                 sim.route_logs()
             self.simulators[name] = sim
             sim.restore_serialized_state(state, t)

@@ -125,8 +125,7 @@ class Simulator:
         except BaseException:
             shutil.rmtree(dest, ignore_errors=True)
             raise
-        sim = type(self)(self.name, self.fmu_path, self.source_label, extracted=(dest, self.md))
-        return sim
+        return type(self)(self.name, self.fmu_path, self.source_label, extracted=(dest, self.md))
 
     # -- lifecycle -----------------------------------------------------------------------------
     def _record(self, status: int, message: bytes | None) -> None:

@@ -214,7 +214,8 @@ class InterpreterChoice:
     able: set[str]
     threads: int
     n_steps: int
-    own: set[str] = field(default_factory=set)
+    #: the step costs of the last measured window ({component: s per step}, as in the host's interpreter)
+    costs: dict[str, float] = field(default_factory=dict)
     #: each choice's wall time per step over the serial step its costs add up to, in its last window
     tried: dict[frozenset, float] = field(default_factory=dict)
     profile: dict[str, float] | None = None  # each FMU's share of the cost in the choice's first window
@@ -232,13 +233,15 @@ class InterpreterChoice:
             nxt = k + (REVIEW_STEPS if self.tried else CALIBRATION_STEPS - WARMUP_STEPS)
         return nxt if nxt < self.n_steps else -1
 
-    def review(self, k: int, costs: dict[str, float], per_step: float, to_start) -> set[str] | None:
-        """The choice from step ``k`` on, if it changes (else None): ``costs`` the window's s per step
-        per FMU (as in the host's interpreter), ``per_step`` its wall time per step."""
+    def review(self, k: int, own: set[str], costs: dict[str, float], per_step: float, to_start) -> set[str] | None:
+        """The choice from step ``k`` on, if it changes (else None): ``own`` the FMUs with interpreters
+        of their own now, ``costs`` the window's s per step per FMU (as in the host's interpreter),
+        ``per_step`` its wall time per step."""
         if self.settling:
             self.settling = False
             return None  # the warm-up: not a window to measure
-        current = frozenset(self.own)
+        self.costs = costs
+        current = frozenset(own)
         remaining = self.n_steps - k
         asks = None  # what this window asks for: made again from its costs ("change"), or a tried one back
         total = sum(costs.values()) or 1.0
@@ -264,22 +267,22 @@ class InterpreterChoice:
         if asks == "change":
             self.tried = {current: ratio}  # another phase of the run: what was measured before says little
             self.profile = shares
-            return self._move(self._predicted(costs, remaining, to_start))
+            return self._move(self._predicted(own, costs, remaining, to_start))
         if asks == "back":
             return self._move(set(best))
-        if len(self.tried) == 1 and not self.own:  # the first choice (serial still, while no move pays)
-            return self._move(self._predicted(costs, remaining, to_start))
+        if len(self.tried) == 1 and not own:  # the first choice (serial still, while no move pays)
+            return self._move(self._predicted(own, costs, remaining, to_start))
         return None
 
-    def _predicted(self, costs, remaining: int, to_start) -> set[str] | None:
-        new = worth_moving(costs, self.able, self.own, self.threads, remaining, to_start)
+    def _predicted(self, own, costs, remaining: int, to_start) -> set[str] | None:
+        new = worth_moving(costs, self.able, set(own), self.threads, remaining, to_start)
         if new is not None and frozenset(new) in self.tried:
             return None  # measured in this phase already, and not faster
         return new
 
     def _move(self, new: set[str] | None) -> set[str] | None:
         if new is not None:
-            self.own, self.profile, self.settling = set(new), None, True
+            self.profile, self.settling = None, True
         return new
 
 

@@ -111,8 +111,14 @@ def _inv_sqrt(P: np.ndarray) -> np.ndarray:
     return V @ np.diag(w**-0.5) @ V.T
 
 
+def _whitened(S: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """S X S, symmetrised (X in coordinates where the unit P-ellipsoid is the unit sphere, S = P^-1/2)."""
+    Y = S @ X @ S
+    return 0.5 * (Y + np.swapaxes(Y, -1, -2))
+
+
 def slice_margins(chain: Chain, P, L, alpha, piece: int, lam, gam, newton: int = 100) -> np.ndarray:
-    """Exact margin on each slice: -max e^T M(lam, gam) e over {e^T P e = 1, e_1 = lam} (DERIVATION.md, Sec. 3).
+    """Exact margin on each slice: -max e^T M(lam, gam) e over {e^T P e = 1, e_1 = lam} (DERIVATION.md, Secs. 3, 6).
 
     Positive means e^T M e < 0 on the slice (the ILF decreases at least at rate alpha there).  In
     v = P^1/2 e the slice is {|v| = 1, c.v = lam} with c = P^-1/2 C^T (|c| = lambda_max(P)), so
@@ -125,8 +131,7 @@ def slice_margins(chain: Chain, P, L, alpha, piece: int, lam, gam, newton: int =
     """
     M, _ = slice_matrices(chain, P, L, alpha, piece, lam, gam)
     S = _inv_sqrt(P)
-    Mn = S @ M @ S
-    Mn = 0.5 * (Mn + np.swapaxes(Mn, -1, -2))
+    Mn = _whitened(S, M)
     c = S @ chain.C[0]
     kappa = float(np.linalg.norm(c))
     Q = np.linalg.svd((c / kappa)[None, :])[2]  # an orthonormal basis: Q[0] = +-c/|c|, Q[1:] orthogonal to it
@@ -170,8 +175,7 @@ def sprocedure_margins(chain: Chain, P, L, alpha, piece: int, lam, gam, iters: i
     """
     M, N = slice_matrices(chain, P, L, alpha, piece, lam, gam)
     S = _inv_sqrt(P)
-    Mn, Nn = S @ M @ S, S @ N @ S
-    Mn, Nn = 0.5 * (Mn + np.swapaxes(Mn, -1, -2)), 0.5 * (Nn + np.swapaxes(Nn, -1, -2))
+    Mn, Nn = _whitened(S, M), _whitened(S, N)
 
     def f(u):
         return np.linalg.eigvalsh(Mn + np.sinh(u)[..., None, None] * Nn)[..., -1]
