@@ -315,11 +315,17 @@ def test_two_sweeps_on_one_folder_do_not_run_a_case_twice(archive, tmp_path):
     out = tmp_path / "out"
     spec = _spec(tmp_path, archive, "[1, 2, 3, 4]", stop=3.0)
     first = subprocess.Popen([*SWEEP, str(spec), "--out", str(out), "--quiet", "--no-plot"], stderr=subprocess.PIPE)
-    wait_for(lambda: (out / ".sweep.lock").exists(), what="the first sweep's lock")
-    time.sleep(0.5)
-    second = subprocess.run([*SWEEP, str(spec), "--out", str(out), "--quiet", "--no-plot"], capture_output=True)
+    lock = out / ".sweep.lock"
+    wait_for(lambda: lock.exists() and b"pid" in lock.read_bytes(), what="the first sweep's lock")
+    # the first sweep is held (it keeps its lock) while the second tries: on a fast machine it could
+    # otherwise finish all four cases before the second has imported, and the race would not be tested
+    first.send_signal(signal.SIGSTOP)
+    try:
+        second = subprocess.run([*SWEEP, str(spec), "--out", str(out), "--quiet", "--no-plot"], capture_output=True)
+    finally:
+        first.send_signal(signal.SIGCONT)
     assert second.returncode == 4, second.stderr
-    assert b"is being written by another sweep (pid" in second.stderr
+    assert f"is being written by another sweep (pid {first.pid})".encode() in second.stderr
     assert first.wait(timeout=300) == 0
     rows = csv_rows(out / "metrics.csv")[1:]
     assert sorted(r[0] for r in rows) == ["c0000", "c0001", "c0002", "c0003"]  # each case once

@@ -92,7 +92,8 @@ def test_threads_step_self_contained_fmus_at_once(system, tmp_path):
             # busy for a while), so its end is checked against the choice it says it made last
             moves = [ln for ln in proc.stdout.splitlines() if ln.startswith("interpreters of their own")]
             assert len(moves) == 1 and ": t = 0.2 s: " in moves[0], said
-            last = moves[0].rsplit("; ", 1)[-1].split(": ", 1)[1]
+            changes = moves[0].split(" chose: ", 1)[1].split("; ")  # "t = 0.2 s: a, b; t = 4.3 s: c"
+            last = changes[-1].split(": ", 1)[1]
             own = set() if last == "none" else set(last.split(", "))
             if not own:
                 assert "threads would not pay here" in proc.stderr, said
