@@ -246,6 +246,7 @@ class _Search:
         self.t0 = time.perf_counter()
         self.points = _grid(chain, n_start)
         self.iterations: list[dict] = []
+        self.failed: set[float] = set()  # omegas not certified: on a later round's grid (a superset) they fail again
 
     def passes(self, L, P, grid) -> float:
         """The exchange step: where the check fails, its worst points join the solve grid."""
@@ -277,9 +278,15 @@ class _Search:
         return None
 
     def certified(self, w, label):
-        """(omega, L, P) when the pole-placement member at omega is certified, else None."""
+        """(omega, L, P) when the pole-placement member at omega is certified, else None.  An omega
+        that failed before is not tried again: the solve grid only grows (more constraints)."""
+        if w in self.failed:
+            self.say(f"m={self.chain.m} {label} omega {w:.4g}: not certified on a smaller grid before")
+            return None
         L, P = initial_guess(self.chain, omega=w)
         P = self.certify(L, P, f"{label} omega {w:.4g} ({len(self.points)} points)")
+        if P is None:
+            self.failed.add(w)
         return None if P is None else (w, L, P)
 
     def floor(self, omegas, start: int, refine: int, label: str):
