@@ -12,7 +12,7 @@ from ftq_fmu.core.differentiator import homogeneity_exponents, injection, settli
 from ftq_fmu.ssp.reader import read_ssv
 from ftq_fmu.systems import SSP_DIR
 from ftq_fmu.tuning import certificate
-from ftq_fmu.tuning.lmi import Chain, lambda_max, limit_margins, slice_margins, sprocedure_margins
+from ftq_fmu.tuning.lmi import Chain, lambda_max, limit_margins, scale, slice_margins, sprocedure_margins
 from ftq_fmu.tuning.noise import simulated_top_estimate_noise
 from ftq_fmu.tuning.tuner import TuningError, check_gammas, dense_check, tune
 
@@ -257,3 +257,48 @@ def test_slice_margin_tends_to_the_limit_margin(m):
     for piece, limit in zip((0, 1), limit_margins(chain, P, alpha), strict=True):
         got = slice_margins(chain, P, L, alpha, piece, 1e-24 * lambda_max(P), np.array([0.0, 1e-12, 0.5, 1.0]))
         np.testing.assert_allclose(got, limit, rtol=1e-9)
+
+
+@pytest.mark.parametrize("m", [4, 2])
+def test_the_multiplier_step_finds_the_exact_slice_margin(m):
+    """Step A (the LMI in the multipliers tau and t, assembled sparse: each block names its two
+    variables) maximises t; by the lossless S-lemma its optimum is the smallest exact slice margin
+    on the grid, which ``slice_margins`` computes with no solver.  The same blocks written out dense
+    give Clarabel the same matrix and the same answer."""
+    from ftq_fmu.tuning.lmi import slice_matrices
+    from ftq_fmu.tuning.sdp import LmiProblem
+    from ftq_fmu.tuning.tuner import _grid, _Solver
+
+    chain, P, L, alpha = _stored(m)
+    L, P = scale(L, P, 1.0 / alpha)  # at the search's scale alpha0 = 1 (entries ~1, not ~1e8)
+    alpha = 1.0
+    # not the tip (lambda = lambda_max, a single point: tau -> +inf) and not lambda -> 0 (tau -> -inf):
+    # where the best tau is unbounded, Clarabel stops at a finite one that meets its tolerances, and
+    # its t is off (0.6 % low here with lambda down to 1e-6 lambda_max; at alpha = 40, with entries of
+    # 1e8, twice the exact margin); the tuner never relies on it: it certifies by ``dense_check``
+    points = [pt for pt in _grid(chain, 6, lam_lo=1e-3) if pt[1] < 1.0]
+    sol = _Solver(chain, alpha, points, lambda_max(P))
+    cap = 1e6  # above every margin: the smallest margin binds
+    taus, t = sol.step_multipliers(P, L, t_cap=cap)
+    exact = min(
+        float(slice_margins(chain, P, L, alpha, piece, np.array([lam]), np.array([gam]))[0])
+        for piece, lam, gam in sol.points
+    )
+    assert t == pytest.approx(exact, rel=1e-6)
+    n = len(sol.points)
+    sparse_, dense = LmiProblem(n + 1), LmiProblem(n + 1)
+    for j, (piece, lam, gam) in enumerate(sol.points):
+        M, N = slice_matrices(chain, P, L, alpha, piece, lam, gam)
+        sparse_.nsd(M, np.array([N, P]), at=[j, n])
+        F = np.zeros((n + 1, chain.m, chain.m))
+        F[j], F[-1] = N, P
+        dense.nsd(M, F)
+    for prob in (sparse_, dense):
+        prob.le(np.eye(n + 1)[-1], cap)
+    A_s, b_s, _ = sparse_._constraints()
+    A_d, b_d, _ = dense._constraints()
+    assert (A_s != A_d).nnz == 0 and np.array_equal(b_s, b_d)
+    x_s, x_d = sparse_.solve(-np.eye(n + 1)[-1]), dense.solve(-np.eye(n + 1)[-1])
+    assert np.array_equal(x_s[0], x_d[0]) and x_s[0][-1] == pytest.approx(exact, rel=1e-6)
+    with pytest.raises(ValueError, match="2 coefficient matrices for 1 variables"):
+        sparse_.nsd(M, np.array([N, P]), at=[0])

@@ -76,6 +76,12 @@ def _grid(chain: Chain, n: int, lam_lo: float = 1e-6) -> list[tuple[int, float, 
     return [(p, float(lam), float(g)) for p in PIECES for lam in lams for g in gamma_points(chain, n)]
 
 
+# Clarabel's gap and feasibility tolerances for the search's solves (its default is 1e-8): every
+# candidate is certified by the exact slice margins of ``dense_check``, never by a solver's answer,
+# so the search needs no more; at 1e-7 each solve takes ~2 fewer of its ~21 iterations
+SOLVE_TOL = 1e-7
+
+
 def _sym(M):
     return (M + M.T) / 2
 
@@ -93,19 +99,33 @@ class _Solver:
         self.chain, self.alpha, self.lam_hi = chain, alpha, lam_hi
         self.points = [(p, rel * lam_hi, gam) for p, rel, gam in points]
 
+    def _per_point(self, fn) -> np.ndarray:
+        """fn(piece, lam, gam) (the points on axis -3) evaluated for each piece at once, in the points' order."""
+        pieces = np.array([p for p, _, _ in self.points])
+        lam = np.array([lam for _, lam, _ in self.points])
+        gam = np.array([gam for _, _, gam in self.points])
+        out = None
+        for piece in PIECES:
+            at = np.flatnonzero(pieces == piece)
+            if len(at):
+                val = fn(piece, lam[at], gam[at])
+                if out is None:
+                    out = np.empty(val.shape[:-3] + (len(self.points),) + val.shape[-2:])
+                out[..., at, :, :] = val
+        return out
+
     def step_multipliers(self, P, L, t_cap: float):
         """(A) P and L fixed: the multipliers tau and the margin t (maximised up to t_cap).
         Variables x = [tau (points), t]; returns (tau, t) or (None, -inf)."""
-        m, n = self.chain.m, len(self.points)
+        n = len(self.points)
+        ch, alpha = self.chain, self.alpha
+        M, N = self._per_point(lambda piece, lam, gam: np.stack(slice_matrices(ch, P, L, alpha, piece, lam, gam)))
         prob = LmiProblem(n + 1)
-        for j, (piece, lam, gam) in enumerate(self.points):
-            M, N = slice_matrices(self.chain, P, L, self.alpha, piece, lam, gam)
-            F = np.zeros((n + 1, m, m))
-            F[j], F[-1] = N, P
-            prob.nsd(M, F)
+        at = np.stack([np.arange(n), np.full(n, n)], axis=1)  # each point's block is in tau_j and t only
+        prob.nsd(M, np.stack([N, np.broadcast_to(P, N.shape)], axis=1), at)
         last = np.eye(n + 1)[-1]
         prob.le(last, t_cap)
-        x, _ = prob.solve(-last)
+        x, _ = prob.solve(-last, tol=SOLVE_TOL)
         if x is None:
             return None, -np.inf
         return x[:n], float(x[-1])
@@ -126,23 +146,18 @@ class _Solver:
             f0 = fn(zero)
             return f0, np.concatenate([np.array([fn(E) - f0 for E in basis]), ref[None]])
 
-        # the slice LMIs M + tau N, affine in P, for every point and basis matrix at once (broadcast),
-        # added in the points' order
-        blocks = {}
-        for piece in PIECES:
-            at = [j for j, p in enumerate(self.points) if p[0] == piece]
-            if not at:
-                continue
-            lam = np.array([self.points[j][1] for j in at])
-            gam = np.array([self.points[j][2] for j in at])
-            tau = np.array([taus[j] for j in at])[:, None, None]
+        # the slice LMIs M + tau N, affine in P, for every point and basis matrix at once (broadcast)
+        tau = np.asarray(taus)[:, None, None]
+
+        def slices(piece, lam, gam):  # (1 + basis, M or N, points, m, m): at P = 0, then at each basis matrix
             M0, N0 = slice_matrices(ch, zero, L, self.alpha, piece, lam, gam)
-            f0 = M0 + tau * N0  # (points, m, m)
             M, N = slice_matrices(ch, basis[:, None], L, self.alpha, piece, lam, gam)
-            Fk = (M + tau * N) - f0  # (basis, points, m, m)
-            blocks.update({j: (f0[i], np.concatenate([Fk[:, i], P_prev[None]])) for i, j in enumerate(at)})
-        for j in range(len(self.points)):
-            prob.nsd(*blocks[j])
+            return np.stack([np.concatenate([M0[None], M]), np.concatenate([N0[None], N])], axis=1)
+
+        MN = self._per_point(slices)
+        f0 = MN[0, 0] + tau * MN[0, 1]  # (points, m, m)
+        Fk = MN[1:, 0] + tau * MN[1:, 1] - f0  # (basis, points, m, m)
+        prob.nsd(f0, np.concatenate([np.moveaxis(Fk, 0, 1), np.broadcast_to(P_prev, (len(f0), 1, m, m))], axis=1))
         E = np.eye(m)[:, 1:]
         for piece in PIECES:
             prob.nsd(*affine(lambda P, piece=piece: limit_matrix(ch, P, self.alpha, piece), E.T @ P_prev @ E))
@@ -151,7 +166,7 @@ class _Solver:
         prob.nsd(*affine(lambda P: ch.CC / self.lam_hi**2 - P, zero))
         prob.eq(np.append([np.trace(Ek) for Ek in basis], 0.0), float(np.trace(P_prev)))
         prob.le(np.eye(nv)[-1], 10.0)
-        x, _ = prob.solve(-np.eye(nv)[-1])
+        x, _ = prob.solve(-np.eye(nv)[-1], tol=SOLVE_TOL)
         if x is None:
             return None, -np.inf
         P = np.zeros((m, m))
