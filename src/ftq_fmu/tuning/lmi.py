@@ -147,20 +147,28 @@ def slice_margins(chain: Chain, P, L, alpha, piece: int, lam, gam, newton: int =
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         lo = np.where(r > 0, np.sqrt(h2[..., -1]) / r, 0.0)  # the root delta = sigma - b_top lies in [lo, hi]
         hi = np.where(r > 0, np.sqrt(h2.sum(axis=-1)) / r, 0.0)
-        delta = lo
+        # Newton on psi = 1/|y| - 1/r (psi' = -phi' / (2 phi^1.5)), bisection where it leaves [lo, hi];
+        # each point stops where its step is below 1e-12 of delta (the value is stationary in delta at
+        # the root: its error is second order), and the later steps run on the points still moving
+        shape = h2.shape[:-1]  # the points (lambda and gamma broadcast)
+        act = np.flatnonzero(np.broadcast_to(r > 0, shape))
+        delta, lo, hi, rf, r2f = (np.broadcast_to(v, shape).flatten() for v in (lo, lo, hi, r, r2))  # copies
+        h2f, df, livef = (v.reshape(-1, v.shape[-1]) for v in (h2, d, live))
         for _ in range(newton):
-            q = np.where(live, h2 / (delta[..., None] + d) ** 2, 0.0)
+            if not len(act):
+                break
+            x, hh, dd, lv = delta[act], h2f[act], df[act], livef[act]
+            q = np.where(lv, hh / (x[:, None] + dd) ** 2, 0.0)
             phi = q.sum(axis=-1)  # |y|^2, decreasing in delta
-            left = phi > r2
-            lo, hi = np.where(left, delta, lo), np.where(left, hi, delta)
-            dphi = -2.0 * np.where(live, q / (delta[..., None] + d), 0.0).sum(axis=-1)
-            # Newton on psi = 1/|y| - 1/r (psi' = -phi' / (2 phi^1.5)); bisection where it leaves [lo, hi]
-            new = delta + (phi**-0.5 - 1.0 / r) * 2.0 * phi**1.5 / dphi
-            new = np.where((new >= lo) & (new <= hi), new, 0.5 * (lo + hi))
-            new = np.where(r > 0, new, 0.0)
-            if np.all(np.abs(new - delta) <= 1e-12 * np.abs(new)):
-                break  # the value is stationary in delta at the root: its error is second order
-            delta = new
+            left = phi > r2f[act]
+            lo[act], hi[act] = np.where(left, x, lo[act]), np.where(left, hi[act], x)
+            dphi = -2.0 * np.where(lv, q / (x[:, None] + dd), 0.0).sum(axis=-1)
+            new = x + (phi**-0.5 - 1.0 / rf[act]) * 2.0 * phi**1.5 / dphi
+            new = np.where((new >= lo[act]) & (new <= hi[act]), new, 0.5 * (lo[act] + hi[act]))
+            moving = ~(np.abs(new - x) <= 1e-12 * np.abs(new))
+            delta[act[moving]] = new[moving]
+            act = act[moving]
+        delta = np.where(r > 0, delta.reshape(shape), 0.0)
         tail = np.where(live, h2 / (delta[..., None] + d), 0.0).sum(axis=-1)
     top = a * a * mu + (b[..., -1] + delta) * r2 + tail
     return -top
