@@ -261,7 +261,7 @@ class _Search:
         self.t0 = time.perf_counter()
         self.points = _grid(chain, n_start)
         self.iterations: list[dict] = []
-        self.failed: set[float] = set()  # omegas not certified: on a later round's grid (a superset) they fail again
+        self.failed: set[float] = set()  # omegas not certified; a later round's grid only adds constraints
 
     def passes(self, L, P, grid) -> float:
         """The exchange step: where the check fails, its worst points join the solve grid."""
@@ -294,7 +294,8 @@ class _Search:
 
     def certified(self, w, label):
         """(omega, L, P) when the pole-placement member at omega is certified, else None.  An omega
-        that failed before is not tried again: the solve grid only grows (more constraints)."""
+        that failed is not tried again in a later round: its grid only adds constraints, so the
+        omega could only be harder (the search's rule; the certificate is the dense check's)."""
         if w in self.failed:
             self.say(f"m={self.chain.m} {label} omega {w:.4g}: not certified on a smaller grid before")
             return None
