@@ -241,10 +241,9 @@ def test_the_choice_of_interpreters_of_their_own():
 
 def test_the_run_reviews_its_choice():
     """``InterpreterChoice``: the first choice after the warm-up, a choice measured slower than one
-    tried before is undone, costs whose shares have changed make the choice again, a choice the
-    costs predict shorter is tried, and the steps just after a move (new interpreters warming up)
-    are not measured."""
-    from ftq_fmu.cosim.stepper import CALIBRATION_STEPS, REVIEW_STEPS, WARMUP_STEPS, InterpreterChoice, worth_moving
+    tried before is undone, costs whose shares have changed make the choice again, and the steps
+    just after a move (new interpreters warming up) are not measured."""
+    from ftq_fmu.cosim.stepper import CALIBRATION_STEPS, REVIEW_STEPS, WARMUP_STEPS, InterpreterChoice
 
     free = lambda own: 0.0  # noqa: E731
     hold = {"ref": 10e-6, "plant": 23e-6, "diff": 33e-6, "ctrl": 15e-6}  # the controller in its hover hold
@@ -291,19 +290,6 @@ def test_the_run_reviews_its_choice():
     # a move must pay back twice what starting its interpreters costs over the steps left
     c = InterpreterChoice(set(hold), 2, 1000)
     assert reviews(c, [(hold, 81e-6)], lambda own: 0.02) == [(CALIBRATION_STEPS, None)]  # 800 x 34 us < 0.04 s
-    # a choice the costs predict shorter, by less than a move asks of a prediction (7 %), is tried once
-    # (the predictions are rough); measured slower, it is undone and not tried again
-    late = {"ref": 9e-6, "plant": 23e-6, "diff": 25e-6, "ctrl": 33e-6}
-    c = InterpreterChoice(set(late), 2, 40_000)
-    assert worth_moving(late, set(late), {"diff", "ref"}, 2, 40_000, free) is None  # 52.1 against 56 us
-    c.settling, c.profile = False, {n: v / sum(late.values()) for n, v in late.items()}
-    now = {"diff", "ref"}
-    assert c.review(5400, now, late, 66e-6, free) is None and c.pending == "try ctrl, ref"
-    assert c.review(6400, now, late, 66e-6, free) == {"ctrl", "ref"}
-    got = [c.review(k, {"ctrl", "ref"}, late, wall, free) for k, wall in ((6500, 1.0), (7500, 80e-6), (8500, 80e-6))]
-    assert got == [None, None, {"diff", "ref"}]  # settling, then 0.89 against 0.73 twice: back
-    stays = [c.review(k, now, late, wall, free) for k, wall in ((8600, 1.0), (9600, 66e-6), (10600, 66e-6))]
-    assert stays == [None] * 3
 
 
 def test_moves_between_interpreters_during_a_run_keep_the_results(system):

@@ -259,10 +259,6 @@ class InterpreterChoice:
             if best != current and self.tried[best] < (1 - MOVE_GAIN) * ratio:
                 if (ratio - self.tried[best]) * total * remaining > 2 * to_start(set(best)):
                     asks = "back"
-        first = len(self.tried) == 1 and not own  # serial still: the first choice is made below
-        trial = None if asks is not None or first else self._trial(own, costs, remaining, to_start)
-        if trial is not None:
-            asks = "try " + ", ".join(sorted(trial))
         # one window that asks may be noise (this machine's windows vary by 10-50 %): two in a row act
         confirmed, self.pending = asks is not None and asks == self.pending, asks
         if asks is not None and not confirmed:
@@ -274,25 +270,9 @@ class InterpreterChoice:
             return self._move(self._predicted(own, costs, remaining, to_start))
         if asks == "back":
             return self._move(set(best))
-        if trial is not None:
-            return self._move(trial)
-        if first:  # the first choice (serial still, while no move pays)
+        if len(self.tried) == 1 and not own:  # the first choice (serial still, while no move pays)
             return self._move(self._predicted(own, costs, remaining, to_start))
         return None
-
-    def _trial(self, own, costs, remaining: int, to_start) -> set[str] | None:
-        """The choice this window's costs predict shortest, where it is not the current one, was not
-        measured in this phase, and would pay back twice its move if it measured ``MOVE_GAIN`` faster
-        (what a choice must measure to be kept over another): the costs predict a step within ~20 %
-        only (a choice of two FMUs that predicted 51 against 55 us measured 56 against 66), so the
-        measurement decides, and a trial measured slower is taken back ("back")."""
-        best = choose_isolated(costs, self.able, self.threads)
-        if best == set(own) or frozenset(best) in self.tried:
-            return None
-        now, then = predicted_step(costs, own, self.threads), predicted_step(costs, best, self.threads)
-        if then >= now or MOVE_GAIN * now * remaining <= 2 * to_start(best):
-            return None
-        return best
 
     def _predicted(self, own, costs, remaining: int, to_start) -> set[str] | None:
         new = worth_moving(costs, self.able, set(own), self.threads, remaining, to_start)
