@@ -269,11 +269,11 @@ def _run_main(argv, host: Host) -> int:
             own = set(res.own_interpreters or [])
             lanes = "; ".join(", ".join(c + ("*" if c in own else "") for c in cs) for _, cs in sorted(by_lane.items()))
             print(f"stepped on {len(by_lane)} threads: {lanes} (*: an interpreter of its own)")
-            if res.moves:
-                changes = "; ".join(f"t = {t:g} s: {', '.join(own) or 'none'}" for t, own in res.moves)
-                print(f"interpreters of their own, as the measured step costs chose: {changes}")
         elif res.lanes:
             print(f"warning: {res.lanes}", file=sys.stderr)
+        if res.moves:  # also where the run went back to one lane (a move measured slower)
+            changes = "; ".join(f"t = {t:g} s: {', '.join(own) or 'none'}" for t, own in res.moves)
+            print(f"interpreters of their own, as the measured step costs chose: {changes}")
         if res.stopped_by:
             print(f"stopped at t = {res.end_time:.9g} s: FMU '{res.stopped_by}' asked to terminate the simulation")
         for line in host.summary(res):
