@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from performance import baseline_tree  # noqa: E402
 
 #: run in a child (this master or the baseline's, by PYTHONPATH): the best stepping time of 40 s
 STEPPING = """
@@ -61,17 +63,12 @@ def main() -> None:
     from ftq_fmu.systems import build_system
 
     archive = build_system("system")
-    with tempfile.TemporaryDirectory(prefix="ftq_baseline_") as tmp:
-        base = Path(tmp) / "baseline"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "-q", "--detach", str(base), a.baseline], check=True)
-        try:
-            ours, theirs, multi = [], [], []
-            for _ in range(a.repeat):  # alternating: the machine is noisy
-                ours.append(stepping(ROOT / "src", archive, a.stop))
-                theirs.append(stepping(base / "src", archive, a.stop))
-                multi.append(stepping(ROOT / "src", archive, a.stop, {"controller": 5e-3}))
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)], check=True)
+    with baseline_tree(a.baseline) as base:
+        ours, theirs, multi = [], [], []
+        for _ in range(a.repeat):  # alternating: the machine is noisy
+            ours.append(stepping(ROOT / "src", archive, a.stop))
+            theirs.append(stepping(base / "src", archive, a.stop))
+            multi.append(stepping(ROOT / "src", archive, a.stop, {"controller": 5e-3}))
     n = round(a.stop / 1e-3)
     o, t, m = min(ours), min(theirs), min(multi)
     print(

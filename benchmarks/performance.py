@@ -18,6 +18,7 @@ run are what to compare.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import subprocess
 import sys
 import tempfile
@@ -54,6 +55,20 @@ class {cls}(Fmi2Slave):
     def do_step(self, t, h):
         return True
 '''
+
+
+@contextlib.contextmanager
+def baseline_tree(rev: str):
+    """The repository at git revision ``rev``, checked out into a temporary worktree (removed after):
+    what the benchmarks that time a baseline in the same run run it from (``tree / "src"``)."""
+    root = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory(prefix="ftq_baseline_") as tmp:
+        tree = Path(tmp) / "baseline"
+        subprocess.run(["git", "-C", str(root), "worktree", "add", "-q", "--detach", str(tree), rev], check=True)
+        try:
+            yield tree
+        finally:
+            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], check=False)
 
 
 def build_null_system(ssp: Path, dest: Path) -> Path:

@@ -9,14 +9,17 @@ Each timing runs in a fresh interpreter, so neither version warms the other's ca
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import statistics
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "benchmarks"))
+from performance import baseline_tree  # noqa: E402
+
 TARGETS = {4: 15.0, 2: 30.0}
 
 ONE = """
@@ -41,35 +44,28 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1, help="timings per version (the median is printed)")
     ap.add_argument("--m", type=int, action="append", choices=(4, 2), help="chain lengths (default: 4 and 2)")
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
+    with contextlib.ExitStack() as stack:
         versions = {"this": REPO / "src"}
         if args.baseline:
-            tree = Path(tmp) / "baseline"
-            add = ["git", "-C", str(REPO), "worktree", "add", "-q", "--detach", str(tree), args.baseline]
-            subprocess.run(add, check=True)
-            versions[args.baseline] = tree / "src"
-        try:
-            for m in args.m or (4, 2):
-                runs: dict[str, list[dict]] = {name: [] for name in versions}
-                for _ in range(args.repeat):
-                    for name, src in versions.items():  # alternating: a slow minute hits both
-                        runs[name].append(timed(src, m))
-                walls = {name: statistics.median(r["wall"] for r in rs) for name, rs in runs.items()}
-                for name, rs in runs.items():
-                    r = rs[-1]
-                    spread = ", ".join(f"{x['wall']:.1f}" for x in rs)
-                    print(
-                        f"m={m} {name}: {walls[name]:6.1f} s wall (runs: {spread}; target <= {TARGETS[m]:.0f} s, "
-                        f"ratio {walls[name] / TARGETS[m]:4.2f}); {r['points']} solve points, check grid "
-                        f"{r['check']} x2 pieces; check margin {r['margin']:.3g}; omega {r['omega']:.6g}; "
-                        f"L = {[float(f'{v:.4g}') for v in r['L']]}; noise: RMS of the top estimate "
-                        f"{r['noise_rms']:.4g}" + (" (target <= 110 m/s^3)" if m == 4 else "")
-                    )
-                if args.baseline:
-                    print(f"m={m} this / {args.baseline}: {walls['this'] / walls[args.baseline]:.2f}")
-        finally:
+            versions[args.baseline] = stack.enter_context(baseline_tree(args.baseline)) / "src"
+        for m in args.m or (4, 2):
+            runs: dict[str, list[dict]] = {name: [] for name in versions}
+            for _ in range(args.repeat):
+                for name, src in versions.items():  # alternating: a slow minute hits both
+                    runs[name].append(timed(src, m))
+            walls = {name: statistics.median(r["wall"] for r in rs) for name, rs in runs.items()}
+            for name, rs in runs.items():
+                r = rs[-1]
+                spread = ", ".join(f"{x['wall']:.1f}" for x in rs)
+                print(
+                    f"m={m} {name}: {walls[name]:6.1f} s wall (runs: {spread}; target <= {TARGETS[m]:.0f} s, "
+                    f"ratio {walls[name] / TARGETS[m]:4.2f}); {r['points']} solve points, check grid "
+                    f"{r['check']} x2 pieces; check margin {r['margin']:.3g}; omega {r['omega']:.6g}; "
+                    f"L = {[float(f'{v:.4g}') for v in r['L']]}; noise: RMS of the top estimate "
+                    f"{r['noise_rms']:.4g}" + (" (target <= 110 m/s^3)" if m == 4 else "")
+                )
             if args.baseline:
-                subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)], check=False)
+                print(f"m={m} this / {args.baseline}: {walls['this'] / walls[args.baseline]:.2f}")
 
 
 if __name__ == "__main__":

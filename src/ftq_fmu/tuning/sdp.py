@@ -50,7 +50,8 @@ class LmiProblem:
         if F0.ndim == 2:
             F0, F = F0[None], F[None]
         at = np.arange(self.nvar) if at is None else np.asarray(at, dtype=int)
-        at = np.broadcast_to(at, F.shape[:2]) if at.ndim == 1 and at.shape[0] == F.shape[1] else at
+        if at.ndim == 1:  # the same variables for every block
+            at = np.broadcast_to(at, (F.shape[0], len(at)))
         if at.shape != F.shape[:2]:
             raise ValueError(f"{F.shape[1]} coefficient matrices for {at.shape[-1]} variables")
         self.blocks.append((0.5 * (F0 + np.swapaxes(F0, -1, -2)), at, 0.5 * (F + np.swapaxes(F, -1, -2))))

@@ -98,17 +98,15 @@ class _Solver:
         """``points``: (piece, lambda / lam_hi, gamma) triples; the lambdas follow the tip lam_hi."""
         self.chain, self.alpha, self.lam_hi = chain, alpha, lam_hi
         self.points = [(p, rel * lam_hi, gam) for p, rel, gam in points]
+        self._pieces, self._lam, self._gam = (np.array(column) for column in zip(*self.points))
 
     def _per_point(self, fn) -> np.ndarray:
         """fn(piece, lam, gam) (the points on axis -3) evaluated for each piece at once, in the points' order."""
-        pieces = np.array([p for p, _, _ in self.points])
-        lam = np.array([lam for _, lam, _ in self.points])
-        gam = np.array([gam for _, _, gam in self.points])
         out = None
         for piece in PIECES:
-            at = np.flatnonzero(pieces == piece)
+            at = np.flatnonzero(self._pieces == piece)
             if len(at):
-                val = fn(piece, lam[at], gam[at])
+                val = fn(piece, self._lam[at], self._gam[at])
                 if out is None:
                     out = np.empty(val.shape[:-3] + (len(self.points),) + val.shape[-2:])
                 out[..., at, :, :] = val
