@@ -17,6 +17,10 @@ import sys
 OLDEST_PYTHON = (3, 10)
 #: the FMU's start values, under resources/: written by the build (fmu/build.py), read by the slave
 START_VALUES_FILE = "ftq_start_values.json"
+#: the FMU's interface under resources/ (GUID, each variable's value reference, type, causality,
+#: variability, size): written by the build (fmu/model_description.py), read by the native loader's
+#: checks (native/ftq_guard.h) and by the slave (the GUID its FMU states carry)
+INTERFACE_FILE = "ftq_interface.txt"
 
 if sys.version_info < OLDEST_PYTHON:
     _message = (

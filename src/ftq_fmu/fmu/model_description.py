@@ -9,6 +9,8 @@
   (``toolchain.compile_native``), which runs the FMU where its host has no Python.
 - **Carried interpreter** (``vendoring.carried_files``): under ``resources/python``; the FMU then says
   ``needsExecutionTool="false"``.
+- **Interface** (``resources/ftq_interface.txt``, ``interface_text``): the GUID and each variable's value
+  reference, type, causality, variability and size, which the native loader checks every call against.
 - **Documentation**: ``documentation/index.html`` (``documentation.py``).
 """
 
@@ -20,7 +22,7 @@ import uuid
 import zipfile
 from pathlib import Path
 
-from ._runtime import START_VALUES_FILE  # read by slave_base.py inside the FMU
+from ._runtime import INTERFACE_FILE, START_VALUES_FILE  # read inside the FMU
 from .catalog import FmuBuildError
 from .toolchain import runtime_requirements
 
@@ -121,6 +123,25 @@ def _set_starts(root, values: dict, label: str) -> dict:
     return starts
 
 
+def interface_text(root) -> str:
+    """``resources/ftq_interface.txt`` of the model description ``root``: the first line
+    ``ftq-fmu interface 1``, then ``guid <GUID or instantiation token>``, then one line
+    ``var <value reference> <type> <causality> <variability> <number of values>`` per variable, in
+    FMI's own words (FMI 3.0: an array's size is the product of its dimensions)."""
+    fmi3 = is_fmi3(root)
+    lines = ["ftq-fmu interface 1", f"guid {root.get('instantiationToken' if fmi3 else 'guid')}"]
+    for sv in root.find("ModelVariables"):
+        type_ = sv.tag if fmi3 else next(iter(sv)).tag
+        count = 1
+        for d in sv.findall("Dimension") if fmi3 else ():
+            count *= int(d.get("start"))
+        causality, variability = sv.get("causality", "local"), sv.get("variability")
+        if variability is None:  # FMI's defaults: continuous for Real (Float64), discrete otherwise
+            variability = "continuous" if type_ in ("Real", "Float64", "Float32") else "discrete"
+        lines.append(f"var {sv.get('valueReference')} {type_} {causality} {variability} {count}")
+    return "\n".join(lines) + "\n"
+
+
 def _guid(root) -> str:
     """A GUID (FMI 3.0: instantiationToken) that is a hash of the model description without it: it
     changes with the description."""
@@ -174,6 +195,7 @@ def finished_bytes(
     root.set("instantiationToken" if is_fmi3(root) else "guid", _guid(root))
     entries["modelDescription.xml"] = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     entries[f"resources/{START_VALUES_FILE}"] = (json.dumps(starts, indent=1) + "\n").encode()
+    entries[f"resources/{INTERFACE_FILE}"] = interface_text(root).encode()
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
         for fname, data in entries.items():

@@ -11,7 +11,17 @@
  * The binary takes the address of that destructor from its GOT (R_X86_64_GLOB_DAT, interposable).
  * The FMU's loader (ftq_loader.c) dlopens this library with RTLD_GLOBAL before the pythonfmu
  * binary, so the static destructor becomes a no-op, and the ELF destructor's reset releases the
- * state once, properly.  Nothing else is defined here.
+ * state once, properly.
+ *
+ * It also defines the lock every ftq-fmu FMU of a process takes to start the interpreter and to
+ * instantiate (ftq_guard.h, ftq_process_lock): each FMU's loader opens its own copy of this library
+ * with RTLD_GLOBAL and takes ftq_fmu_process_lock from the global scope, where the first copy
+ * loaded defines it for all.
  */
+#define _GNU_SOURCE
+#include <pthread.h>
+
+__attribute__((visibility("default"))) pthread_mutex_t ftq_fmu_process_lock = PTHREAD_RECURSIVE_MUTEX_INITIALIZER_NP;
+
 void _ZNSt10shared_ptrIN9pythonfmu7PyStateEED1Ev(void *self);
 void _ZNSt10shared_ptrIN9pythonfmu7PyStateEED1Ev(void *self) { (void)self; }

@@ -23,6 +23,14 @@
  *      holds the standard library (<home>/lib/python3.x/encodings): an interpreter that finds no
  *      standard library would abort the whole host ("Fatal Python error").  With no such home it
  *      unloads the library, says which folders it looked in, and returns NULL.
+ * Every call is checked first (ftq_guard.h): the instance is one this loader handed out and has not
+ * freed, the call is allowed in the instance's phase (instantiated, initialisation mode, stepping,
+ * terminated), its value references are variables of the FMU of the right type that may be set
+ * then, times and steps are finite (steps positive), buffers are large enough, and state bytes are
+ * a state of this FMU.  A caller's mistake is fmi2Error with a message naming the argument, and
+ * the instance stays usable; fmi2Fatal only comes from the slave itself.  The resource location
+ * may take every form FMI allows (ftq_resource_folder); pythonfmu gets it in a form its
+ * constructor can take.
  * It then dlopens libftq_exitfix.so (RTLD_GLOBAL: a fix for pythonfmu's exit-time use-after-free,
  * see ftq_exitfix.c) and the pythonfmu binary next to it (<model>.pythonfmu.so), and forwards every
  * FMI call to it.  If no runtime can be started, fmi2Instantiate logs what is missing and how to
@@ -115,6 +123,92 @@ static void log_start(void *ctx, const char *message)
         say(log->functions, log->instance, fmi2OK, "logAll", message);
 }
 
+/* -- instances ------------------------------------------------------------------------------------ */
+
+/* The phases of an FMI 2.0 co-simulation instance, as far as the checks need them. */
+enum phase { INSTANTIATED, INITIALIZING, STEPPING, TERMINATED, BROKEN };
+static const char *const PHASES[] = {"after instantiation", "in initialisation mode", "after initialisation",
+                                     "after fmi2Terminate", "after a fatal error"};
+#define IN(...) phase_mask(__VA_ARGS__, -1)
+
+/* What the host holds as fmi2Component: the pythonfmu instance and what the checks need. */
+struct instance {
+    fmi2Component inner;
+    char *name;
+    fmi2CallbackFunctions functions; /* the host's, copied: pythonfmu keeps the pointer it is given */
+    int phase;
+    int folder_fd; /* the resource folder, where pythonfmu gets it as /proc/self/fd/<n> */
+    struct ftq_interface in;
+};
+
+static struct ftq_registry instances, states;
+
+static int phase_mask(int first, ...)
+{
+    int mask = 0;
+    va_list args;
+    va_start(args, first);
+    for (int p = first; p >= 0; p = va_arg(args, int))
+        mask |= 1 << p;
+    va_end(args);
+    return mask;
+}
+
+/* Log through the instance's logger (fmi2Error unless said otherwise) and return ``status``. */
+static fmi2Status refuse(struct instance *w, fmi2Status status, const char *format, ...)
+{
+    char message[8192];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    say(&w->functions, w->name, status, status == fmi2Error ? "logStatusError" : "logStatusWarning", message);
+    return status;
+}
+
+/* The instance behind c for ``call`` in one of the phases ``allowed``, or NULL (and *status set)
+   after saying why: no instance (NULL, unknown or freed) or the wrong phase. */
+static struct instance *instance_for(fmi2Component c, const char *call, int allowed, fmi2Status *status)
+{
+    struct instance *w = (struct instance *)c;
+    *status = fmi2Error;
+    if (!ftq_has(&instances, w)) {
+        fprintf(stderr, FTQ_MODEL ": %s called with %s instance (%p): refused with fmi2Error\n", call,
+                c ? "an unknown or freed" : "a NULL", c);
+        return NULL;
+    }
+    if (!(allowed & (1 << w->phase))) {
+        refuse(w, fmi2Error, "%s: %s is not allowed %s", w->name, call, PHASES[w->phase]);
+        return NULL;
+    }
+    return w;
+}
+
+#define INSTANCE(call, allowed)                                                                    \
+    fmi2Status refused;                                                                            \
+    struct instance *w = instance_for(c, call, allowed, &refused);                                 \
+    if (!w)                                                                                        \
+        return refused;
+
+#define ANY IN(INSTANTIATED, INITIALIZING, STEPPING, TERMINATED)
+
+/* The slave's answer: a fatal one leaves the instance usable for fmi2FreeInstance only. */
+static fmi2Status track(struct instance *w, fmi2Status status)
+{
+    if (status == fmi2Fatal)
+        w->phase = BROKEN;
+    return status;
+}
+
+static void release(struct instance *w)
+{
+    if (w->folder_fd >= 0)
+        close(w->folder_fd);
+    ftq_interface_free(&w->in);
+    free(w->name);
+    free(w);
+}
+
 FMI2_Export const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 FMI2_Export const char *fmi2GetVersion(void) { return fmi2Version; }
 
@@ -123,92 +217,367 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
                                           fmi2Boolean visible, fmi2Boolean loggingOn)
 {
     char message[8192] = "";
-    struct start_log log = {functions, instanceName, loggingOn};
-    if (!start_once(load_pythonfmu, log_start, &log, message, sizeof message)) {
-        say(functions, instanceName, fmi2Error, "logError", message);
+    const char *name = instanceName ? instanceName : FTQ_MODEL;
+    if (!functions || !functions->logger) {
+        fprintf(stderr, "%s: fmi2Instantiate: %s is NULL: refused (FMI 2.0 requires a logger)\n", name,
+                functions ? "functions->logger" : "the callback functions pointer");
         return NULL;
     }
-    fmi2Component c = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, functions, visible,
-                                        loggingOn);
+#define REFUSE(...)                                                                                \
+    do {                                                                                           \
+        snprintf(message, sizeof message, __VA_ARGS__);                                            \
+        say(functions, name, fmi2Error, "logStatusError", message);                                \
+        return NULL;                                                                               \
+    } while (0)
+    if (!instanceName)
+        REFUSE(FTQ_MODEL ": fmi2Instantiate: instanceName is NULL");
+    if (fmuType != fmi2CoSimulation)
+        REFUSE("%s: fmi2Instantiate: fmuType is %d; " FTQ_MODEL " is a co-simulation FMU only (fmi2CoSimulation = 1)",
+               name, (int)fmuType);
+    char folder[4096], why[8192];
+    if (!ftq_uri_folder(fmuResourceLocation, folder, sizeof folder, why, sizeof why) ||
+        !ftq_is_folder(folder, fmuResourceLocation, why, sizeof why))
+        REFUSE("%s: fmi2Instantiate: %s", name, why);
+    struct instance *w = (struct instance *)calloc(1, sizeof *w);
+    if (!w || !(w->name = strdup(instanceName))) {
+        free(w);
+        REFUSE("%s: fmi2Instantiate: out of memory", name);
+    }
+    w->folder_fd = -1;
+    memcpy((void *)&w->functions, functions, sizeof *functions);
+    if (!ftq_read_interface(folder, &w->in, why, sizeof why)) {
+        release(w);
+        REFUSE("%s: fmi2Instantiate: %s", name, why);
+    }
+    if (!fmuGUID || strcmp(fmuGUID, w->in.guid) != 0) {
+        snprintf(message, sizeof message, "%s: fmi2Instantiate: the GUID %s is not this FMU's (%s)", name,
+                 fmuGUID ? fmuGUID : "(NULL)", w->in.guid);
+        release(w);
+        say(functions, name, fmi2Error, "logStatusError", message);
+        return NULL;
+    }
+    char handed[4200];
+    if (!ftq_exporter_folder(folder, handed, sizeof handed - 8, &w->folder_fd, why, sizeof why)) {
+        release(w);
+        REFUSE("%s: fmi2Instantiate: %s", name, why);
+    }
+    char location[4300];
+    snprintf(location, sizeof location, "file://%s", handed);
+    struct start_log log = {functions, instanceName, loggingOn};
+    if (!start_once(load_pythonfmu, log_start, &log, message, sizeof message)) {
+        release(w);
+        say(functions, name, fmi2Error, "logStatusError", message);
+        return NULL;
+    }
+    char dir[4096] = "";
+    own_folder(dir, sizeof dir);
+    pthread_mutex_t *lock = ftq_process_lock(dir); /* one instantiation at a time in the process */
+    pthread_mutex_lock(lock);
+    fmi2Component c = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, location, &w->functions, visible, loggingOn);
     if (!c && !loggingOn) {
         /* pythonfmu logs why (a Python exception) only with logging on: ask again, with a logger that
            keeps the message, and pass that on as an error.  A second try that succeeds is undone. */
-        struct captured why = {""};
-        fmi2CallbackFunctions keep = *functions;
-        keep.logger = capture;
-        keep.componentEnvironment = &why;
-        fmi2Component again = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, &keep, visible,
-                                                fmi2True);
+        struct captured keep_why = {""};
+        fmi2CallbackFunctions keep;
+        memcpy((void *)&keep, functions, sizeof keep);
+        *(fmi2CallbackLogger *)&keep.logger = capture;
+        *(fmi2ComponentEnvironment *)&keep.componentEnvironment = &keep_why;
+        fmi2Component again = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, location, &keep, visible, fmi2True);
         if (again)
             p_fmi2FreeInstance(again); /* it holds &keep, which is about to go */
-        if (why.text[0])
-            say(functions, instanceName, fmi2Error, "logError", why.text);
+        if (keep_why.text[0])
+            say(functions, name, fmi2Error, "logStatusError", keep_why.text);
     }
-    if (!c)
-        say(functions, instanceName, fmi2Error, "logError",
+    pthread_mutex_unlock(lock);
+    if (!c) {
+        release(w);
+        say(functions, name, fmi2Error, "logStatusError",
             FTQ_MODEL ": the Python slave could not be instantiated (its error is logged above)");
-    return c;
+        return NULL;
+    }
+    w->inner = c;
+    if (!ftq_add(&instances, w)) {
+        p_fmi2FreeInstance(c);
+        release(w);
+        REFUSE("%s: fmi2Instantiate: more than %d instances of " FTQ_MODEL " at once", name, FTQ_SLOTS);
+    }
+    return (fmi2Component)w;
+#undef REFUSE
 }
 
-/* Forwarders: a component exists only if fmi2Instantiate succeeded, so the pointers are set. */
-FMI2_Export fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
-{ return p_fmi2SetDebugLogging(c, on, n, cat); }
 FMI2_Export void fmi2FreeInstance(fmi2Component c)
-{ if (c && loaded) p_fmi2FreeInstance(c); }
+{
+    struct instance *w = (struct instance *)c;
+    if (!ftq_remove(&instances, w)) {
+        if (c)
+            fprintf(stderr, FTQ_MODEL ": fmi2FreeInstance called with an unknown or freed instance (%p): ignored\n", c);
+        return;
+    }
+    p_fmi2FreeInstance(w->inner);
+    release(w);
+}
+
+FMI2_Export fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
+{
+    INSTANCE("fmi2SetDebugLogging", ANY)
+    if (n && !cat)
+        return refuse(w, fmi2Error, "%s: fmi2SetDebugLogging: categories is NULL for %zu categories", w->name, n);
+    for (size_t i = 0; i < n; ++i)
+        if (!cat[i])
+            return refuse(w, fmi2Error, "%s: fmi2SetDebugLogging: categories[%zu] is NULL", w->name, i);
+    return track(w, p_fmi2SetDebugLogging(w->inner, on, n, cat));
+}
+
 FMI2_Export fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real t0,
                                            fmi2Boolean stopDef, fmi2Real t1)
-{ return p_fmi2SetupExperiment(c, tolDef, tol, t0, stopDef, t1); }
-FMI2_Export fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return p_fmi2EnterInitializationMode(c); }
-FMI2_Export fmi2Status fmi2ExitInitializationMode(fmi2Component c) { return p_fmi2ExitInitializationMode(c); }
-FMI2_Export fmi2Status fmi2Terminate(fmi2Component c) { return p_fmi2Terminate(c); }
-FMI2_Export fmi2Status fmi2Reset(fmi2Component c) { return p_fmi2Reset(c); }
-FMI2_Export fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
-{ return p_fmi2GetReal(c, vr, n, v); }
-FMI2_Export fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[])
-{ return p_fmi2GetInteger(c, vr, n, v); }
-FMI2_Export fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[])
-{ return p_fmi2GetBoolean(c, vr, n, v); }
-FMI2_Export fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[])
-{ return p_fmi2GetString(c, vr, n, v); }
-FMI2_Export fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
-{ return p_fmi2SetReal(c, vr, n, v); }
-FMI2_Export fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                      const fmi2Integer v[])
-{ return p_fmi2SetInteger(c, vr, n, v); }
-FMI2_Export fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                      const fmi2Boolean v[])
-{ return p_fmi2SetBoolean(c, vr, n, v); }
-FMI2_Export fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[])
-{ return p_fmi2SetString(c, vr, n, v); }
-FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { return p_fmi2GetFMUstate(c, s); }
-FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { return p_fmi2SetFMUstate(c, s); }
-FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { return p_fmi2FreeFMUstate(c, s); }
+{
+    INSTANCE("fmi2SetupExperiment", IN(INSTANTIATED))
+    if (!ftq_finite(t0))
+        return refuse(w, fmi2Error, "%s: fmi2SetupExperiment: startTime is %g", w->name, t0);
+    if (tolDef && !(tol > 0 && ftq_finite(tol)))
+        return refuse(w, fmi2Error, "%s: fmi2SetupExperiment: tolerance is %g", w->name, tol);
+    if (stopDef && !(ftq_finite(t1) && t1 >= t0))
+        return refuse(w, fmi2Error, "%s: fmi2SetupExperiment: stopTime %g is not a time at or after startTime %g",
+                      w->name, t1, t0);
+    return track(w, p_fmi2SetupExperiment(w->inner, tolDef, tol, t0, stopDef, t1));
+}
+
+FMI2_Export fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    INSTANCE("fmi2EnterInitializationMode", IN(INSTANTIATED))
+    fmi2Status s = track(w, p_fmi2EnterInitializationMode(w->inner));
+    if (s <= fmi2Warning)
+        w->phase = INITIALIZING;
+    return s;
+}
+
+FMI2_Export fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    INSTANCE("fmi2ExitInitializationMode", IN(INITIALIZING))
+    fmi2Status s = track(w, p_fmi2ExitInitializationMode(w->inner));
+    if (s <= fmi2Warning)
+        w->phase = STEPPING;
+    return s;
+}
+
+FMI2_Export fmi2Status fmi2Terminate(fmi2Component c)
+{
+    INSTANCE("fmi2Terminate", IN(INITIALIZING, STEPPING))
+    fmi2Status s = track(w, p_fmi2Terminate(w->inner));
+    if (s <= fmi2Warning)
+        w->phase = TERMINATED;
+    return s;
+}
+
+FMI2_Export fmi2Status fmi2Reset(fmi2Component c)
+{
+    INSTANCE("fmi2Reset", ANY)
+    fmi2Status s = track(w, p_fmi2Reset(w->inner));
+    if (s <= fmi2Warning)
+        w->phase = INSTANTIATED;
+    return s;
+}
+
+/* Get and set: the value references checked against the FMU's interface first. */
+#define FTQ_GET(Type, code, ValueType)                                                                   \
+    FMI2_Export fmi2Status fmi2Get##Type(fmi2Component c, const fmi2ValueReference vr[], size_t n,        \
+                                         ValueType v[])                                                  \
+    {                                                                                                    \
+        INSTANCE("fmi2Get" #Type, ANY)                                                                   \
+        char why[1024];                                                                                  \
+        if (!ftq_check_refs(&w->in, "fmi2Get" #Type, vr, n, (size_t)-1, v, code, 0, 0, 0, why, sizeof why)) \
+            return refuse(w, fmi2Error, "%s: %s", w->name, why);                                         \
+        return n ? track(w, p_fmi2Get##Type(w->inner, vr, n, v)) : fmi2OK;                               \
+    }
+#define FTQ_SET(Type, code, ValueType)                                                                   \
+    FMI2_Export fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t n,        \
+                                         const ValueType v[])                                            \
+    {                                                                                                    \
+        INSTANCE("fmi2Set" #Type, IN(INSTANTIATED, INITIALIZING, STEPPING))                              \
+        char why[1024];                                                                                  \
+        if (!ftq_check_refs(&w->in, "fmi2Set" #Type, vr, n, (size_t)-1, v, code, 1, w->phase == STEPPING, 0, \
+                            why, sizeof why))                                                            \
+            return refuse(w, fmi2Error, "%s: %s", w->name, why);                                         \
+        if (code == 'S')                                                                                 \
+            for (size_t i = 0; i < n; ++i)                                                               \
+                if (!((const void *const *)v)[i])                                                        \
+                    return refuse(w, fmi2Error, "%s: fmi2SetString: value[%zu] is NULL", w->name, i);    \
+        if (code == 'F')                                                                                 \
+            for (size_t i = 0; i < n; ++i)                                                               \
+                if (!ftq_finite(((const double *)v)[i]))                                                 \
+                    return refuse(w, fmi2Error, "%s: fmi2SetReal: value[%zu] for value reference %u is %g", \
+                                  w->name, i, vr[i], ((const double *)v)[i]);                            \
+        return n ? track(w, p_fmi2Set##Type(w->inner, vr, n, v)) : fmi2OK;                               \
+    }
+FTQ_GET(Real, 'F', fmi2Real)
+FTQ_GET(Integer, 'I', fmi2Integer)
+FTQ_GET(Boolean, 'B', fmi2Boolean)
+FTQ_GET(String, 'S', fmi2String)
+FTQ_SET(Real, 'F', fmi2Real)
+FTQ_SET(Integer, 'I', fmi2Integer)
+FTQ_SET(Boolean, 'B', fmi2Boolean)
+FTQ_SET(String, 'S', fmi2String)
+
+FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
+{
+    INSTANCE("fmi2DoStep", IN(STEPPING))
+    if (!ftq_finite(t))
+        return refuse(w, fmi2Error, "%s: fmi2DoStep: currentCommunicationPoint is %g", w->name, t);
+    if (!(h > 0) || !ftq_finite(h))
+        return refuse(w, fmi2Error, "%s: fmi2DoStep: communicationStepSize is %g; it must be positive and finite",
+                      w->name, h);
+    if (!ftq_finite(t + h))
+        return refuse(w, fmi2Error, "%s: fmi2DoStep: the step from %g by %g ends at %g", w->name, t, h, t + h);
+    return track(w, p_fmi2DoStep(w->inner, t, h, noSetPrior));
+}
+
+/* -- FMU state -------------------------------------------------------------------------------- */
+
+FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
+{
+    INSTANCE("fmi2GetFMUstate", ANY)
+    if (!s)
+        return refuse(w, fmi2Error, "%s: fmi2GetFMUstate: FMUstate is NULL", w->name);
+    int reuse = *s && ftq_has(&states, *s); /* FMI 2.0: a state given back is overwritten */
+    fmi2FMUstate fresh = NULL;
+    fmi2Status status = track(w, p_fmi2GetFMUstate(w->inner, &fresh));
+    if (status > fmi2Warning || !fresh)
+        return status > fmi2Warning ? status : refuse(w, fmi2Error, "%s: fmi2GetFMUstate: no state", w->name);
+    if (reuse) {
+        ftq_remove(&states, *s);
+        p_fmi2FreeFMUstate(w->inner, s);
+    }
+    if (!ftq_add(&states, fresh)) {
+        p_fmi2FreeFMUstate(w->inner, &fresh);
+        return refuse(w, fmi2Error, "%s: fmi2GetFMUstate: more than %d FMU states at once", w->name, FTQ_SLOTS);
+    }
+    *s = fresh;
+    return status;
+}
+
+#define STATE(call, s)                                                                             \
+    if (!ftq_has(&states, s))                                                                      \
+        return refuse(w, fmi2Error, "%s: %s: FMUstate %p is not a state of this FMU (unknown or freed)", w->name, \
+                      call, (void *)(s));
+
+FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
+{
+    INSTANCE("fmi2SetFMUstate", ANY)
+    STATE("fmi2SetFMUstate", s)
+    return track(w, p_fmi2SetFMUstate(w->inner, s));
+}
+
+FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
+{
+    INSTANCE("fmi2FreeFMUstate", ANY | IN(BROKEN))
+    if (!s)
+        return refuse(w, fmi2Error, "%s: fmi2FreeFMUstate: FMUstate is NULL", w->name);
+    if (!*s)
+        return fmi2OK;
+    STATE("fmi2FreeFMUstate", *s)
+    ftq_remove(&states, *s);
+    return p_fmi2FreeFMUstate(w->inner, s);
+}
+
 FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size)
-{ return p_fmi2SerializedFMUstateSize(c, s, size); }
+{
+    INSTANCE("fmi2SerializedFMUstateSize", ANY)
+    if (!size)
+        return refuse(w, fmi2Error, "%s: fmi2SerializedFMUstateSize: size is NULL", w->name);
+    STATE("fmi2SerializedFMUstateSize", s)
+    return track(w, p_fmi2SerializedFMUstateSize(w->inner, s, size));
+}
+
 FMI2_Export fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size)
-{ return p_fmi2SerializeFMUstate(c, s, b, size); }
+{
+    INSTANCE("fmi2SerializeFMUstate", ANY)
+    STATE("fmi2SerializeFMUstate", s)
+    size_t need = 0;
+    fmi2Status status = track(w, p_fmi2SerializedFMUstateSize(w->inner, s, &need));
+    if (status > fmi2Warning)
+        return status;
+    if (!b || size < need)
+        return refuse(w, fmi2Error,
+                      "%s: fmi2SerializeFMUstate: the buffer %s; the state needs %zu bytes (fmi2SerializedFMUstateSize)",
+                      w->name, b ? "is too small" : "is NULL", need);
+    return track(w, p_fmi2SerializeFMUstate(w->inner, s, b, need)); /* pythonfmu copies ``size`` bytes */
+}
+
 FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate *s)
-{ return p_fmi2DeSerializeFMUstate(c, b, size, s); }
+{
+    INSTANCE("fmi2DeSerializeFMUstate", ANY)
+    if (!s)
+        return refuse(w, fmi2Error, "%s: fmi2DeSerializeFMUstate: FMUstate is NULL", w->name);
+    char why[1024];
+    if (!ftq_check_state(b, size, w->in.guid, why, sizeof why))
+        return refuse(w, fmi2Error, "%s: fmi2DeSerializeFMUstate: %s", w->name, why);
+    fmi2FMUstate fresh = NULL;
+    fmi2Status status = track(w, p_fmi2DeSerializeFMUstate(w->inner, b, size, &fresh));
+    if (status > fmi2Warning)
+        return status;
+    /* the slave reads the payload as data; what it cannot read becomes a state that serializes to
+       nothing (block.py): refused here, so that it is never set */
+    size_t back = 0;
+    if (!fresh || p_fmi2SerializedFMUstateSize(w->inner, fresh, &back) > fmi2Warning || back == 0) {
+        if (fresh)
+            p_fmi2FreeFMUstate(w->inner, &fresh);
+        return refuse(w, fmi2Error, "%s: fmi2DeSerializeFMUstate: the state's payload is not a state of this FMU",
+                      w->name);
+    }
+    if (!ftq_add(&states, fresh)) {
+        p_fmi2FreeFMUstate(w->inner, &fresh);
+        return refuse(w, fmi2Error, "%s: fmi2DeSerializeFMUstate: more than %d FMU states at once", w->name,
+                      FTQ_SLOTS);
+    }
+    *s = fresh;
+    return status;
+}
+
+/* -- what this FMU does not provide ------------------------------------------------------------ */
+
 FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                                     const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
                                                     fmi2Real dz[])
-{ return p_fmi2GetDirectionalDerivative(c, u, nu, z, nz, dv, dz); }
+{
+    (void)u, (void)nu, (void)z, (void)nz, (void)dv, (void)dz;
+    INSTANCE("fmi2GetDirectionalDerivative", ANY)
+    return refuse(w, fmi2Error, "%s: fmi2GetDirectionalDerivative: not provided (providesDirectionalDerivative "
+                                "is false)", w->name);
+}
 FMI2_Export fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                                    const fmi2Integer order[], const fmi2Real v[])
-{ return p_fmi2SetRealInputDerivatives(c, vr, n, order, v); }
+{
+    (void)vr, (void)n, (void)order, (void)v;
+    INSTANCE("fmi2SetRealInputDerivatives", ANY)
+    return refuse(w, fmi2Error, "%s: fmi2SetRealInputDerivatives: not provided (canInterpolateInputs is false)",
+                  w->name);
+}
 FMI2_Export fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                                     const fmi2Integer order[], fmi2Real v[])
-{ return p_fmi2GetRealOutputDerivatives(c, vr, n, order, v); }
-FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
-{ return p_fmi2DoStep(c, t, h, noSetPrior); }
-FMI2_Export fmi2Status fmi2CancelStep(fmi2Component c) { return p_fmi2CancelStep(c); }
-FMI2_Export fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v)
-{ return p_fmi2GetStatus(c, k, v); }
-FMI2_Export fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
-{ return p_fmi2GetRealStatus(c, k, v); }
-FMI2_Export fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v)
-{ return p_fmi2GetIntegerStatus(c, k, v); }
-FMI2_Export fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v)
-{ return p_fmi2GetBooleanStatus(c, k, v); }
-FMI2_Export fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v)
-{ return p_fmi2GetStringStatus(c, k, v); }
+{
+    (void)vr, (void)n, (void)order, (void)v;
+    INSTANCE("fmi2GetRealOutputDerivatives", ANY)
+    return refuse(w, fmi2Error, "%s: fmi2GetRealOutputDerivatives: not provided (maxOutputDerivativeOrder is 0)",
+                  w->name);
+}
+FMI2_Export fmi2Status fmi2CancelStep(fmi2Component c)
+{
+    INSTANCE("fmi2CancelStep", ANY)
+    return refuse(w, fmi2Error, "%s: fmi2CancelStep: no step is pending (steps are not asynchronous)", w->name);
+}
+
+#define FTQ_STATUS(Kind, ValueType)                                                                  \
+    FMI2_Export fmi2Status fmi2Get##Kind(fmi2Component c, const fmi2StatusKind k, ValueType *v)      \
+    {                                                                                                \
+        INSTANCE("fmi2Get" #Kind, ANY)                                                               \
+        if (!v)                                                                                      \
+            return refuse(w, fmi2Error, "%s: fmi2Get" #Kind ": value is NULL", w->name);             \
+        if ((int)k < (int)fmi2DoStepStatus || (int)k > (int)fmi2Terminated)                          \
+            return refuse(w, fmi2Error, "%s: fmi2Get" #Kind ": unknown status kind %d", w->name, (int)k); \
+        return track(w, p_fmi2Get##Kind(w->inner, k, v));                                            \
+    }
+FTQ_STATUS(Status, fmi2Status)
+FTQ_STATUS(RealStatus, fmi2Real)
+FTQ_STATUS(IntegerStatus, fmi2Integer)
+FTQ_STATUS(BooleanStatus, fmi2Boolean)
+FTQ_STATUS(StringStatus, fmi2String)

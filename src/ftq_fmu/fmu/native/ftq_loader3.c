@@ -9,11 +9,16 @@
  * (<model>.pythonfmu.so), and forwards every FMI 3.0 call to it.  A failure is logged through the
  * host's logMessage and fmi3InstantiateCoSimulation returns NULL; the host never crashes.
  *
- * Forwarding: every function but the four answered here (fmi3GetVersion, the three instantiate
- * functions, fmi3FreeInstance) is a two-instruction trampoline, "jmp *pointer", that leaves the
- * caller's arguments in place: one line per function, whatever its signature (x86-64 only, as the
- * binaries/x86_64-linux folder is).  A function is reached only through an instance, and an
- * instance exists only once the pointers are set.
+ * Every call is checked first (ftq_guard.h), as in ftq_loader.c: the instance is one this loader
+ * handed out and has not freed, the call is allowed in its phase, value references and the number
+ * of values match the FMU's interface (an array parameter is one reference with several values),
+ * times and steps are finite (steps positive), out-pointers are not NULL, buffers are large enough
+ * and state bytes are a state of this FMU.  A caller's mistake is fmi3Error with a message naming
+ * the argument, and the instance stays usable.  What a co-simulation FMU without clocks, event
+ * mode, directional derivatives or variables of the other types offers nothing for (Model Exchange,
+ * Scheduled Execution, clocks, configuration mode...) answers fmi3Error with a message, without
+ * reaching pythonfmu3.  The host's logMessage may be NULL (FMI 3.0 allows it): pythonfmu3 always
+ * gets this loader's relay.
  *
  * Compiled by ftq_fmu.fmu.build with the system C compiler:
  *   cc -shared -fPIC -O2 -I<fmpy>/c-code [-I<python>/include -DFTQ_CARRIED_LIB=...] -DFTQ_MODEL=... -ldl
@@ -25,36 +30,17 @@
 #define FTQ_SELF_SYMBOL fmi3InstantiateCoSimulation
 #include "ftq_python.h"
 
-/* Every FMI 3.0 function pythonfmu3's binary exports but the ones answered here. */
+/* The FMI 3.0 functions forwarded to pythonfmu3's binary (after the checks). */
 #define FTQ_FORWARDED(X)                                                                                   \
-    X(fmi3ActivateModelPartition) X(fmi3CompletedIntegratorStep) X(fmi3DeserializeFMUState) X(fmi3DoStep)      \
-    X(fmi3EnterConfigurationMode) X(fmi3EnterContinuousTimeMode) X(fmi3EnterEventMode)                         \
-    X(fmi3EnterInitializationMode) X(fmi3EnterStepMode) X(fmi3EvaluateDiscreteStates)                          \
-    X(fmi3ExitConfigurationMode) X(fmi3ExitInitializationMode) X(fmi3FreeFMUState) X(fmi3GetAdjointDerivative) \
-    X(fmi3GetBinary) X(fmi3GetBoolean) X(fmi3GetClock) X(fmi3GetContinuousStateDerivatives)                    \
-    X(fmi3GetContinuousStates) X(fmi3GetDirectionalDerivative) X(fmi3GetEventIndicators) X(fmi3GetFMUState)    \
-    X(fmi3GetFloat32) X(fmi3GetFloat64) X(fmi3GetInt16) X(fmi3GetInt32) X(fmi3GetInt64) X(fmi3GetInt8)         \
-    X(fmi3GetIntervalDecimal) X(fmi3GetIntervalFraction) X(fmi3GetNominalsOfContinuousStates)                  \
-    X(fmi3GetNumberOfContinuousStates) X(fmi3GetNumberOfEventIndicators) X(fmi3GetNumberOfVariableDependencies) \
-    X(fmi3GetOutputDerivatives) X(fmi3GetShiftDecimal) X(fmi3GetShiftFraction) X(fmi3GetString)               \
-    X(fmi3GetUInt16) X(fmi3GetUInt32) X(fmi3GetUInt64) X(fmi3GetUInt8) X(fmi3GetVariableDependencies)          \
-    X(fmi3Reset) X(fmi3SerializeFMUState) X(fmi3SerializedFMUStateSize) X(fmi3SetBinary) X(fmi3SetBoolean)     \
-    X(fmi3SetClock) X(fmi3SetContinuousStates) X(fmi3SetDebugLogging) X(fmi3SetFMUState) X(fmi3SetFloat32)     \
-    X(fmi3SetFloat64) X(fmi3SetInt16) X(fmi3SetInt32) X(fmi3SetInt64) X(fmi3SetInt8) X(fmi3SetIntervalDecimal) \
-    X(fmi3SetIntervalFraction) X(fmi3SetShiftDecimal) X(fmi3SetShiftFraction) X(fmi3SetString) X(fmi3SetTime)  \
-    X(fmi3SetUInt16) X(fmi3SetUInt32) X(fmi3SetUInt64) X(fmi3SetUInt8) X(fmi3Terminate)                       \
-    X(fmi3UpdateDiscreteStates)
+    X(fmi3SetDebugLogging) X(fmi3FreeInstance) X(fmi3EnterInitializationMode) X(fmi3ExitInitializationMode)   \
+    X(fmi3Terminate) X(fmi3Reset) X(fmi3GetFloat64) X(fmi3GetInt32) \
+    X(fmi3GetBoolean) X(fmi3GetString) X(fmi3SetFloat64) X(fmi3SetInt32) X(fmi3SetBoolean) X(fmi3SetString)    \
+    X(fmi3GetFMUState) X(fmi3SetFMUState) X(fmi3FreeFMUState) X(fmi3SerializedFMUStateSize)                  \
+    X(fmi3SerializeFMUState) X(fmi3DeserializeFMUState) X(fmi3DoStep)
 
-#define FTQ_POINTER(name) __attribute__((visibility("hidden"))) void *ftq_p_##name;
+#define FTQ_POINTER(name) static name##TYPE *p_##name;
 FTQ_FORWARDED(FTQ_POINTER)
-
-#define FTQ_TRAMPOLINE(name)                                                                                 \
-    __asm__(".text\n.globl " #name "\n.type " #name ", @function\n" #name ":\n\tjmp *ftq_p_" #name "(%rip)\n" \
-            ".size " #name ", .-" #name "\n");
-FTQ_FORWARDED(FTQ_TRAMPOLINE)
-
 static fmi3InstantiateCoSimulationTYPE *p_instantiate;
-static fmi3FreeInstanceTYPE *p_free;
 
 static void say(fmi3LogMessageCallback log, fmi3InstanceEnvironment env, fmi3Status status, const char *category,
                 const char *message)
@@ -71,14 +57,13 @@ static int load_pythonfmu3(char *message, size_t size)
     if (!lib)
         return 0;
 #define FTQ_RESOLVE(name)                                                                               \
-    if (!(ftq_p_##name = dlsym(lib, #name))) {                                                          \
+    if (!(p_##name = (name##TYPE *)dlsym(lib, #name))) {                                                \
         snprintf(message, size, FTQ_MODEL ": " FTQ_MODEL ".pythonfmu.so does not export " #name);       \
         return 0;                                                                                       \
     }
     FTQ_FORWARDED(FTQ_RESOLVE)
     p_instantiate = (fmi3InstantiateCoSimulationTYPE *)dlsym(lib, "fmi3InstantiateCoSimulation");
-    p_free = (fmi3FreeInstanceTYPE *)dlsym(lib, "fmi3FreeInstance");
-    if (!p_instantiate || !p_free) {
+    if (!p_instantiate) {
         snprintf(message, size, FTQ_MODEL ": " FTQ_MODEL ".pythonfmu.so does not export fmi3InstantiateCoSimulation");
         return 0;
     }
@@ -107,6 +92,82 @@ static void log_start(void *ctx, const char *message)
         say(s->log, s->env, fmi3OK, "logAll", message);
 }
 
+/* -- instances ------------------------------------------------------------------------------------ */
+
+enum phase { INSTANTIATED, INITIALIZING, STEPPING, TERMINATED, BROKEN };
+static const char *const PHASES[] = {"after instantiation", "in initialisation mode", "after initialisation",
+                                     "after fmi3Terminate", "after a fatal error"};
+#define BIT(p) (1 << (p))
+#define ANY (BIT(INSTANTIATED) | BIT(INITIALIZING) | BIT(STEPPING) | BIT(TERMINATED))
+
+/* What the host holds as fmi3Instance: pythonfmu3's instance and what the checks need. */
+struct instance {
+    fmi3Instance inner;
+    char *name;
+    fmi3LogMessageCallback log; /* the host's (may be NULL); pythonfmu3 logs through relay */
+    fmi3InstanceEnvironment env;
+    int phase;
+    int folder_fd;
+    struct ftq_interface in;
+};
+
+static struct ftq_registry instances, states;
+
+/* pythonfmu3's logMessage: to the host's, where it has one */
+static void relay(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message)
+{
+    struct instance *w = (struct instance *)env;
+    if (w && w->log)
+        w->log(w->env, status, category, message);
+}
+
+static fmi3Status refuse(struct instance *w, fmi3Status status, const char *format, ...)
+{
+    char message[8192];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    say(w->log, w->env, status, status == fmi3Error ? "logStatusError" : "logStatusWarning", message);
+    return status;
+}
+
+static struct instance *instance_for(fmi3Instance c, const char *call, int allowed)
+{
+    struct instance *w = (struct instance *)c;
+    if (!ftq_has(&instances, w)) {
+        fprintf(stderr, FTQ_MODEL ": %s called with %s instance (%p): refused with fmi3Error\n", call,
+                c ? "an unknown or freed" : "a NULL", c);
+        return NULL;
+    }
+    if (!(allowed & BIT(w->phase))) {
+        refuse(w, fmi3Error, "%s: %s is not allowed %s", w->name, call, PHASES[w->phase]);
+        return NULL;
+    }
+    return w;
+}
+
+#define INSTANCE(call, allowed)                                                                    \
+    struct instance *w = instance_for(c, call, allowed);                                           \
+    if (!w)                                                                                        \
+        return fmi3Error;
+
+static fmi3Status track(struct instance *w, fmi3Status status)
+{
+    if (status == fmi3Fatal)
+        w->phase = BROKEN;
+    return status;
+}
+
+static void release(struct instance *w)
+{
+    if (w->folder_fd >= 0)
+        close(w->folder_fd);
+    ftq_interface_free(&w->in);
+    free(w->name);
+    free(w);
+}
+
 FMI3_Export const char *fmi3GetVersion(void) { return fmi3Version; }
 
 FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
@@ -116,33 +177,100 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
     fmi3InstanceEnvironment instanceEnvironment, fmi3LogMessageCallback logMessage,
     fmi3IntermediateUpdateCallback intermediateUpdate)
 {
-    char message[8192] = "";
-    struct start_log log = {logMessage, instanceEnvironment, loggingOn};
-    if (!start_once(load_pythonfmu3, log_start, &log, message, sizeof message)) {
+    char message[8192] = "", why[8192];
+    const char *name = instanceName ? instanceName : FTQ_MODEL;
+#define REFUSE(...)                                                                                \
+    do {                                                                                           \
+        snprintf(message, sizeof message, __VA_ARGS__);                                            \
+        say(logMessage, instanceEnvironment, fmi3Error, "logStatusError", message);                \
+        return NULL;                                                                               \
+    } while (0)
+    if (!instanceName)
+        REFUSE(FTQ_MODEL ": fmi3InstantiateCoSimulation: instanceName is NULL");
+    if (eventModeUsed)
+        REFUSE("%s: fmi3InstantiateCoSimulation: eventModeUsed is true; " FTQ_MODEL " has no event mode "
+               "(hasEventMode is false)", name);
+    if (nRequiredIntermediateVariables && !requiredIntermediateVariables)
+        REFUSE("%s: fmi3InstantiateCoSimulation: requiredIntermediateVariables is NULL for %zu references", name,
+               nRequiredIntermediateVariables);
+    if (!resourcePath)
+        REFUSE("%s: fmi3InstantiateCoSimulation: resourcePath is NULL; " FTQ_MODEL " needs its resources", name);
+    char folder[4096];
+    snprintf(folder, sizeof folder, "%s", resourcePath);
+    if (strncasecmp(resourcePath, "file:", 5) == 0) { /* a URI where a path belongs: taken as FMI 2.0's */
+        struct stat st;
+        if (stat(resourcePath, &st) != 0 && !ftq_uri_folder(resourcePath, folder, sizeof folder, why, sizeof why))
+            REFUSE("%s: fmi3InstantiateCoSimulation: %s", name, why);
+    }
+    if (folder[0] != '/')
+        REFUSE("%s: fmi3InstantiateCoSimulation: resourcePath \"%s\" is not an absolute path", name, resourcePath);
+    if (!ftq_is_folder(folder, resourcePath, why, sizeof why))
+        REFUSE("%s: fmi3InstantiateCoSimulation: %s", name, why);
+    struct instance *w = (struct instance *)calloc(1, sizeof *w);
+    if (!w || !(w->name = strdup(instanceName))) {
+        free(w);
+        REFUSE("%s: fmi3InstantiateCoSimulation: out of memory", name);
+    }
+    w->folder_fd = -1;
+    w->log = logMessage;
+    w->env = instanceEnvironment;
+    if (!ftq_read_interface(folder, &w->in, why, sizeof why)) {
+        release(w);
+        REFUSE("%s: fmi3InstantiateCoSimulation: %s", name, why);
+    }
+    if (!instantiationToken || strcmp(instantiationToken, w->in.guid) != 0) {
+        snprintf(message, sizeof message, "%s: fmi3InstantiateCoSimulation: the instantiation token %s is not this "
+                 "FMU's (%s)", name, instantiationToken ? instantiationToken : "(NULL)", w->in.guid);
+        release(w);
         say(logMessage, instanceEnvironment, fmi3Error, "logStatusError", message);
         return NULL;
     }
-    fmi3Instance c = p_instantiate(instanceName, instantiationToken, resourcePath, visible, loggingOn,
-                                   eventModeUsed, earlyReturnAllowed, requiredIntermediateVariables,
-                                   nRequiredIntermediateVariables, instanceEnvironment, logMessage,
-                                   intermediateUpdate);
+    char handed[4200];
+    if (!ftq_exporter_folder(folder, handed, sizeof handed - 8, &w->folder_fd, why, sizeof why)) {
+        release(w);
+        REFUSE("%s: fmi3InstantiateCoSimulation: %s", name, why);
+    }
+    strcat(handed, "/"); /* FMI 3.0: a resource path ends with a separator */
+    struct start_log log = {logMessage, instanceEnvironment, loggingOn};
+    if (!start_once(load_pythonfmu3, log_start, &log, message, sizeof message)) {
+        release(w);
+        say(logMessage, instanceEnvironment, fmi3Error, "logStatusError", message);
+        return NULL;
+    }
+    char dir[4096] = "";
+    own_folder(dir, sizeof dir);
+    pthread_mutex_t *lock = ftq_process_lock(dir); /* one instantiation at a time in the process */
+    pthread_mutex_lock(lock);
+    fmi3Instance c = p_instantiate(instanceName, instantiationToken, handed, visible, loggingOn, eventModeUsed,
+                                   earlyReturnAllowed, requiredIntermediateVariables, nRequiredIntermediateVariables,
+                                   w, relay, intermediateUpdate);
     if (!c && !loggingOn) {
         /* the slave logs why (a Python exception) only with logging on: ask again with a logger
            that keeps the message, and pass that on as an error.  A second try that succeeds is undone. */
-        static char why[8192];
-        why[0] = 0;
-        fmi3Instance again = p_instantiate(instanceName, instantiationToken, resourcePath, visible, fmi3True,
+        char kept[8192] = "";
+        fmi3Instance again = p_instantiate(instanceName, instantiationToken, handed, visible, fmi3True,
                                            eventModeUsed, earlyReturnAllowed, requiredIntermediateVariables,
-                                           nRequiredIntermediateVariables, why, capture, intermediateUpdate);
+                                           nRequiredIntermediateVariables, kept, capture, intermediateUpdate);
         if (again)
-            p_free(again);
-        if (why[0])
-            say(logMessage, instanceEnvironment, fmi3Error, "logStatusError", why);
+            p_fmi3FreeInstance(again);
+        if (kept[0])
+            say(logMessage, instanceEnvironment, fmi3Error, "logStatusError", kept);
     }
-    if (!c)
+    pthread_mutex_unlock(lock);
+    if (!c) {
+        release(w);
         say(logMessage, instanceEnvironment, fmi3Error, "logStatusError",
             FTQ_MODEL ": the Python slave could not be instantiated (its error is logged above)");
-    return c;
+        return NULL;
+    }
+    w->inner = c;
+    if (!ftq_add(&instances, w)) {
+        p_fmi3FreeInstance(c);
+        release(w);
+        REFUSE("%s: fmi3InstantiateCoSimulation: more than %d instances of " FTQ_MODEL " at once", name, FTQ_SLOTS);
+    }
+    return (fmi3Instance)w;
+#undef REFUSE
 }
 
 FMI3_Export fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
@@ -169,6 +297,345 @@ FMI3_Export fmi3Instance fmi3InstantiateScheduledExecution(
 
 FMI3_Export void fmi3FreeInstance(fmi3Instance c)
 {
-    if (c && loaded)
-        p_free(c);
+    struct instance *w = (struct instance *)c;
+    if (!ftq_remove(&instances, w)) {
+        if (c)
+            fprintf(stderr, FTQ_MODEL ": fmi3FreeInstance called with an unknown or freed instance (%p): ignored\n", c);
+        return;
+    }
+    p_fmi3FreeInstance(w->inner);
+    release(w);
 }
+
+FMI3_Export fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_t n, const fmi3String cat[])
+{
+    INSTANCE("fmi3SetDebugLogging", ANY)
+    if (n && !cat)
+        return refuse(w, fmi3Error, "%s: fmi3SetDebugLogging: categories is NULL for %zu categories", w->name, n);
+    for (size_t i = 0; i < n; ++i)
+        if (!cat[i])
+            return refuse(w, fmi3Error, "%s: fmi3SetDebugLogging: categories[%zu] is NULL", w->name, i);
+    return track(w, p_fmi3SetDebugLogging(w->inner, on, n, cat));
+}
+
+FMI3_Export fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolDef, fmi3Float64 tol,
+                                                   fmi3Float64 t0, fmi3Boolean stopDef, fmi3Float64 t1)
+{
+    INSTANCE("fmi3EnterInitializationMode", BIT(INSTANTIATED))
+    if (!ftq_finite(t0))
+        return refuse(w, fmi3Error, "%s: fmi3EnterInitializationMode: startTime is %g", w->name, t0);
+    if (tolDef && !(tol > 0 && ftq_finite(tol)))
+        return refuse(w, fmi3Error, "%s: fmi3EnterInitializationMode: tolerance is %g", w->name, tol);
+    if (stopDef && !(ftq_finite(t1) && t1 >= t0))
+        return refuse(w, fmi3Error,
+                      "%s: fmi3EnterInitializationMode: stopTime %g is not a time at or after startTime %g", w->name,
+                      t1, t0);
+    fmi3Status s = track(w, p_fmi3EnterInitializationMode(w->inner, tolDef, tol, t0, stopDef, t1));
+    if (s <= fmi3Warning)
+        w->phase = INITIALIZING;
+    return s;
+}
+
+FMI3_Export fmi3Status fmi3ExitInitializationMode(fmi3Instance c)
+{
+    INSTANCE("fmi3ExitInitializationMode", BIT(INITIALIZING))
+    fmi3Status s = track(w, p_fmi3ExitInitializationMode(w->inner));
+    if (s <= fmi3Warning)
+        w->phase = STEPPING;
+    return s;
+}
+
+FMI3_Export fmi3Status fmi3EnterStepMode(fmi3Instance c)
+{
+    INSTANCE("fmi3EnterStepMode", BIT(STEPPING))
+    return fmi3OK; /* no event mode: the instance is in step mode from fmi3ExitInitializationMode on */
+}
+
+FMI3_Export fmi3Status fmi3Terminate(fmi3Instance c)
+{
+    INSTANCE("fmi3Terminate", BIT(INITIALIZING) | BIT(STEPPING))
+    fmi3Status s = track(w, p_fmi3Terminate(w->inner));
+    if (s <= fmi3Warning)
+        w->phase = TERMINATED;
+    return s;
+}
+
+FMI3_Export fmi3Status fmi3Reset(fmi3Instance c)
+{
+    INSTANCE("fmi3Reset", ANY)
+    fmi3Status s = track(w, p_fmi3Reset(w->inner));
+    if (s <= fmi3Warning)
+        w->phase = INSTANTIATED;
+    return s;
+}
+
+/* Get and set: value references and the number of values checked against the interface. */
+#define FTQ_GET(Type, code, ValueType)                                                                   \
+    FMI3_Export fmi3Status fmi3Get##Type(fmi3Instance c, const fmi3ValueReference vr[], size_t n,         \
+                                         ValueType v[], size_t nv)                                       \
+    {                                                                                                    \
+        INSTANCE("fmi3Get" #Type, ANY)                                                                   \
+        char why[1024];                                                                                  \
+        if (!ftq_check_refs(&w->in, "fmi3Get" #Type, vr, n, nv, v, code, 0, 0, 1, why, sizeof why))      \
+            return refuse(w, fmi3Error, "%s: %s", w->name, why);                                         \
+        return n ? track(w, p_fmi3Get##Type(w->inner, vr, n, v, nv)) : fmi3OK;                           \
+    }
+#define FTQ_SET(Type, code, ValueType)                                                                   \
+    FMI3_Export fmi3Status fmi3Set##Type(fmi3Instance c, const fmi3ValueReference vr[], size_t n,         \
+                                         const ValueType v[], size_t nv)                                 \
+    {                                                                                                    \
+        INSTANCE("fmi3Set" #Type, BIT(INSTANTIATED) | BIT(INITIALIZING) | BIT(STEPPING))                  \
+        char why[1024];                                                                                  \
+        if (!ftq_check_refs(&w->in, "fmi3Set" #Type, vr, n, nv, v, code, 1, w->phase == STEPPING, 1, why, \
+                            sizeof why))                                                                 \
+            return refuse(w, fmi3Error, "%s: %s", w->name, why);                                         \
+        if (code == 'S')                                                                                 \
+            for (size_t i = 0; i < nv; ++i)                                                              \
+                if (!((const void *const *)v)[i])                                                        \
+                    return refuse(w, fmi3Error, "%s: fmi3SetString: values[%zu] is NULL", w->name, i);   \
+        if (code == 'F')                                                                                 \
+            for (size_t i = 0; i < nv; ++i)                                                              \
+                if (!ftq_finite(((const double *)v)[i]))                                                 \
+                    return refuse(w, fmi3Error, "%s: fmi3SetFloat64: values[%zu] is %g", w->name, i,     \
+                                  ((const double *)v)[i]);                                               \
+        return n ? track(w, p_fmi3Set##Type(w->inner, vr, n, v, nv)) : fmi3OK;                          \
+    }
+FTQ_GET(Float64, 'F', fmi3Float64)
+FTQ_GET(Int32, 'I', fmi3Int32)
+FTQ_GET(Boolean, 'B', fmi3Boolean)
+FTQ_GET(String, 'S', fmi3String)
+FTQ_SET(Float64, 'F', fmi3Float64)
+FTQ_SET(Int32, 'I', fmi3Int32)
+FTQ_SET(Boolean, 'B', fmi3Boolean)
+FTQ_SET(String, 'S', fmi3String)
+
+/* Types this FMU has no variable of: only an empty call succeeds. */
+#define FTQ_NONE_GET(Type, ValueType)                                                                    \
+    FMI3_Export fmi3Status fmi3Get##Type(fmi3Instance c, const fmi3ValueReference vr[], size_t n,         \
+                                         ValueType v[], size_t nv)                                       \
+    {                                                                                                    \
+        (void)v, (void)nv;                                                                               \
+        INSTANCE("fmi3Get" #Type, ANY)                                                                   \
+        if (n)                                                                                           \
+            return refuse(w, fmi3Error, "%s: fmi3Get" #Type ": value reference %u is not a " #Type       \
+                                        " variable of this FMU (it has none)", w->name, vr ? vr[0] : 0u); \
+        return fmi3OK;                                                                                   \
+    }                                                                                                    \
+    FMI3_Export fmi3Status fmi3Set##Type(fmi3Instance c, const fmi3ValueReference vr[], size_t n,         \
+                                         const ValueType v[], size_t nv)                                 \
+    {                                                                                                    \
+        (void)v, (void)nv;                                                                               \
+        INSTANCE("fmi3Set" #Type, ANY)                                                                   \
+        if (n)                                                                                           \
+            return refuse(w, fmi3Error, "%s: fmi3Set" #Type ": value reference %u is not a " #Type       \
+                                        " variable of this FMU (it has none)", w->name, vr ? vr[0] : 0u); \
+        return fmi3OK;                                                                                   \
+    }
+FTQ_NONE_GET(Float32, fmi3Float32)
+FTQ_NONE_GET(Int8, fmi3Int8)
+FTQ_NONE_GET(UInt8, fmi3UInt8)
+FTQ_NONE_GET(Int16, fmi3Int16)
+FTQ_NONE_GET(UInt16, fmi3UInt16)
+FTQ_NONE_GET(UInt32, fmi3UInt32)
+FTQ_NONE_GET(Int64, fmi3Int64)
+FTQ_NONE_GET(UInt64, fmi3UInt64)
+
+FMI3_Export fmi3Status fmi3GetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t n, size_t sizes[],
+                                     fmi3Binary v[], size_t nv)
+{
+    (void)sizes, (void)v, (void)nv;
+    INSTANCE("fmi3GetBinary", ANY)
+    return n ? refuse(w, fmi3Error, "%s: fmi3GetBinary: value reference %u is not a Binary variable of this FMU "
+                                    "(it has none)", w->name, vr ? vr[0] : 0u)
+             : fmi3OK;
+}
+FMI3_Export fmi3Status fmi3SetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const size_t sizes[],
+                                     const fmi3Binary v[], size_t nv)
+{
+    (void)sizes, (void)v, (void)nv;
+    INSTANCE("fmi3SetBinary", ANY)
+    return n ? refuse(w, fmi3Error, "%s: fmi3SetBinary: value reference %u is not a Binary variable of this FMU "
+                                    "(it has none)", w->name, vr ? vr[0] : 0u)
+             : fmi3OK;
+}
+
+FMI3_Export fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean noSetPrior,
+                                  fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
+                                  fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime)
+{
+    INSTANCE("fmi3DoStep", BIT(STEPPING))
+    if (!ftq_finite(t))
+        return refuse(w, fmi3Error, "%s: fmi3DoStep: currentCommunicationPoint is %g", w->name, t);
+    if (!(h > 0) || !ftq_finite(h) || !ftq_finite(t + h))
+        return refuse(w, fmi3Error, "%s: fmi3DoStep: communicationStepSize is %g; it must be positive and finite",
+                      w->name, h);
+    if (!eventHandlingNeeded || !terminateSimulation || !earlyReturn || !lastSuccessfulTime)
+        return refuse(w, fmi3Error, "%s: fmi3DoStep: %s is NULL", w->name,
+                      !eventHandlingNeeded ? "eventHandlingNeeded"
+                      : !terminateSimulation ? "terminateSimulation"
+                      : !earlyReturn       ? "earlyReturn"
+                                           : "lastSuccessfulTime");
+    return track(w, p_fmi3DoStep(w->inner, t, h, noSetPrior, eventHandlingNeeded, terminateSimulation, earlyReturn,
+                                 lastSuccessfulTime));
+}
+
+/* -- FMU state -------------------------------------------------------------------------------- */
+
+#define STATE(call, s)                                                                             \
+    if (!ftq_has(&states, s))                                                                      \
+        return refuse(w, fmi3Error, "%s: %s: FMUState %p is not a state of this FMU (unknown or freed)", w->name, \
+                      call, (void *)(s));
+
+FMI3_Export fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *s)
+{
+    INSTANCE("fmi3GetFMUState", ANY)
+    if (!s)
+        return refuse(w, fmi3Error, "%s: fmi3GetFMUState: FMUState is NULL", w->name);
+    int reuse = *s && ftq_has(&states, *s); /* a state given back is overwritten */
+    fmi3FMUState fresh = NULL;
+    fmi3Status status = track(w, p_fmi3GetFMUState(w->inner, &fresh));
+    if (status > fmi3Warning || !fresh)
+        return status > fmi3Warning ? status : refuse(w, fmi3Error, "%s: fmi3GetFMUState: no state", w->name);
+    if (reuse) {
+        ftq_remove(&states, *s);
+        p_fmi3FreeFMUState(w->inner, s);
+    }
+    if (!ftq_add(&states, fresh)) {
+        p_fmi3FreeFMUState(w->inner, &fresh);
+        return refuse(w, fmi3Error, "%s: fmi3GetFMUState: more than %d FMU states at once", w->name, FTQ_SLOTS);
+    }
+    *s = fresh;
+    return status;
+}
+
+FMI3_Export fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState s)
+{
+    INSTANCE("fmi3SetFMUState", ANY)
+    STATE("fmi3SetFMUState", s)
+    return track(w, p_fmi3SetFMUState(w->inner, s));
+}
+
+FMI3_Export fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *s)
+{
+    INSTANCE("fmi3FreeFMUState", ANY | BIT(BROKEN))
+    if (!s)
+        return refuse(w, fmi3Error, "%s: fmi3FreeFMUState: FMUState is NULL", w->name);
+    if (!*s)
+        return fmi3OK;
+    STATE("fmi3FreeFMUState", *s)
+    ftq_remove(&states, *s);
+    return p_fmi3FreeFMUState(w->inner, s);
+}
+
+FMI3_Export fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState s, size_t *size)
+{
+    INSTANCE("fmi3SerializedFMUStateSize", ANY)
+    if (!size)
+        return refuse(w, fmi3Error, "%s: fmi3SerializedFMUStateSize: size is NULL", w->name);
+    STATE("fmi3SerializedFMUStateSize", s)
+    return track(w, p_fmi3SerializedFMUStateSize(w->inner, s, size));
+}
+
+FMI3_Export fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState s, fmi3Byte b[], size_t size)
+{
+    INSTANCE("fmi3SerializeFMUState", ANY)
+    STATE("fmi3SerializeFMUState", s)
+    size_t need = 0;
+    fmi3Status status = track(w, p_fmi3SerializedFMUStateSize(w->inner, s, &need));
+    if (status > fmi3Warning)
+        return status;
+    if (!b || size < need)
+        return refuse(w, fmi3Error,
+                      "%s: fmi3SerializeFMUState: the buffer %s; the state needs %zu bytes (fmi3SerializedFMUStateSize)",
+                      w->name, b ? "is too small" : "is NULL", need);
+    return track(w, p_fmi3SerializeFMUState(w->inner, s, b, need));
+}
+
+FMI3_Export fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte b[], size_t size, fmi3FMUState *s)
+{
+    INSTANCE("fmi3DeserializeFMUState", ANY)
+    if (!s)
+        return refuse(w, fmi3Error, "%s: fmi3DeserializeFMUState: FMUState is NULL", w->name);
+    char why[1024];
+    if (!ftq_check_state(b, size, w->in.guid, why, sizeof why))
+        return refuse(w, fmi3Error, "%s: fmi3DeserializeFMUState: %s", w->name, why);
+    fmi3FMUState fresh = NULL;
+    fmi3Status status = track(w, p_fmi3DeserializeFMUState(w->inner, b, size, &fresh));
+    if (status > fmi3Warning)
+        return status;
+    size_t back = 0; /* what the slave could not read serializes to nothing (block.py) */
+    if (!fresh || p_fmi3SerializedFMUStateSize(w->inner, fresh, &back) > fmi3Warning || back == 0) {
+        if (fresh)
+            p_fmi3FreeFMUState(w->inner, &fresh);
+        return refuse(w, fmi3Error, "%s: fmi3DeserializeFMUState: the state's payload is not a state of this FMU",
+                      w->name);
+    }
+    if (!ftq_add(&states, fresh)) {
+        p_fmi3FreeFMUState(w->inner, &fresh);
+        return refuse(w, fmi3Error, "%s: fmi3DeserializeFMUState: more than %d FMU states at once", w->name,
+                      FTQ_SLOTS);
+    }
+    *s = fresh;
+    return status;
+}
+
+/* -- what this co-simulation FMU offers nothing for -------------------------------------------- */
+
+#define FTQ_NOT_PROVIDED(fn, why, ...)                                                           \
+    FMI3_Export fmi3Status fn(fmi3Instance c, __VA_ARGS__)                                       \
+    {                                                                                              \
+        INSTANCE(#fn, ANY | BIT(BROKEN))                                                         \
+        return refuse(w, fmi3Error, "%s: " #fn ": not provided by " FTQ_MODEL " (%s)", w->name, why); \
+    }
+#define FTQ_NOT_PROVIDED0(fn, why)                                                               \
+    FMI3_Export fmi3Status fn(fmi3Instance c)                                                    \
+    {                                                                                              \
+        INSTANCE(#fn, ANY | BIT(BROKEN))                                                         \
+        return refuse(w, fmi3Error, "%s: " #fn ": not provided by " FTQ_MODEL " (%s)", w->name, why); \
+    }
+#define CS "a co-simulation FMU only"
+#define NO_EVENTS "it has no event mode and no clocks"
+FTQ_NOT_PROVIDED0(fmi3EnterEventMode, NO_EVENTS)
+FTQ_NOT_PROVIDED(fmi3GetClock, NO_EVENTS, const fmi3ValueReference vr[], size_t n, fmi3Clock v[])
+FTQ_NOT_PROVIDED(fmi3SetClock, NO_EVENTS, const fmi3ValueReference vr[], size_t n, const fmi3Clock v[])
+FTQ_NOT_PROVIDED(fmi3GetNumberOfVariableDependencies, "providesPerElementDependencies is false", fmi3ValueReference vr,
+                 size_t *n)
+FTQ_NOT_PROVIDED(fmi3GetVariableDependencies, "providesPerElementDependencies is false", fmi3ValueReference d,
+                 size_t e[], fmi3ValueReference i[], size_t ei[], fmi3DependencyKind k[], size_t n)
+FTQ_NOT_PROVIDED(fmi3GetDirectionalDerivative, "providesDirectionalDerivatives is false", const fmi3ValueReference u[],
+                 size_t nu, const fmi3ValueReference k[], size_t nk, const fmi3Float64 s[], size_t ns, fmi3Float64 d[],
+                 size_t nd)
+FTQ_NOT_PROVIDED(fmi3GetAdjointDerivative, "providesAdjointDerivatives is false", const fmi3ValueReference u[],
+                 size_t nu, const fmi3ValueReference k[], size_t nk, const fmi3Float64 s[], size_t ns, fmi3Float64 d[],
+                 size_t nd)
+FTQ_NOT_PROVIDED0(fmi3EnterConfigurationMode, "it has no structural parameters")
+FTQ_NOT_PROVIDED0(fmi3ExitConfigurationMode, "it has no structural parameters")
+FTQ_NOT_PROVIDED(fmi3GetIntervalDecimal, NO_EVENTS, const fmi3ValueReference vr[], size_t n, fmi3Float64 i[],
+                 fmi3IntervalQualifier q[])
+FTQ_NOT_PROVIDED(fmi3GetIntervalFraction, NO_EVENTS, const fmi3ValueReference vr[], size_t n, fmi3UInt64 c_[],
+                 fmi3UInt64 r[], fmi3IntervalQualifier q[])
+FTQ_NOT_PROVIDED(fmi3GetShiftDecimal, NO_EVENTS, const fmi3ValueReference vr[], size_t n, fmi3Float64 s[])
+FTQ_NOT_PROVIDED(fmi3GetShiftFraction, NO_EVENTS, const fmi3ValueReference vr[], size_t n, fmi3UInt64 c_[],
+                 fmi3UInt64 r[])
+FTQ_NOT_PROVIDED(fmi3SetIntervalDecimal, NO_EVENTS, const fmi3ValueReference vr[], size_t n, const fmi3Float64 i[])
+FTQ_NOT_PROVIDED(fmi3SetIntervalFraction, NO_EVENTS, const fmi3ValueReference vr[], size_t n, const fmi3UInt64 c_[],
+                 const fmi3UInt64 r[])
+FTQ_NOT_PROVIDED(fmi3SetShiftDecimal, NO_EVENTS, const fmi3ValueReference vr[], size_t n, const fmi3Float64 s[])
+FTQ_NOT_PROVIDED(fmi3SetShiftFraction, NO_EVENTS, const fmi3ValueReference vr[], size_t n, const fmi3UInt64 c_[],
+                 const fmi3UInt64 r[])
+FTQ_NOT_PROVIDED0(fmi3EvaluateDiscreteStates, NO_EVENTS)
+FTQ_NOT_PROVIDED(fmi3UpdateDiscreteStates, NO_EVENTS, fmi3Boolean *a, fmi3Boolean *b, fmi3Boolean *c_,
+                 fmi3Boolean *d, fmi3Boolean *e, fmi3Float64 *t)
+FTQ_NOT_PROVIDED0(fmi3EnterContinuousTimeMode, CS)
+FTQ_NOT_PROVIDED(fmi3CompletedIntegratorStep, CS, fmi3Boolean n, fmi3Boolean *e, fmi3Boolean *t)
+FTQ_NOT_PROVIDED(fmi3SetTime, CS, fmi3Float64 t)
+FTQ_NOT_PROVIDED(fmi3SetContinuousStates, CS, const fmi3Float64 x[], size_t n)
+FTQ_NOT_PROVIDED(fmi3GetContinuousStateDerivatives, CS, fmi3Float64 x[], size_t n)
+FTQ_NOT_PROVIDED(fmi3GetEventIndicators, CS, fmi3Float64 x[], size_t n)
+FTQ_NOT_PROVIDED(fmi3GetContinuousStates, CS, fmi3Float64 x[], size_t n)
+FTQ_NOT_PROVIDED(fmi3GetNominalsOfContinuousStates, CS, fmi3Float64 x[], size_t n)
+FTQ_NOT_PROVIDED(fmi3GetNumberOfEventIndicators, CS, size_t *n)
+FTQ_NOT_PROVIDED(fmi3GetNumberOfContinuousStates, CS, size_t *n)
+FTQ_NOT_PROVIDED(fmi3GetOutputDerivatives, "maxOutputDerivativeOrder is 0", const fmi3ValueReference vr[], size_t n,
+                 const fmi3Int32 o[], fmi3Float64 v[], size_t nv)
+FTQ_NOT_PROVIDED(fmi3ActivateModelPartition, CS, fmi3ValueReference clock, fmi3Float64 t)

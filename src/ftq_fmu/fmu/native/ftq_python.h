@@ -21,6 +21,8 @@
 
 #include <unistd.h>
 
+#include "ftq_guard.h"
+
 #ifdef FTQ_CARRIED_LIB
 #define PY_SSIZE_T_CLEAN
 #include <Python.h> /* PyConfig, PyPreConfig, PyStatus of the carried version: types only */
@@ -196,18 +198,6 @@ static int elf_complete(const char *path, char *why, size_t size)
     return ok;
 }
 
-#ifdef FTQ_CARRIED_LIB
-#define FTQ_PY(ret, name, args) ret(*name) args = (ret(*) args)dlsym(lib, #name)
-
-static int status_failed(PyStatus status, int (*exception)(PyStatus), char *message, size_t size, const char *what)
-{
-    if (!exception(status))
-        return 0;
-    snprintf(message, size, FTQ_MODEL ": the Python interpreter it carries did not start (%s): %s%s%s", what,
-             status.func ? status.func : "", status.func ? ": " : "", status.err_msg ? status.err_msg : "exit");
-    return 1;
-}
-
 /* The folder of this binary into dir[] (with its trailing slash); 0 if it cannot locate itself. */
 static int own_folder(char *dir, size_t size)
 {
@@ -220,6 +210,18 @@ static int own_folder(char *dir, size_t size)
         slash[1] = 0;
     else
         dir[0] = 0;
+    return 1;
+}
+
+#ifdef FTQ_CARRIED_LIB
+#define FTQ_PY(ret, name, args) ret(*name) args = (ret(*) args)dlsym(lib, #name)
+
+static int status_failed(PyStatus status, int (*exception)(PyStatus), char *message, size_t size, const char *what)
+{
+    if (!exception(status))
+        return 0;
+    snprintf(message, size, FTQ_MODEL ": the Python interpreter it carries did not start (%s): %s%s%s", what,
+             status.func ? status.func : "", status.func ? ": " : "", status.err_msg ? status.err_msg : "exit");
     return 1;
 }
 
@@ -296,7 +298,9 @@ static int start_carried(char *message, size_t size, int isolated)
     FTQ_PY(void, PyConfig_Clear, (PyConfig *));
     FTQ_PY(int, PyStatus_Exception, (PyStatus));
     FTQ_PY(void *, PyEval_SaveThread, (void));
-    if (!PyPreConfig_InitIsolatedConfig || !Py_PreInitialize || !PyConfig_InitIsolatedConfig ||
+    FTQ_PY(wchar_t *, Py_DecodeLocale, (const char *, size_t *));
+    FTQ_PY(void, PyMem_RawFree, (void *));
+    if (!Py_DecodeLocale || !PyMem_RawFree || !PyPreConfig_InitIsolatedConfig || !Py_PreInitialize || !PyConfig_InitIsolatedConfig ||
         !PyConfig_SetBytesString || !PyWideStringList_Append || !Py_InitializeFromConfig || !PyConfig_Clear ||
         !PyStatus_Exception || !PyEval_SaveThread) {
         snprintf(message, size, FTQ_MODEL ": %s is not the CPython " PY_VERSION " runtime it was built with", path);
@@ -322,13 +326,17 @@ static int start_carried(char *message, size_t size, int isolated)
                  status_failed(PyConfig_SetBytesString(&config, &config.program_name, FTQ_MODEL), PyStatus_Exception,
                                message, size, "program name");
     for (int i = 0; i < 2 && !failed; ++i) {
-        static wchar_t wide[4096];
-        if (mbstowcs(wide, folders[i], 4095) == (size_t)-1) {
+        /* decoded by Python itself, pre-initialised in UTF-8 mode: the bytes as UTF-8 (undecodable
+           ones kept by surrogateescape), whatever locale the host has set, or none (mbstowcs in the
+           "C" locale of a host that never calls setlocale cannot decode a non-ASCII folder) */
+        wchar_t *wide = Py_DecodeLocale(folders[i], NULL);
+        if (!wide) {
             snprintf(message, size, FTQ_MODEL ": the path %s cannot be decoded", folders[i]);
             failed = 1;
         } else {
             failed = status_failed(PyWideStringList_Append(&config.module_search_paths, wide), PyStatus_Exception,
                                    message, size, "search path");
+            PyMem_RawFree(wide);
         }
     }
     if (!failed)
@@ -514,9 +522,11 @@ void ftq_fmu_leave(int token)
 static int start_once(int (*load)(char *, size_t), void (*started)(void *, const char *), void *ctx, char *message,
                       size_t size)
 {
-    static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
     static char failure[8192];
-    pthread_mutex_lock(&lock);
+    char folder[4096] = "";
+    own_folder(folder, sizeof folder);
+    pthread_mutex_t *lock = ftq_process_lock(folder); /* one start for the process, whichever FMU asks */
+    pthread_mutex_lock(lock);
     int ok = loaded;
     if (!ok && failure[0]) {
         snprintf(message, size, "%s", failure);
@@ -529,6 +539,6 @@ static int start_once(int (*load)(char *, size_t), void (*started)(void *, const
         if (!ok)
             snprintf(failure, sizeof failure, "%s", message);
     }
-    pthread_mutex_unlock(&lock);
+    pthread_mutex_unlock(lock);
     return ok;
 }
