@@ -177,6 +177,7 @@ static struct instance *instance_for(fmi2Component c, const char *call, int allo
                 c ? "an unknown or freed" : "a NULL", c);
         return NULL;
     }
+    ftq_thread_ready(); /* before pythonfmu runs Python on this thread */
     if (!(allowed & (1 << w->phase))) {
         refuse(w, fmi2Error, "%s: %s is not allowed %s", w->name, call, PHASES[w->phase]);
         return NULL;
@@ -273,6 +274,7 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     own_folder(dir, sizeof dir);
     pthread_mutex_t *lock = ftq_process_lock(dir); /* one instantiation at a time in the process */
     pthread_mutex_lock(lock);
+    ftq_thread_ready();
     fmi2Component c = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, location, &w->functions, visible, loggingOn);
     if (!c && !loggingOn) {
         /* pythonfmu logs why (a Python exception) only with logging on: ask again, with a logger that

@@ -140,6 +140,7 @@ static struct instance *instance_for(fmi3Instance c, const char *call, int allow
                 c ? "an unknown or freed" : "a NULL", c);
         return NULL;
     }
+    ftq_thread_ready(); /* before pythonfmu runs Python on this thread */
     if (!(allowed & BIT(w->phase))) {
         refuse(w, fmi3Error, "%s: %s is not allowed %s", w->name, call, PHASES[w->phase]);
         return NULL;
@@ -241,6 +242,7 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
     own_folder(dir, sizeof dir);
     pthread_mutex_t *lock = ftq_process_lock(dir); /* one instantiation at a time in the process */
     pthread_mutex_lock(lock);
+    ftq_thread_ready();
     fmi3Instance c = p_instantiate(instanceName, instantiationToken, handed, visible, loggingOn, eventModeUsed,
                                    earlyReturnAllowed, requiredIntermediateVariables, nRequiredIntermediateVariables,
                                    w, relay, intermediateUpdate);

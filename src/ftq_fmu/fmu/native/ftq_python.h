@@ -213,6 +213,48 @@ static int own_folder(char *dir, size_t size)
     return 1;
 }
 
+/* The namespace's pthread keys (64 x namespace and up, see open_isolated) keep their values in the
+   thread's second-level block of key slots, which the libc that first sets a key there allocates;
+   at a thread's exit the host's libc frees that block.  Allocated by the namespace's libc, it would
+   be freed by the other allocator: "double free or corruption" in every thread that ran the
+   interpreter and then ended.  So the host's libc allocates it: host_block_key is a key of the
+   host's own in that block, set on each thread (ftq_thread_ready) before the interpreter first runs
+   there: one of the block's last four slots (the namespace's few keys take its first ones), found by
+   creating keys up to there and deleting all the others at once. */
+static pthread_key_t host_block_key;
+static int have_host_block_key;
+
+static void reserve_host_block(long first)
+{
+    enum { MOST = 1100 };
+    static pthread_key_t made[MOST];
+    int n = 0;
+    pthread_key_t key;
+    while (n < MOST && pthread_key_create(&key, NULL) == 0) {
+        if ((long)key >= first + 28 && (long)key < first + 32) { /* the block's end: the namespace's own keys
+                                                                    start at its beginning */
+            host_block_key = key;
+            have_host_block_key = 1;
+            break;
+        }
+        made[n++] = key;
+        if ((long)key >= first + 32)
+            break;
+    }
+    while (n > 0)
+        pthread_key_delete(made[--n]);
+}
+
+/* Before the FMU's own interpreter first runs on the calling thread (see reserve_host_block). */
+static void ftq_thread_ready(void)
+{
+    static __thread int ready;
+    if (!ready && own_namespace && have_host_block_key) {
+        pthread_setspecific(host_block_key, (void *)1);
+        ready = 1;
+    }
+}
+
 #ifdef FTQ_CARRIED_LIB
 #define FTQ_PY(ret, name, args) ret(*name) args = (ret(*) args)dlsym(lib, #name)
 
@@ -264,6 +306,7 @@ static void *open_isolated(const char *path, char *message, size_t size)
         return NULL;
     }
     own_namespace = (long)id;
+    reserve_host_block(64L * (long)id);
     return lib;
 }
 
@@ -339,6 +382,7 @@ static int start_carried(char *message, size_t size, int isolated)
             PyMem_RawFree(wide);
         }
     }
+    ftq_thread_ready(); /* the interpreter starts on this thread */
     if (!failed)
         failed = status_failed(Py_InitializeFromConfig(&config), PyStatus_Exception, message, size, home);
     PyConfig_Clear(&config);
@@ -502,6 +546,7 @@ int ftq_fmu_enter(void)
     static __thread int attached;
     if (!loaded || !own_namespace || !own_ensure || !own_release)
         return -1;
+    ftq_thread_ready();
     if (!attached) { /* a thread state of its own there, kept (its count stays above zero) */
         own_ensure();
         own_save();
