@@ -332,6 +332,51 @@ static int ftq_check_refs(const struct ftq_interface *in, const char *call, cons
     return 1;
 }
 
+/* The value references a call last passed the checks with (a host asks for the same list every
+   step): the same list again, in the same phase, is not checked again. */
+struct ftq_checked {
+    unsigned *vr;
+    size_t n, values, capacity;
+    int configured;
+};
+
+static int ftq_same_refs(const struct ftq_checked *k, const unsigned vr[], size_t n, size_t values, int configured)
+{
+    return k->vr && k->n == n && k->values == values && k->configured == configured &&
+           memcmp(k->vr, vr, n * sizeof *vr) == 0;
+}
+
+static void ftq_remember_refs(struct ftq_checked *k, const unsigned vr[], size_t n, size_t values, int configured)
+{
+    if (n > k->capacity) {
+        unsigned *grown = (unsigned *)realloc(k->vr, n * sizeof *grown);
+        if (!grown)
+            return;
+        k->vr = grown;
+        k->capacity = n;
+    }
+    if (!k->vr)
+        return;
+    memcpy(k->vr, vr, n * sizeof *vr);
+    k->n = n;
+    k->values = values;
+    k->configured = configured;
+}
+
+/* ftq_check_refs, skipped where ``k`` holds the same list: 1 if the call may go on. */
+static int ftq_check_refs_once(struct ftq_checked *k, const struct ftq_interface *in, const char *call,
+                               const unsigned vr[], size_t n, size_t values, const void *array, char type, int setting,
+                               int configured, int fmi3, char *why, size_t wsize)
+{
+    if (n && vr && array && ftq_same_refs(k, vr, n, values, configured))
+        return 1;
+    if (!ftq_check_refs(in, call, vr, n, values, array, type, setting, configured, fmi3, why, wsize))
+        return 0;
+    if (n)
+        ftq_remember_refs(k, vr, n, values, configured);
+    return 1;
+}
+
 /* -- registries of the pointers handed out (instances, FMU states) ------------------------------ */
 
 #define FTQ_SLOTS 4096

@@ -139,6 +139,7 @@ struct instance {
     int phase;
     int folder_fd; /* the resource folder, where pythonfmu gets it as /proc/self/fd/<n> */
     struct ftq_interface in;
+    struct ftq_checked checked[8]; /* the last list each get and set (by type) passed with */
 };
 
 static struct ftq_registry instances, states;
@@ -206,6 +207,8 @@ static void release(struct instance *w)
     if (w->folder_fd >= 0)
         close(w->folder_fd);
     ftq_interface_free(&w->in);
+    for (int i = 0; i < 8; ++i)
+        free(w->checked[i].vr);
     free(w->name);
     free(w);
 }
@@ -315,6 +318,12 @@ FMI2_Export void fmi2FreeInstance(fmi2Component c)
             fprintf(stderr, FTQ_MODEL ": fmi2FreeInstance called with an unknown or freed instance (%p): ignored\n", c);
         return;
     }
+    /* pythonfmu's destructor crashes (PySlaveInstance::clearLogBuffer) on log messages still queued,
+       as an instance freed before initialisation has (measured): an empty get passes them on first */
+    fmi2Real none = 0;
+    fmi2ValueReference no = 0;
+    if (w->phase != BROKEN)
+        p_fmi2GetReal(w->inner, &no, 0, &none);
     p_fmi2FreeInstance(w->inner);
     release(w);
 }
@@ -381,44 +390,40 @@ FMI2_Export fmi2Status fmi2Reset(fmi2Component c)
 }
 
 /* Get and set: the value references checked against the FMU's interface first. */
-#define FTQ_GET(Type, code, ValueType)                                                                   \
+#define FTQ_GET(Type, code, slot, ValueType)                                                                   \
     FMI2_Export fmi2Status fmi2Get##Type(fmi2Component c, const fmi2ValueReference vr[], size_t n,        \
                                          ValueType v[])                                                  \
     {                                                                                                    \
         INSTANCE("fmi2Get" #Type, ANY)                                                                   \
         char why[1024];                                                                                  \
-        if (!ftq_check_refs(&w->in, "fmi2Get" #Type, vr, n, (size_t)-1, v, code, 0, 0, 0, why, sizeof why)) \
+        if (!ftq_check_refs_once(&w->checked[slot], &w->in, "fmi2Get" #Type, vr, n, (size_t)-1, v, code, 0, 0, 0, \
+                                 why, sizeof why)) \
             return refuse(w, fmi2Error, "%s: %s", w->name, why);                                         \
         return n ? track(w, p_fmi2Get##Type(w->inner, vr, n, v)) : fmi2OK;                               \
     }
-#define FTQ_SET(Type, code, ValueType)                                                                   \
+#define FTQ_SET(Type, code, slot, ValueType)                                                                   \
     FMI2_Export fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t n,        \
                                          const ValueType v[])                                            \
     {                                                                                                    \
         INSTANCE("fmi2Set" #Type, IN(INSTANTIATED, INITIALIZING, STEPPING))                              \
         char why[1024];                                                                                  \
-        if (!ftq_check_refs(&w->in, "fmi2Set" #Type, vr, n, (size_t)-1, v, code, 1, w->phase == STEPPING, 0, \
-                            why, sizeof why))                                                            \
+        if (!ftq_check_refs_once(&w->checked[4 + slot], &w->in, "fmi2Set" #Type, vr, n, (size_t)-1, v, code, 1, \
+                                 w->phase == STEPPING, 0, why, sizeof why))                                                            \
             return refuse(w, fmi2Error, "%s: %s", w->name, why);                                         \
         if (code == 'S')                                                                                 \
             for (size_t i = 0; i < n; ++i)                                                               \
                 if (!((const void *const *)v)[i])                                                        \
                     return refuse(w, fmi2Error, "%s: fmi2SetString: value[%zu] is NULL", w->name, i);    \
-        if (code == 'F')                                                                                 \
-            for (size_t i = 0; i < n; ++i)                                                               \
-                if (!ftq_finite(((const double *)v)[i]))                                                 \
-                    return refuse(w, fmi2Error, "%s: fmi2SetReal: value[%zu] for value reference %u is %g", \
-                                  w->name, i, vr[i], ((const double *)v)[i]);                            \
         return n ? track(w, p_fmi2Set##Type(w->inner, vr, n, v)) : fmi2OK;                               \
     }
-FTQ_GET(Real, 'F', fmi2Real)
-FTQ_GET(Integer, 'I', fmi2Integer)
-FTQ_GET(Boolean, 'B', fmi2Boolean)
-FTQ_GET(String, 'S', fmi2String)
-FTQ_SET(Real, 'F', fmi2Real)
-FTQ_SET(Integer, 'I', fmi2Integer)
-FTQ_SET(Boolean, 'B', fmi2Boolean)
-FTQ_SET(String, 'S', fmi2String)
+FTQ_GET(Real, 'F', 0, fmi2Real)
+FTQ_GET(Integer, 'I', 1, fmi2Integer)
+FTQ_GET(Boolean, 'B', 2, fmi2Boolean)
+FTQ_GET(String, 'S', 3, fmi2String)
+FTQ_SET(Real, 'F', 0, fmi2Real)
+FTQ_SET(Integer, 'I', 1, fmi2Integer)
+FTQ_SET(Boolean, 'B', 2, fmi2Boolean)
+FTQ_SET(String, 'S', 3, fmi2String)
 
 FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
 {

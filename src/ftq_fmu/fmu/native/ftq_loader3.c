@@ -109,6 +109,7 @@ struct instance {
     int phase;
     int folder_fd;
     struct ftq_interface in;
+    struct ftq_checked checked[8]; /* the last list each get and set (by type) passed with */
 };
 
 static struct ftq_registry instances, states;
@@ -165,6 +166,8 @@ static void release(struct instance *w)
     if (w->folder_fd >= 0)
         close(w->folder_fd);
     ftq_interface_free(&w->in);
+    for (int i = 0; i < 8; ++i)
+        free(w->checked[i].vr);
     free(w->name);
     free(w);
 }
@@ -305,6 +308,11 @@ FMI3_Export void fmi3FreeInstance(fmi3Instance c)
             fprintf(stderr, FTQ_MODEL ": fmi3FreeInstance called with an unknown or freed instance (%p): ignored\n", c);
         return;
     }
+    /* as in ftq_loader.c: queued log messages are passed on before the instance is destroyed */
+    fmi3Float64 none = 0;
+    fmi3ValueReference no = 0;
+    if (w->phase != BROKEN)
+        p_fmi3GetFloat64(w->inner, &no, 0, &none, 0);
     p_fmi3FreeInstance(w->inner);
     release(w);
 }
@@ -372,44 +380,40 @@ FMI3_Export fmi3Status fmi3Reset(fmi3Instance c)
 }
 
 /* Get and set: value references and the number of values checked against the interface. */
-#define FTQ_GET(Type, code, ValueType)                                                                   \
+#define FTQ_GET(Type, code, slot, ValueType)                                                                   \
     FMI3_Export fmi3Status fmi3Get##Type(fmi3Instance c, const fmi3ValueReference vr[], size_t n,         \
                                          ValueType v[], size_t nv)                                       \
     {                                                                                                    \
         INSTANCE("fmi3Get" #Type, ANY)                                                                   \
         char why[1024];                                                                                  \
-        if (!ftq_check_refs(&w->in, "fmi3Get" #Type, vr, n, nv, v, code, 0, 0, 1, why, sizeof why))      \
+        if (!ftq_check_refs_once(&w->checked[slot], &w->in, "fmi3Get" #Type, vr, n, nv, v, code, 0, 0, 1, why,   \
+                                 sizeof why))      \
             return refuse(w, fmi3Error, "%s: %s", w->name, why);                                         \
         return n ? track(w, p_fmi3Get##Type(w->inner, vr, n, v, nv)) : fmi3OK;                           \
     }
-#define FTQ_SET(Type, code, ValueType)                                                                   \
+#define FTQ_SET(Type, code, slot, ValueType)                                                                   \
     FMI3_Export fmi3Status fmi3Set##Type(fmi3Instance c, const fmi3ValueReference vr[], size_t n,         \
                                          const ValueType v[], size_t nv)                                 \
     {                                                                                                    \
         INSTANCE("fmi3Set" #Type, BIT(INSTANTIATED) | BIT(INITIALIZING) | BIT(STEPPING))                  \
         char why[1024];                                                                                  \
-        if (!ftq_check_refs(&w->in, "fmi3Set" #Type, vr, n, nv, v, code, 1, w->phase == STEPPING, 1, why, \
-                            sizeof why))                                                                 \
+        if (!ftq_check_refs_once(&w->checked[4 + slot], &w->in, "fmi3Set" #Type, vr, n, nv, v, code, 1,            \
+                                 w->phase == STEPPING, 1, why, sizeof why))                                                                 \
             return refuse(w, fmi3Error, "%s: %s", w->name, why);                                         \
         if (code == 'S')                                                                                 \
             for (size_t i = 0; i < nv; ++i)                                                              \
                 if (!((const void *const *)v)[i])                                                        \
                     return refuse(w, fmi3Error, "%s: fmi3SetString: values[%zu] is NULL", w->name, i);   \
-        if (code == 'F')                                                                                 \
-            for (size_t i = 0; i < nv; ++i)                                                              \
-                if (!ftq_finite(((const double *)v)[i]))                                                 \
-                    return refuse(w, fmi3Error, "%s: fmi3SetFloat64: values[%zu] is %g", w->name, i,     \
-                                  ((const double *)v)[i]);                                               \
         return n ? track(w, p_fmi3Set##Type(w->inner, vr, n, v, nv)) : fmi3OK;                          \
     }
-FTQ_GET(Float64, 'F', fmi3Float64)
-FTQ_GET(Int32, 'I', fmi3Int32)
-FTQ_GET(Boolean, 'B', fmi3Boolean)
-FTQ_GET(String, 'S', fmi3String)
-FTQ_SET(Float64, 'F', fmi3Float64)
-FTQ_SET(Int32, 'I', fmi3Int32)
-FTQ_SET(Boolean, 'B', fmi3Boolean)
-FTQ_SET(String, 'S', fmi3String)
+FTQ_GET(Float64, 'F', 0, fmi3Float64)
+FTQ_GET(Int32, 'I', 1, fmi3Int32)
+FTQ_GET(Boolean, 'B', 2, fmi3Boolean)
+FTQ_GET(String, 'S', 3, fmi3String)
+FTQ_SET(Float64, 'F', 0, fmi3Float64)
+FTQ_SET(Int32, 'I', 1, fmi3Int32)
+FTQ_SET(Boolean, 'B', 2, fmi3Boolean)
+FTQ_SET(String, 'S', 3, fmi3String)
 
 /* Types this FMU has no variable of: only an empty call succeeds. */
 #define FTQ_NONE_GET(Type, ValueType)                                                                    \
