@@ -109,3 +109,19 @@ def without_python(cmd: list[str], env: dict | None = None, timeout: float = 300
     if not can_hide_python():
         pytest.skip("hiding every Python needs root and unshare (a mount namespace)")
     return subprocess.run(no_python_command(cmd), capture_output=True, text=True, env=env or BARE_ENV, timeout=timeout)
+
+
+def compile_guard_host(out: Path, cc: str, fmi: int = 2, library: bool = False) -> Path:
+    """tests/hosts/fmi2_guard_host.c (or fmi3_guard_host.c), the hostile hosts of test_fmu_guard.py,
+    compiled to ``out``: an executable checked to link no libpython, or (``library``) a shared
+    library exporting ``guard_main(argc, argv)``, to run the same cases in a process that has Python."""
+    import fmpy
+
+    headers = Path(fmpy.__file__).parent / "c-code"
+    source = HERE / "hosts" / f"fmi{fmi}_guard_host.c"
+    shared = ["-shared", "-fPIC", "-DGUARD_LIBRARY"] if library else []
+    cmd = [cc, "-O2", "-Wall", *shared, f"-I{headers}", "-o", str(out), str(source), "-ldl", "-lpthread", "-lm"]
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    needed = subprocess.run(["readelf", "-d", str(out)], capture_output=True, text=True).stdout
+    assert "libpython" not in needed
+    return out
