@@ -319,6 +319,18 @@ def test_non_ascii_folder_in_the_c_locale(hosts, fmu_files, resource_reference, 
     assert run.outputs("loc0") == resource_reference(fmi), run.describe()
 
 
+def test_a_message_holding_a_printf_directive_reaches_a_printf_logger_as_text(hosts, fmu_files, reference, tmp_path):
+    """FMI 2.0 loggers take a printf format: pythonfmu passes its messages as the format, and a
+    message that holds the FMU's folder ("%s%n" in it: the carried interpreter's prefix, logged with
+    logging on) made the host's printf read arguments that are not there.  The loader relays them as
+    text: no signal, the same bits, and the folder's name verbatim in the log."""
+    fmu = unzipped(fmu_files[2]["FtqPlant"], tmp_path / "fmt %s%n%s%n" / "FtqPlant", 2)
+    run = run_host(hosts, fmu, "call", "none", env={**BARE_ENV, "GUARD_LOGGING": "1"})
+    run.survived()
+    assert run.outputs("probe") == reference(2), run.describe()
+    assert any("fmt %s%n%s%n/FtqPlant/resources/python" in m for _, m in run.logs()), run.describe()
+
+
 @pytest.mark.parametrize("folder", FOLDERS)
 def test_fmi3_resource_path_in_special_folders(hosts, fmu_files, resource_reference, tmp_path, folder):
     """FMI 3.0's resourcePath, a native path with its trailing slash, of a folder with special

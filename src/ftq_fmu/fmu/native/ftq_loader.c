@@ -135,7 +135,8 @@ static const char *const PHASES[] = {"after instantiation", "in initialisation m
 struct instance {
     fmi2Component inner;
     char *name;
-    fmi2CallbackFunctions functions; /* the host's, copied: pythonfmu keeps the pointer it is given */
+    fmi2CallbackFunctions functions; /* the host's, copied (pythonfmu keeps the pointer it is given) */
+    fmi2CallbackFunctions relayed;   /* what pythonfmu gets: the same, with relay as its logger */
     int phase;
     int folder_fd; /* the resource folder, where pythonfmu gets it as /proc/self/fd/<n> */
     struct ftq_interface in;
@@ -165,6 +166,18 @@ static fmi2Status refuse(struct instance *w, fmi2Status status, const char *form
     va_end(args);
     say(&w->functions, w->name, status, status == fmi2Error ? "logStatusError" : "logStatusWarning", message);
     return status;
+}
+
+/* pythonfmu's logger: it passes each message as the format, with no arguments, so a '%' in a
+   message (a path in a traceback) would make the host's printf-style logger read arguments that
+   are not there.  The message goes on as text. */
+static void relay(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status, fmi2String category,
+                  fmi2String message, ...)
+{
+    struct instance *w = (struct instance *)env;
+    if (w && w->functions.logger)
+        w->functions.logger(w->functions.componentEnvironment, instance, status, category, "%s",
+                            message ? message : "");
 }
 
 /* The instance behind c for ``call`` in one of the phases ``allowed``, or NULL (and *status set)
@@ -249,6 +262,9 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     }
     w->folder_fd = -1;
     memcpy((void *)&w->functions, functions, sizeof *functions);
+    memcpy((void *)&w->relayed, functions, sizeof *functions);
+    *(fmi2CallbackLogger *)&w->relayed.logger = relay;
+    *(fmi2ComponentEnvironment *)&w->relayed.componentEnvironment = w;
     if (!ftq_read_interface(folder, &w->in, why, sizeof why)) {
         release(w);
         REFUSE("%s: fmi2Instantiate: %s", name, why);
@@ -278,7 +294,7 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     pthread_mutex_t *lock = ftq_process_lock(dir); /* one instantiation at a time in the process */
     pthread_mutex_lock(lock);
     ftq_thread_ready();
-    fmi2Component c = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, location, &w->functions, visible, loggingOn);
+    fmi2Component c = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, location, &w->relayed, visible, loggingOn);
     if (!c && !loggingOn) {
         /* pythonfmu logs why (a Python exception) only with logging on: ask again, with a logger that
            keeps the message, and pass that on as an error.  A second try that succeeds is undone. */

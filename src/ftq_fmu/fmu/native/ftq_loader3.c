@@ -200,6 +200,8 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
     if (!resourcePath)
         REFUSE("%s: fmi3InstantiateCoSimulation: resourcePath is NULL; " FTQ_MODEL " needs its resources", name);
     char folder[4096];
+    if (strlen(resourcePath) >= sizeof folder)
+        REFUSE("%s: fmi3InstantiateCoSimulation: resourcePath is longer than %zu bytes", name, sizeof folder - 1);
     snprintf(folder, sizeof folder, "%s", resourcePath);
     if (strncasecmp(resourcePath, "file:", 5) == 0) { /* a URI where a path belongs: taken as FMI 2.0's */
         struct stat st;
