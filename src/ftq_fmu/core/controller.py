@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from . import snapshot
 from .differentiator import (
     ESTIMATE_NAMES,
     ESTIMATE_UNITS,
@@ -151,6 +152,21 @@ class FLController:
         self.zeta += h * self.eta + 0.5 * h * h * ub1
         self.eta += h * ub1
         self.u[0] = self.zeta  # u1 = zeta: the thrust for the next step is the state at its start
+
+    #: what evolves as the controller computes and advances: the dynamic extension, the last law's
+    #: values, the hold, and the settling bound it last received (``t_max``, an input of the FMU)
+    STATE_FIELDS = ("zeta", "eta", "ubar", "u", "v", "recon", "holding", "t_max")
+
+    def state(self) -> dict:
+        """What evolves, as plain data (``snapshot``): ``STATE_FIELDS``."""
+        return snapshot.capture(self, self.STATE_FIELDS)
+
+    def restore(self, state: dict) -> None:
+        """Continue from ``state()``'s data (of a controller with the same parameters);
+        ``ValueError`` naming the field if it is not such data (nothing is changed then)."""
+        s = snapshot.checked(state, self.state(), "FLController")
+        for f in self.STATE_FIELDS:
+            setattr(self, f, s[f])
 
 
 #: the FL controller block's variables (FMU ``FtqController``): ``z`` (estimated mode) or ``x`` (true

@@ -31,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from math import comb, copysign, exp, log
 
+from . import snapshot
 from .channels import CHANNELS as _CHANNELS
 from .channels import GAIN_GROUPS, flattened  # GAIN_GROUPS: the gain signal of each chain order m
 from .plant import MEASURED_NAMES, MEASURED_UNITS
@@ -113,6 +114,25 @@ class ChainDifferentiator:
             raise ValueError(f"differentiator initial estimate needs {self.m} entries")
         self._dt: float | None = None  # the sub-step _prepare computed the powers for
         self._ell, self._ell_prev = 0.0, None  # ln of the last two roots (warm start)
+
+    #: what evolves as the chain steps: the estimates, the previous sample, the roots' warm start
+    STATE_FIELDS = ("z", "y_prev", "_ell", "_ell_prev")
+    #: fields that are None before the first step (``snapshot.conform``)
+    OPTIONAL = frozenset({"y_prev", "_ell_prev"})
+
+    def state(self) -> dict:
+        """What evolves as the chain steps, as plain data (``snapshot``): ``STATE_FIELDS``.
+
+        The sub-step's powers and coefficients (``_prepare``) are not in it: they follow from the
+        gains and the sub-step, and are computed afresh after ``restore`` (the same bits)."""
+        return snapshot.capture(self, self.STATE_FIELDS)
+
+    def restore(self, state: dict) -> None:
+        """Continue from ``state()``'s data (of a chain with the same parameters); ``ValueError``
+        naming the field if it is not such data (nothing is changed then)."""
+        s = snapshot.checked(state, self.state(), "ChainDifferentiator", self.OPTIONAL)
+        self.z, self.y_prev, self._ell, self._ell_prev = (s[f] for f in self.STATE_FIELDS)
+        self._dt = None  # _prepare runs again at the next implicit step
 
     def rhs(self, z, y: float, v: float) -> list[float]:
         """dz/dt of eq. (12) with y and v held."""
@@ -317,6 +337,17 @@ class FixedTimeDifferentiator:
     @property
     def z(self) -> list[float]:
         return [v for ch in self.channels for v in ch.z]
+
+    def state(self) -> dict:
+        """What evolves as the differentiator steps, as plain data: its channels' states, in order."""
+        return {"channels": [ch.state() for ch in self.channels]}
+
+    def restore(self, state: dict) -> None:
+        """Continue from ``state()``'s data (of a differentiator with the same parameters);
+        ``ValueError`` naming the field if it is not such data (nothing is changed then)."""
+        s = snapshot.checked(state, self.state(), "FixedTimeDifferentiator", ChainDifferentiator.OPTIONAL)
+        for ch, cs in zip(self.channels, s["channels"]):
+            ch.restore(cs)
 
     @property
     def t_max(self) -> float:

@@ -18,6 +18,8 @@ Python integers are exact, so the draws do not depend on the CPU or the Python v
 
 from __future__ import annotations
 
+from . import snapshot
+
 _MASK32 = 0xFFFFFFFF
 _MASK64 = (1 << 64) - 1
 _MASK128 = (1 << 128) - 1
@@ -90,6 +92,19 @@ class UniformNoise:
         self._advance()
         self.state = (self.state + initstate) & _MASK128
         self._advance()
+
+    def getstate(self) -> dict:
+        """The generator's state as plain data (``snapshot``): the 128-bit ``state`` and ``increment``."""
+        return {"state": self.state, "increment": self.increment}
+
+    def setstate(self, state: dict) -> None:
+        """Continue from ``getstate()``'s data: checked (``ValueError`` naming the field) before it is set."""
+        s = snapshot.checked(state, self.getstate(), "UniformNoise")
+        if not 0 <= s["state"] <= _MASK128:
+            raise ValueError(f"field 'UniformNoise.state': {s['state']} is not a 128-bit unsigned integer")
+        if not 0 < s["increment"] <= _MASK128 or not s["increment"] & 1:
+            raise ValueError(f"field 'UniformNoise.increment': {s['increment']} is not an odd 128-bit integer")
+        self.state, self.increment = s["state"], s["increment"]
 
     def _advance(self) -> None:
         self.state = (self.state * _PCG_MULT + self.increment) & _MASK128

@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from math import cos, radians, sin
 
+from . import snapshot
 from .params import MODEL_PARAMETERS, QuadrotorParams
 from .plant import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS
 from .trajectory import REF, REFERENCE_NAMES, REFERENCE_UNITS
@@ -117,6 +118,20 @@ class PIDController:
     def advance(self, h: float) -> None:
         """Integrate the attitude error integrals over h (held errors)."""
         self.integral = [self.integral[j] + h * self._err[j] for j in range(3)]
+
+    #: what evolves as the PID computes and advances: the integrals, the held errors, the last outputs
+    STATE_FIELDS = ("integral", "_err", "u", "attitude_cmd")
+
+    def state(self) -> dict:
+        """What evolves, as plain data (``snapshot``): ``STATE_FIELDS``."""
+        return snapshot.capture(self, self.STATE_FIELDS)
+
+    def restore(self, state: dict) -> None:
+        """Continue from ``state()``'s data (of a PID with the same parameters); ``ValueError``
+        naming the field if it is not such data (nothing is changed then)."""
+        s = snapshot.checked(state, self.state(), "PIDController")
+        for f in self.STATE_FIELDS:
+            setattr(self, f, s[f])
 
 
 _GAINS = dataclass_parameters(PIDGains, "gains")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from math import cos, sin, tan
 
+from . import snapshot
 from .channels import CHANNELS, NAMES
 from .noise import UniformNoise
 from .params import MODEL_PARAMETERS, QuadrotorParams
@@ -135,3 +136,15 @@ class Plant:
         """Advance the state by h with u (4) and dist (6) held, then sample the output."""
         self.x = rk4_step(rigid_body_rhs, self.x, h, self.substeps, u, dist, self.params)
         self.y = self._measure()
+
+    def state(self) -> dict:
+        """What evolves as the plant steps, as plain data (``snapshot``): the state ``x``, the last
+        measurement ``y`` and the noise generator's state ``_rng``."""
+        return {"x": list(self.x), "y": list(self.y), "_rng": self._rng.getstate()}
+
+    def restore(self, state: dict) -> None:
+        """Continue from ``state()``'s data (of a plant with the same parameters); ``ValueError``
+        naming the field if it is not such data (nothing is changed then)."""
+        s = snapshot.checked(state, self.state(), "Plant")
+        self._rng.setstate(s["_rng"])  # checks its range before anything is set
+        self.x, self.y = s["x"], s["y"]

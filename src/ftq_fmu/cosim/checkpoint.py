@@ -9,7 +9,9 @@ A checkpoint holds what the next step depends on, and nothing that can be rebuil
 - the time t_k, the step index k (the multi-rate schedule counts from it), and the run's frame
   (t0, the base step, the step factors), which a resumed run must share.
 
-It is JSON (the FMU states in base64): readable, and safe to load (no pickle on the master's side).
+It is JSON (the FMU states in base64), readable; the master unpickles nothing.  It treats each FMU
+state as opaque bytes: the FMU that reads them checks them (this project's FMUs: a checksum and
+their GUID, and no pickle; docs/FMU_STATE.md) and refuses, with an error, a state that is not its own.
 Written atomically (``outputs.OutputFile``): a checkpoint file is the last whole checkpoint or the
 one before, never a torn one.  Resuming (``Execution(resume=...)``) initialises the FMUs as a fresh
 run does, then sets each FMU's state and the stores, and steps on from t_k: with FMUs whose state is

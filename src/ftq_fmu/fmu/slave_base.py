@@ -42,6 +42,7 @@ class BlockSlave(Block, Fmi2Slave):
     author = "ftq-fmu"
     license = "MIT"
     _ERROR = Fmi2Status.error
+    _OK = Fmi2Status.ok
 
     def __init_subclass__(cls, **kwargs) -> None:
         super().__init_subclass__(**kwargs)

@@ -48,6 +48,7 @@ class BlockSlave(Block, Fmi3Slave):
     """Base class of the FMI 3.0 slaves (``block.Block``'s hooks: ``build``, ``publish``, ``step``)."""
 
     _ERROR = Fmi3Status.error
+    _OK = Fmi3Status.ok
 
     def __init__(self, **kwargs) -> None:
         Fmi3Slave.__init__(self, **kwargs)

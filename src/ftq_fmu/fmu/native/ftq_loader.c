@@ -90,25 +90,6 @@ static int load_pythonfmu(char *message, size_t size)
     return 1;
 }
 
-/* A logger that keeps the last error message (in struct captured) instead of printing it. */
-struct captured {
-    char text[8192];
-};
-
-static void capture(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status, fmi2String category,
-                    fmi2String message, ...)
-{
-    (void)instance;
-    (void)category;
-    if (status < fmi2Warning || !message)
-        return;
-    struct captured *c = (struct captured *)env;
-    va_list args;
-    va_start(args, message);
-    vsnprintf(c->text, sizeof c->text, message, args);
-    va_end(args);
-}
-
 /* ``start_once``'s report of the runtime it started: logged where the host asked for logging. */
 struct start_log {
     const fmi2CallbackFunctions *functions;
@@ -137,6 +118,10 @@ struct instance {
     char *name;
     fmi2CallbackFunctions functions; /* the host's, copied (pythonfmu keeps the pointer it is given) */
     fmi2CallbackFunctions relayed;   /* what pythonfmu gets: the same, with relay as its logger */
+    fmi2Boolean logging;             /* the host's choice (fmi2Instantiate, fmi2SetDebugLogging) */
+    size_t n_categories;             /* and the categories it asked for (none: all) */
+    char **categories;
+    atomic_uint errors;              /* errors the slave logged (relay) */
     int phase;
     int folder_fd; /* the resource folder, where pythonfmu gets it as /proc/self/fd/<n> */
     struct ftq_interface in;
@@ -168,16 +153,36 @@ static fmi2Status refuse(struct instance *w, fmi2Status status, const char *form
     return status;
 }
 
-/* pythonfmu's logger: it passes each message as the format, with no arguments, so a '%' in a
-   message (a path in a traceback) would make the host's printf-style logger read arguments that
-   are not there.  The message goes on as text. */
+/* pythonfmu's logger.  pythonfmu always logs here (its debug logging is on): the host's choice
+   is applied here, and errors reach the host whatever it chose (pythonfmu drops every message,
+   errors included, with logging off), and are counted, so that a call the slave refused through
+   its log (fmi2SetFMUstate of a state it cannot use) is answered with fmi2Error.  pythonfmu passes
+   each message as the format, with no arguments; a '%' in it (a path in a traceback) would make
+   the host's printf-style logger read arguments that are not there: it goes on as text. */
 static void relay(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status, fmi2String category,
                   fmi2String message, ...)
 {
     struct instance *w = (struct instance *)env;
-    if (w && w->functions.logger)
+    if (!w)
+        return;
+    int error = status >= fmi2Error;
+    if (error)
+        atomic_fetch_add(&w->errors, 1u);
+    int wanted = error || (w->logging && !w->n_categories);
+    for (size_t i = 0; !wanted && w->logging && i < w->n_categories; ++i)
+        wanted = category && strcmp(category, w->categories[i]) == 0;
+    if (wanted && w->functions.logger)
         w->functions.logger(w->functions.componentEnvironment, instance, status, category, "%s",
                             message ? message : "");
+}
+
+static void forget_categories(struct instance *w)
+{
+    for (size_t i = 0; i < w->n_categories; ++i)
+        free(w->categories[i]);
+    free(w->categories);
+    w->categories = NULL;
+    w->n_categories = 0;
 }
 
 /* The instance behind c for ``call`` in one of the phases ``allowed``, or NULL (and *status set)
@@ -222,6 +227,7 @@ static void release(struct instance *w)
     ftq_interface_free(&w->in);
     for (int i = 0; i < 8; ++i)
         free(w->checked[i].vr);
+    forget_categories(w);
     free(w->name);
     free(w);
 }
@@ -265,6 +271,7 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     memcpy((void *)&w->relayed, functions, sizeof *functions);
     *(fmi2CallbackLogger *)&w->relayed.logger = relay;
     *(fmi2ComponentEnvironment *)&w->relayed.componentEnvironment = w;
+    w->logging = loggingOn;
     if (!ftq_read_interface(folder, &w->in, why, sizeof why)) {
         release(w);
         REFUSE("%s: fmi2Instantiate: %s", name, why);
@@ -294,21 +301,7 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     pthread_mutex_t *lock = ftq_process_lock(dir); /* one instantiation at a time in the process */
     pthread_mutex_lock(lock);
     ftq_thread_ready();
-    fmi2Component c = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, location, &w->relayed, visible, loggingOn);
-    if (!c && !loggingOn) {
-        /* pythonfmu logs why (a Python exception) only with logging on: ask again, with a logger that
-           keeps the message, and pass that on as an error.  A second try that succeeds is undone. */
-        struct captured keep_why = {""};
-        fmi2CallbackFunctions keep;
-        memcpy((void *)&keep, functions, sizeof keep);
-        *(fmi2CallbackLogger *)&keep.logger = capture;
-        *(fmi2ComponentEnvironment *)&keep.componentEnvironment = &keep_why;
-        fmi2Component again = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, location, &keep, visible, fmi2True);
-        if (again)
-            p_fmi2FreeInstance(again); /* it holds &keep, which is about to go */
-        if (keep_why.text[0])
-            say(functions, name, fmi2Error, "logStatusError", keep_why.text);
-    }
+    fmi2Component c = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, location, &w->relayed, visible, fmi2True);
     pthread_mutex_unlock(lock);
     if (!c) {
         release(w);
@@ -352,7 +345,21 @@ FMI2_Export fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size
     for (size_t i = 0; i < n; ++i)
         if (!cat[i])
             return refuse(w, fmi2Error, "%s: fmi2SetDebugLogging: categories[%zu] is NULL", w->name, i);
-    return track(w, p_fmi2SetDebugLogging(w->inner, on, n, cat));
+    char **kept = n ? (char **)calloc(n, sizeof *kept) : NULL;
+    for (size_t i = 0; kept && i < n; ++i)
+        if (!(kept[i] = strdup(cat[i]))) {
+            while (i)
+                free(kept[--i]);
+            free(kept);
+            kept = NULL;
+        }
+    if (n && !kept)
+        return refuse(w, fmi2Error, "%s: fmi2SetDebugLogging: out of memory", w->name);
+    forget_categories(w);
+    w->logging = on;
+    w->categories = kept;
+    w->n_categories = n;
+    return fmi2OK; /* the filter is relay's: pythonfmu itself keeps logging everything to it */
 }
 
 FMI2_Export fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real t0,
@@ -487,7 +494,12 @@ FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
 {
     INSTANCE("fmi2SetFMUstate", ANY)
     STATE("fmi2SetFMUstate", s)
-    return track(w, p_fmi2SetFMUstate(w->inner, s));
+    unsigned before = atomic_load(&w->errors);
+    fmi2Status status = track(w, p_fmi2SetFMUstate(w->inner, s));
+    if (status <= fmi2Warning && atomic_load(&w->errors) != before) /* the slave refused it (logged) */
+        return refuse(w, fmi2Error, "%s: fmi2SetFMUstate: the state was not set (the reason is logged above)",
+                      w->name);
+    return status;
 }
 
 FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)

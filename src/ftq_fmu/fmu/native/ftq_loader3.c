@@ -70,14 +70,6 @@ static int load_pythonfmu3(char *message, size_t size)
     return 1;
 }
 
-/* A logMessage that keeps the last error message instead of printing it (env: char[8192]). */
-static void capture(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message)
-{
-    (void)category;
-    if (status >= fmi3Warning && message)
-        snprintf((char *)env, 8192, "%s", message);
-}
-
 /* ``start_once``'s report of the runtime it started: logged where the host asked for logging. */
 struct start_log {
     fmi3LogMessageCallback log;
@@ -106,6 +98,10 @@ struct instance {
     char *name;
     fmi3LogMessageCallback log; /* the host's (may be NULL); pythonfmu3 logs through relay */
     fmi3InstanceEnvironment env;
+    fmi3Boolean logging; /* the host's choice (instantiate, fmi3SetDebugLogging) */
+    size_t n_categories; /* and the categories it asked for (none: all) */
+    char **categories;
+    atomic_uint errors;  /* errors the slave logged (relay) */
     int phase;
     int folder_fd;
     struct ftq_interface in;
@@ -114,12 +110,31 @@ struct instance {
 
 static struct ftq_registry instances, states;
 
-/* pythonfmu3's logMessage: to the host's, where it has one */
+/* pythonfmu3's logMessage, as in ftq_loader.c: pythonfmu3 always logs here; the host's choice is
+   applied here, errors reach the host (where it has a logMessage) whatever it chose, and are
+   counted (a state the slave refused makes fmi3SetFMUState an error). */
 static void relay(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message)
 {
     struct instance *w = (struct instance *)env;
-    if (w && w->log)
+    if (!w)
+        return;
+    int error = status >= fmi3Error;
+    if (error)
+        atomic_fetch_add(&w->errors, 1u);
+    int wanted = error || (w->logging && !w->n_categories);
+    for (size_t i = 0; !wanted && w->logging && i < w->n_categories; ++i)
+        wanted = category && strcmp(category, w->categories[i]) == 0;
+    if (wanted && w->log)
         w->log(w->env, status, category, message);
+}
+
+static void forget_categories(struct instance *w)
+{
+    for (size_t i = 0; i < w->n_categories; ++i)
+        free(w->categories[i]);
+    free(w->categories);
+    w->categories = NULL;
+    w->n_categories = 0;
 }
 
 static fmi3Status refuse(struct instance *w, fmi3Status status, const char *format, ...)
@@ -168,6 +183,7 @@ static void release(struct instance *w)
     ftq_interface_free(&w->in);
     for (int i = 0; i < 8; ++i)
         free(w->checked[i].vr);
+    forget_categories(w);
     free(w->name);
     free(w);
 }
@@ -220,6 +236,7 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
     w->folder_fd = -1;
     w->log = logMessage;
     w->env = instanceEnvironment;
+    w->logging = loggingOn;
     if (!ftq_read_interface(folder, &w->in, why, sizeof why)) {
         release(w);
         REFUSE("%s: fmi3InstantiateCoSimulation: %s", name, why);
@@ -248,21 +265,9 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
     pthread_mutex_t *lock = ftq_process_lock(dir); /* one instantiation at a time in the process */
     pthread_mutex_lock(lock);
     ftq_thread_ready();
-    fmi3Instance c = p_instantiate(instanceName, instantiationToken, handed, visible, loggingOn, eventModeUsed,
+    fmi3Instance c = p_instantiate(instanceName, instantiationToken, handed, visible, fmi3True, eventModeUsed,
                                    earlyReturnAllowed, requiredIntermediateVariables, nRequiredIntermediateVariables,
                                    w, relay, intermediateUpdate);
-    if (!c && !loggingOn) {
-        /* the slave logs why (a Python exception) only with logging on: ask again with a logger
-           that keeps the message, and pass that on as an error.  A second try that succeeds is undone. */
-        char kept[8192] = "";
-        fmi3Instance again = p_instantiate(instanceName, instantiationToken, handed, visible, fmi3True,
-                                           eventModeUsed, earlyReturnAllowed, requiredIntermediateVariables,
-                                           nRequiredIntermediateVariables, kept, capture, intermediateUpdate);
-        if (again)
-            p_fmi3FreeInstance(again);
-        if (kept[0])
-            say(logMessage, instanceEnvironment, fmi3Error, "logStatusError", kept);
-    }
     pthread_mutex_unlock(lock);
     if (!c) {
         release(w);
@@ -327,7 +332,21 @@ FMI3_Export fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_
     for (size_t i = 0; i < n; ++i)
         if (!cat[i])
             return refuse(w, fmi3Error, "%s: fmi3SetDebugLogging: categories[%zu] is NULL", w->name, i);
-    return track(w, p_fmi3SetDebugLogging(w->inner, on, n, cat));
+    char **kept = n ? (char **)calloc(n, sizeof *kept) : NULL;
+    for (size_t i = 0; kept && i < n; ++i)
+        if (!(kept[i] = strdup(cat[i]))) {
+            while (i)
+                free(kept[--i]);
+            free(kept);
+            kept = NULL;
+        }
+    if (n && !kept)
+        return refuse(w, fmi3Error, "%s: fmi3SetDebugLogging: out of memory", w->name);
+    forget_categories(w);
+    w->logging = on;
+    w->categories = kept;
+    w->n_categories = n;
+    return fmi3OK; /* the filter is relay's: pythonfmu3 itself keeps logging everything to it */
 }
 
 FMI3_Export fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolDef, fmi3Float64 tol,
@@ -520,7 +539,12 @@ FMI3_Export fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState s)
 {
     INSTANCE("fmi3SetFMUState", ANY)
     STATE("fmi3SetFMUState", s)
-    return track(w, p_fmi3SetFMUState(w->inner, s));
+    unsigned before = atomic_load(&w->errors);
+    fmi3Status status = track(w, p_fmi3SetFMUState(w->inner, s));
+    if (status <= fmi3Warning && atomic_load(&w->errors) != before) /* the slave refused it (logged) */
+        return refuse(w, fmi3Error, "%s: fmi3SetFMUState: the state was not set (the reason is logged above)",
+                      w->name);
+    return status;
 }
 
 FMI3_Export fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *s)
