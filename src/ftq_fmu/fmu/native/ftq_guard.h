@@ -278,10 +278,10 @@ static const char *ftq_type_name(char type, int fmi3)
     }
 }
 
-/* Whether ``n`` value references vr[] (with ``values`` values in all, FMI 3.0; pass (size_t)-1 for
-   FMI 2.0) are all of ``type`` and, with ``setting``, may be set in this phase (``configured``: after
-   initialisation, when fixed parameters no longer change).  1, or 0 with why[] naming the first
-   wrong reference and the call. */
+/* Whether ``n`` value references vr[] (FMI 3.0, ``fmi3``: with ``values`` values in all; FMI 2.0:
+   one value each, ``values`` unused) are all of ``type`` and, with ``setting``, may be set in this
+   phase (``configured``: after initialisation, when fixed parameters no longer change).  1, or 0
+   with why[] naming the first wrong reference and the call. */
 static int ftq_check_refs(const struct ftq_interface *in, const char *call, const unsigned vr[], size_t n,
                           size_t values, const void *array, char type, int setting, int configured, int fmi3,
                           char *why, size_t wsize)
@@ -321,11 +321,11 @@ static int ftq_check_refs(const struct ftq_interface *in, const char *call, cons
         }
         total += v->count;
     }
-    if (values != (size_t)-1 && values != total) {
+    if (fmi3 && values != total) {
         snprintf(why, wsize, "%s: nValues is %zu, the %zu value references have %zu values", call, values, n, total);
         return 0;
     }
-    if ((values == (size_t)-1 ? n : values) && !array) {
+    if ((fmi3 ? values : n) && !array) {
         snprintf(why, wsize, "%s: the values array is NULL", call);
         return 0;
     }
@@ -377,21 +377,47 @@ static int ftq_check_refs_once(struct ftq_checked *k, const struct ftq_interface
     return 1;
 }
 
+/* Whether s is well-formed UTF-8 (no overlong forms, no surrogates, nothing above U+10FFFF): what
+   the slave's Python can take as a string. */
+static int ftq_utf8(const char *s)
+{
+    const unsigned char *c = (const unsigned char *)s;
+    while (*c) {
+        unsigned char b = *c;
+        int n = b < 0x80 ? 0 : (b & 0xE0) == 0xC0 ? 1 : (b & 0xF0) == 0xE0 ? 2 : (b & 0xF8) == 0xF0 ? 3 : -1;
+        if (n < 0 || (n == 1 && b < 0xC2) || (b == 0xF4 && c[1] > 0x8F) || b > 0xF4)
+            return 0;
+        if (n == 2 && ((b == 0xE0 && c[1] < 0xA0) || (b == 0xED && c[1] > 0x9F)))
+            return 0;
+        if (n == 3 && b == 0xF0 && c[1] < 0x90)
+            return 0;
+        for (int i = 1; i <= n; ++i)
+            if ((c[i] & 0xC0) != 0x80)
+                return 0;
+        c += n + 1;
+    }
+    return 1;
+}
+
 /* -- registries of the pointers handed out (instances, FMU states) ------------------------------ */
 
 #define FTQ_SLOTS 4096
 
 struct ftq_registry {
     void *_Atomic slot[FTQ_SLOTS];
-    atomic_int high; /* slots in use lie below it */
+    void *owner[FTQ_SLOTS]; /* an FMU state's instance (freed with it) */
+    int tag[FTQ_SLOTS];     /* an FMU state's phase (what the instance is in once it is set) */
+    atomic_int high;        /* slots in use lie below it */
 };
 
-/* 1 if p was added (0: every slot is taken) */
-static int ftq_add(struct ftq_registry *r, void *p)
+/* 1 if p was added, with its owner and tag (0: every slot is taken) */
+static int ftq_add_owned(struct ftq_registry *r, void *p, void *owner, int tag)
 {
     for (int i = 0; i < FTQ_SLOTS; ++i) {
         void *empty = NULL;
         if (atomic_compare_exchange_strong(&r->slot[i], &empty, p)) {
+            r->owner[i] = owner;
+            r->tag[i] = tag;
             int high = atomic_load(&r->high);
             while (high < i + 1 && !atomic_compare_exchange_weak(&r->high, &high, i + 1))
                 ;
@@ -399,6 +425,30 @@ static int ftq_add(struct ftq_registry *r, void *p)
         }
     }
     return 0;
+}
+
+static int ftq_add(struct ftq_registry *r, void *p) { return ftq_add_owned(r, p, NULL, 0); }
+
+/* the tag p was added with (-1: p is not there) */
+static int ftq_tag(struct ftq_registry *r, const void *p)
+{
+    int high = atomic_load_explicit(&r->high, memory_order_acquire);
+    for (int i = 0; p && i < high; ++i)
+        if (atomic_load_explicit(&r->slot[i], memory_order_acquire) == p)
+            return r->tag[i];
+    return -1;
+}
+
+/* Take out one entry of ``owner``: it, or NULL when it has none left. */
+static void *ftq_take_owned(struct ftq_registry *r, const void *owner)
+{
+    int high = atomic_load(&r->high);
+    for (int i = 0; i < high; ++i) {
+        void *p = atomic_load(&r->slot[i]);
+        if (p && r->owner[i] == owner && atomic_compare_exchange_strong(&r->slot[i], &p, NULL))
+            return p;
+    }
+    return NULL;
 }
 
 static int ftq_has(struct ftq_registry *r, const void *p)
@@ -507,6 +557,23 @@ static int ftq_check_state(const void *bytes, size_t n, const char *guid, char *
         return 0;
     }
     return 1;
+}
+
+/* The phase a state in the frame b[] (checked: ftq_check_state) was taken in, from its payload
+   (docs/FMU_STATE.md; written with sorted keys and no spaces, so these keys appear only where the
+   block writes them): 0 before initialisation (nothing built yet), 1 in initialisation mode, 2
+   after it. */
+static int ftq_state_phase(const void *bytes, size_t n)
+{
+    const unsigned char *b = (const unsigned char *)bytes;
+    size_t g = (size_t)ftq_le(b + 12, 4), start = 24 + g, end = n - 4;
+    const char *p = (const char *)b + start;
+    size_t len = end - start;
+    int built = !(memmem(p, len, "\"attributes\":{}", 15) && memmem(p, len, "\"cores\":{}", 10) &&
+                  memmem(p, len, "\"rebuilt\":[]", 12));
+    if (memmem(p, len, "\"_initializing\":true", 20))
+        return 1;
+    return built ? 2 : 0;
 }
 
 /* -- one lock for the process --------------------------------------------------------------------- */

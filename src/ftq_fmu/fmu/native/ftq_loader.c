@@ -331,6 +331,8 @@ FMI2_Export void fmi2FreeInstance(fmi2Component c)
        as an instance freed before initialisation has (measured): an empty get passes them on first */
     fmi2Real none = 0;
     fmi2ValueReference no = 0;
+    for (fmi2FMUstate left; (left = (fmi2FMUstate)ftq_take_owned(&states, w));) /* its states go with it */
+        p_fmi2FreeFMUstate(w->inner, &left);
     if (w->phase != BROKEN)
         p_fmi2GetReal(w->inner, &no, 0, &none);
     p_fmi2FreeInstance(w->inner);
@@ -419,7 +421,7 @@ FMI2_Export fmi2Status fmi2Reset(fmi2Component c)
     {                                                                                                    \
         INSTANCE("fmi2Get" #Type, ANY)                                                                   \
         char why[1024];                                                                                  \
-        if (!ftq_check_refs_once(&w->checked[slot], &w->in, "fmi2Get" #Type, vr, n, (size_t)-1, v, code, 0, 0, 0, \
+        if (!ftq_check_refs_once(&w->checked[slot], &w->in, "fmi2Get" #Type, vr, n, 0, v, code, 0, 0, 0, \
                                  why, sizeof why)) \
             return refuse(w, fmi2Error, "%s: %s", w->name, why);                                         \
         return n ? track(w, p_fmi2Get##Type(w->inner, vr, n, v)) : fmi2OK;                               \
@@ -430,13 +432,14 @@ FMI2_Export fmi2Status fmi2Reset(fmi2Component c)
     {                                                                                                    \
         INSTANCE("fmi2Set" #Type, IN(INSTANTIATED, INITIALIZING, STEPPING))                              \
         char why[1024];                                                                                  \
-        if (!ftq_check_refs_once(&w->checked[4 + slot], &w->in, "fmi2Set" #Type, vr, n, (size_t)-1, v, code, 1, \
+        if (!ftq_check_refs_once(&w->checked[4 + slot], &w->in, "fmi2Set" #Type, vr, n, 0, v, code, 1, \
                                  w->phase == STEPPING, 0, why, sizeof why))                                                            \
             return refuse(w, fmi2Error, "%s: %s", w->name, why);                                         \
         if (code == 'S')                                                                                 \
             for (size_t i = 0; i < n; ++i)                                                               \
-                if (!((const void *const *)v)[i])                                                        \
-                    return refuse(w, fmi2Error, "%s: fmi2SetString: value[%zu] is NULL", w->name, i);    \
+                if (!((const char *const *)v)[i] || !ftq_utf8(((const char *const *)v)[i]))              \
+                    return refuse(w, fmi2Error, "%s: fmi2SetString: value[%zu] is %s", w->name, i,         \
+                                  ((const char *const *)v)[i] ? "not UTF-8" : "NULL");                   \
         return n ? track(w, p_fmi2Set##Type(w->inner, vr, n, v)) : fmi2OK;                               \
     }
 FTQ_GET(Real, 'F', 0, fmi2Real)
@@ -477,7 +480,7 @@ FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
         ftq_remove(&states, *s);
         p_fmi2FreeFMUstate(w->inner, s);
     }
-    if (!ftq_add(&states, fresh)) {
+    if (!ftq_add_owned(&states, fresh, w, w->phase)) {
         p_fmi2FreeFMUstate(w->inner, &fresh);
         return refuse(w, fmi2Error, "%s: fmi2GetFMUstate: more than %d FMU states at once", w->name, FTQ_SLOTS);
     }
@@ -494,11 +497,14 @@ FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
 {
     INSTANCE("fmi2SetFMUstate", ANY)
     STATE("fmi2SetFMUstate", s)
+    int phase = ftq_tag(&states, s);
     unsigned before = atomic_load(&w->errors);
     fmi2Status status = track(w, p_fmi2SetFMUstate(w->inner, s));
     if (status <= fmi2Warning && atomic_load(&w->errors) != before) /* the slave refused it (logged) */
         return refuse(w, fmi2Error, "%s: fmi2SetFMUstate: the state was not set (the reason is logged above)",
                       w->name);
+    if (status <= fmi2Warning && phase >= 0 && w->phase != BROKEN)
+        w->phase = phase; /* the instance is where the state was taken: initialised or not */
     return status;
 }
 
@@ -511,7 +517,9 @@ FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
         return fmi2OK;
     STATE("fmi2FreeFMUstate", *s)
     ftq_remove(&states, *s);
-    return p_fmi2FreeFMUstate(w->inner, s);
+    fmi2Status status = p_fmi2FreeFMUstate(w->inner, s);
+    *s = NULL; /* FMI: the pointer is NULL afterwards */
+    return status;
 }
 
 FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size)
@@ -559,7 +567,7 @@ FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b
         return refuse(w, fmi2Error, "%s: fmi2DeSerializeFMUstate: the state's payload is not a state of this FMU",
                       w->name);
     }
-    if (!ftq_add(&states, fresh)) {
+    if (!ftq_add_owned(&states, fresh, w, ftq_state_phase(b, size))) {
         p_fmi2FreeFMUstate(w->inner, &fresh);
         return refuse(w, fmi2Error, "%s: fmi2DeSerializeFMUstate: more than %d FMU states at once", w->name,
                       FTQ_SLOTS);

@@ -318,6 +318,8 @@ FMI3_Export void fmi3FreeInstance(fmi3Instance c)
     /* as in ftq_loader.c: queued log messages are passed on before the instance is destroyed */
     fmi3Float64 none = 0;
     fmi3ValueReference no = 0;
+    for (fmi3FMUState left; (left = (fmi3FMUState)ftq_take_owned(&states, w));) /* its states go with it */
+        p_fmi3FreeFMUState(w->inner, &left);
     if (w->phase != BROKEN)
         p_fmi3GetFloat64(w->inner, &no, 0, &none, 0);
     p_fmi3FreeInstance(w->inner);
@@ -423,8 +425,9 @@ FMI3_Export fmi3Status fmi3Reset(fmi3Instance c)
             return refuse(w, fmi3Error, "%s: %s", w->name, why);                                         \
         if (code == 'S')                                                                                 \
             for (size_t i = 0; i < nv; ++i)                                                              \
-                if (!((const void *const *)v)[i])                                                        \
-                    return refuse(w, fmi3Error, "%s: fmi3SetString: values[%zu] is NULL", w->name, i);   \
+                if (!((const char *const *)v)[i] || !ftq_utf8(((const char *const *)v)[i]))              \
+                    return refuse(w, fmi3Error, "%s: fmi3SetString: values[%zu] is %s", w->name, i,        \
+                                  ((const char *const *)v)[i] ? "not UTF-8" : "NULL");                   \
         return n ? track(w, p_fmi3Set##Type(w->inner, vr, n, v, nv)) : fmi3OK;                          \
     }
 FTQ_GET(Float64, 'F', 0, fmi3Float64)
@@ -527,7 +530,7 @@ FMI3_Export fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *s)
         ftq_remove(&states, *s);
         p_fmi3FreeFMUState(w->inner, s);
     }
-    if (!ftq_add(&states, fresh)) {
+    if (!ftq_add_owned(&states, fresh, w, w->phase)) {
         p_fmi3FreeFMUState(w->inner, &fresh);
         return refuse(w, fmi3Error, "%s: fmi3GetFMUState: more than %d FMU states at once", w->name, FTQ_SLOTS);
     }
@@ -539,11 +542,14 @@ FMI3_Export fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState s)
 {
     INSTANCE("fmi3SetFMUState", ANY)
     STATE("fmi3SetFMUState", s)
+    int phase = ftq_tag(&states, s);
     unsigned before = atomic_load(&w->errors);
     fmi3Status status = track(w, p_fmi3SetFMUState(w->inner, s));
     if (status <= fmi3Warning && atomic_load(&w->errors) != before) /* the slave refused it (logged) */
         return refuse(w, fmi3Error, "%s: fmi3SetFMUState: the state was not set (the reason is logged above)",
                       w->name);
+    if (status <= fmi3Warning && phase >= 0 && w->phase != BROKEN)
+        w->phase = phase; /* the instance is where the state was taken: initialised or not */
     return status;
 }
 
@@ -556,7 +562,9 @@ FMI3_Export fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *s)
         return fmi3OK;
     STATE("fmi3FreeFMUState", *s)
     ftq_remove(&states, *s);
-    return p_fmi3FreeFMUState(w->inner, s);
+    fmi3Status status = p_fmi3FreeFMUState(w->inner, s);
+    *s = NULL; /* FMI: the pointer is NULL afterwards */
+    return status;
 }
 
 FMI3_Export fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState s, size_t *size)
@@ -602,7 +610,7 @@ FMI3_Export fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte b[
         return refuse(w, fmi3Error, "%s: fmi3DeserializeFMUState: the state's payload is not a state of this FMU",
                       w->name);
     }
-    if (!ftq_add(&states, fresh)) {
+    if (!ftq_add_owned(&states, fresh, w, ftq_state_phase(b, size))) {
         p_fmi3FreeFMUState(w->inner, &fresh);
         return refuse(w, fmi3Error, "%s: fmi3DeserializeFMUState: more than %d FMU states at once", w->name,
                       FTQ_SLOTS);
