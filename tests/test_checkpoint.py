@@ -20,7 +20,7 @@ import pytest
 
 import ftq_fmu
 from ftq_fmu.cosim.run import simulate
-from ftq_fmu.errors import SspError
+from ftq_fmu.errors import FmuError, SspError
 from ftq_fmu.systems import REPO, ensure_system
 
 STOP = 3.0
@@ -84,6 +84,38 @@ def test_a_checkpoint_of_another_run_or_a_damaged_one_is_refused(archive, tmp_pa
     with pytest.raises(SspError, match="before the checkpoint's time"):
         run(archive, short, resume=ck)
     assert len(short.read_text().splitlines()) == 100  # untouched
+
+
+class _Runs:
+    """Unpickled, it would run a shell command that creates the file ``path``."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, (f"touch '{self.path}'",))
+
+
+def test_a_checkpoint_holding_a_pickle_as_an_fmu_state_is_refused_and_never_runs(archive, tmp_path):
+    """The master hands each FMU its state bytes as they are; the FMU refuses bytes that are not its
+    state (docs/FMU_STATE.md), by name, and nothing in them runs: the pickle's command never
+    creates its file (at ab4d115 it did, in the host's process)."""
+    import base64
+    import pickle
+
+    ck = tmp_path / "run.ckpt"
+    run(archive, tmp_path / "a.csv", checkpoint=(ck, 1.0))
+    marker = tmp_path / "the-pickle-ran"
+    data = json.loads(ck.read_text())
+    data["fmus"]["plant"]["state"] = base64.b64encode(pickle.dumps(_Runs(marker))).decode()
+    crafted = tmp_path / "crafted.ckpt"
+    crafted.write_text(json.dumps(data))
+    with pytest.raises(FmuError, match=r"FMU .plant.: fmi2DeSerializeFMUstate failed.*pickle.*never unpickled"):
+        run(archive, tmp_path / "b.csv", resume=crafted)
+    assert not marker.exists()
+    assert not (tmp_path / "b.csv").exists()
 
 
 @pytest.mark.slow
