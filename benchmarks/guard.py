@@ -5,6 +5,11 @@ over, alternating: with this tree's FMUs, and with the FMUs the ``--baseline`` r
 (checked out into a temporary worktree, built there with its own sources).  Both archives hold the
 same SSD and parameter sets; only the FMUs differ.  Target: within 3 % (ratio <= 1.03).
 
+Wall time on a noisy machine moves by more than 3 % between runs, so the script also counts
+instructions, which do not move (valgrind's callgrind, where it is installed): each FMU of the
+system alone in the tests' C host (``tests/hosts/fmi2_host.c``, no Python in the host), stepped
+200 and 1200 steps; the difference is the cost of 1000 steps, loader, checks and slave together.
+
     python benchmarks/guard.py [--baseline ab4d115] [--stop 40] [--repeat 3]
 """
 
@@ -12,6 +17,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -31,12 +38,36 @@ print(build_system("system", dest=Path(sys.argv[1]) / "system.ssp", fmu_dir=Path
 """
 
 
+def instructions_per_step(fmu: Path, work: Path, label: str) -> float:
+    """Instructions one step of ``fmu`` costs in the C host (callgrind: 1200 steps less 200)."""
+    import fmpy
+    from fmpy import read_model_description
+
+    host = work / "fmi2_host"
+    if not host.exists():
+        headers = Path(fmpy.__file__).parent / "c-code"
+        src = ROOT / "tests" / "hosts" / "fmi2_host.c"
+        subprocess.run(["cc", "-O2", f"-I{headers}", "-o", str(host), str(src), "-ldl"], check=True)
+    md = read_model_description(str(fmu))
+    folder = work / f"{label}-{fmu.stem}"
+    shutil.unpack_archive(str(fmu), folder, "zip")
+    outs = ",".join(str(v.valueReference) for v in md.modelVariables if v.causality == "output")
+    counts = []
+    for steps in (200, 1200):
+        cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={work / 'callgrind.out'}", str(host)]
+        cmd += [str(folder), md.coSimulation.modelIdentifier, md.guid, "0.001", str(steps * 1e-3), outs]
+        proc = subprocess.run(cmd, capture_output=True, text=True, env={"PATH": "/usr/bin:/bin"}, timeout=1200)
+        counts.append(int(re.search(r"Collected : (\d+)", proc.stderr).group(1)))
+    return (counts[1] - counts[0]) / 1000
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--baseline", default="ab4d115", help="git revision whose FMUs are the baseline")
     ap.add_argument("--stop", type=float, default=40.0)
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
+    from ftq_fmu.fmu.build import default_fmu_dir
     from ftq_fmu.systems import build_system
 
     ours_archive = build_system("system")
@@ -46,6 +77,13 @@ def main() -> None:
         if proc.returncode != 0:
             raise SystemExit(f"building the baseline's FMUs failed:\n{proc.stderr[-3000:]}")
         theirs_archive = Path(proc.stdout.split()[-1])
+        if shutil.which("valgrind"):
+            print("instructions per step, each FMU alone in the C host (callgrind):")
+            for fmu in sorted(Path(tmp, "fmus").glob("*.fmu")):
+                mine = default_fmu_dir() / fmu.name
+                o = instructions_per_step(mine, Path(tmp), "ours")
+                t = instructions_per_step(fmu, Path(tmp), "theirs")
+                print(f"  {fmu.stem}: this tree {o:,.0f}, {a.baseline} {t:,.0f}, ratio {o / t:.4f}")
         ours, theirs = [], []
         for _ in range(a.repeat):  # alternating: the machine is noisy
             ours.append(stepping(ROOT / "src", ours_archive, a.stop))
