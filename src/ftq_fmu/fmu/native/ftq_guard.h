@@ -399,6 +399,68 @@ static int ftq_utf8(const char *s)
     return 1;
 }
 
+/* -- what the host asked to be logged ----------------------------------------------------------- */
+
+/* The host's logging choice (instantiate's loggingOn, then fmi2SetDebugLogging /
+   fmi3SetDebugLogging): the exporter always logs to the loader, which passes on what this says. */
+struct ftq_log_filter {
+    int on;
+    size_t n;          /* categories asked for; none: all */
+    char **categories; /* copies */
+};
+
+static void ftq_filter_free(struct ftq_log_filter *f)
+{
+    for (size_t i = 0; i < f->n; ++i)
+        free(f->categories[i]);
+    free(f->categories);
+    f->categories = NULL;
+    f->n = 0;
+}
+
+/* SetDebugLogging's arguments into f: 1, or 0 with why[] (a NULL array or entry; f unchanged). */
+static int ftq_filter_set(struct ftq_log_filter *f, int on, size_t n, const char *const cat[], const char *call,
+                          char *why, size_t wsize)
+{
+    if (n && !cat) {
+        snprintf(why, wsize, "%s: categories is NULL for %zu categories", call, n);
+        return 0;
+    }
+    for (size_t i = 0; i < n; ++i)
+        if (!cat[i]) {
+            snprintf(why, wsize, "%s: categories[%zu] is NULL", call, i);
+            return 0;
+        }
+    char **kept = n ? (char **)calloc(n, sizeof *kept) : NULL;
+    size_t made = 0;
+    while (kept && made < n && (kept[made] = strdup(cat[made])))
+        ++made;
+    if (n && made < n) {
+        while (made)
+            free(kept[--made]);
+        free(kept);
+        snprintf(why, wsize, "%s: out of memory", call);
+        return 0;
+    }
+    ftq_filter_free(f);
+    f->on = on;
+    f->n = n;
+    f->categories = kept;
+    return 1;
+}
+
+/* Whether a message goes on to the host: an error always (whatever it chose), else where logging
+   is on, for every category or one it named. */
+static int ftq_filter_wants(const struct ftq_log_filter *f, int error, const char *category)
+{
+    if (error || (f->on && !f->n))
+        return 1;
+    for (size_t i = 0; f->on && category && i < f->n; ++i)
+        if (strcmp(category, f->categories[i]) == 0)
+            return 1;
+    return 0;
+}
+
 /* -- registries of the pointers handed out (instances, FMU states) ------------------------------ */
 
 #define FTQ_SLOTS 4096

@@ -118,9 +118,7 @@ struct instance {
     char *name;
     fmi2CallbackFunctions functions; /* the host's, copied (pythonfmu keeps the pointer it is given) */
     fmi2CallbackFunctions relayed;   /* what pythonfmu gets: the same, with relay as its logger */
-    fmi2Boolean logging;             /* the host's choice (fmi2Instantiate, fmi2SetDebugLogging) */
-    size_t n_categories;             /* and the categories it asked for (none: all) */
-    char **categories;
+    struct ftq_log_filter logging;   /* what the host asked to be logged */
     atomic_uint errors;              /* errors the slave logged (relay) */
     int phase;
     int folder_fd; /* the resource folder, where pythonfmu gets it as /proc/self/fd/<n> */
@@ -168,21 +166,9 @@ static void relay(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status 
     int error = status >= fmi2Error;
     if (error)
         atomic_fetch_add(&w->errors, 1u);
-    int wanted = error || (w->logging && !w->n_categories);
-    for (size_t i = 0; !wanted && w->logging && i < w->n_categories; ++i)
-        wanted = category && strcmp(category, w->categories[i]) == 0;
-    if (wanted && w->functions.logger)
+    if (ftq_filter_wants(&w->logging, error, category) && w->functions.logger)
         w->functions.logger(w->functions.componentEnvironment, instance, status, category, "%s",
                             message ? message : "");
-}
-
-static void forget_categories(struct instance *w)
-{
-    for (size_t i = 0; i < w->n_categories; ++i)
-        free(w->categories[i]);
-    free(w->categories);
-    w->categories = NULL;
-    w->n_categories = 0;
 }
 
 /* The instance behind c for ``call`` in one of the phases ``allowed``, or NULL (and *status set)
@@ -227,7 +213,7 @@ static void release(struct instance *w)
     ftq_interface_free(&w->in);
     for (int i = 0; i < 8; ++i)
         free(w->checked[i].vr);
-    forget_categories(w);
+    ftq_filter_free(&w->logging);
     free(w->name);
     free(w);
 }
@@ -271,7 +257,7 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     memcpy((void *)&w->relayed, functions, sizeof *functions);
     *(fmi2CallbackLogger *)&w->relayed.logger = relay;
     *(fmi2ComponentEnvironment *)&w->relayed.componentEnvironment = w;
-    w->logging = loggingOn;
+    w->logging.on = loggingOn;
     if (!ftq_read_interface(folder, &w->in, why, sizeof why)) {
         release(w);
         REFUSE("%s: fmi2Instantiate: %s", name, why);
@@ -342,26 +328,10 @@ FMI2_Export void fmi2FreeInstance(fmi2Component c)
 FMI2_Export fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[])
 {
     INSTANCE("fmi2SetDebugLogging", ANY)
-    if (n && !cat)
-        return refuse(w, fmi2Error, "%s: fmi2SetDebugLogging: categories is NULL for %zu categories", w->name, n);
-    for (size_t i = 0; i < n; ++i)
-        if (!cat[i])
-            return refuse(w, fmi2Error, "%s: fmi2SetDebugLogging: categories[%zu] is NULL", w->name, i);
-    char **kept = n ? (char **)calloc(n, sizeof *kept) : NULL;
-    for (size_t i = 0; kept && i < n; ++i)
-        if (!(kept[i] = strdup(cat[i]))) {
-            while (i)
-                free(kept[--i]);
-            free(kept);
-            kept = NULL;
-        }
-    if (n && !kept)
-        return refuse(w, fmi2Error, "%s: fmi2SetDebugLogging: out of memory", w->name);
-    forget_categories(w);
-    w->logging = on;
-    w->categories = kept;
-    w->n_categories = n;
-    return fmi2OK; /* the filter is relay's: pythonfmu itself keeps logging everything to it */
+    char why[512];
+    if (!ftq_filter_set(&w->logging, on, n, cat, "fmi2SetDebugLogging", why, sizeof why))
+        return refuse(w, fmi2Error, "%s: %s", w->name, why);
+    return fmi2OK; /* the filter is relay's: the exporter itself keeps logging everything to it */
 }
 
 FMI2_Export fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real t0,

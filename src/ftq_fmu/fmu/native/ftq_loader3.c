@@ -98,9 +98,7 @@ struct instance {
     char *name;
     fmi3LogMessageCallback log; /* the host's (may be NULL); pythonfmu3 logs through relay */
     fmi3InstanceEnvironment env;
-    fmi3Boolean logging; /* the host's choice (instantiate, fmi3SetDebugLogging) */
-    size_t n_categories; /* and the categories it asked for (none: all) */
-    char **categories;
+    struct ftq_log_filter logging; /* what the host asked to be logged */
     atomic_uint errors;  /* errors the slave logged (relay) */
     int phase;
     int folder_fd;
@@ -121,20 +119,8 @@ static void relay(fmi3InstanceEnvironment env, fmi3Status status, fmi3String cat
     int error = status >= fmi3Error;
     if (error)
         atomic_fetch_add(&w->errors, 1u);
-    int wanted = error || (w->logging && !w->n_categories);
-    for (size_t i = 0; !wanted && w->logging && i < w->n_categories; ++i)
-        wanted = category && strcmp(category, w->categories[i]) == 0;
-    if (wanted && w->log)
+    if (ftq_filter_wants(&w->logging, error, category) && w->log)
         w->log(w->env, status, category, message);
-}
-
-static void forget_categories(struct instance *w)
-{
-    for (size_t i = 0; i < w->n_categories; ++i)
-        free(w->categories[i]);
-    free(w->categories);
-    w->categories = NULL;
-    w->n_categories = 0;
 }
 
 static fmi3Status refuse(struct instance *w, fmi3Status status, const char *format, ...)
@@ -183,7 +169,7 @@ static void release(struct instance *w)
     ftq_interface_free(&w->in);
     for (int i = 0; i < 8; ++i)
         free(w->checked[i].vr);
-    forget_categories(w);
+    ftq_filter_free(&w->logging);
     free(w->name);
     free(w);
 }
@@ -236,7 +222,7 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
     w->folder_fd = -1;
     w->log = logMessage;
     w->env = instanceEnvironment;
-    w->logging = loggingOn;
+    w->logging.on = loggingOn;
     if (!ftq_read_interface(folder, &w->in, why, sizeof why)) {
         release(w);
         REFUSE("%s: fmi3InstantiateCoSimulation: %s", name, why);
@@ -329,26 +315,10 @@ FMI3_Export void fmi3FreeInstance(fmi3Instance c)
 FMI3_Export fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_t n, const fmi3String cat[])
 {
     INSTANCE("fmi3SetDebugLogging", ANY)
-    if (n && !cat)
-        return refuse(w, fmi3Error, "%s: fmi3SetDebugLogging: categories is NULL for %zu categories", w->name, n);
-    for (size_t i = 0; i < n; ++i)
-        if (!cat[i])
-            return refuse(w, fmi3Error, "%s: fmi3SetDebugLogging: categories[%zu] is NULL", w->name, i);
-    char **kept = n ? (char **)calloc(n, sizeof *kept) : NULL;
-    for (size_t i = 0; kept && i < n; ++i)
-        if (!(kept[i] = strdup(cat[i]))) {
-            while (i)
-                free(kept[--i]);
-            free(kept);
-            kept = NULL;
-        }
-    if (n && !kept)
-        return refuse(w, fmi3Error, "%s: fmi3SetDebugLogging: out of memory", w->name);
-    forget_categories(w);
-    w->logging = on;
-    w->categories = kept;
-    w->n_categories = n;
-    return fmi3OK; /* the filter is relay's: pythonfmu3 itself keeps logging everything to it */
+    char why[512];
+    if (!ftq_filter_set(&w->logging, on, n, cat, "fmi3SetDebugLogging", why, sizeof why))
+        return refuse(w, fmi3Error, "%s: %s", w->name, why);
+    return fmi3OK; /* the filter is relay's: the exporter itself keeps logging everything to it */
 }
 
 FMI3_Export fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolDef, fmi3Float64 tol,
