@@ -17,7 +17,11 @@ What is asserted, for FMI 2.0 and FMI 3.0:
 3. every call checked: a bad call returns fmi2Error / fmi3Error (3), and the instance then steps
    to the outputs of one that never saw it; a NULL instance is an error everywhere;
 4. threads: instances made at the same moment on two threads, stepped at the same time on their
-   threads (the bits of a sequential run), made on a thread that then exits.
+   threads (the bits of a sequential run), made on a thread that then exits;
+5. the review's cases: FMI 3.0 nValues = SIZE_MAX (an error, not a read past the values), strings
+   that are not UTF-8 (an error, not pythonfmu's fatal), FMU states freed with their instance (4200
+   instances each leaving a state), fmi*FreeFMU*state leaving NULL in the caller's pointer, and a
+   state set into an instance putting it in the phase the state was taken in.
 """
 
 from __future__ import annotations
@@ -25,8 +29,10 @@ from __future__ import annotations
 import os
 import pickle
 import signal
+import struct
 import subprocess
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -142,6 +148,14 @@ class Run:
 
     def statuses(self, function: str) -> list[str]:
         return [w[2] for w in self.lines if len(w) >= 3 and w[0] == "status" and w[1] == function]
+
+    def probes(self) -> list[tuple[str, str, str]]:
+        """(function, label, status) of each labelled status line ("status <function> <n> <label>")."""
+        return [(w[1], w[3], w[2]) for w in self.lines if len(w) == 4 and w[0] == "status"]
+
+    def values(self, label: str) -> str | None:
+        found = [w[2] for w in self.lines if len(w) >= 3 and w[0] == "values" and w[1] == label]
+        return found[-1] if found else None
 
     def outputs(self, label: str) -> str | None:
         found = [w[2] for w in self.lines if len(w) >= 3 and w[0] == "outputs" and w[1] == label]
@@ -628,3 +642,162 @@ def test_instantiated_on_a_thread_that_exits(hosts, plain, reference, fmi, own, 
     run.survived()
     assert run.instance("probe") == "OK", run.describe()
     assert_still_works(run, reference(fmi))
+
+
+# -- 5. the review's cases --------------------------------------------------------------------------
+
+
+def variable(fmu_file: Path, name: str):
+    """The model variable ``name`` of the FMU in ``fmu_file``."""
+    found = [v for v in read_model_description(str(fmu_file)).modelVariables if v.name == name]
+    assert len(found) == 1, f"{name} in {fmu_file.name}: {len(found)} variables"
+    return found[0]
+
+
+def float_bits(text: str) -> str:
+    """Space-separated floats (a start attribute) as the hosts print them: each double's bits in hex."""
+    return ",".join(f"{struct.unpack('<Q', struct.pack('<d', float(x)))[0]:016x}" for x in text.split())
+
+
+SIZE_MAX = 2**64 - 1
+GET, SET = "fmi3GetFloat64", "fmi3SetFloat64"
+#: probe of the FMI 3.0 host's case ``nvalues``: its labelled calls (function, label, status), in order
+NVALUES = {
+    "array_right": [(GET, "right", "0"), (SET, "right", "0"), (GET, "after", "0")],
+    "array_get_max": [(GET, "right", "0"), (SET, "right", "0"), (GET, "max", "3"), (GET, "after", "0")],
+    "array_set_max": [(GET, "right", "0"), (SET, "right", "0"), (SET, "max", "3"), (GET, "after", "0")],
+    "output_get_max": [(GET, "right", "0"), (GET, "max", "3")],
+    "input_set_max": [(SET, "right", "0"), (SET, "max", "3")],
+}
+
+
+def run_nvalues(hosts, plain, fmu_files, probe: str) -> tuple[Run, str]:
+    """The case ``nvalues <probe>`` on the differentiator, whose parameter L is an array of 4 values:
+    the run (checked: exit 0, the calls of NVALUES[probe]) and L's start values as bits."""
+    array = variable(fmu_files[3]["FtqDifferentiator"], "L")
+    count = int(np.prod([d.start for d in array.dimensions]))
+    assert count == 4 and array.valueReference == 1, (array.valueReference, count)
+    run = run_host(hosts, plain(3, "FtqDifferentiator"), "nvalues", probe, array.valueReference, count)
+    run.survived()
+    assert run.probes() == NVALUES[probe], run.describe()
+    return run, float_bits(array.start)
+
+
+@pytest.mark.parametrize("probe", [p for p in NVALUES if p != "array_right"])
+def test_fmi3_nvalues_size_max_is_an_error(hosts, plain, fmu_files, reference, probe):
+    """fmi3GetFloat64 / fmi3SetFloat64 with nValues = SIZE_MAX on the differentiator's first output,
+    its first input and its array parameter L (4 values; before initialisation, where it may be set),
+    each right after the same call with the right nValues (the list is then known to the loader):
+    fmi3Error, said with the nValues, no signal (SIZE_MAX was FMI 2.0's "no nValues" inside the
+    loader and reached pythonfmu3: SIGSEGV); L keeps its values, the instance runs to the reference."""
+    run, start = run_nvalues(hosts, plain, fmu_files, probe)
+    errors = [m for s, m in run.logs("probe") if s == ERROR]
+    assert any(f"nValues is {SIZE_MAX}" in m for m in errors), f"no nValues error logged\n{run.describe()}"
+    if probe.startswith("array_"):
+        assert run.values("array") == run.values("array_after") == start, run.describe()
+    assert_still_works(run, reference(3, "FtqDifferentiator"))
+
+
+def test_fmi3_array_parameter_with_its_number_of_values(hosts, plain, fmu_files, reference):
+    """L (value reference 1, 4 values) read and set with nValues = 4 before initialisation, read again
+    after it: OK, its start values each time, and the instance runs to the reference's outputs."""
+    run, start = run_nvalues(hosts, plain, fmu_files, "array_right")
+    assert run.values("array") == start and run.values("array_after") == start, f"start {start}\n{run.describe()}"
+    assert not [m for s, m in run.logs() if s >= ERROR], run.describe()
+    assert_still_works(run, reference(3, "FtqDifferentiator"))
+
+
+#: the labels of the byte strings that are not UTF-8 in the hosts' case ``string`` (NOT_UTF8), in order
+NOT_UTF8 = ["ff_fe", "overlong", "surrogate", "above_max", "truncated", "continuation"]
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_a_string_that_is_not_utf8_is_an_error(hosts, plain, fmu_files, reference, fmi):
+    """fmi2SetString / fmi3SetString on the differentiator's String parameter ``method`` before
+    initialisation, with bytes that are not UTF-8 ("rk\\xff\\xfe", an overlong '/', a surrogate, a
+    code point above U+10FFFF, a cut 3-byte character, a lone continuation byte): fmi*Error each,
+    refused by the loader as not UTF-8 (pythonfmu answered the first with fmi*Fatal and the instance
+    was lost); a well-formed 1 MB string is OK and reads back the same; with ``method`` set to its
+    start value again, the instance initialises and steps to the reference's outputs."""
+    method = variable(fmu_files[fmi]["FtqDifferentiator"], "method")
+    assert method.type == "String" and method.start, (method.type, method.start)
+    run = run_host(hosts, plain(fmi, "FtqDifferentiator"), "string", method.valueReference, method.start)
+    run.survived()
+    set_string = f"fmi{fmi}SetString"
+    expected = [(set_string, label, str(ERROR)) for label in NOT_UTF8]
+    expected += [(set_string, "big", "0"), (f"fmi{fmi}GetString", "big", "0"), (set_string, "valid", "0")]
+    assert run.probes() == expected, run.describe()
+    refused = [m for s, m in run.logs("probe") if s == ERROR and "not UTF-8" in m]
+    assert len(refused) == len(NOT_UTF8), run.describe()
+    assert ["string", "big", "same", str(2**20)] in run.lines, run.describe()
+    assert_still_works(run, reference(fmi, "FtqDifferentiator"))
+
+
+STATE_CYCLES = 4200  # more than the 4096 FMU states the loader holds at once
+CYCLES_TIMEOUT = 120  # s: 4200 instances of a Python slave take 6 to 7 s here (TIMEOUT is for cases of a second)
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_fmu_states_are_freed_with_their_instance(hosts, plain, reference, fmi):
+    """4200 cycles in one process of instantiate, setupExperiment and initialisation, fmi*GetFMU*state
+    and fmi*FreeInstance, the state never freed by the host: every fmi*GetFMU*state is OK (before the
+    fix, an instance's states outlived it: from cycle 4096 on every one failed, "more than 4096 FMU
+    states"); an instance made afterwards runs to the reference's outputs."""
+    started = time.monotonic()
+    run = run_host(hosts, plain(fmi, "FtqPlant"), "cycles", STATE_CYCLES, 1, timeout=CYCLES_TIMEOUT)
+    took = f"{STATE_CYCLES} cycles in {time.monotonic() - started:.1f} s"
+    run.survived()
+    n = str(STATE_CYCLES)
+    assert ["cycles", n, "ok", n, "first_failure", "-1", "0"] in run.lines, f"{took}\n{run.describe()}"
+    assert run.outputs("good") == reference(fmi), f"{took}\n{run.describe()}"
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_freeing_a_state_leaves_null_in_the_pointer(hosts, plain, reference, fmi):
+    """fmi2FreeFMUstate / fmi3FreeFMUState sets the caller's pointer to NULL, so that freeing through
+    the same variable again is OK (it does nothing); a copy of the freed pointer is refused with an
+    error (unknown or freed), never dereferenced; the instance then runs to the reference's outputs."""
+    run = run_host(hosts, plain(fmi, "FtqPlant"), "call", "free_twice")
+    run.survived()
+    v = "FMUState" if fmi == 3 else "FMUstate"
+    get, free = f"fmi{fmi}Get{v}", f"fmi{fmi}Free{v}"
+    expected = [(get, "get", "0"), (free, "first", "0"), (free, "again", "0"), (free, "copy", str(ERROR))]
+    assert run.probes() == expected, run.describe()
+    assert ["pointer", "NULL"] in run.lines, run.describe()
+    assert any("unknown or freed" in m for s, m in run.logs("probe") if s == ERROR), run.describe()
+    assert_still_works(run, reference(fmi))
+
+
+#: the loaders' words for the phase an instance is in once a state of that phase is set into it
+PHASE_WORDS = {"instantiated": "after instantiation", "initializing": "in initialisation mode"}
+
+
+@pytest.mark.parametrize("name", ["FtqPlant", "FtqDifferentiator"])
+@pytest.mark.parametrize("via", ["memory", "serialized"])
+@pytest.mark.parametrize("when", ["instantiated", "initializing"])
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_a_state_puts_the_instance_in_the_phase_it_was_taken_in(hosts, plain, reference, fmi, when, via, name):
+    """A state taken right after instantiate (or in initialisation mode), as it is or serialized and
+    deserialized, set into the same instance after initialisation and 5 steps: OK, and the instance
+    is then where the state was taken: a step is refused with fmi*Error (it was fmi2Discard, a step
+    of nothing), the calls left of initialisation are OK (setupExperiment and enter only for a state
+    from before them; exitInitializationMode), and 10 steps from there give the outputs of an
+    instance of the same process that went through instantiate, initialisation and 10 steps."""
+    run = run_host(hosts, plain(fmi, name), "phase_state", when, via)
+    run.survived()
+    v = "FMUState" if fmi == 3 else "FMUstate"
+    deserialize = "fmi3DeserializeFMUState" if fmi == 3 else "fmi2DeSerializeFMUstate"
+    expected = [("valid_state", "taken", "0"), (deserialize, "taken", "0")] if via == "serialized" else []
+    expected += [(f"fmi{fmi}Get{v}", "taken", "0")] if via == "memory" else []
+    expected += [(f"fmi{fmi}Set{v}", "taken", "0"), (f"fmi{fmi}DoStep", "after_set", str(ERROR))]
+    if when == "instantiated":
+        expected += [("fmi2SetupExperiment", "after_set", "0")] if fmi == 2 else []
+        expected += [(f"fmi{fmi}EnterInitializationMode", "after_set", "0")]
+    expected += [(f"fmi{fmi}ExitInitializationMode", "after_set", "0"), (f"fmi{fmi}Free{v}", "taken", "0")]
+    assert run.probes() == expected, run.describe()
+    refused = f"fmi{fmi}DoStep is not allowed {PHASE_WORDS[when]}"
+    assert any(refused in m for s, m in run.logs("probe") if s == ERROR), f"no {refused!r}\n{run.describe()}"
+    assert not [w for w in run.lines if w[0] == "life"], run.describe()  # every other call OK
+    direct = run.outputs("direct")
+    assert direct == reference(fmi, name), run.describe()
+    assert run.outputs("probe") == direct, run.describe()

@@ -23,13 +23,26 @@
  *                                    <steps> steps each at the same time on their threads; "seq"
  *                                    does the same on the main thread, one after the other
  *   thread_exit                      instantiate on a thread that then exits; run on the main thread
+ *   string <vr> <valid>              fmi2SetString on the String parameter <vr> before initialisation:
+ *                                    bytes that are not UTF-8, a valid 1 MB string (read back), then
+ *                                    <valid>; then 10 steps (see run_string)
+ *   cycles <n> <0|1>                 n times instantiate, (initialise,) fmi2GetFMUstate, free the
+ *                                    instance and never the state; then a good instance runs
+ *   phase_state <instantiated|initializing> <memory|serialized>
+ *                                    a state taken before or in initialisation, set into the same
+ *                                    instance after 5 steps; then a step, the rest of initialisation,
+ *                                    10 steps, beside an instance run without it (run_phase_state)
  *
  * Machine-readable lines on stdout (flushed line by line):
  *   instance <label> OK|NULL         what fmi2Instantiate returned
  *   status <function> <n>            the status of a probed call (void: for fmi2FreeInstance)
+ *   status <function> <n> <label>    the same, for one of several probes in a case
  *   life <function> <n> [k]          a lifecycle call (setup, init, step, terminate) that was not OK
  *   outputs <label> <hex>,...        the outputs, the bits of each fmi2Real as 16 hex digits
  *   guard intact|overwritten         (call ser_small) the bytes after the 16-byte buffer
+ *   pointer NULL|kept                (call free_twice) the caller's pointer after fmi2FreeFMUstate
+ *   string big same|differs <n>      (string) the 1 MB string read back, and its length
+ *   cycles <n> ok <k> first_failure <cycle|-1> <status>   (cycles) how many GetFMUstate were OK
  *   done                             the case ran to its end
  * Log messages go to stderr: "log [<instance>] status <n> <category>: <message>" (the message
  * formatted as FMI 2.0 says: a printf format with its arguments).
@@ -161,6 +174,19 @@ static fmi2Component instantiate(Fmu *f, const char *name)
 }
 
 static void status(const char *function, fmi2Status s) { printf("status %s %d\n", function, (int)s); }
+
+/* "life <function> <n>" where a lifecycle call is not OK */
+static void life(const char *function, fmi2Status s)
+{
+    if (s != fmi2OK)
+        printf("life %s %d\n", function, (int)s);
+}
+
+/* "status <function> <n> <label>": one of several probes of the same function in a case */
+static void status_at(const char *function, fmi2Status s, const char *label)
+{
+    printf("status %s %d %s\n", function, (int)s, label);
+}
 
 static unsigned long long bits(double x)
 {
@@ -476,6 +502,16 @@ static int run_call(Fmu *f, const char *row, const char *file)
         fclose(out);
         free(bytes);
         printf("saved %zu\n", size);
+    } else if (strcmp(row, "free_twice") == 0) {
+        /* FMI: fmi2FreeFMUstate leaves NULL in the caller's pointer, and freeing NULL does nothing;
+           a copy of the freed pointer is a state that no longer exists */
+        fmi2FMUstate state = NULL, copy = NULL;
+        status_at("fmi2GetFMUstate", f->fmi2GetFMUstate(c, &state), "get");
+        copy = state;
+        status_at("fmi2FreeFMUstate", f->fmi2FreeFMUstate(c, &state), "first");
+        printf("pointer %s\n", state ? "kept" : "NULL");
+        status_at("fmi2FreeFMUstate", f->fmi2FreeFMUstate(c, &state), "again");
+        status_at("fmi2FreeFMUstate", f->fmi2FreeFMUstate(c, &copy), "copy");
     } else if (strcmp(row, "roundtrip") == 0) {
         /* 5 steps, save (serialized), 5 steps, restore: the outputs of step 5 again, and the 10-step
            outputs after stepping on from there */
@@ -506,6 +542,160 @@ static int run_call(Fmu *f, const char *row, const char *file)
     }
     fflush(stdout);
     run_rest(f, c, "probe", 1);
+    return 0;
+}
+
+/* -- cases string, cycles and phase_state --------------------------------------------------------- */
+
+/* Byte strings that are not UTF-8, each with the label of its status line. */
+static const char *const NOT_UTF8[][2] = {
+    {"ff_fe", "rk\xff\xfe"},             /* bytes that never occur in UTF-8 */
+    {"overlong", "rk\xc0\xaf"},          /* '/' in two bytes */
+    {"surrogate", "rk\xed\xa0\x80"},     /* U+D800 */
+    {"above_max", "rk\xf4\x90\x80\x80"}, /* U+110000 */
+    {"truncated", "rk\xe2\x82"},         /* two bytes of a three-byte character, then the end */
+    {"continuation", "rk\x80x"},         /* a continuation byte with no start */
+};
+#define N_NOT_UTF8 (sizeof NOT_UTF8 / sizeof NOT_UTF8[0])
+
+#define BIG_STRING (1u << 20)
+
+/* A well-formed UTF-8 string of BIG_STRING bytes: "aé€𝄞" (1-, 2-, 3- and 4-byte characters) repeated. */
+static char *big_string(void)
+{
+    static const char unit[] = "a\xc3\xa9\xe2\x82\xac\xf0\x9d\x84\x9e";
+    char *s = malloc(BIG_STRING + 1);
+    size_t n = 0;
+    if (!s)
+        return NULL;
+    for (; n + sizeof unit - 1 <= BIG_STRING; n += sizeof unit - 1)
+        memcpy(s + n, unit, sizeof unit - 1);
+    while (n < BIG_STRING)
+        s[n++] = 'a';
+    s[n] = 0;
+    return s;
+}
+
+/* string <vr> <valid>: before initialisation (the String parameter <vr> is fixed), fmi2SetString with
+   each of NOT_UTF8 (labelled), with a valid 1 MB string ("big", then read back: "string big
+   same|differs <length>"), then with <valid> (a value the FMU initialises with, "valid"); then the
+   usual run of 10 steps */
+static int run_string(Fmu *f, const char *vr_text, const char *valid)
+{
+    fmi2ValueReference vr[1] = {(fmi2ValueReference)strtoul(vr_text, NULL, 10)};
+    fmi2Component c = instantiate(f, "probe");
+    if (!c)
+        return 4;
+    for (size_t i = 0; i < N_NOT_UTF8; ++i) {
+        fmi2String v[1] = {NOT_UTF8[i][1]};
+        status_at("fmi2SetString", f->fmi2SetString(c, vr, 1, v), NOT_UTF8[i][0]);
+    }
+    char *big = big_string();
+    if (!big)
+        return 2;
+    fmi2String v[1] = {big}, back[1] = {NULL};
+    status_at("fmi2SetString", f->fmi2SetString(c, vr, 1, v), "big");
+    fmi2Status s = f->fmi2GetString(c, vr, 1, back);
+    status_at("fmi2GetString", s, "big");
+    int read = s <= fmi2Warning && back[0];
+    printf("string big %s %zu\n", read && strcmp(back[0], big) == 0 ? "same" : "differs", read ? strlen(back[0]) : 0);
+    free(big);
+    v[0] = valid;
+    status_at("fmi2SetString", f->fmi2SetString(c, vr, 1, v), "valid");
+    fflush(stdout);
+    run_rest(f, c, "probe", 0);
+    return 0;
+}
+
+/* cycles <n> <initialise 0|1>: n times instantiate, (setupExperiment, enter/exitInitializationMode,)
+   fmi2GetFMUstate and fmi2FreeInstance with the state never freed: "cycles <n> ok <GetFMUstate OK>
+   first_failure <cycle or -1> <its status>"; then a good instance runs 10 steps */
+static int run_cycles(Fmu *f, long n, int initialise)
+{
+    long ok = 0, first = -1;
+    int first_status = 0;
+    for (long k = 0; k < n; ++k) {
+        fmi2Component c = f->fmi2Instantiate("cycle", fmi2CoSimulation, f->guid, f->resources, &callbacks,
+                                             fmi2False, logging_on);
+        if (!c) {
+            printf("instance cycle NULL %ld\n", k);
+            return 4;
+        }
+        if (initialise)
+            init(f, c, 0);
+        fmi2FMUstate state = NULL;
+        fmi2Status s = f->fmi2GetFMUstate(c, &state);
+        if (s == fmi2OK && state)
+            ++ok;
+        else if (first < 0) {
+            first = k;
+            first_status = (int)s;
+        }
+        f->fmi2FreeInstance(c); /* its state is never freed by the host: it goes with the instance */
+    }
+    printf("cycles %ld ok %ld first_failure %ld %d\n", n, ok, first, first_status);
+    fflush(stdout);
+    fmi2Component good = instantiate(f, "good");
+    if (!good)
+        return 4;
+    run_rest(f, good, "good", 0);
+    return 0;
+}
+
+/* phase_state <instantiated|initializing> <memory|serialized>: first "direct", an instance run 10
+   steps as usual (instantiate, initialise); then "probe": a state taken right after instantiate
+   (or in initialisation mode, after setupExperiment and enterInitializationMode), kept as it is or
+   serialized (and deserialized when it is set); the instance initialised, 5 steps ("stepped"), the
+   state set ("taken"); then ("after_set") a step, the calls that are left of initialisation
+   (setupExperiment and enterInitializationMode where the state is from before them,
+   exitInitializationMode), and 10 steps from t = 0 ("probe") */
+static int run_phase_state(Fmu *f, const char *when, const char *via)
+{
+    int initializing = strcmp(when, "initializing") == 0, serialized = strcmp(via, "serialized") == 0;
+    if ((!initializing && strcmp(when, "instantiated") != 0) || (!serialized && strcmp(via, "memory") != 0))
+        return 2;
+    fmi2Component direct = instantiate(f, "direct");
+    if (!direct)
+        return 4;
+    run_rest(f, direct, "direct", 0);
+    fmi2Component c = instantiate(f, "probe");
+    if (!c)
+        return 4;
+    if (initializing) {
+        life("fmi2SetupExperiment", f->fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
+        life("fmi2EnterInitializationMode", f->fmi2EnterInitializationMode(c));
+    }
+    fmi2FMUstate state = NULL;
+    fmi2Byte *bytes = NULL;
+    size_t size = 0;
+    if (serialized) {
+        size = valid_state(f, c, &bytes);
+        status_at("valid_state", size ? fmi2OK : fmi2Error, "taken");
+    } else {
+        status_at("fmi2GetFMUstate", f->fmi2GetFMUstate(c, &state), "taken");
+    }
+    if (initializing)
+        life("fmi2ExitInitializationMode", f->fmi2ExitInitializationMode(c));
+    else
+        init(f, c, 0);
+    steps(f, c, 0, 5, 0);
+    print_outputs(f, c, "stepped");
+    if (serialized) {
+        status_at("fmi2DeSerializeFMUstate", f->fmi2DeSerializeFMUstate(c, bytes, size, &state), "taken");
+        free(bytes);
+    }
+    status_at("fmi2SetFMUstate", f->fmi2SetFMUstate(c, state), "taken");
+    status_at("fmi2DoStep", f->fmi2DoStep(c, 0.0, H, fmi2True), "after_set");
+    if (!initializing) {
+        status_at("fmi2SetupExperiment", f->fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0),
+                  "after_set");
+        status_at("fmi2EnterInitializationMode", f->fmi2EnterInitializationMode(c), "after_set");
+    }
+    status_at("fmi2ExitInitializationMode", f->fmi2ExitInitializationMode(c), "after_set");
+    steps(f, c, 0, 10, 0);
+    print_outputs(f, c, "probe");
+    status_at("fmi2FreeFMUstate", f->fmi2FreeFMUstate(c, &state), "taken");
+    finish(f, c);
     return 0;
 }
 
@@ -737,6 +927,12 @@ int ENTRY(int argc, char **argv)
         rc = run_call(&fmu, rest[0], n > 1 ? rest[1] : NULL);
     else if (strcmp(name, "null") == 0 && n == 2)
         rc = run_null(&fmu, rest[0], rest[1]);
+    else if (strcmp(name, "string") == 0 && n == 2)
+        rc = run_string(&fmu, rest[0], rest[1]);
+    else if (strcmp(name, "cycles") == 0 && n == 2)
+        rc = run_cycles(&fmu, atol(rest[0]), atoi(rest[1]));
+    else if (strcmp(name, "phase_state") == 0 && n == 2)
+        rc = run_phase_state(&fmu, rest[0], rest[1]);
     else if (strcmp(name, "threads") == 0 && n == 8) {
         if ((rc = load(&second, rest[3], rest[4], rest[5], rest[6], rest[7])))
             return rc;

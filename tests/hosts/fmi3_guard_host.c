@@ -11,6 +11,10 @@
  *   - call rows: those of FMI 2.0 in FMI 3.0 (fmi3SetFloat64/GetFloat64, fmi3SetInt32 on a
  *     Float64, fmi3DoStep, fmi3SerializeFMUState ...), and nvalues_short (fmi3GetFloat64 with
  *     nValues < nValueReferences);
+ *   - string, cycles, phase_state: those of FMI 2.0 in FMI 3.0 (no setupExperiment);
+ *   - nvalues <probe> <array vr> <its number of values>: FMI 3.0 only, fmi3Get/SetFloat64 with the
+ *     right nValues and with SIZE_MAX on an array parameter, an output, an input (run_nvalues);
+ *     "values <label> <hex>,..." lines: the array's values;
  *   - null <before|after> <function>: every FMI 3.0 function;
  *   - outputs: the bits of each fmi3Float64.
  * Log messages go to stderr: "log [<instanceEnvironment>] status <n> <category>: <message>".
@@ -121,6 +125,19 @@ static fmi3Instance instantiate(Fmu *f, const char *name)
 }
 
 static void status(const char *function, fmi3Status s) { printf("status %s %d\n", function, (int)s); }
+
+/* "life <function> <n>" where a lifecycle call is not OK */
+static void life(const char *function, fmi3Status s)
+{
+    if (s != fmi3OK)
+        printf("life %s %d\n", function, (int)s);
+}
+
+/* "status <function> <n> <label>": one of several probes of the same function in a case */
+static void status_at(const char *function, fmi3Status s, const char *label)
+{
+    printf("status %s %d %s\n", function, (int)s, label);
+}
 
 static unsigned long long bits(double x)
 {
@@ -437,6 +454,14 @@ static int run_call(Fmu *f, const char *row, const char *file)
         fclose(out);
         free(bytes);
         printf("saved %zu\n", size);
+    } else if (strcmp(row, "free_twice") == 0) { /* as in fmi2_guard_host.c */
+        fmi3FMUState state = NULL, copy = NULL;
+        status_at("fmi3GetFMUState", f->fmi3GetFMUState(c, &state), "get");
+        copy = state;
+        status_at("fmi3FreeFMUState", f->fmi3FreeFMUState(c, &state), "first");
+        printf("pointer %s\n", state ? "kept" : "NULL");
+        status_at("fmi3FreeFMUState", f->fmi3FreeFMUState(c, &state), "again");
+        status_at("fmi3FreeFMUState", f->fmi3FreeFMUState(c, &copy), "copy");
     } else if (strcmp(row, "roundtrip") == 0) {
         steps(f, c, 0, 5, 0);
         print_outputs(f, c, "saved");
@@ -465,6 +490,200 @@ static int run_call(Fmu *f, const char *row, const char *file)
     }
     fflush(stdout);
     run_rest(f, c, "probe", 1);
+    return 0;
+}
+
+/* -- case nvalues: nValues, the number of values the value references have ------------------------ */
+
+static void print_values(const char *label, const fmi3Float64 v[], size_t n)
+{
+    printf("values %s ", label);
+    for (size_t i = 0; i < n; ++i)
+        printf("%s%016llx", i ? "," : "", bits(v[i]));
+    printf("\n");
+}
+
+/* nvalues <probe> <array vr> <its number of values>: probes of fmi3Get/SetFloat64, each a call with
+   the right nValues first ("right", the list then known to the loader) and then, but for
+   array_right, the same list with nValues = SIZE_MAX ("max"):
+     array_right, array_get_max, array_set_max   the array parameter, before initialisation (it is
+                                                 fixed): its values read ("values array <hex>,..."),
+                                                 set back, and read again after initialisation
+                                                 ("values array_after")
+     output_get_max, input_set_max               the first output, the first input, after initialisation
+   then the usual 10 steps */
+static int run_nvalues(Fmu *f, const char *probe, const char *array_text, const char *count_text)
+{
+    fmi3ValueReference array[1] = {(fmi3ValueReference)strtoul(array_text, NULL, 10)};
+    fmi3ValueReference vr_out[1] = {f->out[0]}, vr_in[1] = {f->in[0]};
+    size_t count = strtoul(count_text, NULL, 10);
+    fmi3Float64 values[MAX_VRS] = {0}, r[1] = {0.5};
+    int on_array = strncmp(probe, "array_", 6) == 0;
+    if (count == 0 || count > MAX_VRS || !f->n_in ||
+        !(strcmp(probe, "array_right") == 0 || strcmp(probe, "array_get_max") == 0 ||
+          strcmp(probe, "array_set_max") == 0 || strcmp(probe, "output_get_max") == 0 ||
+          strcmp(probe, "input_set_max") == 0))
+        return 2;
+    fmi3Instance c = instantiate(f, "probe");
+    if (!c)
+        return 4;
+    if (on_array) {
+        status_at("fmi3GetFloat64", f->fmi3GetFloat64(c, array, 1, values, count), "right");
+        print_values("array", values, count);
+        status_at("fmi3SetFloat64", f->fmi3SetFloat64(c, array, 1, values, count), "right");
+        if (strcmp(probe, "array_get_max") == 0)
+            status_at("fmi3GetFloat64", f->fmi3GetFloat64(c, array, 1, values, SIZE_MAX), "max");
+        else if (strcmp(probe, "array_set_max") == 0)
+            status_at("fmi3SetFloat64", f->fmi3SetFloat64(c, array, 1, values, SIZE_MAX), "max");
+    }
+    init(f, c, 0);
+    if (on_array) {
+        fmi3Float64 after[MAX_VRS] = {0};
+        status_at("fmi3GetFloat64", f->fmi3GetFloat64(c, array, 1, after, count), "after");
+        print_values("array_after", after, count);
+    } else if (strcmp(probe, "output_get_max") == 0) {
+        status_at("fmi3GetFloat64", f->fmi3GetFloat64(c, vr_out, 1, r, 1), "right");
+        status_at("fmi3GetFloat64", f->fmi3GetFloat64(c, vr_out, 1, r, SIZE_MAX), "max");
+    } else {
+        status_at("fmi3SetFloat64", f->fmi3SetFloat64(c, vr_in, 1, r, 1), "right"); /* set again before each step */
+        status_at("fmi3SetFloat64", f->fmi3SetFloat64(c, vr_in, 1, r, SIZE_MAX), "max");
+    }
+    fflush(stdout);
+    run_rest(f, c, "probe", 1);
+    return 0;
+}
+
+/* -- cases string, cycles and phase_state (as in fmi2_guard_host.c) ----------------------------- */
+
+static const char *const NOT_UTF8[][2] = {
+    {"ff_fe", "rk\xff\xfe"},             /* bytes that never occur in UTF-8 */
+    {"overlong", "rk\xc0\xaf"},          /* '/' in two bytes */
+    {"surrogate", "rk\xed\xa0\x80"},     /* U+D800 */
+    {"above_max", "rk\xf4\x90\x80\x80"}, /* U+110000 */
+    {"truncated", "rk\xe2\x82"},         /* two bytes of a three-byte character, then the end */
+    {"continuation", "rk\x80x"},         /* a continuation byte with no start */
+};
+#define N_NOT_UTF8 (sizeof NOT_UTF8 / sizeof NOT_UTF8[0])
+
+#define BIG_STRING (1u << 20)
+
+/* A well-formed UTF-8 string of BIG_STRING bytes: "aé€𝄞" (1-, 2-, 3- and 4-byte characters) repeated. */
+static char *big_string(void)
+{
+    static const char unit[] = "a\xc3\xa9\xe2\x82\xac\xf0\x9d\x84\x9e";
+    char *s = malloc(BIG_STRING + 1);
+    size_t n = 0;
+    if (!s)
+        return NULL;
+    for (; n + sizeof unit - 1 <= BIG_STRING; n += sizeof unit - 1)
+        memcpy(s + n, unit, sizeof unit - 1);
+    while (n < BIG_STRING)
+        s[n++] = 'a';
+    s[n] = 0;
+    return s;
+}
+
+static int run_string(Fmu *f, const char *vr_text, const char *valid)
+{
+    fmi3ValueReference vr[1] = {(fmi3ValueReference)strtoul(vr_text, NULL, 10)};
+    fmi3Instance c = instantiate(f, "probe");
+    if (!c)
+        return 4;
+    for (size_t i = 0; i < N_NOT_UTF8; ++i) {
+        fmi3String v[1] = {NOT_UTF8[i][1]};
+        status_at("fmi3SetString", f->fmi3SetString(c, vr, 1, v, 1), NOT_UTF8[i][0]);
+    }
+    char *big = big_string();
+    if (!big)
+        return 2;
+    fmi3String v[1] = {big}, back[1] = {NULL};
+    status_at("fmi3SetString", f->fmi3SetString(c, vr, 1, v, 1), "big");
+    fmi3Status s = f->fmi3GetString(c, vr, 1, back, 1);
+    status_at("fmi3GetString", s, "big");
+    int read = s <= fmi3Warning && back[0];
+    printf("string big %s %zu\n", read && strcmp(back[0], big) == 0 ? "same" : "differs", read ? strlen(back[0]) : 0);
+    free(big);
+    v[0] = valid;
+    status_at("fmi3SetString", f->fmi3SetString(c, vr, 1, v, 1), "valid");
+    fflush(stdout);
+    run_rest(f, c, "probe", 0);
+    return 0;
+}
+
+static int run_cycles(Fmu *f, long n, int initialise)
+{
+    long ok = 0, first = -1;
+    int first_status = 0;
+    for (long k = 0; k < n; ++k) {
+        fmi3Instance c = instantiate_at(f, "cycle", f->resources);
+        if (!c) {
+            printf("instance cycle NULL %ld\n", k);
+            return 4;
+        }
+        if (initialise)
+            init(f, c, 0);
+        fmi3FMUState state = NULL;
+        fmi3Status s = f->fmi3GetFMUState(c, &state);
+        if (s == fmi3OK && state)
+            ++ok;
+        else if (first < 0) {
+            first = k;
+            first_status = (int)s;
+        }
+        f->fmi3FreeInstance(c); /* its state is never freed by the host: it goes with the instance */
+    }
+    printf("cycles %ld ok %ld first_failure %ld %d\n", n, ok, first, first_status);
+    fflush(stdout);
+    fmi3Instance good = instantiate(f, "good");
+    if (!good)
+        return 4;
+    run_rest(f, good, "good", 0);
+    return 0;
+}
+
+static int run_phase_state(Fmu *f, const char *when, const char *via)
+{
+    int initializing = strcmp(when, "initializing") == 0, serialized = strcmp(via, "serialized") == 0;
+    if ((!initializing && strcmp(when, "instantiated") != 0) || (!serialized && strcmp(via, "memory") != 0))
+        return 2;
+    fmi3Instance direct = instantiate(f, "direct");
+    if (!direct)
+        return 4;
+    run_rest(f, direct, "direct", 0);
+    fmi3Instance c = instantiate(f, "probe");
+    if (!c)
+        return 4;
+    if (initializing)
+        life("fmi3EnterInitializationMode", f->fmi3EnterInitializationMode(c, fmi3False, 0.0, 0.0, fmi3False, 0.0));
+    fmi3FMUState state = NULL;
+    fmi3Byte *bytes = NULL;
+    size_t size = 0;
+    if (serialized) {
+        size = valid_state(f, c, &bytes);
+        status_at("valid_state", size ? fmi3OK : fmi3Error, "taken");
+    } else {
+        status_at("fmi3GetFMUState", f->fmi3GetFMUState(c, &state), "taken");
+    }
+    if (initializing)
+        life("fmi3ExitInitializationMode", f->fmi3ExitInitializationMode(c));
+    else
+        init(f, c, 0);
+    steps(f, c, 0, 5, 0);
+    print_outputs(f, c, "stepped");
+    if (serialized) {
+        status_at("fmi3DeserializeFMUState", f->fmi3DeserializeFMUState(c, bytes, size, &state), "taken");
+        free(bytes);
+    }
+    status_at("fmi3SetFMUState", f->fmi3SetFMUState(c, state), "taken");
+    status_at("fmi3DoStep", do_step(f, c, 0.0, H), "after_set");
+    if (!initializing)
+        status_at("fmi3EnterInitializationMode",
+                  f->fmi3EnterInitializationMode(c, fmi3False, 0.0, 0.0, fmi3False, 0.0), "after_set");
+    status_at("fmi3ExitInitializationMode", f->fmi3ExitInitializationMode(c), "after_set");
+    steps(f, c, 0, 10, 0);
+    print_outputs(f, c, "probe");
+    status_at("fmi3FreeFMUState", f->fmi3FreeFMUState(c, &state), "taken");
+    finish(f, c);
     return 0;
 }
 
@@ -744,6 +963,14 @@ int ENTRY(int argc, char **argv)
         rc = run_call(&fmu, rest[0], n > 1 ? rest[1] : NULL);
     else if (strcmp(name, "null") == 0 && n == 2)
         rc = run_null(&fmu, rest[0], rest[1]);
+    else if (strcmp(name, "nvalues") == 0 && n == 3)
+        rc = run_nvalues(&fmu, rest[0], rest[1], rest[2]);
+    else if (strcmp(name, "string") == 0 && n == 2)
+        rc = run_string(&fmu, rest[0], rest[1]);
+    else if (strcmp(name, "cycles") == 0 && n == 2)
+        rc = run_cycles(&fmu, atol(rest[0]), atoi(rest[1]));
+    else if (strcmp(name, "phase_state") == 0 && n == 2)
+        rc = run_phase_state(&fmu, rest[0], rest[1]);
     else if (strcmp(name, "threads") == 0 && n == 8) {
         if ((rc = load(&second, rest[3], rest[4], rest[5], rest[6], rest[7])))
             return rc;
