@@ -221,6 +221,61 @@ def test_an_output_that_is_a_folder_is_refused_before_the_run(archive, tmp_path,
     assert list(private_tmp.iterdir()) == []
 
 
+@pytest.mark.parametrize(
+    "options,message",
+    [
+        (["-o", "{ssp}"], "--output {ssp} is the command's input MODEL"),
+        (["-o", "{tmp}/r.csv", "--checkpoint", "{ssp}"], "--checkpoint {ssp} is the command's input MODEL"),
+        (["-o", "{tmp}/r.csv", "--plot", "{ssp}"], "--plot {ssp} is the command's input MODEL"),
+        (["-o", "{tmp}/x", "--checkpoint", "{tmp}/x"], "--output and --checkpoint name the same file {tmp}/x"),
+        (["-o", "{tmp}/r.csv", "--checkpoint", "{tmp}/r.csv"], "--output and --checkpoint name the same file"),
+    ],
+    ids=["output-is-model", "checkpoint-is-model", "plot-is-model", "output-is-checkpoint", "same-existing"],
+)
+def test_an_output_that_is_an_input_or_another_output_is_refused_before_any_work(
+    archive, tmp_path, private_tmp, options, message
+):
+    """No output path may name the model or another output: refused with exit 2 before anything runs,
+    and the archive is untouched (it was overwritten at ab4d115)."""
+    ssp = tmp_path / "copy.ssp"
+    shutil.copyfile(archive, ssp)
+    (tmp_path / "r.csv").write_text("kept\n")
+    digest = hashlib.sha256(ssp.read_bytes()).hexdigest()
+    args = [o.format(ssp=ssp, tmp=tmp_path) for o in options]
+    proc = subprocess.run(
+        [*RUN, str(ssp), *args, "--no-progress", "--no-build"],
+        env=env_with(private_tmp),
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert message.format(ssp=ssp, tmp=tmp_path) in proc.stderr
+    assert "steps of" not in proc.stdout and "Traceback" not in proc.stderr
+    assert hashlib.sha256(ssp.read_bytes()).hexdigest() == digest
+    assert (tmp_path / "r.csv").read_text() == "kept\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["copy.ssp", "r.csv", "tmp"]
+
+
+@pytest.mark.parametrize("same", ["json-is-ssv", "json-is-a-certificate", "ssv-is-scale-from"])
+def test_a_tuner_output_that_is_an_input_or_another_output_is_refused_before_the_solve(tmp_path, same):
+    """``ftq-tune --json X --ssv X`` lost the JSON at ab4d115: now refused with exit 2, nothing written."""
+    from ftq_fmu.tuning import certificate
+
+    ssv, source = tmp_path / "d.ssv", tmp_path / "source.ssv"
+    shutil.copyfile(REPO / "ssp" / "parameters" / "differentiator.ssv", source)
+    args = {
+        "json-is-ssv": ["--json", str(ssv), "--ssv", str(ssv)],
+        "json-is-a-certificate": ["--json", str(certificate.path_for(ssv, 4)), "--ssv", str(ssv)],
+        "ssv-is-scale-from": ["--scale-from", str(source), "--ssv", str(source)],
+    }[same]
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    proc = subprocess.run([*TUNE, *args, "--quiet"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert "name the same file" in proc.stderr or "is the command's input" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
 def test_a_bad_plot_path_is_refused_before_the_run(archive, tmp_path):
     out = tmp_path / "r.csv"
     proc = subprocess.run(

@@ -20,7 +20,7 @@ import fcntl
 import os
 from pathlib import Path
 
-from .errors import OutputError
+from .errors import OptionError, OutputError
 
 
 def _reason(exc: OSError) -> str:
@@ -184,3 +184,26 @@ class OutputSet:
         else:
             self.discard()
         return False
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether two paths name one file (the same inode where both exist, else the same resolved path)."""
+    try:
+        return a.samefile(b)
+    except OSError:
+        return Path(a).resolve() == Path(b).resolve()
+
+
+def check_paths(inputs: dict[str, Path | None], outputs: dict[str, Path | None], exempt=()) -> None:
+    """Refuse, before any work, an output path that is one of the command's inputs or another of its
+    outputs ({option: path}); ``exempt`` pairs (output option, input option) that may share a file
+    (a checkpoint that a resumed run goes on writing)."""
+    outs = [(o, p) for o, p in outputs.items() if p is not None]
+    for o, p in outs:
+        for i, q in inputs.items():
+            if q is not None and (o, i) not in exempt and _same_file(p, q):
+                raise OptionError(f"{o} {p} is the command's input {i}: it would be overwritten; choose another path")
+    for k, (o, p) in enumerate(outs):
+        for o2, p2 in outs[k + 1 :]:
+            if _same_file(p, p2):
+                raise OptionError(f"{o} and {o2} name the same file {p}: choose two paths")

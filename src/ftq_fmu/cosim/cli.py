@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from ..errors import FtqError, Interrupted, OutputError, SspError
-from ..outputs import OutputFile
+from ..outputs import OutputFile, check_paths
 from ..ssp.archive import DEFAULT_LIMITS, Limits
 
 
@@ -223,6 +223,11 @@ def _run_main(argv, host: Host) -> int:
     )
     reserved = []
     try:
+        check_paths(
+            {"MODEL": args.ssp, "--resume": args.resume, "--scenario": args.scenario},
+            {"--output": out, "--checkpoint": args.checkpoint, "--plot": args.plot},
+            exempt={("--checkpoint", "--resume")},
+        )
         options["parameters"] = _parse_set(args.set)
         options["step_sizes"] = _parse_step_sizes(args.step_size)
         if args.checkpoint_every is not None and args.checkpoint is None:

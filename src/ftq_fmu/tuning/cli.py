@@ -23,7 +23,7 @@ from pathlib import Path
 
 from ..errors import FtqError, OptionError
 from ..interrupts import handled
-from ..outputs import OutputSet
+from ..outputs import OutputSet, check_paths
 from . import certificate
 from .certificate import TUNED_METHOD
 from .tuner import ssv_parameters, tune
@@ -77,6 +77,14 @@ def check_fmu(path: Path, names) -> None:
 def reserve_outputs(a, ms: list[int]) -> tuple[OutputSet, tuple | None]:
     """Every file the command will write, checked and locked before it computes (``outputs``)."""
     kept = None
+    inputs = {"--scale-from": a.scale_from}
+    if a.scale_from is not None:
+        inputs.update({f"--scale-from's certificate (m={m})": certificate.path_for(a.scale_from, m) for m in ms})
+    outputs = {"--json": a.json, "--ssv": a.ssv}
+    if a.ssv is not None:
+        outputs.update({f"--ssv's certificate (m={m})": certificate.path_for(a.ssv, m) for m in ms})
+    outputs.update({f"--fmu {f}": f for f in a.fmu or []})
+    check_paths(inputs, outputs)  # no output overwrites an input or another output
     names = list(fmu_start_values([{"m": m, "L": [1.0] * m, "mu": a.mu, "alpha": 1.0} for m in ms]))
     for fmu in a.fmu or []:
         check_fmu(fmu, names)
