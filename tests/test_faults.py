@@ -276,6 +276,31 @@ def test_a_tuner_output_that_is_an_input_or_another_output_is_refused_before_the
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
 
+def test_a_closed_stdout_only_stops_the_printing(archive, tmp_path, private_tmp):
+    """``run.py ... | head -1``: a stdout whose reader is gone (here closed before the run starts, so
+    the first line already meets it) stops the report only; the CSV and the PNG are written whole,
+    exit 0, no traceback, no part file (ab4d115: BrokenPipeError, exit 1, a 0-byte .part)."""
+    out, png = tmp_path / "r.csv", tmp_path / "p.png"
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        proc = subprocess.run(
+            [*RUN, str(archive), "--stop", "0.5", "-o", str(out), "--plot", str(png), "--no-progress", "--no-build"],
+            stdout=write,
+            stderr=subprocess.PIPE,
+            env=env_with(private_tmp),
+            text=True,
+            timeout=600,
+        )
+    finally:
+        os.close(write)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr
+    assert len(assert_whole(out)) == 1 + 501
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.png", "r.csv", "tmp"]
+
+
 def test_a_bad_plot_path_is_refused_before_the_run(archive, tmp_path):
     out = tmp_path / "r.csv"
     proc = subprocess.run(

@@ -50,6 +50,20 @@ def _parse_override(item: str):
         raise SspError(f"--override {item!r}: expected component.input=value[@start[:end]]") from None
 
 
+def say(text: str) -> None:
+    """Print a line of the run's report on stdout.  A closed stdout (``| head -1``) only stops the
+    printing: stdout is pointed at /dev/null (so the interpreter's last flush finds no broken pipe
+    either) and the run goes on to write its files."""
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+
 def _variables(text: str | None):
     if text is None or text.strip() == "all":
         return "all" if text else None
@@ -263,7 +277,7 @@ def _run_main(argv, host: Host) -> int:
             r.discard()
         raise
     if not args.quiet:
-        print(
+        say(
             f"{args.ssp}: {res.n_steps} steps of {res.step:g} s ({res.algorithm}) in {res.wall_time:.2f} s wall "
             f"time; results in {out}"
         )
@@ -273,16 +287,16 @@ def _run_main(argv, host: Host) -> int:
                 by_lane.setdefault(lane, []).append(comp)
             own = set(res.own_interpreters or [])
             lanes = "; ".join(", ".join(c + ("*" if c in own else "") for c in cs) for _, cs in sorted(by_lane.items()))
-            print(f"stepped on {len(by_lane)} threads: {lanes} (*: an interpreter of its own)")
+            say(f"stepped on {len(by_lane)} threads: {lanes} (*: an interpreter of its own)")
         elif res.lanes:
             print(f"warning: {res.lanes}", file=sys.stderr)
         if res.moves:  # also where the run went back to one lane (a move measured slower)
             changes = "; ".join(f"t = {t:g} s: {', '.join(own) or 'none'}" for t, own in res.moves)
-            print(f"interpreters of their own, as the measured step costs chose: {changes}")
+            say(f"interpreters of their own, as the measured step costs chose: {changes}")
         if res.stopped_by:
-            print(f"stopped at t = {res.end_time:.9g} s: FMU '{res.stopped_by}' asked to terminate the simulation")
+            say(f"stopped at t = {res.end_time:.9g} s: FMU '{res.stopped_by}' asked to terminate the simulation")
         for line in host.summary(res):
-            print(line)
+            say(line)
         if res.unconnected_inputs:
             print(
                 f"warning: {len(res.unconnected_inputs)} inputs are not connected and keep their start values: "
@@ -291,7 +305,7 @@ def _run_main(argv, host: Host) -> int:
             )
     if plot_out is not None:
         try:
-            print(f"plot: {host.plot(res, plot_out, str(args.ssp))}")
+            say(f"plot: {host.plot(res, plot_out, str(args.ssp))}")
         except FtqError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return exc.exit_code
