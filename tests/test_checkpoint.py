@@ -65,6 +65,63 @@ def test_checkpoints_are_refused_for_fmus_without_state(types_fmu, tmp_path):
         simulate(system, checkpoint=(tmp_path / "c.ckpt", 0.1))
 
 
+def resigned(data: dict) -> dict:
+    """A checkpoint's fields with its checksum computed anew (what an editor who knew the format would do)."""
+    from ftq_fmu.cosim.checkpoint import _checksum
+
+    fields = {k: v for k, v in data.items() if k != "sha256"}
+    return {**fields, "sha256": _checksum(fields)}
+
+
+@pytest.mark.parametrize(
+    "edit,message",
+    [
+        (lambda d: d.update(time=1.0), "checksum does not match"),  # time 1.5 -> 1.0: rows 1.0-1.5 would be lost
+        (lambda d: d.update(step=1000), "checksum does not match"),  # time would run backwards
+        (lambda d: d["stores"]["Real"].__setitem__(0, 0.125), "checksum does not match"),
+        (lambda d: resigned_in_place(d, time=1.0), r"time 1.0 s is not its start plus its step"),
+        (lambda d: resigned_in_place(d, step=1000), r"time 1.5 s is not its start plus its step"),
+        (lambda d: d.update(format="ftq-fmu checkpoint 1"), "earlier master, with no checksum"),
+    ],
+    ids=["time", "step", "store", "time-resigned", "step-resigned", "format-1"],
+)
+def test_an_edited_checkpoint_is_refused_before_anything_is_set(archive, tmp_path, edit, message):
+    ck = tmp_path / "run.ckpt"
+    run(archive, tmp_path / "a.csv", checkpoint=(ck, 1.5))
+    data = json.loads(ck.read_text())
+    assert data["step"] == 1500 and data["time"] == 1.5
+    edit(data)
+    ck.write_text(json.dumps(data))
+    with pytest.raises(SspError, match=message):
+        run(archive, tmp_path / "b.csv", resume=ck)
+    assert not (tmp_path / "b.csv").exists()
+
+
+def resigned_in_place(data: dict, **changes) -> None:
+    data.update(changes)
+    data.update(resigned(data))
+
+
+@pytest.mark.parametrize(
+    "options,differs",
+    [
+        ({"parameters": {"plant.m": 2.5}}, "--set plant.m"),
+        ({"parameter_set": "noise"}, "parameter sets"),
+        ({"decimation": 10}, "decimation: 1 in the checkpoint, 10 now"),
+        ({"algorithm": "gauss-seidel"}, "algorithm"),
+        ({"variables": ["plant.X"]}, "recorded variables"),
+    ],
+    ids=["set", "parameter-set", "decimation", "algorithm", "variables"],
+)
+def test_a_resume_that_changes_the_run_is_refused_naming_what_differs(archive, tmp_path, options, differs):
+    ck = tmp_path / "run.ckpt"
+    run(archive, tmp_path / "a.csv", checkpoint=(ck, 1.0))
+    with pytest.raises(SspError, match="its run differs from this command's") as err:
+        run(archive, tmp_path / "b.csv", resume=ck, **options)
+    assert differs in str(err.value)
+    assert not (tmp_path / "b.csv").exists()
+
+
 def test_a_checkpoint_of_another_run_or_a_damaged_one_is_refused(archive, tmp_path):
     ck = tmp_path / "run.ckpt"
     run(archive, tmp_path / "a.csv", checkpoint=(ck, 1.0))
@@ -74,6 +131,9 @@ def test_a_checkpoint_of_another_run_or_a_damaged_one_is_refused(archive, tmp_pa
     data["fmus"]["plant"]["guid"] = "{not-this-one}"
     other = tmp_path / "other.ckpt"
     other.write_text(json.dumps(data))
+    with pytest.raises(SspError, match="checksum does not match its content"):
+        run(archive, tmp_path / "b.csv", resume=other)
+    other.write_text(json.dumps(resigned(data)))  # the same edit, checksum made anew: the meaning is checked
     with pytest.raises(SspError, match="component 'plant' was FMU {not-this-one}"):
         run(archive, tmp_path / "b.csv", resume=other)
     other.write_text(ck.read_text()[:500])
@@ -111,7 +171,7 @@ def test_a_checkpoint_holding_a_pickle_as_an_fmu_state_is_refused_and_never_runs
     data = json.loads(ck.read_text())
     data["fmus"]["plant"]["state"] = base64.b64encode(pickle.dumps(_Runs(marker))).decode()
     crafted = tmp_path / "crafted.ckpt"
-    crafted.write_text(json.dumps(data))
+    crafted.write_text(json.dumps(resigned(data)))  # past the checkpoint's own checksum: the FMU's check
     with pytest.raises(FmuError, match=r"FMU .plant.: fmi2DeSerializeFMUstate failed.*pickle.*never unpickled"):
         run(archive, tmp_path / "b.csv", resume=crafted)
     assert not marker.exists()

@@ -163,8 +163,13 @@ class Execution:
         step_sizes: dict[str, float] | None = None,
         checkpoint=None,
         resume=None,
+        recording: dict | None = None,
     ) -> None:
         self.system = system
+        self.parameters = dict(parameters or {})
+        # what the run records ({"decimation": n, "variables": ...}): part of a checkpoint's identity
+        self.recording = dict(recording or {})
+        self.identity: dict = {}  # checkpoint.run_identity, where the run writes or resumes a checkpoint
         self.t0, self.t_end, self.h, self.n_steps = experiment_frame(system, start, stop, step)
         self.algorithm = make_algorithm(algorithm) if isinstance(algorithm, str) else algorithm
         self.observers = list(observers)
@@ -223,7 +228,10 @@ class Execution:
         return self.wiring.unconnected_inputs
 
     def _check_checkpointing(self) -> None:
-        from .checkpoint import check_compatible, check_state_support
+        from .checkpoint import check_compatible, check_state_support, run_identity
+
+        if self.checkpoint_path is not None or self.resume_from is not None:
+            self.identity = run_identity(self, **self.recording)
 
         if self.checkpoint_path is not None:
             every = self.checkpoint_every if self.checkpoint_every is not None else (self.t_end - self.t0) / 10

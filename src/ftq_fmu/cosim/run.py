@@ -213,6 +213,7 @@ def run_system(
             step_sizes=step_sizes,
             checkpoint=checkpoint,
             resume=resume,
+            recording={"decimation": decimation, "variables": variables},
         )
     except BaseException:
         if reserved is not None:
