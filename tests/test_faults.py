@@ -170,6 +170,49 @@ def test_a_full_disk_leaves_no_file(archive, tmp_path, private_tmp):
     assert list(private_tmp.iterdir()) == []
 
 
+def test_a_full_disk_while_a_resume_puts_the_earlier_rows_back_leaves_the_interrupted_csv(
+    archive, tmp_path, private_tmp
+):
+    """``--resume`` into the interrupted CSV on a disk that holds the interrupted file and the new rows
+    but not the whole new file as well: exit 4, and the interrupted CSV is as it was (at ab4d115 the new
+    rows were renamed over it before the earlier ones were written back: they were destroyed)."""
+    if os.geteuid() != 0 or shutil.which("unshare") is None:
+        pytest.skip("needs root and unshare(1) to mount a small tmpfs")
+    full, ck = tmp_path / "full.csv", tmp_path / "run.ckpt"
+    proc = subprocess.run(
+        [*RUN, str(archive), "--stop", "3", "--no-build", "--no-progress", "-o", str(full)]
+        + ["--checkpoint", str(ck), "--checkpoint-every", "2"],
+        env=env_with(private_tmp),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    lines = full.read_bytes().splitlines(keepends=True)
+    interrupted = b"".join(lines[: 1 + 2501])  # rows up to t = 2.5 s, past the checkpoint at 2 s
+    new_rows = len(lines[0]) + sum(map(len, lines[1 + 2000 :]))
+    size = len(interrupted) + new_rows + len(b"".join(lines)) // 2  # room for both, not for the merged file too
+    small = tmp_path / "small"
+    small.mkdir()
+    out = small / "out.csv"
+    script = (
+        f"mount -t tmpfs -o size={size} tmpfs {small} && cp {tmp_path / 'interrupted.csv'} {out} && "
+        f"{sys.executable} {RUN[1]} {archive} --stop 3 --no-build --no-progress -o {out} --resume {ck}; "
+        f"echo rc=$?; cmp {out} {tmp_path / 'interrupted.csv'} && echo same; ls -A {small}"
+    )
+    (tmp_path / "interrupted.csv").write_bytes(interrupted)
+    proc = subprocess.run(
+        ["unshare", "-m", "sh", "-c", script], env=env_with(private_tmp), capture_output=True, text=True, timeout=300
+    )
+    if "mount:" in proc.stderr:
+        pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()}")
+    report = proc.stdout.strip().splitlines()
+    assert report[:2] == ["rc=4", "same"], proc.stdout + proc.stderr
+    assert "No space left on device" in proc.stderr and "the interrupted file is as it was" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert "out.csv" in report[2:]  # the interrupted file; beside it at most this run's own rows, whole
+
+
 def test_a_failing_write_is_an_output_error(tmp_path, monkeypatch):
     """The same in-process: a write error leaves neither the file nor its part (RLIMIT-free: a mock)."""
     from ftq_fmu.timeseries import CsvSink, TimeSeries

@@ -99,7 +99,11 @@ class Recorder(Observer):
             points = round((view.stop_time - view.start_time) / view.base_step)
             values = (points // self.decimation + 1) * len(self.columns)
             types = ["Real", *self.types]
-            self.sink = CsvSink(self.output.path, self.columns, types, values >= self.BACKGROUND_VALUES, self.output)
+            # resuming into the interrupted CSV: the new rows go to a file of their own beside it, and
+            # the whole file (earlier rows, then new ones) is written and synced before it replaces the
+            # interrupted one (``_merge``): a failure anywhere leaves that file as it was
+            into = self.output if self.prefix is None else _resumed_rows(self.output)
+            self.sink = CsvSink(into.path, self.columns, types, values >= self.BACKGROUND_VALUES, into)
 
     def observe(self, view, t: float, force: bool = False) -> None:
         if force or round((t - view.start_time) / view.base_step) % self.decimation == 0:
@@ -146,11 +150,13 @@ class Recorder(Observer):
         except BaseException:
             if self.sink is not None:
                 self.sink.discard()
+            if self.output is not None:
+                self.output.discard()
             raise
         if self.sink is not None:
             self.committed = self.sink.close()
             if self.prefix is not None:
-                _prepend(self.committed, self.prefix)
+                self.committed = _merge(self.output, self.prefix, self.committed)
         elif self.output is not None:
             self.output.discard()
         if self.keep:
@@ -193,17 +199,40 @@ def _earlier_rows(path: Path, columns: list[str], before: float):
     return kept
 
 
-def _prepend(path: Path, earlier) -> None:
-    """``path`` with the rows of ``earlier`` put after its header (atomically)."""
-    import shutil
-
+def _resumed_rows(output):
+    """Where a resumed run writes its new rows: ``.<name>.resumed`` beside ``output`` (reserved and
+    locked as any output), until ``_merge`` puts the earlier rows before them."""
     from ..outputs import OutputFile
 
-    with OutputFile(path, "CSV output") as out, open(path) as new, out.text() as fh:
-        fh.write(new.readline())
-        shutil.copyfileobj(earlier, fh)
-        shutil.copyfileobj(new, fh)
-    earlier.close()
+    return OutputFile(output.path.with_name(f".{output.path.name}.resumed"), "CSV output")
+
+
+def _merge(output, earlier, new: Path) -> Path:
+    """The resumed run's CSV: the header and rows of ``new`` with the rows of ``earlier`` before them,
+    written whole into ``output`` (the reserved interrupted file), synced, then renamed over it; the
+    file of new rows removed.  A failure (a full disk) is an ``OutputError`` and leaves the
+    interrupted file as it was."""
+    import shutil
+
+    from ..errors import OutputError
+    from ..outputs import _reason
+
+    try:
+        with open(new, newline="", encoding="utf-8") as rows, output.text() as fh:
+            fh.write(rows.readline())
+            shutil.copyfileobj(earlier, fh)
+            shutil.copyfileobj(rows, fh)
+    except OSError as exc:
+        output.discard()
+        raise OutputError(
+            f"CSV output {output.path}: writing the resumed file failed: {_reason(exc)}; the interrupted file "
+            f"is as it was, and this run's rows are in {new}"
+        ) from None
+    finally:
+        earlier.close()
+    path = output.commit()  # fsync, rename; an OutputError leaves the interrupted file too
+    new.unlink(missing_ok=True)
+    return path
 
 
 class ProgressObserver(Observer):
