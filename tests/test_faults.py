@@ -344,6 +344,72 @@ def test_a_closed_stdout_only_stops_the_printing(archive, tmp_path, private_tmp)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.png", "r.csv", "tmp"]
 
 
+def test_a_component_named_with_a_slash_runs(archive, tmp_path, private_tmp):
+    """A component named ``a/b`` (an SSD's name, not a path) ran into mkdtemp at ab4d115: a traceback."""
+    renamed = tmp_path / "renamed.ssp"
+    with zipfile.ZipFile(archive) as src, zipfile.ZipFile(renamed, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename == "SystemStructure.ssd":
+                data = data.replace(b'"reference"', b'"ref/erence"')
+            dst.writestr(info, data)
+    out = tmp_path / "r.csv"
+    proc = subprocess.run(
+        [*RUN, str(renamed), "--stop", "0.2", "-o", str(out), "--no-progress", "--no-build"],
+        env=env_with(private_tmp),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert any(c.startswith("ref/erence.") for c in assert_whole(out)[0])
+    assert list(private_tmp.iterdir()) == []
+
+
+@pytest.mark.parametrize("window", ["-inf:1", "nan:1", "0:nan", "1:0"])
+def test_an_override_window_that_is_not_a_time_interval_is_exit_2(archive, tmp_path, window):
+    out = tmp_path / "r.csv"
+    proc = subprocess.run(
+        [*RUN, str(archive), "--stop", "0.2", "-o", str(out), "--override", f"plant.Fx=1@{window}", "--no-build"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "override of plant.Fx" in proc.stderr and "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
+def test_a_string_in_a_checkpoints_stores_is_exit_2(archive, tmp_path):
+    """A checkpoint edited (and its checksum made anew) to hold a string among the Real values."""
+    import json
+
+    from test_checkpoint import resigned
+
+    ck, out = tmp_path / "run.ckpt", tmp_path / "a.csv"
+    proc = subprocess.run(
+        [*RUN, str(archive), "--stop", "1", "-o", str(out), "--checkpoint", str(ck), "--checkpoint-every", "0.5"]
+        + ["--no-build", "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(ck.read_text())
+    data["stores"]["Real"][0] = "x"
+    ck.write_text(json.dumps(resigned(data)))
+    again = tmp_path / "b.csv"
+    proc = subprocess.run(
+        [*RUN, str(archive), "--stop", "1", "-o", str(again), "--resume", str(ck), "--no-build", "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "the checkpoint's Real values hold 'x', which is not a number" in proc.stderr
+    assert "Traceback" not in proc.stderr and not again.exists()
+
+
 def test_a_bad_plot_path_is_refused_before_the_run(archive, tmp_path):
     out = tmp_path / "r.csv"
     proc = subprocess.run(

@@ -236,8 +236,20 @@ def restore(ex, cp: Checkpoint) -> None:
     """Set every FMU's state and the stores from ``cp`` (after ``ex.initialize``)."""
     for name, s in ex.simulators.items():
         s.restore_serialized_state(cp.fmus[name]["state"], cp.time)
+    if set(cp.stores) != set(ex.stores):
+        raise SspError(f"the checkpoint's stores {sorted(cp.stores)} are not this system's {sorted(ex.stores)}")
     for kind, values in cp.stores.items():
         store = ex.stores[kind]
-        if len(values) != len(store):
-            raise SspError(f"the checkpoint's {kind} values ({len(values)}) do not fit this system ({len(store)})")
-        store[:] = np.asarray(values, dtype=store.dtype) if isinstance(store, np.ndarray) else values
+        if not isinstance(values, list) or len(values) != len(store):
+            n = len(values) if isinstance(values, list) else type(values).__name__
+            raise SspError(f"the checkpoint's {kind} values ({n}) do not fit this system ({len(store)})")
+        if isinstance(store, np.ndarray):
+            numeric = all(type(v) in (int, float, bool) for v in values)
+            if not numeric:
+                bad = next(v for v in values if type(v) not in (int, float, bool))
+                raise SspError(f"the checkpoint's {kind} values hold {bad!r}, which is not a number")
+            store[:] = np.asarray(values, dtype=store.dtype)
+        else:
+            if any(type(v) is not type(w) for v, w in zip(values, store)):
+                raise SspError(f"the checkpoint's {kind} values are not of this system's types")
+            store[:] = values

@@ -34,7 +34,8 @@ class ScheduledOverride:
 
     def __post_init__(self) -> None:
         bad_value = isinstance(self.value, float) and not math.isfinite(self.value)
-        if bad_value or not self.end > self.start:
+        bad_window = not (math.isfinite(self.start) and not math.isnan(self.end))  # an end may be +inf
+        if bad_value or bad_window or not self.end > self.start:
             raise SspError(f"override of {self.target}: value {self.value!r} and [{self.start}, {self.end}) invalid")
 
     def targets(self) -> list[str]:

@@ -42,6 +42,13 @@ from ..errors import FmuError, SspError
 from ..ssp.archive import check_model_description, safe_extract
 from .quirks import quirks_for
 
+
+def _folder_word(name: str) -> str:
+    """A component's name as part of a folder's name: a '/' (or any other character a file name may
+    not hold or a shell would trip on) becomes '_'; a name is the SSD's to choose, a folder is ours."""
+    return "".join(c if c.isalnum() or c in "-_.," else "_" for c in name)[:40] or "component"
+
+
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 #: how each FMI type is stored and exchanged (Enumeration travels as Integer); FMI 3.0's types: fmi3.py
 STORE_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
@@ -95,7 +102,7 @@ class Simulator:
         elif cache is not None:
             self.unzip_dir, self.md = cache.get(self.fmu_path, name, source_label)
         else:
-            self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"ftq_fmu_{name}_"))
+            self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"ftq_fmu_{_folder_word(name)}_"))
             try:
                 self.md = extract_and_read(self.fmu_path, self.unzip_dir, name, source_label)
             except BaseException:
@@ -116,7 +123,7 @@ class Simulator:
                 shutil.copy2(src, dst)
 
         src = Path(self.unzip_dir)
-        dest = Path(tempfile.mkdtemp(prefix=f"ftq_fmu_{self.name}_"))
+        dest = Path(tempfile.mkdtemp(prefix=f"ftq_fmu_{_folder_word(self.name)}_"))
         try:
             top = lambda folder, names: ["binaries"] if Path(folder) == src else []  # noqa: E731
             shutil.copytree(src, dest, dirs_exist_ok=True, copy_function=link, ignore=top)
