@@ -410,6 +410,31 @@ def test_a_string_in_a_checkpoints_stores_is_exit_2(archive, tmp_path):
     assert "Traceback" not in proc.stderr and not again.exists()
 
 
+def test_an_fmi3_array_of_a_billion_values_is_refused_by_the_variables_limit(tmp_path):
+    """``<Dimension start="1000000000">``: a MemoryError at ab4d115; each value of an array counts
+    toward ``--limit variables``, checked on the text before anything is parsed or allocated."""
+    from ftq_fmu.fmu.build import build as build_fmus
+
+    (fmu,) = build_fmus(["FtqDifferentiator"], fmi=3)
+    huge = tmp_path / "huge.fmu"
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(huge, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename == "modelDescription.xml":
+                assert b'<Dimension start="4"/>' in data
+                data = data.replace(b'<Dimension start="4"/>', b'<Dimension start="1000000000"/>')
+            dst.writestr(info, data)
+    proc = subprocess.run(
+        [*RUN, str(huge), "--stop", "0.01", "-o", str(tmp_path / "r.csv"), "--no-build"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "declares 1,000,000,001 variables" in proc.stderr and "--limit variables" in proc.stderr
+    assert "Traceback" not in proc.stderr and "MemoryError" not in proc.stderr
+
+
 def test_a_bad_plot_path_is_refused_before_the_run(archive, tmp_path):
     out = tmp_path / "r.csv"
     proc = subprocess.run(

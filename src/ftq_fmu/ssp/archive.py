@@ -206,6 +206,33 @@ def _extract_entry(zf: zipfile.ZipFile, info: zipfile.ZipInfo, dest: Path, budge
             out.write(chunk)
 
 
+_FMI3_VARIABLE = re.compile(
+    rb"<(Float32|Float64|Int8|UInt8|Int16|UInt16|Int32|UInt32|Int64|UInt64|Boolean|String|Binary|Enumeration|Clock)"
+    rb"\b(?:[^>]*?/>|[^>]*>(.*?)</\1\s*>)",
+    re.S,
+)
+_DIMENSION_START = re.compile(rb"<Dimension\b[^>]*?\bstart\s*=\s*[\"'](\d+)[\"']")
+
+
+def _fmi3_elements(data: bytes, limit: int) -> int:
+    """The values an FMI 3.0 model description's variables hold (an array: the product of its
+    ``<Dimension start>``s), counted from the text before anything is parsed or allocated; counting
+    stops past ``limit``."""
+    if b"<ModelVariables" not in data or b"<ScalarVariable" in data:
+        return 0
+    count = 0
+    for m in _FMI3_VARIABLE.finditer(data):
+        n = 1
+        for start in _DIMENSION_START.findall(m.group(2) or b""):
+            n *= int(start)
+            if n > limit:
+                break
+        count += n
+        if count > limit:
+            break
+    return count
+
+
 def check_model_description(data: bytes | int, label: str) -> None:
     """The limits on a ``modelDescription.xml`` (its bytes, or only its size), before it is parsed."""
     limits = current_limits()
@@ -218,10 +245,11 @@ def check_model_description(data: bytes | int, label: str) -> None:
         )
     if isinstance(data, int):
         return
-    count = data.count(b"<ScalarVariable")
+    count = data.count(b"<ScalarVariable") + _fmi3_elements(data, limits.variables)
     if count > limits.variables:
         raise SspError(
-            f"modelDescription.xml declares {count:,} variables, over the limit of {limits.variables:,} "
+            f"modelDescription.xml declares {count:,} variables (an FMI 3.0 array counts each of its values), "
+            f"over the limit of {limits.variables:,} "
             "(--limit variables=...)",
             label,
         )
