@@ -248,9 +248,8 @@ def check_model_description(data: bytes | int, label: str) -> None:
     count = data.count(b"<ScalarVariable") + _fmi3_elements(data, limits.variables)
     if count > limits.variables:
         raise SspError(
-            f"modelDescription.xml declares {count:,} variables (an FMI 3.0 array counts each of its values), "
-            f"over the limit of {limits.variables:,} "
-            "(--limit variables=...)",
+            f"modelDescription.xml declares {count:,} variables, over the limit of {limits.variables:,} "
+            "(--limit variables=...; an FMI 3.0 array counts each of its values)",
             label,
         )
 
