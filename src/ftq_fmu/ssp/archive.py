@@ -245,11 +245,12 @@ def check_model_description(data: bytes | int, label: str) -> None:
         )
     if isinstance(data, int):
         return
-    count = data.count(b"<ScalarVariable") + _fmi3_elements(data, limits.variables)
+    arrays = _fmi3_elements(data, limits.variables)
+    count = data.count(b"<ScalarVariable") + arrays
     if count > limits.variables:
         raise SspError(
             f"modelDescription.xml declares {count:,} variables, over the limit of {limits.variables:,} "
-            "(--limit variables=...; an FMI 3.0 array counts each of its values)",
+            "(--limit variables=...)" + ("; each value of an FMI 3.0 array counts" if arrays else ""),
             label,
         )
 
