@@ -435,6 +435,40 @@ def test_an_fmi3_array_of_a_billion_values_is_refused_by_the_variables_limit(tmp
     assert "Traceback" not in proc.stderr and "MemoryError" not in proc.stderr
 
 
+def test_a_cache_that_cannot_be_written_is_warned_about_once(archive, tmp_path, private_tmp):
+    """A cache folder that cannot be written (here: under a file, which stops root too): the run warns
+    once and steps in Python, with the same rows as a run that has its cache; where the FMUs must be
+    built and their folder cannot be written, exit 1 naming it (ab4d115: an OSError traceback)."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    common = ["--stop", "0.3", "--no-progress", "--no-build"]
+    plain, cacheless = tmp_path / "plain.csv", tmp_path / "cacheless.csv"
+    env = env_with(private_tmp)
+    assert subprocess.run([*RUN, str(archive), *common, "-o", str(plain)], env=env, timeout=300).returncode == 0
+    proc = subprocess.run(
+        [*RUN, str(archive), *common, "-o", str(cacheless)],
+        env={**env, "FTQ_CACHE_DIR": str(blocker / "cache")},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.count("cannot be written") == 1 and str(blocker / "cache") in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert cacheless.read_bytes() == plain.read_bytes()
+    proc = subprocess.run(
+        [*RUN, "system.ssp", "--stop", "0.1", "--no-progress", "-o", str(tmp_path / "built.csv")],
+        env={**env, "FTQ_FMU_DIR": str(blocker / "fmus"), "FTQ_BUILD_DIR": str(blocker / "build")},
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 1, proc.stderr
+    assert f"their folder {blocker / 'fmus'} cannot be written" in proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "built.csv").exists()
+
+
 def test_a_bad_plot_path_is_refused_before_the_run(archive, tmp_path):
     out = tmp_path / "r.csv"
     proc = subprocess.run(

@@ -33,7 +33,7 @@ from .core.differentiator import DifferentiatorGains
 from .errors import SspError
 from .fmu.build import build as build_fmus
 from .fmu.build import built_hash, default_fmu_dir
-from .fmu.catalog import SPECS
+from .fmu.catalog import SPECS, FmuBuildError
 from .paths import CHECKOUT, SSP_DIR, archive_dir, build_dir, build_lock
 from .ssp.writer import write_archive
 
@@ -122,22 +122,39 @@ def build_system(
     fmus, ssvs = _ssd_resources(ssd)
     by_file = {s.filename: s.name for s in SPECS.values()}
     build_fmus([by_file[f] for f in fmus if f in by_file], fmu_dir, fmi=fmi)
-    with build_lock(dest.parent):  # concurrent first runs: one builds, the others find it current
-        digest = _archive_hash(ssd, fmus, ssvs, fmu_dir)
-        if not force and dest.is_file():
-            try:
-                with zipfile.ZipFile(dest) as zf:
-                    if zf.read(BUILD_HASH).decode().strip() == digest:
-                        return dest
-            except (KeyError, OSError, zipfile.BadZipFile):
-                pass
-        resources = {f: fmu_dir / f for f in fmus}
-        resources.update({s: SSP_DIR / "parameters" / s for s in ssvs})
-        missing = [str(p) for p in resources.values() if not p.is_file()]
-        if missing:
-            raise SspError(f"cannot package {name}.ssp: missing {missing}")
-        check_sources(ssd, resources)  # only what is (re)packaged: a current archive passed already
-        return write_archive(dest, ssd, resources, {BUILD_HASH: digest.encode()})
+    digest = _archive_hash(ssd, fmus, ssvs, fmu_dir)
+    if not force and _archive_is(dest, digest):  # a current archive is used where it is, writable or not
+        return dest
+    try:
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        with build_lock(dest.parent):  # concurrent first runs: one builds, the others find it current
+            return _package(name, dest, ssd, fmus, ssvs, fmu_dir, digest, force)
+    except OSError as exc:
+        raise FmuBuildError(
+            f"{name}.ssp must be built, and its folder {dest.parent} cannot be written ({exc.strerror or exc}); "
+            "set FTQ_BUILD_DIR to a folder that can"
+        ) from None
+
+
+def _archive_is(dest: Path, digest: str) -> bool:
+    try:
+        with zipfile.ZipFile(dest) as zf:
+            return zf.read(BUILD_HASH).decode().strip() == digest
+    except (KeyError, OSError, zipfile.BadZipFile):
+        return False
+
+
+def _package(name, dest, ssd, fmus, ssvs, fmu_dir, digest, force) -> Path:
+    """(Under the build lock) the archive ``dest`` of the system, unless another run just made it."""
+    if not force and _archive_is(dest, digest):
+        return dest
+    resources = {f: fmu_dir / f for f in fmus}
+    resources.update({s: SSP_DIR / "parameters" / s for s in ssvs})
+    missing = [str(p) for p in resources.values() if not p.is_file()]
+    if missing:
+        raise SspError(f"cannot package {name}.ssp: missing {missing}")
+    check_sources(ssd, resources)  # only what is (re)packaged: a current archive passed already
+    return write_archive(dest, ssd, resources, {BUILD_HASH: digest.encode()})
 
 
 def sources(name: str, fmu_dir: Path | None = None) -> tuple[Path, dict[str, Path]]:

@@ -104,16 +104,27 @@ def build(
     kinds = ({True, False} if can_carry else {True}) if light is None else {bool(light) or not can_carry}
     light = bool(light) or not can_carry
     dest = Path(dest or (default_fmu_dir() / "fmi3" if fmi == 3 else default_fmu_dir()))
-    dest.mkdir(parents=True, exist_ok=True)
     names = list(names or SPECS)
     unknown = [n for n in names if n not in SPECS]
     if unknown:
         raise FmuBuildError(f"unknown FMU name(s) {unknown}; known: {sorted(SPECS)}")
-    with build_lock(dest):  # concurrent first runs: one builds, the others then find the FMUs current
-        current = {n: {source_hash(SPECS[n], k, fmi) for k in kinds} for n in names}
-        stale = [n for n in names if force or built_hash(dest / SPECS[n].filename) not in current[n]]
-        if stale:
-            _build_into(dest, stale, quiet, light, fmi)
+    current = {n: {source_hash(SPECS[n], k, fmi) for k in kinds} for n in names}
+
+    def stale() -> list[str]:
+        return [n for n in names if force or built_hash(dest / SPECS[n].filename) not in current[n]]
+
+    if stale():  # current FMUs are used where they are, also in a folder that cannot be written
+        try:
+            dest.mkdir(parents=True, exist_ok=True)
+            with build_lock(dest):  # concurrent first runs: one builds, the others then find the FMUs current
+                todo = stale()
+                if todo:
+                    _build_into(dest, todo, quiet, light, fmi)
+        except OSError as exc:
+            raise FmuBuildError(
+                f"the FMUs must be built, and their folder {dest} cannot be written ({exc.strerror or exc}); "
+                "set FTQ_FMU_DIR to a folder that can"
+            ) from None
     return [dest / SPECS[n].filename for n in names]
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import os
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -40,13 +41,28 @@ def cached_library(source: Path, build: bool = True, flags: tuple[str, ...] = ()
     cc = c_compiler()
     if cc is None:
         return None
-    with build_lock(folder):
-        if not lib.is_file():
-            fd, tmp = tempfile.mkstemp(suffix=".so", dir=folder)
-            os.close(fd)
-            proc = subprocess.run([cc, "-shared", "-fPIC", "-O2", *flags, str(source), "-o", tmp], capture_output=True)
-            if proc.returncode != 0:
-                os.unlink(tmp)
-                return None
-            os.replace(tmp, lib)
+    try:
+        with build_lock(folder):
+            if not lib.is_file():
+                fd, tmp = tempfile.mkstemp(suffix=".so", dir=folder)
+                os.close(fd)
+                cmd = [cc, "-shared", "-fPIC", "-O2", *flags, str(source), "-o", tmp]
+                proc = subprocess.run(cmd, capture_output=True)
+                if proc.returncode != 0:
+                    os.unlink(tmp)
+                    return None
+                os.replace(tmp, lib)
+    except OSError as exc:  # a cache that cannot be written: what it would hold is an optimisation
+        if folder not in _UNWRITABLE:
+            _UNWRITABLE.add(folder)
+            print(
+                f"warning: the cache folder {folder} cannot be written ({exc.strerror or exc}); "
+                f"going on without {lib.name.split('-')[0]}",
+                file=sys.stderr,
+            )
+        return None
     return lib
+
+
+#: cache folders found unwritable in this process (warned about once)
+_UNWRITABLE: set = set()
