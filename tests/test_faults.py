@@ -226,6 +226,26 @@ def test_a_failing_write_is_an_output_error(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_the_background_csv_writer_takes_a_hundred_thousand_columns(tmp_path):
+    """The column names reach the background writer on its stdin: 10^5 of them were more than its
+    argument list held at ab4d115 ('Argument list too long', exit 1)."""
+    import numpy as np
+
+    from ftq_fmu.timeseries import CsvSink, TimeSeries
+
+    n = 100_000
+    columns = ["time", *(f"comp.out{i}" for i in range(n))]
+    out = tmp_path / "wide.csv"
+    sink = CsvSink(out, columns, ["Real"] * (n + 1), background=True)
+    assert sink.proc is not None  # the background writer, not the in-process one
+    data = np.arange(3 * (n + 1), dtype=np.float64).reshape(3, n + 1)
+    sink.write(TimeSeries(columns, data))
+    sink.close()
+    rows = csv_rows(out)
+    assert rows[0] == columns and len(rows) == 4
+    assert [float(v) for v in rows[3][:3]] == [2 * (n + 1), 2 * (n + 1) + 1, 2 * (n + 1) + 2]
+
+
 def test_concurrent_writers_to_one_output_are_refused(archive, tmp_path, private_tmp):
     """A second and third run with the same --output are refused at once; the first run's file is whole."""
     out = tmp_path / "same.csv"

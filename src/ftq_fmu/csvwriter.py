@@ -1,6 +1,8 @@
-"""``python -m ftq_fmu.csvwriter FD COLUMNS_JSON TYPES_JSON``: the background half of ``CsvSink``.
+"""``python -m ftq_fmu.csvwriter FD``: the background half of ``CsvSink``.
 
-Reads rows of float64 (``len(columns)`` values each) from stdin until it closes, and writes them
+Reads from stdin one line of JSON, ``{"columns": [...], "types": [...]}`` (on stdin, not the command
+line: 10^5 column names are more than an argument list holds), then rows of float64
+(``len(columns)`` values each) until it closes, and writes them
 as CSV in fmpy's form (``timeseries.format_rows``) after the header to the file descriptor ``FD``
 (the parent's locked ``.part``).  It ignores SIGINT (its parent decides when to stop); a failed
 write ends it with exit 4 and the reason as its last line on stderr.
@@ -20,13 +22,19 @@ BLOCK_ROWS = 2000
 
 def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    fd, columns, types = int(sys.argv[1]), json.loads(sys.argv[2]), json.loads(sys.argv[3])
+    fd = int(sys.argv[1])
+    stream = sys.stdin.buffer
+    try:
+        described = json.loads(stream.readline())
+        columns, types = list(described["columns"]), list(described["types"])
+    except (ValueError, KeyError, TypeError) as exc:
+        print(f"no header line of columns and types on stdin ({exc})", file=sys.stderr)
+        return 1
     width = 8 * len(columns)
     pending = b""
     try:
         with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
             fh.write(header(columns))
-            stream = sys.stdin.buffer
             while True:
                 chunk = stream.read(width * BLOCK_ROWS)
                 if not chunk:

@@ -144,9 +144,8 @@ class CsvSink:
             import subprocess
             import sys
 
-            args = [str(self.out.fd), json.dumps(self.columns), json.dumps(self.types)]
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "ftq_fmu.csvwriter", *args],
+                [sys.executable, "-m", "ftq_fmu.csvwriter", str(self.out.fd)],
                 stdin=subprocess.PIPE,
                 stderr=subprocess.PIPE,
                 pass_fds=(self.out.fd,),
@@ -158,6 +157,8 @@ class CsvSink:
                 fcntl.fcntl(self.proc.stdin.fileno(), 1031, 1 << 20)  # F_SETPIPE_SZ
             except (ImportError, OSError):
                 pass
+            described = json.dumps({"columns": self.columns, "types": self.types}) + "\n"
+            self._guard(self.proc.stdin.write, described.encode())  # the header, on stdin (see csvwriter)
         else:
             self.fh = self.out.text()
             self._guard(self.fh.write, header(self.columns))
