@@ -618,6 +618,40 @@ def test_a_torn_row_is_cut_and_its_case_runs_again(tmp_path, capsys):
     store.close()
 
 
+def test_a_sweep_folder_of_another_version_of_the_base_model_is_refused(archive, tmp_path):
+    """Rerunning a sweep into the same --out after the base SSP's content changed reused the old rows
+    at ab4d115; the folder's identity holds the model's SHA-256: exit 2, naming what changed."""
+    base = tmp_path / "base.ssp"
+    shutil.copyfile(archive, base)
+    spec = _spec(tmp_path, base, "[1]", stop=0.2)
+    out = tmp_path / "sweep"
+    first = subprocess.run([*SWEEP, str(spec), "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr
+    with zipfile.ZipFile(base, "a") as zf:  # the same name, another model
+        zf.writestr("resources/notes.txt", "changed")
+    proc = subprocess.run([*SWEEP, str(spec), "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2, proc.stderr
+    assert f"holds results of another version of the base model {base}" in proc.stderr and "--fresh" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_rows_that_are_not_the_sweeps_are_warned_about_and_ignored(tmp_path, capsys):
+    from ftq_fmu.sweep.engine import summary
+    from ftq_fmu.sweep.spec import Case
+
+    store = ResultsStore(tmp_path, ["p"], ["m"], "h")
+    store.add({"case": "c0000", "status": "ok", "p": 1, "m": 0.5}, {"p": 1})
+    store.add({"case": "c9999", "status": "ok", "p": 7, "m": 9.0}, {"p": 7})  # a row of no case of the sweep
+    store.add({"case": "c0001", "status": "failed", "p": 5, "m": ""}, {"p": 5})  # the case, other values
+    store.expect([Case("c0000", {"p": 1}), Case("c0001", {"p": 2})])
+    text = summary(store, ["p"], ["m"])
+    err = capsys.readouterr().err
+    assert "ignoring 2 rows that are not this sweep's cases" in err and "c0001, c9999" in err
+    assert text.splitlines()[-1] == "1 cases: 1 ok, 0 failed"
+    assert store.done([Case("c0000", {"p": 1}), Case("c0001", {"p": 2})]) == {"c0000"}
+    store.close()
+
+
 @pytest.mark.parametrize("values", ['[1, "many"]', '["many", 1]'])
 def test_every_swept_value_is_checked_before_the_first_case(archive, tmp_path, values):
     out = tmp_path / "out"

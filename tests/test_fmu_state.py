@@ -273,7 +273,11 @@ d.close()
 d = started(fmu, name)
 plain = run(d, name, 0, k1 + 20)[k1:]
 d.close()
-print(json.dumps({"outcome": outcome, "unchanged": after == plain}))
+print(json.dumps({"outcome": outcome, "unchanged": after == plain}), flush=True)
+if sys.argv[7] == "pythonfmu":  # the exporter's bare binary: its exit-time use-after-free (cosim/quirks.py)
+    import os  # aborts the process now and then after the work is done; the loader carries the fix
+
+    os._exit(0)
 """
 
 
@@ -361,7 +365,7 @@ def test_an_fmu_refuses_bytes_that_are_not_its_state_and_runs_nothing(fmus, fmus
         blob_file = tmp_path / f"{what}.bin"
         blob_file.write_bytes(blob)
         proc = subprocess.run(
-            [sys.executable, "-c", CHILD_REFUSE, str(HERE), str(fmi), str(pid), "FtqPid", str(blob_file), "10"],
+            [sys.executable, "-c", CHILD_REFUSE, str(HERE), str(fmi), str(pid), "FtqPid", str(blob_file), "10", loader],
             capture_output=True,
             text=True,
             timeout=300,

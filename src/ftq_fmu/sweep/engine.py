@@ -14,7 +14,7 @@ from ..errors import OptionError
 from ..outputs import OutputFile
 from .executors import run_dask, run_processes, run_serial
 from .spec import SweepSpec, is_experiment, step_sizes
-from .store import ResultsStore, digest
+from .store import ResultsStore, StaleStoreError, digest
 from .study import GENERIC, Study
 
 
@@ -70,12 +70,16 @@ def run_sweep(
     sd = {**spec.to_dict(), "base_path": str(base), "base_kind": "fmu" if base.suffix.lower() == ".fmu" else "ssp"}
     check_spec(sd, cases, study)
     hashed = {k: v for k, v in spec.to_dict().items() if k not in ("root", "max_cases")}
-    spec_hash = digest({**hashed, "study": study.name})
+    base_sha256 = content_sha256(base)  # the model itself: a changed SSP or FMU is another sweep
+    spec_hash = digest({**hashed, "study": study.name, "base_sha256": base_sha256})
     if executor not in ("serial", "process", "dask"):
         raise OptionError(f"unknown executor {executor!r}; choose serial, process or dask")
+    if not fresh:
+        check_base(Path(out), base, base_sha256)
     store = ResultsStore(out, names, study.columns, spec_hash, fresh)  # locks the folder: one sweep at a time
     with store:
-        store.write_meta(spec.to_dict())
+        store.expect(cases)  # rows of other cases, or of other values, are not this sweep's
+        store.write_meta({**spec.to_dict(), "base_sha256": base_sha256})
         done = store.done(cases)
         todo = [c for c in cases if c.id not in done]
         params = {c.id: c.params for c in cases}
@@ -99,6 +103,38 @@ def run_sweep(
             finally:
                 it.close()  # an interrupt: the workers are stopped before the store is released
     return store
+
+
+def content_sha256(path: Path) -> str:
+    """The SHA-256 of a model: an archive's or FMU's bytes, or every file of an SSP folder (by name)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for f in files:
+        h.update(str(f.relative_to(path) if path.is_dir() else f.name).encode() + b"\0")
+        with open(f, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+def check_base(out: Path, base: Path, sha256: str) -> None:
+    """Refuse a folder whose results were measured on another version of the base model."""
+    import json
+
+    meta, metrics = out / "sweep.json", out / "metrics.csv"
+    if not (meta.is_file() and metrics.is_file() and metrics.stat().st_size):
+        return
+    try:
+        held = json.loads(meta.read_text()).get("base_sha256")
+    except ValueError:
+        return  # the store says what is wrong with it
+    if held is not None and held != sha256:
+        raise StaleStoreError(
+            f"{out} holds results of another version of the base model {base} (SHA-256 {held[:12]}... then, "
+            f"{sha256[:12]}... now): its rows are not this model's; use another --out, or --fresh to discard them"
+        )
 
 
 def summary(store: ResultsStore, params: list[str], columns=()) -> str:

@@ -47,6 +47,8 @@ class ResultsStore:
         self.path = self.dir / "metrics.csv"
         self.meta = self.dir / "sweep.json"
         self.spec_hash = spec_hash
+        self.expected: dict[str, str] | None = None  # case id -> its parameters' hash (``expect``)
+        self._warned: set[str] = set()
         self._lock()
         if fresh and self.dir.exists():
             for f in (self.path, self.meta):
@@ -161,7 +163,23 @@ class ResultsStore:
         for fields in reader:
             if len(fields) == len(header) and fields[0]:
                 latest[fields[0]] = dict(zip(header, fields))
+        if self.expected is not None:
+            foreign = sorted(c for c, r in latest.items() if self.expected.get(c) != r.get("case_hash"))
+            new = [c for c in foreign if c not in self._warned]
+            if new:
+                self._warned.update(new)
+                print(
+                    f"warning: {self.path}: ignoring {len(new)} rows that are not this sweep's cases (another case "
+                    f"id, or other values for it): {', '.join(new[:8])}{' ...' if len(new) > 8 else ''}",
+                    file=sys.stderr,
+                )
+            for c in foreign:
+                del latest[c]
         return list(latest.values())
+
+    def expect(self, cases) -> None:
+        """The sweep's cases (``Case`` objects): ``rows`` then gives only their rows."""
+        self.expected = {c.id: case_hash(c.params) for c in cases}
 
     def done(self, cases=()) -> set[str]:
         """Ids of the given cases (``Case`` objects) whose stored row has their parameters' hash."""
