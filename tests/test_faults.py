@@ -579,6 +579,32 @@ def test_a_killed_sweep_takes_its_workers_with_it(archive, tmp_path, sig):
     assert len({len(r) for r in rows}) == 1  # whole rows only
 
 
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads the process tree from /proc")
+def test_a_killed_worker_costs_only_its_case_and_leaves_no_folder(archive, tmp_path, private_tmp):
+    """SIGKILL to one pool worker (as the OOM killer would): the sweep goes on, the cases the broken
+    pool had not finished run again, all are stored once, exit 0, and the workers' temporary folders
+    are gone (ab4d115: BrokenProcessPool traceback, the cases in flight lost, 110 MB left behind)."""
+    out = tmp_path / "out"
+    spec = _spec(tmp_path, archive, "[1, 2, 3, 4]", stop=10.0)
+    proc = subprocess.Popen(
+        [*SWEEP, str(spec), "--out", str(out), "--quiet", "--no-plot"],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env_with(private_tmp),
+    )
+    wait_for(lambda: len(_workers(proc.pid)) == 2, what="two pool workers")
+    time.sleep(2.0)  # into their first cases
+    os.kill(_workers(proc.pid)[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    rows = csv_rows(out / "metrics.csv")
+    header, body = rows[0], rows[1:]
+    assert sorted(r[0] for r in body) == ["c0000", "c0001", "c0002", "c0003"]  # each case once
+    assert all(r[header.index("status")] == "ok" for r in body)
+    assert list(private_tmp.iterdir()) == []
+
+
 def test_two_sweeps_on_one_folder_do_not_run_a_case_twice(archive, tmp_path):
     out = tmp_path / "out"
     spec = _spec(tmp_path, archive, "[1, 2, 3, 4]", stop=3.0)

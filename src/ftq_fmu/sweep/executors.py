@@ -33,21 +33,76 @@ def run_serial(spec: dict, cases, out_dir: str | None, study: Study = GENERIC) -
 def run_processes(spec: dict, cases, out_dir: str | None, workers: int, study: Study = GENERIC) -> Iterator[dict]:
     """A local pool of ``workers`` processes.  The workers ignore SIGINT (the sweep decides) and die
     with the sweep: on an interrupt or any error they are killed here, and if the sweep's process is
-    killed outright (SIGKILL), each notices within a second that its parent is gone and exits."""
+    killed outright (SIGKILL), each notices within a second that its parent is gone and exits.
+
+    A worker that dies (killed, out of memory, a crash in native code) costs only its case: the
+    cases the broken pool had not finished run again in a new pool, and a case in flight at a second
+    break runs alone, in a pool of its own; a case that breaks its own pool is recorded as failed with
+    the cause.  The workers' temporary folders live in one folder of the sweep's, removed at the end,
+    so a killed worker leaves nothing behind."""
+    import shutil
+    import tempfile
+
+    scratch = tempfile.mkdtemp(prefix="ftq_sweep_workers_")
+    strikes: dict[str, int] = {}
+    pending = list(cases)
+    try:
+        while pending:
+            alone = [c for c in pending if strikes.get(c.id, 0) >= 2]
+            together = [c for c in pending if strikes.get(c.id, 0) < 2]
+            pending = []
+            batches = ([together] if together else []) + [[c] for c in alone]
+            for batch in batches:
+                broken = yield from _pool_round(spec, batch, out_dir, 1 if len(batch) == 1 else workers, study, scratch)
+                for case, cause in broken:
+                    if len(batch) == 1 and strikes.get(case.id, 0) >= 2:  # it broke a pool of its own
+                        yield _died(case, study, cause)
+                    else:
+                        strikes[case.id] = strikes.get(case.id, 0) + 1
+                        pending.append(case)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _pool_round(spec, batch, out_dir, workers, study, scratch):
+    """Run ``batch`` in one pool, yielding each finished row; return [(case, cause)] of the cases lost
+    to a broken pool (a worker died)."""
+    from concurrent.futures.process import BrokenProcessPool
+
     # spawn: a clean interpreter per worker, never a fork of a process that has FMUs loaded
     pool = ProcessPoolExecutor(
-        max_workers=workers, mp_context=mp.get_context("spawn"), initializer=worker_init, initargs=(os.getpid(),)
+        max_workers=workers,
+        mp_context=mp.get_context("spawn"),
+        initializer=worker_init,
+        initargs=(os.getpid(), scratch),
     )
     finished = False
+    lost = []
     try:
-        futures = [pool.submit(run_case, spec, c.id, c.params, out_dir, study) for c in cases]
+        futures = {pool.submit(run_case, spec, c.id, c.params, out_dir, study): c for c in batch}
         for f in as_completed(futures):
-            yield f.result()
+            try:
+                row = f.result()
+            except BrokenProcessPool as exc:
+                lost.append((futures[f], _cause(pool, exc)))
+                continue
+            yield row
         finished = True
     finally:
         if not finished:
             stop_pool(pool)
         pool.shutdown(wait=True, cancel_futures=True)
+    return lost
+
+
+def _cause(pool, exc) -> str:
+    codes = sorted({p.exitcode for p in (getattr(pool, "_processes", None) or {}).values() if p.exitcode})
+    died = ", ".join(f"signal {-c}" if c < 0 else f"exit code {c}" for c in codes)
+    return f"the worker process running it died ({died or exc})"
+
+
+def _died(case, study: Study, cause: str) -> dict:
+    return {"case": case.id, **case.params, **study.failed, "status": "failed", "error": cause, "wall_s": 0.0}
 
 
 def stop_pool(pool: ProcessPoolExecutor) -> None:
@@ -61,11 +116,17 @@ def stop_pool(pool: ProcessPoolExecutor) -> None:
         proc.join(5)
 
 
-def worker_init(parent: int) -> None:
-    """In each pool worker: ignore SIGINT, and exit when the sweep process ``parent`` is gone."""
+def worker_init(parent: int, scratch: str | None = None) -> None:
+    """In each pool worker: ignore SIGINT, exit when the sweep process ``parent`` is gone, and keep
+    temporary folders under the sweep's ``scratch`` folder."""
     import signal
+    import tempfile
     import threading
     import time
+
+    if scratch is not None:
+        os.environ["TMPDIR"] = scratch
+        tempfile.tempdir = scratch
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:  # Linux: the kernel sends SIGKILL when the parent dies
