@@ -166,8 +166,8 @@ def run_dask(
         shipped = client.scatter(blob, broadcast=True, hash=False)
         remote = {k: v for k, v in spec.items() if k != "base_path"} | {MODEL_KEY: digest}
         keep = bool(out_dir and spec.get("timeseries"))
-        futures = [
-            client.submit(
+        futures = {
+            c.id: client.submit(
                 run_shipped_case,
                 remote,
                 c.id,
@@ -179,9 +179,15 @@ def run_dask(
                 key=f"ftq-{digest[:12]}-{c.id}-{id(spec)}",
             )
             for c in cases
-        ]
-        for f in dask_completed(futures):
-            row = f.result()
+        }
+        by_key = {f.key: c for c, f in zip(cases, futures.values())}
+        for f in dask_completed(list(futures.values())):
+            try:
+                row = f.result()
+            except Exception as exc:  # a worker that died on it (Dask's KilledWorker, after its retries)
+                if type(exc).__name__ != "KilledWorker":
+                    raise
+                row = _died(by_key[f.key], study, f"the workers running it died ({exc})")
             text = row.pop(TIMESERIES_KEY, None)
             if text is not None:
                 with OutputFile(Path(out_dir) / "cases" / f"{row['case']}.csv", "case time series") as csv:
