@@ -489,6 +489,46 @@ def test_a_cache_that_cannot_be_written_is_warned_about_once(archive, tmp_path, 
     assert "Traceback" not in proc.stderr and not (tmp_path / "built.csv").exists()
 
 
+def test_every_option_with_a_wrong_value_is_a_message_never_a_traceback(archive, tmp_path):
+    """The master's options, each with values a user gets wrong (empty, negative, NaN, +-inf, huge,
+    not a number, a folder): an exit code and a message, never an exception, and never a run that
+    takes long (in-process, so a refused value costs milliseconds)."""
+    import contextlib
+    import io
+
+    from ftq_fmu.cli import run_main
+    from ftq_fmu.cosim.cli import build_parser
+
+    folder = tmp_path / "a-folder"
+    folder.mkdir()
+    bad = ["", "-1", "nan", "inf", "-inf", "1e300", "abc", str(folder)]
+    options = [max(a.option_strings, key=len) for a in build_parser()._actions if a.option_strings and a.nargs != 0]
+    options = [o for o in options if o not in ("--help",)]
+    assert {"--stop", "--step", "--decimation", "--checkpoint-every", "--limit", "--output"} <= set(options)
+    problems = []
+    for option in options:
+        for value in bad:
+            stop = [] if option == "--stop" else ["--stop", "0.01"]
+            argv = [str(archive), *stop, "--no-build", "--no-progress", "--quiet", "-o", str(tmp_path / "o.csv")]
+            err = io.StringIO()
+            t0 = time.perf_counter()
+            try:
+                with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+                    code = run_main([*argv, option, value])
+            except SystemExit as exc:  # argparse: exit 2 with its usage message
+                code = exc.code
+            except BaseException as exc:  # noqa: BLE001 - what this test looks for
+                problems.append(f"{option} {value!r}: {type(exc).__name__}: {exc}")
+                continue
+            if code not in (0, 1, 2, 3, 4):
+                problems.append(f"{option} {value!r}: exit {code!r}")
+            elif code and "error" not in err.getvalue():
+                problems.append(f"{option} {value!r}: exit {code} without a message")
+            if time.perf_counter() - t0 > 30:
+                problems.append(f"{option} {value!r}: took {time.perf_counter() - t0:.0f} s")
+    assert problems == []
+
+
 def test_a_bad_plot_path_is_refused_before_the_run(archive, tmp_path):
     out = tmp_path / "r.csv"
     proc = subprocess.run(

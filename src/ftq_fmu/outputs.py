@@ -200,6 +200,9 @@ def check_paths(inputs: dict[str, Path | None], outputs: dict[str, Path | None],
     (a checkpoint that a resumed run goes on writing)."""
     outs = [(o, p) for o, p in outputs.items() if p is not None]
     for o, p in outs:
+        if not str(p) or Path(p).name in ("", ".", ".."):
+            raise OptionError(f"{o} {str(p)!r} names no file; give a file name")
+    for o, p in outs:
         for i, q in inputs.items():
             if q is not None and (o, i) not in exempt and _same_file(p, q):
                 raise OptionError(f"{o} {p} is the command's input {i}: it would be overwritten; choose another path")
