@@ -775,7 +775,9 @@ def _digests(folder: Path) -> dict[str, str]:
 def test_the_tuner_checks_every_output_before_it_computes(tmp_path, solve):
     ssv = _set_with_certificates(tmp_path)
     before = _digests(tmp_path)
-    how = ["--m", "2"] if solve else ["--m", "all", "--scale-from", str(ssv)]
+    (tmp_path / "source").mkdir()
+    source = _set_with_certificates(tmp_path / "source")  # scaled into another set: an input is never an output
+    how = ["--m", "2"] if solve else ["--m", "all", "--scale-from", str(source)]
     proc = subprocess.run(
         [*TUNE, *how, "--alpha", "8", "--ssv", str(ssv), "--fmu", str(tmp_path / "missing.fmu")],
         capture_output=True,
