@@ -65,6 +65,24 @@ def test_checkpoints_are_refused_for_fmus_without_state(types_fmu, tmp_path):
         simulate(system, checkpoint=(tmp_path / "c.ckpt", 0.1))
 
 
+@pytest.mark.parametrize("into", ["the-interrupted-csv", "a-new-csv"])
+def test_a_resumed_run_prints_the_uninterrupted_runs_summary(archive, tmp_path, into):
+    """The summary's figures (settling times, tracking errors, tilt) run over every row: a checkpoint
+    carries their running state, so a resumed run prints the whole run's summary, also into a new
+    output that holds only the rows from the checkpoint on (ab4d115: every settling time printed as
+    the checkpoint's time)."""
+    full, ck = tmp_path / "full.csv", tmp_path / "run.ckpt"
+    stop = 8.0  # past T_max + 5 s: the tracking figures too
+    whole = ftq_fmu.run(archive, stop=stop, output=full, keep_results=False, build=False, checkpoint=(ck, 3.0))
+    out = tmp_path / "out.csv"
+    if into == "the-interrupted-csv":
+        out.write_text("".join(full.read_text().splitlines(keepends=True)[: 1 + 6500]))
+    resumed = ftq_fmu.run(archive, stop=stop, output=out, keep_results=False, build=False, resume=ck)
+    assert json.loads(ck.read_text())["time"] == 6.0
+    assert resumed.metrics.lines() == whole.metrics.lines()
+    assert any("tracking" in line.lower() or "rms" in line.lower() for line in whole.metrics.lines())
+
+
 def resigned(data: dict) -> dict:
     """A checkpoint's fields with its checksum computed anew (what an editor who knew the format would do)."""
     from ftq_fmu.cosim.checkpoint import _checksum

@@ -141,7 +141,14 @@ def run(ssp: str | Path = "system.ssp", *, build: bool = True, keep_results: boo
                 ]
             acc = MetricsAccumulator()
             consume = [lambda block: acc.update(renamed(block, to_role))]
-            res = run_system(system, manipulators=manipulators, keep=keep_results, consumers=consume, **kwargs)
+            res = run_system(
+                system,
+                manipulators=manipulators,
+                keep=keep_results,
+                consumers=consume,
+                checkpointed={"metrics": acc},  # a resumed run's summary is the whole run's
+                **kwargs,
+            )
     finally:
         if isinstance(kwargs.get("output"), OutputFile):
             kwargs["output"].discard()  # a no-op once the run committed it

@@ -139,6 +139,30 @@ class MetricsAccumulator:
             self.max_theta = max(self.max_theta or 0.0, float(np.max(np.abs(th))))
             self.max_phi = max(self.max_phi or 0.0, float(np.max(np.abs(ph))))
 
+    #: the running state (plain data): a checkpoint carries it, so that a resumed run's figures are
+    #: the whole run's (``cosim.checkpoint``)
+    _STATE = (
+        "t_from", "tol", "t_max", "sq", "n", "peak", "first_t", "last_bad_next", "ends_bad", "floor",
+        "max_theta", "max_phi",
+    )  # fmt: skip
+
+    def state(self) -> dict:
+        return {k: _plain(getattr(self, k)) for k in self._STATE}
+
+    def restore(self, state: dict) -> None:
+        """Become the accumulator whose ``state()`` this is; a ``ValueError`` names what does not fit."""
+        if not isinstance(state, dict) or set(state) != set(self._STATE):
+            raise ValueError(f"a metrics state holds the fields {list(self._STATE)}")
+        for key in ("sq", "n", "peak", "last_bad_next", "ends_bad", "floor"):
+            if not isinstance(state[key], dict):
+                raise ValueError(f"the metrics state's {key!r} is not a mapping")
+        for key in ("t_from", "tol", "t_max", "first_t", "max_theta", "max_phi"):
+            if state[key] is not None and type(state[key]) not in (int, float):
+                raise ValueError(f"the metrics state's {key!r} is not a number")
+        for key in self._STATE:
+            value = state[key]
+            setattr(self, key, dict(value) if isinstance(value, dict) else value)
+
     def result(self) -> RunMetrics:
         t_from = self.t_from if self.t_from is not None else 0.0
         m = RunMetrics(t_max=self.t_max, t_from=t_from, floor=dict(self.floor), tol=self.tol)
@@ -154,6 +178,13 @@ class MetricsAccumulator:
                     m.settling[ch] = self.first_t if nxt is None else nxt
         m.max_theta, m.max_phi = self.max_theta, self.max_phi
         return m
+
+
+def _plain(value):
+    """``value`` with numpy's scalars as Python's (a metrics state goes into JSON)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value.item() if isinstance(value, np.generic) else value
 
 
 def run_metrics(ts: TimeSeries, t_from: float | None = None, tol: float = 1e-3) -> RunMetrics:

@@ -107,6 +107,7 @@ class Checkpoint:
     fmus: dict[str, dict]  # component -> {"guid": ..., "state": bytes}
     stores: dict[str, list]
     run: dict  # run_identity
+    observers: dict  # {name: state} of the run's checkpointed observers (a summary's running figures)
 
     def to_json(self) -> str:
         fmus = {n: {"guid": f["guid"], "state": base64.b64encode(f["state"]).decode()} for n, f in self.fmus.items()}
@@ -121,6 +122,7 @@ class Checkpoint:
             "fmus": fmus,
             "stores": self.stores,
             "run": self.run,
+            "observers": self.observers,
         }
         return json.dumps({**fields, "sha256": _checksum(fields)})
 
@@ -153,6 +155,7 @@ class Checkpoint:
                 fmus,
                 data["stores"],
                 dict(data["run"]),
+                dict(data["observers"]),
             )
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise SspError(f"the checkpoint is incomplete or damaged ({type(exc).__name__}: {exc})", label) from None
@@ -184,7 +187,13 @@ def capture(ex, k: int, t: float) -> Checkpoint:
     """The execution's state at the communication point t_k (before the step from it)."""
     fmus = {name: {"guid": s.md.guid, "state": s.serialized_state(t)} for name, s in ex.simulators.items()}
     stores = {kind: (v.tolist() if isinstance(v, np.ndarray) else list(v)) for kind, v in ex.stores.items()}
-    return Checkpoint(ex.system.ssd_path.name, t, k, ex.t0, ex.h, dict(ex.step_factors), fmus, stores, ex.identity)
+    for ob in ex.observers:  # what the observers made of the rows before t_k, not of t_k's
+        if hasattr(ob, "flush_before"):
+            ob.flush_before(t)
+    observers = {name: ob.state() for name, ob in ex.checkpointed.items()}
+    return Checkpoint(
+        ex.system.ssd_path.name, t, k, ex.t0, ex.h, dict(ex.step_factors), fmus, stores, ex.identity, observers
+    )
 
 
 def check_compatible(ex, cp: Checkpoint, label: str) -> None:
@@ -233,7 +242,15 @@ def _short(value) -> str:
 
 
 def restore(ex, cp: Checkpoint) -> None:
-    """Set every FMU's state and the stores from ``cp`` (after ``ex.initialize``)."""
+    """Set every FMU's state, the stores and the checkpointed observers from ``cp`` (after
+    ``ex.initialize``)."""
+    for name, ob in ex.checkpointed.items():
+        if name not in cp.observers:
+            raise SspError(f"the checkpoint holds no state of the run's {name!r} (it has {sorted(cp.observers)})")
+        try:
+            ob.restore(cp.observers[name])
+        except (ValueError, TypeError) as exc:
+            raise SspError(f"the checkpoint's state of {name!r} does not fit: {exc}") from None
     for name, s in ex.simulators.items():
         s.restore_serialized_state(cp.fmus[name]["state"], cp.time)
     if set(cp.stores) != set(ex.stores):

@@ -164,12 +164,15 @@ class Execution:
         checkpoint=None,
         resume=None,
         recording: dict | None = None,
+        checkpointed: dict | None = None,
     ) -> None:
         self.system = system
         self.parameters = dict(parameters or {})
         # what the run records ({"decimation": n, "variables": ...}): part of a checkpoint's identity
         self.recording = dict(recording or {})
         self.identity: dict = {}  # checkpoint.run_identity, where the run writes or resumes a checkpoint
+        # {name: object with state() and restore(state)}: running figures a checkpoint carries
+        self.checkpointed = dict(checkpointed or {})
         self.t0, self.t_end, self.h, self.n_steps = experiment_frame(system, start, stop, step)
         self.algorithm = make_algorithm(algorithm) if isinstance(algorithm, str) else algorithm
         self.observers = list(observers)

@@ -117,6 +117,21 @@ class Recorder(Observer):
             if self.count == self.block:
                 self._flush()
 
+    def flush_before(self, t: float) -> None:
+        """Pass the buffered rows before time ``t`` on (consumers, the file), keeping the rest: a
+        checkpoint at t saves what the consumers made of the rows before it."""
+        n = self.count
+        if not n:
+            return
+        cut = int(np.searchsorted(self.rows[:n, 0], t, side="left"))
+        if not cut:
+            return
+        rest, rest_text = self.rows[cut:n].copy(), self.text[cut:]
+        self.count, self.text = cut, self.text[:cut]
+        self._flush()
+        self.rows[: len(rest)] = rest
+        self.count, self.text = len(rest), rest_text
+
     def _flush(self) -> None:
         n = self.count
         if not n:

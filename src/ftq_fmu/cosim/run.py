@@ -172,6 +172,7 @@ def run_system(
     checkpoint: tuple | None = None,
     resume: str | Path | None = None,
     observers=(),
+    checkpointed: dict | None = None,
 ) -> CosimResult:
     """Run a loaded system; a failing run's partial results are in ``exc.partial``.
 
@@ -180,7 +181,9 @@ def run_system(
     at multiples of the base step (multi-rate, ``algorithm``).  ``checkpoint=(path, seconds)`` writes the
     run's state to ``path`` every so many seconds; ``resume=path`` starts from such a checkpoint (its
     rows before the checkpoint's time are kept from the existing ``output``: ``checkpoint.py``).
-    ``observers``: more observers of the run (``observers.Observer``); ``algorithm``: a name of
+    ``observers``: more observers of the run (``observers.Observer``); ``checkpointed``: {name: an
+    object with ``state()`` and ``restore(state)``} whose running figures a checkpoint carries (the
+    consumers' accumulators); ``algorithm``: a name of
     ``algorithm.ALGORITHMS`` or an algorithm object; ``threads`` > 1 (with a name): components step
     on that many threads where their FMUs allow it (``stepper.py``), ``own_interpreters`` naming the
     components whose FMUs get interpreters of their own (default: chosen from measured costs)."""
@@ -214,6 +217,7 @@ def run_system(
             checkpoint=checkpoint,
             resume=resume,
             recording={"decimation": decimation, "variables": variables},
+            checkpointed=checkpointed,
         )
     except BaseException:
         if reserved is not None:
