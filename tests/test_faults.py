@@ -529,6 +529,34 @@ def test_every_option_with_a_wrong_value_is_a_message_never_a_traceback(archive,
     assert problems == []
 
 
+def test_every_tuner_option_with_a_wrong_value_is_a_message_never_a_traceback(tmp_path):
+    """``ftq-tune``'s options with the same wrong values; a missing ``--fmu`` stops what passes the
+    option checks before any solve, so each call costs milliseconds."""
+    import contextlib
+    import io
+
+    from ftq_fmu.tuning.cli import main
+
+    folder = tmp_path / "a-folder"
+    folder.mkdir()
+    bad = ["", "-1", "nan", "inf", "-inf", "1e300", "abc", str(folder)]
+    options = ["--m", "--mu", "--alpha", "--tmax", "--scale-from", "--json", "--ssv", "--solver", "--noise", "--h"]
+    problems = []
+    for option in options:
+        for value in bad:
+            err = io.StringIO()
+            argv = [option, value, "--fmu", str(tmp_path / "missing.fmu"), "--quiet"]
+            try:
+                with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+                    code = main(argv)
+            except BaseException as exc:  # noqa: BLE001 - what this test looks for
+                problems.append(f"{option} {value!r}: {type(exc).__name__}: {exc}")
+                continue
+            if code not in (1, 2, 4) or "error" not in err.getvalue():
+                problems.append(f"{option} {value!r}: exit {code!r}: {err.getvalue()[-200:]}")
+    assert problems == []
+
+
 def test_a_bad_plot_path_is_refused_before_the_run(archive, tmp_path):
     out = tmp_path / "r.csv"
     proc = subprocess.run(

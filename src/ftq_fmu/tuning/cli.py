@@ -77,6 +77,9 @@ def check_fmu(path: Path, names) -> None:
 def reserve_outputs(a, ms: list[int]) -> tuple[OutputSet, tuple | None]:
     """Every file the command will write, checked and locked before it computes (``outputs``)."""
     kept = None
+    for option, path in (("--scale-from", a.scale_from), ("--ssv", a.ssv), ("--json", a.json)):
+        if path is not None and Path(path).name in ("", ".", ".."):
+            raise OptionError(f"{option} {str(path)!r} names no file; give a file name")
     inputs = {"--scale-from": a.scale_from}
     if a.scale_from is not None:
         inputs.update({f"--scale-from's certificate (m={m})": certificate.path_for(a.scale_from, m) for m in ms})
