@@ -489,7 +489,7 @@ def test_a_cache_that_cannot_be_written_is_warned_about_once(archive, tmp_path, 
     assert "Traceback" not in proc.stderr and not (tmp_path / "built.csv").exists()
 
 
-def test_every_option_with_a_wrong_value_is_a_message_never_a_traceback(archive, tmp_path):
+def test_every_option_with_a_wrong_value_is_a_message_never_a_traceback(archive, tmp_path, monkeypatch):
     """The master's options, each with values a user gets wrong (empty, negative, NaN, +-inf, huge,
     not a number, a folder): an exit code and a message, never an exception, and never a run that
     takes long (in-process, so a refused value costs milliseconds)."""
@@ -499,6 +499,7 @@ def test_every_option_with_a_wrong_value_is_a_message_never_a_traceback(archive,
     from ftq_fmu.cli import run_main
     from ftq_fmu.cosim.cli import build_parser
 
+    monkeypatch.chdir(tmp_path)  # a value taken as a file name (--checkpoint nan) lands here, not in the checkout
     folder = tmp_path / "a-folder"
     folder.mkdir()
     bad = ["", "-1", "nan", "inf", "-inf", "1e300", "abc", str(folder)]
@@ -529,7 +530,7 @@ def test_every_option_with_a_wrong_value_is_a_message_never_a_traceback(archive,
     assert problems == []
 
 
-def test_every_tuner_option_with_a_wrong_value_is_a_message_never_a_traceback(tmp_path):
+def test_every_tuner_option_with_a_wrong_value_is_a_message_never_a_traceback(tmp_path, monkeypatch):
     """``ftq-tune``'s options with the same wrong values; a missing ``--fmu`` stops what passes the
     option checks before any solve, so each call costs milliseconds."""
     import contextlib
@@ -537,6 +538,7 @@ def test_every_tuner_option_with_a_wrong_value_is_a_message_never_a_traceback(tm
 
     from ftq_fmu.tuning.cli import main
 
+    monkeypatch.chdir(tmp_path)  # a value taken as a file name lands here, not in the checkout
     folder = tmp_path / "a-folder"
     folder.mkdir()
     bad = ["", "-1", "nan", "inf", "-inf", "1e300", "abc", str(folder)]
