@@ -663,4 +663,35 @@ static pthread_mutex_t *ftq_process_lock(const char *folder)
 
 static int ftq_finite(double x) { return isfinite(x); }
 
+/* An experiment's times (FMI 2.0 fmi2SetupExperiment, FMI 3.0 fmi3EnterInitializationMode): 1, or
+   0 with why[] naming the argument of ``call``. */
+static int ftq_check_experiment(const char *call, int tolerance_defined, double tolerance, double start,
+                                int stop_defined, double stop, char *why, size_t wsize)
+{
+    if (!ftq_finite(start))
+        snprintf(why, wsize, "%s: startTime is %g", call, start);
+    else if (tolerance_defined && !(tolerance > 0 && ftq_finite(tolerance)))
+        snprintf(why, wsize, "%s: tolerance is %g", call, tolerance);
+    else if (stop_defined && !(ftq_finite(stop) && stop >= start))
+        snprintf(why, wsize, "%s: stopTime %g is not a time at or after startTime %g", call, stop, start);
+    else
+        return 1;
+    return 0;
+}
+
+/* A communication step (fmi2DoStep, fmi3DoStep): from a finite time by a positive finite step to a
+   finite end.  1, or 0 with why[]. */
+static int ftq_check_step(const char *call, double t, double h, char *why, size_t wsize)
+{
+    if (!ftq_finite(t))
+        snprintf(why, wsize, "%s: currentCommunicationPoint is %g", call, t);
+    else if (!(h > 0) || !ftq_finite(h))
+        snprintf(why, wsize, "%s: communicationStepSize is %g; it must be positive and finite", call, h);
+    else if (!ftq_finite(t + h))
+        snprintf(why, wsize, "%s: the step from %g by %g ends at %g", call, t, h, t + h);
+    else
+        return 1;
+    return 0;
+}
+
 #endif /* FTQ_GUARD_H */

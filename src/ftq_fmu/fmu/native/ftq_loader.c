@@ -338,13 +338,9 @@ FMI2_Export fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, 
                                            fmi2Boolean stopDef, fmi2Real t1)
 {
     INSTANCE("fmi2SetupExperiment", IN(INSTANTIATED))
-    if (!ftq_finite(t0))
-        return refuse(w, fmi2Error, "%s: fmi2SetupExperiment: startTime is %g", w->name, t0);
-    if (tolDef && !(tol > 0 && ftq_finite(tol)))
-        return refuse(w, fmi2Error, "%s: fmi2SetupExperiment: tolerance is %g", w->name, tol);
-    if (stopDef && !(ftq_finite(t1) && t1 >= t0))
-        return refuse(w, fmi2Error, "%s: fmi2SetupExperiment: stopTime %g is not a time at or after startTime %g",
-                      w->name, t1, t0);
+    char why[512];
+    if (!ftq_check_experiment("fmi2SetupExperiment", tolDef, tol, t0, stopDef, t1, why, sizeof why))
+        return refuse(w, fmi2Error, "%s: %s", w->name, why);
     return track(w, p_fmi2SetupExperiment(w->inner, tolDef, tol, t0, stopDef, t1));
 }
 
@@ -424,13 +420,9 @@ FTQ_SET(String, 'S', 3, fmi2String)
 FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
 {
     INSTANCE("fmi2DoStep", IN(STEPPING))
-    if (!ftq_finite(t))
-        return refuse(w, fmi2Error, "%s: fmi2DoStep: currentCommunicationPoint is %g", w->name, t);
-    if (!(h > 0) || !ftq_finite(h))
-        return refuse(w, fmi2Error, "%s: fmi2DoStep: communicationStepSize is %g; it must be positive and finite",
-                      w->name, h);
-    if (!ftq_finite(t + h))
-        return refuse(w, fmi2Error, "%s: fmi2DoStep: the step from %g by %g ends at %g", w->name, t, h, t + h);
+    char why[512];
+    if (!ftq_check_step("fmi2DoStep", t, h, why, sizeof why))
+        return refuse(w, fmi2Error, "%s: %s", w->name, why);
     return track(w, p_fmi2DoStep(w->inner, t, h, noSetPrior));
 }
 

@@ -325,14 +325,9 @@ FMI3_Export fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean t
                                                    fmi3Float64 t0, fmi3Boolean stopDef, fmi3Float64 t1)
 {
     INSTANCE("fmi3EnterInitializationMode", BIT(INSTANTIATED))
-    if (!ftq_finite(t0))
-        return refuse(w, fmi3Error, "%s: fmi3EnterInitializationMode: startTime is %g", w->name, t0);
-    if (tolDef && !(tol > 0 && ftq_finite(tol)))
-        return refuse(w, fmi3Error, "%s: fmi3EnterInitializationMode: tolerance is %g", w->name, tol);
-    if (stopDef && !(ftq_finite(t1) && t1 >= t0))
-        return refuse(w, fmi3Error,
-                      "%s: fmi3EnterInitializationMode: stopTime %g is not a time at or after startTime %g", w->name,
-                      t1, t0);
+    char why[512];
+    if (!ftq_check_experiment("fmi3EnterInitializationMode", tolDef, tol, t0, stopDef, t1, why, sizeof why))
+        return refuse(w, fmi3Error, "%s: %s", w->name, why);
     fmi3Status s = track(w, p_fmi3EnterInitializationMode(w->inner, tolDef, tol, t0, stopDef, t1));
     if (s <= fmi3Warning)
         w->phase = INITIALIZING;
@@ -464,11 +459,9 @@ FMI3_Export fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, 
                                   fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime)
 {
     INSTANCE("fmi3DoStep", BIT(STEPPING))
-    if (!ftq_finite(t))
-        return refuse(w, fmi3Error, "%s: fmi3DoStep: currentCommunicationPoint is %g", w->name, t);
-    if (!(h > 0) || !ftq_finite(h) || !ftq_finite(t + h))
-        return refuse(w, fmi3Error, "%s: fmi3DoStep: communicationStepSize is %g; it must be positive and finite",
-                      w->name, h);
+    char why[512];
+    if (!ftq_check_step("fmi3DoStep", t, h, why, sizeof why))
+        return refuse(w, fmi3Error, "%s: %s", w->name, why);
     if (!eventHandlingNeeded || !terminateSimulation || !earlyReturn || !lastSuccessfulTime)
         return refuse(w, fmi3Error, "%s: fmi3DoStep: %s is NULL", w->name,
                       !eventHandlingNeeded ? "eventHandlingNeeded"
