@@ -31,7 +31,7 @@ import zlib
 from pathlib import Path
 
 import pytest
-from fmu_driver import Driven
+from fmu_driver import Driven, Driven3
 
 from ftq_fmu.core.controller import FLController
 from ftq_fmu.core.differentiator import ChainDifferentiator, FixedTimeDifferentiator, observer_gains_from_pole
@@ -63,11 +63,12 @@ PARAMS = {"FtqPlant": {"noise_amplitude": 1e-3, "noise_seed": 3}, "FtqController
 
 
 def outputs(d: Driven) -> list[str]:
-    return [v.name for v in d.md.modelVariables if v.causality == "output" and v.type == "Real"]
+    """The Real (FMI 3.0: Float64) outputs."""
+    return [v.name for v in d.md.modelVariables if v.causality == "output" and v.type in ("Real", "Float64")]
 
 
 def run(d: Driven, name: str, k0: int, n: int) -> list[list[float]]:
-    """n steps from t = k0 h; the outputs after each, as float hex (exact)."""
+    """n steps from t = k0 h; the outputs after each, as float hex (exact); FMI 2.0 or 3.0."""
     outs, rows = outputs(d), []
     for k in range(k0, k0 + n):
         t = k * H
@@ -137,68 +138,6 @@ def _model_description(fmu: Path) -> str:
 
 
 # -- the FMI 3.0 builds: the same replay through fmpy's FMU3Slave ------------------------------------
-class Driven3:
-    """One FMI 3.0 FMU alone through fmpy's FMU3Slave, with ``Driven``'s interface."""
-
-    def __init__(self, fmu_path, params=None, start=0.0):
-        import shutil
-        import tempfile
-
-        from fmpy import extract, read_model_description
-        from fmpy.fmi3 import FMU3Slave
-
-        self._rmtree = shutil.rmtree
-        self.md = read_model_description(str(fmu_path))
-        self.dir = extract(str(fmu_path), tempfile.mkdtemp(prefix="ftq_test_fmu3_"))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.type = {v.name: v.type for v in self.md.modelVariables}
-        self.fmu = FMU3Slave(
-            guid=self.md.guid,
-            unzipDirectory=self.dir,
-            modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName="under_test",
-        )
-        self.fmu.instantiate()
-        self.fmu.enterInitializationMode(startTime=start)
-        setters = {"Float64": self.fmu.setFloat64, "Int32": self.fmu.setInt32}
-        setters |= {"Boolean": self.fmu.setBoolean, "String": self.fmu.setString}
-        for name, value in (params or {}).items():
-            setters[self.type[name]]([self.vr[name]], [value])
-
-    def set(self, names, values):
-        self.fmu.setFloat64([self.vr[n] for n in names], list(values))
-
-    def get(self, names):
-        return self.fmu.getFloat64([self.vr[n] for n in names])
-
-    def exit_init(self):
-        self.fmu.exitInitializationMode()
-
-    def step(self, t, h):
-        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-
-    def close(self):
-        self.fmu.terminate()
-        self.fmu.freeInstance()
-        self._rmtree(self.dir, ignore_errors=True)
-
-
-def outputs3(d) -> list[str]:
-    return [v.name for v in d.md.modelVariables if v.causality == "output" and v.type == "Float64"]
-
-
-def run3(d, name: str, k0: int, n: int) -> list[list[str]]:
-    """``run`` for an FMI 3.0 FMU (its Float64 outputs)."""
-    outs, rows = outputs3(d), []
-    for k in range(k0, k0 + n):
-        t = k * H
-        for var, f in INPUTS[name].items():
-            d.set([var], [f(t)])
-        d.step(t, H)
-        rows.append([v.hex() for v in d.get(outs)])
-    return rows
-
-
 def started3(fmu: Path, name: str) -> Driven3:
     d = Driven3(fmu, PARAMS.get(name))
     d.exit_init()
@@ -208,12 +147,12 @@ def started3(fmu: Path, name: str) -> Driven3:
 CHILD3 = """
 import json, sys
 sys.path.insert(0, sys.argv[1])
-from test_fmu_state import started3, run3
+from test_fmu_state import started3, run
 fmu, name, state_file, k0, n = sys.argv[2], sys.argv[3], sys.argv[4], int(sys.argv[5]), int(sys.argv[6])
 d = started3(fmu, name)
 state = d.fmu.deserializeFMUState(open(state_file, "rb").read())
 d.fmu.setFMUState(state)
-print(json.dumps(run3(d, name, k0, n)))
+print(json.dumps(run(d, name, k0, n)))
 d.close()
 """
 
@@ -229,11 +168,11 @@ def test_an_fmi3_state_replays_the_run_bit_for_bit(fmus3, name, tmp_path):
     assert 'canGetAndSetFMUState="true"' in _model_description(fmus3[name])
     d = started3(fmus3[name], name)
     k1 = round(T1 / H)
-    run3(d, name, 0, k1)
+    run(d, name, 0, k1)
     state = d.fmu.getFMUState()
-    a = run3(d, name, k1, N)
+    a = run(d, name, k1, N)
     d.fmu.setFMUState(state)
-    assert run3(d, name, k1, N) == a
+    assert run(d, name, k1, N) == a
     assert a[0] != a[-1]
     blob = bytes(d.fmu.serializeFMUState(state))
     assert blob[:8] == b"FTQSTATE" and blob[-4:] == zlib.crc32(blob[:-4]).to_bytes(4, "little")
@@ -257,7 +196,7 @@ import json, sys
 sys.path.insert(0, sys.argv[1])
 import test_fmu_state as t
 fmi, fmu, name, blob_file, k1 = int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5], int(sys.argv[6])
-started, run = (t.started3, t.run3) if fmi == 3 else (t.started, t.run)
+started, run = (t.started3, t.run) if fmi == 3 else (t.started, t.run)
 d = started(fmu, name)
 d.fmu.setDebugLogging(True, [])  # the slave's messages on stdout (fmpy's logger)
 run(d, name, 0, k1)
@@ -342,7 +281,7 @@ def _serialize2(fmu: Path, name: str) -> bytes:
 
 def _serialize3(fmu: Path, name: str) -> bytes:
     d = started3(fmu, name)
-    run3(d, name, 0, 5)
+    run(d, name, 0, 5)
     state = d.fmu.getFMUState()
     blob = bytes(d.fmu.serializeFMUState(state))
     d.fmu.freeFMUState(state)
