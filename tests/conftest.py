@@ -18,12 +18,33 @@ import subprocess  # noqa: E402
 import pytest  # noqa: E402
 
 
-def build_test_fmu(script_name: str, dest: Path) -> Path:
-    """A test slave of tests/fmus/ built with pythonfmu in a child process (its source never loads here)."""
+def _build_command(script_name: str, dest: Path) -> list[str]:
     script = Path(__file__).parent / "fmus" / script_name
     code = f"from pythonfmu.builder import FmuBuilder; print(FmuBuilder.build_FMU({str(script)!r}, dest={str(dest)!r}))"
-    proc = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    return [sys.executable, "-c", code]
+
+
+def build_test_fmu(script_name: str, dest: Path) -> Path:
+    """A test slave of tests/fmus/ built with pythonfmu in a child process (its source never loads here)."""
+    proc = subprocess.run(_build_command(script_name, dest), check=True, capture_output=True, text=True)
     return Path(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="session")
+def wide_fmus(tmp_path_factory):
+    """tests/fmus/ftq_wide_source_slave.py and ftq_wide_sink_slave.py (10^5 outputs, 10^5 inputs),
+    built at once in two child processes (about 10 s each)."""
+    dest = tmp_path_factory.mktemp("wide_fmus")
+    procs = [
+        subprocess.Popen(_build_command(name, dest), stdout=subprocess.PIPE, text=True)
+        for name in ("ftq_wide_source_slave.py", "ftq_wide_sink_slave.py")
+    ]
+    paths = []
+    for proc in procs:
+        out, _ = proc.communicate(timeout=600)
+        assert proc.returncode == 0
+        paths.append(Path(out.strip().splitlines()[-1]))
+    return tuple(paths)
 
 
 @pytest.fixture(scope="session")

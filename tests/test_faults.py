@@ -246,6 +246,40 @@ def test_the_background_csv_writer_takes_a_hundred_thousand_columns(tmp_path):
     assert [float(v) for v in rows[3][:3]] == [2 * (n + 1), 2 * (n + 1) + 1, 2 * (n + 1) + 2]
 
 
+def test_a_hundred_thousand_connections_load_run_and_record(wide_fmus, tmp_path, private_tmp):
+    """10^5 connections between two FMUs (tests/wide_system.py), 10^5 + 2 recorded outputs: the run
+    ends with exit 0 and every value arrives where its connection says (the sink's weighted sum of
+    its inputs is exact, and the largest any pairing of the values gives).  At ab4d115 the load
+    took 117 s and the record ended with 'Argument list too long'; the load's time is in
+    benchmarks/wide.py."""
+    from wide_system import write_ssp
+
+    n = 100_000
+    ssp = write_ssp(tmp_path / "wide.ssp", n, *wide_fmus, stop=0.3, step=0.1)
+    out = tmp_path / "wide.csv"
+    proc = subprocess.run(
+        [*RUN, str(ssp), "-o", str(out), "--no-progress", "--no-build", "--limit", f"variables={n + 2}"],
+        env=env_with(private_tmp),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "3 steps of 0.1 s" in proc.stdout
+    rows = csv_rows(out)
+    assert rows[0] == ["time", *(f"a.y{i}" for i in range(n)), "b.weighted", "b.nonzero"]
+    assert len(rows) == 5 and all(len(r) == n + 3 for r in rows)
+    s1 = n * (n + 1) // 2  # sum of (i + 1)
+    s2 = (n - 1) * n * (n + 1) // 3  # sum of (i + 1) i
+    for k, row in enumerate(rows[1:]):
+        assert float(row[0]) == pytest.approx(0.1 * k)
+        assert [float(row[1]), float(row[n])] == [k, n - 1 + k]  # y<i> = i + k after k steps
+        if k:  # Jacobi: step k took the outputs of step k - 1, u<i> = i + k - 1
+            assert float(row[n + 1]) == s2 + (k - 1) * s1
+            assert float(row[n + 2]) == (n - 1 if k == 1 else n)
+    assert list(private_tmp.iterdir()) == []
+
+
 def test_concurrent_writers_to_one_output_are_refused(archive, tmp_path, private_tmp):
     """A second and third run with the same --output are refused at once; the first run's file is whole."""
     out = tmp_path / "same.csv"
@@ -557,6 +591,95 @@ def test_every_tuner_option_with_a_wrong_value_is_a_message_never_a_traceback(tm
             if code not in (1, 2, 4) or "error" not in err.getvalue():
                 problems.append(f"{option} {value!r}: exit {code!r}: {err.getvalue()[-200:]}")
     assert problems == []
+
+
+def _walk(main, options, argv_for, tmp_path, accepted=(0,)) -> list[str]:
+    """Each option with each wrong value (empty, negative, NaN, +-inf, huge, not a number, a folder)
+    through ``main``: the problems (a traceback, an exit code outside 0-4, an exit without a
+    message); ``argv_for(option, value)`` is the whole command line."""
+    import contextlib
+    import io
+
+    folder = tmp_path / "a-folder"
+    folder.mkdir(exist_ok=True)
+    problems = []
+    for option in options:
+        for value in ["", "-1", "nan", "inf", "-inf", "1e300", "100000000", "abc", str(folder)]:
+            err = io.StringIO()
+            try:
+                with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+                    code = main(argv_for(option, value))
+            except SystemExit as exc:  # argparse: exit 2 with its usage message
+                code = exc.code
+            except BaseException as exc:  # noqa: BLE001 - what this test looks for
+                problems.append(f"{option} {value!r}: {type(exc).__name__}: {exc}")
+                continue
+            if code not in (*accepted, 1, 2, 4):
+                problems.append(f"{option} {value!r}: exit {code!r}")
+            elif code not in accepted and "error" not in err.getvalue():
+                problems.append(f"{option} {value!r}: exit {code} without a message")
+    return problems
+
+
+class _ReachedError(Exception):
+    """The work a command does once its options pass (replaced in the walks: they check options)."""
+
+
+def test_every_sweep_option_with_a_wrong_value_is_a_message_never_a_traceback(archive, tmp_path, monkeypatch):
+    """``ftq-sweep``'s options: a message and exit 1, 2 or 4 for each wrong value, or the sweep
+    starts (``run_sweep`` is replaced by a stand-in that records it was reached with a usable
+    folder and worker count)."""
+    from ftq_fmu import studies
+    from ftq_fmu.sweep import cli
+
+    reached = []
+
+    def stand_in(spec, out, study, executor, workers, scheduler, **kwargs):
+        reached.append((out, workers, executor))
+        raise _ReachedError
+
+    monkeypatch.setattr(cli, "run_sweep", stand_in)
+    monkeypatch.chdir(tmp_path)
+    spec = tmp_path / "one.toml"
+    spec.write_text(f'base = "{archive}"\nstop = 0.05\n[parameters]\n"plant.X0" = {{ values = [0.0] }}\n')
+
+    def argv(option, value):
+        return [value, "--quiet"] if option == "spec" else [str(spec), option, value, "--quiet"]
+
+    def main(args):
+        try:
+            return studies.main(args)
+        except _ReachedError:
+            return 0
+
+    options = ["spec", "--out", "--workers", "--executor", "--scheduler", "--max-cases"]
+    assert _walk(main, options, argv, tmp_path) == []
+    for out, workers, executor in reached:
+        assert str(out) not in ("", ".") and 1 <= workers <= 1024 and executor in ("serial", "process", "dask")
+
+
+def test_every_figures_option_with_a_wrong_value_is_a_message_never_a_traceback(tmp_path, monkeypatch):
+    """``ftq-figures``'s options, the same way (the experiments replaced by a stand-in)."""
+    import ftq_fmu.scenarios as scenarios
+
+    reached = []
+
+    def stand_in(out, workers, progress, robustness, outs):
+        reached.append((out, workers))
+        raise _ReachedError
+
+    monkeypatch.setattr(scenarios, "_build_all", stand_in)
+    monkeypatch.chdir(tmp_path)
+
+    def main(args):
+        try:
+            return scenarios.main(args)
+        except _ReachedError:
+            return 0
+
+    assert _walk(main, ["--out", "--workers"], lambda option, value: [option, value, "--quiet"], tmp_path) == []
+    for out, workers in reached:
+        assert str(out) not in ("", ".") and 1 <= workers <= 1024
 
 
 def test_a_bad_plot_path_is_refused_before_the_run(archive, tmp_path):

@@ -33,10 +33,14 @@ class Link:
     source: Slot
     target: Slot
     transformation: Transformation | None = None
-    label: str = ""  # the connection, for messages
+    connection: object = None  # the SSD's connection, for messages
     #: multi-rate: the link carries a value every ``period`` base steps (libcosim's rule: the least
     #: common multiple of its source's and target's step factors)
     period: int = 1
+
+    @property
+    def label(self) -> str:
+        return str(self.connection)
 
 
 class Transfer:

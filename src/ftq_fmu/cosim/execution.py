@@ -30,6 +30,7 @@ import numpy as np
 
 from .. import interrupts
 from ..errors import SspError
+from ..ssp.bulk import paused_gc
 from ..ssp.model import System
 from .algorithm import make_algorithm, no_manipulation
 from .connections import EXACT
@@ -197,29 +198,35 @@ class Execution:
         if getattr(self.algorithm, "threads", 1) > 1:
             fmu_cache = None  # an FMU given an interpreter of its own needs a copy of its own
         try:
-            label = system.ssd_path.name
-            for comp in system.components.values():
-                where = f"{label}:{comp.line} (component {comp.name!r}, {comp.source})"
-                self.simulators[comp.name] = open_simulator(comp.name, comp.fmu_path, where, fmu_cache)
-            targets = [t for m in self.manipulators for t in m.targets()]
-            self.wiring = Wiring(
-                system,
-                {name: sim.md for name, sim in self.simulators.items()},
-                self.h,
-                parameters,
-                targets,
-                step_sizes,
-                strict_inputs,
-                override_connections,
-            )
-            self.stores = self.wiring.new_stores()
-            for m in self.manipulators:
-                if hasattr(m, "check_schedule"):
-                    m.check_schedule(self.t0, self.h, self.n_steps)
-            self._check_checkpointing()
+            with paused_gc():  # a large system's load makes ~10 objects per variable (ssp/bulk.py)
+                self._load(system, fmu_cache, parameters, step_sizes, strict_inputs, override_connections)
         except BaseException:
             self.close()
             raise
+
+    def _load(self, system, fmu_cache, parameters, step_sizes, strict_inputs, override_connections) -> None:
+        """Each component's model description, the wiring, the stores; the checks of the
+        manipulators' schedules and of checkpointing."""
+        label = system.ssd_path.name
+        for comp in system.components.values():
+            where = f"{label}:{comp.line} (component {comp.name!r}, {comp.source})"
+            self.simulators[comp.name] = open_simulator(comp.name, comp.fmu_path, where, fmu_cache)
+        targets = [t for m in self.manipulators for t in m.targets()]
+        self.wiring = Wiring(
+            system,
+            {name: sim.md for name, sim in self.simulators.items()},
+            self.h,
+            parameters,
+            targets,
+            step_sizes,
+            strict_inputs,
+            override_connections,
+        )
+        self.stores = self.wiring.new_stores()
+        for m in self.manipulators:
+            if hasattr(m, "check_schedule"):
+                m.check_schedule(self.t0, self.h, self.n_steps)
+        self._check_checkpointing()
 
     # what the wiring knows, under the names observers, manipulators and results use
     @property

@@ -76,7 +76,8 @@ class Recorder(Observer):
             names = list(self.variables(known))
         else:
             names = list(self.variables)
-        unknown = [n for n in names if n not in known]
+        known_set = set(known)
+        unknown = [n for n in names if n not in known_set]
         if unknown:
             raise SspError(
                 f"cannot record {unknown}: not outputs of any component nor system connectors (e.g. {known[:5]})"

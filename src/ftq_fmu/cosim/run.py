@@ -123,14 +123,16 @@ def check_system(root: str | Path, ssd_name: str = "SystemStructure.ssd") -> tup
     """Check an SSP folder as a run does before it instantiates anything (every connector and bound
     parameter against its FMU's variables: name, causality, type), once for the default sets and once
     per named parameter set; return the set names.  The first problem is an ``SspError``."""
+    from ..ssp.bulk import paused_gc
     from ..ssp.reader import load_system
     from .simulator import FmuCache
 
     cache = FmuCache()  # each FMU is extracted once for all the sets
     try:
-        names = load_system(root, ssd_name).parameter_sets
-        for name in (None, *names):
-            check_wiring(load_system(root, ssd_name, name), cache)
+        with paused_gc():
+            names = load_system(root, ssd_name).parameter_sets
+            for name in (None, *names):
+                check_wiring(load_system(root, ssd_name, name), cache)
     finally:
         cache.close()
     return names

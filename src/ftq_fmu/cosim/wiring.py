@@ -106,28 +106,28 @@ class Wiring:
         self.connector_types: dict[str, str] = {}  # "comp.conn" or system connector -> store type
         for comp in self.system.components.values():
             variables = self.variables[comp.name]
+            prefix = f"{comp.name}."
             for conn in comp.connectors.values():
                 var = variables.get(conn.name)
-                cwhere = f"{self.label}:{conn.line}"
                 if var is None:
                     raise SspError(
                         f"component {comp.name!r}: connector {conn.name!r} is not a variable of {comp.source}"
                         f"{did_you_mean(conn.name, variables)}",
-                        cwhere,
+                        f"{self.label}:{conn.line}",
                     )
                 want = _KIND_TO_CAUSALITY.get(conn.kind)
                 if want and var.causality != want:
                     raise SspError(
                         f"connector {comp.name}.{conn.name} is declared {conn.kind} but the FMU "
                         f"variable has causality {var.causality}",
-                        cwhere,
+                        f"{self.label}:{conn.line}",
                     )
                 if conn.type and STORE_TYPE[conn.type] != STORE_TYPE[var.type]:
                     raise SspError(
                         f"connector {comp.name}.{conn.name} is declared {conn.type} but the FMU variable is {var.type}",
-                        cwhere,
+                        f"{self.label}:{conn.line}",
                     )
-                self.connector_types[f"{comp.name}.{conn.name}"] = STORE_TYPE[var.type]
+                self.connector_types[prefix + conn.name] = STORE_TYPE[var.type]
             for pname, p in comp.parameters.items():
                 self.check_parameter(comp.name, pname, p.type, p.value, p.source)
 
@@ -223,10 +223,14 @@ class Wiring:
             if target not in wanted:
                 wanted.append(target)
         self.inputs: dict[str, dict] = {name: {} for name in self.descriptions}
-        for cname, variables in self.variables.items():  # per component and type: each batch is contiguous
-            mine = [variables[t.partition(".")[2]] for t in wanted if t.partition(".")[0] == cname]
-            for t in STORES:
-                for var in (v for v in mine if STORE_TYPE[v.type] == t):
+        by_component: dict[str, dict[str, list]] = {name: {t: [] for t in STORES} for name in self.variables}
+        for target in wanted:
+            cname, _, vname = target.partition(".")
+            var = self.variables[cname][vname]
+            by_component[cname][STORE_TYPE[var.type]].append(var)
+        for cname, by_type in by_component.items():  # per component and type: each batch is contiguous
+            for t, variables in by_type.items():
+                for var in variables:
                     slot = self._alloc(f"{cname}.{var.name}", t, _start_value(var, t))
                     self.inputs[cname].setdefault(t, []).append((var.valueReference, slot))
         self.input_names = set(wanted) | set(self.system_inputs)
@@ -235,19 +239,22 @@ class Wiring:
         """The links of the connections, and the system's outputs (recorded under their own names)."""
         self.links: list[Link] = []
         self.fanout: dict[str, list[Slot]] = {}
+        slots, factors, types = self.slots, self.step_factors, self.connector_types
         for c in self.system.connections:
-            where = f"{self.label}:{c.line} (connection {c})"
-            src_t, dst_t = self.connector_types[c.start], self._end_type(c)
-            check_connection_types(c, src_t, dst_t, where)
+            start, end = c.start, c.end
+            src_t = types[start]
+            dst_t = types[end] if c.end_element is not None else self._end_type(c)
+            if src_t != dst_t or c.transformation is not None:
+                check_connection_types(c, src_t, dst_t, f"{self.label}:{c.line} (connection {c})")
             if c.end_element is None:
-                self.slots[c.end] = self.slots[c.start]
-                self.var_types[c.end] = self.var_types.get(c.start, src_t)
-                self.recordable.append(c.end)
+                slots[end] = slots[start]
+                self.var_types[end] = self.var_types.get(start, src_t)
+                self.recordable.append(end)
                 continue
-            period = math.lcm(self.step_factors.get(c.start_element, 1), self.step_factors.get(c.end_element, 1))
-            self.links.append(Link(self.slots[c.start], self.slots[c.end], c.transformation, str(c), period))
+            period = math.lcm(factors.get(c.start_element, 1), factors.get(c.end_element, 1)) if factors else 1
+            self.links.append(Link(slots[start], slots[end], c.transformation, c, period))
             if c.start_element is None:
-                self.fanout.setdefault(c.start, []).append(self.slots[c.end])
+                self.fanout.setdefault(start, []).append(slots[end])
         self.recordable += [n for n in self.system_inputs if n not in self.recordable]
         self.fed_by = {c.end: c for c in self.system.connections if c.end_element is not None}
         self.fed_inputs = set(self.fed_by)

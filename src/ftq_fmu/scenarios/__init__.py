@@ -35,6 +35,7 @@ from .. import claims
 from ..core.channels import NAMES as CH  # noqa: F401 - the channels of every figure
 from ..errors import FtqError
 from ..interrupts import handled
+from ..options import MAX_WORKERS, folder, workers
 from ..outputs import OutputSet
 from ..systems import archive_path
 from .drawing import draw
@@ -95,8 +96,8 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="ftq-figures", description="Run the paper's experiments and draw Figs. 4-13.")
-    ap.add_argument("--out", type=Path, default=Path("results/figures"))
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", type=folder, default=Path("results/figures"), help="default: results/figures")
+    ap.add_argument("--workers", type=workers, default=2, help=f"worker processes, 1 to {MAX_WORKERS} (default 2)")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--no-robustness", action="store_true", help="skip the alpha x noise map (36 runs)")
     a = ap.parse_args(argv)

@@ -71,14 +71,14 @@ class Connection:
     end_connector: str
     transformation: Transformation | None = None
     line: int | None = None
+    #: ``component.variable`` (or a system connector's name) of each end, computed once: a run of
+    #: 10^5 connections asks for each several times while it loads
+    start: str = field(init=False, repr=False, compare=False)
+    end: str = field(init=False, repr=False, compare=False)
 
-    @property
-    def start(self) -> str:
-        return _ref(self.start_element, self.start_connector)
-
-    @property
-    def end(self) -> str:
-        return _ref(self.end_element, self.end_connector)
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", _ref(self.start_element, self.start_connector))
+        object.__setattr__(self, "end", _ref(self.end_element, self.end_connector))
 
     def __str__(self) -> str:
         return f"{self.start} -> {self.end}"

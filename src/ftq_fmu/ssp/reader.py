@@ -17,6 +17,7 @@ from pathlib import Path
 
 from ..errors import SspError
 from .archive import extracted
+from .bulk import paused_gc
 from .model import (
     NS,
     SSC_NS,
@@ -163,9 +164,20 @@ def select_sets(bindings, choice: str | None) -> list[tuple[str, Parameter]]:
     return [item for set_name, params in bindings if set_name == name for item in params]
 
 
+_SSC = f"{{{SSC_NS}}}"
+
+
 def _connector(el, label: str) -> Connector:
-    types = [c.tag.split("}")[1] for c in el if isinstance(c.tag, str) and c.tag.startswith(f"{{{SSC_NS}}}")]
-    return Connector(el.get("name"), el.get("kind"), types[0] if types else None, _line(el))
+    """The connector ``el``; its type is its first child where that is ssc:Real, ssc:Integer, ...
+    (the schema puts the type first, before ssd:ConnectorGeometry and ssc:Annotations)."""
+    type_ = None
+    for c in el:
+        tag = c.tag
+        if isinstance(tag, str):
+            if tag.startswith(_SSC) and tag[len(_SSC) :] != "Annotations":
+                type_ = tag[len(_SSC) :]
+            break
+    return Connector(el.get("name"), el.get("kind"), type_, el.sourceline)
 
 
 #: where libcosim reads its extensions: the base step (DefaultExperiment), a component's step (StepSizeHint)
@@ -188,7 +200,11 @@ def _experiment(root_el, label: str) -> DefaultExperiment:
 def load_system(root: str | Path, ssd_name: str = SSD_NAME, parameter_set: str | None = None) -> System:
     """Parse and check the SSD in the package folder ``root``; apply the parameter sets named
     ``parameter_set`` (default: each component's first, ``select_sets``)."""
-    root = Path(root)
+    with paused_gc():
+        return _load_system(Path(root), ssd_name, parameter_set)
+
+
+def _load_system(root: Path, ssd_name: str, parameter_set: str | None) -> System:
     label = ssd_name
     path = root / ssd_name
     if not path.is_file():
@@ -303,45 +319,51 @@ def check_connection_types(c: Connection, source: str | None, target: str | None
         raise SspError(f"a {tr.kind} mapping needs {need} connectors, not {source} -> {target}", where)
 
 
+def _end(el, side: str, components, system_connectors, where) -> Connector:
+    """The connector at one end (``side``: start or end) of the connection ``el``; seen from inside,
+    a system input is a source and a system output a sink."""
+    cname, conn = el.get(f"{side}Element"), el.get(f"{side}Connector")
+    if cname is None:
+        c = system_connectors.get(conn)
+        if c is None:
+            raise SspError(
+                f"connection names system connector {conn!r}, which the system does not declare "
+                "(ssd:System/ssd:Connectors)",
+                where(),
+            )
+        return Connector(c.name, {"input": "output", "output": "input"}.get(c.kind, c.kind), c.type, c.line)
+    comp = components.get(cname)
+    if comp is None:
+        raise SspError(f"connection names unknown component {cname!r}", where())
+    c = comp.connectors.get(conn)
+    if c is None:
+        raise SspError(f"component {cname!r} has no connector {conn!r} (declare it in ssd:Connectors)", where())
+    return c
+
+
 def _connections(sys_el, components, system_connectors, label) -> list[Connection]:
     out: list[Connection] = []
     sinks: dict[str, Connection] = {}
     for el in sys_el.iterfind("ssd:Connections/ssd:Connection", NS):
-        where = f"{label}:{_line(el)}"
-        ends = []
-        for side in ("start", "end"):
-            cname, conn = el.get(f"{side}Element"), el.get(f"{side}Connector")
-            if cname is None:
-                c = system_connectors.get(conn)
-                if c is None:
-                    raise SspError(
-                        f"connection names system connector {conn!r}, which the system does not declare "
-                        "(ssd:System/ssd:Connectors)",
-                        where,
-                    )
-                # seen from inside, a system input is a source and a system output a sink
-                inner = {"input": "output", "output": "input"}.get(c.kind, c.kind)
-                ends.append(Connector(c.name, inner, c.type, c.line))
-                continue
-            if cname not in components:
-                raise SspError(f"connection names unknown component {cname!r}", where)
-            c = components[cname].connectors.get(conn)
-            if c is None:
-                raise SspError(f"component {cname!r} has no connector {conn!r} (declare it in ssd:Connectors)", where)
-            ends.append(c)
-        start, end = ends
-        label_s = f"{el.get('startElement') or 'system'}.{start.name}"
-        label_e = f"{el.get('endElement') or 'system'}.{end.name}"
+        line = el.sourceline
+
+        def where(line=line) -> str:  # formatted only for a message: 10^5 connections load in seconds
+            return f"{label}:{line}"
+
+        start = _end(el, "start", components, system_connectors, where)
+        end = _end(el, "end", components, system_connectors, where)
+        start_el, end_el = el.get("startElement"), el.get("endElement")
         if start.kind not in SOURCE_KINDS:
-            raise SspError(f"connection starts at {start.kind} connector {label_s}", where)
+            raise SspError(f"connection starts at {start.kind} connector {start_el or 'system'}.{start.name}", where())
         if end.kind not in SINK_KINDS:
-            raise SspError(f"connection ends at {end.kind} connector {label_e}", where)
-        conn = Connection(
-            el.get("startElement"), start.name, el.get("endElement"), end.name, _transformation(el, where), _line(el)
-        )
-        check_connection_types(conn, start.type, end.type, where)
-        if conn.end in sinks:
-            raise SspError(f"input {conn.end} is connected twice (also at line {sinks[conn.end].line})", where)
+            raise SspError(f"connection ends at {end.kind} connector {end_el or 'system'}.{end.name}", where())
+        transformation = _transformation(el, where()) if len(el) else None
+        conn = Connection(start_el, start.name, end_el, end.name, transformation, line)
+        if start.type != end.type or transformation is not None:
+            check_connection_types(conn, start.type, end.type, where())
+        previous = sinks.get(conn.end)
+        if previous is not None:
+            raise SspError(f"input {conn.end} is connected twice (also at line {previous.line})", where())
         sinks[conn.end] = conn
         out.append(conn)
     return out

@@ -18,8 +18,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..errors import FtqError, Interrupted, OptionError
+from ..errors import FtqError, Interrupted
 from ..interrupts import handled
+from ..options import MAX_WORKERS, folder, workers
 from .engine import plot, run_sweep, summary
 from .spec import MAX_CASES, load_spec
 from .study import GENERIC, Study
@@ -29,8 +30,8 @@ def main(argv=None, study: Study = GENERIC, prog: str = "python -m ftq_fmu.sweep
     """The sweep command line, measuring with ``study``."""
     ap = argparse.ArgumentParser(prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("spec", type=Path, help="sweep specification (TOML or JSON)")
-    ap.add_argument("--out", type=Path, default=None, help="results folder (default results/<spec name>)")
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", type=folder, default=None, help="results folder (default results/<spec name>)")
+    ap.add_argument("--workers", type=workers, default=2, help=f"worker processes, 1 to {MAX_WORKERS} (default 2)")
     ap.add_argument(
         "--executor",
         choices=["serial", "process", "dask"],
@@ -55,8 +56,6 @@ def main(argv=None, study: Study = GENERIC, prog: str = "python -m ftq_fmu.sweep
 def _main(a, study: Study) -> int:
     out = a.out
     try:
-        if a.workers < 1:
-            raise OptionError(f"--workers must be >= 1, got {a.workers}")
         spec = load_spec(a.spec, study.options, a.max_cases)
         out = a.out or Path("results") / spec.name
         executor = a.executor or ("dask" if a.scheduler else "process")

@@ -1,0 +1,29 @@
+"""Value types of the commands' options that several commands share (argparse ``type=``): a wrong
+value ends the command with argparse's usage message and exit 2, before any work."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+#: the most worker processes a command starts: far more than the cores of any one machine, far fewer
+#: than a mistyped count (``--workers 100000000``) would try to start
+MAX_WORKERS = 1024
+
+
+def folder(text: str) -> Path:
+    """A folder to write into; an empty value would be the current folder, unasked."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("empty: give a folder (for the current one, '.')")
+    return Path(text)
+
+
+def workers(text: str) -> int:
+    """A number of worker processes, 1 to ``MAX_WORKERS``."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 1 <= n <= MAX_WORKERS:
+        raise argparse.ArgumentTypeError(f"{n} is not between 1 and {MAX_WORKERS}")
+    return n
