@@ -29,9 +29,11 @@ from fmpy import read_model_description, simulate_fmu
 out = {}
 for path in sys.argv[1:]:
     md = read_model_description(path)
-    names = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    names = [v.name for v in md.modelVariables
+             if v.causality == "output" and v.type in ("Real", "Float64") and not v.dimensions]
     res = simulate_fmu(path, stop_time=0.5, output_interval=1e-3, output=names)
-    out[md.coSimulation.modelIdentifier] = {n: [float(x).hex() for x in res[n][-3:]] for n in names}
+    key = md.fmiVersion[0] + "/" + md.coSimulation.modelIdentifier
+    out[key] = {n: [float(x).hex() for x in res[n][-3:]] for n in names}
 print(json.dumps(out))
 """
 
@@ -78,3 +80,98 @@ def test_fmus_give_the_same_bits_in_another_python(fmus, version, tmp_path_facto
     assert sorted(theirs) == sorted(ours) and len(ours) == len(fmus)  # every FMU built
     differ = {fmu: [n for n in ours[fmu] if ours[fmu][n] != theirs[fmu][n]] for fmu in ours}
     assert not any(differ.values()), f"Python {version} gives other bits: {differ}"
+
+
+#: 20 instances at once in one process (4 of each FMU), each stepped 10 ms, then freed
+MANY = """
+import sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
+made = []
+for path in sys.argv[1:]:
+    md = read_model_description(path)
+    folder = extract(path)
+    for k in range(4):
+        cls = FMU3Slave if md.fmiVersion.startswith("3") else FMU2Slave
+        fmu = cls(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=f"{md.coSimulation.modelIdentifier}{k}")
+        fmu.instantiate()
+        if md.fmiVersion.startswith("3"):
+            fmu.enterInitializationMode(startTime=0.0)
+        else:
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        made.append(fmu)
+for fmu in made:
+    t = 0.0
+    for _ in range(10):
+        fmu.doStep(currentCommunicationPoint=t, communicationStepSize=1e-3)
+        t += 1e-3
+for fmu in made:
+    fmu.terminate()
+    fmu.freeInstance()
+print(len(made))
+"""
+
+
+@pytest.fixture(scope="module")
+def fmus3(tmp_path_factory):
+    return [str(p) for p in build(fmi=3, dest=tmp_path_factory.mktemp("fmi3"))]
+
+
+@pytest.mark.parametrize("version", ["3.8", "3.9"])
+def test_a_host_on_an_older_python_runs_every_fmu_in_the_interpreter_it_carries(fmus, fmus3, version, tmp_path_factory):
+    """fmpy on CPython 3.8 or 3.9 (older than the FMUs' code needs): each FMU's loader sees the
+    host's Python is too old and starts the interpreter the FMU carries in a link namespace of its
+    own; every FMU, 2.0 and 3.0, gives this Python's outputs (to 1e-12: fmpy 0.3.21 there computes
+    its communication points as it likes), and 20 instances live at once in one such process."""
+    exe = interpreter(version)
+    if exe is None:
+        pytest.skip(f"no Python {version} on this machine (pyenv or PATH)")
+    venv = tmp_path_factory.mktemp(f"py{version}") / "venv"
+    subprocess.run([exe, "-m", "venv", str(venv)], check=True, capture_output=True)
+    python = str(venv / "bin" / "python")
+    pip = subprocess.run([python, "-m", "pip", "install", "-q", "fmpy", "numpy"], capture_output=True, text=True)
+    if pip.returncode != 0:
+        pytest.skip(f"cannot install fmpy and numpy for Python {version}: {pip.stderr.strip()[-300:]}")
+    work = tmp_path_factory.mktemp("work")
+    every = [*fmus, *fmus3]
+    theirs = outputs(python, every, work)
+    ours = outputs(sys.executable, every, work)
+    assert sorted(theirs) == sorted(ours) and len(ours) == len(every)
+    for fmu, values in ours.items():
+        for name, hexes in values.items():
+            a = [float.fromhex(x) for x in hexes]
+            b = [float.fromhex(x) for x in theirs[fmu][name]]
+            assert b == pytest.approx(a, rel=1e-12, abs=1e-12), (version, fmu, name)
+    proc = subprocess.run([python, "-c", MANY, *every], capture_output=True, text=True, cwd=work, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.split()[-1] == str(4 * len(every))
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_a_light_fmu_in_an_older_python_is_refused_with_the_reason_never_a_crash(fmi, tmp_path_factory):
+    """A light FMU carries no interpreter: in a 3.9 host, instantiate gives NULL (fmpy raises) and
+    the loader's message says why; pythonfmu3's constructor, which crashes on a failed import, is
+    never reached."""
+    exe = interpreter("3.9")
+    if exe is None:
+        pytest.skip("no Python 3.9 on this machine (pyenv or PATH)")
+    venv = tmp_path_factory.mktemp("py39light") / "venv"
+    subprocess.run([exe, "-m", "venv", str(venv)], check=True, capture_output=True)
+    python = str(venv / "bin" / "python")
+    pip = subprocess.run([python, "-m", "pip", "install", "-q", "fmpy", "numpy"], capture_output=True, text=True)
+    if pip.returncode != 0:
+        pytest.skip(f"cannot install fmpy and numpy for Python 3.9: {pip.stderr.strip()[-300:]}")
+    [fmu] = build(["FtqPlant"], dest=tmp_path_factory.mktemp("light"), light=True, fmi=fmi)
+    code = (
+        "import sys\nfrom fmpy import simulate_fmu\n"
+        "try:\n    simulate_fmu(sys.argv[1], stop_time=0.01, debug_logging=True)\n"
+        "except Exception as exc:\n    print('refused:', exc)\n"
+    )
+    proc = subprocess.run([python, "-c", code, str(fmu)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, (proc.returncode, proc.stderr[-2000:])  # no signal: a Python exception
+    assert "refused:" in proc.stdout
+    assert "needs CPython >= 3.10; the host runs Python 3.9" in proc.stdout + proc.stderr

@@ -34,3 +34,14 @@ if sys.version_info < OLDEST_PYTHON:
 def describe() -> str:
     """Which Python runs this FMU: its own (under the FMU's resources) or the host's."""
     return f"Python {sys.version.split()[0]} (prefix {sys.prefix})"
+
+
+def without_programs(exporter_module) -> None:
+    """Keep the exporter (pythonfmu's ``fmi2slave``, pythonfmu3's ``fmi3slave``) from starting a
+    program in the host's process: it names every slave instance with ``uuid1()``, which, in an
+    interpreter without the ``_uuid`` module (the one an FMU carries leaves it out), runs ``ip link``
+    to find a MAC address.  That name is used for nothing (the FMU's GUID is its own, written at
+    build), so a random UUID serves."""
+    import uuid
+
+    exporter_module.uuid1 = uuid.uuid4

@@ -8,6 +8,7 @@ texts below: the equations the FMU implements, the coupling convention and the r
 from __future__ import annotations
 
 from html import escape
+from pathlib import Path
 
 PAPER = (
     "<em>Quadrotor trajectory tracking by using fixed-time differentiator</em> (International Journal of "
@@ -84,8 +85,9 @@ published at t<sub>k</sub> (Jacobi, zero-order hold), so the command the plant a
 in each loop. The systems use a fixed communication step of 1 ms.</p>"""
 
 
-def index_html(md, runtime: str) -> str:
-    """The page for the FMU whose model description (as read by ``fmpy``) is ``md``."""
+def index_html(md, runtime: str, licences=()) -> str:
+    """The page for the FMU whose model description (as read by ``fmpy``) is ``md``; ``licences``:
+    the paths of the licence texts it carries (``licences.py``), linked from the page."""
     name = md.coSimulation.modelIdentifier
     rows = []
     for v in md.modelVariables:
@@ -102,6 +104,9 @@ def index_html(md, runtime: str) -> str:
     fmi3 = md.fmiVersion.startswith("3")
     exporter, token = ("pythonfmu3", "instantiation token") if fmi3 else ("pythonfmu", "GUID")
     guid = escape(md.guid)
+    links = "\n".join(
+        f'<li><a href="{escape(p.removeprefix("documentation/"))}">{escape(Path(p).stem)}</a></li>' for p in licences
+    )
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{escape(name)}</title>
 <style>body{{font-family:sans-serif;max-width:60em;margin:auto}}td,th{{padding:2px 8px;text-align:left}}
@@ -122,5 +127,10 @@ pre{{background:#f4f4f4;padding:6px}}</style></head>
 </table>
 <h2>Reference</h2>
 <p>{PAPER}</p>
+<h2>Licences</h2>
+<p>What this FMU redistributes, and under which terms:</p>
+<ul>
+{links}
+</ul>
 </body></html>
 """

@@ -37,6 +37,8 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
+from . import elf
+
 HOME = "resources/python"  # inside the FMU
 VERSION = f"{sys.version_info.major}.{sys.version_info.minor}"
 #: modules the interpreter itself may need besides what the probe sees: codecs a host's locale or a
@@ -198,10 +200,12 @@ def bundle(resources: Path, module: str, fmi: int = 2) -> dict[str, bytes]:
             elif path.suffix == ".so" and name not in left_out:
                 so = tmp / path.name
                 _stripped(path, so)
-                out[f"{prefix}/{rel}"] = so.read_bytes()
+                # from lib/python3.X/lib-dynload/ (``rel``'s folders): the carried lib/
+                up = "/".join([".."] * len(rel.parts))
+                out[f"{prefix}/{rel}"] = elf.relocate(so.read_bytes(), f"$ORIGIN/{up}", str(path))
         stripped = tmp / lib.name
         _stripped(lib, stripped)
-        out[f"{HOME}/lib/{lib.name}"] = stripped.read_bytes()
+        out[f"{HOME}/lib/{lib.name}"] = elf.relocate(stripped.read_bytes(), "$ORIGIN", str(lib))
     precompile(resources)
     return out
 

@@ -172,6 +172,7 @@ def finished_bytes(
 
     from . import interpreter
     from .documentation import index_html
+    from .licences import licence_texts
 
     fmu = Path(fmu)
     with zipfile.ZipFile(fmu) as zf:
@@ -184,11 +185,15 @@ def finished_bytes(
         entries[f"{platform}/{name}.pythonfmu.so"] = entries.pop(binary)
         entries.update({f"{platform}/{f}": data for f, data in native.items()})
     entries.update(carried or {})
+    # only the Linux binaries: pythonfmu's Windows one was never run by this project and needs an
+    # installed Python there (the FMU's description and page say: Linux x86_64)
+    entries = {f: d for f, d in entries.items() if not f.startswith("binaries/") or f.startswith(f"{platform}/")}
     has_loader = f"{platform}/{name}.pythonfmu.so" in entries
     self_contained = has_loader and any(f.startswith(f"{interpreter.HOME}/lib/libpython") for f in entries)
     # a self-contained FMU needs no tool of its exporter; a light one needs an installed Python
     root.find("CoSimulation").set("needsExecutionTool", "false" if self_contained else "true")
     starts = _set_starts(root, values or {}, label or str(fmu))
+    _set_default_experiment(root)
     runtime = runtime_requirements(has_loader, entries, self_contained)
     base = (root.get("description") or "").split(" Runtime: ")[0].removesuffix(".")
     root.set("description", f"{base}. {runtime}")
@@ -200,12 +205,54 @@ def finished_bytes(
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
         for fname, data in entries.items():
             if not fname.startswith("documentation/"):
-                zf.writestr(fname, data)
+                zf.writestr(zip_entry(fname), data)
     buf.seek(0)
     md = read_model_description(buf)
+    licences = licence_texts(is_fmi3(root), self_contained)
     with zipfile.ZipFile(buf, "a", zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("documentation/index.html", index_html(md, runtime))
+        zf.writestr(zip_entry("documentation/index.html"), index_html(md, runtime, licences))
+        for fname, data in licences.items():
+            zf.writestr(zip_entry(fname), data)
     return buf.getvalue()
+
+
+#: every FMU's DefaultExperiment: the paper's scenario (Sec. 5) lasts 40 s, and 1 ms is the step the
+#: differentiator's certificate (tuning/certificate.py) and the tests hold for; a tool that runs an
+#: FMU alone steps at it instead of a step of its own choosing (fmpy: about stop/500)
+DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "40.0", "stepSize": "0.001"}
+
+
+def _set_default_experiment(root) -> None:
+    """``<DefaultExperiment>`` (``DEFAULT_EXPERIMENT``) where the schema puts it: after the
+    log categories, before ``VendorAnnotations`` (FMI 2.0) or ``ModelVariables``."""
+    from lxml import etree
+
+    for old in root.findall("DefaultExperiment"):
+        root.remove(old)
+    de = etree.Element("DefaultExperiment", DEFAULT_EXPERIMENT)
+    before = root.find("VendorAnnotations")
+    if before is None:
+        before = root.find("ModelVariables")
+    before.addprevious(de)
+
+
+#: every entry's date: an FMU's bytes depend on its content only
+_ZIP_DATE = (2000, 1, 1, 0, 0, 0)
+
+
+def zip_entry(name: str) -> zipfile.ZipInfo:
+    """An FMU's zip entry ``name``: a folder (name ends in ``/``) or a binary (``binaries/``, a
+    shared library) 0755, any other file 0644, so that an FMU unpacked by one user (``unzip``
+    keeps the modes) is readable by every other; deflated, dated ``_ZIP_DATE``."""
+    info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
+    info.compress_type = zipfile.ZIP_DEFLATED
+    executable = name.endswith("/") or name.startswith("binaries/") or name.endswith(".so") or ".so." in name
+    kind = 0o040000 if name.endswith("/") else 0o100000
+    info.external_attr = (kind | (0o755 if executable else 0o644)) << 16
+    if name.endswith("/"):
+        info.external_attr |= 0x10  # MS-DOS directory flag
+    info.create_system = 3  # Unix: the modes above are read
+    return info
 
 
 def finish(

@@ -25,11 +25,14 @@ from __future__ import annotations
 
 from xml.etree.ElementTree import Element, SubElement
 
+import pythonfmu.fmi2slave
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
 from . import _runtime  # refuses a Python too old for this code, with a clear message
 from .block import START_VALUES_FILE, Block, SampledController, _slice_or_list  # noqa: F401 - START_VALUES_FILE: API
+
+_runtime.without_programs(pythonfmu.fmi2slave)  # no `ip link` (_runtime.py)
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from xml.etree.ElementTree import Element, SubElement
 
+import pythonfmu3.fmi3slave
 from pythonfmu3 import (
     Boolean,
     Dimension,
@@ -39,6 +40,8 @@ from pythonfmu3 import (
 
 from . import _runtime  # refuses a Python too old for this code, with a clear message
 from .block import Block, SampledController
+
+_runtime.without_programs(pythonfmu3.fmi3slave)  # no `ip link` (_runtime.py)
 
 _TYPES = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
 C, V = Fmi3Causality, Fmi3Variability

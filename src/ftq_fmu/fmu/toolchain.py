@@ -55,7 +55,7 @@ def runtime_requirements(native: bool, binaries: dict[str, bytes] | None = None,
         how = (
             f"Self-contained: in a host with no Python the Linux binary starts the CPython {major_minor} "
             "interpreter the FMU carries (resources/python: its shared library and the standard-library modules "
-            f"the FMU uses). {host}"
+            f"the FMU uses), and in a Python host older than 3.10 it starts it beside the host's. {host}"
         )
     elif native:
         how = (
@@ -66,7 +66,7 @@ def runtime_requirements(native: bool, binaries: dict[str, bytes] | None = None,
     else:
         how = f"It loads only in a process that already runs Python (built without a C compiler). {host}"
     floor = platform_floor(binaries or {})
-    return f"Runtime: Linux x86_64{floor} (or win64 in a Python host). {how}"
+    return f"Runtime: Linux x86_64{floor} (the FMU has no binary for another platform). {how}"
 
 
 _SYMBOL_VERSION = re.compile(rb"(GLIBC|GLIBCXX|CXXABI)_([0-9]+(?:\.[0-9]+)+)")
@@ -118,9 +118,10 @@ def compile_native(name: str, out_dir: Path, carried: bool = False, fmi: int = 2
         "FTQ_LIBPYTHON_SONAME": rt["soname"],
         "FTQ_PYTHONHOME": rt["home"],
     }
-    if carried:
+    if carried:  # nothing of this machine: the fallback after the carried interpreter is the soname
         includes.append(f"-I{interpreter.headers()}")
         defines.update(FTQ_CARRIED_LIB=interpreter.libpython().name, FTQ_CARRIED_VERSION=interpreter.VERSION)
+        defines.update(FTQ_LIBPYTHON="", FTQ_PYTHONHOME="")
     flags = ["-shared", "-fPIC", "-O2", "-Wall", "-Wno-format-truncation"]
     jobs = {
         f"{name}.so": [

@@ -413,16 +413,43 @@ static int start_carried(char *message, size_t size, int isolated)
 }
 #endif
 
+/* The version of the Python the host process runs, if it runs one older than the FMU's code needs
+   (3.10): "3.9.18 ..."; NULL otherwise.  Its interpreter cannot run the slave: the FMU then starts
+   the one it carries, in a link namespace of its own. */
+static const char *host_python_too_old(void)
+{
+    const char *(*version)(void) = (const char *(*)(void))dlsym(RTLD_DEFAULT, "Py_GetVersion");
+    if (!version || !dlsym(RTLD_DEFAULT, "Py_IsInitialized"))
+        return NULL;
+    const char *text = version();
+    int major = 0, minor = 0;
+    if (!text || sscanf(text, "%d.%d", &major, &minor) != 2)
+        return NULL;
+    return major < 3 || (major == 3 && minor < 10) ? text : NULL;
+}
+
 /* Make a CPython runtime available with global symbols; message[] says what happened. */
 static int ensure_python(char *message, size_t size)
 {
     const char *own = getenv("FTQ_FMU_OWN_INTERPRETER"); /* a master that steps FMUs on threads asks */
+    const char *old = host_python_too_old();
     char why[1024] = "";
-    if (own && strcmp(own, "1") == 0) {
+    if ((own && strcmp(own, "1") == 0) || old) {
         int started = start_carried(message, size, 1);
         if (started == 1)
             return 1;
         own_namespace = 0; /* whatever was opened there stays unused */
+        if (old) { /* its code would fail to import there (pythonfmu3 then crashes): refuse here */
+            char first[64];
+            snprintf(first, sizeof first, "%s", old);
+            first[strcspn(first, " ")] = 0;
+            snprintf(why, sizeof why, "%s", started < 0 ? "it carries none (a light build)" : message);
+            snprintf(message, size,
+                     FTQ_MODEL " needs CPython >= 3.10; the host runs Python %s, and the FMU could not start an "
+                               "interpreter of its own: %s",
+                     first, why);
+            return 0;
+        }
         snprintf(why, sizeof why, " (no interpreter of its own: %s)",
                  started < 0 ? "it carries none" : message);
     }

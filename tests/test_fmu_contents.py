@@ -1,0 +1,158 @@
+"""What every FMU carries, FMI 2.0 and 3.0: nothing of the machine that built it, readable by every
+user, a DefaultExperiment, Linux binaries only, and the licence texts of what it redistributes.
+
+- zip entries 0644 (files) and 0755 (folders, binaries), checked in the archive and by ``unzip``
+  (which applies them) with another user (``nobody``) reading every file;
+- no absolute RPATH/RUNPATH in any ELF file (``readelf -d``, binutils: not this project's ELF
+  reader), and no path of this machine (the Python's prefixes, the checkout) in the FMU's own
+  binaries;
+- no program started by any FMU call: the carried interpreter (no ``_uuid``) in the C host, with an
+  ``ip`` first on the PATH that leaves a mark when it runs;
+- ``<DefaultExperiment startTime="0" stopTime="40" stepSize="0.001">``, and the master running one
+  FMU alone steps at it;
+- no ``binaries/`` folder but the Linux one, and the description says so;
+- ``documentation/licenses/``: the project's licence (the repository's LICENSE), pythonfmu's or
+  pythonfmu3's, and CPython's, each linked from ``documentation/index.html``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import stat
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+import pytest
+from c_host import BARE_ENV, compile_c_host, host_args, unzip, without_python
+from fmpy import read_model_description
+
+from ftq_fmu.fmu.build import build, c_compiler
+from ftq_fmu.paths import CHECKOUT
+
+REPO = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.skipif(c_compiler() is None, reason="no C compiler (cc) for the native loader and host")
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory) -> dict[str, Path]:
+    """Every FMU of the project, FMI 2.0 and 3.0: {"2/FtqPlant": path, "3/FtqPlant": path, ...}."""
+    out = {f"2/{p.stem}": p for p in build()}
+    out.update({f"3/{p.stem}": p for p in build(fmi=3, dest=tmp_path_factory.mktemp("fmi3"))})
+    return out
+
+
+def _is_elf(data: bytes) -> bool:
+    return data[:4] == b"\x7fELF"
+
+
+def test_every_entry_is_readable_by_every_user(fmus):
+    for label, fmu in fmus.items():
+        with zipfile.ZipFile(fmu) as zf:
+            for info in zf.infolist():
+                mode = info.external_attr >> 16
+                executable = info.filename.startswith("binaries/") or _is_elf(zf.read(info)[:4])
+                want = 0o755 if executable or info.is_dir() else 0o644
+                assert info.create_system == 3 and stat.S_IMODE(mode) == want, (label, info.filename, oct(mode))
+    unzip_tool, setpriv = shutil.which("unzip"), shutil.which("setpriv")
+    if unzip_tool is None or setpriv is None or os.geteuid() != 0:
+        pytest.skip("unzip, setpriv and root are needed to read an unzipped FMU as another user")
+    with tempfile.TemporaryDirectory(prefix="ftq_modes_") as tmp:
+        os.chmod(tmp, 0o755)
+        dest = Path(tmp) / "plant"
+        subprocess.run([unzip_tool, "-q", str(fmus["2/FtqPlant"]), "-d", str(dest)], check=True)
+        os.chmod(dest, 0o755)  # unzip makes the destination folder itself with the umask
+        files = [str(p) for p in dest.rglob("*") if p.is_file()]
+        reader = [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups", "cat", *files]
+        proc = subprocess.run(reader, capture_output=True)
+        assert proc.returncode == 0, proc.stderr.decode()[-500:]
+        assert os.access(dest / "binaries" / "linux64" / "FtqPlant.so", os.X_OK)
+
+
+def test_no_binary_searches_a_folder_of_the_build_machine(fmus, tmp_path):
+    readelf = shutil.which("readelf")
+    if readelf is None:
+        pytest.skip("readelf (binutils) reads the dynamic sections")
+    machine = {sys.prefix, sys.base_prefix, str(CHECKOUT), str(REPO)}
+    seen = 0
+    for label, fmu in fmus.items():
+        with zipfile.ZipFile(fmu) as zf:
+            for info in zf.infolist():
+                data = zf.read(info)
+                if not _is_elf(data):
+                    continue
+                seen += 1
+                path = tmp_path / "elf"
+                path.write_bytes(data)
+                dynamic = subprocess.run([readelf, "-d", str(path)], capture_output=True, text=True).stdout
+                for entry in re.findall(r"\((?:RPATH|RUNPATH)\)\s+Library r(?:un)?path: \[([^\]]*)\]", dynamic):
+                    assert all(p.startswith("$ORIGIN") for p in entry.split(":")), (label, info.filename, entry)
+                if info.filename.startswith("binaries/") and "resources/python" in " ".join(zf.namelist()):
+                    own = [m for m in machine if m.encode() in data]  # a self-contained FMU's own binaries
+                    assert own == [], (label, info.filename, own)
+    assert seen > 40  # loaders, pythonfmu's binaries, libpython and its extension modules
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_no_fmu_call_starts_a_program(fmus, tmp_path, fmi):
+    """The carried interpreter (no ``_uuid``: Python's uuid1 would run ``ip link``) in the C host
+    with every Python hidden: an ``ip`` first on the PATH would leave a mark; none is left."""
+    fake = tmp_path / "bin"
+    fake.mkdir()
+    mark = tmp_path / "ran"
+    (fake / "ip").write_text(f'#!/bin/sh\necho "$@" >> {mark}\n')
+    (fake / "ip").chmod(0o755)
+    host = compile_c_host(tmp_path / "host", c_compiler(), fmi=fmi)
+    fmu = fmus[f"{fmi}/FtqPlant"]
+    fmu_dir = unzip(fmu, tmp_path / "plant")
+    md = read_model_description(str(fmu))
+    env = {**BARE_ENV, "PATH": f"{fake}:{BARE_ENV['PATH']}"}
+    proc = without_python([str(host), *host_args(fmu_dir, md, 0.01)], env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert not mark.exists(), mark.read_text()
+
+
+def test_every_fmu_has_the_default_experiment_its_certificate_holds_for(fmus, tmp_path):
+    for label, fmu in fmus.items():
+        de = read_model_description(str(fmu)).defaultExperiment
+        assert de is not None, label
+        assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, 40.0, 0.001), label
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "master" / "run.py"), str(fmus["2/FtqDifferentiator"]), "--stop", "0.5"]
+        + ["--no-progress", "--no-build", "-o", str(tmp_path / "d.csv")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "500 steps of 0.001 s" in proc.stdout
+
+
+def test_the_fmus_carry_linux_binaries_only_and_say_so(fmus):
+    for label, fmu in fmus.items():
+        with zipfile.ZipFile(fmu) as zf:
+            platforms = {n.split("/")[1] for n in zf.namelist() if n.startswith("binaries/") and n.count("/") >= 2}
+        assert platforms == ({"x86_64-linux"} if label.startswith("3/") else {"linux64"}), (label, platforms)
+        description = read_model_description(str(fmu)).description
+        assert "Linux x86_64" in description and "no binary for another platform" in description, label
+
+
+def test_every_fmu_carries_the_licences_of_what_it_redistributes(fmus):
+    project = (REPO / "LICENSE").read_text()
+    for label, fmu in fmus.items():
+        exporter = "pythonfmu3" if label.startswith("3/") else "pythonfmu"
+        with zipfile.ZipFile(fmu) as zf:
+            names = zf.namelist()
+            texts = {n.rsplit("/", 1)[1]: zf.read(n).decode() for n in names if n.startswith("documentation/licenses/")}
+            page = zf.read("documentation/index.html").decode()
+        assert set(texts) == {"ftq-fmu.txt", f"{exporter}.txt", "CPython.txt"}, (label, set(texts))
+        assert texts["ftq-fmu.txt"] == project and project.startswith("MIT License")
+        assert "MIT" in texts[f"{exporter}.txt"] and "Permission is hereby granted" in texts[f"{exporter}.txt"]
+        assert "PYTHON SOFTWARE FOUNDATION LICENSE" in texts["CPython.txt"].upper()
+        links = re.findall(r'href="([^"]+)"', page)
+        assert sorted(f"licenses/{n}" for n in texts) == sorted(x for x in links if x.startswith("licenses/"))
+        assert all(f"documentation/{x}" in names for x in links if x.startswith("licenses/")), label
