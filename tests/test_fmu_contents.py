@@ -156,3 +156,79 @@ def test_every_fmu_carries_the_licences_of_what_it_redistributes(fmus):
         links = re.findall(r'href="([^"]+)"', page)
         assert sorted(f"licenses/{n}" for n in texts) == sorted(x for x in links if x.startswith("licenses/"))
         assert all(f"documentation/{x}" in names for x in links if x.startswith("licenses/")), label
+
+
+#: in a child: 2000 instantiate/free cycles of one FMU in fmpy (a new FMU2Slave/FMU3Slave each time,
+#: which loads and unloads the FMU's library, as fmpy's simulate_fmu does); prints the resident set
+#: after 100 and after 2000 cycles (kB) and whether every cycle gave the first cycle's outputs
+CYCLES = """
+import sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
+path, n = sys.argv[1], int(sys.argv[2])
+md = read_model_description(path)
+folder = extract(path)
+fmi3 = md.fmiVersion.startswith("3")
+vrs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type in ("Real", "Float64")]
+vrs = [vr for vr in vrs if not [v for v in md.modelVariables if v.valueReference == vr][0].dimensions]
+def rss():
+    return int(open("/proc/self/statm").read().split()[1]) * 4
+first, same, marks = None, True, {}
+for k in range(1, n + 1):
+    cls = FMU3Slave if fmi3 else FMU2Slave
+    name = md.coSimulation.modelIdentifier
+    fmu = cls(guid=md.guid, unzipDirectory=folder, modelIdentifier=name, instanceName=f"c{k}")
+    fmu.instantiate()
+    if fmi3:
+        fmu.enterInitializationMode(startTime=0.0)
+    else:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)
+    out = fmu.getFloat64(vrs) if fmi3 else fmu.getReal(vrs)
+    first = first or out
+    same = same and out == first
+    fmu.terminate()
+    fmu.freeInstance()
+    if k in (100, n):
+        marks[k] = rss()
+print(marks[100], marks[n], same)
+"""
+
+
+def cycles_in(python: str, fmu: Path, n: int = 2000) -> tuple[int, bool]:
+    """(resident set growth from cycle 100 to cycle n in kB, every cycle the same outputs)."""
+    proc = subprocess.run([python, "-c", CYCLES, str(fmu), str(n)], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    after_100, after_n, same = proc.stdout.split()[-3:]
+    return int(after_n) - int(after_100), same == "True"
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_2000_cycles_in_a_python_host_grow_it_by_at_most_1_mb(fmus, fmi):
+    """fmpy in this Python: 2000 instantiate/free cycles of the plant, the same outputs each time;
+    the process grows by at most 1 MB after the first 100 (pythonfmu's binary alone made it 10 kB a
+    cycle: model_description.SLAVE_GUARD)."""
+    growth, same = cycles_in(sys.executable, fmus[f"{fmi}/FtqPlant"])
+    assert same
+    assert growth <= 1024, f"{growth} kB after the first 100 cycles"
+
+
+def test_2000_cycles_in_a_c_host_grow_it_by_at_most_1_mb(fmus, tmp_path):
+    """The C host ``hosts/fmi2_cycles_host.c`` (its library loaded once) with every Python hidden:
+    the FMU's own interpreter runs 2000 cycles; at most 1 MB more after the first 100."""
+    import fmpy
+
+    headers = Path(fmpy.__file__).parent / "c-code"
+    host = tmp_path / "cycles_host"
+    source = Path(__file__).parent / "hosts" / "fmi2_cycles_host.c"
+    subprocess.run([c_compiler(), "-O2", "-Wall", f"-I{headers}", "-o", str(host), str(source), "-ldl"], check=True)
+    fmu = fmus["2/FtqPlant"]
+    folder = unzip(fmu, tmp_path / "plant")
+    proc = without_python([str(host), str(folder), "FtqPlant", read_model_description(str(fmu)).guid, "2000"])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    marks = dict(line.split() for line in proc.stdout.split("\n") if line.strip())
+    growth = int(marks["2000"]) - int(marks["100"])
+    assert growth <= 1024, f"{growth} kB after the first 100 cycles"

@@ -149,6 +149,13 @@ def test_a_host_on_an_older_python_runs_every_fmu_in_the_interpreter_it_carries(
     proc = subprocess.run([python, "-c", MANY, *every], capture_output=True, text=True, cwd=work, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.split()[-1] == str(4 * len(every))
+    # 2000 instantiate/free cycles, fmpy loading and unloading the library each time: one
+    # interpreter serves them all (a namespace per cycle would run out after about ten)
+    from test_fmu_contents import cycles_in
+
+    for fmu in [f for f in every if f.endswith("FtqPlant.fmu")]:
+        growth, same = cycles_in(python, Path(fmu))
+        assert same, fmu
 
 
 @pytest.mark.parametrize("fmi", [2, 3])

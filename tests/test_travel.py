@@ -145,14 +145,19 @@ def test_a_python_host_without_numpy_of_every_version(unzipped, reference, versi
     assert_same_bits(parse(proc.stdout, hexed=True), ours, f"Python {version}")
 
 
-def test_an_older_python_host_gets_null_and_the_reason(unzipped):
-    """Python 3.9 cannot run the FMU's code: NULL, and the message says which Python is needed."""
+def test_an_older_python_host_runs_all_five_in_the_interpreter_they_carry(unzipped, reference):
+    """Python 3.9 cannot run the FMUs' code: each FMU's loader starts the interpreter it carries in
+    a link namespace of its own, the first one started serves all five, and they give fmpy's bits
+    (a light FMU, which carries none, is refused with the reason: tests/test_other_pythons.py)."""
     exe = pythons()["3.9"]
     if exe is None:
         pytest.skip("no CPython 3.9 on this machine (pyenv or PATH)")
-    proc = stdlib_host(exe, host_args(*unzipped["FtqReference"], 0.01))
-    assert proc.returncode == 4, proc.stderr
-    assert "needs CPython >= 3.10" in proc.stderr and "Python 3.9" in proc.stderr
+    order = sorted(SPECS)
+    args = [a for name in order for a in host_args(*unzipped[name], STOP)]
+    proc = stdlib_host(exe, args)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ours = np.column_stack([reference[order[0]][:, :1], *[reference[n][:, 1:] for n in order]])
+    assert_same_bits(parse(proc.stdout, hexed=True), ours, "Python 3.9")
 
 
 # -- start-up failures of the carried interpreter: NULL with the cause, never a dead host --------------

@@ -36,6 +36,20 @@ def describe() -> str:
     return f"Python {sys.version.split()[0]} (prefix {sys.prefix})"
 
 
+_described = False
+
+
+def describe_once() -> str | None:
+    """``describe()`` for the first instance of this FMU in the process, None after: pythonfmu
+    keeps every message's text it passes on for the life of the process, so a host that
+    instantiates an FMU thousands of times would pay for this line each time."""
+    global _described
+    if _described:
+        return None
+    _described = True
+    return describe()
+
+
 def without_programs(exporter_module) -> None:
     """Keep the exporter (pythonfmu's ``fmi2slave``, pythonfmu3's ``fmi3slave``) from starting a
     program in the host's process: it names every slave instance with ``uuid1()``, which, in an

@@ -185,6 +185,8 @@ def finished_bytes(
         entries[f"{platform}/{name}.pythonfmu.so"] = entries.pop(binary)
         entries.update({f"{platform}/{f}": data for f, data in native.items()})
     entries.update(carried or {})
+    if not is_fmi3(root):
+        _instantiated_once(entries)
     # only the Linux binaries: pythonfmu's Windows one was never run by this project and needs an
     # installed Python there (the FMU's description and page say: Linux x86_64)
     entries = {f: d for f, d in entries.items() if not f.startswith("binaries/") or f.startswith(f"{platform}/")}
@@ -214,6 +216,47 @@ def finished_bytes(
         for fname, data in licences.items():
             zf.writestr(zip_entry(fname), data)
     return buf.getvalue()
+
+
+#: the FMI 2.0 FMU's slave script (``resources/<module>.py``), which pythonfmu's binary runs again at
+#: every fmi2Instantiate (``_instantiated_once``); the slave itself is ``<module>_impl``
+SLAVE_GUARD = """# pythonfmu imports this module, then runs its code again at every fmi2Instantiate (with fresh
+# locals, to find the slave class) and keeps whatever classes that run defines, with a list and
+# two strings per class in their MRO; it also releases one reference to this module's dict that
+# it never took, and puts the resources folder in front of sys.path again.  So this code defines
+# the slave once, at import, under the name pythonfmu then finds (""); run again, it defines
+# nothing, holds one more reference to the dict, and takes back the repeated sys.path entry.
+if "" not in globals():
+    import sys as _sys
+
+    from {impl} import {cls} as _slave
+
+    globals()[""] = _slave
+    _dicts = []
+else:
+    _dicts.append(globals())
+    if _sys.path.count(_sys.path[0]) > 1:
+        del _sys.path[0]
+"""
+
+
+def _instantiated_once(entries: dict[str, bytes]) -> None:
+    """The FMI 2.0 slave's module moved to ``<module>_impl`` (its precompiled code with it) and
+    ``SLAVE_GUARD`` in its place: 2000 instantiate/free cycles then grow a host by about 1 MB, not
+    by 10 kB each (tests/test_fmu_contents.py)."""
+    import re
+
+    module = entries["resources/slavemodule.txt"].decode().strip()
+    source = entries.pop(f"resources/{module}.py")
+    found = re.search(rb"^class (\w+)\(", source, re.M)
+    if found is None:
+        raise FmuBuildError(f"resources/{module}.py: no slave class")
+    impl = f"{module}_impl"
+    entries[f"resources/{impl}.py"] = source
+    for name in [n for n in entries if n.startswith(f"resources/__pycache__/{module}.")]:
+        entries[name.replace(f"/{module}.", f"/{impl}.", 1)] = entries.pop(name)
+    guard = SLAVE_GUARD.replace("{impl}", impl).replace("{cls}", found.group(1).decode())
+    entries[f"resources/{module}.py"] = guard.encode()
 
 
 #: every FMU's DefaultExperiment: the paper's scenario (Sec. 5) lasts 40 s, and 1 ms is the step the

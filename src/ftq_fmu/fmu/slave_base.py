@@ -59,7 +59,9 @@ class BlockSlave(Block, Fmi2Slave):
         self._get_plan = self._set_plan = (None, [])  # the last value references asked for (get_real)
         for s in self._layout(self.resources):
             self._declare(s)
-        self.log(f"{self.instance_name}: {_runtime.describe()}", category="logAll")
+        described = _runtime.describe_once()
+        if described:
+            self.log(f"{self.instance_name}: {described}", category="logAll")
         self._freeze_config()
 
     # -- declaration -------------------------------------------------------------------------

@@ -64,7 +64,9 @@ class BlockSlave(Block, Fmi3Slave):
         for v in self.variables:
             entries = [s for s in found if s.variable is v]
             self._declare(v, self._index[entries[0].name], len(entries), entries[0].type)
-        self.log(f"{self.instance_name}: {_runtime.describe()}", category="logAll")
+        described = _runtime.describe_once()
+        if described:
+            self.log(f"{self.instance_name}: {described}", category="logAll")
         self._freeze_config()
 
     def _declare(self, v, first: int, n: int, type_: str) -> None:

@@ -23,5 +23,19 @@
 
 __attribute__((visibility("default"))) pthread_mutex_t ftq_fmu_process_lock = PTHREAD_RECURSIVE_MUTEX_INITIALIZER_NP;
 
+/* The interpreter an FMU started from what it carries, in a link namespace of its own, because the
+   host's Python is older than the FMUs' code needs (ftq_python.h, ensure_python): every later FMU of
+   the process carrying the same CPython version, and every loader loaded again after its instances
+   were freed, runs in it.  Link namespaces are few (glibc has 16) and never freed.  Written once,
+   under ftq_fmu_process_lock; lmid 0: none started yet. */
+struct ftq_shared_interpreter {
+    long lmid;
+    void *lib;         /* its libpython, opened in that namespace */
+    char version[16];  /* "3.11" */
+    pthread_key_t host_block_key;
+    int have_host_block_key;
+};
+__attribute__((visibility("default"))) struct ftq_shared_interpreter ftq_fmu_shared_interpreter;
+
 void _ZNSt10shared_ptrIN9pythonfmu7PyStateEED1Ev(void *self);
 void _ZNSt10shared_ptrIN9pythonfmu7PyStateEED1Ev(void *self) { (void)self; }

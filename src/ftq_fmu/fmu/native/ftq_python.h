@@ -310,6 +310,87 @@ static void *open_isolated(const char *path, char *message, size_t size)
     return lib;
 }
 
+/* The process-wide record of the interpreter FMUs share in a host whose Python is too old
+   (ftq_exitfix.c): found in the global scope, where ftq_process_lock put the first exit fix. */
+struct ftq_shared_interpreter {
+    long lmid;
+    void *lib;
+    char version[16];
+    pthread_key_t host_block_key;
+    int have_host_block_key;
+};
+static void *own_lib; /* the libpython of this FMU's own interpreter, in its namespace */
+
+static struct ftq_shared_interpreter *shared_record(void)
+{
+    return (struct ftq_shared_interpreter *)dlsym(RTLD_DEFAULT, "ftq_fmu_shared_interpreter");
+}
+
+/* Run in the interpreter an FMU of this process (this one, loaded before, or another) started in a link namespace of its own (the
+   same CPython version): its standard library gets this FMU's carried modules too (appended to
+   sys.path).  1 with message[] saying so; 0 if there is none to share. */
+static int adopt_shared(char *message, size_t size)
+{
+    struct ftq_shared_interpreter *shared = shared_record();
+    char home[4096];
+    if (!shared || !shared->lmid || strcmp(shared->version, FTQ_CARRIED_VERSION) != 0 ||
+        !carried_home(home, sizeof home))
+        return 0;
+    void *lib = shared->lib;
+    FTQ_PY(int, PyGILState_Ensure, (void));
+    FTQ_PY(void, PyGILState_Release, (int));
+    FTQ_PY(void *, PyEval_SaveThread, (void));
+    FTQ_PY(PyObject *, PySys_GetObject, (const char *));
+    FTQ_PY(PyObject *, PyUnicode_DecodeFSDefault, (const char *));
+    FTQ_PY(int, PyList_Append, (PyObject *, PyObject *));
+    FTQ_PY(int, PySequence_Contains, (PyObject *, PyObject *));
+    FTQ_PY(void, Py_DecRef, (PyObject *));
+    if (!PyGILState_Ensure || !PyGILState_Release || !PyEval_SaveThread || !PySys_GetObject ||
+        !PyUnicode_DecodeFSDefault || !PyList_Append || !PySequence_Contains || !Py_DecRef)
+        return 0;
+    own_namespace = shared->lmid;
+    own_lib = lib;
+    host_block_key = shared->host_block_key;
+    have_host_block_key = shared->have_host_block_key;
+    own_ensure = PyGILState_Ensure;
+    own_release = PyGILState_Release;
+    own_save = PyEval_SaveThread;
+    ftq_thread_ready();
+    int gil = PyGILState_Ensure();
+    PyObject *path = PySys_GetObject("path"); /* borrowed */
+    const char *folders[2] = {"lib/python" FTQ_CARRIED_VERSION, "lib/python" FTQ_CARRIED_VERSION "/lib-dynload"};
+    for (int i = 0; path && i < 2; ++i) {
+        char folder[4200];
+        snprintf(folder, sizeof folder, "%s/%s", home, folders[i]);
+        PyObject *text = PyUnicode_DecodeFSDefault(folder);
+        if (text) { /* once: a loader loaded again (a host that unloads it with each instance) adopts again */
+            if (PySequence_Contains(path, text) == 0)
+                PyList_Append(path, text);
+            Py_DecRef(text);
+        }
+    }
+    PyGILState_Release(gil);
+    snprintf(message, size,
+             FTQ_MODEL ": runs in the Python " FTQ_CARRIED_VERSION " interpreter an FMU of this process started earlier "
+                       "from what it carries, in link namespace %ld (shared: the host's Python is older than 3.10)",
+             own_namespace);
+    return 1;
+}
+
+/* After this FMU started its own interpreter for a host whose Python is too old: the record that
+   lets every later FMU and loader share it (under the process lock). */
+static void publish_shared(void)
+{
+    struct ftq_shared_interpreter *shared = shared_record();
+    if (!shared || shared->lmid || !own_namespace || !own_lib)
+        return;
+    shared->lib = own_lib;
+    snprintf(shared->version, sizeof shared->version, "%s", FTQ_CARRIED_VERSION);
+    shared->host_block_key = host_block_key;
+    shared->have_host_block_key = have_host_block_key;
+    shared->lmid = own_namespace;
+}
+
 /* Start the carried interpreter (isolated: in a link namespace of its own, open_isolated); -1 if this
    FMU carries none, else 1 (started) or 0 (message[] says why). */
 static int start_carried(char *message, size_t size, int isolated)
@@ -390,6 +471,7 @@ static int start_carried(char *message, size_t size, int isolated)
         return 0;
     PyEval_SaveThread(); /* release the GIL: pythonfmu takes it per call (PyGILState_Ensure) */
     if (isolated) {
+        own_lib = lib;
         own_ensure = (int (*)(void))dlsym(lib, "PyGILState_Ensure");
         own_release = (void (*)(int))dlsym(lib, "PyGILState_Release");
         own_save = PyEval_SaveThread;
@@ -404,6 +486,13 @@ static int start_carried(char *message, size_t size, int isolated)
     return 1;
 }
 #else
+static int adopt_shared(char *message, size_t size)
+{
+    (void)message;
+    (void)size;
+    return 0; /* a light build: it carries no interpreter to share one with */
+}
+static void publish_shared(void) {}
 static int start_carried(char *message, size_t size, int isolated)
 {
     (void)message;
@@ -434,10 +523,16 @@ static int ensure_python(char *message, size_t size)
     const char *own = getenv("FTQ_FMU_OWN_INTERPRETER"); /* a master that steps FMUs on threads asks */
     const char *old = host_python_too_old();
     char why[1024] = "";
-    if ((own && strcmp(own, "1") == 0) || old) {
+    int threads = own && strcmp(own, "1") == 0; /* a master's threads: an interpreter per FMU */
+    if (old && !threads && adopt_shared(message, size))
+        return 1;
+    if (threads || old) {
         int started = start_carried(message, size, 1);
-        if (started == 1)
+        if (started == 1) {
+            if (old && !threads)
+                publish_shared();
             return 1;
+        }
         own_namespace = 0; /* whatever was opened there stays unused */
         if (old) { /* its code would fail to import there (pythonfmu3 then crashes): refuse here */
             char first[64];
