@@ -121,25 +121,37 @@ def fmus3(tmp_path_factory):
     return [str(p) for p in build(fmi=3, dest=tmp_path_factory.mktemp("fmi3"))]
 
 
-@pytest.mark.parametrize("version", ["3.8", "3.9"])
-def test_a_host_on_an_older_python_runs_every_fmu_in_the_interpreter_it_carries(fmus, fmus3, version, tmp_path_factory):
+@pytest.mark.parametrize("version", ["3.8", "3.9", "forced"])
+def test_a_host_on_an_older_python_runs_every_fmu_in_the_interpreter_it_carries(
+    fmus, fmus3, version, tmp_path_factory, monkeypatch
+):
     """fmpy on CPython 3.8 or 3.9 (older than the FMUs' code needs): each FMU's loader sees the
     host's Python is too old and starts the interpreter the FMU carries in a link namespace of its
-    own; every FMU, 2.0 and 3.0, gives this Python's outputs (to 1e-12: fmpy 0.3.21 there computes
-    its communication points as it likes), and 20 instances live at once in one such process."""
-    exe = interpreter(version)
-    if exe is None:
-        pytest.skip(f"no Python {version} on this machine (pyenv or PATH)")
-    venv = tmp_path_factory.mktemp(f"py{version}") / "venv"
-    subprocess.run([exe, "-m", "venv", str(venv)], check=True, capture_output=True)
-    python = str(venv / "bin" / "python")
-    pip = subprocess.run([python, "-m", "pip", "install", "-q", "fmpy", "numpy"], capture_output=True, text=True)
-    if pip.returncode != 0:
-        pytest.skip(f"cannot install fmpy and numpy for Python {version}: {pip.stderr.strip()[-300:]}")
+    own, which every later FMU of the process shares; every FMU, 2.0 and 3.0, gives this Python's
+    outputs (to 1e-12: fmpy 0.3.21 there computes its communication points as it likes), 40
+    instances live at once, and 2000 instantiate/free cycles pass.  ``forced``: the same path in
+    this Python (``FTQ_FMU_HOST_PYTHON_TOO_OLD=1`` makes the loaders take it), for a machine that
+    has no 3.8 or 3.9."""
+    if version == "forced":
+        monkeypatch.setenv("FTQ_FMU_HOST_PYTHON_TOO_OLD", "1")
+        python = sys.executable
+    else:
+        exe = interpreter(version)
+        if exe is None:
+            pytest.skip(f"no Python {version} on this machine (pyenv or PATH); the 'forced' case takes its path")
+        venv = tmp_path_factory.mktemp(f"py{version}") / "venv"
+        subprocess.run([exe, "-m", "venv", str(venv)], check=True, capture_output=True)
+        python = str(venv / "bin" / "python")
+        pip = subprocess.run([python, "-m", "pip", "install", "-q", "fmpy", "numpy"], capture_output=True, text=True)
+        if pip.returncode != 0:
+            pytest.skip(f"cannot install fmpy and numpy for Python {version}: {pip.stderr.strip()[-300:]}")
     work = tmp_path_factory.mktemp("work")
     every = [*fmus, *fmus3]
     theirs = outputs(python, every, work)
+    monkeypatch.delenv("FTQ_FMU_HOST_PYTHON_TOO_OLD", raising=False)
     ours = outputs(sys.executable, every, work)
+    if version == "forced":
+        monkeypatch.setenv("FTQ_FMU_HOST_PYTHON_TOO_OLD", "1")
     assert sorted(theirs) == sorted(ours) and len(ours) == len(every)
     for fmu, values in ours.items():
         for name, hexes in values.items():

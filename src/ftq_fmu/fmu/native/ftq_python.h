@@ -510,6 +510,9 @@ static const char *host_python_too_old(void)
     const char *(*version)(void) = (const char *(*)(void))dlsym(RTLD_DEFAULT, "Py_GetVersion");
     if (!version || !dlsym(RTLD_DEFAULT, "Py_IsInitialized"))
         return NULL;
+    const char *forced = getenv("FTQ_FMU_HOST_PYTHON_TOO_OLD"); /* the tests, on a machine with no 3.8 or 3.9 */
+    if (forced && strcmp(forced, "1") == 0)
+        return "(any, as FTQ_FMU_HOST_PYTHON_TOO_OLD=1 asks)";
     const char *text = version();
     int major = 0, minor = 0;
     if (!text || sscanf(text, "%d.%d", &major, &minor) != 2)
