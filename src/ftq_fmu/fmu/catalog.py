@@ -53,10 +53,11 @@ def _table_module(tree: ast.Module) -> str:
     return ""
 
 
-def slave_class(script: Path) -> ast.ClassDef:
-    """The one slave class of ``script`` (a class with a base named ``...Slave``), read, not imported:
-    an FMU's source never enters the process that may run the FMU."""
-    tree = ast.parse(script.read_text(), str(script))
+def slave_class(script: Path, text: str | None = None) -> ast.ClassDef:
+    """The one slave class of ``script`` (a class with a base named ``...Slave``; ``text``: its
+    source, if not read from the file), read, not imported: an FMU's source never enters the
+    process that may run the FMU."""
+    tree = ast.parse(script.read_text() if text is None else text, str(script))
     classes = [
         node
         for node in tree.body

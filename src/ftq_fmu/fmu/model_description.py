@@ -244,18 +244,18 @@ def _instantiated_once(entries: dict[str, bytes]) -> None:
     """The FMI 2.0 slave's module moved to ``<module>_impl`` (its precompiled code with it) and
     ``SLAVE_GUARD`` in its place: 2000 instantiate/free cycles then grow a host by about 1 MB, not
     by 10 kB each (tests/test_fmu_contents.py)."""
-    import re
+    from .catalog import slave_class
 
     module = entries["resources/slavemodule.txt"].decode().strip()
-    source = entries.pop(f"resources/{module}.py")
-    found = re.search(rb"^class (\w+)\(", source, re.M)
-    if found is None:
-        raise FmuBuildError(f"resources/{module}.py: no slave class")
     impl = f"{module}_impl"
+    if f"resources/{impl}.py" in entries:  # finished before (new start values: ftq-tune --fmu)
+        return
+    source = entries.pop(f"resources/{module}.py")
+    cls = slave_class(Path(f"resources/{module}.py"), source.decode()).name
     entries[f"resources/{impl}.py"] = source
     for name in [n for n in entries if n.startswith(f"resources/__pycache__/{module}.")]:
         entries[name.replace(f"/{module}.", f"/{impl}.", 1)] = entries.pop(name)
-    guard = SLAVE_GUARD.replace("{impl}", impl).replace("{cls}", found.group(1).decode())
+    guard = SLAVE_GUARD.replace("{impl}", impl).replace("{cls}", cls)
     entries[f"resources/{module}.py"] = guard.encode()
 
 
