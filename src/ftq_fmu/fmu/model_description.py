@@ -11,7 +11,12 @@
   ``needsExecutionTool="false"``.
 - **Interface** (``resources/ftq_interface.txt``, ``interface_text``): the GUID and each variable's value
   reference, type, causality, variability and size, which the native loader checks every call against.
-- **Documentation**: ``documentation/index.html`` (``documentation.py``).
+- **Documentation**: ``documentation/index.html`` (``documentation.py``) and the licence texts of what
+  the FMU redistributes under ``documentation/licenses/`` (``licences.py``).
+- **DefaultExperiment**: 0-40 s at 1 ms (``DEFAULT_EXPERIMENT``).
+- **Linux binaries only**; zip entries 0644/0755 with a fixed date (``zip_entry``).
+- **The FMI 2.0 slave script** as a guard pythonfmu's binary can run again at every instantiation
+  without making anything (``SLAVE_GUARD``, ``_instantiated_once``).
 """
 
 from __future__ import annotations
