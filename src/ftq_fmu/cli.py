@@ -15,7 +15,7 @@ from .cosim.cli import run_main as _generic_main
 
 
 class ProjectHost(Host):
-    prog = "run.py"
+    prog = None  # as invoked: ftq-run, run.py (python master/run.py)
 
     def run(self, path: Path, args, **options):
         from .api import run

@@ -11,6 +11,18 @@ from pathlib import Path
 MAX_WORKERS = 1024
 
 
+def add_version(ap: argparse.ArgumentParser) -> None:
+    """``--version``: the command's name and the package's version."""
+    from . import __version__
+
+    ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+
+
+def plain(text: str) -> str:
+    """A docstring as a command's help shows it: without reStructuredText's ``double backticks``."""
+    return text.replace("``", "")
+
+
 def folder(text: str) -> Path:
     """A folder to write into; an empty value would be the current folder, unasked."""
     if not text.strip():

@@ -79,7 +79,8 @@ def _literal(text: str):
         return text
 
 
-def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    """The run command's options; ``prog``: its name in the usage (default: as it was invoked)."""
     ap = argparse.ArgumentParser(
         prog=prog,
         description="Co-simulate an SSP system or one FMU (FMI 2.0 or 3.0 CS) with a fixed communication step.",
@@ -100,7 +101,13 @@ def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
     )
     from .algorithm import ALGORITHMS
 
-    ap.add_argument("--algorithm", default="jacobi", choices=sorted({a.name for a in ALGORITHMS.values()}))
+    ap.add_argument(
+        "--algorithm",
+        default="jacobi",
+        choices=sorted({a.name for a in ALGORITHMS.values()}),
+        help="jacobi: every component steps from the values of the last communication point; gauss-seidel: "
+        "in the SSD's order, each from the newest values (default jacobi)",
+    )
     ap.add_argument(
         "--threads",
         type=int,
@@ -177,8 +184,11 @@ def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
     )
     ap.add_argument("--no-build", action="store_true", help="do not (re)build this project's FMUs and archives")
     ap.add_argument("--strict-inputs", action="store_true", help="make unconnected inputs an error (default: warn)")
-    ap.add_argument("--no-progress", action="store_true")
-    ap.add_argument("--quiet", "-q", action="store_true")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar (it shows only on a terminal)")
+    ap.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors and warnings")
+    from .. import __version__
+
+    ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     return ap
 
 

@@ -35,7 +35,7 @@ from .. import claims
 from ..core.channels import NAMES as CH  # noqa: F401 - the channels of every figure
 from ..errors import FtqError
 from ..interrupts import handled
-from ..options import MAX_WORKERS, folder, workers
+from ..options import MAX_WORKERS, add_version, folder, workers
 from ..outputs import OutputSet
 from ..systems import archive_path
 from .drawing import draw
@@ -63,7 +63,8 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
 
     res = {}
     todo = runs() + claims.runs(Run, archive_path)
-    with tqdm(total=len(todo) + 2 + robustness, desc="scenarios", unit="run", disable=not progress) as bar:
+    bar_off = not progress or not sys.stderr.isatty()  # a bar only on a terminal, never in a pipe
+    with tqdm(total=len(todo) + 2 + robustness, desc="scenarios", unit="run", disable=bar_off) as bar:
         for r in run_isolated(todo, workers):
             res[r.name] = r
             bar.update(1)
@@ -95,10 +96,16 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="ftq-figures", description="Run the paper's experiments and draw Figs. 4-13.")
+    ap = argparse.ArgumentParser(
+        prog="ftq-figures",
+        description="Run the paper's experiments and draw Figs. 4-13.",
+        epilog="exit codes: 0 every run and figure made, 1 a run failed or another error, 2 a bad option, "
+        "4 an output cannot be written, 130/143 interrupted by SIGINT/SIGTERM (nothing half-written)",
+    )
     ap.add_argument("--out", type=folder, default=Path("results/figures"), help="default: results/figures")
     ap.add_argument("--workers", type=workers, default=2, help=f"worker processes, 1 to {MAX_WORKERS} (default 2)")
-    ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar and no list of what was made")
+    add_version(ap)
     ap.add_argument("--no-robustness", action="store_true", help="skip the alpha x noise map (36 runs)")
     a = ap.parse_args(argv)
 

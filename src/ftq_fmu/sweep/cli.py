@@ -20,7 +20,7 @@ from pathlib import Path
 
 from ..errors import FtqError, Interrupted
 from ..interrupts import handled
-from ..options import MAX_WORKERS, folder, workers
+from ..options import MAX_WORKERS, add_version, folder, plain, workers
 from .engine import plot, run_sweep, summary
 from .spec import MAX_CASES, load_spec
 from .study import GENERIC, Study
@@ -28,7 +28,9 @@ from .study import GENERIC, Study
 
 def main(argv=None, study: Study = GENERIC, prog: str = "python -m ftq_fmu.sweep") -> int:
     """The sweep command line, measuring with ``study``."""
-    ap = argparse.ArgumentParser(prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog=prog, description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("spec", type=Path, help="sweep specification (TOML or JSON)")
     ap.add_argument("--out", type=folder, default=None, help="results folder (default results/<spec name>)")
     ap.add_argument("--workers", type=workers, default=2, help=f"worker processes, 1 to {MAX_WORKERS} (default 2)")
@@ -46,8 +48,9 @@ def main(argv=None, study: Study = GENERIC, prog: str = "python -m ftq_fmu.sweep
         default=MAX_CASES,
         help="refuse a sweep of more cases than this before generating them (default %(default)s)",
     )
-    ap.add_argument("--no-plot", action="store_true")
-    ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--no-plot", action="store_true", help="draw no plots of the metrics")
+    ap.add_argument("--quiet", action="store_true", help="print nothing but errors (no progress, no summary)")
+    add_version(ap)
     a = ap.parse_args(argv)
     with handled():
         return _main(a, study)

@@ -8,6 +8,7 @@ its row records come from the ``Study`` it is given (``study.py``), so nothing h
 from __future__ import annotations
 
 import io
+import sys
 from pathlib import Path
 
 from ..errors import OptionError
@@ -92,7 +93,11 @@ def run_sweep(
         from tqdm import tqdm
 
         with tqdm(
-            total=len(cases), initial=len(cases) - len(todo), unit="case", disable=not progress, desc=spec.name
+            total=len(cases),
+            initial=len(cases) - len(todo),
+            unit="case",
+            disable=not progress or not sys.stderr.isatty(),  # a bar only on a terminal, never in a pipe
+            desc=spec.name,
         ) as bar:
             try:
                 for row in it:

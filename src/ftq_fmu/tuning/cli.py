@@ -23,6 +23,7 @@ from pathlib import Path
 
 from ..errors import FtqError, OptionError
 from ..interrupts import handled
+from ..options import add_version, plain
 from ..outputs import OutputSet, check_paths
 from . import certificate
 from .certificate import TUNED_METHOD
@@ -139,7 +140,11 @@ def main(argv=None) -> int:
 
     mu0, alpha0 = DIFFERENTIATOR["mu"].default, DIFFERENTIATOR["alpha"].default  # the block's table
     ap = argparse.ArgumentParser(
-        prog="ftq-tune", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="ftq-tune",
+        description=plain(__doc__),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="exit codes: 0 certified, 1 no certificate found or another error, 2 a bad option or input, "
+        "4 an output cannot be written (nothing left under its name)",
     )
     ap.add_argument("--m", default="4", help="chain length: 4, 2 or all (default 4)")
     ap.add_argument("--mu", type=float, default=mu0, help="homogeneity parameter mu in (0, 1) (default %(default)s)")
@@ -165,10 +170,11 @@ def main(argv=None) -> int:
         action="append",
         help="make the certified gains the start values of this FtqDifferentiator.fmu (repeatable)",
     )
-    ap.add_argument("--solver", default="CLARABEL")
+    ap.add_argument("--solver", default="CLARABEL", help="the cvxpy conic solver (default CLARABEL)")
     ap.add_argument("--noise", type=float, default=1e-3, help="noise amplitude for the noise figure (default 1e-3)")
     ap.add_argument("--h", type=float, default=1e-3, help="communication step for the noise figure (default 1e-3 s)")
-    ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_version(ap)
     try:
         a = ap.parse_args(argv)
     except SystemExit as exc:
