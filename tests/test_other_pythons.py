@@ -50,6 +50,26 @@ def interpreter(version: str) -> str | None:
     return None
 
 
+_VENVS: dict[str, str] = {}
+
+
+def fmpy_python(version: str, tmp_path_factory, why_skipped: str = "") -> str:
+    """The python of a fresh venv of CPython ``version`` with fmpy and numpy from PyPI, made once
+    for the tests of this module; the test is skipped, with the reason, where it cannot be made."""
+    if version not in _VENVS:
+        exe = interpreter(version)
+        if exe is None:
+            pytest.skip(f"no Python {version} on this machine (pyenv or PATH){why_skipped}")
+        venv = tmp_path_factory.mktemp(f"py{version}") / "venv"
+        subprocess.run([exe, "-m", "venv", str(venv)], check=True, capture_output=True)
+        python = str(venv / "bin" / "python")
+        pip = subprocess.run([python, "-m", "pip", "install", "-q", "fmpy", "numpy"], capture_output=True, text=True)
+        if pip.returncode != 0:
+            pytest.skip(f"cannot install fmpy and numpy for Python {version}: {pip.stderr.strip()[-300:]}")
+        _VENVS[version] = python
+    return _VENVS[version]
+
+
 @pytest.fixture(scope="module")
 def fmus():
     return [str(p) for p in build()]
@@ -65,15 +85,7 @@ def outputs(python: str, fmus: list[str], cwd: Path) -> dict:
 def test_fmus_give_the_same_bits_in_another_python(fmus, version, tmp_path_factory):
     if version == f"{sys.version_info.major}.{sys.version_info.minor}":
         pytest.skip("this is the reference Python")
-    exe = interpreter(version)
-    if exe is None:
-        pytest.skip(f"no Python {version} on this machine (pyenv or PATH)")
-    venv = tmp_path_factory.mktemp(f"py{version}") / "venv"
-    subprocess.run([exe, "-m", "venv", str(venv)], check=True, capture_output=True)
-    python = str(venv / "bin" / "python")
-    pip = subprocess.run([python, "-m", "pip", "install", "-q", "fmpy", "numpy"], capture_output=True, text=True)
-    if pip.returncode != 0:
-        pytest.skip(f"cannot install fmpy and numpy for Python {version}: {pip.stderr.strip()[-300:]}")
+    python = fmpy_python(version, tmp_path_factory)
     work = tmp_path_factory.mktemp("work")
     theirs = outputs(python, fmus, work)
     ours = outputs(sys.executable, fmus, work)
@@ -116,6 +128,37 @@ print(len(made))
 """
 
 
+#: two threads instantiate one FMU at once: what each got ("ran" or "refused")
+THREADS = """
+import sys, threading
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path = sys.argv[1]
+md = read_model_description(path)
+folder = extract(path)
+got, start = [], threading.Barrier(2)
+def one(k):
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier="FtqPlant", instanceName=f"t{k}")
+    start.wait()
+    try:
+        fmu.instantiate(loggingOn=True)
+    except Exception:
+        got.append("refused")
+        return
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)
+    fmu.terminate()
+    fmu.fmi2FreeInstance(fmu.component)
+    got.append("ran")
+threads = [threading.Thread(target=one, args=(k,)) for k in range(2)]
+[t.start() for t in threads]
+[t.join() for t in threads]
+print(*got)
+"""
+
+
 @pytest.fixture(scope="module")
 def fmus3(tmp_path_factory):
     return [str(p) for p in build(fmi=3, dest=tmp_path_factory.mktemp("fmi3"))]
@@ -136,15 +179,7 @@ def test_a_host_on_an_older_python_runs_every_fmu_in_the_interpreter_it_carries(
         monkeypatch.setenv("FTQ_FMU_HOST_PYTHON_TOO_OLD", "1")
         python = sys.executable
     else:
-        exe = interpreter(version)
-        if exe is None:
-            pytest.skip(f"no Python {version} on this machine (pyenv or PATH); the 'forced' case takes its path")
-        venv = tmp_path_factory.mktemp(f"py{version}") / "venv"
-        subprocess.run([exe, "-m", "venv", str(venv)], check=True, capture_output=True)
-        python = str(venv / "bin" / "python")
-        pip = subprocess.run([python, "-m", "pip", "install", "-q", "fmpy", "numpy"], capture_output=True, text=True)
-        if pip.returncode != 0:
-            pytest.skip(f"cannot install fmpy and numpy for Python {version}: {pip.stderr.strip()[-300:]}")
+        python = fmpy_python(version, tmp_path_factory, "; the 'forced' case takes its path")
     work = tmp_path_factory.mktemp("work")
     every = [*fmus, *fmus3]
     theirs = outputs(python, every, work)
@@ -168,6 +203,13 @@ def test_a_host_on_an_older_python_runs_every_fmu_in_the_interpreter_it_carries(
     for fmu in [f for f in every if f.endswith("FtqPlant.fmu")]:
         growth, same = cycles_in(python, Path(fmu))
         assert same, fmu
+    # two threads instantiating at once: the one that started the interpreter gets its instance, the
+    # other an error with the reason (Python there from a second thread died of SIGSEGV), no signal
+    plant = [f for f in fmus if f.endswith("FtqPlant.fmu")][0]
+    proc = subprocess.run([python, "-c", THREADS, plant], capture_output=True, text=True, cwd=work, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert sorted(proc.stdout.split()[-2:]) == ["ran", "refused"], proc.stdout
+    assert "from a thread other than the one that started the interpreter" in proc.stdout + proc.stderr
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
@@ -175,15 +217,7 @@ def test_a_light_fmu_in_an_older_python_is_refused_with_the_reason_never_a_crash
     """A light FMU carries no interpreter: in a 3.9 host, instantiate gives NULL (fmpy raises) and
     the loader's message says why; pythonfmu3's constructor, which crashes on a failed import, is
     never reached."""
-    exe = interpreter("3.9")
-    if exe is None:
-        pytest.skip("no Python 3.9 on this machine (pyenv or PATH)")
-    venv = tmp_path_factory.mktemp("py39light") / "venv"
-    subprocess.run([exe, "-m", "venv", str(venv)], check=True, capture_output=True)
-    python = str(venv / "bin" / "python")
-    pip = subprocess.run([python, "-m", "pip", "install", "-q", "fmpy", "numpy"], capture_output=True, text=True)
-    if pip.returncode != 0:
-        pytest.skip(f"cannot install fmpy and numpy for Python 3.9: {pip.stderr.strip()[-300:]}")
+    python = fmpy_python("3.9", tmp_path_factory)
     [fmu] = build(["FtqPlant"], dest=tmp_path_factory.mktemp("light"), light=True, fmi=fmi)
     code = (
         "import sys\nfrom fmpy import simulate_fmu\n"

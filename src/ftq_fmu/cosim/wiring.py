@@ -242,8 +242,7 @@ class Wiring:
         slots, factors, types = self.slots, self.step_factors, self.connector_types
         for c in self.system.connections:
             start, end = c.start, c.end
-            src_t = types[start]
-            dst_t = types[end] if c.end_element is not None else self._end_type(c)
+            src_t, dst_t = types[start], self._end_type(c)
             if src_t != dst_t or c.transformation is not None:
                 check_connection_types(c, src_t, dst_t, f"{self.label}:{c.line} (connection {c})")
             if c.end_element is None:

@@ -142,6 +142,10 @@ static struct instance *instance_for(fmi3Instance c, const char *call, int allow
                 c ? "an unknown or freed" : "a NULL", c);
         return NULL;
     }
+    if (ftq_wrong_thread()) {
+        refuse(w, fmi3Error, "%s: %s from a thread other than the one that started the interpreter the FMU carries (beside a host Python older than 3.10 it serves that thread only): refused", w->name, call);
+        return NULL;
+    }
     ftq_thread_ready(); /* before pythonfmu runs Python on this thread */
     if (!(allowed & BIT(w->phase))) {
         refuse(w, fmi3Error, "%s: %s is not allowed %s", w->name, call, PHASES[w->phase]);
@@ -246,6 +250,12 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
         say(logMessage, instanceEnvironment, fmi3Error, "logStatusError", message);
         return NULL;
     }
+    if (ftq_wrong_thread()) {
+        release(w);
+        snprintf(message, sizeof message, "%s: %s from a thread other than the one that started the interpreter the FMU carries (beside a host Python older than 3.10 it serves that thread only): refused", name, "fmi3InstantiateCoSimulation");
+        say(logMessage, instanceEnvironment, fmi3Error, "logStatusError", message);
+        return NULL;
+    }
     char dir[4096] = "";
     own_folder(dir, sizeof dir);
     pthread_mutex_t *lock = ftq_process_lock(dir); /* one instantiation at a time in the process */
@@ -296,6 +306,10 @@ FMI3_Export fmi3Instance fmi3InstantiateScheduledExecution(
 FMI3_Export void fmi3FreeInstance(fmi3Instance c)
 {
     struct instance *w = (struct instance *)c;
+    if (ftq_has(&instances, w) && ftq_wrong_thread()) { /* kept: the right thread can still free it */
+        refuse(w, fmi3Error, "%s: %s from a thread other than the one that started the interpreter the FMU carries (beside a host Python older than 3.10 it serves that thread only): refused", w->name, "fmi3FreeInstance");
+        return;
+    }
     if (!ftq_remove(&instances, w)) {
         if (c)
             fprintf(stderr, FTQ_MODEL ": fmi3FreeInstance called with an unknown or freed instance (%p): ignored\n", c);

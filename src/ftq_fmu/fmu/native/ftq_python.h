@@ -318,8 +318,18 @@ struct ftq_shared_interpreter {
     char version[16];
     pthread_key_t host_block_key;
     int have_host_block_key;
+    pthread_t thread;
 };
 static void *own_lib; /* the libpython of this FMU's own interpreter, in its namespace */
+
+/* The interpreter shared in a host whose Python is too old serves only the thread that started it:
+   Python run there from any other thread died of SIGSEGV (in the parser, under pythonfmu's
+   fmi2Instantiate; measured with fmpy on CPython 3.9, the calls one after another or at once), so
+   the loaders refuse such a call with an error (ftq_wrong_thread). */
+static int one_thread;
+static pthread_t the_thread;
+
+static int ftq_wrong_thread(void) { return one_thread && !pthread_equal(pthread_self(), the_thread); }
 
 static struct ftq_shared_interpreter *shared_record(void)
 {
@@ -350,6 +360,8 @@ static int adopt_shared(char *message, size_t size)
         return 0;
     own_namespace = shared->lmid;
     own_lib = lib;
+    one_thread = 1;
+    the_thread = shared->thread;
     host_block_key = shared->host_block_key;
     have_host_block_key = shared->have_host_block_key;
     own_ensure = PyGILState_Ensure;
@@ -388,6 +400,7 @@ static void publish_shared(void)
     snprintf(shared->version, sizeof shared->version, "%s", FTQ_CARRIED_VERSION);
     shared->host_block_key = host_block_key;
     shared->have_host_block_key = have_host_block_key;
+    shared->thread = pthread_self();
     shared->lmid = own_namespace;
 }
 
@@ -486,6 +499,9 @@ static int start_carried(char *message, size_t size, int isolated)
     return 1;
 }
 #else
+static int one_thread; /* a light build never shares an interpreter: 0 throughout */
+static pthread_t the_thread;
+static int ftq_wrong_thread(void) { return one_thread && !pthread_equal(pthread_self(), the_thread); }
 static int adopt_shared(char *message, size_t size)
 {
     (void)message;
@@ -532,8 +548,11 @@ static int ensure_python(char *message, size_t size)
     if (threads || old) {
         int started = start_carried(message, size, 1);
         if (started == 1) {
-            if (old && !threads)
+            if (old && !threads) {
+                one_thread = 1;
+                the_thread = pthread_self();
                 publish_shared();
+            }
             return 1;
         }
         own_namespace = 0; /* whatever was opened there stays unused */
