@@ -161,8 +161,12 @@ def test_every_fmu_carries_the_licences_of_what_it_redistributes(fmus):
 #: in a child: 2000 instantiate/free cycles of one FMU in fmpy (a new FMU2Slave/FMU3Slave each time,
 #: which loads and unloads the FMU's library, as fmpy's simulate_fmu does); prints the resident set
 #: after 100 and after 2000 cycles (kB) and whether every cycle gave the first cycle's outputs
+#: the host collects its own young garbage after each cycle: fmpy's FMU objects are reference
+#: cycles (ctypes libraries and function pointers), which the host's collector, left alone, frees
+#: in steps of up to 1.5 MB wherever its full collections fall (measured): the FMU's growth, not
+#: fmpy's, is what is measured
 CYCLES = """
-import sys
+import gc, sys
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
@@ -192,6 +196,8 @@ for k in range(1, n + 1):
     same = same and out == first
     fmu.terminate()
     fmu.freeInstance()
+    del fmu
+    gc.collect(1)
     if k in (100, n):
         marks[k] = rss()
 print(marks[100], marks[n], same)
@@ -214,6 +220,47 @@ def test_2000_cycles_in_a_python_host_grow_it_by_at_most_1_mb(fmus, fmi):
     growth, same = cycles_in(sys.executable, fmus[f"{fmi}/FtqPlant"])
     assert same
     assert growth <= 1024, f"{growth} kB after the first 100 cycles"
+
+
+#: 20 instantiate/free cycles with the collector off: how many slave objects are still alive, and
+#: by how many entries sys.path grew
+LEFT_BEHIND = """
+import gc, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
+path = sys.argv[1]
+md = read_model_description(path)
+folder = extract(path)
+fmi3 = md.fmiVersion.startswith("3")
+gc.collect()
+gc.disable()
+before = len(sys.path)
+for k in range(20):
+    cls = FMU3Slave if fmi3 else FMU2Slave
+    fmu = cls(guid=md.guid, unzipDirectory=folder, modelIdentifier="FtqPlant", instanceName=f"c{k}")
+    fmu.instantiate()
+    fmu.freeInstance()
+alive = [o for o in gc.get_objects() if type(o).__name__ == "FtqPlant"]
+print(len(alive), len(sys.path) - before)
+"""
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_a_freed_instance_leaves_nothing_behind_in_the_hosts_interpreter(fmus, fmi, tmp_path):
+    """In this Python (the FMU runs in the host's interpreter), with the cyclic collector off: after
+    20 instantiate/free cycles no slave object is alive (none is held in a reference cycle, which
+    only a collection would free), and sys.path holds the FMU's resources folder once (pythonfmu
+    and pythonfmu3 put it in front again at every instantiate; the loader takes the repeat back)."""
+    proc = subprocess.run(
+        [sys.executable, "-c", LEFT_BEHIND, str(fmus[f"{fmi}/FtqPlant"])],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.split()[-2:] == ["0", "1"], proc.stdout[-2000:]
 
 
 def test_2000_cycles_in_a_c_host_grow_it_by_at_most_1_mb(fmus, tmp_path):

@@ -128,7 +128,9 @@ print(len(made))
 """
 
 
-#: two threads instantiate one FMU at once: what each got ("ran" or "refused")
+#: one FMU on several threads: two instantiating and stepping at once, then one instance made
+#: here, stepped on two new threads one after the other and freed on a third; prints whether every
+#: instance's outputs are the bits of the one stepped on the main thread alone
 THREADS = """
 import sys, threading
 from fmpy import extract, read_model_description
@@ -136,26 +138,43 @@ from fmpy.fmi2 import FMU2Slave
 path = sys.argv[1]
 md = read_model_description(path)
 folder = extract(path)
-got, start = [], threading.Barrier(2)
-def one(k):
+vrs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+def make(k):
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier="FtqPlant", instanceName=f"t{k}")
-    start.wait()
-    try:
-        fmu.instantiate(loggingOn=True)
-    except Exception:
-        got.append("refused")
-        return
+    fmu.instantiate(loggingOn=True)
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
-    fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)
+    return fmu
+def step(fmu, first, n):
+    for i in range(first, first + n):
+        fmu.doStep(currentCommunicationPoint=i * 1e-3, communicationStepSize=1e-3)
+def finish(fmu):
+    out = [x.hex() for x in fmu.getReal(vrs)]
     fmu.terminate()
     fmu.fmi2FreeInstance(fmu.component)
-    got.append("ran")
-threads = [threading.Thread(target=one, args=(k,)) for k in range(2)]
-[t.start() for t in threads]
-[t.join() for t in threads]
-print(*got)
+    return out
+alone = make(0)
+step(alone, 0, 200)
+truth = finish(alone)
+got, start = {}, threading.Barrier(2)
+def at_once(k):
+    start.wait()
+    fmu = make(k)
+    step(fmu, 0, 200)
+    got[k] = finish(fmu)
+def run(target, *args):
+    thread = threading.Thread(target=target, args=args)
+    thread.start()
+    thread.join()
+both = [threading.Thread(target=at_once, args=(k,)) for k in (1, 2)]
+[t.start() for t in both]
+[t.join() for t in both]
+moved = make(3)
+run(step, moved, 0, 100)
+run(step, moved, 100, 100)
+run(lambda: got.__setitem__(3, finish(moved)))
+print(len(got), all(v == truth for v in got.values()))
 """
 
 
@@ -172,9 +191,11 @@ def test_a_host_on_an_older_python_runs_every_fmu_in_the_interpreter_it_carries(
     host's Python is too old and starts the interpreter the FMU carries in a link namespace of its
     own, which every later FMU of the process shares; every FMU, 2.0 and 3.0, gives this Python's
     outputs (to 1e-12: fmpy 0.3.21 there computes its communication points as it likes), 40
-    instances live at once, and 2000 instantiate/free cycles pass.  ``forced``: the same path in
-    this Python (``FTQ_FMU_HOST_PYTHON_TOO_OLD=1`` makes the loaders take it), for a machine that
-    has no 3.8 or 3.9."""
+    instances live at once, 2000 instantiate/free cycles give the same outputs and grow the host by
+    at most 1 MB after the first 100, and instances on other threads (at once, or passed from
+    thread to thread) give the bits of one on the main thread.  ``forced``: the same path in this
+    Python (``FTQ_FMU_HOST_PYTHON_TOO_OLD=1`` makes the loaders take it), for a machine that has no
+    3.8 or 3.9."""
     if version == "forced":
         monkeypatch.setenv("FTQ_FMU_HOST_PYTHON_TOO_OLD", "1")
         python = sys.executable
@@ -203,13 +224,27 @@ def test_a_host_on_an_older_python_runs_every_fmu_in_the_interpreter_it_carries(
     for fmu in [f for f in every if f.endswith("FtqPlant.fmu")]:
         growth, same = cycles_in(python, Path(fmu))
         assert same, fmu
-    # two threads instantiating at once: the one that started the interpreter gets its instance, the
-    # other an error with the reason (Python there from a second thread died of SIGSEGV), no signal
+        assert growth <= 1024, f"{fmu}: {growth} kB after the first 100 cycles"
+    # threads: two at once, and one instance passed from thread to thread, each thread started by the
+    # host's libc (the interpreter's libc, in its namespace, gets its character tables set there)
     plant = [f for f in fmus if f.endswith("FtqPlant.fmu")][0]
     proc = subprocess.run([python, "-c", THREADS, plant], capture_output=True, text=True, cwd=work, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert sorted(proc.stdout.split()[-2:]) == ["ran", "refused"], proc.stdout
-    assert "from a thread other than the one that started the interpreter" in proc.stdout + proc.stderr
+    assert proc.stdout.split()[-2:] == ["3", "True"], proc.stdout[-2000:]
+
+
+def test_an_interpreter_in_a_namespace_of_its_own_serves_every_thread_of_a_current_host(fmus, tmp_path, monkeypatch):
+    """``FTQ_FMU_OWN_INTERPRETER=1`` in this Python: the FMU's interpreter in a link namespace of its
+    own, called from threads the host started (with no ``ftq_fmu_enter`` around the calls), gives
+    the bits of the main thread's instance (THREADS)."""
+    monkeypatch.setenv("FTQ_FMU_OWN_INTERPRETER", "1")
+    plant = [f for f in fmus if f.endswith("FtqPlant.fmu")][0]
+    proc = subprocess.run(
+        [sys.executable, "-c", THREADS, plant], capture_output=True, text=True, cwd=tmp_path, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "in link namespace" in proc.stdout + proc.stderr
+    assert proc.stdout.split()[-2:] == ["3", "True"], proc.stdout[-2000:]
 
 
 @pytest.mark.parametrize("fmi", [2, 3])

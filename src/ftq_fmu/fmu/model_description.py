@@ -228,20 +228,16 @@ def finished_bytes(
 SLAVE_GUARD = """# pythonfmu imports this module, then runs its code again at every fmi2Instantiate (with fresh
 # locals, to find the slave class) and keeps whatever classes that run defines, with a list and
 # two strings per class in their MRO; it also releases one reference to this module's dict that
-# it never took, and puts the resources folder in front of sys.path again.  So this code defines
-# the slave once, at import, under the name pythonfmu then finds (""); run again, it defines
-# nothing, holds one more reference to the dict, and takes back the repeated sys.path entry.
+# it never took.  So this code defines the slave once, at import, under the name pythonfmu then
+# finds (""); run again, it defines nothing and holds one more reference to the dict.  (The
+# resources folder it puts in front of sys.path again is taken back by the FMU's loader.)
 if "" not in globals():
-    import sys as _sys
-
     from {impl} import {cls} as _slave
 
     globals()[""] = _slave
     _dicts = []
 else:
     _dicts.append(globals())
-    if _sys.path.count(_sys.path[0]) > 1:
-        del _sys.path[0]
 """
 
 

@@ -23,6 +23,7 @@ FMI 2.0 specifics here:
 
 from __future__ import annotations
 
+import weakref
 from xml.etree.ElementTree import Element, SubElement
 
 import pythonfmu.fmi2slave
@@ -79,12 +80,15 @@ class BlockSlave(Block, Fmi2Slave):
         if s.variable.unit:
             self._units[s.name] = s.variable.unit
 
+        me = weakref.ref(self)  # no cycle through the instance: freed when the host frees it
+
         def getter(vr=vr):  # used by pythonfmu for start values; getReal goes through get_real
-            return self._x[vr]
+            return me()._x[vr]
 
         def setter(value, vr=vr):
-            self._x[vr] = value
-            self._dirty = True
+            slave = me()
+            slave._x[vr] = value
+            slave._dirty = True
 
         kind_ = s.variable.kind
         if kind_ == "output":

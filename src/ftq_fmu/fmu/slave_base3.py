@@ -22,6 +22,7 @@ dimensions; the dimension is added after), so the FMU needs the standard library
 
 from __future__ import annotations
 
+import weakref
 from xml.etree.ElementTree import Element, SubElement
 
 import pythonfmu3.fmi3slave
@@ -60,7 +61,15 @@ class BlockSlave(Block, Fmi3Slave):
         self._units: set[str] = set()
         self._float64: dict[int, slice] = {}  # value reference -> its values in _x (Float64 variables)
         found = self._layout(self.resources)
-        self.register_variable(Float64("time", causality=C.independent, variability=V.continuous))
+        me = weakref.ref(self)  # pythonfmu3's own accessors would hold the instance in a cycle
+        time = Float64(
+            "time",
+            causality=C.independent,
+            variability=V.continuous,
+            getter=lambda: me().time,
+            setter=lambda value: setattr(me(), "time", value),
+        )
+        self.register_variable(time)
         for v in self.variables:
             entries = [s for s in found if s.variable is v]
             self._declare(v, self._index[entries[0].name], len(entries), entries[0].type)
@@ -71,23 +80,27 @@ class BlockSlave(Block, Fmi3Slave):
 
     def _declare(self, v, first: int, n: int, type_: str) -> None:
         """Register the table's variable ``v``: its values are ``_x[first : first + n]``."""
-        # self._x looked up at each call: restoring an FMU state replaces the list
+        # _x looked up at each call: restoring an FMU state replaces the list; the instance through a
+        # weak reference: no cycle through it, so it is freed when the host frees it
+        me = weakref.ref(self)
         if v.size is None:
 
             def getter(i=first):
-                return self._x[i]
+                return me()._x[i]
 
             def setter(value, i=first):
-                self._x[i] = value
-                self._dirty = True
+                slave = me()
+                slave._x[i] = value
+                slave._dirty = True
         else:
 
             def getter(a=first, b=first + n):
-                return self._x[a:b]
+                return me()._x[a:b]
 
             def setter(values, a=first, b=first + n):
-                self._x[a:b] = list(values)
-                self._dirty = True
+                slave = me()
+                slave._x[a:b] = list(values)
+                slave._dirty = True
 
         if v.kind == "output":
             kind = {

@@ -34,7 +34,7 @@ struct ftq_shared_interpreter {
     char version[16];  /* "3.11" */
     pthread_key_t host_block_key;
     int have_host_block_key;
-    pthread_t thread; /* the one that started it: the only one it serves (ftq_python.h, ftq_wrong_thread) */
+    pthread_t thread; /* the one that started it (for a debugger: it serves every thread) */
 };
 __attribute__((visibility("default"))) struct ftq_shared_interpreter ftq_fmu_shared_interpreter;
 

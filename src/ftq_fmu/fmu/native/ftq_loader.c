@@ -182,10 +182,6 @@ static struct instance *instance_for(fmi2Component c, const char *call, int allo
                 c ? "an unknown or freed" : "a NULL", c);
         return NULL;
     }
-    if (ftq_wrong_thread()) {
-        refuse(w, fmi2Error, "%s: %s from a thread other than the one that started the interpreter the FMU carries (beside a host Python older than 3.10 it serves that thread only): refused", w->name, call);
-        return NULL;
-    }
     ftq_thread_ready(); /* before pythonfmu runs Python on this thread */
     if (!(allowed & (1 << w->phase))) {
         refuse(w, fmi2Error, "%s: %s is not allowed %s", w->name, call, PHASES[w->phase]);
@@ -286,18 +282,14 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
         say(functions, name, fmi2Error, "logStatusError", message);
         return NULL;
     }
-    if (ftq_wrong_thread()) {
-        release(w);
-        snprintf(message, sizeof message, "%s: %s from a thread other than the one that started the interpreter the FMU carries (beside a host Python older than 3.10 it serves that thread only): refused", name, "fmi2Instantiate");
-        say(functions, name, fmi2Error, "logStatusError", message);
-        return NULL;
-    }
     char dir[4096] = "";
     own_folder(dir, sizeof dir);
     pthread_mutex_t *lock = ftq_process_lock(dir); /* one instantiation at a time in the process */
     pthread_mutex_lock(lock);
     ftq_thread_ready();
     fmi2Component c = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, location, &w->relayed, visible, fmi2True);
+    if (c)
+        forget_repeated_path(); /* the folder it put in sys.path again */
     pthread_mutex_unlock(lock);
     if (!c) {
         release(w);
@@ -318,15 +310,12 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
 FMI2_Export void fmi2FreeInstance(fmi2Component c)
 {
     struct instance *w = (struct instance *)c;
-    if (ftq_has(&instances, w) && ftq_wrong_thread()) { /* kept: the right thread can still free it */
-        refuse(w, fmi2Error, "%s: %s from a thread other than the one that started the interpreter the FMU carries (beside a host Python older than 3.10 it serves that thread only): refused", w->name, "fmi2FreeInstance");
-        return;
-    }
     if (!ftq_remove(&instances, w)) {
         if (c)
             fprintf(stderr, FTQ_MODEL ": fmi2FreeInstance called with an unknown or freed instance (%p): ignored\n", c);
         return;
     }
+    ftq_thread_ready(); /* its destructor runs Python */
     /* pythonfmu's destructor crashes (PySlaveInstance::clearLogBuffer) on log messages still queued,
        as an instance freed before initialisation has (measured): an empty get passes them on first */
     fmi2Real none = 0;

@@ -142,10 +142,6 @@ static struct instance *instance_for(fmi3Instance c, const char *call, int allow
                 c ? "an unknown or freed" : "a NULL", c);
         return NULL;
     }
-    if (ftq_wrong_thread()) {
-        refuse(w, fmi3Error, "%s: %s from a thread other than the one that started the interpreter the FMU carries (beside a host Python older than 3.10 it serves that thread only): refused", w->name, call);
-        return NULL;
-    }
     ftq_thread_ready(); /* before pythonfmu runs Python on this thread */
     if (!(allowed & BIT(w->phase))) {
         refuse(w, fmi3Error, "%s: %s is not allowed %s", w->name, call, PHASES[w->phase]);
@@ -250,12 +246,6 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
         say(logMessage, instanceEnvironment, fmi3Error, "logStatusError", message);
         return NULL;
     }
-    if (ftq_wrong_thread()) {
-        release(w);
-        snprintf(message, sizeof message, "%s: %s from a thread other than the one that started the interpreter the FMU carries (beside a host Python older than 3.10 it serves that thread only): refused", name, "fmi3InstantiateCoSimulation");
-        say(logMessage, instanceEnvironment, fmi3Error, "logStatusError", message);
-        return NULL;
-    }
     char dir[4096] = "";
     own_folder(dir, sizeof dir);
     pthread_mutex_t *lock = ftq_process_lock(dir); /* one instantiation at a time in the process */
@@ -264,6 +254,8 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
     fmi3Instance c = p_instantiate(instanceName, instantiationToken, handed, visible, fmi3True, eventModeUsed,
                                    earlyReturnAllowed, requiredIntermediateVariables, nRequiredIntermediateVariables,
                                    w, relay, intermediateUpdate);
+    if (c)
+        forget_repeated_path(); /* the folder it put in sys.path again */
     pthread_mutex_unlock(lock);
     if (!c) {
         release(w);
@@ -306,15 +298,12 @@ FMI3_Export fmi3Instance fmi3InstantiateScheduledExecution(
 FMI3_Export void fmi3FreeInstance(fmi3Instance c)
 {
     struct instance *w = (struct instance *)c;
-    if (ftq_has(&instances, w) && ftq_wrong_thread()) { /* kept: the right thread can still free it */
-        refuse(w, fmi3Error, "%s: %s from a thread other than the one that started the interpreter the FMU carries (beside a host Python older than 3.10 it serves that thread only): refused", w->name, "fmi3FreeInstance");
-        return;
-    }
     if (!ftq_remove(&instances, w)) {
         if (c)
             fprintf(stderr, FTQ_MODEL ": fmi3FreeInstance called with an unknown or freed instance (%p): ignored\n", c);
         return;
     }
+    ftq_thread_ready(); /* its destructor runs Python */
     /* as in ftq_loader.c: queued log messages are passed on before the instance is destroyed */
     fmi3Float64 none = 0;
     fmi3ValueReference no = 0;

@@ -48,6 +48,7 @@ static long own_namespace;
 static int (*own_ensure)(void);
 static void (*own_release)(int);
 static void *(*own_save)(void);
+static void *own_lib; /* the libpython of this FMU's own interpreter, in its namespace */
 
 /* "3.11" from ".../libpython3.11.so.1.0" into version[]; 0 if the name says no version. */
 static int python_version(const char *path, char *version, size_t size)
@@ -245,12 +246,23 @@ static void reserve_host_block(long first)
         pthread_key_delete(made[--n]);
 }
 
-/* Before the FMU's own interpreter first runs on the calling thread (see reserve_host_block). */
+/* The namespace's libc keeps per-thread pointers to its character tables (isalpha, tolower, strtod
+   read them), which a thread's start sets, but only in the libc that started the thread: the
+   host's.  On any thread but the one that opened the namespace they stay NULL, and the interpreter
+   died of SIGSEGV there at its first use of one (in the parser, under pythonfmu's instantiate).  So
+   the namespace's own __ctype_init sets them on each thread (ftq_thread_ready). */
+static void (*own_ctype_init)(void);
+
+/* Before the FMU's own interpreter first runs on the calling thread: the host's block of key slots
+   (reserve_host_block) and the namespace's character tables (own_ctype_init). */
 static void ftq_thread_ready(void)
 {
     static __thread int ready;
-    if (!ready && own_namespace && have_host_block_key) {
-        pthread_setspecific(host_block_key, (void *)1);
+    if (!ready && own_namespace) {
+        if (have_host_block_key)
+            pthread_setspecific(host_block_key, (void *)1);
+        if (own_ctype_init)
+            own_ctype_init();
         ready = 1;
     }
 }
@@ -296,16 +308,20 @@ static void *open_isolated(const char *path, char *message, size_t size)
         lib = dlmopen(id, path, RTLD_NOW | RTLD_LOCAL); /* already there: the shim needs it */
     int (*key_create)(pthread_key_t *, void (*)(void *)) =
         lib ? (int (*)(pthread_key_t *, void (*)(void *)))dlsym(lib, "pthread_key_create") : NULL;
+    void (*ctype_init)(void) = lib ? (void (*)(void))dlsym(lib, "__ctype_init") : NULL;
     pthread_key_t key = 0;
-    int ok = key_create != NULL;
+    int ok = key_create != NULL && ctype_init != NULL;
     while (ok && (long)key + 1 < 64L * (long)id)
         ok = key_create(&key, NULL) == 0;
     if (!ok) {
         snprintf(message, size, FTQ_MODEL ": the link namespace %ld for its interpreter is unusable (%s)", (long)id,
-                 lib ? "its pthread keys cannot be set aside" : dlerror());
+                 !lib          ? dlerror()
+                 : !ctype_init ? "its libc has no __ctype_init"
+                               : "its pthread keys cannot be set aside");
         return NULL;
     }
     own_namespace = (long)id;
+    own_ctype_init = ctype_init;
     reserve_host_block(64L * (long)id);
     return lib;
 }
@@ -320,16 +336,6 @@ struct ftq_shared_interpreter {
     int have_host_block_key;
     pthread_t thread;
 };
-static void *own_lib; /* the libpython of this FMU's own interpreter, in its namespace */
-
-/* The interpreter shared in a host whose Python is too old serves only the thread that started it:
-   Python run there from any other thread died of SIGSEGV (in the parser, under pythonfmu's
-   fmi2Instantiate; measured with fmpy on CPython 3.9, the calls one after another or at once), so
-   the loaders refuse such a call with an error (ftq_wrong_thread). */
-static int one_thread;
-static pthread_t the_thread;
-
-static int ftq_wrong_thread(void) { return one_thread && !pthread_equal(pthread_self(), the_thread); }
 
 static struct ftq_shared_interpreter *shared_record(void)
 {
@@ -355,13 +361,13 @@ static int adopt_shared(char *message, size_t size)
     FTQ_PY(int, PyList_Append, (PyObject *, PyObject *));
     FTQ_PY(int, PySequence_Contains, (PyObject *, PyObject *));
     FTQ_PY(void, Py_DecRef, (PyObject *));
+    void (*ctype_init)(void) = (void (*)(void))dlsym(lib, "__ctype_init");
     if (!PyGILState_Ensure || !PyGILState_Release || !PyEval_SaveThread || !PySys_GetObject ||
-        !PyUnicode_DecodeFSDefault || !PyList_Append || !PySequence_Contains || !Py_DecRef)
+        !PyUnicode_DecodeFSDefault || !PyList_Append || !PySequence_Contains || !Py_DecRef || !ctype_init)
         return 0;
     own_namespace = shared->lmid;
     own_lib = lib;
-    one_thread = 1;
-    the_thread = shared->thread;
+    own_ctype_init = ctype_init;
     host_block_key = shared->host_block_key;
     have_host_block_key = shared->have_host_block_key;
     own_ensure = PyGILState_Ensure;
@@ -499,9 +505,6 @@ static int start_carried(char *message, size_t size, int isolated)
     return 1;
 }
 #else
-static int one_thread; /* a light build never shares an interpreter: 0 throughout */
-static pthread_t the_thread;
-static int ftq_wrong_thread(void) { return one_thread && !pthread_equal(pthread_self(), the_thread); }
 static int adopt_shared(char *message, size_t size)
 {
     (void)message;
@@ -548,11 +551,8 @@ static int ensure_python(char *message, size_t size)
     if (threads || old) {
         int started = start_carried(message, size, 1);
         if (started == 1) {
-            if (old && !threads) {
-                one_thread = 1;
-                the_thread = pthread_self();
+            if (old && !threads)
                 publish_shared();
-            }
             return 1;
         }
         own_namespace = 0; /* whatever was opened there stays unused */
@@ -702,6 +702,60 @@ void ftq_fmu_leave(int token)
 {
     if (token >= 0 && own_release)
         own_release(token);
+}
+
+/* pythonfmu and pythonfmu3 put the resources folder in front of sys.path at every instantiate,
+   with a reference of their own to that string that they never drop: an entry more in sys.path for
+   each instance (pythonfmu3), a string more in memory for each (both).  After the exporter's
+   instantiate (the caller holds the process lock): an entry at sys.path[0] that repeats a later one
+   is removed, and where nothing but that list and the exporter's lost reference holds the string,
+   that reference is dropped too, so the string is freed.  Errors change nothing and are cleared. */
+static void forget_repeated_path(void)
+{
+    typedef void *O;
+    void *lib = own_namespace && own_lib ? own_lib : RTLD_DEFAULT;
+#define FTQ_API(ret, name, args) ret(*name) args = (ret(*) args)dlsym(lib, #name)
+    FTQ_API(int, PyGILState_Ensure, (void));
+    FTQ_API(void, PyGILState_Release, (int));
+    FTQ_API(O, PySys_GetObject, (const char *));
+    FTQ_API(ssize_t, PyList_Size, (O));
+    FTQ_API(O, PyList_GetItem, (O, ssize_t));
+    FTQ_API(int, PyObject_RichCompareBool, (O, O, int));
+    FTQ_API(O, PyObject_CallOneArg, (O, O));
+    FTQ_API(ssize_t, PyLong_AsSsize_t, (O));
+    FTQ_API(int, PySequence_DelItem, (O, ssize_t));
+    FTQ_API(void, Py_IncRef, (O));
+    FTQ_API(void, Py_DecRef, (O));
+    FTQ_API(void, PyErr_Clear, (void));
+#undef FTQ_API
+    if (!PyGILState_Ensure || !PyGILState_Release || !PySys_GetObject || !PyList_Size || !PyList_GetItem ||
+        !PyObject_RichCompareBool || !PyObject_CallOneArg || !PyLong_AsSsize_t || !PySequence_DelItem || !Py_IncRef ||
+        !Py_DecRef || !PyErr_Clear)
+        return;
+    int gil = PyGILState_Ensure();
+    O path = PySys_GetObject("path"), count = PySys_GetObject("getrefcount"); /* borrowed */
+    ssize_t n = path ? PyList_Size(path) : 0;
+    int repeated = 0, failed = n < 0;
+    O first = n > 1 ? PyList_GetItem(path, 0) : NULL;
+    for (ssize_t i = 1; first && i < n && !repeated && !failed; ++i) {
+        int same = PyObject_RichCompareBool(first, PyList_GetItem(path, i), 2 /* Py_EQ */);
+        failed = same < 0;
+        repeated = same == 1;
+    }
+    if (repeated) {
+        Py_IncRef(first); /* ours, while it is looked at */
+        O refs = count ? PyObject_CallOneArg(count, first) : NULL;
+        ssize_t held = refs ? PyLong_AsSsize_t(refs) : -1; /* the list's, the lost one and ours: 3 */
+        if (refs)
+            Py_DecRef(refs);
+        failed = PySequence_DelItem(path, 0) != 0 || held < 0;
+        if (!failed && held == 3)
+            Py_DecRef(first); /* the exporter's */
+        Py_DecRef(first);
+    }
+    if (failed)
+        PyErr_Clear();
+    PyGILState_Release(gil);
 }
 
 /* What both loaders' instantiate functions do first, once per process: make a runtime available
