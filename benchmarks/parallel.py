@@ -1,12 +1,11 @@
-"""Issue 24, items 4 and 5: stepping on threads, how cost grows with the number of FMUs, memory.
+"""Stepping on threads, how cost grows with the number of FMUs, memory.
 
 4. ``system.ssp`` (self-contained FMUs), stepping (initialisation excluded) on one thread against
-   two threads: with the master's choices of FMUs in interpreters of their own (made during the
-   run from the measured costs: its first serial steps and its moves are in the stepping time),
-   with every FMU given one, and with the best fixed choice of all (every subset tried once, the
-   best measured again); and the recorded outputs of a 2 s run on two threads against one, bit
-   for bit.  Each stepping figure comes from a process of its own.  Target:
-   <= 0.65 x the serial stepping, identical results.
+   two threads: with the master's choice of FMUs in interpreters of their own (decided before the
+   run from the project's step costs, ``fmu.catalog.STEP_COSTS``), with every FMU given one, and
+   with the best fixed choice of all (every subset tried once, the best measured again); and the
+   recorded outputs of a 2 s run on two threads against one, bit for bit.  Each stepping figure
+   comes from a process of its own.  Target: <= 0.65 x the serial stepping, identical results.
 5. Stepping time per step for 4, 8 and 16 FMU instances (copies of the plant and the
    differentiator, each differentiator reading its plant), on one thread and on two; and the main
    job's peak memory (``python master/run.py system.ssp --stop S``, the default recording to CSV)
@@ -111,7 +110,9 @@ def main() -> None:
     print(f"4. system.ssp stepping, {a.stop:g} s at 1 ms, best of {a.repeat}, us per step:")
     serial = stepping(ssp, a.stop, a.repeat)[0]
     print(f"   one thread                               {serial * us:7.1f}")
-    chosen, own, *_ = stepping(ssp, a.stop, a.repeat, threads=2)
+    from ftq_fmu.fmu.catalog import STEP_COSTS
+
+    chosen, own, *_ = stepping(ssp, a.stop, a.repeat, threads=2, step_costs=STEP_COSTS)
     print(f"   two threads, the master's choice         {chosen * us:7.1f}  x{chosen / serial:4.2f}  own: {own}")
     names = ["reference", "plant", "differentiator", "controller"]
     every = stepping(ssp, a.stop, a.repeat, threads=2, isolate=names)[0]
@@ -125,7 +126,7 @@ def main() -> None:
     print(f"   two threads, the best of all choices     {best * us:7.1f}  x{best / serial:4.2f}  own: {list(best_set)}")
     print(f"   target <= 0.65 x one thread: the master's choice {'meets' if chosen <= 0.65 * serial else 'misses'} it")
     one = ftq_fmu.run(ssp, stop=2.0, variables="all", keep_results=True)
-    two = ftq_fmu.run(ssp, stop=2.0, variables="all", algorithm=JacobiAlgorithm(threads=2))
+    two = ftq_fmu.run(ssp, stop=2.0, variables="all", algorithm=JacobiAlgorithm(threads=2, step_costs=STEP_COSTS))
     same = one.results.columns == two.results.columns and np.array_equal(one.results.data, two.results.data)
     print(f"   2 s, every output, two threads vs one: {'bit-identical' if same else 'DIFFERENT'}")
 
@@ -134,7 +135,7 @@ def main() -> None:
         for n in (4, 8, 16):
             folder = copies_system(n // 2, Path(tmp))
             one_t = stepping(folder, a.stop, a.repeat)[0]
-            two_t, own, parallel, why = stepping(folder, a.stop, a.repeat, threads=2)
+            two_t, own, parallel, why = stepping(folder, a.stop, a.repeat, threads=2, step_costs=STEP_COSTS)
             print(
                 f"   N = {n:2d}: one thread {one_t * us:7.1f} us ({one_t * us / n:5.1f} per FMU), two threads "
                 f"{two_t * us:7.1f} us (x{two_t / one_t:4.2f}, {len(own)} with interpreters of their own, "

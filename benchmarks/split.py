@@ -96,7 +96,7 @@ def stepping(path, stop: float, repeat: int = 1, **algorithm) -> tuple[float, ob
         with open_model(path) as system:
             alg = JacobiAlgorithm(**algorithm)
             with Execution(system, stop=stop, algorithm=alg) as ex:
-                ex.run()  # no observers: the loop and the algorithm's steps (and its reviews)
+                ex.run()  # no observers: the loop and the algorithm's steps
                 best = min(best, ex.stepping_time / ex.n_steps)
     return best, alg
 

@@ -62,14 +62,10 @@ def test_running_systems_example(workdir, index):
     args[0] = sys.executable if args[0] == "python" else args[0]
     proc = subprocess.run(args, cwd=workdir, env=_env(), capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, f"{cmd}\n{proc.stderr[-3000:]}"
-    # --threads decides from step costs it measures: on a loaded machine it may find that threads
-    # would not pay, and says so (a warning that names the costs); that is its behaviour, not a fault
-    declined = "--threads 2" in cmd and "warning: 2 threads would not pay here" in proc.stderr
-    stderr = proc.stderr.replace("warning: 2 threads would not pay here", "") if declined else proc.stderr
-    assert "warning" not in stderr and "Traceback" not in stderr
+    assert "warning" not in proc.stderr and "Traceback" not in proc.stderr
     if "--plot out.png" in cmd:
         assert (workdir / "out.png").stat().st_size > 10_000 and (workdir / "out.csv").is_file()
-    if "--threads 2" in cmd and not declined:  # the FMUs it gives interpreters of their own step beside the others
+    if "--threads 2" in cmd:  # the FMUs it gives interpreters of their own step beside the others
         assert "stepped on 2 threads: " in proc.stdout and "*" in proc.stdout, proc.stdout
 
 

@@ -72,41 +72,55 @@ def test_a_terminate_request_ends_both_steps_at_the_same_time(stopper_fmu):
 
 def test_threads_step_self_contained_fmus_at_once(system, tmp_path):
     """FMUs given interpreters of their own (link namespaces of their own), two lanes, the same bytes:
-    by the choice from measured costs, and by the user's (--own-interpreter)."""
+    by the choice from the project's step costs (the reference and the controller), by the user's
+    (--own-interpreter), and with every FMU on an interpreter of its own."""
     csv = {}
     runs = {"serial": ["--threads", "1"], "chosen": ["--threads", "2"]}
     runs["asked"] = ["--threads", "2", "--own-interpreter", "differentiator", "--own-interpreter", "reference"]
+    every = ["reference", "plant", "differentiator", "controller"]
+    runs["every"] = ["--threads", "2", *[arg for c in every for arg in ("--own-interpreter", c)]]
+    owns = {"chosen": {"reference", "controller"}, "asked": {"differentiator", "reference"}, "every": set(every)}
     for name, extra in runs.items():
         out = tmp_path / f"{name}.csv"
-        cmd = [*RUN, str(system), "--variables", "all", "-o", str(out), *extra]  # 40 s: moves pay
+        cmd = [*RUN, str(system), "--variables", "all", "-o", str(out), "--stop", "5", *extra]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr
         csv[name] = out.read_bytes()
         said = f"{proc.stdout}\n{proc.stderr}"
         if name == "serial":
             continue
-        own = {"differentiator", "reference"}
-        if name == "chosen":
-            # the first choice, after 200 steps, always pays here (~1.3 s saved against ~0.2 s to start
-            # two interpreters); the run may undo it later where it measures slower (the second core
-            # busy for a while), so its end is checked against the choice it says it made last
-            moves = [ln for ln in proc.stdout.splitlines() if ln.startswith("interpreters of their own")]
-            assert len(moves) == 1 and ": t = 0.2 s: " in moves[0], said
-            changes = moves[0].split(" chose: ", 1)[1].split("; ")  # "t = 0.2 s: a, b; t = 4.3 s: c"
-            last = changes[-1].split(": ", 1)[1]
-            own = set() if last == "none" else set(last.split(", "))
-            if not own:
-                assert "threads would not pay here" in proc.stderr, said
-                continue
-        else:
-            assert "as the measured step costs chose" not in proc.stdout, said
         line = [ln for ln in proc.stdout.splitlines() if ln.startswith("stepped on")]
         assert len(line) == 1 and line[0].startswith("stepped on 2 threads: ") and "warning" not in proc.stderr, said
         lanes = line[0].split(": ", 1)[1].removesuffix(" (*: an interpreter of its own)").split("; ")
         placed = [c for lane in lanes for c in lane.split(", ")]
-        assert sorted(c.rstrip("*") for c in placed) == ["controller", "differentiator", "plant", "reference"]
-        assert {c.rstrip("*") for c in placed if c.endswith("*")} == own, said
-    assert csv["serial"] == csv["chosen"] == csv["asked"]
+        assert sorted(c.rstrip("*") for c in placed) == sorted(every)
+        assert {c.rstrip("*") for c in placed if c.endswith("*")} == owns[name], said
+    assert csv["serial"] == csv["chosen"] == csv["asked"] == csv["every"]
+
+
+def test_an_fmu_failing_on_its_own_interpreter_on_a_thread_ends_the_run_as_a_serial_run_does(system, tmp_path):
+    """A reference the plant cannot follow (80 m in 3 s) drives the controller's state reconstruction
+    out of its domain at t = 4.192 s.  With the controller on an interpreter of its own, stepped on a
+    worker thread, the run ends as the serial run does: exit 3, the FMU's message, and the same
+    whole CSV up to the last good point (it died of SIGSEGV there while the interpreter's libc had no
+    character tables on that thread)."""
+    sets = ["reference.X_end=80", "reference.Y_end=80", "reference.duration=3", "reference.t_begin=3"]
+    sets = [arg for value in sets for arg in ("--set", value)]
+    runs = {"serial": ["--threads", "1"], "own": ["--threads", "2", "--own-interpreter", "controller"]}
+    said, csv = {}, {}
+    for name, extra in runs.items():
+        out = tmp_path / f"{name}.csv"
+        proc = subprocess.run(
+            [*RUN, str(system), "-o", str(out), *sets, *extra], capture_output=True, text=True, timeout=600
+        )
+        assert proc.returncode == 3, (name, proc.returncode, proc.stderr[-2000:])
+        said[name] = [ln for ln in proc.stderr.splitlines() if ln.startswith("error:")]
+        csv[name] = out.read_bytes()
+        assert not list(tmp_path.glob("*.part"))
+    assert said["serial"] == said["own"] and len(said["own"]) == 1
+    assert "FMU 'controller'" in said["own"][0] and "t = 4.192 s" in said["own"][0]
+    assert csv["serial"] == csv["own"]
+    assert csv["own"].splitlines()[-1].split(b",")[0] == b"4.192"  # the last good point
 
 
 def test_threads_where_the_step_cannot_be_made_in_c_are_refused(system, tmp_path):
@@ -239,119 +253,38 @@ def test_the_choice_of_interpreters_of_their_own():
     assert predicted_step(many, greedy, 2) < predicted_step(many, set(), 2)
 
 
-def test_the_run_reviews_its_choice():
-    """``InterpreterChoice``: the first choice after the warm-up, a choice measured slower than one
-    tried before is undone, costs whose shares have changed make the choice again, and the steps
-    just after a move (new interpreters warming up) are not measured."""
-    from ftq_fmu.cosim.stepper import CALIBRATION_STEPS, REVIEW_STEPS, WARMUP_STEPS, InterpreterChoice
+def test_the_interpreters_of_their_own_are_decided_once_from_the_step_costs(tmp_path):
+    """``decide_isolated``, before the FMUs are instantiated: from the host's step costs where they
+    cover every FMU (the project's, ``fmu.catalog.STEP_COSTS``: the reference and the controller,
+    the fastest fixed choice measured on system.ssp), else every FMU that can have one, at most
+    ``OWN_LIMIT`` in the system's order; none on one thread or where no FMU can have one."""
+    from types import SimpleNamespace
 
-    free = lambda own: 0.0  # noqa: E731
-    hold = {"ref": 10e-6, "plant": 23e-6, "diff": 33e-6, "ctrl": 15e-6}  # the controller in its hover hold
-    after = {**hold, "ctrl": 34e-6}
+    from ftq_fmu.cosim.stepper import BY_STEP_COSTS, OWN_LIMIT, decide_isolated
+    from ftq_fmu.fmu.catalog import STEP_COSTS
 
-    def reviews(c, windows, to_start=free):
-        """[(step, choice or None)] of the reviews with these (costs, wall per step) windows; a
-        settling review (after the start or a move) measures nothing and is given 1 s a step."""
-        k, out, own = c.next_review(0), [], set()
-        for costs, wall in windows:
-            while c.settling:
-                assert c.review(k, own, costs, 1.0, to_start) is None
-                k = c.next_review(k)
-            out.append((k, c.review(k, own, costs, wall, to_start)))
-            own = own if out[-1][1] is None else out[-1][1]  # the move the run makes
-            k = c.next_review(k)
+    def sims(identifiers, able=True):
+        out = {}
+        for name, identifier in identifiers.items():
+            folder = tmp_path / name
+            (folder / "binaries" / "linux64").mkdir(parents=True, exist_ok=True)
+            if able:
+                (folder / "binaries" / "linux64" / "libftq_namespace.so").touch()
+            md = SimpleNamespace(coSimulation=SimpleNamespace(modelIdentifier=identifier))
+            out[name] = SimpleNamespace(name=name, unzip_dir=str(folder), md=md)
         return out
 
-    c = InterpreterChoice(set(hold), 2, 40_000)
-    assert c.next_review(0) == WARMUP_STEPS and c.next_review(WARMUP_STEPS) == CALIBRATION_STEPS
-    slow = {n: 2 * v for n, v in hold.items()}  # the machine slows down: every FMU alike
-    windows = [(hold, 81e-6), (hold, 50e-6), (hold, 52e-6), (hold, 70e-6), (slow, 100e-6), (slow, 100e-6)]
-    windows += [(after, 80e-6), (after, 80e-6), (after, 60e-6)]
-    got = reviews(c, windows)
-    assert got[0] == (CALIBRATION_STEPS, {"plant", "ctrl"})  # max(43, 38 x 1.24) against 81
-    after_move = CALIBRATION_STEPS + WARMUP_STEPS  # the settling window after the move
-    assert got[1] == (after_move + REVIEW_STEPS, None) and got[2][1] is None  # measured as predicted
-    assert [own for _, own in got[3:6]] == [None] * 3  # slower, but the costs' shares are the same
-    assert got[6][1] is None  # the controller's share 19 % -> 34 % ...
-    again = got[7][1]  # ... twice: the costs changed, the choice is made again
-    assert again == {"ctrl", "ref"}  # max(56, 44 x 1.24) against max(43, 57 x 1.24)
-    assert got[8][1] is None
-    # a choice that measures slower than the one before it (twice) is undone (its instances were kept)
-    c = InterpreterChoice(set(hold), 2, 40_000)
-    got = reviews(c, [(hold, 81e-6), (hold, 95e-6), (hold, 95e-6), (hold, 80e-6), (hold, 80e-6)])
-    assert [own for _, own in got] == [{"plant", "ctrl"}, None, set(), None, None]  # and it is not tried again
-    assert c.next_review(2200) == 2200 + REVIEW_STEPS and c.next_review(39_500) == -1
-    # a run resumed from a checkpoint at step 5000 settles and measures from there
-    c = InterpreterChoice(set(hold), 2, 40_000)
-    k = c.next_review(5000)
-    assert k == 5000 + WARMUP_STEPS and c.review(k, set(), hold, 1.0, free) is None and c.costs == {}
-    assert c.next_review(k) == 5000 + CALIBRATION_STEPS
-    assert c.review(5200, set(), hold, 81e-6, free) == {"plant", "ctrl"} and c.costs == hold  # measured
-    # a move must pay back twice what starting its interpreters costs over the steps left
-    c = InterpreterChoice(set(hold), 2, 1000)
-    assert reviews(c, [(hold, 81e-6)], lambda own: 0.02) == [(CALIBRATION_STEPS, None)]  # 800 x 34 us < 0.04 s
-
-
-def test_moves_between_interpreters_during_a_run_keep_the_results(system):
-    """The choice of interpreters changes during a run (``Execution.move``): FMUs move into
-    interpreters of their own, back into the host's (into the instance they left), and into one
-    they had before; every moved FMU steps under the lock it was moved to, and the recorded
-    outputs are the serial run's, bit for bit."""
-    code = f"""
-import numpy as np, ftq_fmu
-from ftq_fmu.cosim.algorithm import JacobiAlgorithm
-PLAN = {{200: {{"differentiator", "reference"}}, 400: {{"controller"}}, 600: {{"differentiator"}}, 800: set()}}
-
-class Planned(JacobiAlgorithm):
-    seen = []
-
-    def review(self, k, to_start, per_step):
-        super().review(k, to_start, per_step)
-        self.review_at = min((s for s in PLAN if s > k), default=-1)
-        if k not in PLAN:  # the warm-up's end
-            return None
-        locks = dict(zip([s.name for s in self.native.sims], self.native.locks))
-        self.seen.append((k, sorted(n for n, lock in locks.items() if lock), to_start(PLAN[k])))
-        return PLAN[k]
-
-serial = ftq_fmu.run({str(system)!r}, build=False, stop=1.0, variables="all")
-alg = Planned(threads=2)
-res = ftq_fmu.run({str(system)!r}, build=False, stop=1.0, variables="all", algorithm=alg)
-assert np.array_equal(res.results.data, serial.results.data)
-print(([(k, own, round(cost, 3) > 0) for k, own, cost in alg.seen], alg.moves, res.own_interpreters))
-"""
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    seen, moves, own = eval(proc.stdout.strip().splitlines()[-1])  # noqa: S307 - our own output
-    assert seen == [
-        (200, [], True),  # two interpreters to start
-        (400, ["differentiator", "reference"], True),  # the controller's is new
-        (600, ["controller"], False),  # the differentiator's is set aside: no cost
-        (800, ["differentiator"], False),  # back to the host's: no interpreter to start
-    ]
-    assert moves == [(0.2, ["differentiator", "reference"]), (0.4, ["controller"]), (0.6, ["differentiator"])] + [
-        (0.8, [])
-    ]
-    assert own is None
-
-
-def test_a_move_is_made_where_it_pays():
-    from ftq_fmu.cosim.stepper import predicted_step, worth_moving
-
-    costs = {"a": 10e-6, "b": 30e-6, "c": 30e-6, "d": 30e-6}
-    free = lambda own: 0.0  # noqa: E731
-    best = worth_moving(costs, set(costs), set(), 2, 40_000, free)
-    assert best is not None and predicted_step(costs, best, 2) < 0.9 * predicted_step(costs, set(), 2)
-    assert worth_moving(costs, set(costs), best, 2, 40_000, free) is None  # the best already
-    # the saving over the steps left is 2 x what starting the interpreters costs, or no move
-    saved = (predicted_step(costs, set(), 2) - predicted_step(costs, best, 2)) * 1000
-    assert worth_moving(costs, set(costs), set(), 2, 1000, lambda own: saved / 2 * 1.01) is None
-    assert worth_moving(costs, set(costs), set(), 2, 1000, lambda own: saved / 2 * 0.99) == best
-    # a change that predicts less than MOVE_GAIN is not made, however long the run
-    near = {"a": 30e-6, "b": 30e-6}
-    assert worth_moving(near, {"a"}, set(), 2, 10**9, free) == {"a"}  # max(30, 31.8) against 60
-    assert worth_moving({"a": 30e-6, "b": 33e-6}, {"a", "b"}, {"a"}, 2, 10**9, free) is None
-    assert worth_moving(costs, set(costs), set(), 1, 10**9, free) is None  # one thread: no move
+    system = {"reference": "FtqReference", "plant": "FtqPlant", "differentiator": "FtqDifferentiator"}
+    system["controller"] = "FtqController"
+    assert decide_isolated(sims(system), 2, STEP_COSTS) == ({"reference", "controller"}, BY_STEP_COSTS)
+    pid = {"reference": "FtqReference", "plant": "FtqPlant", "controller": "FtqPid"}
+    assert decide_isolated(sims(pid), 2, STEP_COSTS) == ({"plant"}, BY_STEP_COSTS)  # max(32 x 1.06, 35) us
+    other = {**system, "extra": "Other"}  # a cost unknown: every FMU that can
+    assert decide_isolated(sims(other), 2, STEP_COSTS)[0] == set(other)
+    many = {f"c{k}": "Other" for k in range(12)}
+    assert decide_isolated(sims(many), 2, None)[0] == {f"c{k}" for k in range(OWN_LIMIT)}
+    assert decide_isolated(sims(system), 1, STEP_COSTS)[0] == set()
+    assert decide_isolated(sims({"a": "A"}, able=False), 2, None)[0] == set()
 
 
 def test_the_worker_threads_are_kept_for_the_next_run(system):

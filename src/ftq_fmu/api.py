@@ -19,7 +19,7 @@ from .core.channels import CHANNELS
 from .core.channels import NAMES as CHANNEL_NAMES
 from .cosim.algorithm import make_algorithm
 from .cosim.run import CosimResult, open_model, run_system, scheduled
-from .fmu.catalog import SPECS
+from .fmu.catalog import SPECS, STEP_COSTS
 from .metrics import MetricsAccumulator, RunMetrics
 from .outputs import OutputFile
 from .systems import ensure_system
@@ -114,7 +114,8 @@ def run(ssp: str | Path = "system.ssp", *, build: bool = True, keep_results: boo
     ``parameters`` (``component.variable`` or a system input, applied after the SSV bindings),
     ``output`` (CSV, also written when the run fails, up to the failure), ``variables`` (default:
     what the summary and the run figure need, ``default_columns``; ``"all"``: every output),
-    ``threads`` (step components at once where their FMUs allow: ``cosim.stepper``),
+    ``threads`` (step components at once where their FMUs allow: ``cosim.stepper``; which get
+    interpreters of their own is chosen from ``step_costs``, default ``fmu.catalog.STEP_COSTS``),
     ``decimation``, ``scenario``, ``overrides``, ``progress``, ``strict_inputs``,
     ``override_connections``.  ``build`` (re)builds this project's own archives and FMUs when
     missing or stale.  ``keep_results=False`` keeps no time series in memory (``results`` is None;
@@ -123,6 +124,7 @@ def run(ssp: str | Path = "system.ssp", *, build: bool = True, keep_results: boo
     failing run's partial results are in ``exc.partial`` (a ``TimeSeries``).
     """
     ssp = Path(ssp)
+    kwargs.setdefault("step_costs", STEP_COSTS)  # what threads choose interpreters of their own from
     if isinstance(kwargs.get("algorithm"), str):  # a bad name is an OptionError before anything is built
         make_algorithm(kwargs["algorithm"], kwargs.get("threads", 1))
     output = kwargs.get("output")

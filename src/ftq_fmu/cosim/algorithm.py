@@ -121,19 +121,17 @@ class FixedStepAlgorithm:
 class JacobiAlgorithm(FixedStepAlgorithm):
     name = "jacobi"
 
-    def __init__(self, threads: int = 1, native: bool = True, isolate=None) -> None:
+    def __init__(self, threads: int = 1, native: bool = True, isolate=None, step_costs=None) -> None:
         if not (isinstance(threads, int) and threads >= 1):
             raise OptionError(f"threads must be a whole number >= 1, not {threads!r}")
         self.threads = threads
-        #: the components the user gives interpreters of their own (None: the run chooses, ``review``)
+        #: the components the user gives interpreters of their own (None: ``stepper.decide_isolated``)
         self.isolate = isolate
-        #: the components whose FMUs have interpreters of their own now
+        #: {model identifier: seconds per step} the host knows of its FMUs (``stepper.decide_isolated``)
+        self.step_costs = step_costs
+        #: the components whose FMUs have interpreters of their own in this run, and why
         self.own: set[str] = set()
-        #: the step at which the choice is next reviewed (-1: never; ``review``)
-        self.review_at = -1
-        #: (time, the components with interpreters of their own from then on) of each change of the choice
-        self.moves: list[tuple[float, list[str]]] = []
-        self._choice = None  # the run's ``stepper.InterpreterChoice`` where it chooses
+        self.own_reason = ""
         self.native_wanted = native
         self.native = None
         #: why the step is made from Python (None: from C); set by ``setup``
@@ -155,48 +153,26 @@ class JacobiAlgorithm(FixedStepAlgorithm):
             links = self.all.real_copies() if manipulate is no_manipulation else None
             self.native_links = links is not None
             self.native = NativeStepper(list(simulators.values()), self.threads, stores["Real"], links)
-            if self.review_at >= 0:
-                self.native.time_units()  # the costs ``review`` chooses from
         elif self.threads > 1:
             raise OptionError(f"stepping on {self.threads} threads needs the native step: {self.native_unused}")
 
     def own_interpreters(self, execution) -> set[str]:
-        """The components whose FMUs are asked for an interpreter of their own when they are first
-        instantiated: none on one thread; ``isolate`` where it was given; else none yet: the run
-        starts with every FMU in the host's interpreter, and ``review`` chooses from the measured
-        step costs after ``CALIBRATION_STEPS`` steps and again every ``REVIEW_STEPS``."""
+        """The components whose FMUs are asked for an interpreter of their own when they are
+        instantiated, decided once for the run: none on one thread; ``isolate`` where it was given;
+        else ``stepper.decide_isolated`` (from ``step_costs``, else every FMU that can have one)."""
         names = list(execution.simulators)
-        self.own, self.moves, self._choice, self.review_at = set(), [], None, -1  # a new run
         if self.threads == 1:
-            return set()
-        if self.isolate is not None:
+            self.own, self.own_reason = set(), ""
+        elif self.isolate is not None:
             unknown = sorted(set(self.isolate) - set(names))
             if unknown:
                 raise OptionError(f"no component {unknown} to give an interpreter of its own; components: {names}")
-            self.own = set(self.isolate)
-            return set(self.own)
-        from .stepper import InterpreterChoice, can_isolate
+            self.own, self.own_reason = set(self.isolate), "as asked"
+        else:
+            from .stepper import decide_isolated
 
-        able = {name for name, sim in execution.simulators.items() if can_isolate(sim)}
-        if able:
-            self._choice = InterpreterChoice(able, self.threads, execution.n_steps)
-            self.review_at = self._choice.next_review(getattr(execution.resume_from, "step", 0))
-        return set()
-
-    def review(self, k: int, to_start, per_step: float) -> set[str] | None:
-        """At step ``k`` (``review_at``): the components to have interpreters of their own from now on,
-        where a change pays (``stepper.InterpreterChoice``, from the window's step costs and its wall
-        time ``per_step``; ``to_start(s)``: what starting the interpreters set ``s`` lacks would cost,
-        s), else None."""
-        own = self._choice.review(k, self.own, self.native.window_costs(), per_step, to_start)
-        self.review_at = self._choice.next_review(k)
-        return own
-
-    @property
-    def costs(self) -> dict[str, float]:
-        """The step costs of the choice's last measured window ({component: s per step}, as in the
-        host's interpreter); {} where the run does not choose or has measured none."""
-        return self._choice.costs if self._choice is not None else {}
+            self.own, self.own_reason = decide_isolated(execution.simulators, self.threads, self.step_costs)
+        return set(self.own)
 
     @property
     def parallel(self) -> bool:
@@ -213,18 +189,12 @@ class JacobiAlgorithm(FixedStepAlgorithm):
         refused = [m for sim in self.native.sims for m in sim.log if "no interpreter of its own" in m]
         if self.own and refused:  # glibc's link namespaces ran out, say
             return f"{self.threads} threads change nothing here: {refused[0].split('] ', 1)[-1]}"
-        if self._choice is not None and not self.costs and not self.own:
-            from .stepper import CALIBRATION_STEPS
+        from .stepper import BY_STEP_COSTS
 
+        if not self.own and self.own_reason == BY_STEP_COSTS:
             return (
-                f"{self.threads} threads change nothing here: the run has no more than the {CALIBRATION_STEPS} "
-                "steps whose costs choose which FMUs get interpreters of their own"
-            )
-        if self.costs and not self.own:
-            costs = ", ".join(f"{n} {c * 1e6:.0f} us" for n, c in self.costs.items())
-            return (
-                f"{self.threads} threads would not pay here: by the measured step costs ({costs}) no FMU is "
-                "given an interpreter of its own"
+                f"{self.threads} threads would not pay here: by the FMUs' step costs no FMU is given an "
+                "interpreter of its own"
             )
         return (
             f"{self.threads} threads change nothing here: every FMU steps under one lock (the host's Python "

@@ -113,16 +113,16 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
         type=int,
         default=1,
         metavar="N",
-        help="step components at once on N threads (Jacobi) where their FMUs do not share a lock: this "
-        "project's self-contained FMUs are then moved into interpreters of their own, during the run, where "
-        "the measured step costs say it pays (default 1)",
+        help="step components at once on N threads (Jacobi) where their FMUs do not share a lock: "
+        "self-contained FMUs that can start an interpreter of their own are given one before the run, "
+        "chosen from their step costs where those are known (default 1)",
     )
     ap.add_argument(
         "--own-interpreter",
         action="append",
         metavar="COMP",
         help="with --threads: give this component's FMU an interpreter of its own (repeatable; instead of "
-        "the choice from measured costs)",
+        "the choice from the FMUs' step costs, or of every FMU that can have one)",
     )
     ap.add_argument(
         "--parameter-set",
@@ -300,9 +300,6 @@ def _run_main(argv, host: Host) -> int:
             say(f"stepped on {len(by_lane)} threads: {lanes} (*: an interpreter of its own)")
         elif res.lanes:
             print(f"warning: {res.lanes}", file=sys.stderr)
-        if res.moves:  # also where the run went back to one lane (a move measured slower)
-            changes = "; ".join(f"t = {t:g} s: {', '.join(own) or 'none'}" for t, own in res.moves)
-            say(f"interpreters of their own, as the measured step costs chose: {changes}")
         if res.stopped_by:
             say(f"stopped at t = {res.end_time:.9g} s: FMU '{res.stopped_by}' asked to terminate the simulation")
         for line in host.summary(res):

@@ -11,9 +11,9 @@ Life of a run (``Execution.run``), after libcosim's ``execution``:
    every communication point through a narrow ``View`` (time and the last step size);
    manipulators change inputs before they are set.  An FMU that asks to terminate ends the run
    cleanly at the time it reached (``stopped_by``).  With ``checkpoint`` the run's state is written
-   every so often; with ``resume`` it starts from such a state (``checkpoint.py``).  On threads the
-   algorithm reviews which FMUs have interpreters of their own, and ``move`` carries FMUs between
-   the host's interpreter and theirs between two steps.
+   every so often; with ``resume`` it starts from such a state (``checkpoint.py``).  On threads,
+   which FMUs have interpreters of their own is decided before they are instantiated and kept
+   (``algorithm.JacobiAlgorithm.own_interpreters``).
 4. **close** - always: ``terminate``/``freeInstance`` where the FMI state allows it, temporary
    folders removed.  A failure keeps what the observers recorded up to the last good step.
 """
@@ -192,9 +192,6 @@ class Execution:
         self.stepping_time = 0.0  # the wall time of the run after its initialisation, s
         self.stopped_by: Terminated | None = None
         self.view = View(self)
-        # instances set aside by ``move`` ({(component, own interpreter asked for): Simulator}), to take back
-        self._parked: dict[tuple[str, bool], Simulator] = {}
-        self._move_cost: float | None = None  # s per interpreter started by a move, as measured
         if getattr(self.algorithm, "threads", 1) > 1:
             fmu_cache = None  # an FMU given an interpreter of its own needs a copy of its own
         try:
@@ -288,56 +285,6 @@ class Execution:
         values.update(self.wiring.component_values[sim.name])
         sim.set_values(values, self.t0)
 
-    # -- moves between interpreters --------------------------------------------------------------
-    def move(self, own: set[str], t: float) -> None:
-        """From the communication point t on, the components in ``own`` step in FMUs with interpreters of
-        their own and the others in the host's: each component that changes hands its state
-        (``fmi2GetFMUstate``/``fmi2SerializeFMUstate``) to an instance of its FMU on the other side -
-        the one it left there before, else a new one (``Simulator.copy``, instantiated and initialised
-        as at the start) - and the one it leaves is set aside, not freed.  The stores are
-        untouched, so the run goes on as if nothing had happened: bit for bit, with FMUs whose state
-        is whole (this project's).  The algorithm is set up again over the new instances."""
-        started, wall = 0, _time.perf_counter()
-        current = set(self.algorithm.own)
-        for name in [n for n in self.simulators if (n in own) != (n in current)]:
-            old = self.simulators[name]
-            state = old.serialized_state(t)
-            sim = self._parked.pop((name, name in own), None)
-            self._parked[(name, name not in own)] = old  # closed with the run (close twice is a no-op)
-            if sim is None:
-                sim = old.copy()
-                self._instantiate(sim, name in own)
-                self._enter_initialization(sim)
-                sim.exit_initialization_mode(self.t0)
-                started += 1
-            else:
-                sim.route_logs()
-            self.simulators[name] = sim
-            sim.restore_serialized_state(state, t)
-        self.algorithm.close()
-        self.algorithm.own = set(own)
-        self.algorithm.setup(self.simulators, self.wiring, self.stores, self._manipulate, self.t0, self.h, self.n_steps)
-        if started:
-            self._move_cost = (_time.perf_counter() - wall) / started
-
-    def _to_start(self, own: set[str]) -> float:
-        """What ``move(own)`` would spend starting interpreters, s: one for each component in ``own``
-        that has none set aside, at the cost measured by this run's last move (else ``MOVE_COST``)."""
-        from .stepper import MOVE_COST
-
-        current = set(self.algorithm.own)
-        new = [n for n in own if n not in current and (n, True) not in self._parked]
-        return len(new) * (MOVE_COST if self._move_cost is None else self._move_cost)
-
-    def _review(self, k: int, t: float) -> None:
-        now = _time.perf_counter()
-        last_k, last_wall = self._window
-        own = self.algorithm.review(k, self._to_start, (now - last_wall) / max(1, k - last_k))
-        if own is not None:
-            self.move(own, t)
-            self.algorithm.moves.append((t, sorted(own)))
-        self._window = (k, _time.perf_counter())
-
     # -- run -----------------------------------------------------------------------------------
     def run(self):
         """Initialise, step to the stop time (or a terminate request), return ``self``."""
@@ -364,9 +311,6 @@ class Execution:
             for ob in observers:
                 ob.start(view)
             h, t0, first = self.h, self.t0, k
-            review = getattr(algorithm, "review_at", -1)  # the step at which the algorithm reviews its choice
-            review = review if review >= 0 else math.inf
-            self._window = (k, _time.perf_counter())  # (step, wall clock) where the review window began
             while True:
                 t = t0 + k * h
                 self.time = t
@@ -378,9 +322,6 @@ class Execution:
                     interrupts.check(t)
                 if self.checkpoint_path is not None and k > first and k % self.checkpoint_steps == 0:
                     self.write_checkpoint(k, t)
-                if k >= review:
-                    self._review(k, t)
-                    review = algorithm.review_at if algorithm.review_at >= 0 else math.inf
                 try:
                     taken = algorithm.do_step(t)
                 except Terminated as stop:
@@ -422,9 +363,8 @@ class Execution:
         close_algorithm = getattr(self.algorithm, "close", None)
         if close_algorithm is not None:
             close_algorithm()
-        for sim in [*self.simulators.values(), *self._parked.values()]:
+        for sim in self.simulators.values():
             sim.close()
-        self._parked.clear()
 
     def __enter__(self):
         return self

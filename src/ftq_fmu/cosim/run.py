@@ -41,11 +41,8 @@ class CosimResult:
     #: stepping on threads: {component: lane} where components stepped at once, else why not (a
     #: sentence); None for a run on one thread
     lanes: dict[str, int] | str | None = None
-    #: stepping on threads: the components whose FMUs had interpreters of their own at the end
+    #: stepping on threads: the components whose FMUs had interpreters of their own
     own_interpreters: list[str] | None = None
-    #: stepping on threads with the master's choice: (time, the components with interpreters of
-    #: their own from then on) of each change of the choice
-    moves: list[tuple[float, list[str]]] | None = None
 
     def __getitem__(self, name: str):
         return self.results[name]
@@ -159,6 +156,7 @@ def run_system(
     algorithm: str = "jacobi",
     threads: int = 1,
     own_interpreters: list[str] | None = None,
+    step_costs: dict[str, float] | None = None,
     parameters: dict | None = None,
     output: str | Path | None = None,
     variables: list[str] | None = None,
@@ -188,7 +186,8 @@ def run_system(
     consumers' accumulators); ``algorithm``: a name of
     ``algorithm.ALGORITHMS`` or an algorithm object; ``threads`` > 1 (with a name): components step
     on that many threads where their FMUs allow it (``stepper.py``), ``own_interpreters`` naming the
-    components whose FMUs get interpreters of their own (default: chosen from measured costs)."""
+    components whose FMUs get interpreters of their own (default: ``stepper.decide_isolated``, from
+    ``step_costs``, {model identifier: seconds per step}, where it covers every FMU)."""
     from .algorithm import make_algorithm
     from .checkpoint import Checkpoint
 
@@ -196,6 +195,8 @@ def run_system(
         algorithm = make_algorithm(algorithm, threads)
         if own_interpreters is not None:
             algorithm.isolate = set(own_interpreters)
+        if step_costs is not None and hasattr(algorithm, "step_costs"):
+            algorithm.step_costs = dict(step_costs)
 
     resume = Checkpoint.read(resume) if resume is not None and not isinstance(resume, Checkpoint) else resume
     reserved = output if isinstance(output, OutputFile) or output is None else OutputFile(output, "CSV output")
@@ -245,7 +246,6 @@ def run_system(
         recorder.columns,
         getattr(ex.algorithm, "lanes", None),
         sorted(getattr(ex.algorithm, "own", None) or []) or None,
-        list(getattr(ex.algorithm, "moves", None) or []) or None,
     )
 
 

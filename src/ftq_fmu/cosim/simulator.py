@@ -83,9 +83,7 @@ _libc.free.argtypes = [ctypes.c_void_p]
 class Simulator:
     """An FMI 2.0 co-simulation FMU instance named after its SSP component."""
 
-    def __init__(
-        self, name: str, fmu_path: Path, source_label: str, cache: FmuCache | None = None, extracted=None
-    ) -> None:
+    def __init__(self, name: str, fmu_path: Path, source_label: str, cache: FmuCache | None = None) -> None:
         self.name = name
         self.fmu_path = Path(fmu_path)
         self.source_label = source_label
@@ -97,9 +95,7 @@ class Simulator:
         self.errored = False
         self.time: float | None = None
         self.cache = cache
-        if extracted is not None:  # (a folder of its own, the model description): ``copy``
-            self.unzip_dir, self.md = extracted
-        elif cache is not None:
+        if cache is not None:
             self.unzip_dir, self.md = cache.get(self.fmu_path, name, source_label)
         else:
             self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"ftq_fmu_{_folder_word(name)}_"))
@@ -111,30 +107,6 @@ class Simulator:
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.quirks = quirks_for(self.md)
 
-    def copy(self) -> Simulator:
-        """Another, uninstantiated instance of this component's FMU, in a folder of its own made from
-        this one's (not extracted again): ``binaries/`` copied - the loader would hand back this
-        instance's library for the same file - and the rest hard-linked (copied where it cannot be)."""
-
-        def link(src, dst):
-            try:
-                os.link(src, dst)
-            except OSError:
-                shutil.copy2(src, dst)
-
-        src = Path(self.unzip_dir)
-        dest = Path(tempfile.mkdtemp(prefix=f"ftq_fmu_{_folder_word(self.name)}_"))
-        try:
-            top = lambda folder, names: ["binaries"] if Path(folder) == src else []  # noqa: E731
-            shutil.copytree(src, dest, dirs_exist_ok=True, copy_function=link, ignore=top)
-            if (src / "binaries").is_dir():
-                shutil.copytree(src / "binaries", dest / "binaries")
-        except BaseException:
-            shutil.rmtree(dest, ignore_errors=True)
-            raise
-        return type(self)(self.name, self.fmu_path, self.source_label, extracted=(dest, self.md))
-
-    # -- lifecycle -----------------------------------------------------------------------------
     def _record(self, status: int, message: bytes | None) -> None:
         _LOGGED[0] += 1
         text = message.decode("utf-8", "replace") if message else ""

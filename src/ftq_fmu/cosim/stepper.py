@@ -24,7 +24,6 @@ from __future__ import annotations
 import ctypes
 import itertools
 import threading
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from .simulator import _LOGGED, Simulator, Terminated
@@ -105,17 +104,6 @@ def _library(kind: type[ctypes.CDLL]):
     return _LIBRARIES[kind.__name__]
 
 
-#: steps at the start of a run whose costs are not used (the first steps are slow: caches, imports)
-WARMUP_STEPS = 100
-#: steps of the run (serial, every FMU in the host's interpreter) after which the measured costs
-#: make the first choice of which FMUs get interpreters of their own
-CALIBRATION_STEPS = 200
-#: after the first choice, each window of this many steps reviews it
-REVIEW_STEPS = 1000
-#: a choice is made again from the costs where some FMU's share of the step's cost has moved by this
-#: much since the choice's first window (the controller's share goes from ~19 % to ~34 % when its
-#: hover hold ends at T_max); shares, not times: a machine that slows down slows every FMU alike
-REVIEW_SHIFT = 0.1
 #: with n FMUs in interpreters of their own each costs 1 + n^2 x this more per step than in the host's
 #: (each interpreter is another copy of libpython's code and data in the caches; measured on
 #: system.ssp and its 8-FMU copies: 2 interpreters at most ~1.27x, 3 ~1.7x, 4 ~1.9x)
@@ -123,12 +111,6 @@ ISOLATION_SQUARE = 0.06
 #: at most this many FMUs are given interpreters of their own in one run: glibc's static TLS has room
 #: for about 10 more link namespaces in a process started without GLIBC_TUNABLES=glibc.rtld.nns=16
 OWN_LIMIT = 10
-#: the time to give one FMU an interpreter of its own during a run (a folder of its own, start its
-#: interpreter, initialise it, set its state), s: the estimate until a run has measured its own
-#: (0.08 s measured here for system.ssp's FMUs)
-MOVE_COST = 0.1
-#: a new choice must predict (or a choice tried before must have measured) a step this much shorter
-MOVE_GAIN = 0.1
 
 
 def isolation_cost(n: int) -> float:
@@ -181,109 +163,28 @@ def choose_isolated(costs: dict[str, float], able: set[str], threads: int) -> se
     return set(min(subsets, key=lambda c: (predicted_step(costs, c, threads), len(c))))
 
 
-def worth_moving(
-    costs: dict[str, float], able: set[str], current: set[str], threads: int, remaining: int, to_start
-) -> set[str] | None:
-    """The FMUs to have interpreters of their own from now on, where a change pays (else None):
-    ``choose_isolated``'s set, if it predicts a step ``MOVE_GAIN`` shorter than ``current``'s and
-    the time saved over the ``remaining`` steps is twice the move's, ``to_start(new)`` s (the
-    interpreters it must start; an FMU that had one before gets it back for the cost of its state):
-    the costs measured on lanes predict the step within ~10 % only."""
-    best = choose_isolated(costs, able, threads)
-    if best == current:
-        return None
-    now, then = predicted_step(costs, current, threads), predicted_step(costs, best, threads)
-    if then > (1 - MOVE_GAIN) * now or (now - then) * remaining <= 2 * to_start(best):
-        return None
-    return best
+#: ``decide_isolated``'s reason where the host's step costs chose
+BY_STEP_COSTS = "by the FMUs' step costs"
 
 
-@dataclass
-class InterpreterChoice:
-    """Which FMUs step in interpreters of their own, chosen during a run (``review`` at each window's end).
+def decide_isolated(
+    sims: dict[str, Simulator], threads: int, step_costs: dict[str, float] | None
+) -> tuple[set[str], str]:
+    """Which components' FMUs get interpreters of their own for a run on ``threads`` lanes, decided
+    once, before they are instantiated, and why (a few words for the run's report).
 
-    The first choice comes from the costs of the serial steps ``WARMUP_STEPS`` to ``CALIBRATION_STEPS``
-    (``worth_moving``).  Then each window of ``REVIEW_STEPS`` steps (after ``WARMUP_STEPS`` of
-    settling after a move) is measured (its wall time per step over the serial step its costs add
-    up to), and a choice tried before that measured ``MOVE_GAIN`` faster is taken back (a prediction
-    can be wrong: more interpreters cost more each); where some FMU's share of the cost has moved by
-    ``REVIEW_SHIFT`` since the choice's first window, the costs have changed, and the choice is made
-    again from the window's costs (the older measurements are forgotten).  Either needs two windows
-    in a row that ask for it: one may be noise."""
-
-    able: set[str]
-    threads: int
-    n_steps: int
-    #: the step costs of the last measured window ({component: s per step}, as in the host's interpreter)
-    costs: dict[str, float] = field(default_factory=dict)
-    #: each choice's wall time per step over the serial step its costs add up to, in its last window
-    tried: dict[frozenset, float] = field(default_factory=dict)
-    profile: dict[str, float] | None = None  # each FMU's share of the cost in the choice's first window
-    pending: str | None = None  # what the last window asked for ("change", "back"): done if this one asks too
-
-    settling: bool = True  # the steps since the start or the last move are not measured
-
-    def next_review(self, k: int) -> int:
-        """The step of the review after the one at ``k`` (-1: none): ``WARMUP_STEPS`` after the start
-        (or a resumed start) and after a move (new interpreters, caches), then the first measured
-        window (to ``CALIBRATION_STEPS`` from the start), then every ``REVIEW_STEPS``."""
-        if self.settling:
-            nxt = k + WARMUP_STEPS
-        else:
-            nxt = k + (REVIEW_STEPS if self.tried else CALIBRATION_STEPS - WARMUP_STEPS)
-        return nxt if nxt < self.n_steps else -1
-
-    def review(self, k: int, own: set[str], costs: dict[str, float], per_step: float, to_start) -> set[str] | None:
-        """The choice from step ``k`` on, if it changes (else None): ``own`` the FMUs with interpreters
-        of their own now, ``costs`` the window's s per step per FMU (as in the host's interpreter),
-        ``per_step`` its wall time per step."""
-        if self.settling:
-            self.settling = False
-            return None  # the warm-up: not a window to measure
-        self.costs = costs
-        current = frozenset(own)
-        remaining = self.n_steps - k
-        asks = None  # what this window asks for: made again from its costs ("change"), or a tried one back
-        total = sum(costs.values()) or 1.0
-        shares = {name: c / total for name, c in costs.items()}
-        if self.profile is None:
-            self.profile = shares
-        elif max(abs(shares[n] - self.profile.get(n, 0.0)) for n in shares) > REVIEW_SHIFT:
-            asks = "change"
-        # each choice is judged by its wall time per unit of the work it steps (the serial step the
-        # costs add up to): a machine that slows down slows both alike
-        ratio = per_step / total
-        if asks is None:
-            self.tried[current] = ratio
-            best = min(self.tried, key=self.tried.get)
-            if best != current and self.tried[best] < (1 - MOVE_GAIN) * ratio:
-                if (ratio - self.tried[best]) * total * remaining > 2 * to_start(set(best)):
-                    asks = "back"
-        # one window that asks may be noise (this machine's windows vary by 10-50 %): two in a row act
-        confirmed, self.pending = asks is not None and asks == self.pending, asks
-        if asks is not None and not confirmed:
-            return None
-        self.pending = None
-        if asks == "change":
-            self.tried = {current: ratio}  # another phase of the run: what was measured before says little
-            self.profile = shares
-            return self._move(self._predicted(own, costs, remaining, to_start))
-        if asks == "back":
-            return self._move(set(best))
-        if len(self.tried) == 1 and not own:  # the first choice (serial still, while no move pays)
-            return self._move(self._predicted(own, costs, remaining, to_start))
-        return None
-
-    def _predicted(self, own, costs, remaining: int, to_start) -> set[str] | None:
-        new = worth_moving(costs, self.able, set(own), self.threads, remaining, to_start)
-        if new is not None and frozenset(new) in self.tried:
-            return None  # measured in this phase already, and not faster
-        return new
-
-    def _move(self, new: set[str] | None) -> set[str] | None:
-        if new is not None:
-            self.profile, self.settling = None, True
-        return new
+    With ``step_costs`` ({model identifier: seconds per step}, what the host knows of its FMUs, e.g.
+    from a benchmark) covering every component: ``choose_isolated``'s set, the one with the
+    shortest predicted step.  Without: every FMU that can have one (``can_isolate``), at most
+    ``OWN_LIMIT``, in the system's order."""
+    able = [name for name, sim in sims.items() if can_isolate(sim)]
+    if threads < 2 or not able:
+        return set(), "none can have one" if threads > 1 else "one thread"
+    ids = {name: sim.md.coSimulation.modelIdentifier for name, sim in sims.items()}
+    if step_costs and all(i in step_costs for i in ids.values()):
+        costs = {name: float(step_costs[i]) for name, i in ids.items()}
+        return choose_isolated(costs, set(able), threads), BY_STEP_COSTS
+    return set(able[:OWN_LIMIT]), "every FMU that can have one"
 
 
 _IDLE_TEAMS: dict[int, list[int]] = {}
@@ -387,7 +288,6 @@ class NativeStepper:
         self._steps = 0
         self._spent = [0] * self.n  # ns per unit in this placement window
         self._total = [0] * self.n  # ns per unit since timing began (``step_costs``)
-        self._window = (0, [0] * self.n)  # (steps, totals) where the current review window began
         self._logs = [sim.log for sim in simulators]
         self._seen = [len(log) for log in self._logs]
         self._logged = -1
@@ -462,19 +362,6 @@ class NativeStepper:
     def step_costs(self) -> dict[str, float]:
         """{component: seconds per step in its FMU's calls} over the timed steps so far."""
         return {sim.name: ns * 1e-9 / max(1, self._steps) for sim, ns in zip(self.sims, self._total)}
-
-    def window_costs(self) -> dict[str, float]:
-        """{component: seconds per step in its FMU's calls} since the last call (or since timing
-        began), as in the host's interpreter: a unit in an interpreter of its own is counted
-        ``isolation_cost`` times cheaper; and the next window begins."""
-        steps, totals = self._window
-        n = max(1, self._steps - steps)
-        self._window = (self._steps, list(self._total))
-        factor = isolation_cost(sum(1 for lock in self.locks if lock))
-        return {
-            sim.name: (ns - before) * 1e-9 / n / (factor if lock else 1.0)
-            for sim, ns, before, lock in zip(self.sims, self._total, totals, self.locks)
-        }
 
     def _failure(self, t: float, h: float) -> Terminated | None:
         """The Python path's outcome of the statuses the units recorded."""

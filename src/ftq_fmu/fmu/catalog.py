@@ -23,6 +23,17 @@ from ..paths import SSP_DIR
 SLAVES = Path(__file__).resolve().parent / "slaves"
 PARAMETERS = SSP_DIR / "parameters"
 PAPER_SYSTEM = "system.ssd"  # the paper's system: its components' first sets are the FMUs' start values
+#: seconds per step of each of the project's FMUs (by model identifier), stepped serially in the
+#: host's interpreter: what a run on threads chooses interpreters of their own from
+#: (``cosim.stepper.decide_isolated``); measured on system.ssp and system_pid.ssp over 40 s
+#: (``benchmarks/parallel.py`` measures them again); their ratios are what matters
+STEP_COSTS = {
+    "FtqReference": 12e-6,
+    "FtqPlant": 28e-6,
+    "FtqDifferentiator": 37e-6,
+    "FtqController": 40e-6,
+    "FtqPid": 21e-6,
+}
 _SCRIPT_PREFIX, _SCRIPT_SUFFIX = "ftq_", "_slave.py"
 
 
