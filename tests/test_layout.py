@@ -2,6 +2,7 @@
 real name, the sweep engine knows no model, and ``core/`` is exactly what an FMU carries."""
 
 import ast
+import sys
 from pathlib import Path
 
 import pytest
@@ -24,12 +25,11 @@ def imports(path: Path) -> list[tuple[int, str]]:
     return out
 
 
-def test_the_core_imports_only_itself_and_numerics():
-    allowed = {"numpy", "scipy", "math", "operator", "dataclasses", "collections", "__future__"}
+def test_the_core_imports_only_itself_and_the_standard_library():
     for path in sorted((PKG / "core").glob("*.py")):
         for level, mod in imports(path):
             if level == 0:
-                assert mod.split(".")[0] in allowed, f"{path.name} imports {mod}"
+                assert mod.split(".")[0] in sys.stdlib_module_names, f"{path.name} imports {mod}"
             else:
                 assert level == 1, f"{path.name} reaches outside core/: {'.' * level}{mod}"
 

@@ -27,3 +27,15 @@ def test_under_noise_the_report_gives_the_floor_instead():
     text = m.settling_text("X")
     assert text.startswith("n/a: the estimation error does not stay below 0.001") and "floor after 7.65 s" in text
     assert 4e-3 < m.floor["X"] <= 5e-3  # the largest error after T_max + 5 s: the noise's amplitude
+
+
+def test_a_run_that_ends_before_the_tracking_window_says_so():
+    """A run that stops before T_max + 5 s has no tracking figures: the summary says why."""
+    ts = series(0.0)
+    short = TimeSeries(ts.columns, ts.data[ts.time <= 3.0])
+    lines = run_metrics(short).lines()
+    assert "tracking error: not measured: the run ends at t = 3 s, before its window starts" in lines[0]
+    assert "(T_max + 5 s = 7.65 s)" in lines[0]
+    assert run_metrics(ts).lines()[0].startswith("tracking error after t = 7.65 s")
+    untracked = TimeSeries(["time", "plant.X"], ts.data[:, :2])  # no reference recorded: nothing to say
+    assert not any(line.startswith("tracking error") for line in run_metrics(untracked).lines())

@@ -161,3 +161,18 @@ def test_the_hover_hold_follows_the_differentiators_t_max(archives):
         released = res.results.time[np.argmax(res["controller.holding"] == 0.0)]
         assert res["differentiator.T_max"][0] == pytest.approx(t_max, rel=1e-12)
         assert released == pytest.approx(t_max, abs=1.5e-3)
+
+
+def test_the_limits_print_as_people_read_them():
+    from ftq_fmu.ssp.archive import DEFAULT_LIMITS
+
+    shown = {name: DEFAULT_LIMITS.shown(name) for name in DEFAULT_LIMITS.names()}
+    assert shown == {
+        "extract_bytes": "1 GiB",
+        "entries": "10,000",
+        "ratio": "200",
+        "model_description_bytes": "32 MiB",
+        "variables": "100,000",
+    }
+    assert DEFAULT_LIMITS.with_text(["extract_bytes=512MiB"]).shown("extract_bytes") == "512 MiB"
+    assert DEFAULT_LIMITS.with_text(["extract_bytes=1000"]).shown("extract_bytes") == "1,000 bytes"

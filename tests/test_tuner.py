@@ -302,3 +302,21 @@ def test_the_multiplier_step_finds_the_exact_slice_margin(m):
     assert np.array_equal(x_s[0], x_d[0]) and x_s[0][-1] == pytest.approx(exact, rel=1e-6)
     with pytest.raises(ValueError, match="2 coefficient matrices for 1 variables"):
         sparse_.nsd(M, np.array([N, P]), at=[0])
+
+
+def test_the_tuner_without_its_solver_names_the_extra_to_install(tmp_path):
+    """Clarabel is the ``tune`` extra: where it cannot be imported, ``ftq-tune`` stops before any work
+    with exit 1, says what to install, and writes nothing."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "gains.json"
+    code = (
+        "import sys; sys.modules['clarabel'] = None\n"  # what an install without the extra sees
+        "from ftq_fmu.tuning.cli import main\n"
+        f"sys.exit(main(['--m', '2', '--alpha', '40', '--json', {str(out)!r}]))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, proc.stderr
+    assert 'pip install "ftq-fmu[tune]"' in proc.stderr and "Traceback" not in proc.stderr
+    assert not out.exists() and not list(tmp_path.iterdir())

@@ -39,6 +39,8 @@ class RunMetrics:
     t_from: float = 0.0
     floor: dict[str, float] = field(default_factory=dict)  # largest estimation error after t_from
     tol: float = 1e-3
+    t_end: float | None = None  # the last time seen
+    tracked: bool = False  # whether the run recorded the position and its reference
 
     def settling_text(self, ch: str) -> str:
         """The settling time of ``ch`` as a person reads it: a time, or n/a with the error's floor."""
@@ -60,6 +62,11 @@ class RunMetrics:
         if self.rms:
             out.append(f"tracking error after t = {self.t_from:.3g} s (RMS / max):")
             out += [f"  {ch:>3}: {self.rms[ch]:.3e} / {self.max_error[ch]:.3e}" for ch in self.rms]
+        elif self.tracked and self.t_end is not None:
+            out.append(
+                f"tracking error: not measured: the run ends at t = {self.t_end:.3g} s, before its window starts "
+                f"(T_max + 5 s = {self.t_from:.3g} s)"
+            )
         if self.settling:
             tm = f"{self.t_max:.3f} s" if self.t_max is not None else "n/a"
             out.append(f"differentiator settling time (|error| < {self.tol:g} on value and rate) vs T_max = {tm}:")
@@ -97,6 +104,9 @@ class MetricsAccumulator:
         self.ends_bad: dict[str, bool] = {}
         self.floor: dict[str, float] = {}
         self.max_theta = self.max_phi = None
+        # not in a checkpoint's state: the first block after a resume sets them again
+        self.last_t: float | None = None
+        self.tracked = False
 
     def update(self, ts: TimeSeries) -> None:
         t = ts.time
@@ -109,9 +119,11 @@ class MetricsAccumulator:
             self.first_t = float(t[0])
             if self.t_from is None:
                 self.t_from = (self.t_max or 0.0) + 5.0
+        self.last_t = float(t[-1])
         sel = t >= self.t_from
         for ch, rate in CHANNELS:
             y, ref = _col(ts, f"plant.{ch}"), _col(ts, f"reference.{ch}_d")
+            self.tracked = self.tracked or (y is not None and ref is not None)
             if y is not None and ref is not None and np.any(sel):
                 e = (y - ref)[sel]
                 self.sq[ch] = self.sq.get(ch, 0.0) + float(np.sum(e**2))
@@ -166,6 +178,7 @@ class MetricsAccumulator:
     def result(self) -> RunMetrics:
         t_from = self.t_from if self.t_from is not None else 0.0
         m = RunMetrics(t_max=self.t_max, t_from=t_from, floor=dict(self.floor), tol=self.tol)
+        m.t_end, m.tracked = self.last_t, self.tracked
         for ch, _ in CHANNELS:
             if ch in self.n:
                 m.rms[ch] = float(np.sqrt(self.sq[ch] / self.n[ch]))

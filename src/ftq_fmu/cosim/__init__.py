@@ -1,4 +1,5 @@
-"""A fixed-step co-simulation master for FMI 2.0 CS FMUs described by an SSP, built on fmpy.
+"""A fixed-step co-simulation master for FMI 2.0 and 3.0 co-simulation FMUs described by an SSP,
+built on fmpy.
 
 Shaped like libcosim: the system's ``Wiring`` (checks, stores, links; nothing instantiated), one
 ``Simulator`` per FMU instance (its FMI calls, its batched get/set, its state), an algorithm

@@ -162,7 +162,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
         action="append",
         metavar="NAME=VALUE",
         help="raise a limit of what a run may extract and parse (repeatable): "
-        + ", ".join(f"{n} (default {getattr(DEFAULT_LIMITS, n):g})" for n in Limits.names()),
+        + ", ".join(f"{n} (default {DEFAULT_LIMITS.shown(n)})" for n in Limits.names())
+        + "; a size may carry a unit (512MiB, 2G)",
     )
     ap.add_argument(
         "--checkpoint",

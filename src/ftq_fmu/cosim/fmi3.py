@@ -10,15 +10,16 @@ through two adapters:
   as they see FMI 2.0 scalars.  A scalar keeps its name.
 - **Types**: Float64 and Float32 travel as Real, Int8 ... Int32, UInt8, UInt16 and Enumeration as
   Integer (32 bits), Int64, UInt32 and UInt64 in a 64-bit store (``Int64``; a UInt64 above
-  2**63 - 1 is refused when it is read), Boolean and String as themselves.  Connections follow
-  SSP's rules on these store types (Integer -> Real converts).
+  2**63 - 1 is refused when it is read), Boolean, String and Binary (byte strings; a command
+  line's ``--set`` gives hexadecimal digits) as themselves.  Connections follow SSP's rules on
+  these store types (Integer -> Real converts).
 
 ``Simulator3`` runs the FMI 3.0 lifecycle (instantiate with a logger of its own, initialisation
 with the experiment's start and stop, ``fmi3DoStep``): ``terminateSimulation`` ends the run as an
 FMI 2.0 terminate request does; an early return (not allowed: the master instantiates with
 ``earlyReturnAllowed = false``) that stops short of the step is an error naming the time it
 reached.  What the master does not run is refused by name when the FMU is loaded: clocks (and so
-scheduled execution), Binary variables, and FMUs without a co-simulation interface.
+scheduled execution) and FMUs without a co-simulation interface.
 """
 
 from __future__ import annotations

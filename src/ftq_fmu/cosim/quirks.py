@@ -11,9 +11,10 @@ pythonfmu 0.7.0 (``generationTool`` "PythonFMU ..."):
    C++ static destructor, then an ELF destructor); glibc may abort the host at exit ("corrupted
    double-linked list", measured once in CI; valgrind sees it every time).  The fix is a no-op
    for that destructor, loaded with RTLD_GLOBAL before the binary (``ftq_fmu.fmu.native``).  The
-   master compiles nothing: it loads the fix where the FMU build left it (the per-user cache; this
-   project's FMUs also carry it in their own loader).  Without it, the run is the same and only
-   the exit is at risk.
+   master does not build the fix: it loads it where the FMU build left it (the per-user cache;
+   this project's FMUs also carry it in their own loader).  Without it, the run is the same and
+   only the exit is at risk.  (The master compiles one C file of its own, its stepper:
+   ``stepper.py``.)
 2. **freeInstance before initialisation**: freeing an instance that never left instantiation,
    while another pythonfmu FMU is loaded, crashes in ``PySlaveInstance::clearLogBuffer``
    (measured); such an instance is left to the process exit.

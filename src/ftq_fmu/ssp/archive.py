@@ -60,6 +60,16 @@ class Limits:
     def names(cls) -> list[str]:
         return [f.name for f in fields(cls)]
 
+    def shown(self, name: str) -> str:
+        """The limit as a person reads it: sizes in binary units ("1 GiB"), counts with their digits."""
+        value = getattr(self, name)
+        if name.endswith("_bytes"):
+            for unit, size in (("TiB", 1 << 40), ("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+                if value >= size and value % size == 0:
+                    return f"{value // size} {unit}"
+            return f"{value:,} bytes"
+        return f"{value:g}" if isinstance(value, float) else f"{value:,}"
+
     def with_text(self, items) -> Limits:
         """These limits with ``NAME=VALUE`` items applied (``--limit``); a bad item is an SspError."""
         out = self

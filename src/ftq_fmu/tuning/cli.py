@@ -170,7 +170,9 @@ def main(argv=None) -> int:
         action="append",
         help="make the certified gains the start values of this FtqDifferentiator.fmu (repeatable)",
     )
-    ap.add_argument("--solver", default="CLARABEL", help="the cvxpy conic solver (default CLARABEL)")
+    ap.add_argument(
+        "--solver", default="CLARABEL", help="the conic solver of the LMIs: CLARABEL, the only one (extra 'tune')"
+    )
     ap.add_argument("--noise", type=float, default=1e-3, help="noise amplitude for the noise figure (default 1e-3)")
     ap.add_argument("--h", type=float, default=1e-3, help="communication step for the noise figure (default 1e-3 s)")
     ap.add_argument("--quiet", action="store_true", help="print nothing but errors")

@@ -32,6 +32,17 @@ class TuningError(FtqError):
     """No certified gain was found (or the arguments are invalid)."""
 
 
+def require_solver() -> None:
+    """The LMI solver (Clarabel) is an extra of the package: without it, a ``TuningError`` that says
+    how to install it, before any work."""
+    try:
+        import clarabel  # noqa: F401
+    except ImportError:
+        raise TuningError(
+            'the LMI tuner needs its solver, Clarabel, which is not installed: pip install "ftq-fmu[tune]"'
+        ) from None
+
+
 @dataclass
 class TuneResult:
     m: int
@@ -399,6 +410,7 @@ def tune(
         raise TuningError(f"alpha must be a positive number, got {alpha}")
     if solver != "CLARABEL":
         raise TuningError(f"the tuner solves its LMIs with CLARABEL, not {solver}")
+    require_solver()
     search = _Search(chain, n_start, per_round, check, coarse, t_req, t_check, progress)
     w, L, P, margin = search.run(omegas, rounds, refine)
     s = alpha / ALPHA0
