@@ -188,3 +188,27 @@ def test_dot_products_add_left_to_right_in_every_python():
 
     assert dot((1e16, 1.0, -1e16), (1.0, 1.0, 1.0)) == 0.0
     assert dot((0.1, 0.2, 0.3), (1.0, 1.0, 1.0)) == (0.1 + 0.2) + 0.3
+
+
+def test_a_flat_hold_makes_the_jerk_estimate_follow_the_staircase():
+    """The diagnosis of the flat hold (README, docs/EQUATIONS.md): alone on the paper's smoothstep,
+    with the certified gains at 1 ms, holding each sample flat over 2 implicit sub-steps or over an
+    RK4 step leaves the jerk estimate off by hundreds of times the signal's peak jerk after
+    T_max + 5 s, while the certified scheme (one implicit step) and the ramp stay far below it."""
+    from ftq_fmu.systems import tuned_differentiator
+
+    gains, _ = tuned_differentiator()
+    s, h, n = Smoothstep(), 1e-3, 12_000  # 12 s: the window T_max + 5 s .. 12 s
+    peak = max(abs(s(k * h)[3]) for k in range(30_001))
+
+    def jerk_error(method, substeps, hold):
+        d = ChainDifferentiator(gains.L4, gains.mu, z0=[0.0] * 4, method=method, substeps=substeps, hold=hold)
+        worst = 0.0
+        for k in range(1, n + 1):
+            d.step(s(k * h)[0], s((k - 1) * h)[4], h)
+            if k * h > gains.t_max + 5.0:
+                worst = max(worst, abs(d.z[3] - s(k * h)[3]))
+        return worst / peak
+
+    assert jerk_error("implicit_euler", 2, "zero") > 100 and jerk_error("rk4", 1, "zero") > 100
+    assert jerk_error("implicit_euler", 1, "first") < 0.01 and jerk_error("implicit_euler", 2, "first") < 0.1

@@ -4,12 +4,13 @@ Fixes: ``P A1 + A1 P`` -> ``P A + A^T P``; Y is a row (1 x m) so C^T Y + Y^T C i
 column gain of the error equation (13) is L_e = P^-1 Y^T, i.e. L = -P^-1 Y^T in the observer
 convention of (12).  delta (16) and beta (20) enter bilinearly, so they are fixed on a grid.
 
-A necessary condition shows how tight the set is (the "diagonal argument"): the (1, 1) entry of the
+A necessary condition bounds delta (it does not prove infeasibility): the (1, 1) entry of the
 first block of (14) reads 2 Y_1 + alpha P_11 (1 + 2 (H_i)_11) < 0 with (H_i)_11 = 1, so
 Y_1 < -3 alpha P_11 / 2; (15) gives alpha >= Y P^-1 Y^T >= Y_1^2 / P_11; together
 P_11 < 4 / (9 alpha), and (16) P >= delta C^T C then needs delta < 4 / (9 alpha) (0.0111 for
-alpha = 40): the check (17) must then hold on lambda in (0, delta^-1/2] with delta^-1/2 > 4.74.
-``literal_feasibility`` asks the solvers for the rest.
+alpha = 40): the check (17) must then hold on lambda in (0, delta^-1/2] with
+delta^-1/2 > (9 alpha / 4)^1/2 = 9.49.  What shows the printed set empty is the scan:
+``literal_feasibility`` asks the solvers on a grid of (delta, beta).
 """
 
 from __future__ import annotations
