@@ -23,8 +23,8 @@ ROOT = Path(__file__).resolve().parents[1]
 #: the stepping of a system archive (40 s at 1 ms) in a child process, initialisation excluded
 STEPPING = """
 import sys, time
-from ftq_fmu.cosim.execution import Execution
-from ftq_fmu.cosim.run import open_model
+from sspmaster.execution import Execution
+from sspmaster.run import open_model
 with open_model(sys.argv[1]) as system:
     ex = Execution(system, stop=40.0)
     ex.initialize()

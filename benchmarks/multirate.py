@@ -27,8 +27,8 @@ from performance import baseline_tree  # noqa: E402
 #: run in a child (this master or the baseline's, by PYTHONPATH): the best stepping time of 40 s
 STEPPING = """
 import sys, time
-from ftq_fmu.cosim.execution import Execution
-from ftq_fmu.cosim.run import open_model
+from sspmaster.execution import Execution
+from sspmaster.run import open_model
 archive, stop, sizes = sys.argv[1], float(sys.argv[2]), eval(sys.argv[3])
 kw = {"step_sizes": sizes} if sizes else {}
 with open_model(archive) as system:
@@ -77,9 +77,9 @@ def main() -> None:
     )
     print(f"2. multi-rate, the controller at 5 ms: {m:.2f} s ({m / o:.2f}x the single-rate stepping)")
 
-    from ftq_fmu.cosim.checkpoint import capture
-    from ftq_fmu.cosim.execution import Execution
-    from ftq_fmu.cosim.run import open_model
+    from sspmaster.checkpoint import capture
+    from sspmaster.execution import Execution
+    from sspmaster.run import open_model
 
     with tempfile.TemporaryDirectory(prefix="ftq_ckpt_") as tmp:
         tmp = Path(tmp)

@@ -57,7 +57,7 @@ def copies_system(n_pairs: int, dest: Path) -> Path:
     """An SSP folder with ``n_pairs`` plants and differentiators, each differentiator on its plant."""
     from ftq_fmu.core.channels import NAMES
     from ftq_fmu.paths import fmu_dir
-    from ftq_fmu.ssp.writer import ComponentSpec, SystemSpec, ssd_document
+    from sspmaster.ssp.writer import ComponentSpec, SystemSpec, ssd_document
 
     folder = dest / f"copies{2 * n_pairs}"
     (folder / "resources").mkdir(parents=True)
@@ -102,8 +102,8 @@ def main() -> None:
     import numpy as np
 
     import ftq_fmu
-    from ftq_fmu.cosim.algorithm import JacobiAlgorithm
     from ftq_fmu.systems import build_system
+    from sspmaster.algorithm import JacobiAlgorithm
 
     ssp = build_system("system")
     us = 1e6

@@ -76,7 +76,7 @@ def build_null_system(ssp: Path, dest: Path) -> Path:
     from fmpy import read_model_description
     from lxml import etree
 
-    from ftq_fmu.ssp.model import NS
+    from sspmaster.ssp.model import NS
 
     work = dest / "null"
     work.mkdir(parents=True, exist_ok=True)
@@ -106,8 +106,8 @@ def build_null_system(ssp: Path, dest: Path) -> Path:
 
 def stepping(path, stop: float, repeat: int, **kw) -> float:
     """Best wall time of the co-simulation loop (initialisation excluded), s."""
-    from ftq_fmu.cosim.execution import Execution
-    from ftq_fmu.cosim.run import open_model
+    from sspmaster.execution import Execution
+    from sspmaster.run import open_model
 
     best = float("inf")
     for _ in range(repeat):

@@ -87,9 +87,9 @@ def build_null_adapter_system(ssp: Path, dest: Path) -> Path:
 def stepping(path, stop: float, repeat: int = 1, **algorithm) -> tuple[float, object]:
     """(best wall time per step of the co-simulation loop of ``path`` up to ``stop``, initialisation
     excluded; the algorithm of the last run)."""
-    from ftq_fmu.cosim.algorithm import JacobiAlgorithm
-    from ftq_fmu.cosim.execution import Execution
-    from ftq_fmu.cosim.run import open_model
+    from sspmaster.algorithm import JacobiAlgorithm
+    from sspmaster.execution import Execution
+    from sspmaster.run import open_model
 
     best, alg = float("inf"), None
     for _ in range(repeat):

@@ -93,8 +93,8 @@ def main() -> None:
 #: the stepping of system.ssp (40 s at 1 ms) in a child process, initialisation excluded
 STEPPING = """
 import time
-from ftq_fmu.cosim.execution import Execution
-from ftq_fmu.cosim.run import open_model
+from sspmaster.execution import Execution
+from sspmaster.run import open_model
 from ftq_fmu.systems import build_system
 with open_model(build_system("system")) as system:
     ex = Execution(system, stop=40.0)

@@ -29,8 +29,8 @@ TARGET = 10.0  # s, issue: 10^5 connections load in at most 10 s
 LOAD = """
 import sys, time
 t0 = time.perf_counter()
-from ftq_fmu.cosim.execution import Execution
-from ftq_fmu.cosim.run import open_model
+from sspmaster.execution import Execution
+from sspmaster.run import open_model
 with open_model(sys.argv[1]) as system:
     ex = Execution(system, stop=1.0, step=0.1)
     links = len(ex.wiring.links)

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Run an SSP system: ``python master/run.py system.ssp [--stop 40 --step 1e-3 --output out.csv ...]``.
 
-A thin command line over ``ftq_fmu.cosim``; ``--help`` lists the options.  The project's own
+A thin command line over ``sspmaster``; ``--help`` lists the options.  The project's own
 archives (``system.ssp``, ``ssp/*.ssp``) and their FMUs are built first when missing or stale.
 """
 

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 from fmpy import read_model_description, simulate_fmu
 
-from ftq_fmu.cosim.run import open_model, run_system
 from ftq_fmu.errors import FtqError
+from sspmaster.run import open_model, run_system
 
 folder = Path(sys.argv[1])
 for fmu in sorted(folder.glob("*.fmu")):

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from ftq_fmu.core.differentiator import homogeneity_exponents, injection
-from ftq_fmu.ssp.reader import read_ssv
 from ftq_fmu.systems import SSP_DIR
 from ftq_fmu.tuning import certificate
 from ftq_fmu.tuning.lmi import Chain
+from sspmaster.ssp.reader import read_ssv
 
 SET = SSP_DIR / "parameters" / "differentiator.ssv"
 

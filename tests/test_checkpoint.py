@@ -19,9 +19,9 @@ from pathlib import Path
 import pytest
 
 import ftq_fmu
-from ftq_fmu.cosim.run import simulate
-from ftq_fmu.errors import FmuError, SspError
 from ftq_fmu.systems import REPO, ensure_system
+from sspmaster.errors import FmuError, SspError
+from sspmaster.run import simulate
 
 STOP = 3.0
 
@@ -85,7 +85,7 @@ def test_a_resumed_run_prints_the_uninterrupted_runs_summary(archive, tmp_path, 
 
 def resigned(data: dict) -> dict:
     """A checkpoint's fields with its checksum computed anew (what an editor who knew the format would do)."""
-    from ftq_fmu.cosim.checkpoint import _checksum
+    from sspmaster.checkpoint import _checksum
 
     fields = {k: v for k, v in data.items() if k != "sha256"}
     return {**fields, "sha256": _checksum(fields)}

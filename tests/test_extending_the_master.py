@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ftq_fmu.cosim.algorithm import FixedStepAlgorithm, GaussSeidelAlgorithm
-from ftq_fmu.cosim.connections import Transfer
-from ftq_fmu.cosim.observers import Observer
-from ftq_fmu.cosim.run import simulate
 from ftq_fmu.systems import REPO, ensure_system
+from sspmaster.algorithm import FixedStepAlgorithm, GaussSeidelAlgorithm
+from sspmaster.connections import Transfer
+from sspmaster.observers import Observer
+from sspmaster.run import simulate
 
 
 class SsdOrder(FixedStepAlgorithm):
@@ -51,7 +51,7 @@ class LargestPitch(Observer):
 
 def test_a_new_algorithm_and_observer_in_one_file():
     archive = ensure_system(REPO / "system.ssp")
-    from ftq_fmu.ssp.reader import load_system, open_package
+    from sspmaster.ssp.reader import load_system, open_package
 
     with open_package(archive) as root:
         order = list(load_system(root).components)

@@ -21,11 +21,12 @@ from pathlib import Path
 import pytest
 
 import ftq_fmu
-from ftq_fmu.errors import FtqError, OptionError, OutputError, SspError
-from ftq_fmu.ssp.archive import Limits, safe_extract
-from ftq_fmu.ssp.writer import ComponentSpec, SystemSpec, ssd_document
+from ftq_fmu.errors import FtqError
 from ftq_fmu.sweep.store import ResultsStore
 from ftq_fmu.systems import REPO, build_system
+from sspmaster.errors import OptionError, OutputError, SspError
+from sspmaster.ssp.archive import Limits, safe_extract
+from sspmaster.ssp.writer import ComponentSpec, SystemSpec, ssd_document
 
 RUN = [sys.executable, str(REPO / "master" / "run.py")]
 TUNE = [sys.executable, "-m", "ftq_fmu.tuning.cli"]
@@ -215,7 +216,7 @@ def test_a_full_disk_while_a_resume_puts_the_earlier_rows_back_leaves_the_interr
 
 def test_a_failing_write_is_an_output_error(tmp_path, monkeypatch):
     """The same in-process: a write error leaves neither the file nor its part (RLIMIT-free: a mock)."""
-    from ftq_fmu.timeseries import CsvSink, TimeSeries
+    from sspmaster.timeseries import CsvSink, TimeSeries
 
     out = tmp_path / "o.csv"
     sink = CsvSink(out, ["time", "x"], ["Real", "Real"])
@@ -231,7 +232,7 @@ def test_the_background_csv_writer_takes_a_hundred_thousand_columns(tmp_path):
     argument list held at ab4d115 ('Argument list too long', exit 1)."""
     import numpy as np
 
-    from ftq_fmu.timeseries import CsvSink, TimeSeries
+    from sspmaster.timeseries import CsvSink, TimeSeries
 
     n = 100_000
     columns = ["time", *(f"comp.out{i}" for i in range(n))]
@@ -501,7 +502,7 @@ def test_a_cache_that_cannot_be_written_is_warned_about_once(archive, tmp_path, 
     assert subprocess.run([*RUN, str(archive), *common, "-o", str(plain)], env=env, timeout=300).returncode == 0
     proc = subprocess.run(
         [*RUN, str(archive), *common, "-o", str(cacheless)],
-        env={**env, "FTQ_CACHE_DIR": str(blocker / "cache")},
+        env={**env, "FTQ_CACHE_DIR": str(blocker / "cache"), "SSPMASTER_CACHE_DIR": str(blocker / "cache")},
         capture_output=True,
         text=True,
         timeout=300,
@@ -531,7 +532,7 @@ def test_every_option_with_a_wrong_value_is_a_message_never_a_traceback(archive,
     import io
 
     from ftq_fmu.cli import run_main
-    from ftq_fmu.cosim.cli import build_parser
+    from sspmaster.cli import build_parser
 
     monkeypatch.chdir(tmp_path)  # a value taken as a file name (--checkpoint nan) lands here, not in the checkout
     folder = tmp_path / "a-folder"
@@ -697,8 +698,8 @@ def test_an_observer_failing_at_the_end_still_closes_the_fmus(archive, tmp_path,
     """An error while the CSV is closed: the FMUs are terminated and freed, their folders removed."""
     import tempfile
 
-    from ftq_fmu.cosim import simulator as slave_mod
-    from ftq_fmu.timeseries import CsvSink
+    from sspmaster import simulator as slave_mod
+    from sspmaster.timeseries import CsvSink
 
     monkeypatch.setattr(tempfile, "tempdir", str(private_tmp))
     closed = []
@@ -1172,7 +1173,7 @@ def test_an_override_window_holding_one_point_applies(archive):
         build=False,
         variables="all",
         overrides=[
-            __import__("ftq_fmu.cosim.manipulators", fromlist=["x"]).ScheduledOverride("plant.Fx", 80.0, 0.05, 0.0505)
+            __import__("sspmaster.manipulators", fromlist=["x"]).ScheduledOverride("plant.Fx", 80.0, 0.05, 0.0505)
         ],
     )
     assert abs(pushed["plant.Vx"][-1] - res["plant.Vx"][-1]) > 1e-3  # one step of 80 N moved it
@@ -1245,7 +1246,7 @@ def test_a_stale_part_file_does_not_block_the_next_run(archive, tmp_path):
 
 
 def test_io_helpers_round_trip(tmp_path):
-    from ftq_fmu.outputs import OutputFile, OutputSet
+    from sspmaster.outputs import OutputFile, OutputSet
 
     with OutputSet() as outs:
         outs.add(tmp_path / "a.txt").write_text("a")
@@ -1264,7 +1265,7 @@ COMMANDS = [
     ([str(Path(sys.executable).parent / "ftq-tune")], "ftq-tune"),
     ([str(Path(sys.executable).parent / "ftq-sweep")], "ftq-sweep"),
     ([str(Path(sys.executable).parent / "ftq-figures")], "ftq-figures"),
-    ([sys.executable, "-m", "ftq_fmu.cosim"], "python -m ftq_fmu.cosim"),
+    ([sys.executable, "-m", "sspmaster"], "python -m sspmaster"),
     ([sys.executable, "-m", "ftq_fmu.sweep"], "python -m ftq_fmu.sweep"),
 ]
 

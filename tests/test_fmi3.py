@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 from fmpy import simulate_fmu
 
-from ftq_fmu.cosim.run import open_model, run_system
-from ftq_fmu.errors import SspError
+from sspmaster.errors import SspError
+from sspmaster.run import open_model, run_system
 
 REPO = Path(__file__).resolve().parents[1]
 SET = {"u": 1.0, "k": 3, "tag": "q"}

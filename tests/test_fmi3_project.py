@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from fmpy import read_model_description, simulate_fmu
 
-from ftq_fmu.cosim.run import open_model, run_system
 from ftq_fmu.fmu.build import SPECS, build, read_start_values, set_start_values
 from ftq_fmu.systems import build_system
+from sspmaster.run import open_model, run_system
 
 
 @pytest.fixture(scope="module")

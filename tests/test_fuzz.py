@@ -9,7 +9,7 @@ from lxml import etree
 
 import ftq_fmu
 from ftq_fmu.errors import FtqError
-from ftq_fmu.ssp.writer import ComponentSpec, SystemSpec, ssd_document, ssv_document
+from sspmaster.ssp.writer import ComponentSpec, SystemSpec, ssd_document, ssv_document
 
 ATTR_VALUES = st.one_of(
     st.sampled_from(

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 from fmpy import simulate_fmu
 
-from ftq_fmu.cosim.run import simulate
-from ftq_fmu.errors import SspError
-from ftq_fmu.timeseries import TimeSeries
+from sspmaster.errors import SspError
+from sspmaster.run import simulate
+from sspmaster.timeseries import TimeSeries
 
 H = 0.01
 N = 50
@@ -254,8 +254,8 @@ def test_other_type_mismatches_are_named_errors(types_fmu, tmp_path, body, messa
 
 
 def cosim_cli(*args) -> subprocess.CompletedProcess:
-    """``python -m ftq_fmu.cosim ARGS``, the generic runner's command line."""
-    return subprocess.run([sys.executable, "-m", "ftq_fmu.cosim", *map(str, args)], capture_output=True, text=True)
+    """``python -m sspmaster ARGS``, the generic runner's command line."""
+    return subprocess.run([sys.executable, "-m", "sspmaster", *map(str, args)], capture_output=True, text=True)
 
 
 def test_terminate_request_ends_the_run_cleanly(stopper_fmu, tmp_path):
@@ -343,13 +343,13 @@ def test_a_sweep_can_vary_a_system_input(types_fmu, tmp_path):
 
 
 def test_the_generic_master_imports_no_project_module(types_fmu, tmp_path):
-    """``python -m ftq_fmu.cosim`` runs an FMU with nothing of the project loaded: no model core,
+    """``python -m sspmaster`` runs an FMU with nothing of the project loaded: no model core,
     no FMU build, no quadrotor metrics, plots or systems."""
     code = (
-        "import sys\nfrom ftq_fmu.cosim.cli import run_main\n"
+        "import sys\nfrom sspmaster.cli import run_main\n"
         f"code = run_main([{str(types_fmu)!r}, '--stop', '0.05', '-q', '-o', {str(tmp_path / 'a.csv')!r}])\n"
-        "generic = ('ftq_fmu.cosim', 'ftq_fmu.ssp', 'ftq_fmu.errors', 'ftq_fmu.outputs', 'ftq_fmu.interrupts',\n"
-        "           'ftq_fmu.timeseries', 'ftq_fmu.config', 'ftq_fmu.paths')\n"
+        "generic = ('sspmaster', 'sspmaster.ssp', 'sspmaster.errors', 'sspmaster.outputs', 'sspmaster.interrupts',\n"
+        "           'sspmaster.timeseries', 'sspmaster.config', 'ftq_fmu.paths')\n"
         "print(code, sorted(m for m in sys.modules if m.startswith('ftq_fmu.') and not m.startswith(generic)))\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
@@ -361,9 +361,9 @@ def test_the_generic_master_imports_no_project_module(types_fmu, tmp_path):
 def test_checking_a_system_instantiates_nothing(types_fmu, tmp_path, monkeypatch):
     """``check_system`` (the archive build's check) and the sweep's spec check read the model
     descriptions only: no FMU binary is loaded, and a mistake is still found."""
-    from ftq_fmu.cosim import simulator
-    from ftq_fmu.cosim.run import check_system
-    from ftq_fmu.ssp.reader import open_package
+    from sspmaster import simulator
+    from sspmaster.run import check_system
+    from sspmaster.ssp.reader import open_package
 
     def refuse(self):
         raise AssertionError(f"{self.name} was instantiated")

@@ -186,8 +186,8 @@ def test_ecospy_in_process_equals_our_master(tmp_path):
 
 def test_every_first_set_is_the_paper_and_variants_are_named():
     """libcosim and ecos take a component's first set as its default: in every system it is ``paper``."""
-    from ftq_fmu.ssp.reader import ssv_name
     from ftq_fmu.systems import SSP_DIR, _ssd_resources, system_names
+    from sspmaster.ssp.reader import ssv_name
 
     names = set()
     for system in system_names():
@@ -330,9 +330,9 @@ def test_master_defuses_pythonfmus_exit_time_use_after_free(types_fmu, tmp_path)
 
     def invalid_accesses_at_exit(preload: bool) -> int:
         code = (
-            "import ftq_fmu.cosim.quirks as q\n"
+            "import sspmaster.quirks as q\n"
             + ("" if preload else "q.load_exit_fix = lambda: False\n")
-            + f"from ftq_fmu.cosim.run import simulate\nsimulate({str(types_fmu)!r}, stop=0.01)\n"
+            + f"from sspmaster.run import simulate\nsimulate({str(types_fmu)!r}, stop=0.01)\n"
         )
         proc = subprocess.run(
             ["valgrind", sys.executable, "-c", code],

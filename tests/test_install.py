@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from ftq_fmu.systems import REPO
-from ftq_fmu.timeseries import TimeSeries
+from sspmaster.timeseries import TimeSeries
 
 
 def _copy_checkout(dest: Path) -> Path:

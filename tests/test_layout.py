@@ -1,5 +1,7 @@
-"""The import graph the code promises: the core stands alone, FMU adapters import the core by its
-real name, the sweep engine knows no model, and ``core/`` is exactly what an FMU carries."""
+"""The import graph the code promises: the co-simulation master (``sspmaster``) and the project
+(``ftq_fmu``) are two packages, the master knowing nothing of the project; the core stands alone,
+FMU adapters import the core by its real name, the sweep engine knows no model, and ``core/`` is
+exactly what an FMU carries."""
 
 import ast
 import sys
@@ -8,9 +10,11 @@ from pathlib import Path
 import pytest
 
 import ftq_fmu
+import sspmaster
 from ftq_fmu.fmu.build import core_files, vendored_files
 
 PKG = Path(ftq_fmu.__file__).parent
+MASTER = Path(sspmaster.__file__).parent
 PROJECT_LAYER = {"api", "cli", "systems", "metrics", "scenarios", "studies", "tuning", "plots", "closed_loop"}
 
 
@@ -99,3 +103,27 @@ def test_the_sweep_engine_imports_nothing_of_the_project_layer():
             if level == 2:
                 assert top not in PROJECT_LAYER, f"sweep/{path.name} imports ..{mod}"
             assert not (level == 0 and mod.startswith("ftq_fmu")), f"sweep/{path.name} imports {mod}"
+
+
+def test_the_master_imports_nothing_of_the_project_and_names_none():
+    """``sspmaster`` imports no ``ftq_fmu`` module, reaches no further than itself, and its code,
+    C included, names no ftq, FTQ or quadrotor: a reader can take it without the project."""
+    files = sorted(MASTER.rglob("*.py"))
+    assert len(files) > 20
+    for path in files:
+        depth = len(path.relative_to(MASTER).parts) - 1  # 0: the package's own folder
+        for level, mod in imports(path):
+            where = path.relative_to(MASTER)
+            assert not (level == 0 and mod.split(".")[0] == "ftq_fmu"), f"{where} imports {mod}"
+            assert level <= depth + 1, f"{where} reaches outside sspmaster: {'.' * level}{mod}"
+    for path in [*files, *sorted(MASTER.rglob("*.c"))]:
+        text = path.read_text().lower()
+        assert "ftq" not in text and "quadrotor" not in text, f"{path.relative_to(MASTER)} names the project"
+
+
+def test_the_project_keeps_none_of_the_master():
+    """What the master needs lives in ``sspmaster``: the project has no copy of its packages or of
+    its support modules (errors keeps only the project's name for the master's base error)."""
+    moved = ["cosim", "ssp", "outputs.py", "interrupts.py", "timeseries.py", "csvwriter.py", "config.py"]
+    assert not [name for name in moved if (PKG / name).exists()]
+    assert (PKG / "errors.py").read_text().count("class ") == 0

@@ -13,10 +13,10 @@ import pytest
 import ftq_fmu
 from ftq_fmu.closed_loop import LoopConfig, analytic_tracking_error, continuous_true_state, simulate
 from ftq_fmu.core.trajectory import hover_reference
-from ftq_fmu.cosim.algorithm import gauss_seidel_order
-from ftq_fmu.cosim.manipulators import ScheduledOverride
-from ftq_fmu.ssp.archive import safe_extract
 from ftq_fmu.systems import REPO, build_system, system_names, tuned_differentiator
+from sspmaster.algorithm import gauss_seidel_order
+from sspmaster.manipulators import ScheduledOverride
+from sspmaster.ssp.archive import safe_extract
 
 T10 = 10.0
 TUNED = tuned_differentiator()
@@ -186,7 +186,7 @@ def test_gauss_seidel_order_and_run(archives):
     diff = np.max(np.abs(res["plant.X"] - mono["plant.X"]))
     assert 0 < diff < 1e-3  # a different coupling (no delay plant -> controller), same behaviour
     assert res.algorithm == "gauss-seidel"
-    from ftq_fmu.ssp.reader import load_system, open_package
+    from sspmaster.ssp.reader import load_system, open_package
 
     with open_package(archives["system"]) as root:
         s = load_system(root)
@@ -266,7 +266,7 @@ def test_default_recording_is_what_the_summary_and_figure_need(archives, tmp_pat
 
     few = ftq_fmu.run(archives["system"], stop=1.0)
     every = ftq_fmu.run(archives["system"], stop=1.0, variables="all")
-    from ftq_fmu.ssp.reader import load_system, open_package
+    from sspmaster.ssp.reader import load_system, open_package
 
     def outputs(archive):  # every output of every component, from the FMUs in the archive
         from fmpy import read_model_description
@@ -290,7 +290,7 @@ def test_streamed_run_keeps_memory_flat_and_gives_the_same_file_and_metrics(arch
     """keep_results=False: no time series in memory, the CSV streamed (from another process when it
     is large), metrics computed block by block; all equal to the in-memory run's."""
     from ftq_fmu.metrics import MetricsAccumulator, run_metrics
-    from ftq_fmu.timeseries import TimeSeries
+    from sspmaster.timeseries import TimeSeries
 
     kept = ftq_fmu.run(archives["system"], stop=6.0, output=tmp_path / "kept.csv")
     streamed = ftq_fmu.run(archives["system"], stop=6.0, output=tmp_path / "streamed.csv", keep_results=False)

@@ -3,7 +3,7 @@
 import numpy as np
 
 from ftq_fmu.metrics import run_metrics
-from ftq_fmu.timeseries import TimeSeries
+from sspmaster.timeseries import TimeSeries
 
 
 def series(noise: float) -> TimeSeries:

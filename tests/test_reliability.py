@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 import ftq_fmu
-from ftq_fmu.errors import FmuError, SspError
-from ftq_fmu.ssp.archive import safe_extract
-from ftq_fmu.ssp.writer import ComponentSpec, SystemSpec, ssd_document, ssv_document
 from ftq_fmu.systems import REPO, build_system
+from sspmaster.errors import FmuError, SspError
+from sspmaster.ssp.archive import safe_extract
+from sspmaster.ssp.writer import ComponentSpec, SystemSpec, ssd_document, ssv_document
 
 RUN = [sys.executable, str(REPO / "master" / "run.py")]
 
@@ -357,7 +357,7 @@ def test_fmu_error_survives_pickling():
     """A failed run's partial results carry the FmuError; workers send them back pickled."""
     import pickle
 
-    from ftq_fmu.errors import FmuError
+    from sspmaster.errors import FmuError
 
     exc = FmuError("controller", "fmi2DoStep", 1.5, "status discard", ["[error] boom"])
     exc.partial = "rows"

@@ -7,12 +7,12 @@ import pytest
 from fmpy.ssp.ssd import read_ssd, read_ssv
 from lxml import etree
 
-from ftq_fmu.errors import SspError
 from ftq_fmu.fmu.build import build as build_fmus
-from ftq_fmu.ssp.reader import load_system, open_package, select_sets
-from ftq_fmu.ssp.reader import read_ssv as _read_ssv
-from ftq_fmu.ssp.xmlsafe import schema_errors
 from ftq_fmu.systems import SSP_DIR, build_system, check_sources, sources, system_names
+from sspmaster.errors import SspError
+from sspmaster.ssp.reader import load_system, open_package, select_sets
+from sspmaster.ssp.reader import read_ssv as _read_ssv
+from sspmaster.ssp.xmlsafe import schema_errors
 
 
 @pytest.mark.parametrize(
@@ -164,7 +164,7 @@ def test_the_hover_hold_follows_the_differentiators_t_max(archives):
 
 
 def test_the_limits_print_as_people_read_them():
-    from ftq_fmu.ssp.archive import DEFAULT_LIMITS
+    from sspmaster.ssp.archive import DEFAULT_LIMITS
 
     shown = {name: DEFAULT_LIMITS.shown(name) for name in DEFAULT_LIMITS.names()}
     assert shown == {

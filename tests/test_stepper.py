@@ -16,10 +16,10 @@ import pytest
 from test_reliability import faulty_system
 
 import ftq_fmu
-from ftq_fmu.cosim.algorithm import JacobiAlgorithm
-from ftq_fmu.cosim.run import simulate
-from ftq_fmu.errors import FmuError, OptionError
 from ftq_fmu.systems import REPO, build_system
+from sspmaster.algorithm import JacobiAlgorithm
+from sspmaster.errors import FmuError, OptionError
+from sspmaster.run import simulate
 
 RUN = [sys.executable, str(REPO / "master" / "run.py")]
 
@@ -191,7 +191,7 @@ def test_when_link_namespaces_run_out_the_fmus_run_in_the_hosts_interpreter(syst
     on with the same results and says why."""
     code = f"""
 import numpy as np, ftq_fmu
-from ftq_fmu.cosim.algorithm import JacobiAlgorithm
+from sspmaster.algorithm import JacobiAlgorithm
 serial = ftq_fmu.run({str(system)!r}, build=False, stop=0.05, variables="all")
 names = ["reference", "plant", "differentiator", "controller"]
 for attempt in range(8):
@@ -211,7 +211,7 @@ for attempt in range(8):
 
 
 def test_threads_need_the_jacobi_algorithm_and_a_whole_number():
-    from ftq_fmu.cosim.algorithm import make_algorithm
+    from sspmaster.algorithm import make_algorithm
 
     with pytest.raises(OptionError, match="Jacobi"):
         make_algorithm("gauss-seidel", threads=2)
@@ -220,20 +220,21 @@ def test_threads_need_the_jacobi_algorithm_and_a_whole_number():
 
 
 def test_the_stepper_library_is_compiled_once(tmp_path):
-    from ftq_fmu.cosim.stepper import HERE
-    from ftq_fmu.fmu.native import cached_library
+    from sspmaster.cache import cached_library
+    from sspmaster.stepper import HERE
 
-    first = cached_library(HERE / "native" / "ftq_stepper.c", flags=("-pthread",))
-    assert first is not None and first.is_file()
+    source = HERE / "native" / "stepper.c"
+    first = cached_library(source, tmp_path, flags=("-pthread",))
+    assert first is not None and first.is_file() and first.parent == tmp_path
     mtime = first.stat().st_mtime_ns
-    assert cached_library(HERE / "native" / "ftq_stepper.c", flags=("-pthread",)) == first
+    assert cached_library(source, tmp_path, flags=("-pthread",)) == first
     assert first.stat().st_mtime_ns == mtime
     lib = ctypes.CDLL(str(first))
-    assert lib.ftq_run and lib.ftq_team_new
+    assert lib.sm_run and lib.sm_team_new
 
 
 def test_the_choice_of_interpreters_of_their_own():
-    from ftq_fmu.cosim.stepper import OWN_LIMIT, choose_isolated, isolation_cost, predicted_step
+    from sspmaster.stepper import OWN_LIMIT, choose_isolated, isolation_cost, predicted_step
 
     two = {"a": 1.0, "b": 1.0}
     assert len(choose_isolated(two, set(two), 2)) == 1  # one moves: max(1, 1.06) beats 2 and 1.24 for both
@@ -260,8 +261,8 @@ def test_the_interpreters_of_their_own_are_decided_once_from_the_step_costs(tmp_
     ``OWN_LIMIT`` in the system's order; none on one thread or where no FMU can have one."""
     from types import SimpleNamespace
 
-    from ftq_fmu.cosim.stepper import BY_STEP_COSTS, OWN_LIMIT, decide_isolated
     from ftq_fmu.fmu.catalog import STEP_COSTS
+    from sspmaster.stepper import BY_STEP_COSTS, OWN_LIMIT, decide_isolated
 
     def sims(identifiers, able=True):
         out = {}
@@ -292,7 +293,7 @@ def test_the_worker_threads_are_kept_for_the_next_run(system):
     there is another libc's): a second run on threads takes the first run's idle team."""
     code = f"""
 import os, ftq_fmu
-from ftq_fmu.cosim.algorithm import JacobiAlgorithm
+from sspmaster.algorithm import JacobiAlgorithm
 counts = []
 for _ in range(3):
     alg = JacobiAlgorithm(threads=2, isolate=["differentiator"])

@@ -9,12 +9,12 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from ftq_fmu.core.differentiator import homogeneity_exponents, injection, settling_time_bound
-from ftq_fmu.ssp.reader import read_ssv
 from ftq_fmu.systems import SSP_DIR
 from ftq_fmu.tuning import certificate
 from ftq_fmu.tuning.lmi import Chain, lambda_max, limit_margins, scale, slice_margins, sprocedure_margins
 from ftq_fmu.tuning.noise import simulated_top_estimate_noise
 from ftq_fmu.tuning.tuner import TuningError, check_gammas, dense_check, tune
+from sspmaster.ssp.reader import read_ssv
 
 
 @pytest.fixture(scope="module")

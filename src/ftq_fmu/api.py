@@ -1,4 +1,4 @@
-"""``ftq_fmu.run``: the quadrotor layer over the generic runner (``ftq_fmu.cosim.run``).
+"""``ftq_fmu.run``: the quadrotor layer over the generic runner (``sspmaster.run``).
 
 It adds what this project knows: its own archives and FMUs are (re)built when missing or stale,
 and the quadrotor metrics are computed when the quadrotor's columns are recorded.
@@ -15,13 +15,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from sspmaster.algorithm import make_algorithm
+from sspmaster.outputs import OutputFile
+from sspmaster.run import CosimResult, open_model, run_system, scheduled
+
 from .core.channels import CHANNELS
 from .core.channels import NAMES as CHANNEL_NAMES
-from .cosim.algorithm import make_algorithm
-from .cosim.run import CosimResult, open_model, run_system, scheduled
 from .fmu.catalog import SPECS, STEP_COSTS
 from .metrics import MetricsAccumulator, RunMetrics
-from .outputs import OutputFile
 from .systems import ensure_system
 
 #: the role each of the project's FMUs plays (by model identifier), as its slave class declares it
@@ -98,7 +99,7 @@ def _rename(name: str, mapping: dict[str, str]) -> str:
 
 def renamed(ts, mapping: dict[str, str]):
     """A ``TimeSeries`` with each ``component.`` prefix in ``mapping`` replaced (the data shared)."""
-    from .timeseries import TimeSeries
+    from sspmaster.timeseries import TimeSeries
 
     if ts is None or not mapping:
         return ts
@@ -109,12 +110,12 @@ def renamed(ts, mapping: dict[str, str]):
 def run(ssp: str | Path = "system.ssp", *, build: bool = True, keep_results: bool = True, **kwargs) -> RunResult:
     """Run an SSP system or FMU and return its results, and the quadrotor metrics where they apply.
 
-    ``kwargs`` as for ``ftq_fmu.cosim.run.simulate``: ``parameter_set`` (the SSD's sets of that
+    ``kwargs`` as for ``sspmaster.run.simulate``: ``parameter_set`` (the SSD's sets of that
     name, e.g. ``"noise"``; default each component's first), ``start``, ``stop``, ``step``, ``algorithm``,
     ``parameters`` (``component.variable`` or a system input, applied after the SSV bindings),
     ``output`` (CSV, also written when the run fails, up to the failure), ``variables`` (default:
     what the summary and the run figure need, ``default_columns``; ``"all"``: every output),
-    ``threads`` (step components at once where their FMUs allow: ``cosim.stepper``; which get
+    ``threads`` (step components at once where their FMUs allow: ``sspmaster.stepper``; which get
     interpreters of their own is chosen from ``step_costs``, default ``fmu.catalog.STEP_COSTS``),
     ``decimation``, ``scenario``, ``overrides``, ``progress``, ``strict_inputs``,
     ``override_connections``.  ``build`` (re)builds this project's own archives and FMUs when

@@ -1,8 +1,8 @@
 """The project's command line: ``python master/run.py system.ssp [options]`` (also ``ftq-run``).
 
-The generic master's command line (``ftq_fmu.cosim.cli``) with this project's ``Host``: it builds
+The generic master's command line (``sspmaster.cli``) with this project's ``Host``: it builds
 the project's archives and FMUs first, prints the quadrotor summary when those columns are there,
-and draws the quadrotor figure for ``--plot``.  ``python -m ftq_fmu.cosim`` is the same without
+and draws the quadrotor figure for ``--plot``.  ``python -m sspmaster`` is the same without
 them.
 """
 
@@ -10,12 +10,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .cosim.cli import Host, build_parser  # noqa: F401 - build_parser: the options, for the README's tests
-from .cosim.cli import run_main as _generic_main
+from sspmaster.cli import Host
+from sspmaster.cli import build_parser as _generic_parser
+from sspmaster.cli import run_main as _generic_main
 
 
 class ProjectHost(Host):
     prog = None  # as invoked: ftq-run, run.py (python master/run.py)
+    plot_help = "write a PNG: the quadrotor figure, or the recorded outputs"
+
+    def add_options(self, ap) -> None:
+        ap.add_argument("--no-build", action="store_true", help="do not (re)build this project's FMUs and archives")
 
     def run(self, path: Path, args, **options):
         from .api import run
@@ -31,6 +36,11 @@ class ProjectHost(Host):
 
         by_role = res.by_role()  # the run figure names the parts by role (api.component_roles)
         return (plot_run if is_quadrotor(by_role.columns) else plot_outputs)(by_role, path, title)
+
+
+def build_parser(prog: str | None = None):
+    """The project's run command's options (the README's tests read them)."""
+    return _generic_parser(prog, ProjectHost())
 
 
 def run_main(argv=None, project: bool = True) -> int:

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sspmaster.timeseries import TimeSeries
+
 from .core.controller import VARIABLES as FL_VARIABLES
 from .core.controller import FLController, FLGains
 from .core.differentiator import ESTIMATE_NAMES, DifferentiatorGains, FixedTimeDifferentiator
@@ -32,7 +34,6 @@ from .core.pid import PIDController, PIDGains
 from .core.plant import DISTURBANCE_NAMES, OUTPUT_NAMES, STATE_NAMES, Plant
 from .core.trajectory import REFERENCE_NAMES, Reference, paper_reference
 from .errors import FtqError
-from .timeseries import TimeSeries
 
 
 @functools.lru_cache(maxsize=1)
@@ -40,9 +41,10 @@ def paper_initial_estimate() -> tuple[float, ...]:
     """The differentiator's initial estimates of Sec. 5.2 (errors of 1 m on X and Y, 0 on Z, 0.1 rad
     on psi): from its paper parameter set (``ssp/parameters/differentiator.ssv``, their one home)
     over the block table's zeros."""
+    from sspmaster.ssp.reader import read_ssv
+
     from .core.differentiator import VARIABLES
     from .fmu.catalog import paper_set
-    from .ssp.reader import read_ssv
 
     path = paper_set("FtqDifferentiator")
     values = {p.name: p.value for p in read_ssv(path, str(path))}

@@ -14,8 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sspmaster.timeseries import TimeSeries
+
 from .core.channels import CHANNELS as _CHANNELS
-from .timeseries import TimeSeries
 
 #: each output with the plant state that is its rate (psi's rate is not a state: none)
 CHANNELS = tuple((c.name, c.rate) for c in _CHANNELS)
@@ -152,7 +153,7 @@ class MetricsAccumulator:
             self.max_phi = max(self.max_phi or 0.0, float(np.max(np.abs(ph))))
 
     #: the running state (plain data): a checkpoint carries it, so that a resumed run's figures are
-    #: the whole run's (``cosim.checkpoint``)
+    #: the whole run's (``sspmaster.checkpoint``)
     _STATE = (
         "t_from", "tol", "t_max", "sq", "n", "peak", "first_t", "last_bad_next", "ends_bad", "floor",
         "max_theta", "max_phi",

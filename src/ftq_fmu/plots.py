@@ -6,9 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
+from sspmaster.plotting import FORMATS, plot_outputs, pyplot, reserve, save  # noqa: F401 - the figures' tools
+from sspmaster.timeseries import TimeSeries
+
 from .core.channels import CHANNELS, NAMES
-from .cosim.plotting import FORMATS, plot_outputs, pyplot, reserve, save  # noqa: F401 - the figures' tools
-from .timeseries import TimeSeries
 
 
 def plot_run(ts: TimeSeries, path: str | Path, title: str = "") -> Path:

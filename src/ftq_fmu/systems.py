@@ -28,14 +28,15 @@ import tempfile
 import zipfile
 from pathlib import Path
 
+from sspmaster.errors import SspError
+from sspmaster.ssp.writer import write_archive
+
 from .core.differentiator import VARIABLES as DIFFERENTIATOR
 from .core.differentiator import DifferentiatorGains
-from .errors import SspError
 from .fmu.build import build as build_fmus
 from .fmu.build import built_hash, default_fmu_dir
 from .fmu.catalog import SPECS, FmuBuildError
 from .paths import CHECKOUT, SSP_DIR, archive_dir, build_dir, build_lock
-from .ssp.writer import write_archive
 
 REPO = CHECKOUT  # None in an installed package (paths.py)
 BUILD_HASH = "resources/ftq_build_hash.txt"
@@ -52,7 +53,7 @@ NOISE_SET = "noise"
 
 def noise_alpha() -> float:
     """The alpha of the noise experiment's set (its one home is that SSV)."""
-    from .ssp.reader import read_ssv
+    from sspmaster.ssp.reader import read_ssv
 
     path = SSP_DIR / "parameters" / NOISE_SSV
     return float(next(p.value for p in read_ssv(path, str(path)) if p.name == "alpha"))
@@ -65,8 +66,8 @@ def system_names() -> list[str]:
 
 def _ssd_resources(ssd: Path) -> tuple[list[str], list[str]]:
     """(FMU file names, SSV file names) an SSD source refers to under resources/."""
-    from .ssp.model import NS
-    from .ssp.xmlsafe import parse_file
+    from sspmaster.ssp.model import NS
+    from sspmaster.ssp.xmlsafe import parse_file
 
     tree = parse_file(ssd)
     fmus = [c.get("source").removeprefix("resources/") for c in tree.iterfind(".//ssd:Component", NS)]
@@ -167,8 +168,8 @@ def sources(name: str, fmu_dir: Path | None = None) -> tuple[Path, dict[str, Pat
 
 def check_sources(ssd: Path, resources: dict[str, Path]) -> tuple[str, ...]:
     """Check an SSD source and the resources it names exactly as the master checks a run of it, for
-    every parameter set (``cosim.run.check_system``): errors name the SSD and SSV files and lines."""
-    from .cosim.run import check_system
+    every parameter set (``sspmaster.run.check_system``): errors name the SSD and SSV files and lines."""
+    from sspmaster.run import check_system
 
     with tempfile.TemporaryDirectory(prefix="ftq_check_") as tmp:
         root = Path(tmp)
@@ -181,7 +182,7 @@ def check_sources(ssd: Path, resources: dict[str, Path]) -> tuple[str, ...]:
 
 def tuned_differentiator(path: Path | None = None):
     """(DifferentiatorGains, method) of the tuner's parameter set, as the default system binds it."""
-    from .ssp.reader import read_ssv
+    from sspmaster.ssp.reader import read_ssv
 
     path = Path(path or SSP_DIR / "parameters" / TUNED_SSV)
     from .fmu.declaration import core_parameters

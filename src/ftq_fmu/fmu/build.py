@@ -137,10 +137,6 @@ def _build_into(dest: Path, stale: list[str], quiet: bool, light: bool, fmi: int
         print(
             "warning: no C compiler (cc): the FMUs get no native loader and load only in Python hosts", file=sys.stderr
         )
-    if c_compiler() is not None:
-        from .native import exitfix_library
-
-        exitfix_library()  # for the master's hosts of other pythonfmu FMUs (cosim/quirks.py)
     with tempfile.TemporaryDirectory(prefix=".ftq_build_", dir=dest) as tmp:
         tmp = Path(tmp)
         cmd = [sys.executable, "-m", "ftq_fmu.fmu.build", "--child", "--dest", str(tmp), *stale]

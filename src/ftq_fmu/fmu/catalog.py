@@ -25,7 +25,7 @@ PARAMETERS = SSP_DIR / "parameters"
 PAPER_SYSTEM = "system.ssd"  # the paper's system: its components' first sets are the FMUs' start values
 #: seconds per step of each of the project's FMUs (by model identifier), stepped serially in the
 #: host's interpreter: what a run on threads chooses interpreters of their own from
-#: (``cosim.stepper.decide_isolated``); measured on system.ssp and system_pid.ssp over 40 s
+#: (``sspmaster.stepper.decide_isolated``); measured on system.ssp and system_pid.ssp over 40 s
 #: (``benchmarks/parallel.py`` measures them again); their ratios are what matters
 STEP_COSTS = {
     "FtqReference": 12e-6,
@@ -110,8 +110,8 @@ def paper_sets() -> dict[str, str | None]:
     """{FMU name: the parameter set (under ssp/parameters/) that, over the block's table defaults, gives
     it its start values}: the first set its component binds in the paper's system
     (``ssp/systems/system.ssd``), else in the first other system that uses it; None: the defaults."""
-    from ..ssp.model import NS
-    from ..ssp.xmlsafe import parse_file
+    from sspmaster.ssp.model import NS
+    from sspmaster.ssp.xmlsafe import parse_file
 
     systems = SSP_DIR / "systems"
     ssds = [systems / PAPER_SYSTEM, *sorted(p for p in systems.glob("*.ssd") if p.name != PAPER_SYSTEM)]
@@ -133,7 +133,7 @@ def paper_set(name: str) -> Path | None:
 
 def paper_values(name: str) -> dict:
     """The values of the FMU's paper parameter set (``paper_sets``)."""
-    from ..ssp.reader import read_ssv
+    from sspmaster.ssp.reader import read_ssv
 
     path = paper_set(name)
     if path is None:

@@ -308,7 +308,7 @@ def finish(
 ) -> Path:
     """Rewrite ``fmu`` in place (atomically): start values, description, GUID, documentation, native
     loader, carried interpreter."""
-    from ..outputs import OutputFile
+    from sspmaster.outputs import OutputFile
 
     data = finished_bytes(fmu, values, native, label, carried)
     with OutputFile(fmu, "FMU") as out:

@@ -31,12 +31,13 @@ import json
 import sys
 from pathlib import Path
 
+from sspmaster.interrupts import handled
+from sspmaster.outputs import OutputSet
+
 from .. import claims
 from ..core.channels import NAMES as CH  # noqa: F401 - the channels of every figure
 from ..errors import FtqError
-from ..interrupts import handled
 from ..options import MAX_WORKERS, add_version, folder, workers
-from ..outputs import OutputSet
 from ..systems import archive_path
 from .drawing import draw
 from .figure_data import IMPULSE_NOTE, Figure, err, est_err, figures, true_derivative  # noqa: F401 - the figures' data

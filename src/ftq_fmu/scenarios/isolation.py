@@ -16,8 +16,7 @@ def execute(run: Run) -> Run:
     from types import SimpleNamespace
 
     import ftq_fmu
-
-    from ..errors import FmuError
+    from sspmaster.errors import FmuError
 
     t0 = time.perf_counter()
     try:

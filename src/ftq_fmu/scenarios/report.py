@@ -55,7 +55,7 @@ def component_values(system, name: str) -> dict:
 
 def report_entry(run: Run) -> dict:
     """One scenario of report.json."""
-    from ..ssp.reader import load_system, open_package
+    from sspmaster.ssp.reader import load_system, open_package
 
     ts, m = run.result.results, run.metrics
     with open_package(run.ssp) as root:

@@ -18,8 +18,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..errors import FtqError, Interrupted
-from ..interrupts import handled
+from sspmaster.errors import Interrupted
+from sspmaster.interrupts import handled
+
+from ..errors import FtqError
 from ..options import MAX_WORKERS, add_version, folder, plain, workers
 from .engine import plot, run_sweep, summary
 from .spec import MAX_CASES, load_spec

@@ -11,8 +11,9 @@ import io
 import sys
 from pathlib import Path
 
-from ..errors import OptionError
-from ..outputs import OutputFile
+from sspmaster.errors import OptionError
+from sspmaster.outputs import OutputFile
+
 from .executors import run_dask, run_processes, run_serial
 from .spec import SweepSpec, is_experiment, step_sizes
 from .store import ResultsStore, StaleStoreError, digest
@@ -23,9 +24,9 @@ def check_spec(sd: dict, cases, study: Study = GENERIC) -> None:
     """Every swept name is a settable variable of the base system, and every one of its values is
     of its type and range; every (step, stop) divides the experiment (checked on the FMUs' model
     descriptions, nothing instantiated) - all before the first case runs; else SspError (exit 2)."""
-    from ..cosim.execution import experiment_frame
-    from ..cosim.run import check_wiring, open_model
-    from ..cosim.simulator import FmuCache
+    from sspmaster.execution import experiment_frame
+    from sspmaster.run import check_wiring, open_model
+    from sspmaster.simulator import FmuCache
 
     if not cases:
         return

@@ -19,8 +19,9 @@ from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-from ..errors import OptionError
-from ..outputs import OutputFile
+from sspmaster.errors import OptionError
+from sspmaster.outputs import OutputFile
+
 from .runner import MODEL_KEY, TIMESERIES_KEY, model_bytes, run_case, run_shipped_case
 from .study import GENERIC, Study
 

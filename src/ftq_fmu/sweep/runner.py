@@ -64,9 +64,9 @@ def shipped_model(data: bytes, digest: str, fmu: bool) -> Path:
 def _worker_state(ssp: str, parameter_set: str | None = None):
     """(system, fmu cache) of this process for ``ssp`` with its parameter sets ``parameter_set``;
     extracted once."""
-    from ..cosim.simulator import FmuCache
-    from ..ssp.archive import safe_extract
-    from ..ssp.reader import load_system
+    from sspmaster.simulator import FmuCache
+    from sspmaster.ssp.archive import safe_extract
+    from sspmaster.ssp.reader import load_system
 
     key = (str(Path(ssp).resolve()), parameter_set)
     if key not in _WORKER:
@@ -74,7 +74,7 @@ def _worker_state(ssp: str, parameter_set: str | None = None):
         cache = FmuCache()
         atexit.register(cache.close)
         if path.suffix.lower() == ".fmu":
-            from ..cosim.run import fmu_system
+            from sspmaster.run import fmu_system
 
             _WORKER[key] = (fmu_system(path), cache)
             return _WORKER[key]
@@ -106,7 +106,7 @@ def run_shipped_case(
 
 def run_case(spec: dict, case_id: str, params: dict, out_dir: str | None = None, study: Study = GENERIC) -> dict:
     """Run one case and return its row: status, error, wall time, the parameters and the study's metrics."""
-    from ..cosim.run import run_system
+    from sspmaster.run import run_system
 
     t0 = time.perf_counter()
     row: dict = {"case": case_id, **params}

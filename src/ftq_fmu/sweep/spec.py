@@ -32,8 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import load_mapping
-from ..errors import FtqError, did_you_mean
+from sspmaster.config import load_mapping
+from sspmaster.errors import did_you_mean
+
+from ..errors import FtqError
 
 SPECIAL = ("step", "stop")  # swept names that vary the experiment, not an FMU parameter
 STEP_SIZE = "step_size."  # "step_size.<component>": that component's step (multi-rate), not a parameter

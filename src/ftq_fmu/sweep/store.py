@@ -24,7 +24,9 @@ import shutil
 import sys
 from pathlib import Path
 
-from ..errors import FtqError, OutputError
+from sspmaster.errors import OutputError
+
+from ..errors import FtqError
 
 COLUMNS_FIXED = ["case", "case_hash", "status", "error", "wall_s"]
 LOCK_NAME = ".sweep.lock"

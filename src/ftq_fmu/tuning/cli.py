@@ -21,10 +21,12 @@ import sys
 import zipfile
 from pathlib import Path
 
-from ..errors import FtqError, OptionError
-from ..interrupts import handled
+from sspmaster.errors import OptionError
+from sspmaster.interrupts import handled
+from sspmaster.outputs import OutputSet, check_paths
+
+from ..errors import FtqError
 from ..options import add_version, plain
-from ..outputs import OutputSet, check_paths
 from . import certificate
 from .certificate import TUNED_METHOD
 from .tuner import ssv_parameters, tune
@@ -35,7 +37,7 @@ def ssv_content(certs: list[dict], kept: tuple[str, dict], zero_initial_errors: 
     and parameters, ``read_existing_ssv`` before the solve) keeps its other parameters (initial
     estimates, sub-steps, ...) in order; the gains, mu, alpha and the integration method are
     replaced or added."""
-    from ..ssp.writer import ssv_document
+    from sspmaster.ssp.writer import ssv_document
 
     name, params = kept
     params = {**params, **fmu_start_values(certs)}
@@ -48,7 +50,7 @@ def ssv_content(certs: list[dict], kept: tuple[str, dict], zero_initial_errors: 
 
 def read_existing_ssv(path: Path) -> tuple[str, dict]:
     """(set name, parameters) of the SSV ``path`` if it exists, else (its stem, {}); bad SSV: SspError."""
-    from ..ssp.reader import read_ssv, ssv_name
+    from sspmaster.ssp.reader import read_ssv, ssv_name
 
     if not path.exists():
         return path.stem, {}

@@ -10,7 +10,7 @@ size is refused.
 
 **The budget is per run**: every extraction in one run (the SSP archive and each of its
 components' FMUs, also several components of one FMU) draws on one ``extract_bytes`` budget.
-``use_limits(limits)`` opens such a budget for a block (``cosim.run.open_model`` does, for a run);
+``use_limits(limits)`` opens such a budget for a block (``run.open_model`` does, for a run);
 outside one, each extraction gets a budget of its own.  ``check_model_description`` applies the
 limits on a ``modelDescription.xml`` (size, number of variables) before it is parsed.
 
@@ -118,7 +118,7 @@ class Budget:
             self.used += n
 
 
-_CURRENT: contextvars.ContextVar[Budget | None] = contextvars.ContextVar("ftq_extraction_budget", default=None)
+_CURRENT: contextvars.ContextVar[Budget | None] = contextvars.ContextVar("sspmaster_extraction_budget", default=None)
 
 
 @contextmanager
@@ -266,7 +266,7 @@ def check_model_description(data: bytes | int, label: str) -> None:
 
 
 @contextmanager
-def extracted(archive: Path, prefix: str = "ftq_"):
+def extracted(archive: Path, prefix: str = "sspmaster_"):
     """Extract into a temporary folder that is removed on exit, whatever happens."""
     tmp = Path(tempfile.mkdtemp(prefix=prefix))
     try:

@@ -2,7 +2,7 @@
 
 ``simulate(path, ...)`` opens the model, runs it with a ``Recorder`` (and the given manipulators)
 and returns a ``CosimResult``.  ``run_system`` is the same on an already loaded ``System``: the
-one run path that the project layer (``ftq_fmu.run``), the sweep workers and the figures share.
+one run path a project's own layer (its runs, sweeps, figures) builds on.
 
 A bare FMU becomes a one-component system named after its model identifier, with no connections,
 taking its DefaultExperiment where it has one (as ``fmpy.simulate_fmu`` does: stop = start + 1 s
@@ -16,14 +16,14 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import SspError
-from ..outputs import OutputFile
-from ..ssp.archive import Limits, use_limits
-from ..ssp.model import Component, DefaultExperiment, System
-from ..timeseries import TimeSeries
+from .errors import SspError
 from .execution import Execution
 from .manipulators import ScheduledOverride, load_scenario
 from .observers import ProgressObserver, Recorder
+from .outputs import OutputFile
+from .ssp.archive import Limits, use_limits
+from .ssp.model import Component, DefaultExperiment, System
+from .timeseries import TimeSeries
 from .wiring import Wiring
 
 
@@ -53,8 +53,8 @@ def fmu_system(path: Path) -> System:
 
     from fmpy import read_model_description
 
-    from ..ssp.archive import check_model_description
     from .simulator import check_fmu_description
+    from .ssp.archive import check_model_description
 
     try:
         with zipfile.ZipFile(path) as zf:
@@ -95,7 +95,7 @@ def open_model(path: str | Path, parameter_set: str | None = None, limits: Limit
 
 @contextmanager
 def _open_model(path: Path, parameter_set: str | None):
-    from ..ssp.reader import load_system, open_package
+    from .ssp.reader import load_system, open_package
 
     if not path.exists():
         raise SspError("no such file or folder", str(path))
@@ -120,9 +120,9 @@ def check_system(root: str | Path, ssd_name: str = "SystemStructure.ssd") -> tup
     """Check an SSP folder as a run does before it instantiates anything (every connector and bound
     parameter against its FMU's variables: name, causality, type), once for the default sets and once
     per named parameter set; return the set names.  The first problem is an ``SspError``."""
-    from ..ssp.bulk import paused_gc
-    from ..ssp.reader import load_system
     from .simulator import FmuCache
+    from .ssp.bulk import paused_gc
+    from .ssp.reader import load_system
 
     cache = FmuCache()  # each FMU is extracted once for all the sets
     try:

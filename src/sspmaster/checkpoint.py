@@ -18,12 +18,12 @@ A checkpoint holds what the next step depends on, and nothing that can be rebuil
   its step times the base step, is refused before anything is set.
 
 It is JSON (the FMU states in base64), readable; the master unpickles nothing.  It treats each FMU
-state as opaque bytes: the FMU that reads them checks them (this project's FMUs: a checksum and
-their GUID, and no pickle; docs/FMU_STATE.md) and refuses, with an error, a state that is not its own.
+state as opaque bytes: the FMU that reads them checks them (a careful FMU checks a checksum and its
+GUID and unpickles nothing) and refuses, with an error, a state that is not its own.
 Written atomically (``outputs.OutputFile``): a checkpoint file is the last whole checkpoint or the
 one before, never a torn one.  Resuming (``Execution(resume=...)``) initialises the FMUs as a fresh
 run does, then sets each FMU's state and the stores, and steps on from t_k: with FMUs whose state is
-whole (this project's, ``tests/test_fmu_state.py``) the rows from t_k on are the uninterrupted
+whole (every variable that shapes its future) the rows from t_k on are the uninterrupted
 run's, bit for bit.  An FMU that cannot get and serialize its state is refused by name.
 """
 
@@ -38,9 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SspError
+from .errors import SspError
 
-FORMAT = "ftq-fmu checkpoint 2"
+FORMAT = "sspmaster checkpoint 2"
 #: what a resumed run may do differently (options that change no result): not in the identity
 FREE = ("--stop", "--threads", "--own-interpreter", "--checkpoint-every", "the output paths")
 
@@ -133,8 +133,6 @@ class Checkpoint:
             data = json.loads(Path(path).read_text())
         except (OSError, ValueError) as exc:
             raise SspError(f"cannot read the checkpoint: {exc}", label) from None
-        if isinstance(data, dict) and data.get("format") == "ftq-fmu checkpoint 1":
-            raise SspError("a checkpoint of an earlier master, with no checksum and no run identity: refused", label)
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise SspError(f"not a checkpoint of this master (format {FORMAT!r})", label)
         given = data.pop("sha256", None)

@@ -1,6 +1,6 @@
-"""The generic master's command line: ``python -m ftq_fmu.cosim MODEL [options]`` runs any SSP or
-FMU (nothing built, no model metrics).  A project builds its own on it with a ``Host``
-(``ftq_fmu.cli``: ``python master/run.py``); both take the same options.  Nothing here imports a
+"""The generic master's command line: ``python -m sspmaster MODEL [options]`` runs any SSP or FMU
+(nothing built, no model metrics).  A project builds its own command on it with a ``Host``: the
+same options and those the host adds, its own summary lines and figure.  Nothing here imports a
 project.
 """
 
@@ -11,9 +11,9 @@ import math
 import sys
 from pathlib import Path
 
-from ..errors import FtqError, Interrupted, OutputError, SspError
-from ..outputs import OutputFile, check_paths
-from ..ssp.archive import DEFAULT_LIMITS, Limits
+from .errors import Interrupted, MasterError, OutputError, SspError
+from .outputs import OutputFile, check_paths
+from .ssp.archive import DEFAULT_LIMITS, Limits
 
 
 def _pairs(items, option: str, expected: str, convert=str.strip) -> dict:
@@ -79,8 +79,10 @@ def _literal(text: str):
         return text
 
 
-def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
-    """The run command's options; ``prog``: its name in the usage (default: as it was invoked)."""
+def build_parser(prog: str | None = None, host: Host | None = None) -> argparse.ArgumentParser:
+    """The run command's options, with those ``host`` adds; ``prog``: its name in the usage
+    (default: as it was invoked)."""
+    host = host or Host()
     ap = argparse.ArgumentParser(
         prog=prog,
         description="Co-simulate an SSP system or one FMU (FMI 2.0 or 3.0 CS) with a fixed communication step.",
@@ -156,7 +158,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
         metavar="COMP.IN=V@T0:T1",
         help="hold an input at V for T0 <= t < T1 (repeatable)",
     )
-    ap.add_argument("--plot", type=Path, help="write a PNG: the quadrotor figure, or the recorded outputs")
+    ap.add_argument("--plot", type=Path, help=host.plot_help)
     ap.add_argument(
         "--limit",
         action="append",
@@ -183,23 +185,27 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
         metavar="FILE",
         help="start from a checkpoint; an existing --output keeps its rows before the checkpoint's time",
     )
-    ap.add_argument("--no-build", action="store_true", help="do not (re)build this project's FMUs and archives")
+    host.add_options(ap)
     ap.add_argument("--strict-inputs", action="store_true", help="make unconnected inputs an error (default: warn)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar (it shows only on a terminal)")
     ap.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors and warnings")
-    from .. import __version__
+    from . import __version__
 
     ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     return ap
 
 
 class Host:
-    """What a command line built on this master adds to a run (the project's is ``ftq_fmu.cli``):
-    the program name, how a model is run (``run(path, args, **options)``), lines of its own summary,
-    and the figure for ``--plot``.  The default is the generic master's: any SSP or FMU, nothing
-    built, no model metrics, the recorded outputs plotted."""
+    """What a command line built on this master adds to a run: the program name, options of its
+    own (``add_options``), how a model is run (``run(path, args, **options)``), lines of its own
+    summary, and the figure for ``--plot``.  The default is the generic master's: any SSP or FMU,
+    nothing built, no model metrics, the recorded outputs plotted."""
 
-    prog = "python -m ftq_fmu.cosim"
+    prog = "python -m sspmaster"
+    plot_help = "write a PNG of the recorded outputs"
+
+    def add_options(self, ap: argparse.ArgumentParser) -> None:
+        """Options of the host's own (the generic master has none)."""
 
     def run(self, path: Path, args, **options):
         from .run import simulate
@@ -217,7 +223,7 @@ class Host:
 
 def run_main(argv=None, host: Host | None = None) -> int:
     """The master's command line (``host``: what a project adds; default the generic master)."""
-    from ..interrupts import handled
+    from .interrupts import handled
 
     with handled():  # SIGINT and SIGTERM end the run at a step boundary, results committed
         try:
@@ -228,7 +234,7 @@ def run_main(argv=None, host: Host | None = None) -> int:
 
 
 def _run_main(argv, host: Host) -> int:
-    args = build_parser(host.prog).parse_args(argv)
+    args = build_parser(host.prog, host).parse_args(argv)
     stem = args.ssp.stem + (f"-{args.parameter_set}" if args.parameter_set else "")
     out = args.output or Path("results") / f"{stem}.csv"
     options = dict(
@@ -273,7 +279,7 @@ def _run_main(argv, host: Host) -> int:
             plot_out = reserve(args.plot)
             reserved.append(plot_out)
         res = host.run(args.ssp, args, **options)
-    except FtqError as exc:
+    except MasterError as exc:
         for r in reserved:
             r.discard()
         print(f"error: {exc}", file=sys.stderr)
@@ -314,7 +320,7 @@ def _run_main(argv, host: Host) -> int:
     if plot_out is not None:
         try:
             say(f"plot: {host.plot(res, plot_out, str(args.ssp))}")
-        except FtqError as exc:
+        except MasterError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return exc.exit_code
     return 0

@@ -36,8 +36,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import FmuError, OptionError
 from .connections import Transfer
+from .errors import FmuError, OptionError
 from .simulator import Simulator, Terminated
 
 
@@ -198,7 +198,8 @@ class JacobiAlgorithm(FixedStepAlgorithm):
             )
         return (
             f"{self.threads} threads change nothing here: every FMU steps under one lock (the host's Python "
-            "interpreter); only self-contained FMUs of this project can be given interpreters of their own"
+            "interpreter); only FMUs that follow an interpreter protocol (sspmaster.interpreters) can be given "
+            "interpreters of their own"
         )
 
     def close(self) -> None:

@@ -124,7 +124,7 @@ class CsvSink:
 
     ``output`` is an ``OutputFile`` reserved earlier (so that a run checks its result path before it
     computes), else ``path`` is reserved here.  With ``background=True`` (numeric columns only) the
-    blocks go as raw float64 to a process of its own (``python -m ftq_fmu.csvwriter``, in a session
+    blocks go as raw float64 to a process of its own (``python -m sspmaster.csvwriter``, in a session
     of its own so that a Ctrl-C to the terminal's process group does not reach it) that formats and
     writes them, so the run does not wait for the formatting.  A failed write (the disk full, say)
     is an ``OutputError`` and nothing is left under ``path``."""
@@ -145,7 +145,7 @@ class CsvSink:
             import sys
 
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "ftq_fmu.csvwriter", str(self.out.fd)],
+                [sys.executable, "-m", "sspmaster.csvwriter", str(self.out.fd)],
                 stdin=subprocess.PIPE,
                 stderr=subprocess.PIPE,
                 pass_fds=(self.out.fd,),

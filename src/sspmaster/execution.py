@@ -21,23 +21,20 @@ Life of a run (``Execution.run``), after libcosim's ``execution``:
 from __future__ import annotations
 
 import math
-import os
 import signal
 import time as _time
-from contextlib import contextmanager
 
 import numpy as np
 
-from .. import interrupts
-from ..errors import SspError
-from ..ssp.bulk import paused_gc
-from ..ssp.model import System
+from . import interrupts
 from .algorithm import make_algorithm, no_manipulation
 from .connections import EXACT
+from .errors import SspError
+from .interpreters import protocol_for, requested
 from .simulator import Simulator, Terminated, open_simulator
+from .ssp.bulk import paused_gc
+from .ssp.model import System
 from .wiring import Wiring
-
-OWN_INTERPRETER = "FTQ_FMU_OWN_INTERPRETER"
 
 
 class View:
@@ -273,7 +270,7 @@ class Execution:
             sim.read_outputs(t0)
 
     def _instantiate(self, sim: Simulator, own: bool) -> None:
-        with own_interpreters(own):
+        with requested(protocol_for(sim.unzip_dir), own):  # an interpreter of its own (interpreters.py)
             sim.instantiate()
         sim.bind_exchange(self.stores, self.wiring.outputs[sim.name], self.wiring.inputs[sim.name])
 
@@ -352,8 +349,8 @@ class Execution:
 
     def write_checkpoint(self, k: int, t: float) -> None:
         """The run's state at t_k into ``checkpoint_path``, atomically (the previous one stays until then)."""
-        from ..outputs import OutputFile
         from .checkpoint import capture
+        from .outputs import OutputFile
 
         data = capture(self, k, t).to_json().encode()
         with OutputFile(self.checkpoint_path, "checkpoint") as out:
@@ -372,21 +369,6 @@ class Execution:
     def __exit__(self, *exc):
         self.close()
         return False
-
-
-@contextmanager
-def own_interpreters(wanted: bool):
-    """While FMUs are instantiated for a run on threads: ask this project's self-contained FMUs for an
-    interpreter of their own (``FTQ_FMU_OWN_INTERPRETER=1``, read by their loaders when they start
-    one), so that they do not share the host's lock.  Other FMUs do not read it."""
-    if not wanted or os.environ.get(OWN_INTERPRETER) is not None:
-        yield
-        return
-    os.environ[OWN_INTERPRETER] = "1"
-    try:
-        yield
-    finally:
-        os.environ.pop(OWN_INTERPRETER, None)
 
 
 def experiment_frame(system: System, start, stop, step) -> tuple[float, float, float, int]:

@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..ssp.model import Transformation
+from .ssp.model import Transformation
 
 DTYPES = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32, "Int64": np.int64}
 #: the store types recorded as they are, not through a float array (a float would round a 64-bit integer)

@@ -17,8 +17,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..config import load_mapping
-from ..errors import SspError, did_you_mean
+from .config import load_mapping
+from .errors import SspError, did_you_mean
 
 _EPS = 1e-9
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import FmuError, SspError
+from .errors import FmuError, SspError
 from .simulator import STORE_TYPE, Simulator, Terminated, _raise_status
 
 #: the FMI 3.0 types and the store each travels in (simulator.STORE_TYPE)

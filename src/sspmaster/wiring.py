@@ -26,11 +26,11 @@ import warnings
 
 import numpy as np
 
-from ..errors import SspError, did_you_mean
-from ..ssp.model import System
-from ..ssp.reader import INT_MAX, INT_MIN, check_connection_types
 from .connections import DTYPES, Link, Slot
+from .errors import SspError, did_you_mean
 from .simulator import STORE_TYPE
+from .ssp.model import System
+from .ssp.reader import INT_MAX, INT_MIN, check_connection_types
 
 # FMI 2.0 has no inout causality: an inout connector on an FMU component is always a mismatch
 _KIND_TO_CAUSALITY = {

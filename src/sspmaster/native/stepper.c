@@ -1,9 +1,9 @@
 /*
- * ftq_stepper.c: the master's Jacobi step in C, serial or on a team of threads.
+ * sm_stepper.c: the master's Jacobi step in C, serial or on a team of threads.
  *
  * The Python master (cosim/stepper.py) describes each FMI 2.0 component once: its instance, its
  * fmi2DoStep, and its batched fmi2Set<Type> / fmi2Get<Type> calls (function, value references,
- * count, a pointer into the master's typed value stores).  One call of ftq_step then does what the
+ * count, a pointer into the master's typed value stores).  One call of sm_step then does what the
  * Python loop did with twelve ctypes calls for four components: for each unit, set its inputs
  * from the stores, fmi2DoStep(t, h), get its outputs into the stores.  (Every unit reads only its
  * own input slots and writes only its own output slots, which the master's transfers fill before
@@ -15,7 +15,7 @@
  * fmi2Error / fmi2Fatal from doStep, ends that unit's work and the step; an fmi2Discard from
  * doStep (maybe a terminate request) still reads the unit's outputs, and the others go on.
  *
- * ftq_team_*: the same step with the units spread over lanes: lane 0 is the caller's thread, lanes
+ * sm_team_*: the same step with the units spread over lanes: lane 0 is the caller's thread, lanes
  * 1..n-1 are worker threads that wait for a step by spinning for a while, then on a futex.  The
  * master puts a unit on a worker lane only where its FMU does not share a lock with the others
  * (an FMU with an interpreter of its own); units that share the host's interpreter stay on lane 0.
@@ -37,24 +37,24 @@
 #include <time.h>
 #include <unistd.h>
 
-typedef int (*ftq_transfer_fn)(void *, const unsigned int *, size_t, void *);
-typedef int (*ftq_do_step_fn)(void *, double, double, int);
+typedef int (*sm_transfer_fn)(void *, const unsigned int *, size_t, void *);
+typedef int (*sm_do_step_fn)(void *, double, double, int);
 
 typedef struct {
     void *fn;                /* fmi2Set<Type> or fmi2Get<Type> */
     const unsigned int *vr;  /* value references */
     size_t n;
     void *values;            /* into the master's store */
-} ftq_op;
+} sm_op;
 
 typedef struct {
     void *component;
     void *do_step;
-    int (*enter)(void);   /* around a unit's calls: its interpreter's lock (the loaders' ftq_fmu_enter), */
-    void (*leave)(int);   /* and ftq_fmu_leave; NULL for an FMU that has none of its own */
-    ftq_op *set;
+    int (*enter)(void);   /* around a unit's calls: its interpreter's lock (its protocol's enter, */
+    void (*leave)(int);   /* and leave: interpreters.py); the host's for an FMU that has none of its own */
+    sm_op *set;
     int n_set;
-    ftq_op *get;
+    sm_op *get;
     int n_get;
     int lane;
     /* the last step's outcome */
@@ -62,14 +62,14 @@ typedef struct {
     int op;    /* the failing set or get */
     int status;
     int64_t ns; /* time spent in this unit's calls (when timed) */
-} ftq_unit;
+} sm_unit;
 
-typedef struct ftq_team ftq_team;
+typedef struct sm_team sm_team;
 
 /* One step's whole work, described once: the links copied before it (Real to Real, where the master
    has nothing else to do between its transfers and the FMUs' inputs), the units, the time. */
 typedef struct {
-    ftq_unit *units;
+    sm_unit *units;
     int n;
     int timed;
     double t, h;
@@ -78,10 +78,10 @@ typedef struct {
     const int64_t *src;  /* links: real[dst[i]] = real[src[i]] */
     const int64_t *dst;
     long n_links;
-    ftq_team *team;      /* NULL: serial */
-} ftq_plan;
+    sm_team *team;      /* NULL: serial */
+} sm_plan;
 
-int ftq_team_step(ftq_team *T, ftq_unit *u, int n, double t, double h, int timed);
+int sm_team_step(sm_team *T, sm_unit *u, int n, double t, double h, int timed);
 
 static int64_t now_ns(void)
 {
@@ -91,28 +91,28 @@ static int64_t now_ns(void)
 }
 
 /* One unit's part of the step; 1 if the step must end (an error), else 0. */
-static int run_unit(ftq_unit *u, double t, double h, int timed)
+static int run_unit(sm_unit *u, double t, double h, int timed)
 {
     int64_t start = timed ? now_ns() : 0;
     int token = u->enter ? u->enter() : -1;
     int stop = 0;
     for (int i = 0; i < u->n_set && !stop; ++i) {
-        ftq_op *o = &u->set[i];
-        int s = ((ftq_transfer_fn)o->fn)(u->component, o->vr, o->n, o->values);
+        sm_op *o = &u->set[i];
+        int s = ((sm_transfer_fn)o->fn)(u->component, o->vr, o->n, o->values);
         if (s > 1) {
             u->phase = 1, u->op = i, u->status = s, stop = 1;
         }
     }
     if (!stop) {
-        int s = ((ftq_do_step_fn)u->do_step)(u->component, t, h, 1);
+        int s = ((sm_do_step_fn)u->do_step)(u->component, t, h, 1);
         if (s > 1) {
             u->phase = 2, u->status = s;
             stop = s != 2; /* a discard may be a terminate request: the outputs are still read */
         }
     }
     for (int i = 0; i < u->n_get && !stop; ++i) {
-        ftq_op *o = &u->get[i];
-        int s = ((ftq_transfer_fn)o->fn)(u->component, o->vr, o->n, o->values);
+        sm_op *o = &u->get[i];
+        int s = ((sm_transfer_fn)o->fn)(u->component, o->vr, o->n, o->values);
         if (s > 1) {
             if (!u->phase)
                 u->phase = 3, u->op = i, u->status = s;
@@ -126,13 +126,13 @@ static int run_unit(ftq_unit *u, double t, double h, int timed)
     return stop;
 }
 
-static void clear(ftq_unit *u, int n)
+static void clear(sm_unit *u, int n)
 {
     for (int i = 0; i < n; ++i)
         u[i].phase = u[i].op = u[i].status = 0;
 }
 
-static int any_failed(const ftq_unit *u, int n)
+static int any_failed(const sm_unit *u, int n)
 {
     for (int i = 0; i < n; ++i)
         if (u[i].phase)
@@ -141,7 +141,7 @@ static int any_failed(const ftq_unit *u, int n)
 }
 
 /* The serial step: 0 if every call returned fmi2OK or fmi2Warning, else 1 (see the units). */
-int ftq_step(ftq_unit *u, int n, double t, double h, int timed)
+int sm_step(sm_unit *u, int n, double t, double h, int timed)
 {
     clear(u, n);
     for (int i = 0; i < n; ++i)
@@ -152,13 +152,13 @@ int ftq_step(ftq_unit *u, int n, double t, double h, int timed)
 
 /* The plan's step: 0 when every call returned fmi2OK or fmi2Warning and every Real value is finite;
    bit 1: a call failed (see the units); bit 2: a Real value is NaN or infinite after the step. */
-int ftq_run(ftq_plan *p)
+int sm_run(sm_plan *p)
 {
     double *real = p->real;
     for (long i = 0; i < p->n_links; ++i)
         real[p->dst[i]] = real[p->src[i]];
-    int failed = p->team ? ftq_team_step(p->team, p->units, p->n, p->t, p->h, p->timed)
-                         : ftq_step(p->units, p->n, p->t, p->h, p->timed);
+    int failed = p->team ? sm_team_step(p->team, p->units, p->n, p->t, p->h, p->timed)
+                         : sm_step(p->units, p->n, p->t, p->h, p->timed);
     double sum = 0.0;
     for (long i = 0; i < p->n_real; ++i)
         sum += real[i] * 0.0; /* NaN for a NaN or an infinity, else 0 */
@@ -168,17 +168,17 @@ int ftq_run(ftq_plan *p)
 /* -- the team ---------------------------------------------------------------------------------- */
 
 struct lane {
-    ftq_team *team;
+    sm_team *team;
     int index;
 };
 
-struct ftq_team {
+struct sm_team {
     int n_lanes;
     int64_t spin_ns;
     pthread_t *threads;
     struct lane *lanes;
     /* the step in progress */
-    ftq_unit *units;
+    sm_unit *units;
     int n_units;
     double t, h;
     int timed;
@@ -204,10 +204,10 @@ static long futex(void *addr, int op, int value)
     return syscall(SYS_futex, addr, op, value, NULL, NULL, 0);
 }
 
-static void run_lane(ftq_team *T, int lane)
+static void run_lane(sm_team *T, int lane)
 {
     for (int i = 0; i < T->n_units; ++i) {
-        ftq_unit *u = &T->units[i];
+        sm_unit *u = &T->units[i];
         if (u->lane != lane)
             continue;
         if (atomic_load_explicit(&T->stop, memory_order_relaxed))
@@ -220,7 +220,7 @@ static void run_lane(ftq_team *T, int lane)
 static void *worker(void *arg)
 {
     struct lane *me = (struct lane *)arg;
-    ftq_team *T = me->team;
+    sm_team *T = me->team;
     unsigned seen = 0;
     for (;;) {
         unsigned g = atomic_load(&T->generation);
@@ -244,9 +244,9 @@ static void *worker(void *arg)
 }
 
 /* A team of n_lanes lanes (n_lanes - 1 worker threads); NULL if a thread cannot be started. */
-ftq_team *ftq_team_new(int n_lanes, double spin_seconds)
+sm_team *sm_team_new(int n_lanes, double spin_seconds)
 {
-    ftq_team *T = (ftq_team *)calloc(1, sizeof *T);
+    sm_team *T = (sm_team *)calloc(1, sizeof *T);
     if (!T)
         return NULL;
     T->n_lanes = n_lanes < 1 ? 1 : n_lanes;
@@ -274,8 +274,8 @@ ftq_team *ftq_team_new(int n_lanes, double spin_seconds)
     return T;
 }
 
-/* The step with every unit on its lane; returns as ftq_step. */
-int ftq_team_step(ftq_team *T, ftq_unit *u, int n, double t, double h, int timed)
+/* The step with every unit on its lane; returns as sm_step. */
+int sm_team_step(sm_team *T, sm_unit *u, int n, double t, double h, int timed)
 {
     clear(u, n);
     T->units = u, T->n_units = n, T->t = t, T->h = h, T->timed = timed;

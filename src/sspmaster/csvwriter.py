@@ -1,4 +1,4 @@
-"""``python -m ftq_fmu.csvwriter FD``: the background half of ``CsvSink``.
+"""``python -m sspmaster.csvwriter FD``: the background half of ``CsvSink``.
 
 Reads from stdin one line of JSON, ``{"columns": [...], "types": [...]}`` (on stdin, not the command
 line: 10^5 column names are more than an argument list holds), then rows of float64

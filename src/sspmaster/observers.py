@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SspError
-from ..timeseries import CsvSink, TimeSeries
 from .connections import EXACT
+from .errors import SspError
+from .timeseries import CsvSink, TimeSeries
 
 
 class Observer:
@@ -156,7 +156,7 @@ class Recorder(Observer):
             if self.output is not None:
                 self.output.discard()
             return
-        from ..errors import OutputError
+        from .errors import OutputError
 
         if self.sink is not None and isinstance(error, OutputError):
             self.sink.discard()
@@ -188,7 +188,7 @@ def _earlier_rows(path: Path, columns: list[str], before: float):
     ``path`` does not exist); the file must have this run's columns."""
     import tempfile
 
-    from ..timeseries import header
+    from .timeseries import header
 
     if not path.is_file():
         return None
@@ -218,7 +218,7 @@ def _earlier_rows(path: Path, columns: list[str], before: float):
 def _resumed_rows(output):
     """Where a resumed run writes its new rows: ``.<name>.resumed`` beside ``output`` (reserved and
     locked as any output), until ``_merge`` puts the earlier rows before them."""
-    from ..outputs import OutputFile
+    from .outputs import OutputFile
 
     return OutputFile(output.path.with_name(f".{output.path.name}.resumed"), "CSV output")
 
@@ -230,8 +230,8 @@ def _merge(output, earlier, new: Path) -> Path:
     interrupted file as it was."""
     import shutil
 
-    from ..errors import OutputError
-    from ..outputs import _reason
+    from .errors import OutputError
+    from .outputs import _reason
 
     try:
         with open(new, newline="", encoding="utf-8") as rows, output.text() as fh:

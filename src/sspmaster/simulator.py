@@ -1,6 +1,6 @@
 """The master's handle on one FMU instance (``Simulator``): extraction, instantiation with a
 capturing logger, the FMI 2.0 lifecycle, the batched exchange of its values with the master's
-stores, and its FMU state.  (The FMU's own side, inside the FMU, is ``ftq_fmu.fmu.slave_base``.)
+stores, and its FMU state.
 
 Every FMI call goes through ``call``: a failing status becomes an ``FmuError`` naming the
 component, the call and the time, with the messages the FMU logged; after ``fmi2Fatal`` (or an
@@ -38,9 +38,9 @@ from fmpy.fmi2 import (
     fmi2ValueReference,
 )
 
-from ..errors import FmuError, SspError
-from ..ssp.archive import check_model_description, safe_extract
+from .errors import FmuError, SspError
 from .quirks import quirks_for
+from .ssp.archive import check_model_description, safe_extract
 
 
 def _folder_word(name: str) -> str:
@@ -98,7 +98,7 @@ class Simulator:
         if cache is not None:
             self.unzip_dir, self.md = cache.get(self.fmu_path, name, source_label)
         else:
-            self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"ftq_fmu_{_folder_word(name)}_"))
+            self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"sspmaster_{_folder_word(name)}_"))
             try:
                 self.md = extract_and_read(self.fmu_path, self.unzip_dir, name, source_label)
             except BaseException:
@@ -382,7 +382,7 @@ class FmuCache:
     """Extracted FMUs kept for repeated runs (one extraction per FMU file per process)."""
 
     def __init__(self) -> None:
-        self.root = Path(tempfile.mkdtemp(prefix="ftq_fmucache_"))
+        self.root = Path(tempfile.mkdtemp(prefix="sspmaster_cache_"))
         self.entries: dict[tuple, tuple[Path, object]] = {}
 
     def get(self, fmu_path: Path, name: str, label: str):

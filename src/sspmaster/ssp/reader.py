@@ -46,7 +46,7 @@ def open_package(path: str | Path):
     if path.is_dir():
         yield path
         return
-    with extracted(path, prefix="ftq_ssp_") as root:
+    with extracted(path, prefix="sspmaster_ssp_") as root:
         yield root
 
 

@@ -10,11 +10,9 @@ pythonfmu 0.7.0 (``generationTool`` "PythonFMU ..."):
 1. **Exit-time use-after-free**: its binary frees its interpreter state twice at process exit (a
    C++ static destructor, then an ELF destructor); glibc may abort the host at exit ("corrupted
    double-linked list", measured once in CI; valgrind sees it every time).  The fix is a no-op
-   for that destructor, loaded with RTLD_GLOBAL before the binary (``ftq_fmu.fmu.native``).  The
-   master does not build the fix: it loads it where the FMU build left it (the per-user cache;
-   this project's FMUs also carry it in their own loader).  Without it, the run is the same and
-   only the exit is at risk.  (The master compiles one C file of its own, its stepper:
-   ``stepper.py``.)
+   for that destructor, loaded with RTLD_GLOBAL before the binary (``native/pythonfmu_exitfix.c``,
+   compiled once into the master's cache, ``cache.py``).  Without it (no C compiler), the run is
+   the same and only the exit is at risk.
 2. **freeInstance before initialisation**: freeing an instance that never left instantiation,
    while another pythonfmu FMU is loaded, crashes in ``PySlaveInstance::clearLogBuffer``
    (measured); such an instance is left to the process exit.
@@ -23,6 +21,7 @@ pythonfmu 0.7.0 (``generationTool`` "PythonFMU ..."):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 
 @dataclass(frozen=True)
@@ -46,18 +45,18 @@ _LOADED: list = []
 
 
 def load_exit_fix() -> bool:
-    """Load pythonfmu's exit-time fix with RTLD_GLOBAL (once), from where the FMU build compiled it
-    (``<cache>/native/libftq_exitfix-<hash>.so``, ``ftq_fmu.fmu.native``); False if there is none."""
+    """Load pythonfmu's exit-time fix (``native/pythonfmu_exitfix.c``, compiled once into the
+    master's cache) with RTLD_GLOBAL, once; False where it cannot be had (no C compiler)."""
     import ctypes
 
-    from ..paths import cache_dir
+    from .cache import cache_dir, cached_library
 
     if _LOADED:
         return True
-    found = sorted((cache_dir() / "native").glob("libftq_exitfix-*.so"), key=lambda p: p.stat().st_mtime)
-    if not found:
+    lib = cached_library(Path(__file__).resolve().parent / "native" / "pythonfmu_exitfix.c", cache_dir() / "native")
+    if lib is None:
         return False
-    _LOADED.append(ctypes.CDLL(str(found[-1]), mode=ctypes.RTLD_GLOBAL))
+    _LOADED.append(ctypes.CDLL(str(lib), mode=ctypes.RTLD_GLOBAL))
     return True
 
 

@@ -1,4 +1,4 @@
-"""The Jacobi step's FMI calls in C (``native/ftq_stepper.c``), serial or on threads.
+"""The Jacobi step's FMI calls in C (``native/stepper.c``), serial or on threads.
 
 The Python loop makes one ctypes call per batched fmi2Set/fmi2Get and per fmi2DoStep, twelve a
 step for ``system.ssp``, and each converts its arguments and drops and retakes the interpreter's
@@ -10,9 +10,9 @@ failing status back into exactly the error or terminate request the Python path 
 **Lanes** (``lanes`` > 1, libcosim's worker threads): the units run on a team of threads, the
 caller's (lane 0) and ``lanes - 1`` workers.  A Python FMU runs under its interpreter's lock, so
 two FMUs on one interpreter cannot step at once: the FMUs are grouped by the lock they hold (the
-``ftq_fmu_interpreter`` answer of this project's loaders: the link namespace of an interpreter of
-the FMU's own, 0 for the host's) and a group goes whole onto one lane; FMUs that do not answer
-(other exporters') stay on lane 0 with the host's group.  The lanes are balanced by each
+answer of their interpreter protocol's ``query``, ``interpreters.py``: the link namespace of an
+interpreter of the FMU's own, 0 for the host's) and a group goes whole onto one lane; FMUs that
+follow no protocol stay on lane 0 with the host's group.  The lanes are balanced by each
 component's measured step cost (every call is timed; the groups are placed again after every
 ``BALANCE_STEPS`` steps, from that window's costs).  When every FMU shares one lock, lanes change nothing and say so
 (``parallel``).  Results are bit-identical whatever the lanes: every unit makes the same calls on
@@ -26,6 +26,7 @@ import itertools
 import threading
 from pathlib import Path
 
+from .interpreters import protocol_for
 from .simulator import _LOGGED, Simulator, Terminated
 
 HERE = Path(__file__).resolve().parent
@@ -86,20 +87,20 @@ _LIBRARIES: dict[str, ctypes.CDLL] = {}
 
 
 def _library(kind: type[ctypes.CDLL]):
-    """The compiled stepper (``fmu.native.cached_library``) as ``kind``: PyDLL keeps the
+    """The compiled stepper (``cache.cached_library``) as ``kind``: PyDLL keeps the
     interpreter's lock over the call (serial: the FMUs then take it without waiting), CDLL drops it
     (lanes: workers call FMUs that may need it); None where it cannot be compiled."""
     if kind.__name__ not in _LIBRARIES:
-        from ..fmu.native import cached_library
+        from .cache import cache_dir, cached_library
 
-        path = cached_library(HERE / "native" / "ftq_stepper.c", flags=("-pthread",))
+        path = cached_library(HERE / "native" / "stepper.c", cache_dir() / "native", flags=("-pthread",))
         if path is None:
             return None
         lib = kind(str(path))
-        lib.ftq_run.argtypes = None  # one pointer, passed as a prepared byref: no conversion per call
-        lib.ftq_run.restype = ctypes.c_int
-        lib.ftq_team_new.argtypes = [ctypes.c_int, ctypes.c_double]
-        lib.ftq_team_new.restype = ctypes.c_void_p
+        lib.sm_run.argtypes = None  # one pointer, passed as a prepared byref: no conversion per call
+        lib.sm_run.restype = ctypes.c_int
+        lib.sm_team_new.argtypes = [ctypes.c_int, ctypes.c_double]
+        lib.sm_team_new.restype = ctypes.c_void_p
         _LIBRARIES[kind.__name__] = lib
     return _LIBRARIES[kind.__name__]
 
@@ -119,8 +120,8 @@ def isolation_cost(n: int) -> float:
 
 
 def can_isolate(sim: Simulator) -> bool:
-    """Whether ``sim``'s FMU can start an interpreter of its own (a self-contained FMU of this project)."""
-    return (Path(sim.unzip_dir) / "binaries" / "linux64" / "libftq_namespace.so").is_file()
+    """Whether ``sim``'s FMU can start an interpreter of its own (``interpreters.protocol_for``)."""
+    return protocol_for(sim.unzip_dir) is not None
 
 
 def _lanes_needed(costs: list[float], lanes: int) -> float:
@@ -200,7 +201,7 @@ def _take_team(lanes: int) -> int:
         idle = _IDLE_TEAMS.setdefault(lanes, [])
         if idle:
             return idle.pop()
-    team = _library(ctypes.CDLL).ftq_team_new(lanes, SPIN)
+    team = _library(ctypes.CDLL).sm_team_new(lanes, SPIN)
     if not team:
         raise OSError("the stepper could not start its worker threads")
     return team
@@ -229,10 +230,13 @@ def unsupported(simulators: list) -> str | None:
 
 def lock_of(sim: Simulator) -> int:
     """The lock ``sim``'s FMU steps under: its interpreter's link namespace where it has one of its
-    own (this project's loaders answer ``ftq_fmu_interpreter``), else 0 (the host's, or unknown)."""
+    own (its protocol's ``query``, ``interpreters.py``), else 0 (the host's, or unknown)."""
+    protocol = protocol_for(sim.unzip_dir)
     try:
-        query = sim.fmu.dll.ftq_fmu_interpreter
+        query = getattr(sim.fmu.dll, protocol.query) if protocol is not None else None
     except AttributeError:
+        query = None
+    if query is None:
         return 0
     query.restype = ctypes.c_long
     query.argtypes = []
@@ -276,7 +280,8 @@ class NativeStepper:
             # its interpreter's lock once around the unit's calls, not on each (the host's: on threads,
             # where the call into C drops it)
             if lock:
-                enter, leave = sim.fmu.dll.ftq_fmu_enter, sim.fmu.dll.ftq_fmu_leave
+                protocol = protocol_for(sim.unzip_dir)
+                enter, leave = getattr(sim.fmu.dll, protocol.enter), getattr(sim.fmu.dll, protocol.leave)
             else:
                 enter, leave = ctypes.pythonapi.PyGILState_Ensure, ctypes.pythonapi.PyGILState_Release
             unit.enter = ctypes.cast(enter, ctypes.c_void_p).value
@@ -298,7 +303,7 @@ class NativeStepper:
             self._place({i: 1 for i in range(self.n)})  # until the costs are measured
         else:
             lib = _library(ctypes.PyDLL)
-        self._run = lib.ftq_run
+        self._run = lib.sm_run
 
     # -- lanes ---------------------------------------------------------------------------------
     def _place(self, cost: dict[int, float]) -> None:

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import OptionError
-from ..outputs import OutputFile
-from ..timeseries import TimeSeries
+from .errors import OptionError
+from .outputs import OutputFile
+from .timeseries import TimeSeries
 
 
 def pyplot():
