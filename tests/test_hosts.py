@@ -324,9 +324,9 @@ def test_master_defuses_pythonfmus_exit_time_use_after_free(types_fmu, tmp_path)
     found corrupted ("corrupted double-linked list", seen once in CI).  The master preloads the fix
     before it loads a pythonfmu FMU that is not ours."""
 
-    from ftq_fmu.fmu.native import exitfix_library
+    from sspmaster.quirks import load_exit_fix
 
-    assert exitfix_library() is not None  # the FMU build compiles it; the master only loads it
+    assert load_exit_fix()  # the master compiles it into its cache and loads it
 
     def invalid_accesses_at_exit(preload: bool) -> int:
         code = (
