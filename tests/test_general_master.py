@@ -343,14 +343,14 @@ def test_a_sweep_can_vary_a_system_input(types_fmu, tmp_path):
 
 
 def test_the_generic_master_imports_no_project_module(types_fmu, tmp_path):
-    """``python -m sspmaster`` runs an FMU with nothing of the project loaded: no model core,
-    no FMU build, no quadrotor metrics, plots or systems."""
+    """``python -m sspmaster`` runs an FMU with nothing of the project loaded but its interpreter
+    protocol (the plug-in the package's entry point names): no model core, no FMU build, no
+    quadrotor metrics, plots or systems."""
     code = (
         "import sys\nfrom sspmaster.cli import run_main\n"
         f"code = run_main([{str(types_fmu)!r}, '--stop', '0.05', '-q', '-o', {str(tmp_path / 'a.csv')!r}])\n"
-        "generic = ('sspmaster', 'sspmaster.ssp', 'sspmaster.errors', 'sspmaster.outputs', 'sspmaster.interrupts',\n"
-        "           'sspmaster.timeseries', 'sspmaster.config', 'ftq_fmu.paths')\n"
-        "print(code, sorted(m for m in sys.modules if m.startswith('ftq_fmu.') and not m.startswith(generic)))\n"
+        "plug_in = ('ftq_fmu', 'ftq_fmu.fmu', 'ftq_fmu.fmu.protocol')\n"
+        "print(code, sorted(m for m in sys.modules if m.startswith('ftq_fmu') and m not in plug_in))\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr

@@ -30,8 +30,9 @@ from . import interrupts
 from .algorithm import make_algorithm, no_manipulation
 from .connections import EXACT
 from .errors import SspError
+from .fmus import open_simulator
 from .interpreters import protocol_for, requested
-from .simulator import Simulator, Terminated, open_simulator
+from .simulator import Simulator, Terminated
 from .ssp.bulk import paused_gc
 from .ssp.model import System
 from .wiring import Wiring

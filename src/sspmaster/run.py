@@ -53,7 +53,7 @@ def fmu_system(path: Path) -> System:
 
     from fmpy import read_model_description
 
-    from .simulator import check_fmu_description
+    from .fmus import check_fmu_description
     from .ssp.archive import check_model_description
 
     try:
@@ -120,7 +120,7 @@ def check_system(root: str | Path, ssd_name: str = "SystemStructure.ssd") -> tup
     """Check an SSP folder as a run does before it instantiates anything (every connector and bound
     parameter against its FMU's variables: name, causality, type), once for the default sets and once
     per named parameter set; return the set names.  The first problem is an ``SspError``."""
-    from .simulator import FmuCache
+    from .fmus import FmuCache
     from .ssp.bulk import paused_gc
     from .ssp.reader import load_system
 

@@ -26,6 +26,7 @@ import itertools
 import threading
 from pathlib import Path
 
+from .fmi2 import Simulator2
 from .interpreters import protocol_for
 from .simulator import _LOGGED, Simulator, Terminated
 
@@ -221,7 +222,7 @@ def unsupported(simulators: list) -> str | None:
     """Why these simulators cannot use the native step (None: they can): FMI 2.0 only, and no
     String exchanged (strings are Python objects)."""
     for sim in simulators:
-        if type(sim) is not Simulator:
+        if not isinstance(sim, Simulator2):
             return f"component {sim.name!r} is not an FMI 2.0 FMU"
         if any(op[0] == "String" for op in (*sim.get_ops, *sim.set_ops)):
             return f"component {sim.name!r} exchanges String values"

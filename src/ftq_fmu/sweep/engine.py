@@ -25,8 +25,8 @@ def check_spec(sd: dict, cases, study: Study = GENERIC) -> None:
     of its type and range; every (step, stop) divides the experiment (checked on the FMUs' model
     descriptions, nothing instantiated) - all before the first case runs; else SspError (exit 2)."""
     from sspmaster.execution import experiment_frame
+    from sspmaster.fmus import FmuCache
     from sspmaster.run import check_wiring, open_model
-    from sspmaster.simulator import FmuCache
 
     if not cases:
         return

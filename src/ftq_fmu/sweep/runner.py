@@ -64,7 +64,7 @@ def shipped_model(data: bytes, digest: str, fmu: bool) -> Path:
 def _worker_state(ssp: str, parameter_set: str | None = None):
     """(system, fmu cache) of this process for ``ssp`` with its parameter sets ``parameter_set``;
     extracted once."""
-    from sspmaster.simulator import FmuCache
+    from sspmaster.fmus import FmuCache
     from sspmaster.ssp.archive import safe_extract
     from sspmaster.ssp.reader import load_system
 
