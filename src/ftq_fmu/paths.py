@@ -17,11 +17,9 @@ the same files.
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import os
 import sys
-from contextlib import contextmanager
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
@@ -65,13 +63,9 @@ def archive_dir(name: str) -> Path:
     return cache_dir() / "ssp"
 
 
-@contextmanager
 def build_lock(folder: Path):
-    """An exclusive lock on ``folder/.ftq-build.lock`` (blocking), held while building into it."""
-    folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / ".ftq-build.lock", "a+") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
+    """An exclusive lock on ``folder/.ftq-build.lock`` (blocking), held while building into it
+    (``sspmaster.cache.build_lock``)."""
+    from sspmaster.cache import build_lock as lock
+
+    return lock(folder, ".ftq-build.lock")

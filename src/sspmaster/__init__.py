@@ -12,30 +12,34 @@ get interpreters of their own is registered with ``interpreters``, and a project
 a ``cli.Host``.
 """
 
-from .algorithm import GaussSeidelAlgorithm, JacobiAlgorithm
-from .execution import Execution, View
-from .manipulators import ScheduledOverride, load_scenario
-from .observers import Observer, ProgressObserver, Recorder
-from .run import CosimResult, open_model, run_system, simulate
-from .simulator import Simulator
-from .wiring import Wiring
+from importlib import import_module
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "CosimResult",
-    "Execution",
-    "GaussSeidelAlgorithm",
-    "JacobiAlgorithm",
-    "Observer",
-    "ProgressObserver",
-    "Recorder",
-    "ScheduledOverride",
-    "View",
-    "load_scenario",
-    "open_model",
-    "run_system",
-    "Simulator",
-    "Wiring",
-    "simulate",
-]
+#: the public names and the module each comes from, imported when first asked for: importing one
+#: module of the master (``sspmaster.interpreters``, say) loads no other, and no FMI binding
+_EXPORTS = {
+    "CosimResult": "run",
+    "Execution": "execution",
+    "GaussSeidelAlgorithm": "algorithm",
+    "JacobiAlgorithm": "algorithm",
+    "Observer": "observers",
+    "ProgressObserver": "observers",
+    "Recorder": "observers",
+    "ScheduledOverride": "manipulators",
+    "Simulator": "simulator",
+    "View": "execution",
+    "Wiring": "wiring",
+    "load_scenario": "manipulators",
+    "open_model": "run",
+    "run_system": "run",
+    "simulate": "run",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(import_module(f".{_EXPORTS[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -33,10 +33,11 @@ def cache_dir() -> Path:
 
 
 @contextmanager
-def build_lock(folder: Path):
-    """An exclusive lock on ``folder`` (created if needed) for as long as the block runs."""
+def build_lock(folder: Path, name: str = ".build.lock"):
+    """An exclusive lock on the file ``name`` in ``folder`` (both made if needed), held while the
+    block builds into the folder: concurrent first runs wait for one another."""
     folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / ".build.lock", "a+b") as f:
+    with open(folder / name, "a+b") as f:
         fcntl.flock(f, fcntl.LOCK_EX)
         try:
             yield
