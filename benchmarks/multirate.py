@@ -1,5 +1,5 @@
-"""Issue 22's figures, measured in one run: the master's stepping against a baseline master,
-multi-rate stepping, and checkpoints.
+"""Measured in one run: the master's stepping against a baseline master, multi-rate stepping, and
+checkpoints.
 
 1. **No regression**: the stepping of ``system.ssp`` (40 s at 1 ms, initialisation excluded) by this
    master and by the master of ``--baseline`` (a git revision, checked out into a temporary
@@ -27,8 +27,12 @@ from performance import baseline_tree  # noqa: E402
 #: run in a child (this master or the baseline's, by PYTHONPATH): the best stepping time of 40 s
 STEPPING = """
 import sys, time
-from sspmaster.execution import Execution
-from sspmaster.run import open_model
+try:  # the master as its own package
+    from sspmaster.execution import Execution
+    from sspmaster.run import open_model
+except ImportError:  # a baseline whose master lived in the project
+    from ftq_fmu.cosim.execution import Execution
+    from ftq_fmu.cosim.run import open_model
 archive, stop, sizes = sys.argv[1], float(sys.argv[2]), eval(sys.argv[3])
 kw = {"step_sizes": sizes} if sizes else {}
 with open_model(archive) as system:
