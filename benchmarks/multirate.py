@@ -27,12 +27,13 @@ from performance import baseline_tree  # noqa: E402
 #: run in a child (this master or the baseline's, by PYTHONPATH): the best stepping time of 40 s
 STEPPING = """
 import sys, time
-try:  # the master as its own package
-    from sspmaster.execution import Execution
-    from sspmaster.run import open_model
-except ImportError:  # a baseline whose master lived in the project
+try:  # a baseline whose master lived in the project (PYTHONPATH puts its src/ first; the editable
+    # install's path, later, holds sspmaster, which such a baseline does not have)
     from ftq_fmu.cosim.execution import Execution
     from ftq_fmu.cosim.run import open_model
+except ImportError:  # the master as its own package
+    from sspmaster.execution import Execution
+    from sspmaster.run import open_model
 archive, stop, sizes = sys.argv[1], float(sys.argv[2]), eval(sys.argv[3])
 kw = {"step_sizes": sizes} if sizes else {}
 with open_model(archive) as system:

@@ -9,7 +9,7 @@ The step is split into parts, each measured as a stepping time (initialisation e
   start values and checks, a ``step`` that does nothing), minus the bridge; per FMU and step;
 - **math**: the four blocks' core numerics with no FMI at all: the monolithic loop
   (``closed_loop.simulate``, estimated state, the certified gains, the co-simulation's coupling);
-- **ours**: the real system, with the master's native step (``cosim/stepper.py``) and, for
+- **ours**: the real system, with the master's native step (``sspmaster/stepper.py``) and, for
   comparison, with its Python step (``native=False``);
 - the rest: ours - (bridge + adapter + math): the master and the slaves' own glue.
 

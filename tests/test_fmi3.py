@@ -1,4 +1,4 @@
-"""FMI 3.0 co-simulation FMUs in the master (``cosim/fmi3.py``), against fmpy and in a mixed system.
+"""FMI 3.0 co-simulation FMUs in the master (``sspmaster/fmi3.py``), against fmpy and in a mixed system.
 
 The FMU is our own (``tests/fmus/ftq_types3_slave.py``, built with pythonfmu3): Float64 scalars
 and arrays, Int32, Int64, UInt64 (beyond 2**53, where a float would round), Boolean, String, an

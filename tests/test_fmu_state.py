@@ -213,7 +213,7 @@ d = started(fmu, name)
 plain = run(d, name, 0, k1 + 20)[k1:]
 d.close()
 print(json.dumps({"outcome": outcome, "unchanged": after == plain}), flush=True)
-if sys.argv[7] == "pythonfmu":  # the exporter's bare binary: its exit-time use-after-free (cosim/quirks.py)
+if sys.argv[7] == "pythonfmu":  # the exporter's bare binary: its exit-time use-after-free (sspmaster/quirks.py)
     import os  # aborts the process now and then after the work is done; the loader carries the fix
 
     os._exit(0)

@@ -365,10 +365,10 @@ def test_checking_a_system_instantiates_nothing(types_fmu, tmp_path, monkeypatch
     from sspmaster.run import check_system
     from sspmaster.ssp.reader import open_package
 
-    def refuse(self):
-        raise AssertionError(f"{self.name} was instantiated")
+    def refuse(self, *args):
+        raise AssertionError(f"{self.name}'s binary was loaded")
 
-    monkeypatch.setattr(simulator.Simulator, "instantiate", refuse)
+    monkeypatch.setattr(simulator.Simulator, "load", refuse)  # what instantiate does first, in both FMI versions
     good = ssp(tmp_path, types_fmu, conn("a", "x", "b", "u"))
     with open_package(good) as root:
         assert check_system(root) == ()

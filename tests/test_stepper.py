@@ -1,4 +1,4 @@
-"""The master's native Jacobi step (cosim/stepper.py) and stepping on threads.
+"""The master's native Jacobi step (sspmaster/stepper.py) and stepping on threads.
 
 The C step must be the Python step: the same values bit for bit, the same errors and terminate
 requests with the same messages.  On threads, self-contained FMUs get interpreters of their own

@@ -137,7 +137,7 @@ def build_parser(prog: str | None = None, host: Host | None = None) -> argparse.
     ap.add_argument(
         "--variables",
         help="comma-separated component.variable list to record, or 'all' (default: "
-        "what the summary and --plot need for the project's systems, all outputs otherwise)",
+        "every output; a host may choose its own, as the project's command does)",
     )
     ap.add_argument("--decimation", type=int, default=1, help="record every N-th communication point")
     ap.add_argument(

@@ -19,7 +19,7 @@ from .ssp.archive import check_model_description, safe_extract
 
 
 def extract_and_read(fmu_path: Path, dest: Path, name: str, label: str):
-    """Safely extract an FMU and read its model description (FMI 2.0 co-simulation only), within
+    """Safely extract an FMU and read its model description (FMI 2.0 or 3.0 co-simulation), within
     the run's limits (``ssp.archive``); the binary it names must be a file inside the FMU."""
     safe_extract(fmu_path, dest, label)
     md_path = dest / "modelDescription.xml"

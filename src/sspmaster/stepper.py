@@ -5,7 +5,7 @@ step for ``system.ssp``, and each converts its arguments and drops and retakes t
 lock (measured: ctypes and the master's Python were 31 % of the stepping, ``benchmarks/split.py``).
 ``NativeStepper`` hands the same calls, described once, to one C call per step, and turns a
 failing status back into exactly the error or terminate request the Python path gives
-(``Simulator.step_failed``).
+(``fmi2.Simulator2.step_failed``).
 
 **Lanes** (``lanes`` > 1, libcosim's worker threads): the units run on a team of threads, the
 caller's (lane 0) and ``lanes - 1`` workers.  A Python FMU runs under its interpreter's lock, so

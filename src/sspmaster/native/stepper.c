@@ -1,5 +1,5 @@
 /*
- * sm_stepper.c: the master's Jacobi step in C, serial or on a team of threads.
+ * stepper.c: the master's Jacobi step in C, serial or on a team of threads.
  *
  * The Python master (cosim/stepper.py) describes each FMI 2.0 component once: its instance, its
  * fmi2DoStep, and its batched fmi2Set<Type> / fmi2Get<Type> calls (function, value references,
