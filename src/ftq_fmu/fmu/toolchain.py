@@ -12,11 +12,12 @@ import functools
 import json
 import os
 import re
-import shutil
 import subprocess
 import sys
 import sysconfig
 from pathlib import Path
+
+from sspmaster.cache import c_compiler  # noqa: F401 - the master's: one rule for both
 
 from .catalog import FmuBuildError
 
@@ -90,13 +91,6 @@ def platform_floor(binaries: dict[str, bytes]) -> str:
     if "GLIBCXX" in newest:
         parts.append("libstdc++ with GLIBCXX_" + ".".join(map(str, newest["GLIBCXX"])))
     return " with " + ", ".join(parts) if parts else ""
-
-
-def c_compiler() -> str | None:
-    """``$CC``, else ``cc`` or ``gcc`` on the PATH (Linux only: the loader uses dlopen)."""
-    if not sys.platform.startswith("linux"):
-        return None
-    return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
 
 
 def compile_native(name: str, out_dir: Path, carried: bool = False, fmi: int = 2) -> dict[str, bytes]:
