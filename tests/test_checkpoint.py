@@ -99,7 +99,7 @@ def resigned(data: dict) -> dict:
         (lambda d: d["stores"]["Real"].__setitem__(0, 0.125), "checksum does not match"),
         (lambda d: resigned_in_place(d, time=1.0), r"time 1.0 s is not its start plus its step"),
         (lambda d: resigned_in_place(d, step=1000), r"time 1.5 s is not its start plus its step"),
-        (lambda d: d.update(format="sspmaster checkpoint 1"), "not a checkpoint of this master"),
+        (lambda d: d.update(format="sspmaster checkpoint 1"), "a checkpoint in another format"),
     ],
     ids=["time", "step", "store", "time-resigned", "step-resigned", "format-1"],
 )

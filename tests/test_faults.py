@@ -661,7 +661,7 @@ def test_every_sweep_option_with_a_wrong_value_is_a_message_never_a_traceback(ar
 
 def test_every_figures_option_with_a_wrong_value_is_a_message_never_a_traceback(tmp_path, monkeypatch):
     """``ftq-figures``'s options, the same way (the experiments replaced by a stand-in)."""
-    import ftq_fmu.scenarios as scenarios
+    import ftq_fmu.experiments as experiments
 
     reached = []
 
@@ -669,12 +669,12 @@ def test_every_figures_option_with_a_wrong_value_is_a_message_never_a_traceback(
         reached.append((out, workers))
         raise _ReachedError
 
-    monkeypatch.setattr(scenarios, "_build_all", stand_in)
+    monkeypatch.setattr(experiments, "_build_all", stand_in)
     monkeypatch.chdir(tmp_path)
 
     def main(args):
         try:
-            return scenarios.main(args)
+            return experiments.main(args)
         except _ReachedError:
             return 0
 

@@ -15,7 +15,7 @@ from ftq_fmu.fmu.build import core_files, vendored_files
 
 PKG = Path(ftq_fmu.__file__).parent
 MASTER = Path(sspmaster.__file__).parent
-PROJECT_LAYER = {"api", "cli", "systems", "metrics", "scenarios", "studies", "tuning", "plots", "closed_loop"}
+PROJECT_LAYER = {"api", "cli", "systems", "metrics", "experiments", "studies", "tuning", "plots", "closed_loop"}
 
 
 def imports(path: Path) -> list[tuple[int, str]]:
@@ -127,3 +127,90 @@ def test_the_project_keeps_none_of_the_master():
     moved = ["cosim", "ssp", "outputs.py", "interrupts.py", "timeseries.py", "csvwriter.py", "config.py"]
     assert not [name for name in moved if (PKG / name).exists()]
     assert (PKG / "errors.py").read_text().count("class ") == 0
+
+
+def _functions(root: Path):
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                yield path, node
+
+
+def _body_lines(fn) -> int:
+    """A function's lines, its signature and docstring aside."""
+    body = fn.body
+    if (
+        isinstance(body[0], ast.Expr)
+        and isinstance(body[0].value, ast.Constant)
+        and isinstance(body[0].value.value, str)
+    ):
+        body = body[1:]
+    return body[-1].end_lineno - body[0].lineno + 1 if body else 0
+
+
+def test_few_functions_are_long():
+    """At most 6 functions in src/ whose bodies run over 60 lines (signature and docstring aside)."""
+    long = [f"{p.name}:{fn.name} {_body_lines(fn)}" for root in (PKG, MASTER) for p, fn in _functions(root)]
+    long = [entry for entry in long if int(entry.rsplit(" ", 1)[1]) > 60]
+    assert len(long) <= 6, long
+
+
+def test_figures_are_drawn_in_two_places():
+    """matplotlib (directly, or through the engine's ``pyplot``) is used by the engine's generic plot and the
+    project's figures, nowhere else."""
+    users = {
+        p.relative_to(PKG.parent).as_posix()
+        for root in (PKG, MASTER)
+        for p in root.rglob("*.py")
+        if any(m.split(".")[0] == "matplotlib" for _, m in imports(p)) or "pyplot(" in p.read_text()
+    }
+    assert users == {"sspmaster/plotting.py", "ftq_fmu/plots.py"}
+
+
+def _module_imports(path: Path, package: str, root: Path) -> set[str]:
+    """The modules of ``package`` that ``path`` imports when it is imported (top-level statements only)."""
+    here = path.relative_to(root.parent).with_suffix("").parts
+    if here[-1] == "__init__":
+        here = here[:-1] + ("__init__",)
+    found = set()
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names if a.name.split(".")[0] == package}
+        elif isinstance(node, ast.ImportFrom):
+            base = list(here[:-1])[: len(here) - node.level] if node.level else []
+            module = ".".join([*base, *(node.module.split(".") if node.module else [])])
+            if module.split(".")[0] == package:
+                found.add(module)
+                found |= {f"{module}.{a.name}" for a in node.names}
+    return found
+
+
+@pytest.mark.parametrize("package", ["sspmaster", "ftq_fmu"])
+def test_no_import_cycle(package):
+    """No module imports, at import time, a module that imports it back (through any chain)."""
+    root = MASTER if package == "sspmaster" else PKG
+    modules = {}
+    for p in root.rglob("*.py"):
+        name = ".".join(p.relative_to(root.parent).with_suffix("").parts).removesuffix(".__init__")
+        modules[name] = p
+    graph = {
+        name: {m for m in _module_imports(p, package, root) if m in modules and m != name}
+        for name, p in modules.items()
+    }
+    # a package's __init__ importing its own submodules is how packages are built: not a cycle
+    for name in graph:
+        graph[name] = {m for m in graph[name] if not m.startswith(name + ".")}
+    state: dict[str, int] = {}
+
+    def visit(node, chain):
+        state[node] = 1
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                raise AssertionError(" -> ".join([*chain[chain.index(nxt) :], nxt]))
+            if nxt not in state:
+                visit(nxt, [*chain, nxt])
+        state[node] = 2
+
+    for name in sorted(graph):
+        if name not in state:
+            visit(name, [name])

@@ -262,6 +262,7 @@ def test_the_interpreters_of_their_own_are_decided_once_from_the_step_costs(tmp_
     from types import SimpleNamespace
 
     from ftq_fmu.fmu.catalog import STEP_COSTS
+    from sspmaster.interpreters import protocol_for
     from sspmaster.stepper import BY_STEP_COSTS, OWN_LIMIT, decide_isolated
 
     def sims(identifiers, able=True):
@@ -272,7 +273,7 @@ def test_the_interpreters_of_their_own_are_decided_once_from_the_step_costs(tmp_
             if able:
                 (folder / "binaries" / "linux64" / "libftq_namespace.so").touch()
             md = SimpleNamespace(coSimulation=SimpleNamespace(modelIdentifier=identifier))
-            out[name] = SimpleNamespace(name=name, unzip_dir=str(folder), md=md)
+            out[name] = SimpleNamespace(name=name, unzip_dir=str(folder), md=md, protocol=protocol_for(folder))
         return out
 
     system = {"reference": "FtqReference", "plant": "FtqPlant", "differentiator": "FtqDifferentiator"}

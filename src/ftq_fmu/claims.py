@@ -1,4 +1,4 @@
-"""The paper's claims that its own figures do not test, as scenarios of ``ftq-figures``.
+"""The paper's claims that its own figures do not test, as experiments of ``ftq-figures``.
 
 Each runs through the FMUs with the certified gains, against the PID baseline (whose gains follow a
 stated rule, ``core.pid.pole_matched_gains``):
@@ -58,7 +58,7 @@ def tilt_parameters(distance: float) -> dict:
 
 
 def runs(Run, archive_path) -> list:
-    """The claim scenarios as ``scenarios.Run`` objects (the class and the archive finder passed in)."""
+    """The claim scenarios as ``experiments.Run`` objects (the class and the archive finder passed in)."""
     out = [
         Run("offset_fl", archive_path("system"), 20.0, parameters=offset_parameters(True)),
         Run("offset_fl_true", archive_path("system_true"), 20.0, parameters=offset_parameters(False)),
@@ -111,13 +111,14 @@ def tilt_metrics(run) -> TiltMetrics:
 
 
 def figures(res: dict, Figure) -> list:
-    """claim_offset and claim_tilt (``scenarios.Figure``): what each run did."""
+    """claim_offset and claim_tilt (``experiments.Figure``): what each run did."""
     f = Figure(
         "claim_offset",
         "Convergence from a tracking offset (1 m on X, Y, Z, 0.3 rad on psi; estimates exact): FL vs PID",
         note=f"converged: |error| < {CONVERGED:.0%} of the offset from then on",
     )
     for ch in CH:
+        f.ylabels[f"e_{ch}"] = f"{ch} - {ch}_d [{'rad' if ch == 'psi' else 'm'}]"
         f.lines[f"e_{ch}"] = {
             label: (res[name].result.results.time, _err(res[name].result.results, ch))
             for name, label in (
@@ -146,9 +147,9 @@ def figures(res: dict, Figure) -> list:
             ts.time,
             np.sqrt(sum((ts[f"plant.{c}"] - ts[f"reference.{c}_d"]) ** 2 for c in POSITIONS)),
         )
-    g.lines["tilt of the thrust axis [deg]"] = tilt_panel
-    g.lines["position error [m]"] = err_panel
-    g.log_panels = ("position error [m]",)
+    g.panel("tilt of the thrust axis", "tilt [deg]", tilt_panel)
+    g.panel("position error", "|position error| [m]", err_panel)
+    g.log_panels = ("position error",)
     return [f, g]
 
 
@@ -156,27 +157,30 @@ def _err(ts, ch):
     return ts[f"plant.{ch}"] - ts[f"reference.{ch}_d"]
 
 
-def claims(res: dict, sensitivity: dict | None, impulse_window=(15.0, 15.1)) -> list[dict]:
-    """Each claim of the paper with its verdict and the numbers behind it."""
+def _split_verdict(better: list[str], worse: list[str]) -> str:
+    """ "supported", "contradicted", or which channels support and which contradict."""
+    if not worse:
+        return "supported"
+    if not better:
+        return "contradicted"
+    return f"supported on {', '.join(better)}; contradicted on {', '.join(worse)}"
+
+
+def convergence_claim(res: dict) -> dict:
+    """FL converges faster than the PID: time to 2 % of an offset, per channel."""
     conv = {k: convergence_times(res[k].result.results) for k in ("offset_fl", "offset_fl_true", "offset_pid")}
     fl, pid = conv["offset_fl"], conv["offset_pid"]
-    faster = [ch for ch in CH if fl[ch] < pid[ch]]
-    slower = [ch for ch in CH if fl[ch] >= pid[ch]]
     conv_text = ", ".join(f"{ch} {fl[ch]:.2f} vs {pid[ch]:.2f} s" for ch in CH)
-    if not slower:
-        verdict = "supported"
-    elif not faster:
-        verdict = "contradicted"
-    else:
-        verdict = "supported on " + ", ".join(faster) + "; contradicted on " + ", ".join(slower)
-    out = [
-        {
-            "claim": "the FL controller converges faster than the PID (Sec. 5.1, Fig. 4)",
-            "verdict": verdict,
-            "numbers": f"convergence to 2 % of a 1 m / 0.3 rad offset, FL vs PID (poles at -2 for both): {conv_text}",
-            "data": conv,
-        }
-    ]
+    return {
+        "claim": "the FL controller converges faster than the PID (Sec. 5.1, Fig. 4)",
+        "verdict": _split_verdict([ch for ch in CH if fl[ch] < pid[ch]], [ch for ch in CH if fl[ch] >= pid[ch]]),
+        "numbers": f"convergence to 2 % of a 1 m / 0.3 rad offset, FL vs PID (poles at -2 for both): {conv_text}",
+        "data": conv,
+    }
+
+
+def tilt_claim(res: dict) -> dict:
+    """No small-angle limitation: the lateral moves, FL against the PID."""
     tilts = {n: tilt_metrics(res[n]) for n in res if n.startswith("tilt")}
     t6, p6 = tilts["tilt6_fl"], tilts["tilt6_pid"]
     ok = [d for d in TILT_DISTANCES if tilts[f"tilt{d:g}_fl"].status == "ok"]
@@ -190,103 +194,111 @@ def claims(res: dict, sensitivity: dict | None, impulse_window=(15.0, 15.1)) -> 
         else ""
     )
     beyond = t6.tilt_deg > SMALL_ANGLE and t6.status == "ok" and t6.max_position_error < 0.1 * p6.max_position_error
-    out.append(
-        {
-            "claim": "no small-angle limitation: pitch and roll may leave the small-angle zone (Sec. 5.2, Fig. 7)",
-            "verdict": "supported" if beyond else "contradicted",
-            "numbers": (
-                f"D = 6 m: FL tilts {t6.tilt_deg:.1f} deg (|theta|, |phi| up to {t6.max_angle_deg:.1f}) with a "
-                f"position error of {t6.max_position_error:.3g} m; the PID, whose planner clamps the commanded "
-                f"roll and pitch at 20 deg, lags by {p6.max_position_error:.3g} m. FL on the estimates tracks up to "
-                f"D = {max(ok):g} m "
-                f"({last_ok.tilt_deg:.0f} deg, error {last_ok.max_position_error:.3g} m){limit}"
-                if last_ok
-                else "FL did not complete any move"
-            ),
-            "data": {k: vars(v) for k, v in tilts.items()},
-        }
-    )
-    if sensitivity is not None:
-        cells, stable = sensitivity["stable"].size, int(sensitivity["stable"].sum())
-        rho = float(np.max(sensitivity["radius"]))
-        out.append(
-            {
-                "claim": "the observer is very sensitive to the sampling time (Sec. 4.1)",
-                "verdict": "not supported" if stable == cells else "supported",
-                "numbers": f"{stable} of {cells} (scheme, sub-steps, h up to 4 ms) cells track, largest spectral "
-                f"radius of the one-step map {rho:.5f}, once the sub-steps see the ramp between samples",
-                "data": {"stable": stable, "cells": cells, "max_radius": rho},
-            }
-        )
+    return {
+        "claim": "no small-angle limitation: pitch and roll may leave the small-angle zone (Sec. 5.2, Fig. 7)",
+        "verdict": "supported" if beyond else "contradicted",
+        "numbers": (
+            f"D = 6 m: FL tilts {t6.tilt_deg:.1f} deg (|theta|, |phi| up to {t6.max_angle_deg:.1f}) with a "
+            f"position error of {t6.max_position_error:.3g} m; the PID, whose planner clamps the commanded "
+            f"roll and pitch at 20 deg, lags by {p6.max_position_error:.3g} m. FL on the estimates tracks up to "
+            f"D = {max(ok):g} m "
+            f"({last_ok.tilt_deg:.0f} deg, error {last_ok.max_position_error:.3g} m){limit}"
+            if last_ok
+            else "FL did not complete any move"
+        ),
+        "data": {k: vars(v) for k, v in tilts.items()},
+    }
+
+
+def sampling_claim(sensitivity: dict) -> dict:
+    """The observer's sensitivity to the sampling time: the sensitivity grid's cells."""
+    cells, stable = sensitivity["stable"].size, int(sensitivity["stable"].sum())
+    rho = float(np.max(sensitivity["radius"]))
+    return {
+        "claim": "the observer is very sensitive to the sampling time (Sec. 4.1)",
+        "verdict": "not supported" if stable == cells else "supported",
+        "numbers": f"{stable} of {cells} (scheme, sub-steps, h up to 4 ms) cells track, largest spectral "
+        f"radius of the one-step map {rho:.5f}, once the sub-steps see the ramp between samples",
+        "data": {"stable": stable, "cells": cells, "max_radius": rho},
+    }
+
+
+def settling_claim(res: dict) -> dict:
+    """The estimates converge within T_max."""
     est = res["fl"].metrics
     within = [ch for ch in CH if est.settles(ch) and est.settling[ch] <= est.t_max]
-    out.append(
-        {
-            "claim": "the differentiator's estimates converge within the fixed time T_max (Theorem 4.1, Fig. 5)",
-            "verdict": "supported" if len(within) == len(CH) else "contradicted",
-            "numbers": "settling to 1e-3 on value and rate: "
-            + ", ".join(f"{ch} {est.settling[ch]:.3f} s" for ch in CH)
-            + f" against T_max = {est.t_max:.2f} s, from 1 m on X, Y and 0.1 rad on psi",
-            "data": {"settling": est.settling, "t_max": est.t_max},
-        }
-    )
+    return {
+        "claim": "the differentiator's estimates converge within the fixed time T_max (Theorem 4.1, Fig. 5)",
+        "verdict": "supported" if len(within) == len(CH) else "contradicted",
+        "numbers": "settling to 1e-3 on value and rate: "
+        + ", ".join(f"{ch} {est.settling[ch]:.3f} s" for ch in CH)
+        + f" against T_max = {est.t_max:.2f} s, from 1 m on X, Y and 0.1 rad on psi",
+        "data": {"settling": est.settling, "t_max": est.t_max},
+    }
+
+
+def tracking_claim(res: dict) -> dict:
+    """FL tracks better than the PID: the RMS errors after 10 s."""
     track = {k: res[k].metrics for k in ("fl", "fl_true", "pid")}
     better = [ch for ch in CH if track["fl"].rms[ch] < track["pid"].rms[ch]]
-    worse = [ch for ch in CH if ch not in better]
-    out.append(
-        {
-            "claim": "the FL controller tracks the paper's trajectory better than the PID (Fig. 4)",
-            "verdict": "supported"
-            if not worse
-            else (
-                "contradicted"
-                if not better
-                else f"supported on {', '.join(better)}; contradicted on {', '.join(worse)}"
-            ),
-            "numbers": "RMS error after 10 s, FL on the estimates / FL on the true state / PID: "
-            + ", ".join(
-                f"{ch} {track['fl'].rms[ch]:.2e} / {track['fl_true'].rms[ch]:.2e} / {track['pid'].rms[ch]:.2e}"
-                for ch in CH
-            ),
-            "data": {k: m.rms for k, m in track.items()},
-        }
-    )
-    noisy = res["noise"].metrics
-    worst = max(noisy.max_error.values())
-    out.append(
-        {
-            "claim": "tracking is kept under measurement noise of 0.001 (Figs. 8-12)",
-            "verdict": ("supported at a lower alpha" if worst < 1e-2 else "contradicted")
-            + ("; at alpha = 40 the run stops" if res["noise_alpha40"].status != "ok" else ""),
-            "numbers": f"max tracking error after 10 s {worst:.2e} (criterion 1e-2) with gains certified at the "
-            f"robustness map's alpha; at alpha = 40: {res['noise_alpha40'].status}",
-            "data": {"max_error": noisy.max_error, "alpha40_status": res["noise_alpha40"].status},
-        }
-    )
+    return {
+        "claim": "the FL controller tracks the paper's trajectory better than the PID (Fig. 4)",
+        "verdict": _split_verdict(better, [ch for ch in CH if ch not in better]),
+        "numbers": "RMS error after 10 s, FL on the estimates / FL on the true state / PID: "
+        + ", ".join(
+            f"{ch} {track['fl'].rms[ch]:.2e} / {track['fl_true'].rms[ch]:.2e} / {track['pid'].rms[ch]:.2e}" for ch in CH
+        ),
+        "data": {k: m.rms for k, m in track.items()},
+    }
+
+
+def noise_claim(res: dict) -> dict:
+    """Tracking under measurement noise."""
+    worst = max(res["noise"].metrics.max_error.values())
+    status40 = res["noise_alpha40"].status
+    return {
+        "claim": "tracking is kept under measurement noise of 0.001 (Figs. 8-12)",
+        "verdict": ("supported at a lower alpha" if worst < 1e-2 else "contradicted")
+        + ("; at alpha = 40 the run stops" if status40 != "ok" else ""),
+        "numbers": f"max tracking error after 10 s {worst:.2e} (criterion 1e-2) with gains certified at the "
+        f"robustness map's alpha; at alpha = 40: {status40}",
+        "data": {"max_error": res["noise"].metrics.max_error, "alpha40_status": status40},
+    }
+
+
+def impulse_claim(res: dict, impulse_window) -> dict:
+    """Recovery from the impulsive perturbation."""
+    ts = res["impulse"].result.results
+    worst = np.max(np.abs(np.array([_err(ts, ch) for ch in CH])), axis=0)
+    after = ts.time >= impulse_window[1]
+    over = np.nonzero(after & (worst > 1e-2))[0]
+    back = float(ts.time[over[-1] + 1] - impulse_window[1]) if len(over) and over[-1] + 1 < len(ts.time) else 0.0
+    peak = float(np.max(worst[after])) if np.any(after) else math.nan
+    return {
+        "claim": "the closed loop recovers from an impulsive perturbation (Fig. 13)",
+        "verdict": "supported" if len(over) == 0 or over[-1] + 1 < len(ts.time) else "contradicted",
+        "numbers": f"peak tracking error {peak:.3g} after the kick, back below 1e-2 {back:.2f} s after it ends",
+        "data": {"peak": peak, "recovery_s": back},
+    }
+
+
+SMOOTHNESS = {
+    "claim": "the FL trajectory is smoother than the PID's (Sec. 5.1)",
+    "verdict": "not addressed",
+    "numbers": "the paper gives no measure of smoothness; not tested here",
+    "data": None,
+}
+
+
+def claims(res: dict, sensitivity: dict | None, impulse_window=(15.0, 15.1)) -> list[dict]:
+    """Each claim of the paper with its verdict and the numbers behind it."""
+    out = [convergence_claim(res), tilt_claim(res)]
+    if sensitivity is not None:
+        out.append(sampling_claim(sensitivity))
+    out += [settling_claim(res), tracking_claim(res), noise_claim(res)]
     if "impulse" in res:
-        ts = res["impulse"].result.results
-        worst = np.max(np.abs(np.array([_err(ts, ch) for ch in CH])), axis=0)
-        after = ts.time >= impulse_window[1]
-        over = np.nonzero(after & (worst > 1e-2))[0]
-        back = float(ts.time[over[-1] + 1] - impulse_window[1]) if len(over) and over[-1] + 1 < len(ts.time) else 0.0
-        peak = float(np.max(worst[after])) if np.any(after) else math.nan
-        out.append(
-            {
-                "claim": "the closed loop recovers from an impulsive perturbation (Fig. 13)",
-                "verdict": "supported" if len(over) == 0 or over[-1] + 1 < len(ts.time) else "contradicted",
-                "numbers": f"peak tracking error {peak:.3g} after the kick, back below 1e-2 {back:.2f} s after it ends",
-                "data": {"peak": peak, "recovery_s": back},
-            }
-        )
-    out.append(
-        {
-            "claim": "the FL trajectory is smoother than the PID's (Sec. 5.1)",
-            "verdict": "not addressed",
-            "numbers": "the paper gives no measure of smoothness; not tested here",
-            "data": None,
-        }
-    )
-    return out
+        out.append(impulse_claim(res, impulse_window))
+    return [*out, dict(SMOOTHNESS)]
 
 
 def report_lines(items: list[dict]) -> list[str]:

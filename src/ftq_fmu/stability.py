@@ -35,7 +35,7 @@ from .closed_loop import LoopConfig, build_blocks, loop_step
 from .core.plant import DISTURBANCE_NAMES
 
 EPS = 1e-7
-#: the sensitivity grid (``scenarios.sensitivity`` sweeps it through the FMUs)
+#: the sensitivity grid (``experiments.sensitivity`` sweeps it through the FMUs)
 SENS_STEPS = (0.0005, 0.001, 0.002, 0.004)
 SENS_SUBSTEPS = (1, 2, 4)
 SENS_METHODS = ("implicit_euler", "rk4")

@@ -38,6 +38,7 @@ import numpy as np
 
 from .connections import Transfer
 from .errors import FmuError, OptionError
+from .grid import step_index
 from .simulator import Simulator, Terminated
 
 
@@ -99,7 +100,8 @@ class FixedStepAlgorithm:
                 if n.partition(".")[0] == name and sl.type == "Real" and not np.isfinite(real[sl.index])
             ]
             if bad:
-                raise FmuError(name, "fmi2GetReal", t, f"non-finite output(s) {bad}", self.simulators[name].log)
+                sim = self.simulators[name]
+                raise FmuError(name, sim.GET_REAL, t, f"non-finite output(s) {bad}", sim.log)
 
     def _finish(self, t1: float, stop: Terminated | None) -> float:
         """The end of every step: check the outputs, pass on a terminate request."""
@@ -235,7 +237,7 @@ class JacobiAlgorithm(FixedStepAlgorithm):
 
     def _do_step_multi_rate(self, t: float) -> float:
         h = self.h
-        k = round((t - self.t0) / h)
+        k = step_index(t, self.t0, h)
         for period, transfer in self.by_period:
             if k % period == 0:
                 transfer.apply(self.stores)

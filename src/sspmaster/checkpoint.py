@@ -134,6 +134,13 @@ class Checkpoint:
         except (OSError, ValueError) as exc:
             raise SspError(f"cannot read the checkpoint: {exc}", label) from None
         if not isinstance(data, dict) or data.get("format") != FORMAT:
+            found = data.get("format") if isinstance(data, dict) else None
+            if isinstance(found, str) and " checkpoint " in found:
+                raise SspError(
+                    f"a checkpoint in another format ({found!r}); this master reads {FORMAT!r}: "
+                    "run again from the start, or resume it with the version that wrote it",
+                    label,
+                )
             raise SspError(f"not a checkpoint of this master (format {FORMAT!r})", label)
         given = data.pop("sha256", None)
         if given != _checksum(data):

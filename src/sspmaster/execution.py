@@ -31,7 +31,8 @@ from .algorithm import make_algorithm, no_manipulation
 from .connections import EXACT
 from .errors import SspError
 from .fmus import open_simulator
-from .interpreters import protocol_for, requested
+from .grid import step_count
+from .interpreters import requested
 from .simulator import Simulator, Terminated
 from .ssp.bulk import paused_gc
 from .ssp.model import System
@@ -271,7 +272,7 @@ class Execution:
             sim.read_outputs(t0)
 
     def _instantiate(self, sim: Simulator, own: bool) -> None:
-        with requested(protocol_for(sim.unzip_dir), own):  # an interpreter of its own (interpreters.py)
+        with requested(sim.protocol, own):  # an interpreter of its own (interpreters.py)
             sim.instantiate()
         sim.bind_exchange(self.stores, self.wiring.outputs[sim.name], self.wiring.inputs[sim.name])
 
@@ -329,7 +330,7 @@ class Execution:
                         ob.observe(view, stop.time, force=True)
                     break
                 self.step_size = taken
-                k += round(taken / h)
+                k += step_count(0.0, taken, h)
         except BaseException as exc:
             error = exc
             raise
@@ -390,7 +391,7 @@ def experiment_frame(system: System, start, stop, step) -> tuple[float, float, f
         raise SspError(f"stop time {t_end!r} must come after the start time {t0!r}", label)
     if not span / h <= 1e12:  # also inf and nan: a stop time of 1e308 s, say
         raise SspError(f"[{t0!r}, {t_end!r}] in steps of {h!r} is {span / h:.3g} steps; at most 1e12", label)
-    n_steps = round(span / h)
+    n_steps = step_count(t0, t_end, h)
     if n_steps < 1 or abs(n_steps * h - span) > 1e-9 * max(1.0, abs(span)):
         raise SspError(f"step {h!r} does not divide [{t0!r}, {t_end!r}] into whole steps", label)
     return t0, t_end, h, n_steps

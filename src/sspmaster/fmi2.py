@@ -37,6 +37,8 @@ _libc.free.argtypes = [ctypes.c_void_p]
 class Simulator2(Simulator):
     """An FMI 2.0 co-simulation FMU instance named after its SSP component."""
 
+    GET_REAL = "fmi2GetReal"
+
     def instantiate(self) -> None:
         self.load(FMU2Slave)
         self.route_logs()

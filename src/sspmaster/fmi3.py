@@ -136,6 +136,8 @@ def check_description(md, what: str, label: str) -> None:
 class Simulator3(Simulator):
     """An FMI 3.0 co-simulation FMU instance named after its SSP component."""
 
+    GET_REAL = "fmi3GetFloat64"
+
     def instantiate(self) -> None:
         from fmpy.fmi3 import FMU3Slave
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from .connections import EXACT
 from .errors import SspError
+from .grid import step_count, step_index
 from .timeseries import CsvSink, TimeSeries
 
 
@@ -97,7 +98,7 @@ class Recorder(Observer):
         if self.output is not None and self.keep_rows_before is not None:
             self.prefix = _earlier_rows(self.output.path, self.columns, self.keep_rows_before)
         if self.output is not None:
-            points = round((view.stop_time - view.start_time) / view.base_step)
+            points = step_count(view.start_time, view.stop_time, view.base_step)
             values = (points // self.decimation + 1) * len(self.columns)
             types = ["Real", *self.types]
             # resuming into the interrupted CSV: the new rows go to a file of their own beside it, and
@@ -107,7 +108,7 @@ class Recorder(Observer):
             self.sink = CsvSink(into.path, self.columns, types, values >= self.BACKGROUND_VALUES, into)
 
     def observe(self, view, t: float, force: bool = False) -> None:
-        if force or round((t - view.start_time) / view.base_step) % self.decimation == 0:
+        if force or step_index(t, view.start_time, view.base_step) % self.decimation == 0:
             self.last_time = t
             row = self.rows[self.count]
             row[0] = t
@@ -261,12 +262,12 @@ class ProgressObserver(Observer):
     def start(self, view) -> None:
         from tqdm import tqdm
 
-        self.n = round((view.stop_time - view.start_time) / view.base_step)
+        self.n = step_count(view.start_time, view.stop_time, view.base_step)
         self.bar = tqdm(total=self.n, unit="step", desc="co-simulation", disable=self.disable, mininterval=0.5)
         self.last = 0
 
     def observe(self, view, t: float, force: bool = False) -> None:
-        k = round((t - view.start_time) / view.base_step)
+        k = step_index(t, view.start_time, view.base_step)
         if k - self.last >= self.every or k == self.n or force:
             self.bar.update(k - self.last)
             self.bar.set_postfix_str(f"t={t:.3f}s", refresh=False)

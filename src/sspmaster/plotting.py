@@ -1,5 +1,6 @@
-"""Figures any run can have, for the generic master: the recorded outputs over time; and how every
-figure of the project is written (a reserved path, whole or absent, any matplotlib format)."""
+"""Figures any run can have, for the generic master: the recorded outputs over time, a metric of many
+runs against their parameters; and how every figure is written (a reserved path, whole or absent, any
+matplotlib format)."""
 
 from __future__ import annotations
 
@@ -69,3 +70,42 @@ def plot_outputs(ts: TimeSeries, path: str | Path, title: str = "", limit: int =
     fig.suptitle(title or "recorded outputs")
     fig.tight_layout()
     return save(fig, path)
+
+
+def plot_metric(rows: list[dict], params: list[str], metric: str, path: str | Path) -> Path:
+    """One metric of a table of results (a sweep's cases) against the swept parameters: a line for one,
+    a heat map for two, bars for none; written to ``path`` whole or not at all."""
+    import numpy as np
+
+    plt = pyplot()
+    num = [p for p in params if all(_is_num(r[p]) for r in rows)]
+    vals = np.array([float(r[metric]) if r[metric] not in ("", None) else np.nan for r in rows])
+    fig, ax = plt.subplots(figsize=(6, 4.5), layout="constrained")
+    if len(num) >= 2:
+        xs = sorted({float(r[num[0]]) for r in rows})
+        ys = sorted({float(r[num[1]]) for r in rows})
+        grid = np.full((len(ys), len(xs)), np.nan)
+        for r, v in zip(rows, vals):
+            grid[ys.index(float(r[num[1]])), xs.index(float(r[num[0]]))] = v
+        im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+        ax.set_xticks(range(len(xs)), [f"{x:.3g}" for x in xs])
+        ax.set_yticks(range(len(ys)), [f"{y:.3g}" for y in ys])
+        ax.set(xlabel=num[0], ylabel=num[1], title=f"{metric} (blank: failed)")
+        fig.colorbar(im, ax=ax, label=metric)
+    elif len(num) == 1:
+        x = np.array([float(r[num[0]]) for r in rows])
+        order = np.argsort(x)
+        ax.plot(x[order], vals[order], "o-")
+        ax.set(xlabel=num[0], ylabel=metric, title=metric)
+    else:
+        ax.bar(range(len(vals)), vals)
+        ax.set(xlabel="case", ylabel=metric)
+    return save(fig, path)
+
+
+def _is_num(v) -> bool:
+    try:
+        float(v)
+        return True
+    except (TypeError, ValueError):
+        return False

@@ -18,6 +18,7 @@ from pathlib import Path
 from fmpy.fmi1 import FMICallException
 
 from .errors import FmuError
+from .interpreters import protocol_for
 from .quirks import quirks_for
 
 
@@ -56,6 +57,9 @@ _LOGGED = [0]
 class Simulator:
     """One FMU instance named after its SSP component (see the module docstring)."""
 
+    #: the FMI call that reads Real outputs, as errors name it (each FMI version sets its own)
+    GET_REAL = ""
+
     def __init__(self, name: str, fmu_path: Path, source_label: str, unzip_dir: Path, md, cache=None) -> None:
         """The FMU ``fmu_path`` of component ``name``, unpacked in ``unzip_dir`` with its model
         description ``md`` (``fmus.open_simulator``); ``cache`` (an ``fmus.FmuCache``) owns the
@@ -74,6 +78,7 @@ class Simulator:
         self.unzip_dir, self.md = Path(unzip_dir), md
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.quirks = quirks_for(self.md)
+        self.protocol = protocol_for(self.unzip_dir)  # the interpreter protocol it follows, if any
 
     # -- what each FMI version implements (fmi2.Simulator2, fmi3.Simulator3) ---------------------
     def instantiate(self) -> None:

@@ -27,7 +27,6 @@ import threading
 from pathlib import Path
 
 from .fmi2 import Simulator2
-from .interpreters import protocol_for
 from .simulator import _LOGGED, Simulator, Terminated
 
 HERE = Path(__file__).resolve().parent
@@ -122,7 +121,7 @@ def isolation_cost(n: int) -> float:
 
 def can_isolate(sim: Simulator) -> bool:
     """Whether ``sim``'s FMU can start an interpreter of its own (``interpreters.protocol_for``)."""
-    return protocol_for(sim.unzip_dir) is not None
+    return sim.protocol is not None
 
 
 def _lanes_needed(costs: list[float], lanes: int) -> float:
@@ -232,7 +231,7 @@ def unsupported(simulators: list) -> str | None:
 def lock_of(sim: Simulator) -> int:
     """The lock ``sim``'s FMU steps under: its interpreter's link namespace where it has one of its
     own (its protocol's ``query``, ``interpreters.py``), else 0 (the host's, or unknown)."""
-    protocol = protocol_for(sim.unzip_dir)
+    protocol = sim.protocol
     try:
         query = getattr(sim.fmu.dll, protocol.query) if protocol is not None else None
     except AttributeError:
@@ -281,7 +280,7 @@ class NativeStepper:
             # its interpreter's lock once around the unit's calls, not on each (the host's: on threads,
             # where the call into C drops it)
             if lock:
-                protocol = protocol_for(sim.unzip_dir)
+                protocol = sim.protocol
                 enter, leave = getattr(sim.fmu.dll, protocol.enter), getattr(sim.fmu.dll, protocol.leave)
             else:
                 enter, leave = ctypes.pythonapi.PyGILState_Ensure, ctypes.pythonapi.PyGILState_Release

@@ -28,6 +28,7 @@ from .differentiator import (
 )
 from .linearization import (
     EXTENDED_STATE_NAMES,
+    OUTER_LOOP_POLE,
     PHI,
     XI,
     check_domain,
@@ -58,10 +59,10 @@ _RECONSTRUCTED = tuple(EXTENDED_STATE_NAMES.index(n) for n in RECONSTRUCTED_NAME
 class FLGains:
     """Outer-loop gains K1..K6 (Sec. 4.3); ``from_poles`` builds them by pole placement."""
 
-    K: tuple[float, ...] = (16.0, 32.0, 24.0, 8.0, 4.0, 4.0)
+    K: tuple[float, ...] = tuple(float(k) for k in outer_loop_gains_from_poles())  # all at OUTER_LOOP_POLE
 
     @classmethod
-    def from_poles(cls, poles4=(-2.0,) * 4, poles2=(-2.0,) * 2) -> FLGains:
+    def from_poles(cls, poles4=(OUTER_LOOP_POLE,) * 4, poles2=(OUTER_LOOP_POLE,) * 2) -> FLGains:
         return cls(tuple(float(k) for k in outer_loop_gains_from_poles(poles4, poles2)))
 
 

@@ -19,9 +19,9 @@ Sampling (``ChainDifferentiator.step``).  The observer is integrated with ``subs
 steps of one of ``METHODS`` over each communication step, from the previous sample y_{k-1} to the
 current one y_k: the sub-steps see y as the ramp between the two (a first-order hold), and the model
 input v held.  One sub-step sees y_k at its end, which is the certified scheme (implicit Euler,
-``substeps = 1``) unchanged.  Holding y_k flat over the sub-steps instead (``hold="zero"``, the
-scheme before) makes the near-infinitely stiff injection of eq. (12) follow the staircase of the
-samples: the higher estimates then differentiate the staircase, and the closed loop, which
+``substeps = 1``) unchanged.  Holding y_k flat over the sub-steps instead (``hold="zero"``) feeds the
+high-gain observer a staircase: its sampling ripple reaches the higher estimates (alone on a
+smoothstep, a jerk error 200-340 times the signal's peak jerk), and the closed loop, which
 reconstructs attitude from them, diverges for 2 or more sub-steps at every step size
 (``stability.py`` gives the spectral radius of the loop's one-step map for both holds).
 """

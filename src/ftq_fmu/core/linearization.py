@@ -168,7 +168,13 @@ def monic_polynomial(roots) -> list[complex]:
     return c
 
 
-def outer_loop_gains_from_poles(poles4=(-2.0,) * 4, poles2=(-2.0,) * 2) -> tuple[float, ...]:
+#: rad/s: where the outer loop's closed-loop poles are placed, all of them (Sec. 4.3); the FL
+#: controller's default gains K1..K6 and the PID baseline's outer loops (``pid.pole_matched_gains``)
+#: are both derived from it
+OUTER_LOOP_POLE = -2.0
+
+
+def outer_loop_gains_from_poles(poles4=(OUTER_LOOP_POLE,) * 4, poles2=(OUTER_LOOP_POLE,) * 2) -> tuple[float, ...]:
     """K1..K6 of the outer loop (Sec. 4.3) from the desired closed-loop poles.
 
     s^4 + K4 s^3 + K3 s^2 + K2 s + K1 = prod(s - p) for the X, Y, Z channels and

@@ -25,12 +25,13 @@ from dataclasses import dataclass, field
 from math import cos, radians, sin
 
 from . import snapshot
+from .linearization import OUTER_LOOP_POLE
 from .params import MODEL_PARAMETERS, QuadrotorParams
 from .plant import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS
 from .trajectory import REF, REFERENCE_NAMES, REFERENCE_UNITS
 from .variables import Table, Variable, dataclass_parameters, family, parameter_field
 
-OUTER_POLE = 2.0  # rad/s: the FL outer loop's poles (controller.FLGains, all at -2)
+OUTER_POLE = -OUTER_LOOP_POLE  # rad/s: the FL outer loop's poles, as a rate (linearization.OUTER_LOOP_POLE)
 INNER_POLE = 8.0  # rad/s: the roll/pitch loop, 4 x faster than the outer loops it serves
 
 

@@ -7,12 +7,10 @@ its row records come from the ``Study`` it is given (``study.py``), so nothing h
 
 from __future__ import annotations
 
-import io
 import sys
 from pathlib import Path
 
 from sspmaster.errors import OptionError
-from sspmaster.outputs import OutputFile
 
 from .executors import run_dask, run_processes, run_serial
 from .spec import SweepSpec, is_experiment, step_sizes
@@ -165,51 +163,8 @@ def summary(store: ResultsStore, params: list[str], columns=()) -> str:
 
 
 def plot(store: ResultsStore, params: list[str], metrics=("sim_time",)) -> list[Path]:
-    """One PNG per metric against the swept parameters (a heat map for two)."""
-    import matplotlib
+    """One PNG per metric against the swept parameters (``sspmaster.plotting.plot_metric``)."""
+    from sspmaster.plotting import plot_metric
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    rows = [r for r in store.rows()]
-    out = []
-    num = [p for p in params if all(_is_num(r[p]) for r in rows)]
-    for metric in metrics:
-        vals = np.array([float(r[metric]) if r[metric] not in ("", None) else np.nan for r in rows])
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-        if len(num) >= 2:
-            xs = sorted({float(r[num[0]]) for r in rows})
-            ys = sorted({float(r[num[1]]) for r in rows})
-            grid = np.full((len(ys), len(xs)), np.nan)
-            for r, v in zip(rows, vals):
-                grid[ys.index(float(r[num[1]])), xs.index(float(r[num[0]]))] = v
-            im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
-            ax.set_xticks(range(len(xs)), [f"{x:.3g}" for x in xs])
-            ax.set_yticks(range(len(ys)), [f"{y:.3g}" for y in ys])
-            ax.set(xlabel=num[0], ylabel=num[1], title=f"{metric} (blank: failed)")
-            fig.colorbar(im, ax=ax)
-        elif len(num) == 1:
-            x = np.array([float(r[num[0]]) for r in rows])
-            order = np.argsort(x)
-            ax.plot(x[order], vals[order], "o-")
-            ax.set(xlabel=num[0], ylabel=metric, title=metric)
-        else:
-            ax.bar(range(len(vals)), vals)
-            ax.set(xlabel="case", ylabel=metric)
-        fig.tight_layout()
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=100)
-        plt.close(fig)
-        with OutputFile(store.dir / f"{metric}.png", "plot") as png:
-            png.write_bytes(buf.getvalue())
-        out.append(png.path)
-    return out
-
-
-def _is_num(v) -> bool:
-    try:
-        float(v)
-        return True
-    except (TypeError, ValueError):
-        return False
+    rows = store.rows()
+    return [plot_metric(rows, params, metric, store.dir / f"{metric}.png") for metric in metrics]

@@ -9,9 +9,8 @@ import numpy as np
 
 from ..core.channels import NAMES as CH
 from ..core.differentiator import DifferentiatorGains, settling_time_bound
-from ..plots import pyplot, save
+from ..plots import controller_sampling_figure, robustness_figure, sensitivity_figure
 from ..systems import NOISE_SET, REPO, SSP_DIR
-from .drawing import heat
 from .registry import ALPHAS, AMPLITUDES, CRITERION
 
 
@@ -55,42 +54,16 @@ def sensitivity(out: Path, workers: int = 2):
 
     radii = radius_map(tuned_differentiator()[0], hs, ns, methods, points=("hover",))
     radius = np.array([[[radii[(m, n, h)][0] for h in hs] for n in ns] for m in methods])
-    plt = pyplot()
-
-    mfig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
-    for k, ax in enumerate(axes):
-        lab = np.array(
-            [
-                [f"{'stable' if stable[k, i, j] else 'unstable'}\nρ = {radius[k, i, j]:.5f}" for j in range(len(hs))]
-                for i in range(len(ns))
-            ]
-        )
-        heat(
-            ax,
-            stable[k],
-            [f"{h * 1e3:g}" for h in hs],
-            [str(n) for n in ns],
-            lab,
-            "communication step h [ms]",
-            "differentiator sub-steps",
-            methods[k],
-        )
-    mfig.suptitle(
-        "Sampling-time sensitivity (certified gains, alpha = 40, 12 s, RMS <= 1e-2); rho: spectral radius of the\n"
-        "loop's one-step map at hover, injection linearised at |sigma| = 1 (ftq_fmu.stability)",
-        fontsize=9,
-    )
-    mfig.tight_layout()
-    path = save(mfig, out / "sensitivity.png")
-    return {
+    data = {
         "steps": hs,
         "substeps": ns,
         "methods": methods,
         "stable": stable,
         "radius": radius,
         "rows": rows,
-        "path": path,
     }
+    data["path"] = sensitivity_figure(data, out)
+    return data
 
 
 #: the FL controller's sampling periods of the multi-rate sweep (plant and differentiator at 1 ms)
@@ -115,31 +88,16 @@ def controller_sampling(out: Path, workers: int = 2, steps=CONTROLLER_STEPS, sto
     rows = sorted(_sweep_rows(spec, out, workers), key=lambda r: float(r["step_size.controller"]))
     periods = [float(r["step_size.controller"]) for r in rows]
     rms = {ch: [float(r[f"rms_{ch}"]) if r["status"] == "ok" else math.nan for r in rows] for ch in CH}
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    for ch in CH:
-        ax.loglog([p * 1e3 for p in periods], rms[ch], "o-", label=ch)
-    failed = [p * 1e3 for p, r in zip(periods, rows) if r["status"] != "ok"]
-    for p in failed:
-        ax.axvline(p, color="red", ls="--", lw=1)
-    ax.set(
-        xlabel="FL controller sampling period [ms] (plant, differentiator: 1 ms)",
-        ylabel="tracking RMS after the hold [m, rad]",
-        title="Sensitivity to the controller's sampling time (multi-rate co-simulation)"
-        + ("\nred: the run failed" if failed else ""),
-    )
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    path = save(fig, out / "controller_sampling.png")
-    return {"periods": periods, "rms": rms, "status": [r["status"] for r in rows], "rows": rows, "path": path}
+    data = {"periods": periods, "rms": rms, "status": [r["status"] for r in rows], "rows": rows}
+    data["path"] = controller_sampling_figure(data, out)
+    return data
 
 
 SENSITIVITY_NOTE = (
     "The differentiator's sub-steps see the measurement as the ramp between two samples (a first-order "
-    "hold). Holding each sample flat over the sub-steps, as before, made the near-infinitely stiff "
-    "injection follow the staircase of the samples, and the loop diverged with 2 or more sub-steps and "
-    "with RK4 (spectral radius of the one-step map above 1, python -m ftq_fmu.stability --hold zero)."
+    "hold). Held flat over the sub-steps instead, the samples form a staircase whose sampling ripple the "
+    "high-gain observer passes to its derivative estimates, and the loop diverges with 2 or more sub-steps "
+    "and with RK4 (spectral radius of the one-step map above 1, python -m ftq_fmu.stability --hold zero)."
 )
 
 #: T_max * alpha of the certified chain (m = 4, the table's mu): the robustness map's alpha axis in seconds
@@ -173,38 +131,14 @@ def robustness_map(out: Path, workers: int = 2, alphas=ALPHAS, amplitudes=AMPLIT
         if r["status"] == "ok":
             worst[i, j] = max(float(r[f"max_{ch}"]) for ch in CH)
             passed[i, j] = worst[i, j] < CRITERION
-    plt = pyplot()
-
-    mfig, ax = plt.subplots(figsize=(9, 4))
-    shown = np.log10(np.where(np.isfinite(worst), worst, 1.0))
-    im = ax.imshow(shown, origin="lower", cmap="viridis_r", aspect="auto", vmin=-6, vmax=0)
-    for (i, j), w in np.ndenumerate(worst):
-        ax.text(
-            j,
-            i,
-            ("stopped" if not np.isfinite(w) else f"{w:.0e}") + ("\npass" if passed[i, j] else "\nFAIL"),
-            ha="center",
-            va="center",
-            fontsize=7,
-            color="w" if passed[i, j] else "r",
-        )
-    ax.set_xticks(range(len(alphas)), [f"{a:g}" for a in alphas])
-    ax.set_yticks(range(len(amplitudes)), [f"{a:g}" for a in amplitudes])
-    ax.set(
-        xlabel=f"alpha (certified gains scaled; T_max = {T_MAX_TIMES_ALPHA:g} / alpha s)",
-        ylabel="noise amplitude",
-        title=f"Robustness: max tracking error after 10 s (pass < {CRITERION:g}), zero initial errors",
-    )
-    mfig.colorbar(im, ax=ax, label="log10 max error")
-    mfig.tight_layout()
-    path = save(mfig, out / "robustness.png")
     best = {a: max([al for al, ok in zip(alphas, passed[i]) if ok], default=None) for i, a in enumerate(amplitudes)}
-    return {
+    data = {
         "alphas": list(alphas),
         "amplitudes": list(amplitudes),
         "worst": worst,
         "passed": passed,
         "largest_passing_alpha": best,
         "rows": rows,
-        "path": path,
     }
+    data["path"] = robustness_figure(data, out, CRITERION, T_MAX_TIMES_ALPHA)
+    return data

@@ -1,4 +1,4 @@
-"""Running the scenarios, each in a process of its own (a failing FMU cannot disturb the others)."""
+"""Running the experiments, each in a process of its own (a failing FMU cannot disturb the others)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from .registry import Run
 
 
 def execute(run: Run) -> Run:
-    """Run one scenario through the FMUs; a failing FMU ends it with its partial results and status."""
+    """Run one experiment through the FMUs; a failing FMU ends it with its partial results and status."""
     from types import SimpleNamespace
 
     import ftq_fmu
@@ -37,7 +37,7 @@ def execute(run: Run) -> Run:
 
 
 def _execute_in_fresh_process(run: Run, tries: int = 2) -> Run:
-    """One scenario in a new (spawned) process; a worker that dies is retried once, then reported."""
+    """One experiment in a new (spawned) process; a worker that dies is retried once, then reported."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
@@ -49,12 +49,12 @@ def _execute_in_fresh_process(run: Run, tries: int = 2) -> Run:
                 return pool.submit(execute, run).result()
         except BrokenProcessPool as exc:
             if attempt + 1 == tries:
-                raise FtqError(f"scenario {run.name}: its worker process died twice ({exc})") from exc
+                raise FtqError(f"experiment {run.name}: its worker process died twice ({exc})") from exc
     raise AssertionError("unreachable")
 
 
 def run_isolated(todo: list[Run], workers: int = 2):
-    """Run each scenario in a process of its own, ``workers`` at a time, yielding each as it ends: an FMU
+    """Run each experiment in a process of its own, ``workers`` at a time, yielding each as it ends: an FMU
     that fails (the alpha = 40 noise run stops at a singularity) cannot disturb another run or the
     process that draws the figures."""
     from concurrent.futures import ThreadPoolExecutor, as_completed

@@ -1,8 +1,8 @@
-"""The paper's experiments (Sec. 5) as named scenarios, their figures (Figs. 4-13) and a report.
+"""The paper's experiments (Sec. 5) as named experiments, their figures (Figs. 4-13) and a report.
 
-Every scenario runs through the real FMUs and master:
+Every experiment runs through the real FMUs and master:
 
-| scenario      | runs                                                                 | figures        |
+| experiment    | runs                                                                 | figures        |
 |---------------|----------------------------------------------------------------------|----------------|
 | fl_vs_pid     | ``system.ssp`` and ``ssp/system_pid.ssp``                             | fig04          |
 | estimation    | ``system.ssp`` (initial errors 1 m on X, Y, 0.1 rad on psi; T_max 2.65 s) | fig05, 06, 07 |
@@ -14,9 +14,9 @@ Every scenario runs through the real FMUs and master:
 The figure numbers are the paper's (Figs. 9-12: one channel each); report.md opens with the
 claims table (``claims.claims``).
 
-The package, one job a module: ``registry`` (the scenarios, their titles and criteria),
+The package, one job a module: ``registry`` (the experiments, their titles and criteria),
 ``isolation`` (each run in a process of its own), ``figure_data`` (the arrays of Figs. 4-13 from
-the results), ``drawing``, ``maps`` (the figures made from sweeps), ``report`` (report.md and
+the results; ``plots.draw`` draws them), ``maps`` (the sweeps behind the maps), ``report`` (report.md and
 report.json); this module runs them in order (``build_all``) and is the command line.
 
 ``ftq-figures --out DIR`` runs them all and writes ``DIR/figNN.png`` (and ``.pdf``) and
@@ -38,8 +38,8 @@ from .. import claims
 from ..core.channels import NAMES as CH  # noqa: F401 - the channels of every figure
 from ..errors import FtqError
 from ..options import MAX_WORKERS, add_version, folder, workers
+from ..plots import draw
 from ..systems import archive_path
-from .drawing import draw
 from .figure_data import IMPULSE_NOTE, Figure, err, est_err, figures, true_derivative  # noqa: F401 - the figures' data
 from .isolation import run_isolated
 from .maps import SENSITIVITY_NOTE, controller_sampling, robustness_map, sensitivity  # noqa: F401
@@ -48,7 +48,7 @@ from .report import Made, alpha40_evidence, report_data, report_markdown
 
 
 def build_all(out: Path, workers: int = 2, progress: bool = True, robustness: bool = True) -> dict:
-    """Run every scenario, draw every figure, write report.md and report.json; return what was made."""
+    """Run every experiment, draw every figure, write report.md and report.json; return what was made."""
     out = Path(out)
     outs = OutputSet()  # the reports are checked and locked before the runs, written at the end
     outs.add(out / "report.md", "report")
@@ -65,7 +65,7 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
     res = {}
     todo = runs() + claims.runs(Run, archive_path)
     bar_off = not progress or not sys.stderr.isatty()  # a bar only on a terminal, never in a pipe
-    with tqdm(total=len(todo) + 2 + robustness, desc="scenarios", unit="run", disable=bar_off) as bar:
+    with tqdm(total=len(todo) + 2 + robustness, desc="experiments", unit="run", disable=bar_off) as bar:
         for r in run_isolated(todo, workers):
             res[r.name] = r
             bar.update(1)
@@ -77,7 +77,7 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
         bar.update(1)
     figs = figures(res) + claims.figures(res, Figure)
     for f in figs:
-        draw(f, out)
+        draw(f, out, IMPULSE_WINDOW if f.name == "fig13" else None)
     res = {r.name: res[r.name] for r in todo}  # in the table's order
     made = Made(res, figs, sens, sampling, rob, claims.claims(res, sens, IMPULSE_WINDOW), alpha40_evidence(res))
     outs.add(out / "report.md").write_text(report_markdown(made))

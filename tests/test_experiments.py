@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from ftq_fmu.scenarios import CH, CRITERION, IMPULSE_WINDOW, RECOVERY_S, build_all, err, est_err, robustness_map
+from ftq_fmu.experiments import CH, CRITERION, IMPULSE_WINDOW, RECOVERY_S, build_all, err, est_err, robustness_map
 from ftq_fmu.systems import noise_alpha
 
 pytestmark = pytest.mark.slow  # the paper's experiments: every run of the figures
@@ -83,7 +83,7 @@ def test_every_claim_has_a_verdict_in_the_reports(done):
     for c in done["claims"]:
         assert c["verdict"].startswith(("supported", "contradicted", "not supported", "not addressed")), c
         assert c["claim"] in text
-    names = {s["name"] for s in data["scenarios"]}
+    names = {s["name"] for s in data["experiments"]}
     assert {"offset_fl", "offset_pid", "tilt6_fl", "tilt80_fl"} <= names
 
 
@@ -127,7 +127,7 @@ def test_impulse_with_true_state_leaves_z_alone(done):
 
 def test_report_json(done):
     data = json.loads(done["report_json"].read_text())
-    by = {s["name"]: s for s in data["scenarios"]}
+    by = {s["name"]: s for s in data["experiments"]}
     assert set(by) == set(done["runs"])
     for s in by.values():
         assert {
@@ -176,6 +176,12 @@ def test_every_cell_of_the_sensitivity_grid_tracks_and_its_radius_is_below_one(d
     assert s.all() and (rho < 1.0).all()
 
 
+def _jerk_error(noise):
+    from ftq_fmu.experiments import true_derivative
+
+    return noise["differentiator.d3X_hat"] - true_derivative(noise, "X", 3)
+
+
 def test_figures_show_the_runs_data(done):
     figs = done["figures"]
     assert sorted(figs) == ["claim_offset", "claim_tilt", *(f"fig{n:02d}" for n in range(4, 14))]
@@ -186,18 +192,22 @@ def test_figures_show_the_runs_data(done):
     fl, noise = runs["fl"], runs["noise"]
     np.testing.assert_array_equal(figs["fig06"].lines["X"]["X"][1], fl["plant.X"])
     np.testing.assert_array_equal(figs["fig06"].lines["psi"]["psi_d"][1], fl["reference.psi_d"])
-    np.testing.assert_array_equal(figs["fig07"].lines["attitude [rad]"]["theta"][1], fl["plant.theta"])
+    np.testing.assert_array_equal(figs["fig07"].lines["attitude"]["theta"][1], np.degrees(fl["plant.theta"]))
     x, y = figs["fig05"].lines["|X_hat - X|"]["|error|"]
     assert x[-1] <= 5.0 and np.array_equal(y, np.abs(fl["differentiator.X_hat"] - fl["plant.X"])[fl.time <= 5.0])
     assert figs["fig05"].log and figs["fig05"].vlines["T_max"] == pytest.approx(2.65)
-    np.testing.assert_array_equal(figs["fig04"].lines["e_Y"]["PID"][1], err(runs["pid"], "Y"))
+    np.testing.assert_array_equal(figs["fig04"].lines["e_Y"]["PID"][1], np.abs(err(runs["pid"], "Y")))
     np.testing.assert_array_equal(figs["fig11"].lines["e_Z"]["error"][1], err(noise, "Z"))
-    np.testing.assert_array_equal(figs["fig04"].lines["e_Z"]["FL (true state)"][1], err(runs["fl_true"], "Z"))
+    np.testing.assert_array_equal(figs["fig04"].lines["e_Z"]["FL (true state)"][1], np.abs(err(runs["fl_true"], "Z")))
     np.testing.assert_array_equal(figs["fig13"].lines["e_X"]["FL (differentiator)"][1], err(runs["impulse"], "X"))
     np.testing.assert_array_equal(figs["fig13"].lines["e_X"]["FL (true state)"][1], err(runs["impulse_true"], "X"))
     np.testing.assert_array_equal(figs["fig08"].lines["y_hat - y (order 0)"]["psi"][1], est_err(noise, "psi"))
-    assert "d3_hat - d3 (order 3)" in figs["fig08"].lines  # the derivative-estimate errors
+    assert "d3y_hat - d3y (order 3)" in figs["fig08"].lines  # the derivative-estimate errors
     assert "alpha = 8" in figs["fig08"].title
+    for fig in figs.values():  # every panel's y axis names its unit
+        assert all("[" in fig.ylabels.get(panel, "") for panel in fig.lines), fig.name
+    assert len(figs["fig09"].lines) == 2 + 4 and len(figs["fig12"].lines) == 2 + 2  # X to its jerk, psi to its rate
+    np.testing.assert_array_equal(figs["fig09"].lines["d3X_hat error"]["d3X_hat"][1], _jerk_error(noise))
 
 
 def test_report_tables(done):
@@ -205,6 +215,6 @@ def test_report_tables(done):
     for title in ("FL controller", "PID baseline", "measurement noise", "impulsive perturbation", "sensitivity"):
         assert title in text
     assert text.count("| X |") == 7 and "T_max" in text and "wall time" in text
-    assert "why the noise scenario does not use alpha = 40" in text
+    assert "why the noise experiment does not use alpha = 40" in text
     fl = done["runs"]["fl"].result.results
     assert f"{rms_after(fl, 'X', 10.0):.3e}" in text

@@ -1,4 +1,4 @@
-"""report.md and report.json: one entry per scenario (its configuration, metrics, exit status)."""
+"""report.md and report.json: one entry per experiment (its configuration, metrics, exit status)."""
 
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ def component_values(system, name: str) -> dict:
 
 
 def report_entry(run: Run) -> dict:
-    """One scenario of report.json."""
+    """One experiment of report.json."""
     from sspmaster.ssp.reader import load_system, open_package
 
     ts, m = run.result.results, run.metrics
@@ -81,7 +81,7 @@ def report_entry(run: Run) -> dict:
     }
 
 
-def scenario_table(name: str, run: Run) -> list[str]:
+def experiment_table(name: str, run: Run) -> list[str]:
     m = run.metrics
     lines = [
         f"### {name}",
@@ -141,7 +141,7 @@ class Made:
 
 
 def alpha40_evidence(res: dict) -> dict:
-    """Why the noise scenario does not use alpha = 40: where its run ended and how noisy its X'' was."""
+    """Why the noise experiment does not use alpha = 40: where its run ended and how noisy its X'' was."""
     n40 = res["noise_alpha40"].result.results
     acc = n40["differentiator.d2X_hat"] - true_derivative(n40, "X", 2) if len(n40.time) > 2 else np.array([np.nan])
     return {
@@ -152,7 +152,7 @@ def alpha40_evidence(res: dict) -> dict:
 
 
 def report_markdown(made: Made) -> str:
-    """report.md: the claims table, a table per scenario, the notes and the figures."""
+    """report.md: the claims table, a table per experiment, the notes and the figures."""
     res, figs, sens, sampling, rob = made.runs, made.figures, made.sensitivity, made.sampling, made.robustness
     report = [
         "# Reproduction of the paper's Sec. 5",
@@ -163,10 +163,10 @@ def report_markdown(made: Made) -> str:
     report += claims.report_lines(made.claims)
     for name, run in res.items():
         if name in TITLES:
-            report += scenario_table(TITLES[name].format(noise_alpha=noise_alpha()), run)
+            report += experiment_table(TITLES[name].format(noise_alpha=noise_alpha()), run)
     evidence = made.evidence
     report += [
-        "### why the noise scenario does not use alpha = 40",
+        "### why the noise experiment does not use alpha = 40",
         "",
         NOISE_NOTE,
         "",
@@ -212,11 +212,11 @@ def report_markdown(made: Made) -> str:
 
 
 def report_data(made: Made) -> dict:
-    """report.json: the claims, one entry per scenario, the evidence, the sweeps' figures."""
+    """report.json: the claims, one entry per experiment, the evidence, the sweeps' figures."""
     res, sampling, rob, evidence = made.runs, made.sampling, made.robustness, made.evidence
     data = {
         "claims": [{k: _jsonable(v) for k, v in c.items()} for c in made.claims],
-        "scenarios": [report_entry(r) for r in res.values()],
+        "experiments": [report_entry(r) for r in res.values()],
         "noise_alpha40_evidence": evidence,
         "noise_note": NOISE_NOTE,
         "impulse_note": IMPULSE_NOTE,

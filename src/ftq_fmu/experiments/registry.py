@@ -1,4 +1,4 @@
-"""The scenarios of the paper's Sec. 5: what each runs (``runs``), its title and the project's criteria."""
+"""The experiments of the paper's Sec. 5: what each runs (``runs``), its title and the project's criteria."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ IMPULSE = SSP_DIR / "scenarios" / "impulse.toml"
 
 IMPULSE_WINDOW = (15.0, 15.1)
 
-RECOVERY_S = 8.0  # the impulse scenario must be back below 1e-2 within this many seconds
+RECOVERY_S = 8.0  # the impulse experiment must be back below 1e-2 within this many seconds
 
 CRITERION = 1e-2  # the project's criterion: max tracking error after 10 s below this, on every channel
 
@@ -24,7 +24,7 @@ NOISE_NOTE = (
     "noise that reaches the estimates grows with the gains. At alpha = 40 the acceleration estimates the "
     "state reconstruction needs (sin theta, sin phi from X'', Y'' over zeta) carry so much noise that the "
     "arcsin argument leaves (-1, 1) and the controller stops (run noise_alpha40 below: its exit status, "
-    "stop time and the RMS of the X'' estimate). The noise scenario uses the largest alpha that passes at "
+    "stop time and the RMS of the X'' estimate). The noise experiment uses the largest alpha that passes at "
     "noise 0.001 on the robustness map (its figures below)."
 )
 
