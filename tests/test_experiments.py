@@ -59,6 +59,81 @@ def test_convergence_from_an_offset_matches_the_designed_poles(done):
     assert ("contradicted" in claim["verdict"]) == bool(slower)
 
 
+def test_the_tracking_verdict_pairs_like_with_like(done):
+    """FL and PID on the true state (the paper's comparison) and on the same estimates, under both
+    couplings, recomputed from the runs' own results; the verdict follows the true-state pairing."""
+    from ftq_fmu.claims import PAIRINGS
+    from ftq_fmu.metrics import run_metrics
+
+    runs = done["runs"]
+    rms = {
+        f"{name}{suffix}": run_metrics(runs[f"{name}{suffix}"].result.results, t_from=10.0).rms
+        for name in PAIRINGS
+        for suffix in ("", "_gs")
+    }
+    assert {runs[n].algorithm for n in rms if n.endswith("_gs")} == {"gauss-seidel"}
+    better = all(rms[f"fl_true{s}"][ch] < rms[f"pid{s}"][ch] for s in ("", "_gs") for ch in CH)
+    claim = next(c for c in done["claims"] if c["claim"].startswith("the FL controller tracks"))
+    assert claim["verdict"].startswith("supported (true state") == better
+    for ch in CH:  # Gauss-Seidel removes the one-step lag: FL on the estimates gains most
+        assert rms["fl_gs"][ch] < rms["fl"][ch]
+        share = claim["data"]["lag_share"][ch]
+        assert share == pytest.approx(1 - rms["fl_gs"][ch] / rms["fl"][ch]) and 0 < share < 1
+    pid_est = done["runs"]["pid_est"].result.results  # the PID's position and velocity are the estimates
+    np.testing.assert_array_equal(pid_est["controller.X"], pid_est["differentiator.X_hat"])
+    np.testing.assert_array_equal(pid_est["controller.Vx"], pid_est["differentiator.dX_hat"])
+
+
+def test_convergence_is_compared_at_stated_effort(done):
+    """Each controller's effort beside its times; FL at the faster poles converges before the PID on
+    every channel with no more effort of any kind, so the verdict says it depends on the tuning."""
+    from ftq_fmu.claims import FAST_POLE, convergence_times, effort
+
+    runs = done["runs"]
+    times = {n: convergence_times(runs[n].result.results) for n in ("offset_fl", "offset_pid", "offset_fl_fast")}
+    spent = {n: effort(runs[n].result.results) for n in times}
+    assert all(times["offset_fl_fast"][ch] < times["offset_pid"][ch] for ch in CH)
+    assert spent["offset_fl_fast"].at_most(spent["offset_pid"]) and spent["offset_fl"].at_most(spent["offset_fl_fast"])
+    assert spent["offset_pid"].tilt_deg > 2 * spent["offset_fl_fast"].tilt_deg
+    claim = next(c for c in done["claims"] if c["claim"].startswith("the FL controller converges faster"))
+    slower = any(times["offset_fl"][ch] >= times["offset_pid"][ch] for ch in CH)
+    assert claim["verdict"].startswith("depends on the tuning") == slower
+    assert f"poles {FAST_POLE:g}" in claim["numbers"] and "N^2 s" in claim["numbers"]
+    for ch in ("X", "Y", "Z"):  # the faster tuning is what it says: chains of 4 poles at FAST_POLE
+        assert times["offset_fl_fast"][ch] == pytest.approx(_two_percent_time(4, -FAST_POLE), abs=5e-3), ch
+
+
+def test_the_sampling_study_spans_h_and_mu(done):
+    """The linearised loop at every (h, mu, hold, scheme) with its decay rate, and the certified scheme
+    through the FMUs; the decay rate at small h is the slow outer loop's, and the certified scheme is
+    stable where the sensitivity grid measured it."""
+    from ftq_fmu.experiments.sampling import MUS, STEPS, decay_rate
+
+    study = done["sampling_study"]
+    assert study["steps"] == STEPS and STEPS[0] == 0.0005 and STEPS[-1] == 0.1 and len(MUS) >= 3
+    rho = study["radius"]
+    for mu in MUS:
+        assert -2.0 < decay_rate(rho[("first", "implicit_euler", 1, mu, 0.0005)], 0.0005) < -1.0
+    assert study["stable_up_to"][("first", "implicit_euler", 1)] >= 0.004  # the sensitivity grid's range
+    assert study["stable_up_to"][("zero", "rk4", 4)] < study["stable_up_to"][("first", "implicit_euler", 1)]
+    assert study["fmus_track_up_to"] is not None and study["fmus_track_up_to"] >= 0.004
+    assert study["path"].is_file()
+    data = json.loads(done["report_json"].read_text())["sampling_study"]
+    assert len(data["radius"]) == len(rho) and all("decay_rate" in r for r in data["radius"])
+    claim = next(c for c in done["claims"] if c["claim"].startswith("the observer is very sensitive"))
+    assert f"{study['stable_up_to'][('first', 'implicit_euler', 1)] * 1e3:g} ms" in claim["verdict"]
+
+
+def test_smoothness_is_measured(done):
+    from ftq_fmu.claims import smoothness
+
+    runs = done["runs"]
+    fl, pid = (smoothness(runs[n].result.results, 0.0) for n in ("offset_fl_true", "offset_pid"))
+    claim = next(c for c in done["claims"] if c["claim"].startswith("the FL trajectory is smoother"))
+    assert claim["verdict"].startswith("supported ") == all(fl[u] < pid[u] for u in fl)
+    assert claim["data"]["converging"]["offset_pid"] == pid
+
+
 def test_fl_leaves_the_small_angle_zone_where_the_pid_cannot(done):
     from ftq_fmu.claims import tilt_metrics
 
@@ -218,3 +293,25 @@ def test_report_tables(done):
     assert "why the noise experiment does not use alpha = 40" in text
     fl = done["runs"]["fl"].result.results
     assert f"{rms_after(fl, 'X', 10.0):.3e}" in text
+
+
+def test_effort_and_smoothness_measures_against_hand_made_signals():
+    """Independent truth: a 2 N thrust step held 1 s then released, and a sine of known rate."""
+    from ftq_fmu.claims import effort, smoothness
+    from sspmaster.timeseries import TimeSeries
+
+    t = np.linspace(0.0, 2.0, 2001)
+    u1 = np.where(t < 1.0, 21.62, 19.62)  # 2 N above its final (hover) value for 1 s
+    zeros = np.zeros_like(t)
+    cols = {"plant.theta": zeros, "plant.phi": np.full_like(t, np.radians(30.0)), "controller.u1": u1}
+    cols |= {f"controller.u{i}": zeros for i in (2, 3, 4)}
+
+    def series(columns):
+        return TimeSeries(["time", *columns], np.column_stack([t, *columns.values()]))
+
+    e = effort(series(cols))
+    assert e.tilt_deg == pytest.approx(30.0) and e.thrust_deviation == pytest.approx(2.0)
+    assert e.peak_moment_force == 0.0 and e.energy == pytest.approx(4.0, rel=2e-3)
+    cols["controller.u2"] = 0.5 * np.sin(3.0 * t)  # du/dt = 1.5 cos(3 t): RMS 1.5 / sqrt(2)
+    rough = smoothness(series(cols), 0.0)
+    assert rough["u2"] == pytest.approx(1.5 / np.sqrt(2), rel=3e-2)

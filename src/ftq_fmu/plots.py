@@ -216,3 +216,45 @@ def robustness_figure(data: dict, out: Path, criterion: float, t_max_times_alpha
     )
     mfig.colorbar(im, ax=ax, label="log10 of the max error [log10 m]")
     return save(mfig, out / "robustness.png")
+
+
+def sampling_figure(data: dict, out: Path) -> Path:
+    """The sampling study (``experiments.sampling``): the linearised loop's decay rate ln(rho)/h against h
+    for each input hold and scheme, and the FMUs' tracking RMS of the certified scheme against h, per mu."""
+    from .experiments.sampling import HOLD_NAMES, HOLDS, PASS_RMS, SCHEMES, decay_rate
+
+    plt = pyplot()
+    steps, mus, rho = data["steps"], data["mus"], data["radius"]
+    ms = [h * 1e3 for h in steps]
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.8), layout="constrained")
+    styles = {"first": "-", "zero": ":"}
+    for k, (method, n) in enumerate(SCHEMES):
+        for hold in HOLDS:
+            for mu, marker in zip((mus[0], mus[-1]), ("o", "s")):
+                rate = [decay_rate(rho[(hold, method, n, mu, h)], h) for h in steps]
+                label = f"{method} x{n}, {HOLD_NAMES[hold]} hold, mu = {mu:g}"
+                left.plot(ms, rate, styles[hold], marker=marker, ms=3, color=f"C{k}", label=label, lw=1)
+    left.axhline(0.0, color="k", lw=0.8)
+    left.set_xscale("log")
+    left.set_yscale("symlog", linthresh=1.0)
+    left.set(
+        xlabel="communication step h [ms]",
+        ylabel="decay rate ln(rho) / h [1/s] (< 0: stable)",
+        title=f"Linearised sampled loop at hover (alpha = {data['alpha']:g})",
+    )
+    left.legend(fontsize=6, ncol=2)
+    rms = data["fmu_rms"]
+    for i, mu in enumerate(mus):
+        shown = np.where(np.isfinite(rms[i]), rms[i], np.nan)
+        right.loglog(ms, shown, "o-", label=f"mu = {mu:g}")
+        failed = [m for m, v in zip(ms, rms[i]) if not np.isfinite(v)]
+        right.plot(failed, [1.0] * len(failed), "x", color=f"C{i}", ms=8)
+    right.axhline(PASS_RMS, color="r", ls="--", lw=1, label="criterion")
+    right.set(
+        xlabel="communication step h [ms]",
+        ylabel="largest tracking RMS after 10 s [m, rad]",
+        title="FMUs, certified scheme (implicit Euler, 1 sub-step); x: the run stopped",
+    )
+    right.grid(True, which="both", alpha=0.3)
+    right.legend(fontsize=8)
+    return save(fig, out / "sampling.png")

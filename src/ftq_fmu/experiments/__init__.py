@@ -45,6 +45,8 @@ from .isolation import run_isolated
 from .maps import SENSITIVITY_NOTE, controller_sampling, robustness_map, sensitivity  # noqa: F401
 from .registry import CRITERION, IMPULSE_WINDOW, NOISE_NOTE, RECOVERY_S, TITLES, Run, runs  # noqa: F401
 from .report import Made, alpha40_evidence, report_data, report_markdown
+from .sampling import runs as sampling_runs
+from .sampling import sampling_study
 
 
 def build_all(out: Path, workers: int = 2, progress: bool = True, robustness: bool = True) -> dict:
@@ -63,7 +65,7 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
     from tqdm import tqdm
 
     res = {}
-    todo = runs() + claims.runs(Run, archive_path)
+    todo = runs() + claims.runs(Run, archive_path) + sampling_runs()
     bar_off = not progress or not sys.stderr.isatty()  # a bar only on a terminal, never in a pipe
     with tqdm(total=len(todo) + 2 + robustness, desc="experiments", unit="run", disable=bar_off) as bar:
         for r in run_isolated(todo, workers):
@@ -71,6 +73,7 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
             bar.update(1)
         sens = sensitivity(out, workers)
         bar.update(1)
+        study = sampling_study(res, out)
         sampling = controller_sampling(out, workers)
         bar.update(1)
         rob = robustness_map(out, workers) if robustness else None
@@ -79,7 +82,8 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
     for f in figs:
         draw(f, out, IMPULSE_WINDOW if f.name == "fig13" else None)
     res = {r.name: res[r.name] for r in todo}  # in the table's order
-    made = Made(res, figs, sens, sampling, rob, claims.claims(res, sens, IMPULSE_WINDOW), alpha40_evidence(res))
+    verdicts = claims.claims(res, sens, study, IMPULSE_WINDOW)
+    made = Made(res, figs, sens, sampling, rob, verdicts, alpha40_evidence(res), study)
     outs.add(out / "report.md").write_text(report_markdown(made))
     outs.add(out / "report.json").write_text(json.dumps(report_data(made), indent=2) + "\n")
     outs.commit()
@@ -88,6 +92,7 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
         "figures": {f.name: f for f in figs},
         "sensitivity": sens,
         "controller_sampling": sampling,
+        "sampling_study": study,
         "robustness": rob,
         "report": out / "report.md",
         "report_json": out / "report.json",

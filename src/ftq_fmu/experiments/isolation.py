@@ -26,6 +26,8 @@ def execute(run: Run) -> Run:
             stop=run.stop,
             scenario=run.scenario,
             parameters=run.parameters or None,
+            algorithm=run.algorithm,
+            step=run.step,
             variables="all",
         )
     except FmuError as exc:

@@ -37,6 +37,8 @@ class Run:
     scenario: Path | None = None
     parameter_set: str | None = None  # the SSD's parameter sets of this name (default: the first)
     parameters: dict = field(default_factory=dict)
+    step: float | None = None  # the communication step [s] (default: the SSD's)
+    algorithm: str = "jacobi"  # the coupling: "jacobi" (inputs one step late) or "gauss-seidel"
     result: object = None  # the RunResult; for a failed run, a namespace holding the partial results
     wall: float = 0.0
     status: str = "ok"
@@ -49,6 +51,10 @@ class Run:
             cmd += f" --parameter-set {self.parameter_set}"
         if self.scenario:
             cmd += f" --scenario {repo_relative(self.scenario)}"
+        if self.step is not None:
+            cmd += f" --step {self.step:g}"
+        if self.algorithm != "jacobi":
+            cmd += f" --algorithm {self.algorithm}"
         return cmd + "".join(f" --set {k}={v!r}" for k, v in self.parameters.items())
 
 

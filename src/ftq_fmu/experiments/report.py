@@ -68,6 +68,7 @@ def report_entry(run: Run) -> dict:
     return {
         "name": run.name,
         "command": run.command(),
+        "algorithm": run.algorithm,
         "differentiator": _differentiator_config(run, diff, plant),
         "noise_amplitude": amp,
         "noise_seed": seed,
@@ -138,6 +139,7 @@ class Made:
     robustness: dict | None
     claims: list
     evidence: dict
+    study: dict | None = None  # the sampling study (``sampling.sampling_study``)
 
 
 def alpha40_evidence(res: dict) -> dict:
@@ -148,6 +150,64 @@ def alpha40_evidence(res: dict) -> dict:
         "end_time": float(n40.time[-1]) if len(n40.time) else 0.0,
         "status": res["noise_alpha40"].status,
         "rms_d2X_hat_error": float(np.sqrt(np.mean(acc**2))),
+    }
+
+
+def _ms(h) -> str:
+    return "none" if h is None else f"{h * 1e3:g} ms"
+
+
+def sampling_lines(study: dict) -> list[str]:
+    """report.md's section on the sampling study: where each scheme stays stable, and the FMUs."""
+    from .sampling import HOLD_NAMES, HOLDS, SCHEMES
+
+    rows = [
+        f"| {method} | {n} | {HOLD_NAMES[hold]} | {_ms(study['stable_up_to'][(hold, method, n)])} |"
+        for hold in HOLDS
+        for method, n in SCHEMES
+    ]
+    return [
+        "### the sampling study",
+        "",
+        f"h from {_ms(study['steps'][0])} to {_ms(study['steps'][-1])}, mu in "
+        f"{', '.join(f'{m:g}' for m in study['mus'])} at alpha = {study['alpha']:g} (certified gains for each mu). "
+        "The linearised loop (``ftq_fmu.stability``) is stable at every mu up to:",
+        "",
+        "| integrator | sub-steps | input hold | stable up to |",
+        "|---|---|---|---|",
+        *rows,
+        "",
+        f"Through the FMUs, the certified scheme tracks (largest RMS after 10 s at most 1e-2) at every mu up to "
+        f"h = {_ms(study['fmus_track_up_to'])}. See `sampling.png`.",
+        "",
+    ]
+
+
+def sampling_data(study: dict) -> dict:
+    """report.json's record of the sampling study: every radius with its decay rate, and the FMU runs."""
+    from .sampling import decay_rate
+
+    return {
+        "steps": list(study["steps"]),
+        "mus": list(study["mus"]),
+        "alpha": study["alpha"],
+        "radius": [
+            {
+                "hold": hold,
+                "method": m,
+                "substeps": n,
+                "mu": mu,
+                "h": h,
+                "rho": _jsonable(r),
+                "decay_rate": _jsonable(decay_rate(r, h)),
+            }
+            for (hold, m, n, mu, h), r in study["radius"].items()
+        ],
+        "stable_up_to": [
+            {"hold": hold, "method": m, "substeps": n, "h": h} for (hold, m, n), h in study["stable_up_to"].items()
+        ],
+        "fmu_largest_rms": [[_jsonable(v) for v in row] for row in study["fmu_rms"]],
+        "fmus_track_up_to": study["fmus_track_up_to"],
     }
 
 
@@ -196,6 +256,8 @@ def report_markdown(made: Made) -> str:
         + ". See `controller_sampling.png`.",
         "",
     ]
+    if made.study is not None:
+        report += sampling_lines(made.study)
     if rob is not None:
         report += [
             "### robustness map (beyond the paper)",
@@ -207,6 +269,7 @@ def report_markdown(made: Made) -> str:
         ]
     report += [f"![{f.name}]({f.path.name})" for f in figs] + ["![sensitivity](sensitivity.png)"]
     report += ["![controller sampling](controller_sampling.png)"]
+    report += ["![sampling study](sampling.png)"] if made.study is not None else []
     report += ["![robustness](robustness.png)", ""] if rob is not None else [""]
     return "\n".join(report)
 
@@ -226,6 +289,8 @@ def report_data(made: Made) -> dict:
             "status": sampling["status"],
         },
     }
+    if made.study is not None:
+        data["sampling_study"] = sampling_data(made.study)
     if rob is not None:
         data["robustness"] = {
             "alphas": rob["alphas"],

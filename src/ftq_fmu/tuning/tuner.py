@@ -185,14 +185,19 @@ class _Solver:
 
 
 def initial_guess(chain: Chain, omega: float):
-    """Pole placement at -omega and the Lyapunov matrix of the scaled chain (weights omega^-(j-1))."""
-    from scipy.linalg import solve_continuous_lyapunov
+    """Pole placement at -omega and the Lyapunov matrix of the scaled chain (weights omega^-(j-1)).  The
+    Lyapunov solve is ill-conditioned at large omega; the guess only seeds the LMIs, which certify."""
+    import warnings
+
+    from scipy.linalg import LinAlgWarning, solve_continuous_lyapunov
 
     m = chain.m
     L = np.array([comb(m, i) * omega**i for i in range(1, m + 1)])
     F = chain.A - np.outer(L, chain.C[0])
     S = np.diag(omega ** -np.arange(m, dtype=float))
-    P = solve_continuous_lyapunov(F.T, -S @ S)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LinAlgWarning)
+        P = solve_continuous_lyapunov(F.T, -S @ S)
     return L, _sym(P / P[0, 0])
 
 
