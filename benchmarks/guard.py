@@ -1,4 +1,4 @@
-"""What the FMUs' call checks cost (``native/ftq_guard.h``), measured in one run against a baseline.
+"""What the FMUs' call checks cost (``native/ftq_guard.c``), measured in one run against a baseline.
 
 The same master (this tree's) steps ``system.ssp`` (40 s at 1 ms, initialisation excluded) twice
 over, alternating: with this tree's FMUs, and with the FMUs the ``--baseline`` revision builds

@@ -45,6 +45,16 @@ def test_builds_are_current_and_bundle_their_core(fmus):
         assert any(f"from {pkg}.core." in c for c in code)
 
 
+def test_every_native_source_the_loaders_compile_is_in_the_build_hash():
+    """A changed loader source (a loader, the .c files both link in, a header) rebuilds the FMUs."""
+    from ftq_fmu.fmu.build import _sources
+    from ftq_fmu.fmu.toolchain import LOADER_SHARED, NATIVE
+
+    compiled = {"ftq_loader.c", "ftq_loader3.c", "ftq_exitfix.c", *LOADER_SHARED, *(p.name for p in NATIVE.glob("*.h"))}
+    for fmi in (2, 3):
+        assert compiled <= {p.name for p in _sources(SPECS["FtqPid"], fmi)}
+
+
 def test_model_description_has_units_and_initial_unknowns(fmus):
     from fmpy import read_model_description
 

@@ -19,7 +19,7 @@ OLDEST_PYTHON = (3, 10)
 START_VALUES_FILE = "ftq_start_values.json"
 #: the FMU's interface under resources/ (GUID, each variable's value reference, type, causality,
 #: variability, size): written by the build (fmu/model_description.py), read by the native loader's
-#: checks (native/ftq_guard.h) and by the slave (the GUID its FMU states carry)
+#: checks (native/ftq_guard.c) and by the slave (the GUID its FMU states carry)
 INTERFACE_FILE = "ftq_interface.txt"
 
 if sys.version_info < OLDEST_PYTHON:

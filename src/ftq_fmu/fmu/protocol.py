@@ -1,5 +1,5 @@
 """How this project's self-contained FMUs start an interpreter of their own, for the master's
-threads (``sspmaster.interpreters``): the loader (``native/ftq_python.h``) starts the interpreter
+threads (``sspmaster.interpreters``): the loader (``native/ftq_python.c``) starts the interpreter
 the FMU carries in a link namespace of its own when ``FTQ_FMU_OWN_INTERPRETER=1`` while it is
 instantiated, and exports the functions that name that interpreter and take its lock."""
 

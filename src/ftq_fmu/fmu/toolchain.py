@@ -1,9 +1,10 @@
 """The machine an FMU is built on: the building Python, the C compiler and what the binaries need.
 
 ``python_runtime`` is the Python recorded in a light FMU (its native loader starts it where the host
-has none); ``compile_native`` compiles the loader (``native/ftq_loader.c``) and the pythonfmu exit fix
-with the system C compiler; ``runtime_requirements`` and ``platform_floor`` write the sentence every
-FMU's description carries: what it needs to run, and the oldest Linux that loads it.
+has none); ``compile_native`` compiles the loader (``native/ftq_loader.c``, linked with the
+``LOADER_SHARED`` sources) and the pythonfmu exit fix with the system C compiler;
+``runtime_requirements`` and ``platform_floor`` write the sentence every FMU's description carries:
+what it needs to run, and the oldest Linux that loads it.
 """
 
 from __future__ import annotations
@@ -24,8 +25,10 @@ from .catalog import FmuBuildError
 NATIVE = Path(__file__).resolve().parent / "native"
 EXITFIX = "libftq_exitfix.so"
 #: a self-contained FMU's first object in a link namespace of its own: the exit fix, linked to the
-#: carried libpython (``ftq_python.h``, ``open_isolated``)
+#: carried libpython (``ftq_python.c``, ``open_isolated``)
 NAMESPACE = "libftq_namespace.so"
+#: what both loaders (``ftq_loader.c``, ``ftq_loader3.c``) link in: the Python start and the checks
+LOADER_SHARED = ("ftq_python.c", "ftq_guard.c")
 
 
 @functools.lru_cache(maxsize=1)
@@ -94,8 +97,8 @@ def platform_floor(binaries: dict[str, bytes]) -> str:
 
 
 def compile_native(name: str, out_dir: Path, carried: bool = False, fmi: int = 2) -> dict[str, bytes]:
-    """The FMU's Linux loader (``ftq_loader.c``; FMI 3.0: ``ftq_loader3.c``) and exit fix, compiled for
-    this Python: {file name: bytes}.
+    """The FMU's Linux loader (``ftq_loader.c``; FMI 3.0: ``ftq_loader3.c``; each linked with
+    ``LOADER_SHARED``) and exit fix, compiled for this Python: {file name: bytes}.
 
     ``carried``: the loader starts the interpreter the FMU carries (``interpreter.py``), compiled
     against this Python's headers for its ``PyConfig``."""
@@ -123,6 +126,7 @@ def compile_native(name: str, out_dir: Path, carried: bool = False, fmi: int = 2
             *includes,
             *(f"-D{k}={json.dumps(v)}" for k, v in defines.items()),
             str(NATIVE / ("ftq_loader3.c" if fmi == 3 else "ftq_loader.c")),
+            *(str(NATIVE / source) for source in LOADER_SHARED),
             "-ldl",
             "-lpthread",
         ],

@@ -14,7 +14,7 @@
  * state once, properly.
  *
  * It also defines the lock every ftq-fmu FMU of a process takes to start the interpreter and to
- * instantiate (ftq_guard.h, ftq_process_lock): each FMU's loader opens its own copy of this library
+ * instantiate (ftq_guard.c, ftq_process_lock): each FMU's loader opens its own copy of this library
  * with RTLD_GLOBAL and takes ftq_fmu_process_lock from the global scope, where the first copy
  * loaded defines it for all.
  */
@@ -24,7 +24,7 @@
 __attribute__((visibility("default"))) pthread_mutex_t ftq_fmu_process_lock = PTHREAD_RECURSIVE_MUTEX_INITIALIZER_NP;
 
 /* The interpreter an FMU started from what it carries, in a link namespace of its own, because the
-   host's Python is older than the FMUs' code needs (ftq_python.h, ensure_python): every later FMU of
+   host's Python is older than the FMUs' code needs (ftq_python.c, ensure_python): every later FMU of
    the process carrying the same CPython version, and every loader loaded again after its instances
    were freed, runs in it.  Link namespaces are few (glibc has 16) and never freed.  Written once,
    under ftq_fmu_process_lock; lmid 0: none started yet. */

@@ -23,13 +23,13 @@
  *      holds the standard library (<home>/lib/python3.x/encodings): an interpreter that finds no
  *      standard library would abort the whole host ("Fatal Python error").  With no such home it
  *      unloads the library, says which folders it looked in, and returns NULL.
- * Every call is checked first (ftq_guard.h): the instance is one this loader handed out and has not
+ * Every call is checked first (ftq_guard.c): the instance is one this loader handed out and has not
  * freed, the call is allowed in the instance's phase (instantiated, initialisation mode, stepping,
  * terminated), its value references are variables of the FMU of the right type that may be set
  * then, times and steps are finite (steps positive), buffers are large enough, and state bytes are
  * a state of this FMU.  A caller's mistake is fmi2Error with a message naming the argument, and
  * the instance stays usable; fmi2Fatal only comes from the slave itself.  The resource location
- * may take every form FMI allows (ftq_resource_folder); pythonfmu gets it in a form its
+ * may take every form FMI allows (ftq_uri_folder); pythonfmu gets it in a form its
  * constructor can take.
  * It then dlopens libftq_exitfix.so (RTLD_GLOBAL: a fix for pythonfmu's exit-time use-after-free,
  * see ftq_exitfix.c) and the pythonfmu binary next to it (<model>.pythonfmu.so), and forwards every
@@ -37,18 +37,32 @@
  * fix it, and returns NULL; it never crashes the host.  No Python symbol is linked: the PyConfig
  * types come from the carried version's headers, the functions from dlsym.
  *
- * Compiled by ftq_fmu.fmu.build with the system C compiler:
- *   cc -shared -fPIC -O2 -I<fmpy>/c-code [-I<python>/include -DFTQ_CARRIED_LIB=...] -DFTQ_MODEL=... -ldl
+ * Compiled by ftq_fmu.fmu.build (toolchain.compile_native) with the system C compiler, with the
+ * Python start (ftq_python.c) and the checks (ftq_guard.c) it shares with ftq_loader3.c:
+ *   cc -shared -fPIC -O2 -I<fmpy>/c-code [-I<python>/include -DFTQ_CARRIED_LIB=...] -DFTQ_MODEL=...
+ *      ftq_loader.c ftq_python.c ftq_guard.c -ldl -lpthread
  */
 #define _GNU_SOURCE
 
+#include <dlfcn.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdatomic.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
 #include "fmi2Functions.h"
+#include "ftq_guard.h"
+#include "ftq_python.h"
 
-#define FTQ_SELF_SYMBOL fmi2Instantiate
-#include "ftq_python.h" /* the Python start, shared with ftq_loader3.c */
+#ifndef FTQ_MODEL
+#error "FTQ_MODEL (the model identifier) must be defined"
+#endif
 
-/* Every FMI 2.0 Co-Simulation function that the pythonfmu binary exports, besides the three
-   answered here (fmi2GetTypesPlatform, fmi2GetVersion, fmi2Instantiate). */
+/* The FMI 2.0 Co-Simulation functions of the pythonfmu binary that the functions here forward to
+   (after the checks); fmi2GetTypesPlatform and fmi2GetVersion are answered here. */
 #define FTQ_FORWARDED(X)                                                                           \
     X(fmi2SetDebugLogging) X(fmi2FreeInstance) X(fmi2SetupExperiment) X(fmi2EnterInitializationMode) \
     X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2Reset) X(fmi2GetReal) X(fmi2GetInteger)    \
@@ -57,12 +71,10 @@
     X(fmi2SerializedFMUstateSize) X(fmi2SerializeFMUstate) X(fmi2DeSerializeFMUstate)               \
     X(fmi2GetDirectionalDerivative) X(fmi2SetRealInputDerivatives) X(fmi2GetRealOutputDerivatives)  \
     X(fmi2DoStep) X(fmi2CancelStep) X(fmi2GetStatus) X(fmi2GetRealStatus) X(fmi2GetIntegerStatus)   \
-    X(fmi2GetBooleanStatus) X(fmi2GetStringStatus)
+    X(fmi2GetBooleanStatus) X(fmi2GetStringStatus) X(fmi2Instantiate)
 
 #define FTQ_POINTER(name) static name##TYPE *p_##name;
 FTQ_FORWARDED(FTQ_POINTER)
-static fmi2InstantiateTYPE *p_fmi2Instantiate;
-
 
 static void say(const fmi2CallbackFunctions *f, fmi2String instance, fmi2Status status, const char *category,
                 const char *message)
@@ -73,24 +85,22 @@ static void say(const fmi2CallbackFunctions *f, fmi2String instance, fmi2Status 
         fprintf(stderr, "%s: %s\n", instance ? instance : FTQ_MODEL, message);
 }
 
-/* Open the pythonfmu binary and resolve its entry points. */
-static int load_pythonfmu(char *message, size_t size)
+/* Open the pythonfmu binary and resolve its entry points (ftq_start_once's ``load``). */
+static int load_exporter(char *message, size_t size)
 {
-    void *lib = open_pythonfmu(message, size);
+    void *lib = ftq_open_pythonfmu(message, size);
     if (!lib)
         return 0;
-    const char *path = FTQ_MODEL ".pythonfmu.so";
-#define FTQ_RESOLVE(name)                                                                        \
-    if (!(p_##name = (name##TYPE *)dlsym(lib, #name))) {                                         \
-        snprintf(message, size, FTQ_MODEL ": %s does not export " #name, path);                  \
-        return 0;                                                                                \
+#define FTQ_RESOLVE(name)                                                                          \
+    if (!(p_##name = (name##TYPE *)dlsym(lib, #name))) {                                           \
+        snprintf(message, size, FTQ_MODEL ": " FTQ_MODEL ".pythonfmu.so does not export " #name);  \
+        return 0;                                                                                  \
     }
     FTQ_FORWARDED(FTQ_RESOLVE)
-    FTQ_RESOLVE(fmi2Instantiate)
     return 1;
 }
 
-/* ``start_once``'s report of the runtime it started: logged where the host asked for logging. */
+/* ``ftq_start_once``'s report of the runtime it started: logged where the host asked for logging. */
 struct start_log {
     const fmi2CallbackFunctions *functions;
     fmi2String instance;
@@ -110,7 +120,8 @@ static void log_start(void *ctx, const char *message)
 enum phase { INSTANTIATED, INITIALIZING, STEPPING, TERMINATED, BROKEN };
 static const char *const PHASES[] = {"after instantiation", "in initialisation mode", "after initialisation",
                                      "after fmi2Terminate", "after a fatal error"};
-#define IN(...) phase_mask(__VA_ARGS__, -1)
+#define BIT(p) (1 << (p))
+#define ANY (BIT(INSTANTIATED) | BIT(INITIALIZING) | BIT(STEPPING) | BIT(TERMINATED))
 
 /* What the host holds as fmi2Component: the pythonfmu instance and what the checks need. */
 struct instance {
@@ -127,17 +138,6 @@ struct instance {
 };
 
 static struct ftq_registry instances, states;
-
-static int phase_mask(int first, ...)
-{
-    int mask = 0;
-    va_list args;
-    va_start(args, first);
-    for (int p = first; p >= 0; p = va_arg(args, int))
-        mask |= 1 << p;
-    va_end(args);
-    return mask;
-}
 
 /* Log through the instance's logger (fmi2Error unless said otherwise) and return ``status``. */
 static fmi2Status refuse(struct instance *w, fmi2Status status, const char *format, ...)
@@ -171,32 +171,29 @@ static void relay(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status 
                             message ? message : "");
 }
 
-/* The instance behind c for ``call`` in one of the phases ``allowed``, or NULL (and *status set)
-   after saying why: no instance (NULL, unknown or freed) or the wrong phase. */
-static struct instance *instance_for(fmi2Component c, const char *call, int allowed, fmi2Status *status)
+/* The instance behind c for ``call`` in one of the phases ``allowed``, or NULL after saying why:
+   no instance (NULL, unknown or freed) or the wrong phase. */
+static struct instance *instance_for(fmi2Component c, const char *call, int allowed)
 {
     struct instance *w = (struct instance *)c;
-    *status = fmi2Error;
     if (!ftq_has(&instances, w)) {
         fprintf(stderr, FTQ_MODEL ": %s called with %s instance (%p): refused with fmi2Error\n", call,
                 c ? "an unknown or freed" : "a NULL", c);
         return NULL;
     }
     ftq_thread_ready(); /* before pythonfmu runs Python on this thread */
-    if (!(allowed & (1 << w->phase))) {
+    if (!(allowed & BIT(w->phase))) {
         refuse(w, fmi2Error, "%s: %s is not allowed %s", w->name, call, PHASES[w->phase]);
         return NULL;
     }
     return w;
 }
 
+/* The start of every function that takes an instance: w, or fmi2Error returned. */
 #define INSTANCE(call, allowed)                                                                    \
-    fmi2Status refused;                                                                            \
-    struct instance *w = instance_for(c, call, allowed, &refused);                                 \
+    struct instance *w = instance_for(c, call, allowed);                                           \
     if (!w)                                                                                        \
-        return refused;
-
-#define ANY IN(INSTANTIATED, INITIALIZING, STEPPING, TERMINATED)
+        return fmi2Error;
 
 /* The slave's answer: a fatal one leaves the instance usable for fmi2FreeInstance only. */
 static fmi2Status track(struct instance *w, fmi2Status status)
@@ -277,19 +274,19 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     char location[4300];
     snprintf(location, sizeof location, "file://%s", handed);
     struct start_log log = {functions, instanceName, loggingOn};
-    if (!start_once(load_pythonfmu, log_start, &log, message, sizeof message)) {
+    if (!ftq_start_once(load_exporter, log_start, &log, message, sizeof message)) {
         release(w);
         say(functions, name, fmi2Error, "logStatusError", message);
         return NULL;
     }
     char dir[4096] = "";
-    own_folder(dir, sizeof dir);
+    ftq_own_folder(dir, sizeof dir);
     pthread_mutex_t *lock = ftq_process_lock(dir); /* one instantiation at a time in the process */
     pthread_mutex_lock(lock);
     ftq_thread_ready();
     fmi2Component c = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, location, &w->relayed, visible, fmi2True);
     if (c)
-        forget_repeated_path(); /* the folder it put in sys.path again */
+        ftq_forget_repeated_path(); /* the folder it put in sys.path again */
     pthread_mutex_unlock(lock);
     if (!c) {
         release(w);
@@ -340,7 +337,7 @@ FMI2_Export fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size
 FMI2_Export fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real t0,
                                            fmi2Boolean stopDef, fmi2Real t1)
 {
-    INSTANCE("fmi2SetupExperiment", IN(INSTANTIATED))
+    INSTANCE("fmi2SetupExperiment", BIT(INSTANTIATED))
     char why[512];
     if (!ftq_check_experiment("fmi2SetupExperiment", tolDef, tol, t0, stopDef, t1, why, sizeof why))
         return refuse(w, fmi2Error, "%s: %s", w->name, why);
@@ -349,7 +346,7 @@ FMI2_Export fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, 
 
 FMI2_Export fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
-    INSTANCE("fmi2EnterInitializationMode", IN(INSTANTIATED))
+    INSTANCE("fmi2EnterInitializationMode", BIT(INSTANTIATED))
     fmi2Status s = track(w, p_fmi2EnterInitializationMode(w->inner));
     if (s <= fmi2Warning)
         w->phase = INITIALIZING;
@@ -358,7 +355,7 @@ FMI2_Export fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 
 FMI2_Export fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
-    INSTANCE("fmi2ExitInitializationMode", IN(INITIALIZING))
+    INSTANCE("fmi2ExitInitializationMode", BIT(INITIALIZING))
     fmi2Status s = track(w, p_fmi2ExitInitializationMode(w->inner));
     if (s <= fmi2Warning)
         w->phase = STEPPING;
@@ -367,7 +364,7 @@ FMI2_Export fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 
 FMI2_Export fmi2Status fmi2Terminate(fmi2Component c)
 {
-    INSTANCE("fmi2Terminate", IN(INITIALIZING, STEPPING))
+    INSTANCE("fmi2Terminate", BIT(INITIALIZING) | BIT(STEPPING))
     fmi2Status s = track(w, p_fmi2Terminate(w->inner));
     if (s <= fmi2Warning)
         w->phase = TERMINATED;
@@ -399,7 +396,7 @@ FMI2_Export fmi2Status fmi2Reset(fmi2Component c)
     FMI2_Export fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t n,        \
                                          const ValueType v[])                                            \
     {                                                                                                    \
-        INSTANCE("fmi2Set" #Type, IN(INSTANTIATED, INITIALIZING, STEPPING))                              \
+        INSTANCE("fmi2Set" #Type, BIT(INSTANTIATED) | BIT(INITIALIZING) | BIT(STEPPING))                              \
         char why[1024];                                                                                  \
         if (!ftq_check_refs_once(&w->checked[4 + slot], &w->in, "fmi2Set" #Type, vr, n, 0, v, code, 1, \
                                  w->phase == STEPPING, 0, why, sizeof why))                                                            \
@@ -422,7 +419,7 @@ FTQ_SET(String, 'S', 3, fmi2String)
 
 FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
 {
-    INSTANCE("fmi2DoStep", IN(STEPPING))
+    INSTANCE("fmi2DoStep", BIT(STEPPING))
     char why[512];
     if (!ftq_check_step("fmi2DoStep", t, h, why, sizeof why))
         return refuse(w, fmi2Error, "%s: %s", w->name, why);
@@ -475,7 +472,7 @@ FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
 
 FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
 {
-    INSTANCE("fmi2FreeFMUstate", ANY | IN(BROKEN))
+    INSTANCE("fmi2FreeFMUstate", ANY | BIT(BROKEN))
     if (!s)
         return refuse(w, fmi2Error, "%s: fmi2FreeFMUstate: FMUstate is NULL", w->name);
     if (!*s)
@@ -543,30 +540,31 @@ FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b
 
 /* -- what this FMU does not provide ------------------------------------------------------------ */
 
+/* A call this FMU provides nothing for: fmi2Error, saying why. */
+static fmi2Status not_provided(fmi2Component c, const char *call, const char *why)
+{
+    INSTANCE(call, ANY)
+    return refuse(w, fmi2Error, "%s: %s: not provided (%s)", w->name, call, why);
+}
+
 FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                                     const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
                                                     fmi2Real dz[])
 {
     (void)u, (void)nu, (void)z, (void)nz, (void)dv, (void)dz;
-    INSTANCE("fmi2GetDirectionalDerivative", ANY)
-    return refuse(w, fmi2Error, "%s: fmi2GetDirectionalDerivative: not provided (providesDirectionalDerivative "
-                                "is false)", w->name);
+    return not_provided(c, "fmi2GetDirectionalDerivative", "providesDirectionalDerivative is false");
 }
 FMI2_Export fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                                    const fmi2Integer order[], const fmi2Real v[])
 {
     (void)vr, (void)n, (void)order, (void)v;
-    INSTANCE("fmi2SetRealInputDerivatives", ANY)
-    return refuse(w, fmi2Error, "%s: fmi2SetRealInputDerivatives: not provided (canInterpolateInputs is false)",
-                  w->name);
+    return not_provided(c, "fmi2SetRealInputDerivatives", "canInterpolateInputs is false");
 }
 FMI2_Export fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                                     const fmi2Integer order[], fmi2Real v[])
 {
     (void)vr, (void)n, (void)order, (void)v;
-    INSTANCE("fmi2GetRealOutputDerivatives", ANY)
-    return refuse(w, fmi2Error, "%s: fmi2GetRealOutputDerivatives: not provided (maxOutputDerivativeOrder is 0)",
-                  w->name);
+    return not_provided(c, "fmi2GetRealOutputDerivatives", "maxOutputDerivativeOrder is 0");
 }
 FMI2_Export fmi2Status fmi2CancelStep(fmi2Component c)
 {

@@ -4,12 +4,12 @@
  * The FMI 3.0 twin of ftq_loader.c: pythonfmu3's binary, like pythonfmu's, is not linked to
  * libpython and loads only in a process that already runs Python.  On the first
  * fmi3InstantiateCoSimulation this loader makes a CPython runtime available (ensure_python in
- * ftq_python.h: the host's own, $FTQ_FMU_LIBPYTHON, the interpreter the FMU carries, or the one
+ * ftq_python.c: the host's own, $FTQ_FMU_LIBPYTHON, the interpreter the FMU carries, or the one
  * recorded at build time), opens the exit fix and pythonfmu3's binary beside it
  * (<model>.pythonfmu.so), and forwards every FMI 3.0 call to it.  A failure is logged through the
  * host's logMessage and fmi3InstantiateCoSimulation returns NULL; the host never crashes.
  *
- * Every call is checked first (ftq_guard.h), as in ftq_loader.c: the instance is one this loader
+ * Every call is checked first (ftq_guard.c), as in ftq_loader.c: the instance is one this loader
  * handed out and has not freed, the call is allowed in its phase, value references and the number
  * of values match the FMU's interface (an array parameter is one reference with several values),
  * times and steps are finite (steps positive), out-pointers are not NULL, buffers are large enough
@@ -20,27 +20,42 @@
  * reaching pythonfmu3.  The host's logMessage may be NULL (FMI 3.0 allows it): pythonfmu3 always
  * gets this loader's relay.
  *
- * Compiled by ftq_fmu.fmu.build with the system C compiler:
- *   cc -shared -fPIC -O2 -I<fmpy>/c-code [-I<python>/include -DFTQ_CARRIED_LIB=...] -DFTQ_MODEL=... -ldl
+ * Compiled as ftq_loader.c is, with ftq_python.c and ftq_guard.c:
+ *   cc -shared -fPIC -O2 -I<fmpy>/c-code [-I<python>/include -DFTQ_CARRIED_LIB=...] -DFTQ_MODEL=...
+ *      ftq_loader3.c ftq_python.c ftq_guard.c -ldl -lpthread
  */
 #define _GNU_SOURCE
 
-#include "fmi3Functions.h"
+#include <dlfcn.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdatomic.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
-#define FTQ_SELF_SYMBOL fmi3InstantiateCoSimulation
+#include "fmi3Functions.h"
+#include "ftq_guard.h"
 #include "ftq_python.h"
 
-/* The FMI 3.0 functions forwarded to pythonfmu3's binary (after the checks). */
+#ifndef FTQ_MODEL
+#error "FTQ_MODEL (the model identifier) must be defined"
+#endif
+
+/* The FMI 3.0 functions of pythonfmu3's binary that the functions here forward to (after the
+   checks); the rest are answered here. */
 #define FTQ_FORWARDED(X)                                                                                   \
     X(fmi3SetDebugLogging) X(fmi3FreeInstance) X(fmi3EnterInitializationMode) X(fmi3ExitInitializationMode)   \
-    X(fmi3Terminate) X(fmi3Reset) X(fmi3GetFloat64) X(fmi3GetInt32) \
+    X(fmi3Terminate) X(fmi3Reset) X(fmi3GetFloat64) X(fmi3GetInt32)                                            \
     X(fmi3GetBoolean) X(fmi3GetString) X(fmi3SetFloat64) X(fmi3SetInt32) X(fmi3SetBoolean) X(fmi3SetString)    \
     X(fmi3GetFMUState) X(fmi3SetFMUState) X(fmi3FreeFMUState) X(fmi3SerializedFMUStateSize)                  \
-    X(fmi3SerializeFMUState) X(fmi3DeserializeFMUState) X(fmi3DoStep)
+    X(fmi3SerializeFMUState) X(fmi3DeserializeFMUState) X(fmi3DoStep) X(fmi3InstantiateCoSimulation)
 
 #define FTQ_POINTER(name) static name##TYPE *p_##name;
 FTQ_FORWARDED(FTQ_POINTER)
-static fmi3InstantiateCoSimulationTYPE *p_instantiate;
 
 static void say(fmi3LogMessageCallback log, fmi3InstanceEnvironment env, fmi3Status status, const char *category,
                 const char *message)
@@ -51,26 +66,22 @@ static void say(fmi3LogMessageCallback log, fmi3InstanceEnvironment env, fmi3Sta
         fprintf(stderr, "%s: %s\n", FTQ_MODEL, message);
 }
 
-static int load_pythonfmu3(char *message, size_t size)
+/* Open pythonfmu3's binary and resolve its entry points (ftq_start_once's ``load``). */
+static int load_exporter(char *message, size_t size)
 {
-    void *lib = open_pythonfmu(message, size);
+    void *lib = ftq_open_pythonfmu(message, size);
     if (!lib)
         return 0;
-#define FTQ_RESOLVE(name)                                                                               \
-    if (!(p_##name = (name##TYPE *)dlsym(lib, #name))) {                                                \
-        snprintf(message, size, FTQ_MODEL ": " FTQ_MODEL ".pythonfmu.so does not export " #name);       \
-        return 0;                                                                                       \
+#define FTQ_RESOLVE(name)                                                                          \
+    if (!(p_##name = (name##TYPE *)dlsym(lib, #name))) {                                           \
+        snprintf(message, size, FTQ_MODEL ": " FTQ_MODEL ".pythonfmu.so does not export " #name);  \
+        return 0;                                                                                  \
     }
     FTQ_FORWARDED(FTQ_RESOLVE)
-    p_instantiate = (fmi3InstantiateCoSimulationTYPE *)dlsym(lib, "fmi3InstantiateCoSimulation");
-    if (!p_instantiate) {
-        snprintf(message, size, FTQ_MODEL ": " FTQ_MODEL ".pythonfmu.so does not export fmi3InstantiateCoSimulation");
-        return 0;
-    }
     return 1;
 }
 
-/* ``start_once``'s report of the runtime it started: logged where the host asked for logging. */
+/* ``ftq_start_once``'s report of the runtime it started: logged where the host asked for logging. */
 struct start_log {
     fmi3LogMessageCallback log;
     fmi3InstanceEnvironment env;
@@ -86,6 +97,7 @@ static void log_start(void *ctx, const char *message)
 
 /* -- instances ------------------------------------------------------------------------------------ */
 
+/* The phases of an FMI 3.0 co-simulation instance, as far as the checks need them. */
 enum phase { INSTANTIATED, INITIALIZING, STEPPING, TERMINATED, BROKEN };
 static const char *const PHASES[] = {"after instantiation", "in initialisation mode", "after initialisation",
                                      "after fmi3Terminate", "after a fatal error"};
@@ -123,6 +135,7 @@ static void relay(fmi3InstanceEnvironment env, fmi3Status status, fmi3String cat
         w->log(w->env, status, category, message);
 }
 
+/* Log through the instance's logMessage (fmi3Error unless said otherwise) and return ``status``. */
 static fmi3Status refuse(struct instance *w, fmi3Status status, const char *format, ...)
 {
     char message[8192];
@@ -134,6 +147,8 @@ static fmi3Status refuse(struct instance *w, fmi3Status status, const char *form
     return status;
 }
 
+/* The instance behind c for ``call`` in one of the phases ``allowed``, or NULL after saying why:
+   no instance (NULL, unknown or freed) or the wrong phase. */
 static struct instance *instance_for(fmi3Instance c, const char *call, int allowed)
 {
     struct instance *w = (struct instance *)c;
@@ -150,11 +165,13 @@ static struct instance *instance_for(fmi3Instance c, const char *call, int allow
     return w;
 }
 
+/* The start of every function that takes an instance: w, or fmi3Error returned. */
 #define INSTANCE(call, allowed)                                                                    \
     struct instance *w = instance_for(c, call, allowed);                                           \
     if (!w)                                                                                        \
         return fmi3Error;
 
+/* The slave's answer: a fatal one leaves the instance usable for fmi3FreeInstance only. */
 static fmi3Status track(struct instance *w, fmi3Status status)
 {
     if (status == fmi3Fatal)
@@ -241,21 +258,21 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
     }
     strcat(handed, "/"); /* FMI 3.0: a resource path ends with a separator */
     struct start_log log = {logMessage, instanceEnvironment, loggingOn};
-    if (!start_once(load_pythonfmu3, log_start, &log, message, sizeof message)) {
+    if (!ftq_start_once(load_exporter, log_start, &log, message, sizeof message)) {
         release(w);
         say(logMessage, instanceEnvironment, fmi3Error, "logStatusError", message);
         return NULL;
     }
     char dir[4096] = "";
-    own_folder(dir, sizeof dir);
+    ftq_own_folder(dir, sizeof dir);
     pthread_mutex_t *lock = ftq_process_lock(dir); /* one instantiation at a time in the process */
     pthread_mutex_lock(lock);
     ftq_thread_ready();
-    fmi3Instance c = p_instantiate(instanceName, instantiationToken, handed, visible, fmi3True, eventModeUsed,
-                                   earlyReturnAllowed, requiredIntermediateVariables, nRequiredIntermediateVariables,
-                                   w, relay, intermediateUpdate);
+    fmi3Instance c = p_fmi3InstantiateCoSimulation(instanceName, instantiationToken, handed, visible, fmi3True,
+                                                   eventModeUsed, earlyReturnAllowed, requiredIntermediateVariables,
+                                                   nRequiredIntermediateVariables, w, relay, intermediateUpdate);
     if (c)
-        forget_repeated_path(); /* the folder it put in sys.path again */
+        ftq_forget_repeated_path(); /* the folder it put in sys.path again */
     pthread_mutex_unlock(lock);
     if (!c) {
         release(w);
@@ -587,61 +604,178 @@ FMI3_Export fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte b[
 
 /* -- what this co-simulation FMU offers nothing for -------------------------------------------- */
 
-#define FTQ_NOT_PROVIDED(fn, why, ...)                                                           \
-    FMI3_Export fmi3Status fn(fmi3Instance c, __VA_ARGS__)                                       \
-    {                                                                                              \
-        INSTANCE(#fn, ANY | BIT(BROKEN))                                                         \
-        return refuse(w, fmi3Error, "%s: " #fn ": not provided by " FTQ_MODEL " (%s)", w->name, why); \
-    }
-#define FTQ_NOT_PROVIDED0(fn, why)                                                               \
-    FMI3_Export fmi3Status fn(fmi3Instance c)                                                    \
-    {                                                                                              \
-        INSTANCE(#fn, ANY | BIT(BROKEN))                                                         \
-        return refuse(w, fmi3Error, "%s: " #fn ": not provided by " FTQ_MODEL " (%s)", w->name, why); \
-    }
+/* A call this FMU offers nothing for: fmi3Error, saying why. */
+static fmi3Status not_provided(fmi3Instance c, const char *call, const char *why)
+{
+    INSTANCE(call, ANY | BIT(BROKEN))
+    return refuse(w, fmi3Error, "%s: %s: not provided by " FTQ_MODEL " (%s)", w->name, call, why);
+}
+
 #define CS "a co-simulation FMU only"
 #define NO_EVENTS "it has no event mode and no clocks"
-FTQ_NOT_PROVIDED0(fmi3EnterEventMode, NO_EVENTS)
-FTQ_NOT_PROVIDED(fmi3GetClock, NO_EVENTS, const fmi3ValueReference vr[], size_t n, fmi3Clock v[])
-FTQ_NOT_PROVIDED(fmi3SetClock, NO_EVENTS, const fmi3ValueReference vr[], size_t n, const fmi3Clock v[])
-FTQ_NOT_PROVIDED(fmi3GetNumberOfVariableDependencies, "providesPerElementDependencies is false", fmi3ValueReference vr,
-                 size_t *n)
-FTQ_NOT_PROVIDED(fmi3GetVariableDependencies, "providesPerElementDependencies is false", fmi3ValueReference d,
-                 size_t e[], fmi3ValueReference i[], size_t ei[], fmi3DependencyKind k[], size_t n)
-FTQ_NOT_PROVIDED(fmi3GetDirectionalDerivative, "providesDirectionalDerivatives is false", const fmi3ValueReference u[],
-                 size_t nu, const fmi3ValueReference k[], size_t nk, const fmi3Float64 s[], size_t ns, fmi3Float64 d[],
-                 size_t nd)
-FTQ_NOT_PROVIDED(fmi3GetAdjointDerivative, "providesAdjointDerivatives is false", const fmi3ValueReference u[],
-                 size_t nu, const fmi3ValueReference k[], size_t nk, const fmi3Float64 s[], size_t ns, fmi3Float64 d[],
-                 size_t nd)
-FTQ_NOT_PROVIDED0(fmi3EnterConfigurationMode, "it has no structural parameters")
-FTQ_NOT_PROVIDED0(fmi3ExitConfigurationMode, "it has no structural parameters")
-FTQ_NOT_PROVIDED(fmi3GetIntervalDecimal, NO_EVENTS, const fmi3ValueReference vr[], size_t n, fmi3Float64 i[],
-                 fmi3IntervalQualifier q[])
-FTQ_NOT_PROVIDED(fmi3GetIntervalFraction, NO_EVENTS, const fmi3ValueReference vr[], size_t n, fmi3UInt64 c_[],
-                 fmi3UInt64 r[], fmi3IntervalQualifier q[])
-FTQ_NOT_PROVIDED(fmi3GetShiftDecimal, NO_EVENTS, const fmi3ValueReference vr[], size_t n, fmi3Float64 s[])
-FTQ_NOT_PROVIDED(fmi3GetShiftFraction, NO_EVENTS, const fmi3ValueReference vr[], size_t n, fmi3UInt64 c_[],
-                 fmi3UInt64 r[])
-FTQ_NOT_PROVIDED(fmi3SetIntervalDecimal, NO_EVENTS, const fmi3ValueReference vr[], size_t n, const fmi3Float64 i[])
-FTQ_NOT_PROVIDED(fmi3SetIntervalFraction, NO_EVENTS, const fmi3ValueReference vr[], size_t n, const fmi3UInt64 c_[],
-                 const fmi3UInt64 r[])
-FTQ_NOT_PROVIDED(fmi3SetShiftDecimal, NO_EVENTS, const fmi3ValueReference vr[], size_t n, const fmi3Float64 s[])
-FTQ_NOT_PROVIDED(fmi3SetShiftFraction, NO_EVENTS, const fmi3ValueReference vr[], size_t n, const fmi3UInt64 c_[],
-                 const fmi3UInt64 r[])
-FTQ_NOT_PROVIDED0(fmi3EvaluateDiscreteStates, NO_EVENTS)
-FTQ_NOT_PROVIDED(fmi3UpdateDiscreteStates, NO_EVENTS, fmi3Boolean *a, fmi3Boolean *b, fmi3Boolean *c_,
-                 fmi3Boolean *d, fmi3Boolean *e, fmi3Float64 *t)
-FTQ_NOT_PROVIDED0(fmi3EnterContinuousTimeMode, CS)
-FTQ_NOT_PROVIDED(fmi3CompletedIntegratorStep, CS, fmi3Boolean n, fmi3Boolean *e, fmi3Boolean *t)
-FTQ_NOT_PROVIDED(fmi3SetTime, CS, fmi3Float64 t)
-FTQ_NOT_PROVIDED(fmi3SetContinuousStates, CS, const fmi3Float64 x[], size_t n)
-FTQ_NOT_PROVIDED(fmi3GetContinuousStateDerivatives, CS, fmi3Float64 x[], size_t n)
-FTQ_NOT_PROVIDED(fmi3GetEventIndicators, CS, fmi3Float64 x[], size_t n)
-FTQ_NOT_PROVIDED(fmi3GetContinuousStates, CS, fmi3Float64 x[], size_t n)
-FTQ_NOT_PROVIDED(fmi3GetNominalsOfContinuousStates, CS, fmi3Float64 x[], size_t n)
-FTQ_NOT_PROVIDED(fmi3GetNumberOfEventIndicators, CS, size_t *n)
-FTQ_NOT_PROVIDED(fmi3GetNumberOfContinuousStates, CS, size_t *n)
-FTQ_NOT_PROVIDED(fmi3GetOutputDerivatives, "maxOutputDerivativeOrder is 0", const fmi3ValueReference vr[], size_t n,
-                 const fmi3Int32 o[], fmi3Float64 v[], size_t nv)
-FTQ_NOT_PROVIDED(fmi3ActivateModelPartition, CS, fmi3ValueReference clock, fmi3Float64 t)
+
+FMI3_Export fmi3Status fmi3EnterEventMode(fmi3Instance c)
+{
+    return not_provided(c, "fmi3EnterEventMode", NO_EVENTS);
+}
+FMI3_Export fmi3Status fmi3GetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Clock v[])
+{
+    (void)vr, (void)n, (void)v;
+    return not_provided(c, "fmi3GetClock", NO_EVENTS);
+}
+FMI3_Export fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Clock v[])
+{
+    (void)vr, (void)n, (void)v;
+    return not_provided(c, "fmi3SetClock", NO_EVENTS);
+}
+FMI3_Export fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance c, fmi3ValueReference vr, size_t *n)
+{
+    (void)vr, (void)n;
+    return not_provided(c, "fmi3GetNumberOfVariableDependencies", "providesPerElementDependencies is false");
+}
+FMI3_Export fmi3Status fmi3GetVariableDependencies(fmi3Instance c, fmi3ValueReference d, size_t e[],
+                                                   fmi3ValueReference i[], size_t ei[], fmi3DependencyKind k[],
+                                                   size_t n)
+{
+    (void)d, (void)e, (void)i, (void)ei, (void)k, (void)n;
+    return not_provided(c, "fmi3GetVariableDependencies", "providesPerElementDependencies is false");
+}
+FMI3_Export fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference u[], size_t nu,
+                                                    const fmi3ValueReference k[], size_t nk, const fmi3Float64 s[],
+                                                    size_t ns, fmi3Float64 d[], size_t nd)
+{
+    (void)u, (void)nu, (void)k, (void)nk, (void)s, (void)ns, (void)d, (void)nd;
+    return not_provided(c, "fmi3GetDirectionalDerivative", "providesDirectionalDerivatives is false");
+}
+FMI3_Export fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference u[], size_t nu,
+                                                const fmi3ValueReference k[], size_t nk, const fmi3Float64 s[],
+                                                size_t ns, fmi3Float64 d[], size_t nd)
+{
+    (void)u, (void)nu, (void)k, (void)nk, (void)s, (void)ns, (void)d, (void)nd;
+    return not_provided(c, "fmi3GetAdjointDerivative", "providesAdjointDerivatives is false");
+}
+FMI3_Export fmi3Status fmi3EnterConfigurationMode(fmi3Instance c)
+{
+    return not_provided(c, "fmi3EnterConfigurationMode", "it has no structural parameters");
+}
+FMI3_Export fmi3Status fmi3ExitConfigurationMode(fmi3Instance c)
+{
+    return not_provided(c, "fmi3ExitConfigurationMode", "it has no structural parameters");
+}
+FMI3_Export fmi3Status fmi3GetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 i[],
+                                              fmi3IntervalQualifier q[])
+{
+    (void)vr, (void)n, (void)i, (void)q;
+    return not_provided(c, "fmi3GetIntervalDecimal", NO_EVENTS);
+}
+FMI3_Export fmi3Status fmi3GetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3UInt64 c_[],
+                                               fmi3UInt64 r[], fmi3IntervalQualifier q[])
+{
+    (void)vr, (void)n, (void)c_, (void)r, (void)q;
+    return not_provided(c, "fmi3GetIntervalFraction", NO_EVENTS);
+}
+FMI3_Export fmi3Status fmi3GetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 s[])
+{
+    (void)vr, (void)n, (void)s;
+    return not_provided(c, "fmi3GetShiftDecimal", NO_EVENTS);
+}
+FMI3_Export fmi3Status fmi3GetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3UInt64 c_[],
+                                            fmi3UInt64 r[])
+{
+    (void)vr, (void)n, (void)c_, (void)r;
+    return not_provided(c, "fmi3GetShiftFraction", NO_EVENTS);
+}
+FMI3_Export fmi3Status fmi3SetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
+                                              const fmi3Float64 i[])
+{
+    (void)vr, (void)n, (void)i;
+    return not_provided(c, "fmi3SetIntervalDecimal", NO_EVENTS);
+}
+FMI3_Export fmi3Status fmi3SetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
+                                               const fmi3UInt64 c_[], const fmi3UInt64 r[])
+{
+    (void)vr, (void)n, (void)c_, (void)r;
+    return not_provided(c, "fmi3SetIntervalFraction", NO_EVENTS);
+}
+FMI3_Export fmi3Status fmi3SetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
+                                           const fmi3Float64 s[])
+{
+    (void)vr, (void)n, (void)s;
+    return not_provided(c, "fmi3SetShiftDecimal", NO_EVENTS);
+}
+FMI3_Export fmi3Status fmi3SetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
+                                            const fmi3UInt64 c_[], const fmi3UInt64 r[])
+{
+    (void)vr, (void)n, (void)c_, (void)r;
+    return not_provided(c, "fmi3SetShiftFraction", NO_EVENTS);
+}
+FMI3_Export fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance c)
+{
+    return not_provided(c, "fmi3EvaluateDiscreteStates", NO_EVENTS);
+}
+FMI3_Export fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *a, fmi3Boolean *b, fmi3Boolean *c_,
+                                                fmi3Boolean *d, fmi3Boolean *e, fmi3Float64 *t)
+{
+    (void)a, (void)b, (void)c_, (void)d, (void)e, (void)t;
+    return not_provided(c, "fmi3UpdateDiscreteStates", NO_EVENTS);
+}
+FMI3_Export fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance c)
+{
+    return not_provided(c, "fmi3EnterContinuousTimeMode", CS);
+}
+FMI3_Export fmi3Status fmi3CompletedIntegratorStep(fmi3Instance c, fmi3Boolean n, fmi3Boolean *e, fmi3Boolean *t)
+{
+    (void)n, (void)e, (void)t;
+    return not_provided(c, "fmi3CompletedIntegratorStep", CS);
+}
+FMI3_Export fmi3Status fmi3SetTime(fmi3Instance c, fmi3Float64 t)
+{
+    (void)t;
+    return not_provided(c, "fmi3SetTime", CS);
+}
+FMI3_Export fmi3Status fmi3SetContinuousStates(fmi3Instance c, const fmi3Float64 x[], size_t n)
+{
+    (void)x, (void)n;
+    return not_provided(c, "fmi3SetContinuousStates", CS);
+}
+FMI3_Export fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance c, fmi3Float64 x[], size_t n)
+{
+    (void)x, (void)n;
+    return not_provided(c, "fmi3GetContinuousStateDerivatives", CS);
+}
+FMI3_Export fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64 x[], size_t n)
+{
+    (void)x, (void)n;
+    return not_provided(c, "fmi3GetEventIndicators", CS);
+}
+FMI3_Export fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64 x[], size_t n)
+{
+    (void)x, (void)n;
+    return not_provided(c, "fmi3GetContinuousStates", CS);
+}
+FMI3_Export fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64 x[], size_t n)
+{
+    (void)x, (void)n;
+    return not_provided(c, "fmi3GetNominalsOfContinuousStates", CS);
+}
+FMI3_Export fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t *n)
+{
+    (void)n;
+    return not_provided(c, "fmi3GetNumberOfEventIndicators", CS);
+}
+FMI3_Export fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance c, size_t *n)
+{
+    (void)n;
+    return not_provided(c, "fmi3GetNumberOfContinuousStates", CS);
+}
+FMI3_Export fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
+                                                const fmi3Int32 o[], fmi3Float64 v[], size_t nv)
+{
+    (void)vr, (void)n, (void)o, (void)v, (void)nv;
+    return not_provided(c, "fmi3GetOutputDerivatives", "maxOutputDerivativeOrder is 0");
+}
+FMI3_Export fmi3Status fmi3ActivateModelPartition(fmi3Instance c, fmi3ValueReference clock, fmi3Float64 t)
+{
+    (void)clock, (void)t;
+    return not_provided(c, "fmi3ActivateModelPartition", CS);
+}
