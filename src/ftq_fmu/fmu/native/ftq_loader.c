@@ -63,14 +63,14 @@
 
 /* The FMI 2.0 Co-Simulation functions of the pythonfmu binary that the functions here forward to
    (after the checks); fmi2GetTypesPlatform and fmi2GetVersion are answered here. */
-#define FTQ_FORWARDED(X)                                                                           \
+#define FTQ_FORWARDED(X)                                                                             \
     X(fmi2SetDebugLogging) X(fmi2FreeInstance) X(fmi2SetupExperiment) X(fmi2EnterInitializationMode) \
-    X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2Reset) X(fmi2GetReal) X(fmi2GetInteger)    \
-    X(fmi2GetBoolean) X(fmi2GetString) X(fmi2SetReal) X(fmi2SetInteger) X(fmi2SetBoolean)           \
-    X(fmi2SetString) X(fmi2GetFMUstate) X(fmi2SetFMUstate) X(fmi2FreeFMUstate)                      \
-    X(fmi2SerializedFMUstateSize) X(fmi2SerializeFMUstate) X(fmi2DeSerializeFMUstate)               \
-    X(fmi2GetDirectionalDerivative) X(fmi2SetRealInputDerivatives) X(fmi2GetRealOutputDerivatives)  \
-    X(fmi2DoStep) X(fmi2CancelStep) X(fmi2GetStatus) X(fmi2GetRealStatus) X(fmi2GetIntegerStatus)   \
+    X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2Reset) X(fmi2GetReal) X(fmi2GetInteger)     \
+    X(fmi2GetBoolean) X(fmi2GetString) X(fmi2SetReal) X(fmi2SetInteger) X(fmi2SetBoolean)            \
+    X(fmi2SetString) X(fmi2GetFMUstate) X(fmi2SetFMUstate) X(fmi2FreeFMUstate)                       \
+    X(fmi2SerializedFMUstateSize) X(fmi2SerializeFMUstate) X(fmi2DeSerializeFMUstate)                \
+    X(fmi2GetDirectionalDerivative) X(fmi2SetRealInputDerivatives) X(fmi2GetRealOutputDerivatives)   \
+    X(fmi2DoStep) X(fmi2CancelStep) X(fmi2GetStatus) X(fmi2GetRealStatus) X(fmi2GetIntegerStatus)    \
     X(fmi2GetBooleanStatus) X(fmi2GetStringStatus) X(fmi2Instantiate)
 
 #define FTQ_POINTER(name) static name##TYPE *p_##name;
@@ -381,32 +381,32 @@ FMI2_Export fmi2Status fmi2Reset(fmi2Component c)
 }
 
 /* Get and set: the value references checked against the FMU's interface first. */
-#define FTQ_GET(Type, code, slot, ValueType)                                                                   \
-    FMI2_Export fmi2Status fmi2Get##Type(fmi2Component c, const fmi2ValueReference vr[], size_t n,        \
+#define FTQ_GET(Type, code, slot, ValueType)                                                             \
+    FMI2_Export fmi2Status fmi2Get##Type(fmi2Component c, const fmi2ValueReference vr[], size_t n,       \
                                          ValueType v[])                                                  \
     {                                                                                                    \
         INSTANCE("fmi2Get" #Type, ANY)                                                                   \
         char why[1024];                                                                                  \
         if (!ftq_check_refs_once(&w->checked[slot], &w->in, "fmi2Get" #Type, vr, n, 0, v, code, 0, 0, 0, \
-                                 why, sizeof why)) \
+                                 why, sizeof why))                                                       \
             return refuse(w, fmi2Error, "%s: %s", w->name, why);                                         \
         return n ? track(w, p_fmi2Get##Type(w->inner, vr, n, v)) : fmi2OK;                               \
     }
-#define FTQ_SET(Type, code, slot, ValueType)                                                                   \
-    FMI2_Export fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t n,        \
-                                         const ValueType v[])                                            \
-    {                                                                                                    \
-        INSTANCE("fmi2Set" #Type, BIT(INSTANTIATED) | BIT(INITIALIZING) | BIT(STEPPING))                              \
-        char why[1024];                                                                                  \
+#define FTQ_SET(Type, code, slot, ValueType)                                                           \
+    FMI2_Export fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t n,     \
+                                         const ValueType v[])                                          \
+    {                                                                                                  \
+        INSTANCE("fmi2Set" #Type, BIT(INSTANTIATED) | BIT(INITIALIZING) | BIT(STEPPING))               \
+        char why[1024];                                                                                \
         if (!ftq_check_refs_once(&w->checked[4 + slot], &w->in, "fmi2Set" #Type, vr, n, 0, v, code, 1, \
-                                 w->phase == STEPPING, 0, why, sizeof why))                                                            \
-            return refuse(w, fmi2Error, "%s: %s", w->name, why);                                         \
-        if (code == 'S')                                                                                 \
-            for (size_t i = 0; i < n; ++i)                                                               \
-                if (!((const char *const *)v)[i] || !ftq_utf8(((const char *const *)v)[i]))              \
-                    return refuse(w, fmi2Error, "%s: fmi2SetString: value[%zu] is %s", w->name, i,         \
-                                  ((const char *const *)v)[i] ? "not UTF-8" : "NULL");                   \
-        return n ? track(w, p_fmi2Set##Type(w->inner, vr, n, v)) : fmi2OK;                               \
+                                 w->phase == STEPPING, 0, why, sizeof why))                            \
+            return refuse(w, fmi2Error, "%s: %s", w->name, why);                                       \
+        if (code == 'S')                                                                               \
+            for (size_t i = 0; i < n; ++i)                                                             \
+                if (!((const char *const *)v)[i] || !ftq_utf8(((const char *const *)v)[i]))            \
+                    return refuse(w, fmi2Error, "%s: fmi2SetString: value[%zu] is %s", w->name, i,     \
+                                  ((const char *const *)v)[i] ? "not UTF-8" : "NULL");                 \
+        return n ? track(w, p_fmi2Set##Type(w->inner, vr, n, v)) : fmi2OK;                             \
     }
 FTQ_GET(Real, 'F', 0, fmi2Real)
 FTQ_GET(Integer, 'I', 1, fmi2Integer)
@@ -450,8 +450,8 @@ FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
     return status;
 }
 
-#define STATE(call, s)                                                                             \
-    if (!ftq_has(&states, s))                                                                      \
+#define STATE(call, s)                                                                                            \
+    if (!ftq_has(&states, s))                                                                                     \
         return refuse(w, fmi2Error, "%s: %s: FMUstate %p is not a state of this FMU (unknown or freed)", w->name, \
                       call, (void *)(s));
 
@@ -572,15 +572,15 @@ FMI2_Export fmi2Status fmi2CancelStep(fmi2Component c)
     return refuse(w, fmi2Error, "%s: fmi2CancelStep: no step is pending (steps are not asynchronous)", w->name);
 }
 
-#define FTQ_STATUS(Kind, ValueType)                                                                  \
-    FMI2_Export fmi2Status fmi2Get##Kind(fmi2Component c, const fmi2StatusKind k, ValueType *v)      \
-    {                                                                                                \
-        INSTANCE("fmi2Get" #Kind, ANY)                                                               \
-        if (!v)                                                                                      \
-            return refuse(w, fmi2Error, "%s: fmi2Get" #Kind ": value is NULL", w->name);             \
-        if ((int)k < (int)fmi2DoStepStatus || (int)k > (int)fmi2Terminated)                          \
+#define FTQ_STATUS(Kind, ValueType)                                                                       \
+    FMI2_Export fmi2Status fmi2Get##Kind(fmi2Component c, const fmi2StatusKind k, ValueType *v)           \
+    {                                                                                                     \
+        INSTANCE("fmi2Get" #Kind, ANY)                                                                    \
+        if (!v)                                                                                           \
+            return refuse(w, fmi2Error, "%s: fmi2Get" #Kind ": value is NULL", w->name);                  \
+        if ((int)k < (int)fmi2DoStepStatus || (int)k > (int)fmi2Terminated)                               \
             return refuse(w, fmi2Error, "%s: fmi2Get" #Kind ": unknown status kind %d", w->name, (int)k); \
-        return track(w, p_fmi2Get##Kind(w->inner, k, v));                                            \
+        return track(w, p_fmi2Get##Kind(w->inner, k, v));                                                 \
     }
 FTQ_STATUS(Status, fmi2Status)
 FTQ_STATUS(RealStatus, fmi2Real)

@@ -47,11 +47,11 @@
 
 /* The FMI 3.0 functions of pythonfmu3's binary that the functions here forward to (after the
    checks); the rest are answered here. */
-#define FTQ_FORWARDED(X)                                                                                   \
-    X(fmi3SetDebugLogging) X(fmi3FreeInstance) X(fmi3EnterInitializationMode) X(fmi3ExitInitializationMode)   \
-    X(fmi3Terminate) X(fmi3Reset) X(fmi3GetFloat64) X(fmi3GetInt32)                                            \
-    X(fmi3GetBoolean) X(fmi3GetString) X(fmi3SetFloat64) X(fmi3SetInt32) X(fmi3SetBoolean) X(fmi3SetString)    \
-    X(fmi3GetFMUState) X(fmi3SetFMUState) X(fmi3FreeFMUState) X(fmi3SerializedFMUStateSize)                  \
+#define FTQ_FORWARDED(X)                                                                                    \
+    X(fmi3SetDebugLogging) X(fmi3FreeInstance) X(fmi3EnterInitializationMode) X(fmi3ExitInitializationMode) \
+    X(fmi3Terminate) X(fmi3Reset) X(fmi3GetFloat64) X(fmi3GetInt32)                                         \
+    X(fmi3GetBoolean) X(fmi3GetString) X(fmi3SetFloat64) X(fmi3SetInt32) X(fmi3SetBoolean) X(fmi3SetString) \
+    X(fmi3GetFMUState) X(fmi3SetFMUState) X(fmi3FreeFMUState) X(fmi3SerializedFMUStateSize)                 \
     X(fmi3SerializeFMUState) X(fmi3DeserializeFMUState) X(fmi3DoStep) X(fmi3InstantiateCoSimulation)
 
 #define FTQ_POINTER(name) static name##TYPE *p_##name;
@@ -389,30 +389,30 @@ FMI3_Export fmi3Status fmi3Reset(fmi3Instance c)
 
 /* Get and set: value references and the number of values checked against the interface. */
 #define FTQ_GET(Type, code, slot, ValueType)                                                                   \
-    FMI3_Export fmi3Status fmi3Get##Type(fmi3Instance c, const fmi3ValueReference vr[], size_t n,         \
-                                         ValueType v[], size_t nv)                                       \
-    {                                                                                                    \
-        INSTANCE("fmi3Get" #Type, ANY)                                                                   \
-        char why[1024];                                                                                  \
-        if (!ftq_check_refs_once(&w->checked[slot], &w->in, "fmi3Get" #Type, vr, n, nv, v, code, 0, 0, 1, why,   \
-                                 sizeof why))      \
-            return refuse(w, fmi3Error, "%s: %s", w->name, why);                                         \
-        return n ? track(w, p_fmi3Get##Type(w->inner, vr, n, v, nv)) : fmi3OK;                           \
+    FMI3_Export fmi3Status fmi3Get##Type(fmi3Instance c, const fmi3ValueReference vr[], size_t n,              \
+                                         ValueType v[], size_t nv)                                             \
+    {                                                                                                          \
+        INSTANCE("fmi3Get" #Type, ANY)                                                                         \
+        char why[1024];                                                                                        \
+        if (!ftq_check_refs_once(&w->checked[slot], &w->in, "fmi3Get" #Type, vr, n, nv, v, code, 0, 0, 1, why, \
+                                 sizeof why))                                                                  \
+            return refuse(w, fmi3Error, "%s: %s", w->name, why);                                               \
+        return n ? track(w, p_fmi3Get##Type(w->inner, vr, n, v, nv)) : fmi3OK;                                 \
     }
-#define FTQ_SET(Type, code, slot, ValueType)                                                                   \
-    FMI3_Export fmi3Status fmi3Set##Type(fmi3Instance c, const fmi3ValueReference vr[], size_t n,         \
-                                         const ValueType v[], size_t nv)                                 \
-    {                                                                                                    \
-        INSTANCE("fmi3Set" #Type, BIT(INSTANTIATED) | BIT(INITIALIZING) | BIT(STEPPING))                  \
-        char why[1024];                                                                                  \
-        if (!ftq_check_refs_once(&w->checked[4 + slot], &w->in, "fmi3Set" #Type, vr, n, nv, v, code, 1,            \
-                                 w->phase == STEPPING, 1, why, sizeof why))                                                                 \
-            return refuse(w, fmi3Error, "%s: %s", w->name, why);                                         \
-        if (code == 'S')                                                                                 \
-            for (size_t i = 0; i < nv; ++i)                                                              \
-                if (!((const char *const *)v)[i] || !ftq_utf8(((const char *const *)v)[i]))              \
-                    return refuse(w, fmi3Error, "%s: fmi3SetString: values[%zu] is %s", w->name, i,        \
-                                  ((const char *const *)v)[i] ? "not UTF-8" : "NULL");                   \
+#define FTQ_SET(Type, code, slot, ValueType)                                                            \
+    FMI3_Export fmi3Status fmi3Set##Type(fmi3Instance c, const fmi3ValueReference vr[], size_t n,       \
+                                         const ValueType v[], size_t nv)                                \
+    {                                                                                                   \
+        INSTANCE("fmi3Set" #Type, BIT(INSTANTIATED) | BIT(INITIALIZING) | BIT(STEPPING))                \
+        char why[1024];                                                                                 \
+        if (!ftq_check_refs_once(&w->checked[4 + slot], &w->in, "fmi3Set" #Type, vr, n, nv, v, code, 1, \
+                                 w->phase == STEPPING, 1, why, sizeof why))                             \
+            return refuse(w, fmi3Error, "%s: %s", w->name, why);                                        \
+        if (code == 'S')                                                                                \
+            for (size_t i = 0; i < nv; ++i)                                                             \
+                if (!((const char *const *)v)[i] || !ftq_utf8(((const char *const *)v)[i]))             \
+                    return refuse(w, fmi3Error, "%s: fmi3SetString: values[%zu] is %s", w->name, i,     \
+                                  ((const char *const *)v)[i] ? "not UTF-8" : "NULL");                  \
         return n ? track(w, p_fmi3Set##Type(w->inner, vr, n, v, nv)) : fmi3OK;                          \
     }
 FTQ_GET(Float64, 'F', 0, fmi3Float64)
@@ -425,26 +425,26 @@ FTQ_SET(Boolean, 'B', 2, fmi3Boolean)
 FTQ_SET(String, 'S', 3, fmi3String)
 
 /* Types this FMU has no variable of: only an empty call succeeds. */
-#define FTQ_NONE_GET(Type, ValueType)                                                                    \
+#define FTQ_NONE_GET(Type, ValueType)                                                                     \
     FMI3_Export fmi3Status fmi3Get##Type(fmi3Instance c, const fmi3ValueReference vr[], size_t n,         \
-                                         ValueType v[], size_t nv)                                       \
-    {                                                                                                    \
-        (void)v, (void)nv;                                                                               \
-        INSTANCE("fmi3Get" #Type, ANY)                                                                   \
-        if (n)                                                                                           \
-            return refuse(w, fmi3Error, "%s: fmi3Get" #Type ": value reference %u is not a " #Type       \
+                                         ValueType v[], size_t nv)                                        \
+    {                                                                                                     \
+        (void)v, (void)nv;                                                                                \
+        INSTANCE("fmi3Get" #Type, ANY)                                                                    \
+        if (n)                                                                                            \
+            return refuse(w, fmi3Error, "%s: fmi3Get" #Type ": value reference %u is not a " #Type        \
                                         " variable of this FMU (it has none)", w->name, vr ? vr[0] : 0u); \
-        return fmi3OK;                                                                                   \
-    }                                                                                                    \
+        return fmi3OK;                                                                                    \
+    }                                                                                                     \
     FMI3_Export fmi3Status fmi3Set##Type(fmi3Instance c, const fmi3ValueReference vr[], size_t n,         \
-                                         const ValueType v[], size_t nv)                                 \
-    {                                                                                                    \
-        (void)v, (void)nv;                                                                               \
-        INSTANCE("fmi3Set" #Type, ANY)                                                                   \
-        if (n)                                                                                           \
-            return refuse(w, fmi3Error, "%s: fmi3Set" #Type ": value reference %u is not a " #Type       \
+                                         const ValueType v[], size_t nv)                                  \
+    {                                                                                                     \
+        (void)v, (void)nv;                                                                                \
+        INSTANCE("fmi3Set" #Type, ANY)                                                                    \
+        if (n)                                                                                            \
+            return refuse(w, fmi3Error, "%s: fmi3Set" #Type ": value reference %u is not a " #Type        \
                                         " variable of this FMU (it has none)", w->name, vr ? vr[0] : 0u); \
-        return fmi3OK;                                                                                   \
+        return fmi3OK;                                                                                    \
     }
 FTQ_NONE_GET(Float32, fmi3Float32)
 FTQ_NONE_GET(Int8, fmi3Int8)
@@ -494,8 +494,8 @@ FMI3_Export fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, 
 
 /* -- FMU state -------------------------------------------------------------------------------- */
 
-#define STATE(call, s)                                                                             \
-    if (!ftq_has(&states, s))                                                                      \
+#define STATE(call, s)                                                                                            \
+    if (!ftq_has(&states, s))                                                                                     \
         return refuse(w, fmi3Error, "%s: %s: FMUState %p is not a state of this FMU (unknown or freed)", w->name, \
                       call, (void *)(s));
 
