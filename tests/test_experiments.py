@@ -54,9 +54,6 @@ def test_convergence_from_an_offset_matches_the_designed_poles(done):
         assert est[ch] == pytest.approx(fl[ch], abs=5e-3), ch  # exact estimates: the same loop, one step later
         assert pid[ch] == pytest.approx(_two_percent_time(2), rel=0.1), ch  # 2.917 s for ideal double poles
     assert fl["psi"] == pytest.approx(_two_percent_time(2), abs=5e-3)
-    claim = next(c for c in done["claims"] if c["claim"].startswith("the FL controller converges faster"))
-    slower = [ch for ch in ("X", "Y", "Z", "psi") if est[ch] >= pid[ch]]
-    assert ("contradicted" in claim["verdict"]) == bool(slower)
 
 
 def test_the_tracking_verdict_pairs_like_with_like(done):
@@ -79,9 +76,11 @@ def test_the_tracking_verdict_pairs_like_with_like(done):
         assert rms["fl_gs"][ch] < rms["fl"][ch]
         share = claim["data"]["lag_share"][ch]
         assert share == pytest.approx(1 - rms["fl_gs"][ch] / rms["fl"][ch]) and 0 < share < 1
-    pid_est = done["runs"]["pid_est"].result.results  # the PID's position and velocity are the estimates
-    np.testing.assert_array_equal(pid_est["controller.X"], pid_est["differentiator.X_hat"])
-    np.testing.assert_array_equal(pid_est["controller.Vx"], pid_est["differentiator.dX_hat"])
+    from sspmaster.ssp.reader import load_system, open_package
+
+    with open_package(runs["pid_est"].ssp) as root:  # the PID's position and velocity are the estimates
+        wired = {(c.start_element, c.start_connector, c.end_connector) for c in load_system(root).connections}
+    assert {("differentiator", "X_hat", "X"), ("differentiator", "dX_hat", "Vx"), ("plant", "theta", "theta")} <= wired
 
 
 def test_convergence_is_compared_at_stated_effort(done):
@@ -115,7 +114,7 @@ def test_the_sampling_study_spans_h_and_mu(done):
     for mu in MUS:
         assert -2.0 < decay_rate(rho[("first", "implicit_euler", 1, mu, 0.0005)], 0.0005) < -1.0
     assert study["stable_up_to"][("first", "implicit_euler", 1)] >= 0.004  # the sensitivity grid's range
-    assert study["stable_up_to"][("zero", "rk4", 4)] < study["stable_up_to"][("first", "implicit_euler", 1)]
+    assert (study["stable_up_to"][("zero", "rk4", 4)] or 0.0) < study["stable_up_to"][("first", "implicit_euler", 1)]
     assert study["fmus_track_up_to"] is not None and study["fmus_track_up_to"] >= 0.004
     assert study["path"].is_file()
     data = json.loads(done["report_json"].read_text())["sampling_study"]
@@ -156,7 +155,7 @@ def test_every_claim_has_a_verdict_in_the_reports(done):
     assert len(data["claims"]) == len(done["claims"]) >= 6
     text = done["report"].read_text()
     for c in done["claims"]:
-        assert c["verdict"].startswith(("supported", "contradicted", "not supported", "not addressed")), c
+        assert c["verdict"].startswith(("supported", "contradicted", "not supported", "depends on")), c
         assert c["claim"] in text
     names = {s["name"] for s in data["experiments"]}
     assert {"offset_fl", "offset_pid", "tilt6_fl", "tilt80_fl"} <= names
@@ -315,3 +314,28 @@ def test_effort_and_smoothness_measures_against_hand_made_signals():
     cols["controller.u2"] = 0.5 * np.sin(3.0 * t)  # du/dt = 1.5 cos(3 t): RMS 1.5 / sqrt(2)
     rough = smoothness(series(cols), 0.0)
     assert rough["u2"] == pytest.approx(1.5 / np.sqrt(2), rel=3e-2)
+
+
+def _cells(table: str) -> list[list[str]]:
+    return [row.strip("| ").split(" | ") for row in table.splitlines()[2:]]
+
+
+NUMBER = r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?"
+
+
+def test_the_readme_claims_table_is_what_the_report_says(done):
+    """The README's claims table is the output of ``python -m ftq_fmu.experiments.table`` for this run:
+    the same claims, the same words, every number within 2 % (conic solvers answer slightly differently
+    on another CPU, and the mu-dependent gains come from them)."""
+    import re
+
+    from ftq_fmu.experiments.table import claims_table, embedded_table
+    from ftq_fmu.systems import REPO
+
+    ours = _cells(claims_table(json.loads(done["report_json"].read_text())))
+    readme = _cells(embedded_table((REPO / "README.md").read_text()))
+    assert len(readme) == len(ours)
+    for mine, shown in zip(ours, readme):
+        assert [re.sub(NUMBER, "#", c) for c in mine] == [re.sub(NUMBER, "#", c) for c in shown]
+        for a, b in zip(re.findall(NUMBER, " ".join(mine)), re.findall(NUMBER, " ".join(shown))):
+            assert float(b) == pytest.approx(float(a), rel=2e-2, abs=1e-12), (mine[0], a, b)

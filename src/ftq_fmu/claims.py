@@ -185,7 +185,8 @@ def figures(res: dict, Figure) -> list:
     f = Figure(
         "claim_offset",
         "Convergence from a tracking offset (1 m on X, Y, Z, 0.3 rad on psi; estimates exact): FL vs PID",
-        note=f"converged: |error| < {CONVERGED:.0%} of the offset from then on",
+        note=f"converged: |error| < {CONVERGED:.0%} of the offset from then on; FL on the estimates and on the "
+        "true state coincide (the estimates start exact)",
     )
     for ch in CH:
         f.ylabels[f"e_{ch}"] = f"{ch} - {ch}_d [{'rad' if ch == 'psi' else 'm'}]"
@@ -195,6 +196,7 @@ def figures(res: dict, Figure) -> list:
                 ("offset_fl", "FL (differentiator)"),
                 ("offset_fl_true", "FL (true state)"),
                 ("offset_pid", "PID"),
+                ("offset_fl_fast", f"FL, poles at {FAST_POLE:g}"),
             )
         }
     g = Figure(
@@ -327,10 +329,18 @@ def sampling_claim(sensitivity: dict, study: dict | None) -> dict:
     worst = {k: v for k, v in up_to.items() if k != ("first", "implicit_euler", 1)}
     ms = lambda h: "none of the steps" if h is None else f"{h * 1e3:g} ms"  # noqa: E731
     mus = ", ".join(f"{m:g}" for m in study["mus"])
+    ramp = [h for (hold, _, _), h in worst.items() if hold == "first"]
+    flat = [h for (hold, m, n), h in worst.items() if hold == "zero" and (m, n) != ("implicit_euler", 1)]
+    rms = np.asarray(study["fmu_rms"], dtype=float)
+    both = np.all(np.isfinite(rms), axis=0)
+    spread = float(np.max(np.ptp(rms[:, both], axis=0) / np.min(rms[:, both], axis=0))) if both.any() else math.nan
     verdict = (
-        f"supported beyond h = {ms(certified)} for the certified scheme, and from far smaller h for the others: "
-        f"the flat input hold and RK4 lose stability first; at h <= {ms(certified)} the certified scheme is "
-        f"stable at every mu tried ({mus})"
+        f"depends on the scheme and the step: the certified scheme (implicit Euler, one sub-step) is stable at "
+        f"every mu tried ({mus}) up to h = {ms(certified)} linearised and tracks through the FMUs up to "
+        f"{ms(study['fmus_track_up_to'])}; RK4 and sub-steps lose stability from "
+        f"{ms(min((h for h in ramp if h is not None), default=None))}, the flat input hold with sub-steps or RK4 "
+        f"{'at every step tried' if all(h is None for h in flat) else 'sooner'}; mu changes the tracking RMS by at "
+        f"most {spread:.1%} where every mu tracks"
     )
     numbers += (
         f"; the linearised loop at alpha = {study['alpha']:g}, mu in {{{mus}}}, is stable up to: certified scheme "
@@ -460,9 +470,3 @@ def claims(res: dict, sensitivity: dict | None, study: dict | None = None, impul
     if "impulse" in res:
         out.append(impulse_claim(res, impulse_window))
     return [*out, smoothness_claim(res)]
-
-
-def report_lines(items: list[dict]) -> list[str]:
-    lines = ["### the paper's claims", "", "| claim | verdict | measured |", "|---|---|---|"]
-    lines += [f"| {c['claim']} | {c['verdict']} | {c['numbers']} |" for c in items]
-    return [*lines, ""]

@@ -127,7 +127,8 @@ class MetricsAccumulator:
             self.tracked = self.tracked or (y is not None and ref is not None)
             if y is not None and ref is not None and np.any(sel):
                 e = (y - ref)[sel]
-                self.sq[ch] = self.sq.get(ch, 0.0) + float(np.sum(e**2))
+                with np.errstate(over="ignore"):  # a diverged run's error squares to inf: an infinite RMS
+                    self.sq[ch] = self.sq.get(ch, 0.0) + float(np.sum(e**2))
                 self.n[ch] = self.n.get(ch, 0) + len(e)
                 self.peak[ch] = max(self.peak.get(ch, 0.0), float(np.max(np.abs(e))))
             est = _col(ts, f"differentiator.{ch}_hat")

@@ -226,7 +226,7 @@ def sampling_figure(data: dict, out: Path) -> Path:
     plt = pyplot()
     steps, mus, rho = data["steps"], data["mus"], data["radius"]
     ms = [h * 1e3 for h in steps]
-    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.8), layout="constrained")
+    fig, (left, right) = plt.subplots(1, 2, figsize=(13, 6.5), layout="constrained")
     styles = {"first": "-", "zero": ":"}
     for k, (method, n) in enumerate(SCHEMES):
         for hold in HOLDS:
@@ -242,7 +242,7 @@ def sampling_figure(data: dict, out: Path) -> Path:
         ylabel="decay rate ln(rho) / h [1/s] (< 0: stable)",
         title=f"Linearised sampled loop at hover (alpha = {data['alpha']:g})",
     )
-    left.legend(fontsize=6, ncol=2)
+    left.legend(fontsize=7, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.14))
     rms = data["fmu_rms"]
     for i, mu in enumerate(mus):
         shown = np.where(np.isfinite(rms[i]), rms[i], np.nan)
@@ -253,7 +253,7 @@ def sampling_figure(data: dict, out: Path) -> Path:
     right.set(
         xlabel="communication step h [ms]",
         ylabel="largest tracking RMS after 10 s [m, rad]",
-        title="FMUs, certified scheme (implicit Euler, 1 sub-step); x: the run stopped",
+        title="FMUs, certified scheme (implicit Euler, 1 sub-step)\nx: the run stopped",
     )
     right.grid(True, which="both", alpha=0.3)
     right.legend(fontsize=8)

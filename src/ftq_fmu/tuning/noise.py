@@ -19,8 +19,10 @@ the nonlinear differentiator.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
-from scipy.linalg import solve_discrete_lyapunov
+from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 
 from ..core.differentiator import homogeneity_exponents
 
@@ -43,7 +45,9 @@ def top_estimate_noise(L, mu: float, amplitude: float = 1e-3, h: float = 1e-3) -
     S = np.diag(h ** np.arange(m, dtype=float))  # z_j h^(j-1): comparable magnitudes, well conditioned
     Si = np.diag(h ** -np.arange(m, dtype=float))
     g = S @ Gam
-    X = solve_discrete_lyapunov(S @ Phi @ Si, sd**2 * np.outer(g, g))
+    with warnings.catch_warnings():  # ill-conditioned at high gains even scaled; tests/test_tuner.py checks it
+        warnings.simplefilter("ignore", LinAlgWarning)
+        X = solve_discrete_lyapunov(S @ Phi @ Si, sd**2 * np.outer(g, g))
     return float(np.sqrt(max(X[m - 1, m - 1], 0.0)) / h ** (m - 1))
 
 
