@@ -68,6 +68,7 @@ def test_default_system_structure(archives):
     tables = {"plant": plant.VARIABLES, "differentiator": differentiator.VARIABLES, "controller": controller.VARIABLES}
     open_on_purpose = {f"plant.{n}" for n in plant.VARIABLES.group("dist")}
     open_on_purpose |= {f"controller.{n}" for n in controller.VARIABLES.group("x")}
+    open_on_purpose |= {f"controller.{n}" for n in controller.VARIABLES.group("y")}  # hold_mode "pd" only
     assert declared - fed == open_on_purpose
     for name, table in tables.items():  # and every input of the blocks is declared in the SSD
         assert {f"{name}.{v.name}" for v in table.of("input")} <= declared, name
@@ -101,7 +102,8 @@ def test_sources_are_checked_against_the_fmus():
     fmu_dir = build_fmus()[0].parent
     for name in system_names():
         checked = check_sources(*sources(name, fmu_dir))  # raises on any mismatch
-        assert checked == (("paper", "noise") if name == "system" else ("paper",) if name == "system_true" else ())
+        one = ("system_true", "system_output_hold")
+        assert checked == (("paper", "noise") if name == "system" else ("paper",) if name in one else ())
 
 
 @pytest.mark.parametrize(

@@ -17,6 +17,12 @@ stated rule, ``core.pid.pole_matched_gains``):
   FL on the true state and PID; D = 20, 40, 80 m with FL on the estimates and on the true state
   (where the reconstruction's singularity stops it).
 
+- ``output_hold`` (``output_hold_runs``, ``output_hold_claim``; not yet among ``runs`` and ``claims``): the
+  paper's suggestion of an output-based controller on [0, T_max] (Sec. 4.1).  From the same offsets,
+  the differentiator at its default initial estimates (so the hold lasts until T_max): the open-loop
+  hover hold (``system.ssp``) against the controller's ``hold_mode = "pd"``, a PD on the measured
+  outputs (``ssp/system_output_hold.ssp``).
+
 ``claims`` states, for each claim of the paper, supported / contradicted / not addressed,
 with the numbers measured in the runs.
 """
@@ -460,6 +466,82 @@ def claims(res: dict, sensitivity: dict | None, study: dict | None = None, impul
     if "impulse" in res:
         out.append(impulse_claim(res, impulse_window))
     return [*out, smoothness_claim(res)]
+
+
+OUTPUT_HOLDS = {"output_hold_open": "open-loop hold", "output_hold_pd": "PD hold"}  # run -> what holds
+
+
+def output_hold_runs(Run, archive_path) -> list:
+    """The two holds from the same offsets (the estimates not exact: the hold lasts until T_max): the
+    open-loop hover hold (``system``) and the PD on the measured outputs (``system_output_hold``)."""
+    p = offset_parameters(False)
+    return [
+        Run("output_hold_open", archive_path("system"), 20.0, parameters=dict(p)),
+        Run("output_hold_pd", archive_path("system_output_hold"), 20.0, parameters=dict(p)),
+    ]
+
+
+def hold_end(ts) -> float:
+    """When the controller's hold ended: the first sample at which ``controller.holding`` reads 0."""
+    done = np.nonzero(ts["controller.holding"] < 0.5)[0]
+    return float(ts.time[done[0]]) if len(done) else math.inf
+
+
+def errors_at(ts, t: float) -> dict[str, float]:
+    """|error| per channel at the sample nearest t, and the position error's norm (``position``)."""
+    k = int(np.argmin(np.abs(ts.time - t)))
+    out = {ch: float(abs(_err(ts, ch)[k])) for ch in CH}
+    out["position"] = float(math.sqrt(sum(out[c] ** 2 for c in POSITIONS)))
+    return out
+
+
+def output_hold_claim(res: dict) -> dict:
+    """The paper's suggestion (Sec. 4.1): an output-based controller on [0, T_max] instead of the open-loop
+    hold.  Measured for both holds from the same offsets: the error at T_max, the peak tilt, the time
+    to 2 % of the offset per channel.  Supported if the PD hold ends with the smaller error, converges
+    on every channel and no later than the open-loop hold on any."""
+    measured = {}
+    for name in OUTPUT_HOLDS:
+        run = res[name]
+        ts = run.result.results
+        t_end = hold_end(ts)
+        measured[name] = {
+            "status": run.status if run.status == "ok" else run.error,
+            "t_max": t_end,
+            "error_at_t_max": errors_at(ts, t_end) if math.isfinite(t_end) else {},
+            "tilt_deg": effort(ts).tilt_deg,
+            "times": convergence_times(ts),
+        }
+    o, d = measured["output_hold_open"], measured["output_hold_pd"]
+    ok = o["status"] == "ok" and d["status"] == "ok"
+    smaller = ok and d["error_at_t_max"]["position"] < o["error_at_t_max"]["position"]
+    sooner = [ch for ch in CH if d["times"][ch] <= o["times"][ch]]
+    if not ok:
+        verdict = "contradicted: a run stopped" if d["status"] != "ok" else "not measured: the open-loop run stopped"
+    elif smaller and len(sooner) == len(CH) and all(math.isfinite(v) for v in d["times"].values()):
+        verdict = "supported"
+    elif smaller:
+        verdict = "supported on the error at T_max; " + _split_verdict(sooner, [c for c in CH if c not in sooner])
+        verdict += " on the time to 2 %"
+    else:
+        verdict = "contradicted"
+
+    def row(m):
+        e, t = m["error_at_t_max"], m["times"]
+        return (
+            f"error at T_max = {m['t_max']:.3f} s: position {e.get('position', math.nan):.3g} m, psi "
+            f"{e.get('psi', math.nan):.3g} rad; peak tilt {m['tilt_deg']:.1f} deg; time to 2 % "
+            + ", ".join(f"{ch} {t[ch]:.2f}" for ch in CH)
+            + " s"
+        )
+
+    return {
+        "claim": "an output-based controller can be used during the convergence phase [0, T_max] (Sec. 4.1)",
+        "verdict": verdict,
+        "numbers": f"from 1 m on X, Y, Z and 0.3 rad on psi, the estimates not exact: open-loop hold: {row(o)}; "
+        f"PD on the measured outputs (poles -2, attitude from the controller's model): {row(d)}",
+        "data": measured,
+    }
 
 
 def report_lines(items: list[dict]) -> list[str]:

@@ -18,6 +18,8 @@ Systems (``system_names()``):
   gains at alpha = 8: Figs. 8-12);
 - ``system_true``: the FL controller fed with the plant's true state (no differentiator);
 - ``system_pid``: the hierarchical PID baseline of Sec. 5.1 as ``controller``.
+- ``system_output_hold``: ``system`` with the plant's measurements also wired to the controller, whose
+  ``hold_mode = "pd"`` holds on them until T_max (Sec. 4.1's output-based controller).
 """
 
 from __future__ import annotations

@@ -12,7 +12,12 @@ Two modes of measurement:
 Until ``hold_until`` (typically T_max) the controller may hold a safe hover mode (Sec. 4.1 suggests a
 safe mode while the differentiator converges): ubar = 0, so u = [zeta, 0, 0, 0] with zeta = m g,
 and v = 0, which is the exact top derivative of every output in hover.  The reconstructed
-outputs read 0 while holding.
+outputs read 0 while holding.  That is ``hold_mode = "open_loop"`` (the default).  With
+``hold_mode = "pd"`` the hold is the output-based controller Sec. 4.1 suggests for [0, T_max]
+(``output_hold.OutputHold``): a PD on the measured X, Y, Z, psi (the inputs ``y``, eq. 2; rates
+from a dirty derivative of time constant ``hold_tau``) through the PID's small-angle planner, on the
+same inputs u1..u4.  It keeps zeta = u1 and eta = du1/dt of the thrust it applies, so when the hold
+ends the FL law continues from the dynamic-extension state of that thrust: u1 does not jump.
 """
 
 from __future__ import annotations
@@ -39,8 +44,9 @@ from .linearization import (
     outer_loop_gains_from_poles,
     rotation,
 )
+from .output_hold import DIRTY_TAU, HOLD_MODES, OutputHold
 from .params import MODEL_PARAMETERS, QuadrotorParams
-from .plant import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS
+from .plant import INPUT_NAMES, INPUT_UNITS, MEASURED_NAMES, MEASURED_UNITS, STATE_NAMES, STATE_UNITS
 from .reconstruction import RECONSTRUCTED_NAMES, RECONSTRUCTED_UNITS, reconstruct
 from .trajectory import REFERENCE_NAMES, REFERENCE_UNITS
 from .variables import Table, Variable, family, vector_parameter
@@ -82,10 +88,18 @@ class FLController:
     #: the controller receives from it (the FMU's ``T_max`` input): a retune moves the hold with it
     hold_for_convergence: bool = False
     t_max: float = 0.0
+    #: what holds until ``hold_end``: "open_loop" (hover, ubar = 0) or "pd" (``output_hold``, Sec. 4.1)
+    hold_mode: str = "open_loop"
+    hold_tau: float = DIRTY_TAU
+    #: the measured outputs [X, Y, Z, psi] (eq. 2) the "pd" hold reads (the FMU's ``y`` inputs)
+    y_meas: list = field(default_factory=lambda: [0.0] * 4)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"controller mode must be one of {MODES}, got {self.mode!r}")
+        if self.hold_mode not in HOLD_MODES:
+            raise ValueError(f"controller hold_mode must be one of {HOLD_MODES}, got {self.hold_mode!r}")
+        self.output_hold = OutputHold(self.params, tau=self.hold_tau) if self.hold_mode == "pd" else None
         self.zeta = self.params.hover_thrust if self.zeta0 is None else float(self.zeta0)
         self.eta = float(self.eta0)
         self.ubar = [0.0] * 4
@@ -106,6 +120,8 @@ class FLController:
             p["eta0"],
             p["zeta_min"],
             hold_for_convergence=p["hold_for_convergence"],
+            hold_mode=p["hold_mode"],
+            hold_tau=p["hold_tau"],
         )
 
     @property
@@ -122,6 +138,9 @@ class FLController:
         """
         p = self.params
         self.holding = t < self.hold_end - SAME_INSTANT
+        if self.holding and self.output_hold is not None:  # Sec. 4.1: an output-based law on y
+            self._output_hold(t, ref)
+            return
         if self.holding:  # the estimates may still be peaking: no reconstruction, no law
             self.ubar = [0.0] * 4
             self.v = [0.0] * 4
@@ -147,8 +166,21 @@ class FLController:
             self.v = v
         self.u = [self.zeta, float(self.ubar[1]), float(self.ubar[2]), float(self.ubar[3])]
 
+    def _output_hold(self, t: float, ref) -> None:
+        """The "pd" hold: u from ``output_hold``; zeta, eta follow the thrust it applies (the hand-over)."""
+        hold = self.output_hold
+        self.u = hold.compute(t, self.y_meas, ref)
+        self.zeta, self.eta = self.u[0], hold.eta
+        self.ubar = [0.0, *self.u[1:]]
+        self.v = list(hold.v)
+        self.recon = [0.0] * 5
+
     def advance(self, h: float) -> None:
-        """Integrate the dynamic extension zeta' = eta, eta' = ubar1 exactly over h."""
+        """Integrate the dynamic extension zeta' = eta, eta' = ubar1 exactly over h (in the "pd" hold:
+        advance the output-based law; zeta stays the thrust it applied)."""
+        if self.holding and self.output_hold is not None:
+            self.output_hold.advance(h)
+            return
         ub1 = float(self.ubar[0])
         self.zeta += h * self.eta + 0.5 * h * h * ub1
         self.eta += h * ub1
@@ -159,13 +191,18 @@ class FLController:
     STATE_FIELDS = ("zeta", "eta", "ubar", "u", "v", "recon", "holding", "t_max")
 
     def state(self) -> dict:
-        """What evolves, as plain data (``snapshot``): ``STATE_FIELDS``."""
-        return snapshot.capture(self, self.STATE_FIELDS)
+        """What evolves, as plain data (``snapshot``): ``STATE_FIELDS`` (and the "pd" hold's state)."""
+        out = snapshot.capture(self, self.STATE_FIELDS)
+        if self.output_hold is not None:
+            out["output_hold"] = self.output_hold.state()
+        return out
 
     def restore(self, state: dict) -> None:
         """Continue from ``state()``'s data (of a controller with the same parameters);
         ``ValueError`` naming the field if it is not such data (nothing is changed then)."""
-        s = snapshot.checked(state, self.state(), "FLController")
+        s = snapshot.checked(state, self.state(), "FLController", optional=("u1_prev", "t_prev"))
+        if self.output_hold is not None:
+            self.output_hold.restore(s["output_hold"])
         for f in self.STATE_FIELDS:
             setattr(self, f, s[f])
 
@@ -187,6 +224,15 @@ VARIABLES = Table(
             "",
             "also hold hover while time < the T_max input (the differentiator's certified settling bound)",
         ),
+        Variable(
+            "hold_mode",
+            "parameter",
+            "open_loop",
+            "",
+            "what holds until the hold ends: open_loop (hover, ubar = 0) or pd (a PD on the measured "
+            "outputs X_meas..psi_meas, Sec. 4.1)",
+        ),
+        Variable("hold_tau", "parameter", DIRTY_TAU, "s", "time constant of the pd hold's dirty derivative"),
         Variable("zeta0", "parameter", 0.0, "N", "initial thrust state zeta; 0 means hover thrust m g"),
         Variable("eta0", "parameter", 0.0, "N/s", "initial eta = d zeta / dt"),
         Variable("zeta_min", "parameter", 1e-3, "N", "singularity guard: zeta <= zeta_min stops the run"),
@@ -194,6 +240,7 @@ VARIABLES = Table(
         *family(REFERENCE_NAMES, "input", "ref", REFERENCE_UNITS, "reference {}"),
         *family(STATE_NAMES, "input", "x", STATE_UNITS, "plant state {} (true mode only)"),
         Variable("T_max", "input", 0.0, "s", "the differentiator's T_max (eq. 14), connected from it", "t_max"),
+        *family(MEASURED_NAMES, "input", "y", MEASURED_UNITS, "measured output {} (eq. 2; hold_mode pd only)"),
         *family(INPUT_NAMES, "output", "u", INPUT_UNITS, "command {}"),
         *family(VIRTUAL_INPUT_NAMES, "output", "v", VIRTUAL_INPUT_UNITS, "virtual input {}"),
         *family([f"{n}_hat" for n in RECONSTRUCTED_NAMES], "output", "recon", RECONSTRUCTED_UNITS, "reconstructed {}"),

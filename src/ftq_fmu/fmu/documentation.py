@@ -60,7 +60,11 @@ v_j = y_d,j^(r_j) - &sum;_k K_jk (y_j^(k) - y_d,j^(k))        (outer loop, Sec. 
 r are reconstructed from them (Sec. 4.2); in <code>mode = true</code> the inputs are the plant's state.
 With <code>hold_for_convergence</code> the controller holds hover (u = [m g, 0, 0, 0], v = 0) until the
 <code>T_max</code> input, the differentiator's certified settling bound (eq. 14, connected from it), while
-the differentiator converges; <code>hold_until</code> gives a fixed time instead. &Delta; is singular at
+the differentiator converges; <code>hold_until</code> gives a fixed time instead. With
+<code>hold_mode = pd</code> the hold is instead an output-based controller (the remark after Theorem 4.1): a
+PD on the measured <code>X_meas</code>..<code>psi_meas</code> inputs (rates by a dirty derivative of time
+constant <code>hold_tau</code>), through a small-angle attitude planner; the FL law then continues from
+&zeta; = the thrust applied, so u1 does not jump. &Delta; is singular at
 &zeta; = 0 and &theta; = &plusmn;&pi;/2: the FMU then
 discards the step with a logged error.</p>""",
     "FtqReference": """

@@ -16,6 +16,7 @@ class FtqController(SampledControllerSlave):
 
     def _compute(self, t):
         self.ctrl.t_max = self.read("t_max")[0]  # the differentiator's bound: the hold follows a retune
+        self.ctrl.y_meas = self.read("y")  # the measured outputs, which hold_mode = "pd" holds on
         super()._compute(t)
 
     def publish(self):
