@@ -258,7 +258,7 @@ def _jerk_error(noise):
 
 def test_figures_show_the_runs_data(done):
     figs = done["figures"]
-    assert sorted(figs) == ["claim_offset", "claim_tilt", *(f"fig{n:02d}" for n in range(4, 14))]
+    assert sorted(figs) == ["claim_offset", "claim_output_hold", "claim_tilt", *(f"fig{n:02d}" for n in range(4, 14))]
     runs = {k: r.result.results for k, r in done["runs"].items()}
     for fig in figs.values():
         assert fig.path.is_file() and fig.path.stat().st_size > 10_000
@@ -339,3 +339,18 @@ def test_the_readme_claims_table_is_what_the_report_says(done):
         assert [re.sub(NUMBER, "#", c) for c in mine] == [re.sub(NUMBER, "#", c) for c in shown]
         for a, b in zip(re.findall(NUMBER, " ".join(mine)), re.findall(NUMBER, " ".join(shown))):
             assert float(b) == pytest.approx(float(a), rel=2e-2, abs=1e-12), (mine[0], a, b)
+
+
+def test_the_output_based_hold_is_compared_with_the_open_loop_one(done):
+    """The paper's suggestion for [0, T_max] from the same offsets: the claim's numbers are the runs'."""
+    from ftq_fmu.claims import errors_at, hold_end
+
+    runs = done["runs"]
+    open_, pd = (runs[n].result.results for n in ("output_hold_open", "output_hold_pd"))
+    t_max = hold_end(pd)
+    assert t_max == pytest.approx(2.65, abs=2e-3) and hold_end(open_) == pytest.approx(t_max)
+    e_open, e_pd = errors_at(open_, t_max)["position"], errors_at(pd, t_max)["position"]
+    assert e_open == pytest.approx(np.sqrt(3.0), rel=0.05)  # the open-loop hold leaves the 1 m offsets as they are
+    claim = next(c for c in done["claims"] if c["claim"].startswith("an output-based controller"))
+    assert claim["verdict"].startswith("supported") == (e_pd < e_open)
+    assert claim["data"]["output_hold_pd"]["error_at_t_max"]["position"] == pytest.approx(e_pd)

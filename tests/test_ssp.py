@@ -103,7 +103,8 @@ def test_sources_are_checked_against_the_fmus():
     for name in system_names():
         checked = check_sources(*sources(name, fmu_dir))  # raises on any mismatch
         one = ("system_true", "system_output_hold")
-        assert checked == (("paper", "noise") if name == "system" else ("paper",) if name in one else ())
+        both = ("system", "system_pid_est")
+        assert checked == (("paper", "noise") if name in both else ("paper",) if name in one else ())
 
 
 @pytest.mark.parametrize(

@@ -17,7 +17,7 @@ stated rule, ``core.pid.pole_matched_gains``):
   FL on the true state and PID; D = 20, 40, 80 m with FL on the estimates and on the true state
   (where the reconstruction's singularity stops it).
 
-- ``output_hold`` (``output_hold_runs``, ``output_hold_claim``; not yet among ``runs`` and ``claims``): the
+- ``output_hold`` (``output_hold_runs``, ``output_hold_claim``): the
   paper's suggestion of an output-based controller on [0, T_max] (Sec. 4.1).  From the same offsets,
   the differentiator at its default initial estimates (so the hold lasts until T_max): the open-loop
   hover hold (``system.ssp``) against the controller's ``hold_mode = "pd"``, a PD on the measured
@@ -103,7 +103,7 @@ def runs(Run, archive_path) -> list:
     out.append(Run("pid_est", archive_path("system_pid_est"), 40.0))
     for name, (system, _) in PAIRINGS.items():
         out.append(Run(f"{name}_gs", archive_path(system), 40.0, algorithm="gauss-seidel"))
-    return out
+    return out + output_hold_runs(Run, archive_path)
 
 
 @dataclass
@@ -228,7 +228,32 @@ def figures(res: dict, Figure) -> list:
     g.panel("tilt of the thrust axis", "tilt [deg]", tilt_panel)
     g.panel("position error", "|position error| [m]", err_panel)
     g.log_panels = ("position error",)
-    return [f, g]
+    return [f, g, output_hold_figure(res, Figure)]
+
+
+def output_hold_figure(res: dict, Figure):
+    """claim_output_hold: the open-loop hold against the PD hold from the same offsets."""
+    f = Figure(
+        "claim_output_hold",
+        "The convergence phase [0, T_max]: open-loop hover hold vs a PD on the measured outputs (Sec. 4.1), "
+        "from 1 m on X, Y, Z and 0.3 rad on psi, the estimates not exact",
+        log_panels=("position error", "yaw error"),
+    )
+    runs = {label: res[name].result.results for name, label in OUTPUT_HOLDS.items()}
+    f.vlines = {"T_max": hold_end(runs["PD hold"])}
+    f.panel(
+        "position error",
+        "|position error| [m]",
+        {k: (ts.time, np.sqrt(sum(_err(ts, c) ** 2 for c in POSITIONS))) for k, ts in runs.items()},
+    )
+    f.panel("yaw error", "|psi - psi_d| [rad]", {k: (ts.time, np.abs(_err(ts, "psi"))) for k, ts in runs.items()})
+    tilt = {
+        k: (ts.time, np.degrees(np.arccos(np.cos(ts["plant.theta"]) * np.cos(ts["plant.phi"]))))
+        for k, ts in runs.items()
+    }
+    f.panel("tilt of the thrust axis", "tilt [deg]", tilt)
+    f.panel("thrust", "u1 [N]", {k: (ts.time, ts["controller.u1"]) for k, ts in runs.items()})
+    return f
 
 
 def _err(ts, ch):
@@ -475,7 +500,7 @@ def claims(res: dict, sensitivity: dict | None, study: dict | None = None, impul
     out += [settling_claim(res), tracking_claim(res), noise_claim(res)]
     if "impulse" in res:
         out.append(impulse_claim(res, impulse_window))
-    return [*out, smoothness_claim(res)]
+    return [*out, smoothness_claim(res), output_hold_claim(res)]
 
 
 OUTPUT_HOLDS = {"output_hold_open": "open-loop hold", "output_hold_pd": "PD hold"}  # run -> what holds

@@ -17,7 +17,9 @@ Systems (``system_names()``):
   parameter sets ``paper`` and ``noise`` (measurement noise 0.001, zero initial errors, certified
   gains at alpha = 8: Figs. 8-12);
 - ``system_true``: the FL controller fed with the plant's true state (no differentiator);
-- ``system_pid``: the hierarchical PID baseline of Sec. 5.1 as ``controller``.
+- ``system_pid``: the hierarchical PID baseline of Sec. 5.1 as ``controller``;
+- ``system_pid_est``: the PID on the differentiator's estimates of position, yaw and their rates
+  (attitude and body rates measured), the like-with-like pairing of ``system``;
 - ``system_output_hold``: ``system`` with the plant's measurements also wired to the controller, whose
   ``hold_mode = "pd"`` holds on them until T_max (Sec. 4.1's output-based controller).
 """
