@@ -101,7 +101,9 @@ def test_sources_are_checked_against_the_fmus():
     fmu_dir = build_fmus()[0].parent
     for name in system_names():
         checked = check_sources(*sources(name, fmu_dir))  # raises on any mismatch
-        assert checked == (("paper", "noise") if name == "system" else ("paper",) if name == "system_true" else ())
+        # system_disturbance is system.ssd plus the disturbance block (its sets: the paper's and noise)
+        paper_and_noise = name in ("system", "system_disturbance")
+        assert checked == (("paper", "noise") if paper_and_noise else ("paper",) if name == "system_true" else ())
 
 
 @pytest.mark.parametrize(

@@ -451,6 +451,135 @@ def smoothness_claim(res: dict) -> dict:
     }
 
 
+#: the disturbance claim's runs (``disturbance_runs``): name -> (system, scenario file or None)
+DISTURBANCE_CASES = {
+    "disturbance_none": ("system", None),  # the undisturbed loop: the floor of the measured errors
+    "disturbance_constant": ("system", "constant_disturbance.toml"),
+    "disturbance_slow": ("system_disturbance", None),  # ssp/parameters/disturbance_slow.ssv
+}
+DISTURBANCE_STOP = 40.0
+PRACTICAL = 0.05  # m / rad: the "acceptable neighbourhood" of practical tracking (the paper gives no number)
+
+
+def disturbance_runs(Run, archive_path) -> list:
+    """The runs of ``disturbance_claim``, 40 s each: the undisturbed loop (the error floor), a constant
+    disturbance (``ssp/scenarios/constant_disturbance.toml`` on system.ssp) and the slowly varying one
+    (``ssp/system_disturbance.ssp``, the FtqDisturbance block)."""
+    from .paths import SSP_DIR
+
+    return [
+        Run(name, archive_path(system), DISTURBANCE_STOP, SSP_DIR / "scenarios" / scenario if scenario else None)
+        for name, (system, scenario) in DISTURBANCE_CASES.items()
+    ]
+
+
+def disturbance_sizes(name: str) -> tuple[dict, float]:
+    """({axis: (sup|d|, sup|d'|, sup|d''|)}, t_on) of a disturbance case, from its own description: the
+    scenario's constant overrides (starting at their start), or the block's parameter set
+    (``core.disturbance``: |b| + |a|, (2 pi f)^k |a|)."""
+    import tomllib
+
+    from .core.disturbance import VARIABLES as DISTURBANCE
+    from .core.disturbance import Disturbance
+    from .core.plant import DISTURBANCE_NAMES
+    from .paths import SSP_DIR
+
+    system, scenario = DISTURBANCE_CASES[name]
+    sizes = {n: (0.0, 0.0, 0.0) for n in DISTURBANCE_NAMES}
+    if scenario:
+        entries = tomllib.loads((SSP_DIR / "scenarios" / scenario).read_text())["override"]
+        for e in entries:
+            sizes[e["target"].split(".", 1)[1]] = (abs(float(e["value"])), 0.0, 0.0)
+        return sizes, min((float(e.get("start", 0.0)) for e in entries), default=0.0)
+    if system != "system_disturbance":
+        return sizes, math.inf
+    from sspmaster.ssp.reader import read_ssv
+
+    from .fmu.declaration import core_parameters
+
+    path = SSP_DIR / "parameters" / "disturbance_slow.ssv"
+    d = Disturbance.from_parameters(core_parameters(DISTURBANCE, {p.name: p.value for p in read_ssv(path, str(path))}))
+    bounds = [d.derivative_bound(k) for k in range(3)]
+    return {n: tuple(b[i] for b in bounds) for i, n in enumerate(DISTURBANCE_NAMES)}, d.t_on
+
+
+def disturbance_errors(ts, name: str, gains, t_max: float, mass: float) -> dict:
+    """Per channel: the measured estimation errors after T_max (orders 0..m-1), the linear part's bound
+    (``disturbance_bound.bound``) with the measured top-row input, and that input's sup."""
+    from . import disturbance_bound as db
+    from .core.channels import BY_NAME
+
+    sizes, t_on = disturbance_sizes(name)
+    switches = (t_on,) if math.isfinite(t_on) else ()
+    out = {}
+    for i, ch in enumerate(CH, 1):
+        channel = BY_NAME[ch]
+        m = channel.order
+        estimates = [channel.names("_hat", k)[k] for k in range(m)]
+        measured = db.estimation_errors(ts, ch, estimates, t_max, switches)
+        top = db.top_input(ts, ch, m, f"controller.v{i}", t_max, switches)
+        axis = db.FORCE_OF[ch]
+        force, rate, accel = sizes[axis] if axis else (0.0, 0.0, 0.0)
+        # y^(m) - v measured is w + F''/m: sup|w| <= it + sup|F''| / m
+        bound = db.bound(gains.L4 if m == 4 else gains.L2, force, rate, top + accel / mass, mass)
+        out[ch] = {"measured": measured, "bound": bound, "top_input": top}
+    return out
+
+
+def disturbance_claim(res: dict) -> dict:
+    """Under persistent bounded disturbances the estimation error stays bounded after T_max (ISS, Cor. 4.1)
+    and the quadrotor practically tracks (Sec. 3.2.2).  Criterion: in each disturbed run, every estimate's
+    error after T_max is at most the linear part's bound (``disturbance_bound``) plus the floor the
+    undisturbed run shows at that estimate (the observer's and the differences' discretisation at 1 ms,
+    which no continuous-time bound holds); the run ends, and each tracking error after the disturbance
+    starts stays below PRACTICAL and is no larger over the last 10 s than before (bounded, not growing)."""
+    from .core.params import QuadrotorParams
+    from .systems import tuned_differentiator
+
+    gains, _ = tuned_differentiator()
+    mass = QuadrotorParams().m
+    base = res["disturbance_none"].result.results
+    t_max = float(base["differentiator.T_max"][-1])
+    floor = {ch: v["measured"] for ch, v in disturbance_errors(base, "disturbance_none", gains, t_max, mass).items()}
+    data, failures, texts = {}, [], []
+    for name in ("disturbance_constant", "disturbance_slow"):
+        run = res[name]
+        ts = run.result.results
+        _, t_on = disturbance_sizes(name)
+        errors = disturbance_errors(ts, name, gains, t_max, mass)
+        t = ts.time
+        after, last = t >= t_on, t >= t[-1] - 10.0
+        tracking = {ch: float(np.max(np.abs(_err(ts, ch))[after])) for ch in CH}
+        earlier = {ch: float(np.max(np.abs(_err(ts, ch))[after & ~last])) for ch in CH}
+        final = {ch: float(np.max(np.abs(_err(ts, ch))[last])) for ch in CH}
+        for ch, e in errors.items():
+            e["within"] = [m <= b + f for m, b, f in zip(e["measured"], e["bound"], floor[ch])]
+            if not all(e["within"]):
+                failures.append(f"{name} {ch} orders {[k for k, w in enumerate(e['within']) if not w]}")
+        practical = run.status == "ok" and all(tracking[ch] < PRACTICAL and final[ch] <= earlier[ch] for ch in CH)
+        if not practical:
+            failures.append(f"{name} tracking")
+        data[name] = {"errors": errors, "tracking": tracking, "tracking_last_10s": final, "practical": practical}
+        est = "; ".join(
+            f"{ch} " + ", ".join(f"{m:.2e}/{b:.2e}" for m, b in zip(e["measured"], e["bound"]))
+            for ch, e in errors.items()
+        )
+        texts.append(
+            f"{name.removeprefix('disturbance_')}: estimation error after T_max, measured/bound per order, {est}; "
+            "max tracking error after the disturbance starts " + ", ".join(f"{ch} {tracking[ch]:.2e}" for ch in CH)
+        )
+    data["floor"] = floor
+    return {
+        "claim": "under persistent bounded disturbances the estimation error stays bounded after T_max (ISS, "
+        "Cor. 4.1) and the quadrotor practically tracks the trajectory (Sec. 3.2.2)",
+        "verdict": "supported" if not failures else "contradicted on " + ", ".join(failures),
+        "numbers": " | ".join(texts)
+        + f" (bound: the linear part's L1 gain x sup|d| and x the measured top-row input, plus the undisturbed "
+        f"floor; practical: below {PRACTICAL:g} and not growing over the last 10 s)",
+        "data": data,
+    }
+
+
 def claims(res: dict, sensitivity: dict | None, study: dict | None = None, impulse_window=(15.0, 15.1)) -> list[dict]:
     """Each claim of the paper with its verdict and the numbers behind it."""
     out = [convergence_claim(res), tilt_claim(res)]

@@ -18,6 +18,8 @@ Systems (``system_names()``):
   gains at alpha = 8: Figs. 8-12);
 - ``system_true``: the FL controller fed with the plant's true state (no differentiator);
 - ``system_pid``: the hierarchical PID baseline of Sec. 5.1 as ``controller``.
+- ``system_disturbance``: ``system`` plus the ``disturbance`` block (FtqDisturbance) on the plant's
+  disturbance inputs, its set the slowly varying case (Corollary 4.1, ``claims.disturbance_claim``).
 """
 
 from __future__ import annotations
