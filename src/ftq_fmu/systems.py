@@ -21,7 +21,9 @@ Systems (``system_names()``):
 - ``system_pid_est``: the PID on the differentiator's estimates of position, yaw and their rates
   (attitude and body rates measured), the like-with-like pairing of ``system``;
 - ``system_output_hold``: ``system`` with the plant's measurements also wired to the controller, whose
-  ``hold_mode = "pd"`` holds on them until T_max (Sec. 4.1's output-based controller).
+  ``hold_mode = "pd"`` holds on them until T_max (Sec. 4.1's output-based controller);
+- ``system_disturbance``: ``system`` plus the ``disturbance`` block (FtqDisturbance) on the plant's
+  disturbance inputs, its set the slowly varying case (Corollary 4.1, ``claims.disturbance_claim``).
 """
 
 from __future__ import annotations
