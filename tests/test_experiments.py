@@ -258,7 +258,13 @@ def _jerk_error(noise):
 
 def test_figures_show_the_runs_data(done):
     figs = done["figures"]
-    assert sorted(figs) == ["claim_offset", "claim_output_hold", "claim_tilt", *(f"fig{n:02d}" for n in range(4, 14))]
+    assert sorted(figs) == [
+        "claim_disturbance",
+        "claim_offset",
+        "claim_output_hold",
+        "claim_tilt",
+        *(f"fig{n:02d}" for n in range(4, 14)),
+    ]
     runs = {k: r.result.results for k, r in done["runs"].items()}
     for fig in figs.values():
         assert fig.path.is_file() and fig.path.stat().st_size > 10_000
@@ -354,3 +360,16 @@ def test_the_output_based_hold_is_compared_with_the_open_loop_one(done):
     claim = next(c for c in done["claims"] if c["claim"].startswith("an output-based controller"))
     assert claim["verdict"].startswith("supported") == (e_pd < e_open)
     assert claim["data"]["output_hold_pd"]["error_at_t_max"]["position"] == pytest.approx(e_pd)
+
+
+def test_the_disturbance_claim_follows_its_measurements(done):
+    """Cor. 4.1 made testable: the verdict is 'supported' exactly when every measured estimation error
+    after T_max is within its bound plus the undisturbed floor and the tracking stays practical."""
+    claim = next(c for c in done["claims"] if c["claim"].startswith("under persistent bounded disturbances"))
+    cases = {k: v for k, v in claim["data"].items() if k != "floor"}
+    assert set(cases) == {"disturbance_constant", "disturbance_slow"}
+    ok = all(all(e["within"]) for c in cases.values() for e in c["errors"].values())
+    ok = ok and all(c["practical"] for c in cases.values())
+    assert (claim["verdict"] == "supported") == ok
+    slow = done["runs"]["disturbance_slow"].result.results  # the block's force reaches the plant
+    assert np.max(np.abs(slow["disturbance.Fx"])) > 0.5

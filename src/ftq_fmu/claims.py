@@ -103,7 +103,7 @@ def runs(Run, archive_path) -> list:
     out.append(Run("pid_est", archive_path("system_pid_est"), 40.0))
     for name, (system, _) in PAIRINGS.items():
         out.append(Run(f"{name}_gs", archive_path(system), 40.0, algorithm="gauss-seidel"))
-    return out + output_hold_runs(Run, archive_path)
+    return out + output_hold_runs(Run, archive_path) + disturbance_runs(Run, archive_path)
 
 
 @dataclass
@@ -228,7 +228,26 @@ def figures(res: dict, Figure) -> list:
     g.panel("tilt of the thrust axis", "tilt [deg]", tilt_panel)
     g.panel("position error", "|position error| [m]", err_panel)
     g.log_panels = ("position error",)
-    return [f, g, output_hold_figure(res, Figure)]
+    return [f, g, output_hold_figure(res, Figure), disturbance_figure(res, Figure)]
+
+
+def disturbance_figure(res: dict, Figure):
+    """claim_disturbance: the tracking errors without, with a constant and with a slowly varying disturbance."""
+    f = Figure(
+        "claim_disturbance",
+        "Persistent bounded disturbances (Sec. 3.2.2, Cor. 4.1): tracking errors of the FL loop on the estimates",
+        note="constant: ssp/scenarios/constant_disturbance.toml from 5 s; slowly varying: ssp/system_disturbance.ssp "
+        "(the FtqDisturbance block, ssp/parameters/disturbance_slow.ssv)",
+        log_panels=("position error", "yaw error"),
+    )
+    runs = {name.removeprefix("disturbance_"): res[name].result.results for name in DISTURBANCE_CASES}
+    f.panel(
+        "position error",
+        "|position error| [m]",
+        {k: (ts.time, np.sqrt(sum(_err(ts, c) ** 2 for c in POSITIONS))) for k, ts in runs.items()},
+    )
+    f.panel("yaw error", "|psi - psi_d| [rad]", {k: (ts.time, np.abs(_err(ts, "psi"))) for k, ts in runs.items()})
+    return f
 
 
 def output_hold_figure(res: dict, Figure):
@@ -614,7 +633,7 @@ def disturbance_claim(res: dict) -> dict:
         "claim": "under persistent bounded disturbances the estimation error stays bounded after T_max (ISS, "
         "Cor. 4.1) and the quadrotor practically tracks the trajectory (Sec. 3.2.2)",
         "verdict": "supported" if not failures else "contradicted on " + ", ".join(failures),
-        "numbers": " | ".join(texts)
+        "numbers": ". ".join(texts)
         + f" (bound: the linear part's L1 gain x sup|d| and x the measured top-row input, plus the undisturbed "
         f"floor; practical: below {PRACTICAL:g} and not growing over the last 10 s)",
         "data": data,
@@ -629,7 +648,7 @@ def claims(res: dict, sensitivity: dict | None, study: dict | None = None, impul
     out += [settling_claim(res), tracking_claim(res), noise_claim(res)]
     if "impulse" in res:
         out.append(impulse_claim(res, impulse_window))
-    return [*out, smoothness_claim(res), output_hold_claim(res)]
+    return [*out, smoothness_claim(res), output_hold_claim(res), disturbance_claim(res)]
 
 
 OUTPUT_HOLDS = {"output_hold_open": "open-loop hold", "output_hold_pd": "PD hold"}  # run -> what holds
