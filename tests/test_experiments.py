@@ -330,7 +330,8 @@ NUMBER = r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?"
 
 
 def test_the_readme_claims_table_is_what_the_report_says(done):
-    """The README's claims table is the output of ``python -m ftq_fmu.experiments.table`` for this run:
+    """The claims table of the README and docs/paper.md is what ``ftq-figures --table`` prints for this
+    run's report.json:
     the same claims, the same words, every number within 2 % (conic solvers answer slightly differently
     on another CPU, and the mu-dependent gains come from them)."""
     import re
@@ -339,12 +340,13 @@ def test_the_readme_claims_table_is_what_the_report_says(done):
     from ftq_fmu.systems import REPO
 
     ours = _cells(claims_table(json.loads(done["report_json"].read_text())))
-    readme = _cells(embedded_table((REPO / "README.md").read_text()))
-    assert len(readme) == len(ours)
-    for mine, shown in zip(ours, readme):
-        assert [re.sub(NUMBER, "#", c) for c in mine] == [re.sub(NUMBER, "#", c) for c in shown]
-        for a, b in zip(re.findall(NUMBER, " ".join(mine)), re.findall(NUMBER, " ".join(shown))):
-            assert float(b) == pytest.approx(float(a), rel=2e-2, abs=1e-12), (mine[0], a, b)
+    for page in (REPO / "README.md", REPO / "docs" / "paper.md"):
+        table = _cells(embedded_table(page.read_text()))
+        assert len(table) == len(ours), page.name
+        for mine, shown in zip(ours, table):
+            assert [re.sub(NUMBER, "#", c) for c in mine] == [re.sub(NUMBER, "#", c) for c in shown], page.name
+            for a, b in zip(re.findall(NUMBER, " ".join(mine)), re.findall(NUMBER, " ".join(shown))):
+                assert float(b) == pytest.approx(float(a), rel=2e-2, abs=1e-12), (page.name, mine[0], a, b)
 
 
 def test_the_output_based_hold_is_compared_with_the_open_loop_one(done):

@@ -75,3 +75,21 @@ def test_installed_package_builds_into_a_cache_and_four_first_runs_share_it(tmp_
     assert len(built) == 2, built
     assert sorted(p.name for p in work.iterdir()) == [f"out{i}.csv" for i in range(4)]  # nothing else written
     assert not list(cache.rglob("*.tmp"))
+
+    # the README's quick start from that empty folder, with the installed command for master/run.py
+    # (short runs: the paths and the builds are what is checked here)
+    import re
+    import shlex
+
+    text = (REPO / "README.md").read_text()
+    block = re.search(r"## Quick start\n\n```bash\n(.*?)```", text, flags=re.S).group(1)
+    for line in block.splitlines():
+        args = shlex.split(line, comments=True)
+        if args[:2] == ["python", "master/run.py"]:
+            args = [sys.executable, "-m", "ftq_fmu", *args[2:]]
+            if "--stop" not in args:
+                args += ["--stop", "0.2"]
+        elif args[:2] == ["python", "-m"]:
+            args = [sys.executable, *args[1:]]
+        proc = subprocess.run(args, cwd=work, env=env, capture_output=True, text=True, timeout=900)
+        assert proc.returncode == 0, f"{line}\n{proc.stderr[-2000:]}"

@@ -1,7 +1,11 @@
-"""The README's "Running systems" examples, run as written, from a folder of their own.
+"""The commands the README and docs/ show, run as written, from a folder of their own: the user guide's
+"Running systems", the README's quick start, the engine page's and the paper page's, the sweeps'
+and the tuner's.  ``test_every_command_shown_is_run`` checks that each command shown anywhere is run
+here, by the recipes' test, or by the test ``ELSEWHERE`` names.
 
-The folder links what the examples name (``master/``, ``ssp/``, ``fmus/``, ``system.ssp``) into
-the checkout, so the outputs (``out.csv``, ``out.png``, ``results/``) land there, not in the tree.
+The folder links what the examples name (``master/``, ``ssp/``, ``fmus/``, ``sweeps/``,
+``system.ssp``) into the checkout, so the outputs (``out.csv``, ``out.png``, ``results/``) land
+there, not in the tree.
 """
 
 from __future__ import annotations
@@ -18,18 +22,63 @@ import pytest
 from ftq_fmu.fmu.build import build
 from ftq_fmu.systems import REPO, ensure_system
 
-SECTION = "## Running systems"
+GUIDE, SECTION = REPO / "docs" / "guide.md", "## Running systems"
 
 
-def _section() -> str:
-    text = (REPO / "README.md").read_text()
-    body = text[text.index(SECTION) :]
-    return body[: body.index("\n## ", len(SECTION))]
+def _section(path: Path = GUIDE, section: str = SECTION) -> str:
+    text = path.read_text()
+    body = text[text.index(section) :]
+    end = body.find("\n## ", len(section))
+    return body if end < 0 else body[:end]
+
+
+def _lines(block: str) -> list[str]:
+    return [line.strip() for line in block.splitlines() if line.strip()]
 
 
 def commands() -> list[str]:
-    block = re.search(r"```bash\n(.*?)```", _section(), flags=re.S).group(1)
-    return [line.strip() for line in block.splitlines() if line.strip()]
+    """The user guide's "Running systems" examples, in order."""
+    return _lines(re.search(r"```bash\n(.*?)```", _section(), flags=re.S).group(1))
+
+
+def _bare(cmd: str) -> str:
+    """A command without its comment and extra spaces: how two pages showing it compare."""
+    return " ".join(shlex.split(cmd, comments=True))
+
+
+def shown() -> dict[str, str]:
+    """{bare command: the page showing it} for every line of every bash block of the README and docs/."""
+    out = {}
+    for page in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
+        for block in re.findall(r"```bash\n(.*?)```", page.read_text(), flags=re.S):
+            if "\\\n" in block or "$(" in block:  # a multi-line recipe (docs/fmus.md): test_readme_hosts
+                continue
+            for line in _lines(block):
+                out.setdefault(_bare(line), page.name)
+    return out
+
+
+#: commands shown that a test of their own runs (its name, and why not here), as ``_bare`` gives them
+_ELSEWHERE = {
+    "pip install -e . && python master/run.py system.ssp": "test_install.py: a plain pip install and first runs",
+    'pip install -e ".[test]" && python -m pytest': ".ci/run: CI runs exactly this on a clean clone",
+    "ftq-figures --out results/figures": "test_experiments.py: build_all, what ftq-figures runs, every figure",
+    "ftq-sweep sweeps/alpha_mu.toml --out results/alpha_mu": "test_sweep.py: the specs' cases; tune_gains runs",
+    "ftq-tune --m all --mu 0.02 --alpha 40 --ssv ssp/parameters/differentiator.ssv": (
+        "test_tuner.py: the --ssv outputs (it would rewrite the committed parameter set)"
+    ),
+    "ftq-sweep sweeps/noise_mc.toml --scheduler tcp://HOST:8786": (
+        "test_sweep.py: the Dask executor on a LocalCluster (HOST is the user's scheduler)"
+    ),
+}
+ELSEWHERE = {_bare(cmd): why for cmd, why in _ELSEWHERE.items()}
+
+#: commands run here beyond the guide's block: the README's quick start and the other pages'
+OTHERS = [
+    cmd
+    for cmd in shown()
+    if cmd not in ELSEWHERE and cmd not in {_bare(c) for c in commands()} and not cmd.startswith("fmpy ")
+]
 
 
 @pytest.fixture(scope="module")
@@ -39,6 +88,7 @@ def workdir(tmp_path_factory) -> Path:
     for name in ("master", "ssp"):
         (work / name).symlink_to(REPO / name)
     (work / "fmus").symlink_to(fmus[0].parent)  # where the tests build (FTQ_BUILD_DIR)
+    (work / "sweeps").symlink_to(REPO / "sweeps")
     (work / "system.ssp").symlink_to(ensure_system(REPO / "system.ssp"))
     return work
 
@@ -47,7 +97,7 @@ def _env() -> dict:
     return {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
 
 
-EXAMPLES = 11
+EXAMPLES = 13
 
 
 def test_the_examples_are_there():
@@ -67,6 +117,26 @@ def test_running_systems_example(workdir, index):
         assert (workdir / "out.png").stat().st_size > 10_000 and (workdir / "out.csv").is_file()
     if "--threads 2" in cmd:  # the FMUs it gives interpreters of their own step beside the others
         assert "stepped on 2 threads: " in proc.stdout and "*" in proc.stdout, proc.stdout
+
+
+def test_every_command_shown_is_run():
+    """Each command of the README and docs/ is the guide's, run here, or named in ELSEWHERE; every
+    ELSEWHERE entry is still shown (no stale entries)."""
+    every = shown()
+    assert set(ELSEWHERE) <= set(every), set(ELSEWHERE) - set(every)
+    for name in {why.split(":")[0] for why in ELSEWHERE.values()}:
+        assert (REPO / "tests" / name).exists() or name == ".ci/run" and (REPO / ".ci" / "run").exists(), name
+    assert len(OTHERS) >= 8, OTHERS  # the README's quick start, ENGINE.md's, paper.md's, the sweeps', the tuner's
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cmd", OTHERS)
+def test_other_page_command(workdir, cmd):
+    args = shlex.split(cmd)
+    args[0] = sys.executable if args[0] == "python" else args[0]
+    proc = subprocess.run(args, cwd=workdir, env=_env(), capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, f"{cmd}\n{proc.stderr[-3000:]}"
+    assert "Traceback" not in proc.stderr
 
 
 @pytest.mark.slow

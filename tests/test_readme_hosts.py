@@ -1,4 +1,5 @@
-"""The README's "Using the FMUs in other tools" recipes, run as written from a folder of their own."""
+"""The recipes for using the FMUs in other tools (docs/fmus.md, and the README's short ones), run as
+written from a folder of their own."""
 
 from __future__ import annotations
 
@@ -14,15 +15,21 @@ from ecos_host import ecos_binary
 from ftq_fmu.fmu.build import build, c_compiler
 from ftq_fmu.systems import REPO, ensure_system
 
-SECTION = "## Using the FMUs in other tools"
+PAGE, SECTION = REPO / "docs" / "fmus.md", "## Using the FMUs in other tools"
+README_SECTION = "## The FMUs in other tools"
+
+
+def _fenced(path: Path, section: str) -> list[tuple[str, str]]:
+    """(language, code) of every fenced block in ``section`` of ``path`` (to the next heading of its level)."""
+    text = path.read_text()
+    body = text[text.index(section) :]
+    end = body.find("\n## ", len(section))
+    return re.findall(r"```(bash|python)\n(.*?)```", body if end < 0 else body[:end], flags=re.S)
 
 
 def recipes() -> list[tuple[str, str]]:
-    """(language, code) of every fenced block in the section."""
-    text = (REPO / "README.md").read_text()
-    body = text[text.index(SECTION) :]
-    body = body[: body.index("\n## ", len(SECTION))]
-    return re.findall(r"```(bash|python)\n(.*?)```", body, flags=re.S)
+    """(language, code) of every fenced block of docs/fmus.md's recipes."""
+    return _fenced(PAGE, SECTION)
 
 
 @pytest.fixture(scope="module")
@@ -83,3 +90,12 @@ def test_c_host_recipe(workdir):
     from ftq_fmu.core.plant import VARIABLES
 
     assert len(rows) == 1001 and len(rows[0].split(",")) == 1 + len(VARIABLES.of("output"))  # time + every output
+
+
+def test_the_readme_recipes(workdir):
+    """The README's two short recipes (fmpy, libcosim) run as written."""
+    blocks = _fenced(REPO / "README.md", README_SECTION)
+    assert [lang for lang, _ in blocks] == ["bash", "python"]
+    for lang, code in blocks:
+        proc = run(lang, code, workdir)
+        assert proc.returncode == 0, (code, proc.stderr[-2000:])

@@ -52,8 +52,14 @@ def markdown(table: Table) -> str:
 
 
 def main(argv=None) -> int:
+    from .options import TOOL_EXIT_CODES
+
     found = tables()
-    ap = argparse.ArgumentParser(description="Print the variable tables of the core blocks (names, units, defaults).")
+    ap = argparse.ArgumentParser(
+        prog="python -m ftq_fmu.blocks",
+        epilog=TOOL_EXIT_CODES,
+        description="Print the variable tables of the core blocks (names, units, defaults).",
+    )
     ap.add_argument("blocks", nargs="*", help=f"blocks (default all: {', '.join(found)})")
     a = ap.parse_args(argv)
     unknown = [b for b in a.blocks if b not in found]

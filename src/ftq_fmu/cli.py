@@ -16,8 +16,14 @@ from sspmaster.cli import run_main as _generic_main
 
 
 class ProjectHost(Host):
-    prog = None  # as invoked: ftq-run, run.py (python master/run.py)
     plot_help = "write a PNG: the quadrotor figure, or the recorded outputs"
+
+    @property
+    def prog(self) -> str:
+        """As invoked: ftq-run, python master/run.py, python -m ftq_fmu."""
+        from .options import invoked_as
+
+        return invoked_as("ftq_fmu")
 
     def add_options(self, ap) -> None:
         ap.add_argument("--no-build", action="store_true", help="do not (re)build this project's FMUs and archives")

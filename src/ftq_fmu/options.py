@@ -18,6 +18,21 @@ def add_version(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
 
 
+#: the epilog of the project's small module commands (build, systems, blocks, stability, documentation)
+TOOL_EXIT_CODES = "exit codes: 0 done, 1 an error (its message names the file or value), 2 a bad option"
+
+
+def invoked_as(module: str) -> str:
+    """The command's name as the user typed it: ``python master/run.py``, ``python -m ftq_fmu``, or the
+    console script's name; ``module`` is the package a ``__main__.py`` belongs to."""
+    import sys
+
+    arg0 = Path(sys.argv[0])
+    if arg0.name == "__main__.py":
+        return f"python -m {module}"
+    return f"python {sys.argv[0]}" if arg0.suffix == ".py" else arg0.name
+
+
 def plain(text: str) -> str:
     """A docstring as a command's help shows it: without reStructuredText's ``double backticks``."""
     return text.replace("``", "")

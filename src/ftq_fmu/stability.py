@@ -136,10 +136,18 @@ def main(argv=None) -> int:
     """``python -m ftq_fmu.stability``: the radius map of the sensitivity grid, for both holds."""
     import argparse
 
+    from .options import TOOL_EXIT_CODES
     from .systems import tuned_differentiator
 
-    ap = argparse.ArgumentParser(prog="python -m ftq_fmu.stability", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--hold", choices=["first", "zero", "both"], default="both")
+    ap = argparse.ArgumentParser(
+        epilog=TOOL_EXIT_CODES, prog="python -m ftq_fmu.stability", description=__doc__.split("\n\n")[0]
+    )
+    ap.add_argument(
+        "--hold",
+        choices=["first", "zero", "both"],
+        default="both",
+        help="the sub-steps' input hold: first (the ramp between samples, the FMUs'), zero (flat), both (default)",
+    )
     a = ap.parse_args(argv)
     gains, _ = tuned_differentiator()
     holds = ["zero", "first"] if a.hold == "both" else [a.hold]

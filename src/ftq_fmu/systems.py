@@ -85,6 +85,9 @@ def _ssd_resources(ssd: Path) -> tuple[list[str], list[str]]:
     return list(dict.fromkeys(fmus)), list(dict.fromkeys(ssvs))
 
 
+FMI3_SUFFIX = "-fmi3"  # <name>-fmi3.ssp: the archive of system <name> with the FMI 3.0 builds of its FMUs
+
+
 def archive_path(name: str) -> Path:
     """Where this project builds the archive of system ``name`` (paths.archive_dir)."""
     return archive_dir(name) / f"{name}.ssp"
@@ -100,7 +103,7 @@ def known_system(archive: Path) -> str | None:
     homes = {d.resolve() for d in (archive_dir(name), SSP_DIR, *([CHECKOUT] if CHECKOUT else []))}
     if archive.resolve().parent in homes:
         return name
-    if not archive.exists() and archive.parent == Path("."):
+    if not archive.exists() and archive.parent in (Path("."), Path("ssp")):  # as the README names them
         return name
     return None
 
@@ -198,21 +201,58 @@ def tuned_differentiator(path: Path | None = None):
 
 
 def ensure_system(archive: str | Path) -> Path:
-    """Build ``archive`` if it is one of this project's systems and is missing or stale."""
+    """Build ``archive`` if it is one of this project's systems (or FMUs) and is missing or stale.
+
+    The lookup, as the README names things: a path that exists is used as it is; a bare
+    ``system.ssp`` or ``ssp/<name>.ssp`` that does not exist in the working folder is the project's
+    system of that name, and ``fmus/<Model>.fmu`` (``fmus/fmi3/<Model>.fmu``) the project's FMU, each
+    built where the project builds it, from any folder and after a plain ``pip install``."""
     archive = Path(archive)
+    if archive.suffix.lower() == ".fmu":
+        return _project_fmu(archive)
+    if archive.stem.endswith(FMI3_SUFFIX):  # <name>-fmi3.ssp: the system with the FMI 3.0 FMUs
+        name = known_system(archive.with_name(archive.stem.removesuffix(FMI3_SUFFIX) + ".ssp"))
+        home = archive_path(name).with_name(archive.name) if name else None
+        if name is None or archive.exists() and archive.resolve() != home.resolve():
+            return archive
+        return build_system(name, dest=home, fmi=3)
     name = known_system(archive)
     if name is None:
         return archive
-    where_built = build_dir() is not None or (not archive.exists() and archive.parent == Path("."))
+    where_built = build_dir() is not None or (not archive.exists() and archive.parent in (Path("."), Path("ssp")))
     return build_system(name, dest=None if where_built else archive)
+
+
+def _project_fmu(path: Path) -> Path:
+    """A project FMU where the project builds it, brought up to date; ``fmus/<Model>.fmu`` or
+    ``fmus/fmi3/<Model>.fmu`` that does not exist here: the project's, built; any other FMU as it is."""
+    if path.stem not in SPECS:
+        return path
+    home = default_fmu_dir().resolve()
+    if path.exists():
+        where = path.resolve().parent
+        if where not in (home, home / "fmi3"):
+            return path
+        fmi = 3 if where == home / "fmi3" else 2
+    elif path.parent in (Path("fmus"), Path("fmus/fmi3")):
+        fmi = 3 if path.parent == Path("fmus/fmi3") else 2
+    else:
+        return path
+    return build_fmus([path.stem], fmi=fmi)[0]
 
 
 def main(argv=None) -> int:
     import argparse
 
-    ap = argparse.ArgumentParser(description="Build the .ssp archives of the project's systems (ssp/systems/*.ssd).")
+    from .options import TOOL_EXIT_CODES
+
+    ap = argparse.ArgumentParser(
+        prog="python -m ftq_fmu.systems",
+        epilog=TOOL_EXIT_CODES,
+        description="Build the .ssp archives of the project's systems (ssp/systems/*.ssd).",
+    )
     ap.add_argument("names", nargs="*", help=f"systems (default all: {', '.join(system_names())})")
-    ap.add_argument("--force", action="store_true")
+    ap.add_argument("--force", action="store_true", help="build the archives even where they are current")
     ap.add_argument(
         "--fmi",
         type=int,
@@ -222,7 +262,7 @@ def main(argv=None) -> int:
     )
     a = ap.parse_args(argv)
     for name in a.names or system_names():
-        dest = None if a.fmi == 2 else archive_path(name).with_name(f"{name}-fmi3.ssp")
+        dest = None if a.fmi == 2 else archive_path(name).with_name(f"{name}{FMI3_SUFFIX}.ssp")
         print(build_system(name, dest=dest, force=a.force, fmi=a.fmi))
     return 0
 

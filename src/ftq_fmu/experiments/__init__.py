@@ -113,7 +113,15 @@ def main(argv=None) -> int:
     ap.add_argument("--quiet", action="store_true", help="no progress bar and no list of what was made")
     add_version(ap)
     ap.add_argument("--no-robustness", action="store_true", help="skip the alpha x noise map (36 runs)")
+    ap.add_argument(
+        "--table",
+        type=Path,
+        metavar="REPORT_JSON",
+        help="print the claims table of a report.json written before; run nothing",
+    )
     a = ap.parse_args(argv)
+    if a.table is not None:
+        return print_table(a.table)
 
     try:
         with handled():
@@ -125,6 +133,24 @@ def main(argv=None) -> int:
         print(f"report: {done['report']}, {done['report_json']}")
         for f in done["figures"].values():
             print(f"figure: {f.path}")
+    return 0
+
+
+def print_table(path: Path) -> int:
+    """``ftq-figures --table``: the claims table of the report.json at ``path``, in Markdown."""
+    from .table import claims_table
+
+    try:
+        table = claims_table(json.loads(path.read_text()))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        print(f"error: {path}: not a report.json of ftq-figures ({exc})", file=sys.stderr)
+        return 1
+    try:
+        print(table)
+    except BrokenPipeError:  # | head: the reader has what it wanted; nothing more to flush at exit
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
 
 

@@ -160,7 +160,13 @@ ensure_fmus = build
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description="Build the ftq-fmu FMUs (pythonfmu) and validate them (fmpy).")
+    from ..options import TOOL_EXIT_CODES
+
+    ap = argparse.ArgumentParser(
+        prog="python -m ftq_fmu.fmu.build",
+        epilog=TOOL_EXIT_CODES,
+        description="Build the ftq-fmu FMUs (pythonfmu) and validate them (fmpy).",
+    )
     ap.add_argument("names", nargs="*", help=f"FMUs to build (default all: {', '.join(SPECS)})")
     ap.add_argument("--dest", type=Path, default=None, help="output folder (default: %(default)s)")
     ap.add_argument("--force", action="store_true", help="rebuild even if up to date")

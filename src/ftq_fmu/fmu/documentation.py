@@ -89,21 +89,22 @@ published at t<sub>k</sub> (Jacobi, zero-order hold), so the command the plant a
 in each loop. The systems use a fixed communication step of 1 ms.</p>"""
 
 
+def variable_rows(md) -> list[tuple[str, ...]]:
+    """(name, causality, type, unit, start, description) of every variable of the model description
+    ``md`` (as read by ``fmpy``): what the FMU's page and the FMU reference list."""
+    rows = []
+    for v in md.modelVariables:
+        unit = v.unit or (v.declaredType.unit if v.declaredType is not None else "") or ""
+        start = "" if v.start is None else str(v.start)
+        rows.append((v.name, v.causality, v.type, unit, start, v.description or ""))
+    return rows
+
+
 def index_html(md, runtime: str, licences=()) -> str:
     """The page for the FMU whose model description (as read by ``fmpy``) is ``md``; ``licences``:
     the paths of the licence texts it carries (``licences.py``), linked from the page."""
     name = md.coSimulation.modelIdentifier
-    rows = []
-    for v in md.modelVariables:
-        unit = v.unit or (v.declaredType.unit if v.declaredType is not None else "") or ""
-        rows.append(
-            "<tr>"
-            + "".join(
-                f"<td>{escape(str(x))}</td>"
-                for x in (v.name, v.causality, v.type, unit, "" if v.start is None else v.start, v.description or "")
-            )
-            + "</tr>"
-        )
+    rows = ["<tr>" + "".join(f"<td>{escape(x)}</td>" for x in row) + "</tr>" for row in variable_rows(md)]
     table = "\n".join(rows)
     fmi3 = md.fmiVersion.startswith("3")
     exporter, token = ("pythonfmu3", "instantiation token") if fmi3 else ("pythonfmu", "GUID")
@@ -138,3 +139,53 @@ pre{{background:#f4f4f4;padding:6px}}</style></head>
 </ul>
 </body></html>
 """
+
+
+def reference_markdown(mds) -> str:
+    """docs/fmu-reference.md: for each model description in ``mds`` (the FMI 2.0 FMUs, in order) its
+    description and every variable, start values as the FMU declares them (certified gains included)."""
+    out = [
+        "# FMU reference",
+        "",
+        "Every variable of every FMU, as its model description declares it: causality, type, unit, start",
+        "value (the differentiator's are the tuner's certified gains) and meaning. The FMI 3.0 builds declare",
+        "the same variables, vectors as arrays (`L` instead of `L[1]` ... `L[4]`). Generated from the built FMUs",
+        "by `python -m ftq_fmu.fmu.documentation --out docs/fmu-reference.md`.",
+    ]
+    for md in mds:
+        out += ["", f"## {md.coSimulation.modelIdentifier}", "", md.description or "", ""]
+        out += ["| name | causality | type | unit | start | description |", "|---|---|---|---|---|---|"]
+        out += ["| " + " | ".join(x.replace("|", "\\|") for x in row) + " |" for row in variable_rows(md)]
+    return "\n".join(out) + "\n"
+
+
+def main(argv=None) -> int:
+    """``python -m ftq_fmu.fmu.documentation [--out FILE]``: the FMU reference of the built FMI 2.0 FMUs
+    (built first where missing or stale), printed or written to FILE whole."""
+    import argparse
+
+    from fmpy import read_model_description
+
+    from sspmaster.outputs import OutputFile
+
+    from ..options import TOOL_EXIT_CODES
+    from .build import build
+
+    ap = argparse.ArgumentParser(
+        epilog=TOOL_EXIT_CODES,
+        prog="python -m ftq_fmu.fmu.documentation",
+        description="The FMU reference: every variable of every FMI 2.0 FMU (built first where stale)",
+    )
+    ap.add_argument("--out", type=Path, help="write the reference here (default: print it)")
+    a = ap.parse_args(argv)
+    text = reference_markdown([read_model_description(str(p)) for p in build()])
+    if a.out is None:
+        print(text, end="")
+        return 0
+    with OutputFile(a.out, "FMU reference") as out:
+        out.write_bytes(text.encode())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -5,11 +5,7 @@ Checks the specification against the FMUs first (an unknown or mistyped paramete
 before any case runs), then runs every case not yet in ``DIR/metrics.csv``, appending one row per
 finished case, shows progress, prints a summary table and plots metrics against the swept
 parameters (a heat map for two parameters).  ``DIR`` is keyed by the specification's hash: a folder
-holding another specification's results is refused (``--fresh`` discards them).  Exit codes: 0
-every case ran and succeeded, 1 some cases failed (all rows are stored) or another error, 2 bad
-specification or a stale results folder, 4 the results folder is being written by another sweep
-or cannot be written, 130/143 interrupted by SIGINT/SIGTERM (the workers are stopped, every
-finished case is stored, and the same command continues where it stopped).
+holding another specification's results is refused (``--fresh`` discards them).
 """
 
 from __future__ import annotations
@@ -27,12 +23,17 @@ from .engine import plot, run_sweep, summary
 from .spec import MAX_CASES, load_spec
 from .study import GENERIC, Study
 
+EXIT_CODES = (
+    "exit codes: 0 every case ran and succeeded, 1 some cases failed (all rows are stored) or another "
+    "error, 2 bad specification or a stale results folder, 4 the results folder is being written by "
+    "another sweep or cannot be written, 130/143 interrupted by SIGINT/SIGTERM (the workers are "
+    "stopped, every finished case is stored, and the same command continues where it stopped)"
+)
+
 
 def main(argv=None, study: Study = GENERIC, prog: str = "python -m ftq_fmu.sweep") -> int:
     """The sweep command line, measuring with ``study``."""
-    ap = argparse.ArgumentParser(
-        prog=prog, description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    ap = argparse.ArgumentParser(prog=prog, description=plain(__doc__), epilog=EXIT_CODES)
     ap.add_argument("spec", type=Path, help="sweep specification (TOML or JSON)")
     ap.add_argument("--out", type=folder, default=None, help="results folder (default results/<spec name>)")
     ap.add_argument("--workers", type=workers, default=2, help=f"worker processes, 1 to {MAX_WORKERS} (default 2)")
