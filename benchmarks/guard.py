@@ -66,6 +66,12 @@ def main() -> None:
     ap.add_argument("--baseline", default="ab4d115", help="git revision whose FMUs are the baseline")
     ap.add_argument("--stop", type=float, default=40.0)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument(
+        "--callgrind",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="count instructions with valgrind's callgrind (default: where valgrind is installed)",
+    )
     a = ap.parse_args()
     from ftq_fmu.fmu.build import default_fmu_dir
     from ftq_fmu.systems import build_system
@@ -77,7 +83,7 @@ def main() -> None:
         if proc.returncode != 0:
             raise SystemExit(f"building the baseline's FMUs failed:\n{proc.stderr[-3000:]}")
         theirs_archive = Path(proc.stdout.split()[-1])
-        if shutil.which("valgrind"):
+        if a.callgrind if a.callgrind is not None else shutil.which("valgrind"):
             print("instructions per step, each FMU alone in the C host (callgrind):")
             for fmu in sorted(Path(tmp, "fmus").glob("*.fmu")):
                 mine = default_fmu_dir() / fmu.name

@@ -13,6 +13,7 @@ checkpoints.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import subprocess
 import sys
@@ -60,7 +61,7 @@ def stepping(src: Path, archive: Path, stop: float, sizes: dict | None = None) -
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--baseline", default="3ed95d1", help="git revision of the baseline master")
+    ap.add_argument("--baseline", default="3ed95d1", help="git revision of the baseline master ('' for none)")
     ap.add_argument("--stop", type=float, default=40.0)
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
@@ -68,18 +69,23 @@ def main() -> None:
     from ftq_fmu.systems import build_system
 
     archive = build_system("system")
-    with baseline_tree(a.baseline) as base:
+    with baseline_tree(a.baseline) if a.baseline else contextlib.nullcontext() as base:
         ours, theirs, multi = [], [], []
         for _ in range(a.repeat):  # alternating: the machine is noisy
             ours.append(stepping(ROOT / "src", archive, a.stop))
-            theirs.append(stepping(base / "src", archive, a.stop))
+            if base is not None:
+                theirs.append(stepping(base / "src", archive, a.stop))
             multi.append(stepping(ROOT / "src", archive, a.stop, {"controller": 5e-3}))
     n = round(a.stop / 1e-3)
-    o, t, m = min(ours), min(theirs), min(multi)
-    print(
-        f"1. stepping of system.ssp ({n} steps): this master {o:.2f} s ({o / n * 1e6:.1f} us/step), "
-        f"baseline {a.baseline} {t:.2f} s, ratio {o / t:.3f} (target <= 1.03)"
-    )
+    o, m = min(ours), min(multi)
+    if theirs:
+        t = min(theirs)
+        print(
+            f"1. stepping of system.ssp ({n} steps): this master {o:.2f} s ({o / n * 1e6:.1f} us/step), "
+            f"baseline {a.baseline} {t:.2f} s, ratio {o / t:.3f} (target <= 1.03)"
+        )
+    else:
+        print(f"1. stepping of system.ssp ({n} steps): this master {o:.2f} s ({o / n * 1e6:.1f} us/step), no baseline")
     print(f"2. multi-rate, the controller at 5 ms: {m:.2f} s ({m / o:.2f}x the single-rate stepping)")
 
     from sspmaster.checkpoint import capture

@@ -58,8 +58,13 @@ INPUTS = {
     "FtqController": {"X_hat": lambda t: 0.1 * math.sin(t), "Z_hat": lambda t: 0.05 * math.sin(3 * t)},
     "FtqPid": {"X": lambda t: 0.1 * math.sin(t), "Vx": lambda t: 0.1 * math.cos(t)},
     "FtqReference": {},
+    "FtqDisturbance": {},  # no inputs: its outputs are functions of time (PARAMS makes them move)
 }
-PARAMS = {"FtqPlant": {"noise_amplitude": 1e-3, "noise_seed": 3}, "FtqController": {"hold_until": 0.0}}
+PARAMS = {
+    "FtqPlant": {"noise_amplitude": 1e-3, "noise_seed": 3},
+    "FtqController": {"hold_until": 0.0},
+    "FtqDisturbance": {"amplitude_Fx": 0.5, "frequency_Fx": 2.0, "bias_Mr": 0.1, "t_on": 0.0},
+}
 
 
 def outputs(d: Driven) -> list[str]:

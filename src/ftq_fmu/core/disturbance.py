@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from math import pi, sin
 
+from . import snapshot
 from .plant import DISTURBANCE_NAMES, DISTURBANCE_UNITS
 from .variables import Table, Variable, family
 
@@ -72,6 +73,19 @@ class Disturbance:
     def step(self, t: float, h: float, t_end: float | None = None) -> None:
         """The outputs at the end of the step from t (``t_end``: that instant on the host's grid)."""
         self.value = self.at(t + h if t_end is None else t_end)
+
+    #: what evolves: the outputs last computed (everything else is the configuration)
+    STATE_FIELDS = ("value",)
+
+    def state(self) -> dict:
+        """What evolves, as plain data (``snapshot``): ``STATE_FIELDS``."""
+        return snapshot.capture(self, self.STATE_FIELDS)
+
+    def restore(self, state: dict) -> None:
+        """Continue from ``state()``'s data (of a disturbance with the same parameters); ``ValueError``
+        naming the field if it is not such data (nothing is changed then)."""
+        s = snapshot.checked(state, self.state(), "Disturbance")
+        self.value = s["value"]
 
     def bound(self) -> tuple[float, ...]:
         """sup_t |d_j(t)| <= |b_j| + |a_j| per axis (the c of Corollary 4.1, axis by axis)."""
