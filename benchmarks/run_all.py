@@ -228,7 +228,8 @@ BENCHES = [
         notes='A Dask worker machine needs the package installed (`pip install "ftq-fmu[cluster]"`), '
         "nothing else: the client sends the base model once to every worker as bytes named by their "
         "SHA-256, each worker writes and extracts it once, and the time series of each case come back to "
-        "the client's results folder.",
+        "the client's results folder. The scheduler's overhead is a difference of two sweeps' wall times "
+        "less their cases' own time: on a loaded machine it is within the noise and can come out negative.",
     ),
     Bench(
         "peers.py",
@@ -443,19 +444,22 @@ def ratios(name: str, out: str) -> list[tuple[str, str, str]]:
 _HEX = re.compile(r"\b(?=[0-9a-f]*[a-f])(?=[0-9a-f]*\d)[0-9a-f]{7,40}\b", re.I)
 
 
-def scrub(text: str, baseline: str | None) -> str:
-    """``text`` with the baseline revision (as given and as resolved) and anything like a commit hash
-    shown as ``REV``, and issue numbers left out."""
-    if baseline:
-        names = {baseline}
-        try:
-            full = subprocess.run(["git", "-C", str(ROOT), "rev-parse", baseline], capture_output=True, text=True)
-            if full.returncode == 0:
-                names |= {full.stdout.strip(), full.stdout.strip()[:7]}
-        except OSError:
-            pass
-        for n in sorted(names, key=len, reverse=True):
-            text = re.sub(rf"(?<![\w.-]){re.escape(n)}(?![\w.-])", "REV", text)
+def resolve(rev: str) -> str | None:
+    """The commit ``rev`` names, resolved once: every script of the run measures against the same
+    commit, even if the branch moves while the run goes on."""
+    proc = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
+        capture_output=True,
+        text=True,
+    )
+    return proc.stdout.strip() if proc.returncode == 0 else None
+
+
+def scrub(text: str, names: set[str]) -> str:
+    """``text`` with the baseline revision (as given and as resolved, in ``names``) and anything like
+    a commit hash shown as ``REV``, and issue numbers left out."""
+    for n in sorted(names, key=len, reverse=True):
+        text = re.sub(rf"(?<![\w.-]){re.escape(n)}(?![\w.-])", "REV", text)
     text = _HEX.sub("REV", text)
     return re.sub(r"\bissue \d+", "the issue", text, flags=re.I)
 
@@ -522,6 +526,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--list", "--dry-run", action="store_true", help="print what would run and exit")
     a = ap.parse_args(argv)
 
+    names: set[str] = set()
+    if a.baseline:
+        commit = resolve(a.baseline)
+        if commit is None:
+            ap.error(f"--baseline {a.baseline}: not a revision of this repository")
+        names = {a.baseline, commit, commit[:7]}
+        a.baseline = commit
     planned = plan(BENCHES, a.budget, a.baseline)
     extra = [_callgrind_note()] if a.baseline else []
     if not a.baseline:
@@ -534,14 +545,14 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"skip {b.name:18s} {reason}")
             else:
                 total += est
-                print(f"run  {b.name:18s} ~{est:4.0f} s  {shlex.join(args) or '(defaults)'}")
+                print(scrub(f"run  {b.name:18s} ~{est:4.0f} s  {shlex.join(args) or '(defaults)'}", names))
         print(f"estimated total: ~{total:.0f} s of a {a.budget:.0f} s budget")
         for n in extra:
             print(f"note: {n}")
         return 0
 
     shown = ["python benchmarks/run_all.py", *(argv if argv is not None else sys.argv[1:])]
-    cmd = scrub(" ".join(shown), a.baseline)
+    cmd = scrub(" ".join(shown), names)
     info = machine()
     t0 = time.perf_counter()
     prep = subprocess.run(
@@ -564,13 +575,13 @@ def main(argv: list[str] | None = None) -> int:
             results.append((b, reason, args, est, None))
             print(f"skip {b.name}: {reason}", flush=True)
             continue
-        print(f"run  {b.name} {shlex.join(args)} (~{est:.0f} s) ...", end=" ", flush=True)
+        print(scrub(f"run  {b.name} {shlex.join(args)} (~{est:.0f} s) ...", names), end=" ", flush=True)
         code, out, err, wall = run_one([str(HERE / b.name), *args], left)
         print(f"{wall:.0f} s, exit {code}", flush=True)
         failed |= code != 0
-        results.append((b, "", [b.name, *args], est, (code, scrub(out, a.baseline), scrub(err, a.baseline), wall)))
+        results.append((b, "", [b.name, *args], est, (code, scrub(out, names), scrub(err, names), wall)))
     total = time.perf_counter() - t0
-    page = scrub(render(cmd, info, total, results, a.budget, extra), a.baseline)
+    page = scrub(render(cmd, info, total, results, a.budget, extra), names)
     out = a.out.resolve()
     tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
     tmp.write_text(page)
