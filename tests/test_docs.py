@@ -118,6 +118,19 @@ COMMANDS = [
 ]
 
 
+#: the commands with ``--version``: the project's console scripts, its run command, the engine's, the sweep's
+VERSIONED = {
+    "ftq-run",
+    "ftq-tune",
+    "ftq-sweep",
+    "ftq-figures",
+    "python -m sspmaster",
+    "python -m ftq_fmu",
+    "python master/run.py",
+    "python -m ftq_fmu.sweep",
+}
+
+
 def _options_without_help(text: str) -> list[str]:
     """Option lines of an argparse help with no text after them nor below them."""
     lines = text.splitlines()
@@ -145,6 +158,8 @@ def test_every_help_names_its_command_its_options_and_its_exit_codes(command):
     assert text.startswith(f"usage: {command} "), text.splitlines()[0]
     assert "exit codes" in text and "``" not in text
     assert _options_without_help(text) == [], command
-    if command in ("ftq-run", "ftq-tune", "ftq-sweep", "ftq-figures", "python -m sspmaster"):
-        version = subprocess.run([*args, "--version"], capture_output=True, text=True, timeout=60)
-        assert version.returncode == 0 and version.stdout.startswith(f"{command} "), version.stdout
+    if command in VERSIONED:
+        import ftq_fmu
+
+        version = subprocess.run([*args, "--version"], cwd=REPO, capture_output=True, text=True, timeout=60)
+        assert version.returncode == 0 and version.stdout.strip() == f"{command} {ftq_fmu.__version__}", version

@@ -1259,42 +1259,6 @@ def test_io_helpers_round_trip(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b"]
 
 
-COMMANDS = [
-    ([sys.executable, str(REPO / "master" / "run.py")], "run.py"),
-    ([str(Path(sys.executable).parent / "ftq-run")], "ftq-run"),
-    ([str(Path(sys.executable).parent / "ftq-tune")], "ftq-tune"),
-    ([str(Path(sys.executable).parent / "ftq-sweep")], "ftq-sweep"),
-    ([str(Path(sys.executable).parent / "ftq-figures")], "ftq-figures"),
-    ([sys.executable, "-m", "sspmaster"], "python -m sspmaster"),
-    ([sys.executable, "-m", "ftq_fmu.sweep"], "python -m ftq_fmu.sweep"),
-]
-
-
-@pytest.mark.parametrize("command,name", COMMANDS, ids=[n for _, n in COMMANDS])
-def test_every_command_has_a_version_and_helps_with_every_option(command, name):
-    """``--version`` names the command and the package's version; ``--help``'s usage names the
-    command as it was invoked, every option has a help text, the exit codes are there, and no
-    reStructuredText markup (double backticks) shows."""
-    import ftq_fmu
-
-    version = subprocess.run([*command, "--version"], capture_output=True, text=True, timeout=120)
-    assert version.returncode == 0 and version.stdout.strip() == f"{name} {ftq_fmu.__version__}", version
-    env = {**os.environ, "COLUMNS": "200"}
-    shown = subprocess.run([*command, "--help"], capture_output=True, text=True, timeout=120, env=env)
-    assert shown.returncode == 0, shown.stderr
-    text = shown.stdout
-    assert text.startswith(f"usage: {name} ") and "exit codes" in text.lower() and "``" not in text
-    helps: dict[str, str] = {}  # each option's help text: after its flags, or on the lines below
-    flag = None
-    for line in text.split("\noptions:\n", 1)[1].split("\n\n", 1)[0].splitlines():
-        if line.startswith("  -"):
-            flag, _, rest = line.strip().partition("  ")
-            helps[flag] = rest.strip()
-        elif flag is not None:
-            helps[flag] += " " + line.strip()
-    assert len(helps) >= 3 and [f for f, h in helps.items() if not h.strip()] == []
-
-
 def test_a_sweep_into_a_pipe_shows_no_progress_bar(archive, tmp_path):
     """Progress bars are for terminals: a sweep whose stderr is a pipe writes none into it."""
     spec = tmp_path / "one.toml"
