@@ -118,17 +118,9 @@ COMMANDS = [
 ]
 
 
-#: the commands with ``--version``: the project's console scripts, its run command, the engine's, the sweep's
-VERSIONED = {
-    "ftq-run",
-    "ftq-tune",
-    "ftq-sweep",
-    "ftq-figures",
-    "python -m sspmaster",
-    "python -m ftq_fmu",
-    "python master/run.py",
-    "python -m ftq_fmu.sweep",
-}
+#: the commands with ``--version`` (the first eight: the project's console scripts, its run command, the
+#: engine's and the sweep's)
+VERSIONED = set(COMMANDS[:8])
 
 
 def _options_without_help(text: str) -> list[str]:
