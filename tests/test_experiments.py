@@ -345,8 +345,10 @@ def test_the_readme_claims_table_is_what_the_report_says(done):
         assert len(table) == len(ours), page.name
         for mine, shown in zip(ours, table):
             assert [re.sub(NUMBER, "#", c) for c in mine] == [re.sub(NUMBER, "#", c) for c in shown], page.name
-            for a, b in zip(re.findall(NUMBER, " ".join(mine)), re.findall(NUMBER, " ".join(shown))):
-                assert float(b) == pytest.approx(float(a), rel=2e-2, abs=1e-12), (page.name, mine[0], a, b)
+            pairs = zip(re.findall(NUMBER + "%?", " ".join(mine)), re.findall(NUMBER + "%?", " ".join(shown)))
+            for a, b in pairs:  # a percentage is a difference of near-equal figures: within half a point
+                tol = {"abs": 0.5} if a.endswith("%") else {"rel": 2e-2, "abs": 1e-12}
+                assert float(b.rstrip("%")) == pytest.approx(float(a.rstrip("%")), **tol), (page.name, mine[0], a, b)
 
 
 def test_the_output_based_hold_is_compared_with_the_open_loop_one(done):

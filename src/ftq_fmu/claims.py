@@ -124,12 +124,11 @@ class Effort:
 
 def effort(ts) -> Effort:
     """The ``Effort`` of a run from its recorded plant attitude and controller outputs."""
-    th, ph = ts["plant.theta"], ts["plant.phi"]
     du1 = ts["controller.u1"] - ts["controller.u1"][-1]
     moments = [ts[f"controller.u{i}"] for i in (2, 3, 4)]
     power = du1**2 + sum(u**2 for u in moments)
     return Effort(
-        float(np.degrees(np.max(np.arccos(np.clip(np.cos(th) * np.cos(ph), -1.0, 1.0))))),
+        float(np.max(tilt_deg(ts))),
         float(np.max(np.abs(du1))),
         float(max(np.max(np.abs(u)) for u in moments)),
         float(np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(ts.time))),
@@ -174,8 +173,7 @@ def tilt_metrics(run) -> TiltMetrics:
     ts = run.result.results
     t = ts.time
     th, ph = ts["plant.theta"], ts["plant.phi"]
-    tilt = np.degrees(np.arccos(np.clip(np.cos(th) * np.cos(ph), -1.0, 1.0)))
-    e = np.sqrt(sum((ts[f"plant.{c}"] - ts[f"reference.{c}_d"]) ** 2 for c in POSITIONS))
+    tilt, e = tilt_deg(ts), position_error(ts)
     sel = t >= MOVE_START
     return TiltMetrics(
         float(np.max(tilt)),
@@ -213,18 +211,14 @@ def figures(res: dict, Figure) -> list:
     tilt_panel, err_panel = {}, {}
     for name in [n for n in res if n.startswith("tilt")]:
         ts = res[name].result.results
-        th, ph = ts["plant.theta"], ts["plant.phi"]
         label = (
             name.removeprefix("tilt")
             .replace("_fl_true", " m FL true")
             .replace("_fl", " m FL")
             .replace("_pid", " m PID")
         )
-        tilt_panel[label] = (ts.time, np.degrees(np.arccos(np.clip(np.cos(th) * np.cos(ph), -1, 1))))
-        err_panel[label] = (
-            ts.time,
-            np.sqrt(sum((ts[f"plant.{c}"] - ts[f"reference.{c}_d"]) ** 2 for c in POSITIONS)),
-        )
+        tilt_panel[label] = (ts.time, tilt_deg(ts))
+        err_panel[label] = (ts.time, position_error(ts))
     g.panel("tilt of the thrust axis", "tilt [deg]", tilt_panel)
     g.panel("position error", "|position error| [m]", err_panel)
     g.log_panels = ("position error",)
@@ -244,7 +238,7 @@ def disturbance_figure(res: dict, Figure):
     f.panel(
         "position error",
         "|position error| [m]",
-        {k: (ts.time, np.sqrt(sum(_err(ts, c) ** 2 for c in POSITIONS))) for k, ts in runs.items()},
+        {k: (ts.time, position_error(ts)) for k, ts in runs.items()},
     )
     f.panel("yaw error", "|psi - psi_d| [rad]", {k: (ts.time, np.abs(_err(ts, "psi"))) for k, ts in runs.items()})
     return f
@@ -263,13 +257,10 @@ def output_hold_figure(res: dict, Figure):
     f.panel(
         "position error",
         "|position error| [m]",
-        {k: (ts.time, np.sqrt(sum(_err(ts, c) ** 2 for c in POSITIONS))) for k, ts in runs.items()},
+        {k: (ts.time, position_error(ts)) for k, ts in runs.items()},
     )
     f.panel("yaw error", "|psi - psi_d| [rad]", {k: (ts.time, np.abs(_err(ts, "psi"))) for k, ts in runs.items()})
-    tilt = {
-        k: (ts.time, np.degrees(np.arccos(np.cos(ts["plant.theta"]) * np.cos(ts["plant.phi"]))))
-        for k, ts in runs.items()
-    }
+    tilt = {k: (ts.time, tilt_deg(ts)) for k, ts in runs.items()}
     f.panel("tilt of the thrust axis", "tilt [deg]", tilt)
     f.panel("thrust", "u1 [N]", {k: (ts.time, ts["controller.u1"]) for k, ts in runs.items()})
     return f
@@ -277,6 +268,16 @@ def output_hold_figure(res: dict, Figure):
 
 def _err(ts, ch):
     return ts[f"plant.{ch}"] - ts[f"reference.{ch}_d"]
+
+
+def tilt_deg(ts):
+    """The tilt of the thrust axis from the vertical over time [deg]: acos(cos theta cos phi)."""
+    return np.degrees(np.arccos(np.clip(np.cos(ts["plant.theta"]) * np.cos(ts["plant.phi"]), -1.0, 1.0)))
+
+
+def position_error(ts):
+    """The norm of the X, Y, Z tracking error over time [m]."""
+    return np.sqrt(sum(_err(ts, c) ** 2 for c in POSITIONS))
 
 
 def _split_verdict(better: list[str], worse: list[str]) -> str:

@@ -103,9 +103,14 @@ def known_system(archive: Path) -> str | None:
     homes = {d.resolve() for d in (archive_dir(name), SSP_DIR, *([CHECKOUT] if CHECKOUT else []))}
     if archive.resolve().parent in homes:
         return name
-    if not archive.exists() and archive.parent in (Path("."), Path("ssp")):  # as the README names them
+    if _named_as_the_readme_does(archive):
         return name
     return None
+
+
+def _named_as_the_readme_does(archive: Path) -> bool:
+    """A bare ``<name>.ssp`` or ``ssp/<name>.ssp`` that does not exist here: the project's system."""
+    return not archive.exists() and archive.parent in (Path("."), Path("ssp"))
 
 
 def _archive_hash(ssd: Path, fmus: list[str], ssvs: list[str], fmu_dir: Path) -> str:
@@ -219,7 +224,7 @@ def ensure_system(archive: str | Path) -> Path:
     name = known_system(archive)
     if name is None:
         return archive
-    where_built = build_dir() is not None or (not archive.exists() and archive.parent in (Path("."), Path("ssp")))
+    where_built = build_dir() is not None or _named_as_the_readme_does(archive)
     return build_system(name, dest=None if where_built else archive)
 
 

@@ -108,7 +108,7 @@ class Recorder(Observer):
             self.sink = CsvSink(into.path, self.columns, types, values >= self.BACKGROUND_VALUES, into)
 
     def observe(self, view, t: float, force: bool = False) -> None:
-        if force or step_index(t, view.start_time, view.base_step) % self.decimation == 0:
+        if force or self.decimation == 1 or step_index(t, view.start_time, view.base_step) % self.decimation == 0:
             self.last_time = t
             row = self.rows[self.count]
             row[0] = t

@@ -153,13 +153,10 @@ def alpha40_evidence(res: dict) -> dict:
     }
 
 
-def _ms(h) -> str:
-    return "none" if h is None else f"{h * 1e3:g} ms"
-
-
 def sampling_lines(study: dict) -> list[str]:
     """report.md's section on the sampling study: where each scheme stays stable, and the FMUs."""
     from .sampling import HOLD_NAMES, HOLDS, SCHEMES
+    from .sampling import step_text as _ms
 
     rows = [
         f"| {method} | {n} | {HOLD_NAMES[hold]} | {_ms(study['stable_up_to'][(hold, method, n)])} |"

@@ -56,6 +56,11 @@ def radii() -> dict:
     return out
 
 
+def step_text(h: float | None) -> str:
+    """A step of the study as the report writes it: ``20 ms``, or ``none`` (no step of the study)."""
+    return "none" if h is None else f"{h * 1e3:g} ms"
+
+
 def decay_rate(rho: float, h: float) -> float:
     """ln(rho) / h [1/s]: the rate at which small perturbations of the sampled loop decay (< 0) or grow."""
     return math.log(rho) / h if rho > 0 and math.isfinite(rho) else math.inf
