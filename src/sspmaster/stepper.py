@@ -66,6 +66,7 @@ class _Unit(ctypes.Structure):
         ("op", ctypes.c_int),
         ("status", ctypes.c_int),
         ("ns", ctypes.c_int64),
+        ("spent", ctypes.c_int64),
     ]
 
 
@@ -290,9 +291,8 @@ class NativeStepper:
         #: lanes that can run at once: one per lock (the host's, if any FMU is on it, is one)
         self.lanes = max(1, min(lanes, len(groups) + (0 in self.locks)))
         self.parallel = self.lanes > 1
-        self._steps = 0
-        self._spent = [0] * self.n  # ns per unit in this placement window
-        self._total = [0] * self.n  # ns per unit since timing began (``step_costs``)
+        self._steps = 0  # timed steps (each unit's ``spent`` adds up its time in them, in C)
+        self._window = [0] * self.n  # each unit's ``spent`` where this placement window began
         self._logs = [sim.log for sim in simulators]
         self._seen = [len(log) for log in self._logs]
         self._logged = -1
@@ -346,19 +346,16 @@ class NativeStepper:
         plan.t, plan.h = t, h
         flags = self._run(self._plan_ref)
         if plan.timed:
-            self._account()
+            self._steps += 1
+            if self.parallel and self._steps % BALANCE_STEPS == 0:
+                self._balance()
         return flags & 2, (self._failure(t, h) if flags & 1 else None)
 
-    def _account(self) -> None:
-        """Add up each unit's time; on lanes, every ``BALANCE_STEPS`` steps, place them by that window's costs."""
-        self._steps += 1
-        spent, total = self._spent, self._total
-        for i, unit in enumerate(self.units):
-            spent[i] += unit.ns
-            total[i] += unit.ns
-        if self.parallel and self._steps % BALANCE_STEPS == 0:
-            self._place(dict(enumerate(spent)))
-            self._spent = [0] * self.n
+    def _balance(self) -> None:
+        """Place the units again by the costs of the window of steps that ends here."""
+        spent = [unit.spent for unit in self.units]
+        self._place({i: s - w for i, (s, w) in enumerate(zip(spent, self._window))})
+        self._window = spent
 
     def time_units(self) -> None:
         """Time every unit's calls from the next step on (on lanes they always are)."""
@@ -366,7 +363,7 @@ class NativeStepper:
 
     def step_costs(self) -> dict[str, float]:
         """{component: seconds per step in its FMU's calls} over the timed steps so far."""
-        return {sim.name: ns * 1e-9 / max(1, self._steps) for sim, ns in zip(self.sims, self._total)}
+        return {sim.name: unit.spent * 1e-9 / max(1, self._steps) for sim, unit in zip(self.sims, self.units)}
 
     def _failure(self, t: float, h: float) -> Terminated | None:
         """The Python path's outcome of the statuses the units recorded."""

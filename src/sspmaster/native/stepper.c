@@ -61,7 +61,8 @@ typedef struct {
     int phase; /* 0 ok; 1 a set failed; 2 doStep returned > fmi2Warning; 3 a get failed */
     int op;    /* the failing set or get */
     int status;
-    int64_t ns; /* time spent in this unit's calls (when timed) */
+    int64_t ns;    /* time spent in this unit's calls in the last step (when timed) */
+    int64_t spent; /* and in all timed steps so far */
 } sm_unit;
 
 typedef struct sm_team sm_team;
@@ -121,8 +122,10 @@ static int run_unit(sm_unit *u, double t, double h, int timed)
     }
     if (u->enter)
         u->leave(token);
-    if (timed)
+    if (timed) {
         u->ns = now_ns() - start;
+        u->spent += u->ns;
+    }
     return stop;
 }
 
