@@ -41,13 +41,13 @@ import pytest
 from c_host import BARE_ENV, compile_guard_host, real_outputs, unzip
 from fmpy import read_model_description
 
-from ftq_fmu.fmu.build import build, c_compiler
+from ftq_fmu.fmu.build import SPECS, build, c_compiler
 
 pytestmark = pytest.mark.skipif(c_compiler() is None, reason="no C compiler (cc) for the hosts and the loader")
 
 ERROR = 3  # fmi2Error, fmi3Error
 TIMEOUT = 30  # s: every case runs in well under a second
-NAMES = ("FtqPlant", "FtqDifferentiator", "FtqController", "FtqPid", "FtqReference")
+NAMES = tuple(SPECS)  # every FMU the project builds
 
 # -- the FMUs and the hosts ---------------------------------------------------------------------
 
