@@ -61,3 +61,16 @@ def types_fmu(tmp_path_factory):
 @pytest.fixture(scope="session")
 def stopper_fmu(tmp_path_factory):
     return build_test_fmu("ftq_stopper_slave.py", tmp_path_factory.mktemp("stopper_fmu"))
+
+
+@pytest.fixture(scope="session")
+def portable_fmus3():
+    """The portable FMI 3.0 FMUs (``build(portable=True, fmi=3)``, for older glibc), {name: path}, built
+    into their own folder beside the everyday ones; skips while ``build`` has no ``portable``."""
+    import inspect
+
+    from ftq_fmu.fmu.build import build, default_fmu_dir
+
+    if "portable" not in inspect.signature(build).parameters:
+        pytest.skip("portable build not merged")
+    return {p.stem: p for p in build(portable=True, fmi=3, dest=default_fmu_dir() / "fmi3-portable")}
