@@ -3,11 +3,12 @@
 - ``old_root(suite)``: a Debian root of ``suite`` (``bullseye``: Debian 11, glibc 2.31; ``bookworm``:
   Debian 12, glibc 2.36) that holds the C runtime a C host and the FMUs' binaries link (libc6,
   libgcc-s1, libstdc++6 and what they depend on) and no Python.  Made once per user in the cache
-  (``<cache>/roots/<suite>``), under a lock, in a private folder renamed into place when complete.
-  Two ways: ``debootstrap --variant=minbase`` where debootstrap is installed and we are root, else
-  from the archive with the standard library alone: the signed ``InRelease`` (checked with gpgv and
-  Debian's keyring where they exist), its ``Packages.xz`` (checked against the SHA256 it states) and
-  each ``.deb`` (checked against the index), unpacked in Python (ar, then tar).
+  (``<cache>/roots/<suite>-<way>``), under a lock, in a private folder renamed into place when complete.
+  Two ways (``$FTQ_ROOT_WAY``): ``archive``, the default, with the standard library alone: the
+  signed ``InRelease`` (checked with gpgv and Debian's keyring where they exist), its
+  ``Packages.xz`` (checked against the SHA256 it states) and each ``.deb`` (checked against the
+  index), unpacked in Python (ar, then tar), about 4 s; or ``debootstrap --variant=minbase``, a
+  whole minimal Debian (a shell, coreutils, dpkg), about 2 min, where debootstrap is installed.
 - ``in_root(root, cmd, binds)``: ``cmd`` chrooted into a private view of the root, in a mount
   namespace (``unshare -m``; ``unshare -rm`` maps the user to root where we are not): a tmpfs with
   the root's folders bound read-only, /proc and /dev, and each path of ``binds`` (the hosts, the FMU
@@ -177,39 +178,58 @@ def roots_dir() -> Path:
     return cache_dir().parent / "roots"
 
 
-def default_way() -> str:
-    """``debootstrap`` where it is installed and we are root, else ``archive``."""
-    return "debootstrap" if shutil.which("debootstrap") and os.geteuid() == 0 else "archive"
+WAYS = ("archive", "debootstrap")
 
 
-def make_root(suite: str, dest: Path, way: str | None = None) -> None:
+def root_way() -> str:
+    """How the roots are made: ``$FTQ_ROOT_WAY``, ``archive`` (the default: the standard library and
+    the archive alone, seconds) or ``debootstrap`` (a minbase Debian, minutes; needs debootstrap and root)."""
+    way = os.environ.get("FTQ_ROOT_WAY") or "archive"
+    assert way in WAYS, f"FTQ_ROOT_WAY={way!r}: one of {WAYS}"
+    if way == "debootstrap" and not (shutil.which("debootstrap") or tool("debootstrap")):
+        pytest.skip("FTQ_ROOT_WAY=debootstrap and debootstrap is not installed")
+    if way == "debootstrap" and os.geteuid() != 0:
+        pytest.skip("FTQ_ROOT_WAY=debootstrap needs root")
+    return way
+
+
+def make_root(suite: str, dest: Path, way: str = "archive") -> None:
     """``dest`` (a new folder) made a root of ``suite`` the given way, with its view folder and stamp."""
-    way = way or default_way()
     maker = {"debootstrap": make_root_with_debootstrap, "archive": make_root_from_archive}[way]
     packages = maker(suite, dest)
     (dest / VIEW).mkdir(exist_ok=True)
     (dest / STAMP).write_text(f"suite {suite}\nway {way}\n{packages}")
 
 
+def remove_unmounted(folder: Path) -> None:
+    """Remove ``folder``, a root being made, unless something is mounted below it (a failed debootstrap
+    may leave /proc or /dev there: left alone, never walked into)."""
+    with open("/proc/self/mounts") as f:
+        points = [line.split()[1] for line in f]
+    if not any(p == str(folder) or p.startswith(f"{folder}/") for p in points):
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 def old_root(suite: str = "bullseye") -> Path:
-    """The user's cached root of ``suite``, made if missing (see the module docstring); skips where
-    this machine cannot run a command in it."""
+    """The user's cached root of ``suite`` (``<roots>/<suite>-<way>``), made if missing (see the module
+    docstring); skips where this machine cannot run a command in it."""
     reason = why_no_root()
     if reason:
         pytest.skip(reason)
     from sspmaster.cache import build_lock
 
+    way = root_way()
     base = roots_dir()
-    root = base / suite
-    with build_lock(base, f".{suite}.lock"):
+    root = base / f"{suite}-{way}"
+    with build_lock(base, f".{root.name}.lock"):
         if not (root / STAMP).is_file():
-            tmp = Path(tempfile.mkdtemp(prefix=f".{suite}-", dir=base))
+            tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}-", dir=base))
             try:
-                make_root(suite, tmp)
-                shutil.rmtree(root, ignore_errors=True)
+                make_root(suite, tmp, way)
+                remove_unmounted(root)
                 os.rename(tmp, root)
             finally:
-                shutil.rmtree(tmp, ignore_errors=True)
+                remove_unmounted(tmp)
     return root
 
 
