@@ -224,6 +224,7 @@ def old_root(suite: str = "bullseye") -> Path:
     with build_lock(base, f".{root.name}.lock"):
         if not (root / STAMP).is_file():
             tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}-", dir=base))
+            print(f"making a Debian {suite} root ({way}) in {root}", file=sys.stderr)
             try:
                 make_root(suite, tmp, way)
                 remove_unmounted(root)

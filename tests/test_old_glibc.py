@@ -15,12 +15,16 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
+import subprocess
+import sys
 from pathlib import Path
+from subprocess import PIPE
 
 import pytest
-from c_host import host_args, unzip
+from c_host import HERE, host_args, unzip
 from fmpy import read_model_description
 from old_root import (
     SUITES,
@@ -69,13 +73,18 @@ def everyday(tmp_path_factory) -> dict[int, dict]:
     }
 
 
+@pytest.fixture(scope="module")
+def portable(portable_fmus3, tmp_path_factory) -> dict:
+    """The portable FMI 3.0 FMUs unzipped: {name: (folder, md)}."""
+    return unzip_all(portable_fmus3, tmp_path_factory.mktemp("portable3"))
+
+
 @pytest.fixture(params=["portable-in-bullseye", "everyday-in-bookworm"])
-def case(request, roots, everyday, tmp_path_factory):
+def case(request, roots, everyday):
     """(root, {name: (folder, md)}): the portable FMI 3.0 FMUs in bullseye, today's in bookworm."""
     if request.param == "everyday-in-bookworm":
         return roots["bookworm"], everyday[3]
-    portable = request.getfixturevalue("portable_fmus3")
-    return roots["bullseye"], unzip_all(portable, tmp_path_factory.mktemp("portable3"))
+    return roots["bullseye"], request.getfixturevalue("portable")
 
 
 @pytest.mark.parametrize("suite", sorted(SUITES))
@@ -89,6 +98,19 @@ def test_the_root_is_the_debian_it_says_with_no_python(roots, suite):
     assert pythons_in(root) == []
     proc = in_root(root, ["/usr/bin/python3", "-c", "pass"], [])
     assert proc.returncode == 127 and "No such file" in proc.stderr, proc.stderr
+
+
+def test_two_processes_asking_for_a_missing_root_make_it_once(roots, tmp_path):
+    """In an empty cache, two processes at once: one makes the root while the other waits for its lock,
+    both get the same root, and nothing of the making is left beside it."""
+    code = f"import sys; sys.path.insert(0, {str(HERE)!r}); import old_root; print(old_root.old_root('bookworm'))"
+    env = {**os.environ, "FTQ_CACHE_DIR": str(tmp_path)}
+    procs = [subprocess.Popen([sys.executable, "-c", code], env=env, stdout=PIPE, stderr=PIPE, text=True) for _ in "ab"]
+    outs = [proc.communicate(timeout=600) for proc in procs]
+    assert [proc.returncode for proc in procs] == [0, 0], [err[-2000:] for _, err in outs]
+    assert sum("making a Debian bookworm root" in err for _, err in outs) == 1
+    assert {out.strip() for out, _ in outs} == {str(tmp_path / "roots" / "bookworm-archive")}
+    assert sorted(p.name for p in (tmp_path / "roots").iterdir()) == [".bookworm-archive.lock", "bookworm-archive"]
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
