@@ -26,6 +26,7 @@ import io
 import lzma
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -270,27 +271,28 @@ def why_no_root() -> str | None:
 
 def view_script(root: Path, binds: list[Path]) -> str:
     """The shell lines that make the private view of ``root`` with ``binds`` and chroot into it."""
+    q = lambda path: shlex.quote(str(path))
     view = root / VIEW
     tops = {Path(p).resolve().parts[1] for p in binds}
     clash = tops & SYSTEM
     assert not clash, f"bound paths may not go through the root's system folders {sorted(clash)}"
-    lines = ["set -e", f"mount -t tmpfs tmpfs '{view}'"]
+    lines = ["set -e", f"mount -t tmpfs tmpfs {q(view)}"]
     for entry in sorted(os.scandir(root), key=lambda e: e.name):
         target = view / entry.name
         if entry.name in (VIEW, "proc", "dev") or entry.name in tops:
             continue
         if entry.is_symlink():
-            lines.append(f"ln -s '{os.readlink(entry.path)}' '{target}'")
+            lines.append(f"ln -s {q(os.readlink(entry.path))} {q(target)}")
         elif entry.is_dir():
-            lines += [f"mkdir '{target}'", f"mount --bind '{entry.path}' '{target}'"]
-            lines.append(f"mount -o remount,bind,ro '{target}'")
+            lines += [f"mkdir {q(target)}", f"mount --bind {q(entry.path)} {q(target)}"]
+            lines.append(f"mount -o remount,bind,ro {q(target)}")
     for name in ("proc", "dev"):
-        lines += [f"mkdir '{view / name}'", f"mount --rbind '/{name}' '{view / name}'"]
-    for path in map(Path, binds):
-        inside = view / str(path.resolve()).lstrip("/")
-        make = f"mkdir -p '{inside}'" if path.is_dir() else f"mkdir -p '{inside.parent}' && touch '{inside}'"
-        lines += [make, f"mount --bind '{path.resolve()}' '{inside}'"]
-    lines.append(f"exec '{tool('chroot')}' '{view}' \"$@\"")
+        lines += [f"mkdir {q(view / name)}", f"mount --rbind /{name} {q(view / name)}"]
+    for path in (Path(p).resolve() for p in binds):
+        inside = view / str(path).lstrip("/")
+        make = f"mkdir -p {q(inside)}" if path.is_dir() else f"mkdir -p {q(inside.parent)} && touch {q(inside)}"
+        lines += [make, f"mount --bind {q(path)} {q(inside)}"]
+    lines.append(f'exec {q(tool("chroot"))} {q(view)} "$@"')
     return "\n".join(lines)
 
 

@@ -138,6 +138,12 @@ def test_todays_fmus_fail_cleanly_in_bullseye_and_state_a_newer_glibc(roots, hos
         assert proc.stdout == ""
 
 
+def test_todays_fmi2_fmus_and_a_second_plant_in_one_process_give_their_bits_in_bookworm(roots, hosts, everyday):
+    """Today's FMI 2.0 FMUs, all of them and a second plant instance, in one C host process in a
+    Debian 12 root with no Python: the rows the same host gives here."""
+    check_in_one_process(roots["bookworm"], hosts[2], everyday[2], [*sorted(SPECS), "FtqPlant"])
+
+
 @pytest.mark.parametrize("name", sorted(SPECS))
 def test_each_fmi3_fmu_gives_its_bits_in_the_root(case, hosts, name):
     root, unzipped = case
