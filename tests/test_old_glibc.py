@@ -146,11 +146,15 @@ def test_todays_fmi2_fmus_and_a_second_plant_in_one_process_give_their_bits_in_b
 
 @pytest.mark.parametrize("name", sorted(SPECS))
 def test_each_fmi3_fmu_gives_its_bits_in_the_root(case, hosts, name):
+    """1 s of the FMU (its start values) in the FMI 3.0 host in the root: the rows the same host gives
+    here, bit for bit; the carried interpreter runs on the root's libc and libm."""
     root, unzipped = case
     check_one_fmu(root, hosts[3], *unzipped[name])
 
 
 def test_four_fmi3_fmus_in_one_process_give_their_bits_in_the_root(case, hosts):
+    """The controller, differentiator, plant and reference stepped together in one host process in the
+    root, on one carried interpreter: the rows of the same process here."""
     root, unzipped = case
     check_in_one_process(root, hosts[3], unzipped, ONE_PROCESS)
 
