@@ -141,6 +141,47 @@ def test_the_fmus_carry_linux_binaries_only_and_say_so(fmus):
         assert "Linux x86_64" in description and "no binary for another platform" in description, label
 
 
+#: the newest symbol versions pythonfmu's binary may ask for (pyproject.toml pins pythonfmu 0.6.6, the
+#: newest release built on Ubuntu 20.04 with GCC 9.4; 0.6.7 and newer ask for GLIBC_2.32, GLIBCXX_3.4.30)
+PYTHONFMU_BINARY_FLOOR = {"GLIBC": (2, 14), "GLIBCXX": (3, 4, 22)}
+
+
+def _needed_versions(readelf_v: str) -> dict[str, tuple[int, ...]]:
+    """{library prefix: newest version} of the ``Version needs`` section of ``readelf -V`` output."""
+    needs = readelf_v.split("Version needs section", 1)
+    newest: dict[str, tuple[int, ...]] = {}
+    for lib, version in re.findall(r"Name: (GLIBCXX|GLIBC|CXXABI)_([0-9.]+)", needs[1] if len(needs) > 1 else ""):
+        v = tuple(int(x) for x in version.split("."))
+        newest[lib] = max(newest.get(lib, v), v)
+    return newest
+
+
+def test_pythonfmus_binary_needs_at_most_glibc_2_14_and_glibcxx_3_4_22(fmus, tmp_path):
+    """Read by binutils (``readelf -V``), not by the project's floor function (toolchain.platform_floor)."""
+    readelf = shutil.which("readelf")
+    if readelf is None:
+        pytest.skip("readelf (binutils) reads the version needs")
+    for label, fmu in fmus.items():
+        if not label.startswith("2/"):
+            continue
+        with zipfile.ZipFile(fmu) as zf:
+            binary = tmp_path / f"{fmu.stem}.pythonfmu.so"
+            binary.write_bytes(zf.read(f"binaries/linux64/{fmu.stem}.pythonfmu.so"))
+        out = subprocess.run([readelf, "-V", str(binary)], capture_output=True, text=True, check=True).stdout
+        needed = _needed_versions(out)
+        assert needed.keys() >= {"GLIBC", "GLIBCXX"}, (label, out)
+        for lib, floor in PYTHONFMU_BINARY_FLOOR.items():
+            assert needed[lib] <= floor, (label, lib, needed[lib])
+
+
+def test_no_fmu_carries_a_source_folder(fmus):
+    """pythonfmu 0.6.6's builder writes its C++ sources under ``sources/``: the FMUs ship none."""
+    for label, fmu in fmus.items():
+        with zipfile.ZipFile(fmu) as zf:
+            assert not [n for n in zf.namelist() if n.startswith("sources/")], label
+            assert b"<SourceFiles" not in zf.read("modelDescription.xml"), label
+
+
 def test_every_fmu_carries_the_licences_of_what_it_redistributes(fmus):
     project = (REPO / "LICENSE").read_text()
     for label, fmu in fmus.items():

@@ -14,7 +14,8 @@
 - **Documentation**: ``documentation/index.html`` (``documentation.py``) and the licence texts of what
   the FMU redistributes under ``documentation/licenses/`` (``licences.py``).
 - **DefaultExperiment**: 0-40 s at 1 ms (``DEFAULT_EXPERIMENT``).
-- **Linux binaries only**; zip entries 0644/0755 with a fixed date (``zip_entry``).
+- **Linux binaries only**, no ``sources/`` (``_without_sources``); zip entries 0644/0755 with a fixed
+  date (``zip_entry``).
 - **The FMI 2.0 slave script** as a guard pythonfmu's binary can run again at every instantiation
   without making anything (``SLAVE_GUARD``, ``_instantiated_once``).
 """
@@ -192,6 +193,7 @@ def finished_bytes(
     entries.update(carried or {})
     if not is_fmi3(root):
         _instantiated_once(entries)
+        _without_sources(root, entries)
     # only the Linux binaries: pythonfmu's Windows one was never run by this project and needs an
     # installed Python there (the FMU's description and page say: Linux x86_64)
     entries = {f: d for f, d in entries.items() if not f.startswith("binaries/") or f.startswith(f"{platform}/")}
@@ -258,6 +260,16 @@ def _instantiated_once(entries: dict[str, bytes]) -> None:
         entries[name.replace(f"/{module}.", f"/{impl}.", 1)] = entries.pop(name)
     guard = SLAVE_GUARD.replace("{impl}", impl).replace("{cls}", cls)
     entries[f"resources/{module}.py"] = guard.encode()
+
+
+def _without_sources(root, entries: dict[str, bytes]) -> None:
+    """No ``sources/``: pythonfmu up to 0.6.6 (the pinned release) writes its own C++ sources there
+    and names them in ``<SourceFiles>``; the FMU runs pythonfmu's binary and ships no copy of its
+    source (the FMU's ``documentation/licenses`` carry pythonfmu's licence)."""
+    for name in [n for n in entries if n.startswith("sources/")]:
+        del entries[name]
+    for node in root.find("CoSimulation").findall("SourceFiles"):
+        node.getparent().remove(node)
 
 
 #: every FMU's DefaultExperiment: the paper's scenario (Sec. 5) lasts 40 s, and 1 ms is the step the

@@ -17,6 +17,9 @@ FMI 2.0 specifics here:
 - ``modelDescription.xml`` carries units, ``<UnitDefinitions>``, and ``<InitialUnknowns>``
   (pythonfmu writes neither);
 - ``_runtime`` (imported first) checks the Python running it (3.10 or newer); the slave logs which one;
+- pythonfmu 0.6.6 (pinned, for its binary's low platform floor): its ``__init__`` hides the class's
+  ``author``, ``license`` and ``description`` (``_DESCRIBED``), and its binary reads a ``debug`` field
+  of every log message, which a host's newer pythonfmu does not make (``log``);
 - **FMU state** (``canGetAndSetFMUstate``, ``canSerializeFMUstate``): ``fmi2GetFMUstate`` saves the
   whole slave (``Block._get_fmu_state``), not only its registered variables (pythonfmu's default).
 """
@@ -53,8 +56,15 @@ class BlockSlave(Block, Fmi2Slave):
         if cls.variables is not None:
             cls.description = cls.variables.description
 
+    #: what the model description takes from the class; pythonfmu up to 0.6.6 (the pinned release) sets each
+    #: to None on the instance, which hides the class's value (0.6.7 and newer read the class's first)
+    _DESCRIBED = ("description", "author", "license", "version", "copyright")
+
     def __init__(self, **kwargs) -> None:
         Fmi2Slave.__init__(self, **kwargs)
+        for attr in self._DESCRIBED:
+            if getattr(type(self), attr, None) is not None:
+                vars(self).pop(attr, None)  # the class's value shows through again
         self._units: dict[str, str] = {}
         self._real_vrs: set[int] = set()
         self._get_plan = self._set_plan = (None, [])  # the last value references asked for (get_real)
@@ -64,6 +74,13 @@ class BlockSlave(Block, Fmi2Slave):
         if described:
             self.log(f"{self.instance_name}: {described}", category="logAll")
         self._freeze_config()
+
+    def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category: str | None = None, debug: bool = False):
+        """pythonfmu's ``log``, and every message has a ``debug`` field: the FMU's binary (pythonfmu 0.6.6)
+        reads it, and a host that imported pythonfmu 0.6.7 or newer before the FMU gives the slave that
+        package, whose messages have none (the binary would crash on the first message)."""
+        Fmi2Slave.log(self, msg, status, category)
+        self.log_queue[-1].debug = debug
 
     # -- declaration -------------------------------------------------------------------------
     _KINDS = {

@@ -105,13 +105,18 @@ def package(spec: FmuSpec, dest: Path, stamp: str, runtime: dict, fmi: int = 2) 
         (stage / RUNTIME_FILE).write_text(json.dumps(runtime, indent=1) + "\n")
         out = FmuBuilder.build_FMU(
             script,
-            dest=dest if fmi == 3 else dest / spec.filename,  # pythonfmu3 takes the folder
+            # the folder: every builder names the FMU <model identifier>.fmu there (pythonfmu takes a
+            # file name only from 0.6.7 on; the pinned 0.6.6 does not)
+            dest=dest,
             project_files=[pkg, stage / HASH_FILE, stage / RUNTIME_FILE],
             needsExecutionTool="true",
             canHandleVariableCommunicationStepSize="true",
             **options,  # FMU state: the whole slave (block.Block._get_fmu_state), not only its variables
         )
-    return Path(out)
+    out = Path(out)
+    if out.name != spec.filename:
+        raise FmuBuildError(f"{spec.script}: the builder wrote {out.name}, not {spec.filename}")
+    return out
 
 
 _LAZY_CTYPES = """class _LazyCtypes:  # ftq-fmu: ctypes on first use (UInt64 values), not at import
