@@ -175,7 +175,8 @@ def test_pythonfmus_binary_needs_at_most_glibc_2_14_and_glibcxx_3_4_22(fmus, tmp
 
 
 def test_no_fmu_carries_a_source_folder(fmus):
-    """pythonfmu 0.6.6's builder writes its C++ sources under ``sources/``: the FMUs ship none."""
+    """pythonfmu 0.6.6's and pythonfmu3's builders write their C++ sources under ``sources/``: the FMUs
+    ship none (model_description._without_sources)."""
     for label, fmu in fmus.items():
         with zipfile.ZipFile(fmu) as zf:
             assert not [n for n in zf.namelist() if n.startswith("sources/")], label

@@ -319,7 +319,7 @@ def test_fmus_carry_documentation_and_runtime_requirements(fmus):
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="needs valgrind")
 def test_master_defuses_pythonfmus_exit_time_use_after_free(types_fmu, tmp_path):
-    """pythonfmu 0.7.0 frees its interpreter state twice at exit (static destructor, then an ELF
+    """pythonfmu (0.6.6, 0.7.0) frees its interpreter state twice at exit (static destructor, then an ELF
     destructor): valgrind sees the invalid access in finalizePythonInterpreter, and the heap can be
     found corrupted ("corrupted double-linked list", seen once in CI).  The master preloads the fix
     before it loads a pythonfmu FMU that is not ours."""

@@ -5,7 +5,7 @@ wrong and what the master does about it; ``quirks_for(md)`` gives a ``Quirks`` f
 for an exporter with no known quirk).  The simulator (``simulator.py``) asks it before it loads a
 binary and before it frees an instance; nothing else in the master knows an exporter.
 
-pythonfmu 0.7.0 (``generationTool`` "PythonFMU ..."):
+pythonfmu 0.6.6 and 0.7.0 (``generationTool`` "PythonFMU ..."):
 
 1. **Exit-time use-after-free**: its binary frees its interpreter state twice at process exit (a
    C++ static destructor, then an ELF destructor); glibc may abort the host at exit ("corrupted

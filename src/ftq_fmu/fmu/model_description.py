@@ -193,7 +193,7 @@ def finished_bytes(
     entries.update(carried or {})
     if not is_fmi3(root):
         _instantiated_once(entries)
-        _without_sources(root, entries)
+    _without_sources(root, entries)
     # only the Linux binaries: pythonfmu's Windows one was never run by this project and needs an
     # installed Python there (the FMU's description and page say: Linux x86_64)
     entries = {f: d for f, d in entries.items() if not f.startswith("binaries/") or f.startswith(f"{platform}/")}
@@ -263,9 +263,9 @@ def _instantiated_once(entries: dict[str, bytes]) -> None:
 
 
 def _without_sources(root, entries: dict[str, bytes]) -> None:
-    """No ``sources/``: pythonfmu up to 0.6.6 (the pinned release) writes its own C++ sources there
-    and names them in ``<SourceFiles>``; the FMU runs pythonfmu's binary and ships no copy of its
-    source (the FMU's ``documentation/licenses`` carry pythonfmu's licence)."""
+    """No ``sources/``: pythonfmu up to 0.6.6 (the pinned release) and pythonfmu3 write their own C++
+    sources there (pythonfmu also names them in ``<SourceFiles>``); the FMU runs the exporter's binary
+    and ships no copy of its source (the FMU's ``documentation/licenses`` carry the exporter's licence)."""
     for name in [n for n in entries if n.startswith("sources/")]:
         del entries[name]
     for node in root.find("CoSimulation").findall("SourceFiles"):

@@ -1,5 +1,5 @@
 /*
- * pythonfmu_exitfix.c: a work-around for a use-after-free at process exit in pythonfmu 0.7.0's binary
+ * pythonfmu_exitfix.c: a work-around for a use-after-free at process exit in pythonfmu's binary (0.6.6, 0.7.0)
  * (quirks.py, loaded with RTLD_GLOBAL before the first such FMU's binary).
  *
  * The pythonfmu binary keeps its interpreter state in a global std::shared_ptr<pythonfmu::PyState>

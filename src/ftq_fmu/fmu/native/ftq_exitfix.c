@@ -1,5 +1,5 @@
 /*
- * ftq_exitfix.c: a work-around for a use-after-free at process exit in pythonfmu 0.7.0's binary.
+ * ftq_exitfix.c: a work-around for a use-after-free at process exit in pythonfmu's binary (0.6.6, 0.7.0).
  *
  * The pythonfmu binary keeps its interpreter state in a global std::shared_ptr<pythonfmu::PyState>
  * and resets it from an ELF destructor (__attribute__((destructor)), run by _dl_fini).  At exit the
