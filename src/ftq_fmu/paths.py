@@ -6,7 +6,8 @@
 - **Installed package** (``pip install .``): the SSP sources are package data
   (``ftq_fmu/_data/ssp``, copied there by ``setup.py`` at build time); FMUs and archives are built
   into a per-user cache, ``$FTQ_CACHE_DIR`` or ``$XDG_CACHE_HOME/ftq-fmu`` (``~/.cache/ftq-fmu``),
-  in a folder per package version and Python, so two environments never share a build.
+  in a folder per package version and Python, so two environments never share a build (the
+  portable build's CPython, one for all, is in ``portable/`` of that cache: ``fmu.portable``).
 
 ``$FTQ_BUILD_DIR`` moves every build product (FMUs to ``fmus/``, archives to ``ssp/`` below it) out
 of the checkout: the tests set it, so that they leave a user's checkout as they found it.
@@ -29,13 +30,20 @@ CHECKOUT: Path | None = _ROOT if (_ROOT / "pyproject.toml").is_file() and (_ROOT
 SSP_DIR = CHECKOUT / "ssp" if CHECKOUT else PACKAGE / "_data" / "ssp"
 
 
+def cache_root() -> Path:
+    """The per-user cache, ``$FTQ_CACHE_DIR`` or ``$XDG_CACHE_HOME/ftq-fmu``: what all versions and
+    environments share (the portable build's CPython, ``fmu.portable``), and their folders."""
+    return Path(
+        os.environ.get("FTQ_CACHE_DIR")
+        or os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache"), "ftq-fmu")
+    )
+
+
 def cache_dir() -> Path:
     """The per-user build cache of this package version and Python (installed mode)."""
     from . import __version__
 
-    base = os.environ.get("FTQ_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache"), "ftq-fmu"
-    )
+    base = cache_root()
     env = hashlib.sha256(sys.prefix.encode()).hexdigest()[:8]  # one build per environment
     tag = f"{__version__}-py{sys.version_info[0]}{sys.version_info[1]}-{env}"
     return Path(base) / tag

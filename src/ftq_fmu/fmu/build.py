@@ -8,7 +8,13 @@ documentation) and refuses any that ``fmpy.validate_fmu`` finds a problem in.  F
 private folder and moved into place one by one, atomically, under a lock: concurrent first runs
 build once.
 
-Command line: ``python -m ftq_fmu.fmu.build [--dest DIR] [--force] [--light] [--fmi 3] [NAME ...]``.
+Where the FMUs go: ``<fmus>/`` (FMI 2.0) and ``<fmus>/fmi3/`` (FMI 3.0), ``<fmus>`` as
+``paths.fmu_dir`` says; the portable build (``portable=True``, ``--portable``: binaries for glibc
+2.17, a carried CPython built for it, see ``portable``) goes to ``<fmus>/portable/`` and
+``<fmus>/portable/fmi3/``, and its source hash names the portable recipe, so the two kinds never
+pass for one another.
+
+Command line: ``python -m ftq_fmu.fmu.build [--dest DIR] [--force] [--light | --portable] [--fmi 3] [NAME ...]``.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ HERE = Path(__file__).resolve().parent
 
 def _sources(spec: FmuSpec, fmi: int = 2) -> list[Path]:
     here = [HERE / name for name in ("build.py", "vendoring.py", "toolchain.py", "model_description.py")]
-    fixed = [SLAVES / spec.script, *here, HERE / "documentation.py", HERE / "interpreter.py"]
+    fixed = [SLAVES / spec.script, *here, HERE / "documentation.py", HERE / "interpreter.py", HERE / "portable.py"]
     return [*fixed, *vendored_files(fmi).values(), *sorted(NATIVE.glob("*.[ch]"))]
 
 
@@ -48,12 +54,17 @@ def _exporter(fmi: int) -> str:
     return f"pythonfmu {pythonfmu.__version__}"
 
 
-def source_hash(spec: FmuSpec, light: bool = False, fmi: int = 2) -> str:
+def source_hash(spec: FmuSpec, light: bool = False, fmi: int = 2, portable: bool = False) -> str:
     """What a built FMU depends on: its sources, its start values, the exporter (pythonfmu or
-    pythonfmu3), the building Python and whether it carries that Python (``light``: it does not)."""
+    pythonfmu3), the building Python and whether it carries that Python (``light``: it does not),
+    or (``portable``) the portable build's recipe (``portable.recipe``: its CPython, glibc and zig)."""
+    from . import portable as _portable
+
     h = hashlib.sha256()
     runtime = json.dumps(python_runtime(), sort_keys=True)
     h.update(f"{_exporter(fmi)}\n{spec}\n{runtime}\nlight={light}\nfmi={fmi}\n".encode())
+    if portable:
+        h.update(f"portable={_portable.recipe()}\n".encode())
     for p in [*_sources(spec, fmi), *filter(None, [paper_set(spec.name)])]:
         h.update(p.name.encode())
         h.update(p.read_bytes() if p.is_file() else b"missing")
@@ -84,6 +95,12 @@ def carries_interpreter(light: bool = False) -> bool:
 FMI_VERSIONS = (2, 3)
 
 
+def default_dest(fmi: int = 2, portable: bool = False) -> Path:
+    """Where ``build`` puts FMUs: ``<fmus>/``, ``<fmus>/fmi3/``, ``<fmus>/portable/``, ``<fmus>/portable/fmi3/``."""
+    root = default_fmu_dir() / "portable" if portable else default_fmu_dir()
+    return root / "fmi3" if fmi == 3 else root
+
+
 def build(
     names=None,
     dest: Path | None = None,
@@ -91,24 +108,29 @@ def build(
     quiet: bool = False,
     light: bool | None = None,
     fmi: int = 2,
+    portable: bool = False,
 ) -> list[Path]:
     """Build (in a child process) the named FMUs, or all, that are missing or stale; finish and validate them.
 
     ``light``: True builds FMUs that use an installed Python, False self-contained ones (they carry
     their interpreter, where this machine can make them), None (the default, as every run asks)
     keeps current FMUs of either kind and builds missing or stale ones self-contained.  ``fmi=3``
-    builds the FMI 3.0 FMUs (pythonfmu3, ``native/ftq_loader3.c``) into ``<fmus>/fmi3/``."""
+    builds the FMI 3.0 FMUs (pythonfmu3, ``native/ftq_loader3.c``) into ``<fmus>/fmi3/``.
+    ``portable``: self-contained FMUs for glibc 2.17 (``portable``) into ``<fmus>/portable/``."""
     if fmi not in FMI_VERSIONS:
         raise FmuBuildError(f"FMI version {fmi!r}: this project builds FMI {' and '.join(map(str, FMI_VERSIONS))}")
-    can_carry = carries_interpreter()
+    if portable and (light or c_compiler() is None):
+        raise FmuBuildError("a portable FMU carries its interpreter: it cannot be light, and needs a C compiler")
+    light = False if portable else light
+    can_carry = portable or carries_interpreter()
     kinds = ({True, False} if can_carry else {True}) if light is None else {bool(light) or not can_carry}
     light = bool(light) or not can_carry
-    dest = Path(dest or (default_fmu_dir() / "fmi3" if fmi == 3 else default_fmu_dir()))
+    dest = Path(dest or default_dest(fmi, portable))
     names = list(names or SPECS)
     unknown = [n for n in names if n not in SPECS]
     if unknown:
         raise FmuBuildError(f"unknown FMU name(s) {unknown}; known: {sorted(SPECS)}")
-    current = {n: {source_hash(SPECS[n], k, fmi) for k in kinds} for n in names}
+    current = {n: {source_hash(SPECS[n], k, fmi, portable) for k in kinds} for n in names}
 
     def stale() -> list[str]:
         return [n for n in names if force or built_hash(dest / SPECS[n].filename) not in current[n]]
@@ -119,7 +141,7 @@ def build(
             with build_lock(dest):  # concurrent first runs: one builds, the others then find the FMUs current
                 todo = stale()
                 if todo:
-                    _build_into(dest, todo, quiet, light, fmi)
+                    _build_into(dest, todo, quiet, light, fmi, portable)
         except OSError as exc:
             raise FmuBuildError(
                 f"the FMUs must be built, and their folder {dest} cannot be written ({exc.strerror or exc}); "
@@ -128,26 +150,31 @@ def build(
     return [dest / SPECS[n].filename for n in names]
 
 
-def _build_into(dest: Path, stale: list[str], quiet: bool, light: bool, fmi: int = 2) -> None:
+def _build_into(dest: Path, stale: list[str], quiet: bool, light: bool, fmi: int = 2, portable: bool = False) -> None:
     """Build, finish and validate in a private folder, then move each FMU into ``dest`` atomically."""
+    from . import portable as _portable
+
     if not quiet:
-        kind = "light" if light else "self-contained"
+        kind = "portable (glibc 2.17)" if portable else "light" if light else "self-contained"
         print(f"building {kind} FMI {fmi}.0 FMUs {', '.join(stale)} into {dest}", file=sys.stderr)
     if c_compiler() is None:
         print(
             "warning: no C compiler (cc): the FMUs get no native loader and load only in Python hosts", file=sys.stderr
         )
+    python = _portable.carried_python(quiet) if portable else None
     with tempfile.TemporaryDirectory(prefix=".ftq_build_", dir=dest) as tmp:
         tmp = Path(tmp)
         cmd = [sys.executable, "-m", "ftq_fmu.fmu.build", "--child", "--dest", str(tmp), *stale]
-        cmd += (["--light"] if light else []) + ["--fmi", str(fmi)]
+        cmd += (["--light"] if light else []) + (["--portable"] if portable else []) + ["--fmi", str(fmi)]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
             raise FmuBuildError(f"building {stale} failed:\n{proc.stdout}\n{proc.stderr}")
         for n in stale:
             path = tmp / SPECS[n].filename
-            native = compile_native(n, tmp, carried=not light, fmi=fmi) if c_compiler() else None
-            carried = None if light else carried_files(path, SPECS[n], fmi)
+            native = None
+            if c_compiler():
+                native = compile_native(n, tmp, carried=not light, fmi=fmi, python=python, portable=portable)
+            carried = None if light else carried_files(path, SPECS[n], fmi, python)
             label = f"{paper_sets()[n] or 'defaults'} -> {SPECS[n].filename}"
             finish(path, paper_values(n), native, label, carried)
             problems = validate(path)
@@ -183,14 +210,21 @@ def main(argv=None) -> int:
         default=2,
         help="FMI version: 2 (default; fmus/) or 3 (pythonfmu3; fmus/fmi3/)",
     )
+    ap.add_argument(
+        "--portable",
+        action="store_true",
+        help="self-contained FMUs for Linux with glibc >= 2.17 (fmus/portable/, fmus/portable/fmi3/): binaries "
+        "compiled with zig and a CPython built for that glibc once (a few minutes; cached); needs the "
+        "[portable] extra (ziglang)",
+    )
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
         for n in a.names:
-            package(SPECS[n], a.dest, source_hash(SPECS[n], a.light, a.fmi), python_runtime(), a.fmi)
+            package(SPECS[n], a.dest, source_hash(SPECS[n], a.light, a.fmi, a.portable), python_runtime(), a.fmi)
         return 0
     try:
-        for path in build(a.names, a.dest, a.force, light=a.light, fmi=a.fmi):
+        for path in build(a.names, a.dest, a.force, light=a.light, fmi=a.fmi, portable=a.portable):
             print(path)
     except FmuBuildError as exc:
         print(f"error: {exc}", file=sys.stderr)

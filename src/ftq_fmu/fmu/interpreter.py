@@ -25,10 +25,8 @@ bundled version (checked-hash ``.pyc`` in ``__pycache__``), so a start compiles 
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
-import py_compile
 import re
 import shutil
 import subprocess
@@ -38,6 +36,7 @@ import tempfile
 from pathlib import Path
 
 from . import elf
+from .portable import CarriedPython
 
 HOME = "resources/python"  # inside the FMU
 VERSION = f"{sys.version_info.major}.{sys.version_info.minor}"
@@ -47,7 +46,8 @@ ALWAYS = ("encodings", "encodings.aliases", "encodings.utf_8", "encodings.ascii"
 #: shared libraries every Linux system has: an extension module that needs another is left out
 _SYSTEM_LIBRARY = re.compile(r"^(linux-vdso|libc|libm|libpthread|libdl|librt|ld-linux[-\w]*)\.so")
 
-#: run by ``imported_modules`` as ``python -I -S -c PROBE resources module``: the slave's whole life
+#: run by ``imported_modules`` as ``python -I -S -c PROBE resources module left_out fmi always``: the
+#: slave's whole life
 PROBE = r"""
 import inspect, json, sys
 resources, module, left_out = sys.argv[1], sys.argv[2], set(json.loads(sys.argv[3]))
@@ -93,6 +93,8 @@ s.do_step(0.0, 1e-3)
 s._set_fmu_state(s._fmu_state_from_bytes(s._fmu_state_to_bytes(state)))
 s.do_step(0.0, 1e-3)
 s.terminate()
+for name in json.loads(sys.argv[5]):  # what the interpreter itself may need (ALWAYS)
+    __import__(name)
 out = {}
 for name, mod in sorted(sys.modules.items()):
     spec = getattr(mod, "__spec__", None)  # a frozen module (os, codecs...) has its source's __file__ too
@@ -126,13 +128,14 @@ def headers() -> Path:
 
 
 def imported_modules(
-    resources: Path, module: str, left_out: frozenset = frozenset(), fmi: int = 2
+    resources: Path, module: str, left_out: frozenset = frozenset(), fmi: int = 2, python: Path | None = None
 ) -> dict[str, str | None]:
     """{module name: origin} of everything the slave ``module`` (pythonfmu, or pythonfmu3 for
-    ``fmi=3``) imports in its life (see the module doc), where the modules ``left_out`` cannot be
-    imported (as in the bundle)."""
+    ``fmi=3``) imports in its life (see the module doc) in ``python`` (default: this one), where the
+    modules ``left_out`` cannot be imported (as in the bundle); ``ALWAYS`` too."""
+    args = [str(resources), module, json.dumps(sorted(left_out)), str(fmi), json.dumps(ALWAYS)]
     proc = subprocess.run(
-        [sys.executable, "-I", "-S", "-c", PROBE, str(resources), module, json.dumps(sorted(left_out)), str(fmi)],
+        [str(python or sys.executable), "-I", "-S", "-c", PROBE, *args],
         capture_output=True,
         text=True,
         env={"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "LANG": "C.UTF-8"},
@@ -163,61 +166,91 @@ def _stripped(lib: Path, dest: Path) -> None:
     os.chmod(dest, 0o755)
 
 
-def bundle(resources: Path, module: str, fmi: int = 2) -> dict[str, bytes]:
-    """The files of the FMU's interpreter, {path inside the FMU: bytes}; precompiles ``resources`` in place.
-
-    ``resources`` is the FMU's extracted resources folder and ``module`` its slave's module name.
-    """
-    lib = libpython()
-    if lib is None:
-        raise BundleError(
-            f"this Python ({sys.executable}) has no shared library (libpython{VERSION}.so): it cannot be "
-            "carried by an FMU; build with --light, or with a Python configured --enable-shared"
-        )
-    stdlib = stdlib_dir().resolve()
+def _modules(resources: Path, module: str, fmi: int, python: CarriedPython) -> tuple[dict[str, Path], frozenset]:
+    """({module: file} of the carried standard library the slave imports, the extension modules left out)."""
+    stdlib = python.stdlib.resolve()
     left_out: frozenset = frozenset()
     while True:  # leaving an extension module out may make the slave import others instead (uuid: random)
-        modules = imported_modules(resources, module, left_out, fmi)
-        for name in ALWAYS:
-            spec = importlib.util.find_spec(name)
-            modules.setdefault(name, spec.origin if spec else None)
+        modules = imported_modules(resources, module, left_out, fmi, python.executable)
         files = {name: Path(origin).resolve() for name, origin in modules.items() if origin and os.path.isabs(origin)}
         files = {name: path for name, path in files.items() if path.is_relative_to(stdlib)}  # not the FMU's own
         more = {n for n, p in files.items() if p.suffix == ".so" and not _needs_only_system_libraries(p)}
         if more <= left_out:
-            break
+            return files, left_out
         left_out |= more
+
+
+def bundle(resources: Path, module: str, fmi: int = 2, python: CarriedPython | None = None) -> dict[str, bytes]:
+    """The files of the FMU's interpreter, {path inside the FMU: bytes}; precompiles ``resources`` in place.
+
+    ``resources`` is the FMU's extracted resources folder and ``module`` its slave's module name;
+    ``python`` the CPython to carry (default: the building one; the portable build's: ``portable``),
+    whose library, standard library and ``python`` (the probe, the byte compiler) are used.
+    """
+    python = python or CarriedPython.building()
+    lib = python.libpython
+    if lib is None:
+        raise BundleError(
+            f"this Python ({python.executable}) has no shared library (libpython{python.version}.so): it cannot be "
+            "carried by an FMU; build with --light, or with a Python configured --enable-shared"
+        )
+    stdlib = python.stdlib.resolve()
+    files, left_out = _modules(resources, module, fmi, python)
     out: dict[str, bytes] = {}
-    prefix = f"{HOME}/lib/python{VERSION}"
+    prefix = f"{HOME}/lib/python{python.version}"
     with tempfile.TemporaryDirectory(prefix="ftq_bundle_") as tmp:
         tmp = Path(tmp)
+        jobs = []
         for name, path in sorted(files.items()):
             rel = path.relative_to(stdlib)
             if path.suffix == ".py":
-                pyc = tmp / f"{len(out)}.pyc"
-                py_compile.compile(str(path), cfile=str(pyc), dfile=f"<stdlib>/{rel}", doraise=True)
-                out[f"{prefix}/{rel.with_suffix('.pyc')}"] = pyc.read_bytes()
+                pyc = tmp / f"{len(jobs)}.pyc"
+                jobs.append((str(path), str(pyc), f"<stdlib>/{rel}", False))
+                out[f"{prefix}/{rel.with_suffix('.pyc')}"] = pyc
             elif path.suffix == ".so" and name not in left_out:
                 so = tmp / path.name
                 _stripped(path, so)
                 # from lib/python3.X/lib-dynload/ (``rel``'s folders): the carried lib/
                 up = "/".join([".."] * len(rel.parts))
                 out[f"{prefix}/{rel}"] = elf.relocate(so.read_bytes(), f"$ORIGIN/{up}", str(path))
+        byte_compile(python.executable, jobs)
+        out = {k: v.read_bytes() if isinstance(v, Path) else v for k, v in out.items()}
         stripped = tmp / lib.name
         _stripped(lib, stripped)
         out[f"{HOME}/lib/{lib.name}"] = elf.relocate(stripped.read_bytes(), "$ORIGIN", str(lib))
-    precompile(resources)
+    precompile(resources, python.executable)
     return out
 
 
-def precompile(resources: Path) -> None:
-    """Byte-compile the FMU's own Python files for this version (checked hash: an edit is seen)."""
-    for py in sorted(resources.rglob("*.py")):
-        cache = importlib.util.cache_from_source(str(py))
-        py_compile.compile(
-            str(py),
-            cfile=cache,
-            dfile=str(py.relative_to(resources)),
-            doraise=True,
-            invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH,
-        )
+#: run by ``byte_compile`` as ``python -I -S -c COMPILE`` with [[source, cfile, dfile, checked hash]] on
+#: stdin; no cfile: the source's ``__pycache__`` file of that python
+COMPILE = r"""
+import json, py_compile, sys
+for source, cfile, dfile, checked in json.load(sys.stdin):
+    mode = py_compile.PycInvalidationMode.CHECKED_HASH if checked else None  # None: py_compile's default
+    py_compile.compile(source, cfile=cfile, dfile=dfile, doraise=True, invalidation_mode=mode)
+"""
+
+
+def byte_compile(python: Path, jobs: list[tuple[str, str | None, str, bool]]) -> None:
+    """Byte-compile (source, cfile, dfile, checked hash) with ``python``: the carried version's byte code."""
+    env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "LANG": "C.UTF-8"}
+    if os.environ.get("SOURCE_DATE_EPOCH"):  # py_compile's default mode then: checked hash
+        env["SOURCE_DATE_EPOCH"] = os.environ["SOURCE_DATE_EPOCH"]
+    proc = subprocess.run(
+        [str(python), "-I", "-S", "-c", COMPILE],
+        input=json.dumps(jobs),
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    if proc.returncode != 0:
+        raise BundleError(f"byte-compiling with {python} failed:\n{proc.stderr.strip()}")
+
+
+def precompile(resources: Path, python: Path | None = None) -> None:
+    """Byte-compile the FMU's own Python files for the carried version (``python``, default this one;
+    checked hash: an edit is seen)."""
+    jobs = [(str(py), None, str(py.relative_to(resources)), True) for py in sorted(resources.rglob("*.py"))]
+    byte_compile(python or Path(sys.executable), jobs)

@@ -2,7 +2,8 @@
 
 ``python_runtime`` is the Python recorded in a light FMU (its native loader starts it where the host
 has none); ``compile_native`` compiles the loader (``native/ftq_loader.c``, linked with the
-``LOADER_SHARED`` sources) and the pythonfmu exit fix with the system C compiler;
+``LOADER_SHARED`` sources) and the pythonfmu exit fix with the system C compiler (the portable
+build: ``zig cc`` for glibc 2.17, ``portable.compile_command``);
 ``runtime_requirements`` and ``platform_floor`` write the sentence every FMU's description carries:
 what it needs to run, and the oldest Linux that loads it.
 """
@@ -54,6 +55,9 @@ def runtime_requirements(native: bool, binaries: dict[str, bytes] | None = None,
     platform floor its Linux binaries need (``platform_floor``)."""
     rt = python_runtime()
     major_minor = ".".join(rt["version"].split(".")[:2])
+    for name in binaries or {}:  # the carried interpreter's version: its library's name
+        found = re.fullmatch(r"resources/python/lib/libpython(\d+\.\d+)\.so[.\d]*", name)
+        major_minor = found.group(1) if carried and found else major_minor
     host = "In a Python host it runs in that host's interpreter (CPython 3.10 or newer, no package needed)."
     if carried:
         how = (
@@ -96,17 +100,34 @@ def platform_floor(binaries: dict[str, bytes]) -> str:
     return " with " + ", ".join(parts) if parts else ""
 
 
-def compile_native(name: str, out_dir: Path, carried: bool = False, fmi: int = 2) -> dict[str, bytes]:
+def compile_native(
+    name: str, out_dir: Path, carried: bool = False, fmi: int = 2, python=None, portable: bool = False
+) -> dict[str, bytes]:
     """The FMU's Linux loader (``ftq_loader.c``; FMI 3.0: ``ftq_loader3.c``; each linked with
     ``LOADER_SHARED``) and exit fix, compiled for this Python: {file name: bytes}.
 
-    ``carried``: the loader starts the interpreter the FMU carries (``interpreter.py``), compiled
-    against this Python's headers for its ``PyConfig``."""
+    ``carried``: the loader starts the interpreter the FMU carries (``interpreter.py``), ``python``
+    (a ``portable.CarriedPython``; default: this one), compiled against its headers for its
+    ``PyConfig``.  ``portable``: compiled with ``zig cc`` for glibc 2.17 (``portable.compile_command``;
+    where zig is missing, with the system C compiler)."""
+    from . import portable as _portable
+
+    cc = (_portable.compile_command() if portable else None) or [c_compiler()]
+    jobs = _native_jobs(name, carried, fmi, python or _portable.CarriedPython.building())
+    out = {}
+    for fname, args in jobs.items():
+        target = out_dir / fname
+        proc = subprocess.run([*cc, *args, "-o", str(target)], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise FmuBuildError(f"compiling {fname} with {' '.join(cc)} failed:\n{proc.stderr}")
+        out[fname] = target.read_bytes()
+    return out
+
+
+def _native_jobs(name: str, carried: bool, fmi: int, python) -> dict[str, list[str]]:
+    """{file name: compiler arguments} of the loader, the exit fix and (``carried``) the namespace library."""
     import fmpy
 
-    from . import interpreter
-
-    cc = c_compiler()
     rt = python_runtime()
     includes = [f"-I{Path(fmpy.__file__).parent / 'c-code'}"]
     defines = {
@@ -116,8 +137,8 @@ def compile_native(name: str, out_dir: Path, carried: bool = False, fmi: int = 2
         "FTQ_PYTHONHOME": rt["home"],
     }
     if carried:  # nothing of this machine: the fallback after the carried interpreter is the soname
-        includes.append(f"-I{interpreter.headers()}")
-        defines.update(FTQ_CARRIED_LIB=interpreter.libpython().name, FTQ_CARRIED_VERSION=interpreter.VERSION)
+        includes.append(f"-I{python.include}")
+        defines.update(FTQ_CARRIED_LIB=python.libpython.name, FTQ_CARRIED_VERSION=python.version)
         defines.update(FTQ_LIBPYTHON="", FTQ_PYTHONHOME="")
     flags = ["-shared", "-fPIC", "-O2", "-Wall", "-Wno-format-truncation"]
     jobs = {
@@ -133,14 +154,7 @@ def compile_native(name: str, out_dir: Path, carried: bool = False, fmi: int = 2
         EXITFIX: [*flags, str(NATIVE / "ftq_exitfix.c")],
     }
     if carried:  # needs the carried libpython by its soname, found in the FMU's resources/python/lib
-        lib = interpreter.libpython()
         rpath = "-Wl,-rpath,$ORIGIN/../../resources/python/lib"
-        jobs[NAMESPACE] = [*flags, str(NATIVE / "ftq_exitfix.c"), "-Wl,--no-as-needed", str(lib), rpath]
-    out = {}
-    for fname, args in jobs.items():
-        target = out_dir / fname
-        proc = subprocess.run([cc, *args, "-o", str(target)], capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise FmuBuildError(f"compiling {fname} with {cc} failed:\n{proc.stderr}")
-        out[fname] = target.read_bytes()
-    return out
+        lib = str(python.libpython)
+        jobs[NAMESPACE] = [*flags, str(NATIVE / "ftq_exitfix.c"), "-Wl,--no-as-needed", lib, rpath]
+    return jobs

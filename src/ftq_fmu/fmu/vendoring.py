@@ -124,9 +124,10 @@ _LAZY_CTYPES = """class _LazyCtypes:  # ftq-fmu: ctypes on first use (UInt64 val
 ctypes = _LazyCtypes()"""
 
 
-def carried_files(fmu: Path, spec: FmuSpec, fmi: int = 2) -> dict[str, bytes]:
+def carried_files(fmu: Path, spec: FmuSpec, fmi: int = 2, python=None) -> dict[str, bytes]:
     """What a self-contained FMU adds to pythonfmu's package, {path inside the FMU: bytes}: the interpreter
-    (``interpreter.bundle``), its resources precompiled, and pythonfmu's ``__init__`` without the builder
+    (``interpreter.bundle`` of ``python``, a ``portable.CarriedPython``; default: the building one), its
+    resources precompiled, and pythonfmu's ``__init__`` without the builder
     (an FMU builds nothing; the builder alone imports zipfile, argparse, hashlib and ctypes)."""
     from . import interpreter
 
@@ -147,7 +148,7 @@ def carried_files(fmu: Path, spec: FmuSpec, fmi: int = 2) -> dict[str, bytes]:
             slave.write_text(re.sub(r"^import json$", future, text, count=1, flags=re.M))
             patched.append(slave)
         try:
-            out = interpreter.bundle(resources, Path(packaged_names(spec, fmi)[0]).stem, fmi)
+            out = interpreter.bundle(resources, Path(packaged_names(spec, fmi)[0]).stem, fmi, python)
         except interpreter.BundleError as exc:
             raise FmuBuildError(f"{spec.filename}: {exc}") from None
         for path in [*patched, *resources.rglob("__pycache__/*.pyc")]:
