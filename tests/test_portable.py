@@ -30,7 +30,9 @@ pytestmark = pytest.mark.skipif(c_compiler() is None, reason="no C compiler (cc)
 STOP = 1.0
 FLOOR = tuple(int(x) for x in portable.GLIBC.split("."))
 #: what every glibc system has: the carried library and the project's binaries need nothing else
-SYSTEM = re.compile(r"^(libc|libm|libdl|libpthread|librt)\.so\.\d+$|^libpython3\.\d+\.so\.1\.0$")
+SYSTEM = re.compile(
+    r"^(libc|libm|libdl|libpthread|librt)\.so\.\d+$|^ld-linux-x86-64\.so\.2$|^libpython3\.\d+\.so\.1\.0$"
+)
 
 
 @pytest.fixture(scope="session")
@@ -108,7 +110,7 @@ def test_every_binary_needs_at_most_the_glibc_the_fmu_states(portable_fmus, tmp_
             versions = readelf_versions(path)
             assert versions.get("GLIBC", (0,)) <= stated, f"{name} {entry}: {versions}"
             if project_binary(entry):
-                assert versions["GLIBC"] <= FLOOR, f"{name} {entry}: {versions}"
+                assert versions.get("GLIBC", (0,)) <= FLOOR, f"{name} {entry}: {versions}"
                 assert not {"GLIBCXX", "CXXABI"} & set(versions), f"{name} {entry}: {versions}"
                 assert all(SYSTEM.match(lib) for lib in needed(path)), f"{name} {entry}: {needed(path)}"
         if fmi == 3:  # pythonfmu3's binary needs little: the FMU's floor is the project's own

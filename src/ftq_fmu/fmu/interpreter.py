@@ -1,8 +1,9 @@
 """The CPython an FMU carries, so that it runs in a host with no Python at all.
 
-A self-contained FMU has, under ``resources/python/`` (the interpreter's home):
+A self-contained FMU has, under ``resources/python/`` (the interpreter's home), of the CPython it
+carries (``portable.CarriedPython``: the building Python, or the portable build's, ``portable``):
 
-- ``lib/libpython3.X.so.1.0``: the building Python's shared library, stripped of its symbol tables
+- ``lib/libpython3.X.so.1.0``: its shared library, stripped of its symbol tables
   (``strip --strip-unneeded``; 23 MB -> 5.7 MB for 3.11 here);
 - ``lib/python3.X/``: the standard-library modules the FMU's slave imports and nothing else, as
   byte code without source (``.pyc``), and the extension modules among them (``lib-dynload/``,
@@ -12,15 +13,17 @@ A self-contained FMU has, under ``resources/python/`` (the interpreter's home):
 Which modules the slave imports is measured, not listed: ``imported_modules`` runs the FMU's slave
 through a whole life (instantiate, initialise, step, get and set every variable, save, serialize and
 restore its state, terminate) in ``python -I -S`` with only the FMU's resources on the path, and
-reads ``sys.modules`` afterwards.  That run is also the proof that the FMU needs nothing outside
-the standard library: with ``-S`` there is no site-packages (no numpy).
+reads ``sys.modules`` afterwards, in the carried CPython's own ``python``.  That run is also the
+proof that the FMU needs nothing outside the standard library: with ``-S`` there is no
+site-packages (no numpy).
 
 The native loader (``native/ftq_loader.c``) starts this interpreter with ``Py_InitializeFromConfig``
 in an isolated configuration (no environment variables, no site, UTF-8 mode, no signal handlers,
 no byte code written, the search path set to the two folders above), only where the host process
 has no Python of its own; a Python host runs the FMU in its own interpreter.  The FMU's own
-modules (``resources/*.py``, its core package, pythonfmu's package) are also precompiled for the
-bundled version (checked-hash ``.pyc`` in ``__pycache__``), so a start compiles nothing.
+modules (``resources/*.py``, its core package, pythonfmu's package) are also precompiled by the
+carried CPython (checked-hash ``.pyc`` in ``__pycache__``), so a start compiles nothing; its
+standard library's ``.pyc`` are that CPython's too (``byte_compile``).
 """
 
 from __future__ import annotations

@@ -72,8 +72,11 @@ CONFIGURE = [
     "--with-system-expat=no",
     "--without-static-libpython",
     "--with-pkg-config=no",  # nothing of this machine: zig's headers and stubs alone
-    # no os.openpty/os.forkpty: the library then needs no libutil
-    *(f"ac_cv_{kind}{f}=no" for kind in ("func_", "lib_util_", "lib_bsd_") for f in ("openpty", "forkpty")),
+    # no os.openpty/os.forkpty/os.login_tty (no libutil; not their /dev/ptmx fallback, which needs STREAMS)
+    *(f"ac_cv_{k}{f}=no" for k in ("func_", "lib_util_", "lib_bsd_") for f in ("openpty", "forkpty")),
+    "ac_cv_search_login_tty=no",
+    "ac_cv_file__dev_ptmx=no",
+    "ac_cv_file__dev_ptc=no",
 ]
 #: no sanitizer (zig's default for unoptimised code), CPython's -fwrapv, -O2
 CFLAGS = "-O2 -Wno-date-time"  # zig makes __DATE__ (getbuildinfo.c) an error
