@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from c_host import H, compile_c_host, host_args, real_outputs, unzip, without_python
-from fmpy import read_model_description, simulate_fmu, validate_fmu
+from fmpy import read_model_description, simulate_fmu
+from fmpy.validation import validate_fmu
 
 from ftq_fmu.fmu import portable
 from ftq_fmu.fmu.build import SPECS, build, c_compiler, default_dest, source_hash

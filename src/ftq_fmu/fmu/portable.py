@@ -236,6 +236,8 @@ def _build(folder: Path, quiet: bool) -> None:
     _say(quiet, f"compiling the interpreter (make -j{_jobs()}: libpython and python.o; a few minutes)")
     _run(["make", f"-j{_jobs()}", f"libpython{VERSION}.so", "Programs/python.o"], build, log, "make")
     _install(src, build, folder / "prefix", cc, log)
+    for done in (folder / "src", build):  # 150 MB that no FMU needs
+        shutil.rmtree(done)
     _say(quiet, f"done in {time.monotonic() - started:.0f} s: {folder / 'prefix'}")
 
 
