@@ -154,6 +154,13 @@ def test_in_fmpy_and_in_a_c_host_with_no_python_the_bits_of_the_everyday_build(
         assert rows.shape == ours.shape and np.array_equal(rows, ours), f"FMI {fmi} {name} in the C host"
 
 
+def test_without_zig_one_line_says_so_and_the_everyday_build_is_made(everyday_fmus, monkeypatch, capsys):
+    monkeypatch.setattr(portable, "zig", lambda: None)
+    assert build(["FtqPid"], fmi=3, portable=True, quiet=True) == [everyday_fmus[3]["FtqPid"]]
+    err = capsys.readouterr().err
+    assert err == portable.NO_ZIG + "\n", err
+
+
 def test_objdump_agrees_on_the_carried_library(portable_fmus, tmp_path):
     """A second reader of the carried libpython's symbol versions: objdump -T."""
     if shutil.which("objdump") is None:

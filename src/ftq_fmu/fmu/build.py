@@ -116,9 +116,15 @@ def build(
     their interpreter, where this machine can make them), None (the default, as every run asks)
     keeps current FMUs of either kind and builds missing or stale ones self-contained.  ``fmi=3``
     builds the FMI 3.0 FMUs (pythonfmu3, ``native/ftq_loader3.c``) into ``<fmus>/fmi3/``.
-    ``portable``: self-contained FMUs for glibc 2.17 (``portable``) into ``<fmus>/portable/``."""
+    ``portable``: self-contained FMUs for glibc 2.17 (``portable``) into ``<fmus>/portable/``; where
+    zig is missing, says so on stderr and builds the everyday FMUs."""
+    from . import portable as _portable
+
     if fmi not in FMI_VERSIONS:
         raise FmuBuildError(f"FMI version {fmi!r}: this project builds FMI {' and '.join(map(str, FMI_VERSIONS))}")
+    if portable and _portable.zig() is None:  # the everyday build, as the line says
+        print(_portable.NO_ZIG, file=sys.stderr)
+        portable = False
     if portable and (light or c_compiler() is None):
         raise FmuBuildError("a portable FMU carries its interpreter: it cannot be light, and needs a C compiler")
     light = False if portable else light

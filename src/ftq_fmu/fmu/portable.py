@@ -17,8 +17,8 @@ builds self-contained FMUs into ``<fmus>/portable/`` (FMI 3.0: ``<fmus>/portable
   one CPython source for all of it.
 
 Building CPython takes a few minutes once (zig builds its glibc stubs on first use too); later
-builds find it in the cache.  Where zig is missing, ``compile_command`` says so on stderr and the
-system C compiler builds the loaders; the carried CPython cannot be built without it.
+builds find it in the cache.  Where zig is missing, ``build`` says so in one line on stderr
+(``NO_ZIG``) and makes the everyday FMUs instead (the system C compiler, the building Python).
 """
 
 from __future__ import annotations
@@ -101,27 +101,20 @@ def zig_version() -> str:
 
 def recipe() -> str:
     """What the carried CPython and the loaders are built from: a build with another is another build."""
-    return f"{SOURCE['sha256']} {TARGET} zig {zig_version()} {sorted(STATIC_MODULES.items())} {CONFIGURE} {OPT}"
+    parts = [SOURCE["sha256"], TARGET, f"zig {zig_version()}", sorted(STATIC_MODULES.items()), CONFIGURE, CFLAGS, OPT]
+    return " ".join(map(str, [*parts, WRAPPER]))
 
 
-_warned = False
+NO_ZIG = (
+    "warning: no zig (pip install 'ftq-fmu[portable]'): the portable build is not possible here; the everyday "
+    "build instead (the system C compiler and this Python: this machine's glibc)"
+)
 
 
 def compile_command() -> list[str] | None:
-    """The C compiler for the portable binaries (``zig cc`` for glibc 2.17), or None (no zig; said
-    once on stderr: the system compiler's binaries need this machine's glibc)."""
-    global _warned
+    """The C compiler for the portable binaries (``zig cc`` for glibc 2.17), or None (no zig)."""
     exe = zig()
-    if exe is None:
-        if not _warned:
-            print(
-                "warning: no zig (pip install 'ftq-fmu[portable]'): the loaders are built with the system C "
-                "compiler and need this machine's glibc",
-                file=sys.stderr,
-            )
-            _warned = True
-        return None
-    return [str(exe), "cc", "-target", TARGET, "-fno-sanitize=undefined"]
+    return [str(exe), "cc", "-target", TARGET, "-fno-sanitize=undefined"] if exe else None
 
 
 @dataclass(frozen=True)

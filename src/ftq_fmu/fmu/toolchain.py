@@ -109,7 +109,7 @@ def compile_native(
     ``carried``: the loader starts the interpreter the FMU carries (``interpreter.py``), ``python``
     (a ``portable.CarriedPython``; default: this one), compiled against its headers for its
     ``PyConfig``.  ``portable``: compiled with ``zig cc`` for glibc 2.17 (``portable.compile_command``;
-    where zig is missing, with the system C compiler)."""
+    where zig is missing, with the system C compiler: ``build`` has said so)."""
     from . import portable as _portable
 
     cc = (_portable.compile_command() if portable else None) or [c_compiler()]
