@@ -171,9 +171,12 @@ def carried_python(quiet: bool = False) -> CarriedPython:
     return done
 
 
+_STARTED = time.monotonic()
+
+
 def _say(quiet: bool, text: str) -> None:
-    if not quiet:
-        print(f"portable CPython: {text}", file=sys.stderr, flush=True)
+    if not quiet:  # with the time since this module was loaded: what each step took
+        print(f"portable CPython [{time.monotonic() - _STARTED:4.0f} s]: {text}", file=sys.stderr, flush=True)
 
 
 def _source(folder: Path, quiet: bool) -> Path:
