@@ -219,9 +219,9 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--portable",
         action="store_true",
-        help="self-contained FMUs for Linux with glibc >= 2.17 (fmus/portable/, fmus/portable/fmi3/): binaries "
-        "compiled with zig and a CPython built for that glibc once (a few minutes; cached); needs the "
-        "[portable] extra (ziglang)",
+        help="self-contained FMUs whose loader and carried CPython need glibc 2.17 at most (fmus/portable/, "
+        "fmus/portable/fmi3/): compiled with zig, the CPython built once (a few minutes; cached); FMI 3.0 ones "
+        "need glibc >= 2.17, FMI 2.0 ones what pythonfmu's binary needs; needs the [portable] extra (ziglang)",
     )
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
