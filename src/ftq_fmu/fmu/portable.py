@@ -220,7 +220,8 @@ def _build(folder: Path, quiet: bool) -> None:
         shutil.rmtree(folder / old, ignore_errors=True)
     _say(quiet, f"extracting {tarball.name}")
     with tarfile.open(tarball) as tf:
-        tf.extractall(folder / "src", filter="data")
+        safe = {"filter": "data"} if hasattr(tarfile, "data_filter") else {}  # Python 3.10.12 and newer
+        tf.extractall(folder / "src", **safe)
     src, build, log = folder / "src" / SOURCE["folder"], folder / "build", folder / "build.log"
     (build / "Modules").mkdir(parents=True)
     lines = [f"{name} {source}" for name, source in STATIC_MODULES.items()]
