@@ -69,8 +69,8 @@ def portable_fmus3():
     into their own folder beside the everyday ones; skips while ``build`` has no ``portable``."""
     import inspect
 
-    from ftq_fmu.fmu.build import build, default_fmu_dir
+    from ftq_fmu.fmu.build import build
 
     if "portable" not in inspect.signature(build).parameters:
         pytest.skip("portable build not merged")
-    return {p.stem: p for p in build(portable=True, fmi=3, dest=default_fmu_dir() / "fmi3-portable")}
+    return {p.stem: p for p in build(portable=True, fmi=3)}
