@@ -3,9 +3,11 @@
 4. ``system.ssp`` (self-contained FMUs), stepping (initialisation excluded) on one thread against
    two threads: with the master's choice of FMUs in interpreters of their own (decided before the
    run from the project's step costs, ``fmu.catalog.STEP_COSTS``), with every FMU given one, and
-   with the best fixed choice of all (every subset tried once, the best measured again); and the
-   recorded outputs of a 2 s run on two threads against one, bit for bit.  Each stepping figure
-   comes from a process of its own.  Target: <= 0.65 x the serial stepping, identical results.
+   with the best fixed choice of all (every subset tried once, the best measured again); the four
+   kinds measured round by round (one run of each per round, the best of ``--repeat`` rounds), so
+   that a change of the machine's load hits all alike; and the recorded outputs of a 2 s run on
+   two threads against one, bit for bit.  Each stepping figure comes from a process of its own.
+   Target: <= 0.65 x the serial stepping, identical results.
 5. Stepping time per step for 4, 8 and 16 FMU instances (copies of the plant and the
    differentiator, each differentiator reading its plant), on one thread and on two; and the main
    job's peak memory (``python master/run.py system.ssp --stop S``, the default recording to CSV)
@@ -108,21 +110,30 @@ def main() -> None:
     ssp = build_system("system")
     us = 1e6
     print(f"4. system.ssp stepping, {a.stop:g} s at 1 ms, best of {a.repeat}, us per step:")
-    serial = stepping(ssp, a.stop, a.repeat)[0]
-    print(f"   one thread                               {serial * us:7.1f}")
     from ftq_fmu.fmu.catalog import STEP_COSTS
 
-    chosen, own, *_ = stepping(ssp, a.stop, a.repeat, threads=2, step_costs=STEP_COSTS)
-    print(f"   two threads, the master's choice         {chosen * us:7.1f}  x{chosen / serial:4.2f}  own: {own}")
     names = ["reference", "plant", "differentiator", "controller"]
-    every = stepping(ssp, a.stop, a.repeat, threads=2, isolate=names)[0]
-    print(f"   two threads, every FMU its own           {every * us:7.1f}  x{every / serial:4.2f}")
     trial = {}
     for k in range(1, len(names) + 1):
         for subset in itertools.combinations(names, k):
             trial[subset] = stepping(ssp, a.stop, 1, threads=2, isolate=subset)[0]
     best_set = min(trial, key=trial.get)
-    best = stepping(ssp, a.stop, a.repeat, threads=2, isolate=best_set)[0]
+    kinds = {
+        "serial": {},
+        "chosen": {"threads": 2, "step_costs": STEP_COSTS},
+        "every": {"threads": 2, "isolate": names},
+        "best": {"threads": 2, "isolate": best_set},
+    }
+    runs: dict[str, list] = {kind: [] for kind in kinds}
+    for _ in range(a.repeat):  # round by round: a change of the machine's load hits every kind alike
+        for kind, algorithm in kinds.items():
+            runs[kind].append(stepping(ssp, a.stop, 1, **algorithm))
+    serial, (chosen, own, *_), every, best = (
+        min(runs[kind])[0] if kind != "chosen" else min(runs[kind]) for kind in kinds
+    )
+    print(f"   one thread                               {serial * us:7.1f}")
+    print(f"   two threads, the master's choice         {chosen * us:7.1f}  x{chosen / serial:4.2f}  own: {own}")
+    print(f"   two threads, every FMU its own           {every * us:7.1f}  x{every / serial:4.2f}")
     print(f"   two threads, the best of all choices     {best * us:7.1f}  x{best / serial:4.2f}  own: {list(best_set)}")
     print(f"   target <= 0.65 x one thread: the master's choice {'meets' if chosen <= 0.65 * serial else 'misses'} it")
     one = ftq_fmu.run(ssp, stop=2.0, variables="all", keep_results=True)

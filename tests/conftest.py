@@ -66,11 +66,7 @@ def stopper_fmu(tmp_path_factory):
 @pytest.fixture(scope="session")
 def portable_fmus3():
     """The portable FMI 3.0 FMUs (``build(portable=True, fmi=3)``, for older glibc), {name: path}, built
-    into their own folder beside the everyday ones; skips while ``build`` has no ``portable``."""
-    import inspect
-
+    into their own folder beside the everyday ones."""
     from ftq_fmu.fmu.build import build
 
-    if "portable" not in inspect.signature(build).parameters:
-        pytest.skip("portable build not merged")
     return {p.stem: p for p in build(portable=True, fmi=3)}
