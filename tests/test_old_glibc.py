@@ -8,8 +8,10 @@
   a floor above 2.31 (the statement is honest).
 - The checks an FMU folder must pass in a root (each FMI 3.0 FMU, four in one process, a state
   serialized here and resumed there, each bit for bit against the same host here) run on the
-  portable FMUs in bullseye (``portable_fmus3``, skipped while that build does not exist) and on
-  today's FMUs in bookworm, whose glibc loads them.
+  portable FMUs in bullseye (``portable_fmus3``) and on today's FMUs in bookworm, whose glibc
+  loads them.
+- The portable FMI 2.0 FMUs (pythonfmu 0.6.6's binary needs glibc 2.14), all of them and a second
+  plant, in one process in bullseye, and today's in bookworm: the bits of the same host here.
 """
 
 from __future__ import annotations
@@ -79,6 +81,13 @@ def portable(portable_fmus3, tmp_path_factory) -> dict:
     return unzip_all(portable_fmus3, tmp_path_factory.mktemp("portable3"))
 
 
+@pytest.fixture(scope="module")
+def portable2(tmp_path_factory) -> dict:
+    """The portable FMI 2.0 FMUs unzipped: {name: (folder, md)}."""
+    fmus = {p.stem: p for p in build(portable=True, fmi=2)}
+    return unzip_all(fmus, tmp_path_factory.mktemp("portable2"))
+
+
 @pytest.fixture(params=["portable-in-bullseye", "everyday-in-bookworm"])
 def case(request, roots, everyday):
     """(root, {name: (folder, md)}): the portable FMI 3.0 FMUs in bullseye, today's in bookworm."""
@@ -142,6 +151,12 @@ def test_todays_fmi2_fmus_and_a_second_plant_in_one_process_give_their_bits_in_b
     """Today's FMI 2.0 FMUs, all of them and a second plant instance, in one C host process in a
     Debian 12 root with no Python: the rows the same host gives here."""
     check_in_one_process(roots["bookworm"], hosts[2], everyday[2], [*sorted(SPECS), "FtqPlant"])
+
+
+def test_the_portable_fmi2_fmus_and_a_second_plant_in_one_process_give_their_bits_in_bullseye(roots, hosts, portable2):
+    """The portable FMI 2.0 FMUs, all of them and a second plant instance, in one C host process in a
+    Debian 11 root (glibc 2.31) with no Python: the rows the same host gives here."""
+    check_in_one_process(roots["bullseye"], hosts[2], portable2, [*sorted(SPECS), "FtqPlant"])
 
 
 @pytest.mark.parametrize("name", sorted(SPECS))

@@ -233,6 +233,35 @@ def test_a_host_on_an_older_python_runs_every_fmu_in_the_interpreter_it_carries(
     assert proc.stdout.split()[-2:] == ["3", "True"], proc.stdout[-2000:]
 
 
+@pytest.fixture(scope="module")
+def portable_fmus():
+    """The portable build's FMUs (``build(portable=True)``), FMI 2.0 and 3.0."""
+    return [str(p) for fmi in (2, 3) for p in build(portable=True, fmi=fmi)]
+
+
+@pytest.mark.parametrize("version", ["3.10", "3.12", "3.13", "3.8"])
+def test_the_portable_fmus_give_the_everyday_bits_in_other_pythons(
+    fmus, fmus3, portable_fmus, version, tmp_path_factory
+):
+    """The portable FMUs (FMI 2.0 and 3.0) in fmpy on CPython 3.10, 3.12 and 3.13 (in the host's
+    interpreter) give the everyday FMUs' outputs in this Python bit for bit; on 3.8 each starts the
+    CPython 3.11.2 it carries, built for glibc 2.17, and gives them to 1e-12 (fmpy 0.3.21 there
+    computes its communication points as it likes, as for the everyday FMUs)."""
+    python = fmpy_python(version, tmp_path_factory)
+    work = tmp_path_factory.mktemp("work")
+    theirs = outputs(python, portable_fmus, work)
+    ours = outputs(sys.executable, [*fmus, *fmus3], work)
+    assert sorted(theirs) == sorted(ours) and len(ours) == len(portable_fmus)
+    for fmu, values in ours.items():
+        for name, hexes in values.items():
+            if version != "3.8":
+                assert theirs[fmu][name] == hexes, (version, fmu, name)
+                continue
+            a = [float.fromhex(x) for x in hexes]
+            b = [float.fromhex(x) for x in theirs[fmu][name]]
+            assert b == pytest.approx(a, rel=1e-12, abs=1e-12), (version, fmu, name)
+
+
 def test_an_interpreter_in_a_namespace_of_its_own_serves_every_thread_of_a_current_host(fmus, tmp_path, monkeypatch):
     """``FTQ_FMU_OWN_INTERPRETER=1`` in this Python: the FMU's interpreter in a link namespace of its
     own, called from threads the host started (with no ``ftq_fmu_enter`` around the calls), gives
