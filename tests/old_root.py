@@ -11,8 +11,9 @@
   whole minimal Debian (a shell, coreutils, dpkg), about 2 min, where debootstrap is installed.
 - ``in_root(root, cmd, binds)``: ``cmd`` chrooted into a private view of the root, in a mount
   namespace (``unshare -m``; ``unshare -rm`` maps the user to root where we are not): a tmpfs with
-  the root's folders bound read-only, /proc and /dev, and each path of ``binds`` (the hosts, the FMU
-  folders) bound at the same absolute path, so that the hosts' arguments need no translation.
+  the root's folders bound read-only, /proc, a /dev of ``DEVICES`` alone, and each path of
+  ``binds`` (the hosts, the FMU folders) bound at the same absolute path, so that the hosts'
+  arguments need no translation.
 - ``old_c_host(out, fmi)``: tests/hosts/fmi2_host.c or fmi3_host.c compiled with zig for glibc 2.17
   (PyPI's ``ziglang``), so that one binary runs both here and in the older root.
 - ``check_*``: the checks of an FMU folder in a root against the same FMU in the same host here,
@@ -48,6 +49,8 @@ SUITES = {"bullseye": ("11", "2.31"), "bookworm": ("12", "2.36")}
 RUNTIME = ("libc6", "libgcc-s1", "libstdc++6")
 #: the folders of a root that the bound paths of ``in_root`` may not go through
 SYSTEM = {"bin", "boot", "dev", "etc", "lib", "lib32", "lib64", "libx32", "proc", "sbin", "sys", "usr", "var"}
+#: the devices a view of a root has (its /dev is a tmpfs with these bound)
+DEVICES = ("null", "zero", "random", "urandom")
 VIEW = ".view"  # an empty folder of every root: the mount point of its private views
 STAMP = ".ftq-root"  # the file a root's maker writes last: how it was made and from which packages
 
@@ -67,13 +70,13 @@ def fetch(url: str) -> bytes:
 def release(suite: str) -> str:
     """The suite's ``InRelease``, its signature checked with gpgv against Debian's keyring where both
     exist (on Debian they do); elsewhere its text as fetched (the hashes in it still hold below)."""
+    if not (shutil.which("gpgv") and KEYRING.is_file()):  # nothing unchecked is unpacked and run as root
+        pytest.skip(f"an older root is made only from a signed archive: no gpgv or no {KEYRING} here")
     signed = fetch(f"{MIRROR}/dists/{suite}/InRelease")
-    if not (shutil.which("gpgv") and KEYRING.is_file()):
-        return signed.decode()
     with tempfile.TemporaryDirectory() as tmp:
         (Path(tmp) / "InRelease").write_bytes(signed)
         cmd = ["gpgv", "--keyring", str(KEYRING), "--output", "-", str(Path(tmp) / "InRelease")]
-        proc = subprocess.run(cmd, capture_output=True)
+        proc = subprocess.run(cmd, capture_output=True, timeout=120)
     assert proc.returncode == 0, f"{suite}'s InRelease: bad signature: {proc.stderr.decode()}"
     return proc.stdout.decode()
 
@@ -127,6 +130,14 @@ def closure(index: dict[str, dict[str, str]], wanted=RUNTIME) -> list[str]:
     return sorted(seen)
 
 
+def _runtime_files(member: tarfile.TarInfo, dest: str) -> tarfile.TarInfo | None:
+    """tarfile's ``tar`` filter (no member outside ``dest``, no absolute or ``..`` names), and no
+    device, FIFO or hard link (a C runtime needs files, folders and symbolic links only)."""
+    if not (member.isfile() or member.isdir() or member.issym()):
+        return None
+    return tarfile.tar_filter(member, dest)
+
+
 def unpack_deb(data: bytes, dest: Path) -> None:
     """Unpack the files of a .deb (an ar archive: debian-binary, control.tar.*, data.tar.*) into ``dest``."""
     assert data[:8] == b"!<arch>\n", "not a .deb (ar archive)"
@@ -138,7 +149,7 @@ def unpack_deb(data: bytes, dest: Path) -> None:
         at += 60 + size + size % 2
         if name.startswith("data.tar"):
             with tarfile.open(fileobj=io.BytesIO(body)) as tar:
-                tar.extractall(dest, **({"filter": "tar"} if hasattr(tarfile, "tar_filter") else {}))
+                tar.extractall(dest, filter=_runtime_files)
             return
     raise AssertionError("a .deb without data.tar")
 
@@ -146,6 +157,8 @@ def unpack_deb(data: bytes, dest: Path) -> None:
 def make_root_from_archive(suite: str, dest: Path) -> str:
     """``dest`` made a root of ``suite``'s RUNTIME packages, each checked against the signed index;
     returns what it holds (one ``package version`` a line)."""
+    if not hasattr(tarfile, "tar_filter"):  # Python 3.10.12, 3.11.4 and newer
+        pytest.skip("an older root is unpacked with tarfile's filters, which this Python lacks")
     index = packages_index(suite)
     names = closure(index)
     assert not [n for n in names if "python" in n], names
@@ -165,6 +178,7 @@ def make_root_with_debootstrap(suite: str, dest: Path) -> str:
         ["dpkg-query", f"--admindir={dest}/var/lib/dpkg", "-W", "-f", "${Package} ${Version}\\n"],
         capture_output=True,
         text=True,
+        timeout=120,
     )
     return listed.stdout
 
@@ -205,9 +219,10 @@ def make_root(suite: str, dest: Path, way: str = "archive") -> None:
 def remove_unmounted(folder: Path) -> None:
     """Remove ``folder``, a root being made, unless something is mounted below it (a failed debootstrap
     may leave /proc or /dev there: left alone, never walked into)."""
-    with open("/proc/self/mounts") as f:
-        points = [line.split()[1] for line in f]
-    if not any(p == str(folder) or p.startswith(f"{folder}/") for p in points):
+    with open("/proc/self/mounts") as f:  # the kernel writes a space as \\040 (octal escapes)
+        points = [re.sub(r"\\([0-7]{3})", lambda m: chr(int(m[1], 8)), line.split()[1]) for line in f]
+    real = str(folder.resolve())
+    if not any(p == real or p.startswith(f"{real}/") for p in points):
         shutil.rmtree(folder, ignore_errors=True)
 
 
@@ -253,7 +268,8 @@ def tool(name: str) -> str | None:
 
 def namespace() -> list[str]:
     """The unshare command of a private mount namespace: ``-m`` as root, else ``-rm`` (the user mapped to root)."""
-    return [tool("unshare"), "-m"] if os.geteuid() == 0 else [tool("unshare"), "-r", "-m"]
+    private = [tool("unshare"), "-m", "--propagation", "private"]  # nothing mounted here reaches the machine
+    return private if os.geteuid() == 0 else [*private, "-r"]
 
 
 def why_no_root() -> str | None:
@@ -263,7 +279,7 @@ def why_no_root() -> str | None:
         return f"running in an older root needs {' and '.join(missing)}"
     if sys.platform != "linux" or os.uname().machine != "x86_64":
         return "the older roots are Debian amd64: this is not x86_64 Linux"
-    probe = subprocess.run([*namespace(), "true"], capture_output=True, text=True)
+    probe = subprocess.run([*namespace(), "true"], capture_output=True, text=True, timeout=60)
     if probe.returncode != 0:
         return f"a private mount namespace ({' '.join(namespace())}) cannot be made: {probe.stderr.strip()}"
     return None
@@ -286,8 +302,10 @@ def view_script(root: Path, binds: list[Path]) -> str:
         elif entry.is_dir():
             lines += [f"mkdir {q(target)}", f"mount --bind {q(entry.path)} {q(target)}"]
             lines.append(f"mount -o remount,bind,ro {q(target)}")
-    for name in ("proc", "dev"):
-        lines += [f"mkdir {q(view / name)}", f"mount --rbind /{name} {q(view / name)}"]
+    lines += [f"mkdir {q(view / 'proc')}", f"mount --rbind /proc {q(view / 'proc')}"]
+    lines += [f"mkdir {q(view / 'dev')}", f"mount -t tmpfs tmpfs {q(view / 'dev')}"]
+    for device in DEVICES:  # no other device of the machine: no disk, no terminal
+        lines += [f"touch {q(view / 'dev' / device)}", f"mount --bind /dev/{device} {q(view / 'dev' / device)}"]
     for path in (Path(p).resolve() for p in binds):
         inside = view / str(path).lstrip("/")
         make = f"mkdir -p {q(inside)}" if path.is_dir() else f"mkdir -p {q(inside.parent)} && touch {q(inside)}"
@@ -338,15 +356,15 @@ def old_c_host(out: Path, fmi: int = 2, glibc: str = "2.17") -> Path:
     headers = Path(fmpy.__file__).parent / "c-code"
     source = HERE / "hosts" / f"fmi{fmi}_host.c"
     cmd = [*zig_cc(), "-target", f"x86_64-linux-gnu.{glibc}", "-O2", "-Wall", f"-I{headers}"]
-    subprocess.run([*cmd, "-o", str(out), str(source), "-ldl"], check=True, capture_output=True, text=True)
-    needed = subprocess.run(["readelf", "-d", str(out)], capture_output=True, text=True).stdout
+    subprocess.run([*cmd, "-o", str(out), str(source), "-ldl"], check=True, capture_output=True, text=True, timeout=600)
+    needed = subprocess.run(["readelf", "-d", str(out)], capture_output=True, text=True, timeout=60).stdout
     assert "libpython" not in needed
     return out
 
 
 def glibc_versions(binary: Path) -> list[tuple[int, ...]]:
     """The GLIBC_x.y symbol versions ``binary`` needs (readelf -V), sorted."""
-    text = subprocess.run(["readelf", "-V", str(binary)], capture_output=True, text=True, check=True).stdout
+    text = subprocess.run(["readelf", "-V", str(binary)], capture_output=True, text=True, check=True, timeout=60).stdout
     return sorted({tuple(map(int, v.split("."))) for v in re.findall(r"Name: GLIBC_(\d+(?:\.\d+)+)", text)})
 
 
@@ -389,7 +407,11 @@ def check_state_travels(root: Path, host: Path, fmu_dir: Path, md, state: Path, 
     root (``FMI3_HOST_RESUME``): the rows from ``k`` on, bit for bit."""
     args = host_args(fmu_dir, md, 1.0)
     whole = subprocess.run(
-        [str(host), *args], capture_output=True, text=True, env={**BARE_ENV, "FMI3_HOST_SAVE": f"{k}:{state}"}
+        [str(host), *args],
+        capture_output=True,
+        text=True,
+        env={**BARE_ENV, "FMI3_HOST_SAVE": f"{k}:{state}"},
+        timeout=300,
     )
     assert whole.returncode == 0 and state.stat().st_size > 0, whole.stderr[-2000:]
     resumed = in_root(root, [host, *args], [host, fmu_dir, state], env={**BARE_ENV, "FMI3_HOST_RESUME": f"{k}:{state}"})

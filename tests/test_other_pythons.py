@@ -235,8 +235,16 @@ def test_a_host_on_an_older_python_runs_every_fmu_in_the_interpreter_it_carries(
 
 @pytest.fixture(scope="module")
 def portable_fmus():
-    """The portable build's FMUs (``build(portable=True)``), FMI 2.0 and 3.0."""
-    return [str(p) for fmi in (2, 3) for p in build(portable=True, fmi=fmi)]
+    """The portable build's FMUs (``build(portable=True)``), FMI 2.0 and 3.0, checked to be portable
+    (without zig the build makes the everyday FMUs instead)."""
+    from fmpy import read_model_description
+
+    from ftq_fmu.fmu import portable
+
+    assert portable.zig() is not None, "the [test] extra brings zig (ziglang)"
+    paths = [str(p) for fmi in (2, 3) for p in build(portable=True, fmi=fmi)]
+    assert all("glibc >= 2.17," in read_model_description(p).description for p in paths)
+    return paths
 
 
 @pytest.mark.parametrize("version", ["3.10", "3.12", "3.13", "3.8"])

@@ -1,7 +1,7 @@
 """The portable build (``python -m ftq_fmu.fmu.build --portable``, ``ftq_fmu.fmu.portable``): FMUs
 for Linux with glibc >= 2.17.
 
-Both FMI versions, all five FMUs, built once per session (the carried CPython once per cache,
+Both FMI versions, every FMU of the project, built once per session (the carried CPython once per cache,
 under its lock).  Checked: every Linux binary in them asks for at most the glibc the FMU states
 (read by ``toolchain.platform_floor`` and, independently, by ``readelf -V``), the project's own
 binaries and the carried library for at most glibc 2.17 and no library an old system may lack;

@@ -59,5 +59,7 @@ print("ran", len(seen), "messages")
 
 def test_a_host_with_a_newer_pythonfmus_log_messages_runs_the_fmu(fmus):
     code = textwrap.dedent(_HOST)
-    proc = subprocess.run([sys.executable, "-c", code, str(fmus["FtqPlant"])], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-c", code, str(fmus["FtqPlant"])], capture_output=True, text=True, timeout=300
+    )
     assert proc.returncode == 0 and "ran" in proc.stdout, (proc.returncode, proc.stdout, proc.stderr[-2000:])

@@ -20,6 +20,7 @@ Command line: ``python -m ftq_fmu.fmu.build [--dest DIR] [--force] [--light | --
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import json
 import os
@@ -142,17 +143,20 @@ def build(
         return [n for n in names if force or built_hash(dest / SPECS[n].filename) not in current[n]]
 
     if stale():  # current FMUs are used where they are, also in a folder that cannot be written
-        try:
-            dest.mkdir(parents=True, exist_ok=True)
-            with build_lock(dest):  # concurrent first runs: one builds, the others then find the FMUs current
-                todo = stale()
-                if todo:
-                    _build_into(dest, todo, quiet, light, fmi, portable)
-        except OSError as exc:
-            raise FmuBuildError(
-                f"the FMUs must be built, and their folder {dest} cannot be written ({exc.strerror or exc}); "
-                "set FTQ_FMU_DIR to a folder that can"
-            ) from None
+        if portable:  # its CPython first, outside the FMU folder's lock (a few minutes, once per machine)
+            _portable.carried_python(quiet)
+        with contextlib.ExitStack() as held:
+            try:  # only the folder's own errors are "cannot be written": a build's are its own
+                dest.mkdir(parents=True, exist_ok=True)
+                held.enter_context(build_lock(dest))  # concurrent first runs: one builds, the others wait
+            except OSError as exc:
+                raise FmuBuildError(
+                    f"the FMUs must be built, and their folder {dest} cannot be written ({exc.strerror or exc}); "
+                    "set FTQ_FMU_DIR to a folder that can"
+                ) from None
+            todo = stale()  # and then find the FMUs current
+            if todo:
+                _build_into(dest, todo, quiet, light, fmi, portable)
     return [dest / SPECS[n].filename for n in names]
 
 

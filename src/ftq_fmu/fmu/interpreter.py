@@ -1,7 +1,7 @@
 """The CPython an FMU carries, so that it runs in a host with no Python at all.
 
 A self-contained FMU has, under ``resources/python/`` (the interpreter's home), of the CPython it
-carries (``portable.CarriedPython``: the building Python, or the portable build's, ``portable``):
+carries (``CarriedPython``: the building Python, or the portable build's, ``portable``):
 
 - ``lib/libpython3.X.so.1.0``: its shared library, stripped of its symbol tables
   (``strip --strip-unneeded``; 23 MB -> 5.7 MB for 3.11 here);
@@ -36,13 +36,12 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 from . import elf
-from .portable import CarriedPython
 
 HOME = "resources/python"  # inside the FMU
-VERSION = f"{sys.version_info.major}.{sys.version_info.minor}"
 #: modules the interpreter itself may need besides what the probe sees: codecs a host's locale or a
 #: file name may ask for (UTF-8 mode makes UTF-8 the default)
 ALWAYS = ("encodings", "encodings.aliases", "encodings.utf_8", "encodings.ascii", "encodings.latin_1")
@@ -110,10 +109,6 @@ class BundleError(RuntimeError):
     """The interpreter cannot be bundled (the building Python has no shared library, a module is missing)."""
 
 
-def stdlib_dir() -> Path:
-    return Path(sysconfig.get_paths()["stdlib"])
-
-
 def libpython() -> Path | None:
     """The building Python's shared library, or None (a statically linked Python cannot be bundled)."""
     soname = sysconfig.get_config_var("INSTSONAME") or ""
@@ -125,9 +120,23 @@ def libpython() -> Path | None:
     return None
 
 
-def headers() -> Path:
-    """The building Python's C headers: the loader is compiled against the PyConfig of this version."""
-    return Path(sysconfig.get_paths()["include"])
+@dataclass(frozen=True)
+class CarriedPython:
+    """A CPython an FMU can carry: the ``python`` to probe and byte-compile with, its shared library,
+    standard library and C headers (with ``pyconfig.h``)."""
+
+    executable: Path
+    libpython: Path | None
+    stdlib: Path
+    include: Path
+    version: str  # major.minor
+
+    @classmethod
+    def building(cls) -> CarriedPython:
+        """The Python this build runs in (the everyday self-contained build carries it)."""
+        v = f"{sys.version_info.major}.{sys.version_info.minor}"
+        paths = sysconfig.get_paths()
+        return cls(Path(sys.executable), libpython(), Path(paths["stdlib"]), Path(paths["include"]), v)
 
 
 def imported_modules(

@@ -30,13 +30,14 @@ import shutil
 import subprocess
 import sys
 import tarfile
+import tempfile
 import time
 import urllib.request
-from dataclasses import dataclass
 from pathlib import Path
 
 from ..paths import build_lock, cache_root
 from .catalog import FmuBuildError
+from .interpreter import CarriedPython
 
 GLIBC = "2.17"
 TARGET = f"x86_64-linux-gnu.{GLIBC}"
@@ -94,14 +95,22 @@ def zig() -> Path | None:
     return exe if exe.is_file() else None
 
 
+@functools.lru_cache(maxsize=1)
 def zig_version() -> str:
     exe = zig()
-    return subprocess.run([str(exe), "version"], capture_output=True, text=True).stdout.strip() if exe else ""
+    if exe is None:
+        return ""
+    return subprocess.run([str(exe), "version"], capture_output=True, text=True, timeout=60).stdout.strip()
+
+
+#: raised whenever ``_build`` or ``_install`` change what they make (the rest of the recipe is data below)
+RECIPE_VERSION = "recipe 2"
 
 
 def recipe() -> str:
     """What the carried CPython and the loaders are built from: a build with another is another build."""
-    parts = [SOURCE["sha256"], TARGET, f"zig {zig_version()}", sorted(STATIC_MODULES.items()), CONFIGURE, CFLAGS, OPT]
+    modules = sorted(STATIC_MODULES.items())
+    parts = [RECIPE_VERSION, SOURCE["sha256"], TARGET, f"zig {zig_version()}", modules, CONFIGURE, CFLAGS, OPT]
     return " ".join(map(str, [*parts, WRAPPER]))
 
 
@@ -115,29 +124,6 @@ def compile_command() -> list[str] | None:
     """The C compiler for the portable binaries (``zig cc`` for glibc 2.17), or None (no zig)."""
     exe = zig()
     return [str(exe), "cc", "-target", TARGET, "-fno-sanitize=undefined"] if exe else None
-
-
-@dataclass(frozen=True)
-class CarriedPython:
-    """A CPython an FMU can carry: the ``python`` to probe and byte-compile with, its shared library,
-    standard library and C headers (with ``pyconfig.h``)."""
-
-    executable: Path
-    libpython: Path | None
-    stdlib: Path
-    include: Path
-    version: str  # major.minor
-
-    @classmethod
-    def building(cls) -> CarriedPython:
-        """The Python this build runs in (the everyday self-contained build carries it)."""
-        import sysconfig
-
-        from . import interpreter
-
-        v = f"{sys.version_info.major}.{sys.version_info.minor}"
-        paths = sysconfig.get_paths()
-        return cls(Path(sys.executable), interpreter.libpython(), Path(paths["stdlib"]), Path(paths["include"]), v)
 
 
 def _folder() -> Path:
@@ -184,29 +170,30 @@ def _source(folder: Path, quiet: bool) -> Path:
     tarball = folder.parent / Path(SOURCE["url"]).name
     if not tarball.is_file() or _sha256(tarball) != SOURCE["sha256"]:
         _say(quiet, f"downloading {SOURCE['url']}")
-        partial = tarball.with_suffix(".part")
-        with urllib.request.urlopen(SOURCE["url"], timeout=120) as response, open(partial, "wb") as out:
-            shutil.copyfileobj(response, out)
-        if _sha256(partial) != SOURCE["sha256"]:
-            partial.unlink()
-            raise FmuBuildError(f"{SOURCE['url']}: its SHA-256 is not {SOURCE['sha256']}")
-        os.replace(partial, tarball)
+        fd, name = tempfile.mkstemp(prefix=".source-", dir=tarball.parent)  # private: builds of two recipes
+        partial = Path(name)
+        try:
+            with urllib.request.urlopen(SOURCE["url"], timeout=120) as response, os.fdopen(fd, "wb") as out:
+                shutil.copyfileobj(response, out)
+            if _sha256(partial) != SOURCE["sha256"]:
+                raise FmuBuildError(f"{SOURCE['url']}: its SHA-256 is not {SOURCE['sha256']}")
+            os.replace(partial, tarball)
+        except OSError as exc:
+            raise FmuBuildError(f"the portable CPython's source {SOURCE['url']} cannot be fetched: {exc}") from exc
+        finally:
+            partial.unlink(missing_ok=True)
     return tarball
 
 
 def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    return hashlib.sha256(path.read_bytes()).hexdigest()  # the source tarball: about 25 MB
 
 
 def _run(cmd: list[str], cwd: Path, log: Path, what: str) -> None:
     with open(log, "a") as out:
         out.write(f"\n$ {' '.join(cmd)}\n")
         out.flush()
-        proc = subprocess.run(cmd, cwd=cwd, stdout=out, stderr=subprocess.STDOUT)
+        proc = subprocess.run(cmd, cwd=cwd, stdout=out, stderr=subprocess.STDOUT, timeout=3600)
     if proc.returncode != 0:
         tail = "".join(log.read_text(errors="replace").splitlines(keepends=True)[-30:])
         raise FmuBuildError(f"building the portable CPython: {what} failed (log: {log}):\n{tail}")

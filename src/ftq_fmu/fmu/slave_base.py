@@ -18,7 +18,7 @@ FMI 2.0 specifics here:
   (pythonfmu writes neither);
 - ``_runtime`` (imported first) checks the Python running it (3.10 or newer); the slave logs which one;
 - pythonfmu 0.6.6 (pinned, for its binary's low platform floor): its ``__init__`` hides the class's
-  ``author``, ``license`` and ``description`` (``_DESCRIBED``), and its binary reads a ``debug`` field
+  description, author, licence, version and copyright (``_DESCRIBED``), and its binary reads a ``debug`` field
   of every log message, which a host's newer pythonfmu does not make (``log``);
 - **FMU state** (``canGetAndSetFMUstate``, ``canSerializeFMUstate``): ``fmi2GetFMUstate`` saves the
   whole slave (``Block._get_fmu_state``), not only its registered variables (pythonfmu's default).

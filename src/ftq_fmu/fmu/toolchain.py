@@ -107,17 +107,18 @@ def compile_native(
     ``LOADER_SHARED``) and exit fix, compiled for this Python: {file name: bytes}.
 
     ``carried``: the loader starts the interpreter the FMU carries (``interpreter.py``), ``python``
-    (a ``portable.CarriedPython``; default: this one), compiled against its headers for its
+    (an ``interpreter.CarriedPython``; default: this one), compiled against its headers for its
     ``PyConfig``.  ``portable``: compiled with ``zig cc`` for glibc 2.17 (``portable.compile_command``;
     where zig is missing, with the system C compiler: ``build`` has said so)."""
     from . import portable as _portable
+    from .interpreter import CarriedPython
 
     cc = (_portable.compile_command() if portable else None) or [c_compiler()]
-    jobs = _native_jobs(name, carried, fmi, python or _portable.CarriedPython.building())
+    jobs = _native_jobs(name, carried, fmi, python or CarriedPython.building())
     out = {}
     for fname, args in jobs.items():
         target = out_dir / fname
-        proc = subprocess.run([*cc, *args, "-o", str(target)], capture_output=True, text=True)
+        proc = subprocess.run([*cc, *args, "-o", str(target)], capture_output=True, text=True, timeout=600)
         if proc.returncode != 0:
             raise FmuBuildError(f"compiling {fname} with {' '.join(cc)} failed:\n{proc.stderr}")
         out[fname] = target.read_bytes()

@@ -131,7 +131,7 @@ ctypes = _LazyCtypes()"""
 
 def carried_files(fmu: Path, spec: FmuSpec, fmi: int = 2, python=None) -> dict[str, bytes]:
     """What a self-contained FMU adds to pythonfmu's package, {path inside the FMU: bytes}: the interpreter
-    (``interpreter.bundle`` of ``python``, a ``portable.CarriedPython``; default: the building one), its
+    (``interpreter.bundle`` of ``python``, an ``interpreter.CarriedPython``; default: the building one), its
     resources precompiled, and pythonfmu's ``__init__`` without the builder
     (an FMU builds nothing; the builder alone imports zipfile, argparse, hashlib and ctypes)."""
     from . import interpreter
