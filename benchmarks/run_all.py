@@ -161,10 +161,10 @@ BENCHES = [
         "`system.ssp` stepping on two threads against one (the master's choice of FMUs with interpreters "
         "of their own, every FMU its own, the best of every choice), N FMU instances, and the main job's "
         "peak memory for growing run lengths.",
-        ["--stop", "5", "--repeat", "1", "--memory", "10,100"],
-        95,
+        ["--stop", "5", "--repeat", "3", "--memory", "10,100"],
+        130,
         "two threads (master's choice) ≤ 0.65 × one thread; results bit-identical; memory flat",
-        reduced="5 s of simulated time per stepping, one run each; memory runs of 10 s and 100 s (not 40, "
+        reduced="5 s of simulated time per stepping, the best of 3 rounds; memory runs of 10 s and 100 s (not 40, "
         "400 and 4000 s: the 4000 s run alone takes longer than the whole budget)",
         notes="On a 2-core machine with the other core busy a second thread has nowhere to run: the "
         "two-thread ratios are only meaningful on an idle machine (see the load average above).",
