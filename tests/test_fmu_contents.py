@@ -141,8 +141,9 @@ def test_the_fmus_carry_linux_binaries_only_and_say_so(fmus):
         assert "Linux x86_64" in description and "no binary for another platform" in description, label
 
 
-#: the newest symbol versions pythonfmu's binary may ask for (pyproject.toml pins pythonfmu 0.6.6, the
-#: newest release built on Ubuntu 20.04 with GCC 9.4; 0.6.7 and newer ask for GLIBC_2.32, GLIBCXX_3.4.30)
+#: the newest symbol versions the portable FMI 2.0 build's pythonfmu binary may ask for (pythonfmu 0.6.6,
+#: fmu/portable.py PYTHONFMU, built on Ubuntu 20.04 with GCC 9.4; 0.6.7 and newer ask for GLIBC_2.32,
+#: GLIBCXX_3.4.30)
 PYTHONFMU_BINARY_FLOOR = {"GLIBC": (2, 14), "GLIBCXX": (3, 4, 22)}
 
 
@@ -156,27 +157,27 @@ def _needed_versions(readelf_v: str) -> dict[str, tuple[int, ...]]:
     return newest
 
 
-def test_pythonfmus_binary_needs_at_most_glibc_2_14_and_glibcxx_3_4_22(fmus, tmp_path):
-    """Read by binutils (``readelf -V``), not by the project's floor function (toolchain.platform_floor)."""
+def test_the_portable_pythonfmu_binary_needs_at_most_glibc_2_14_and_glibcxx_3_4_22(tmp_path):
+    """The portable FMI 2.0 FMUs' pythonfmu binary, read by binutils (``readelf -V``), not by the
+    project's floor function (toolchain.platform_floor)."""
     readelf = shutil.which("readelf")
     if readelf is None:
         pytest.skip("readelf (binutils) reads the version needs")
-    for label, fmu in fmus.items():
-        if not label.startswith("2/"):
-            continue
+    for fmu in build(portable=True, fmi=2):
         with zipfile.ZipFile(fmu) as zf:
             binary = tmp_path / f"{fmu.stem}.pythonfmu.so"
             binary.write_bytes(zf.read(f"binaries/linux64/{fmu.stem}.pythonfmu.so"))
+            assert b'"0.6.6"' in zf.read("resources/pythonfmu/_version.py"), fmu
         out = subprocess.run([readelf, "-V", str(binary)], capture_output=True, text=True, check=True).stdout
         needed = _needed_versions(out)
-        assert needed.keys() >= {"GLIBC", "GLIBCXX"}, (label, out)
+        assert needed.keys() >= {"GLIBC", "GLIBCXX"}, (fmu, out)
         for lib, floor in PYTHONFMU_BINARY_FLOOR.items():
-            assert needed[lib] <= floor, (label, lib, needed[lib])
+            assert needed[lib] <= floor, (fmu, lib, needed[lib])
 
 
 def test_no_fmu_carries_a_source_folder(fmus):
-    """pythonfmu 0.6.6's and pythonfmu3's builders write their C++ sources under ``sources/``: the FMUs
-    ship none (model_description._without_sources)."""
+    """pythonfmu 0.6.6's (the portable FMI 2.0 build's) and pythonfmu3's builders write their C++
+    sources under ``sources/``: the FMUs ship none (model_description._without_sources)."""
     for label, fmu in fmus.items():
         with zipfile.ZipFile(fmu) as zf:
             assert not [n for n in zf.namelist() if n.startswith("sources/")], label

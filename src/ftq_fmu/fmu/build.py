@@ -45,11 +45,16 @@ def _sources(spec: FmuSpec, fmi: int = 2) -> list[Path]:
     return [*fixed, *vendored_files(fmi).values(), *sorted(NATIVE.glob("*.[ch]"))]
 
 
-def _exporter(fmi: int) -> str:
+def _exporter(fmi: int, portable: bool = False) -> str:
+    """The exporter a build packages with: pythonfmu3, or pythonfmu (the portable build's: ``PYTHONFMU``)."""
     if fmi == 3:
         import pythonfmu3
 
         return f"pythonfmu3 {pythonfmu3.__version__}"
+    if portable:
+        from .portable import PYTHONFMU
+
+        return f"pythonfmu {PYTHONFMU['version']}"
     import pythonfmu
 
     return f"pythonfmu {pythonfmu.__version__}"
@@ -63,7 +68,7 @@ def source_hash(spec: FmuSpec, light: bool = False, fmi: int = 2, portable: bool
 
     h = hashlib.sha256()
     runtime = json.dumps(python_runtime(), sort_keys=True)
-    h.update(f"{_exporter(fmi)}\n{spec}\n{runtime}\nlight={light}\nfmi={fmi}\n".encode())
+    h.update(f"{_exporter(fmi, portable)}\n{spec}\n{runtime}\nlight={light}\nfmi={fmi}\n".encode())
     if portable:
         h.update(f"portable={_portable.recipe()}\n".encode())
     for p in [*_sources(spec, fmi), *filter(None, [paper_set(spec.name)])]:
@@ -176,7 +181,11 @@ def _build_into(dest: Path, stale: list[str], quiet: bool, light: bool, fmi: int
         tmp = Path(tmp)
         cmd = [sys.executable, "-m", "ftq_fmu.fmu.build", "--child", "--dest", str(tmp), *stale]
         cmd += (["--light"] if light else []) + (["--portable"] if portable else []) + ["--fmi", str(fmi)]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        env = None
+        if portable and fmi == 2:  # the child packages with pythonfmu 0.6.6 (its binary's lower floor)
+            path = [str(_portable.pythonfmu_path(quiet)), os.environ.get("PYTHONPATH", "")]
+            env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, path))}
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
         if proc.returncode != 0:
             raise FmuBuildError(f"building {stale} failed:\n{proc.stdout}\n{proc.stderr}")
         for n in stale:

@@ -33,6 +33,7 @@ import tarfile
 import tempfile
 import time
 import urllib.request
+import zipfile
 from pathlib import Path
 
 from ..paths import build_lock, cache_root
@@ -101,6 +102,41 @@ def zig_version() -> str:
     if exe is None:
         return ""
     return subprocess.run([str(exe), "version"], capture_output=True, text=True, timeout=60).stdout.strip()
+
+
+#: the pythonfmu the portable FMI 2.0 build packages with: 0.6.6, the newest release whose binary
+#: (GCC 9.4, Ubuntu 20.04) needs glibc 2.14 and GLIBCXX_3.4.22 (0.6.7 and newer: 2.32 and 3.4.30);
+#: its wheel from PyPI, the SHA-256 PyPI states for it
+PYTHONFMU = {
+    "version": "0.6.6",
+    "wheel": "pythonfmu-0.6.6-py3-none-any.whl",
+    "sha256": "32b0f5384002aea8dc24ee55e85f9f2916436158edfbf7bdba4f503c2d5f90bf",
+}
+
+
+def pythonfmu_path(quiet: bool = False) -> Path:
+    """A folder holding pythonfmu ``PYTHONFMU`` (put first on the packaging child's path), made once in
+    the user cache from its wheel (``pip download``, checked against its SHA-256)."""
+    folder = cache_root() / "portable" / f"pythonfmu-{PYTHONFMU['version']}"
+    if (folder / "pythonfmu" / "__init__.py").is_file():
+        return folder
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with build_lock(folder.parent), tempfile.TemporaryDirectory(dir=folder.parent) as tmp:
+        if (folder / "pythonfmu" / "__init__.py").is_file():
+            return folder
+        _say(quiet, f"downloading pythonfmu {PYTHONFMU['version']} (pip download)")
+        cmd = [sys.executable, "-m", "pip", "download", "-q", "--no-deps", "-d", tmp]
+        proc = subprocess.run([*cmd, f"pythonfmu=={PYTHONFMU['version']}"], capture_output=True, text=True, timeout=600)
+        wheel = Path(tmp) / PYTHONFMU["wheel"]
+        if proc.returncode != 0 or not wheel.is_file():
+            raise FmuBuildError(f"pythonfmu {PYTHONFMU['version']} cannot be downloaded: {proc.stderr.strip()[-500:]}")
+        if _sha256(wheel) != PYTHONFMU["sha256"]:
+            raise FmuBuildError(f"{PYTHONFMU['wheel']}: its SHA-256 is not {PYTHONFMU['sha256']}")
+        unpacked = Path(tmp) / "unpacked"
+        with zipfile.ZipFile(wheel) as zf:
+            zf.extractall(unpacked, [n for n in zf.namelist() if n.startswith("pythonfmu/")])
+        os.replace(unpacked, folder)
+    return folder
 
 
 #: raised whenever ``_build`` or ``_install`` change what they make (the rest of the recipe is data below)

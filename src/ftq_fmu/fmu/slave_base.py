@@ -17,7 +17,7 @@ FMI 2.0 specifics here:
 - ``modelDescription.xml`` carries units, ``<UnitDefinitions>``, and ``<InitialUnknowns>``
   (pythonfmu writes neither);
 - ``_runtime`` (imported first) checks the Python running it (3.10 or newer); the slave logs which one;
-- pythonfmu 0.6.6 (pinned, for its binary's low platform floor): its ``__init__`` hides the class's
+- pythonfmu 0.6.6 (the portable build's, for its binary's low platform floor): its ``__init__`` hides the class's
   description, author, licence, version and copyright (``_DESCRIBED``), and its binary reads a ``debug`` field
   of every log message, which a host's newer pythonfmu does not make (``log``);
 - **FMU state** (``canGetAndSetFMUstate``, ``canSerializeFMUstate``): ``fmi2GetFMUstate`` saves the
@@ -56,7 +56,7 @@ class BlockSlave(Block, Fmi2Slave):
         if cls.variables is not None:
             cls.description = cls.variables.description
 
-    #: what the model description takes from the class; pythonfmu up to 0.6.6 (the pinned release) sets each
+    #: what the model description takes from the class; pythonfmu up to 0.6.6 (the portable build's) sets each
     #: to None on the instance, which hides the class's value (0.6.7 and newer read the class's first)
     _DESCRIBED = ("description", "author", "license", "version", "copyright")
 

@@ -1,5 +1,6 @@
-"""What pinning pythonfmu 0.6.6 (pyproject.toml: its binary needs glibc 2.14 and GLIBCXX_3.4.22) asks of
-the FMI 2.0 adapter (``slave_base.py``), checked on the built FMUs:
+"""What packaging with pythonfmu 0.6.6 (the portable FMI 2.0 build, ``fmu/portable.py`` PYTHONFMU: its
+binary needs glibc 2.14 and GLIBCXX_3.4.22) asks of the FMI 2.0 adapter (``slave_base.py``),
+checked on the portable and the everyday FMUs:
 
 - its ``Fmi2Slave.__init__`` sets ``description``, ``author`` and ``license`` to None on the instance:
   the model description still carries the block's (``BlockSlave._DESCRIBED``);
@@ -24,12 +25,19 @@ from ftq_fmu.fmu.catalog import SPECS
 
 @pytest.fixture(scope="module")
 def fmus():
+    """The portable FMI 2.0 FMUs (pythonfmu 0.6.6)."""
+    return {p.stem: p for p in build(portable=True, fmi=2)}
+
+
+@pytest.fixture(scope="module")
+def everyday():
     return {p.stem: p for p in build()}
 
 
+@pytest.mark.parametrize("kind", ["portable", "everyday"])
 @pytest.mark.parametrize("name", sorted(SPECS))
-def test_the_model_description_names_the_blocks_description_author_and_licence(fmus, name):
-    md = read_model_description(str(fmus[name]))
+def test_the_model_description_names_the_blocks_description_author_and_licence(fmus, everyday, kind, name):
+    md = read_model_description(str((fmus if kind == "portable" else everyday)[name]))
     assert (md.author, md.license) == ("ftq-fmu", "MIT")
     own = md.description.split(" Runtime: ")[0]
     assert own and not own.startswith("."), md.description
