@@ -17,6 +17,33 @@ import subprocess  # noqa: E402
 
 import pytest  # noqa: E402
 
+#: the tests that use the portable build (its CPython takes minutes to build once per user cache)
+_PORTABLE_USERS = (
+    "test_portable.py",
+    "test_old_glibc.py",
+    "test_other_pythons.py",
+    "test_fmu_contents.py",
+    "test_pythonfmu066.py",
+)
+_PORTABLE_AHEAD = "from ftq_fmu.fmu.build import build\n[build(portable=True, fmi=fmi, quiet=True) for fmi in (2, 3)]"
+_ahead: list[subprocess.Popen] = []
+
+
+def pytest_collection_finish(session):
+    """Where the run has tests of the portable build, build it in a process of its own from the start,
+    on the core the tests leave free (its fixtures then find it built, or wait on its locks; a failure
+    there is theirs to report when they build it themselves)."""
+    if any(Path(str(item.fspath)).name in _PORTABLE_USERS for item in session.items):
+        cmd = [sys.executable, "-c", _PORTABLE_AHEAD]
+        _ahead.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+
+
+def pytest_sessionfinish(session, exitstatus):
+    for proc in _ahead:  # a run that ended early does not leave it building
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(timeout=60)
+
 
 def _build_command(script_name: str, dest: Path) -> list[str]:
     script = Path(__file__).parent / "fmus" / script_name
