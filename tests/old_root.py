@@ -187,10 +187,10 @@ def make_root_with_debootstrap(suite: str, dest: Path) -> str:
 
 
 def roots_dir() -> Path:
-    """Where the roots are kept: ``<user cache>/roots`` (``$FTQ_CACHE_DIR`` or ``$XDG_CACHE_HOME/ftq-fmu``)."""
-    from ftq_fmu.paths import cache_dir
+    """Where the roots are kept: ``<user cache>/roots`` (``paths.cache_root``)."""
+    from ftq_fmu.paths import cache_root
 
-    return cache_dir().parent / "roots"
+    return cache_root() / "roots"
 
 
 WAYS = ("archive", "debootstrap")
@@ -341,12 +341,13 @@ def pythons_in(root: Path) -> list[str]:
 
 
 def zig_cc() -> list[str]:
-    """The C compiler of PyPI's ziglang (``python -m ziglang cc``), or a skip where it is not installed."""
-    try:
-        import ziglang  # noqa: F401
-    except ImportError:
+    """zig's C compiler (``fmu.portable.zig``: PyPI's ziglang), or a skip where it is not installed."""
+    from ftq_fmu.fmu.portable import zig
+
+    exe = zig()
+    if exe is None:
         pytest.skip("the hosts for an older root are compiled with zig: pip install ziglang (the [test] extra)")
-    return [sys.executable, "-m", "ziglang", "cc"]
+    return [str(exe), "cc"]
 
 
 def old_c_host(out: Path, fmi: int = 2, glibc: str = "2.17") -> Path:

@@ -263,7 +263,7 @@ def _instantiated_once(entries: dict[str, bytes]) -> None:
 
 
 def _without_sources(root, entries: dict[str, bytes]) -> None:
-    """No ``sources/``: pythonfmu up to 0.6.6 (the pinned release) and pythonfmu3 write their own C++
+    """No ``sources/``: pythonfmu up to 0.6.6 (the portable FMI 2.0 build's) and pythonfmu3 write their own C++
     sources there (pythonfmu also names them in ``<SourceFiles>``); the FMU runs the exporter's binary
     and ships no copy of its source (the FMU's ``documentation/licenses`` carry the exporter's licence)."""
     for name in [n for n in entries if n.startswith("sources/")]:

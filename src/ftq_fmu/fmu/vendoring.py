@@ -106,7 +106,7 @@ def package(spec: FmuSpec, dest: Path, stamp: str, runtime: dict, fmi: int = 2) 
         out = FmuBuilder.build_FMU(
             script,
             # the folder: every builder names the FMU <model identifier>.fmu there (pythonfmu takes a
-            # file name only from 0.6.7 on; the pinned 0.6.6 does not)
+            # file name only from 0.6.7 on; the portable build's 0.6.6 does not)
             dest=dest,
             project_files=[pkg, stage / HASH_FILE, stage / RUNTIME_FILE],
             needsExecutionTool="true",
