@@ -55,6 +55,59 @@ def stepping(path, stop: float, repeat: int = 1, **algorithm) -> tuple[float, li
     return min(runs)
 
 
+#: the paired measurement: one serial and one threaded execution of the same system in one process,
+#: stepped in alternate chunks (ABBA), each chunk timed; printed as JSON
+PAIRED = """
+import json, sys, time
+from sspmaster.algorithm import JacobiAlgorithm
+from sspmaster.execution import Execution
+from sspmaster.run import open_model
+from ftq_fmu.fmu.catalog import STEP_COSTS
+
+path, stop, chunk = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
+clock = time.perf_counter
+with open_model(path) as one, open_model(path) as two:
+    serial = Execution(one, stop=stop, algorithm=JacobiAlgorithm())
+    threaded = Execution(two, stop=stop, algorithm=JacobiAlgorithm(threads=2, step_costs=STEP_COSTS))
+    pair = {"serial": serial, "threaded": threaded}
+    for ex in pair.values():
+        ex.initialize()
+    times = {kind: [] for kind in pair}
+    steps = {kind: 0 for kind in pair}
+    n = serial.n_steps
+    i = 0
+    while steps["serial"] < n:
+        order = ("serial", "threaded") if i % 4 in (0, 3) else ("threaded", "serial")  # A B B A
+        for kind in order:
+            ex, k0 = pair[kind], steps[kind]
+            k1 = min(n, k0 + chunk)
+            do_step, t0, h = ex.algorithm.do_step, ex.t0, ex.h
+            start = clock()
+            for k in range(k0, k1):
+                do_step(t0 + k * h)
+            times[kind].append((clock() - start) / (k1 - k0))
+            steps[kind] = k1
+        i += 1
+    lanes = threaded.algorithm.lanes
+    own = sorted(threaded.algorithm.own)
+    for ex in pair.values():
+        ex.close()
+print(json.dumps({"times": times, "own": own, "lanes": lanes if isinstance(lanes, dict) else str(lanes)}))
+"""
+
+
+def paired(path, stop: float, chunk: int = 500) -> dict:
+    """{"times": {"serial": [...], "threaded": [...]} (s per step of each chunk, in the order run),
+    "own": [...], "lanes": ...}: the master's choice on two threads against one thread, stepped in
+    alternate chunks of ``chunk`` steps in one process, so that the machine's load, which drifts over
+    seconds, is the same for both within a pair."""
+    import json
+
+    cmd = [sys.executable, "-c", PAIRED, str(path), str(stop), str(chunk)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 def copies_system(n_pairs: int, dest: Path) -> Path:
     """An SSP folder with ``n_pairs`` plants and differentiators, each differentiator on its plant."""
     from ftq_fmu.core.channels import NAMES
@@ -135,7 +188,15 @@ def main() -> None:
     print(f"   two threads, the master's choice         {chosen * us:7.1f}  x{chosen / serial:4.2f}  own: {own}")
     print(f"   two threads, every FMU its own           {every * us:7.1f}  x{every / serial:4.2f}")
     print(f"   two threads, the best of all choices     {best * us:7.1f}  x{best / serial:4.2f}  own: {list(best_set)}")
-    print(f"   target <= 0.65 x one thread: the master's choice {'meets' if chosen <= 0.65 * serial else 'misses'} it")
+    pr = paired(ssp, a.stop)
+    ts, tt = np.array(pr["times"]["serial"]), np.array(pr["times"]["threaded"])
+    ratio, (q1, med, q3) = tt.sum() / ts.sum(), np.percentile(tt / ts, [25, 50, 75])
+    print(
+        f"   paired, one process ({len(ts)} chunks of 500 steps each, alternating): one thread {ts.mean() * us:6.1f}, "
+        f"the master's choice {tt.mean() * us:6.1f}  x{ratio:4.2f} (chunk pairs: median x{med:4.2f}, "
+        f"quartiles x{q1:4.2f}-x{q3:4.2f}), own: {pr['own']}"
+    )
+    print(f"   target <= 0.65 x one thread: the master's choice {'meets' if ratio <= 0.65 else 'misses'} it (paired)")
     one = ftq_fmu.run(ssp, stop=2.0, variables="all", keep_results=True)
     two = ftq_fmu.run(ssp, stop=2.0, variables="all", algorithm=JacobiAlgorithm(threads=2, step_costs=STEP_COSTS))
     same = one.results.columns == two.results.columns and np.array_equal(one.results.data, two.results.data)

@@ -16,6 +16,7 @@ os.environ.setdefault("FTQ_BUILD_DIR", str(cache_dir() / f"tests-{_checkout}"))
 import subprocess  # noqa: E402
 
 import pytest  # noqa: E402
+from builds import BUILD_KINDS  # noqa: E402
 
 #: the tests that use the portable build (its CPython takes minutes to build once per user cache)
 _PORTABLE_USERS = (
@@ -24,6 +25,9 @@ _PORTABLE_USERS = (
     "test_other_pythons.py",
     "test_fmu_contents.py",
     "test_pythonfmu066.py",
+    "test_readme_hosts.py",
+    "test_fmu_state.py",
+    "test_fmu_guard.py",
 )
 _PORTABLE_AHEAD = "from ftq_fmu.fmu.build import build\n[build(portable=True, fmi=fmi, quiet=True) for fmi in (2, 3)]"
 _ahead: list[subprocess.Popen] = []
@@ -88,6 +92,12 @@ def types_fmu(tmp_path_factory):
 @pytest.fixture(scope="session")
 def stopper_fmu(tmp_path_factory):
     return build_test_fmu("ftq_stopper_slave.py", tmp_path_factory.mktemp("stopper_fmu"))
+
+
+@pytest.fixture(scope="module", params=BUILD_KINDS)
+def build_kind(request) -> str:
+    """A module's FMU tests run once on each build (``builds.built``)."""
+    return request.param
 
 
 @pytest.fixture(scope="session")

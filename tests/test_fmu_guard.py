@@ -38,10 +38,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from builds import built
 from c_host import BARE_ENV, compile_guard_host, real_outputs, unzip
 from fmpy import read_model_description
 
-from ftq_fmu.fmu.build import SPECS, build, c_compiler
+from ftq_fmu.fmu.build import SPECS, c_compiler
 
 pytestmark = pytest.mark.skipif(c_compiler() is None, reason="no C compiler (cc) for the hosts and the loader")
 
@@ -52,9 +53,10 @@ NAMES = tuple(SPECS)  # every FMU the project builds
 # -- the FMUs and the hosts ---------------------------------------------------------------------
 
 
-@pytest.fixture(scope="session")
-def fmu_files() -> dict[int, dict[str, Path]]:
-    return {fmi: {p.stem: p for p in build(fmi=fmi)} for fmi in (2, 3)}
+@pytest.fixture(scope="module")
+def fmu_files(build_kind) -> dict[int, dict[str, Path]]:
+    """{fmi: {name: FMU}} of one build (every case runs on the everyday and the portable FMUs)."""
+    return {fmi: {p.stem: p for p in built(build_kind, fmi)} for fmi in (2, 3)}
 
 
 @pytest.fixture(scope="session")
@@ -98,7 +100,7 @@ def unzipped(fmu_file: Path, dest: Path, fmi: int) -> Fmu:
     )
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def plain(fmu_files, tmp_path_factory):
     """plain(fmi, name): that FMU unzipped once under a plain ASCII folder."""
     root = tmp_path_factory.mktemp("plain")
@@ -200,7 +202,7 @@ def run_host(hosts, fmu: Fmu, case: str, *args: str, env: dict | None = None, ho
     return Run(proc.returncode, proc.stdout.decode(errors="replace"), proc.stderr.decode(errors="replace"), timeout)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def reference(hosts, plain):
     """reference(fmi, name): the outputs after initialisation and 10 steps of an instance that never
     saw a bad call (the guard host's case ``call none`` in a plain folder)."""
@@ -264,7 +266,7 @@ def resource_failure(run: Run, expected: str) -> str | None:
     return None
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def resource_reference(hosts, plain):
     """resource_reference(fmi): the plant's outputs after 10 steps from a plain folder (case resource)."""
     cache: dict = {}

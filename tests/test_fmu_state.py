@@ -31,6 +31,7 @@ import zlib
 from pathlib import Path
 
 import pytest
+from builds import BUILD_KINDS, built
 from fmu_driver import Driven, Driven3
 
 from ftq_fmu.core.controller import FLController
@@ -41,7 +42,7 @@ from ftq_fmu.core.plant import Plant
 from ftq_fmu.core.snapshot import is_plain
 from ftq_fmu.core.trajectory import paper_reference
 from ftq_fmu.fmu.block import INTERFACE_FILE, InvalidState, crc32, decode_state, encode_state
-from ftq_fmu.fmu.build import SPECS, build
+from ftq_fmu.fmu.build import SPECS
 from ftq_fmu.fmu.slaves.ftq_controller_slave import FtqController
 from ftq_fmu.fmu.slaves.ftq_differentiator_slave import FtqDifferentiator
 from ftq_fmu.fmu.slaves.ftq_pid_slave import FtqPid
@@ -104,8 +105,8 @@ d.close()
 
 
 @pytest.fixture(scope="module")
-def fmus():
-    return {p.stem: p for p in build()}
+def fmus(build_kind):
+    return {p.stem: p for p in built(build_kind)}
 
 
 @pytest.mark.parametrize("name", sorted(SPECS))
@@ -163,8 +164,8 @@ d.close()
 
 
 @pytest.fixture(scope="module")
-def fmus3():
-    return {p.stem: p for p in build(fmi=3)}
+def fmus3(build_kind):
+    return {p.stem: p for p in built(build_kind, fmi=3)}
 
 
 @pytest.mark.parametrize("name", sorted(SPECS))
@@ -193,6 +194,63 @@ def test_an_fmi3_state_replays_the_run_bit_for_bit(fmus3, name, tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert json.loads(proc.stdout.strip().splitlines()[-1]) == a
+
+
+# -- two builds of one FMU in one process ------------------------------------------------------------
+CHILD_TWO_BUILDS = """
+import json, sys
+sys.path.insert(0, sys.argv[1])
+from test_fmu_state import started, run
+found = []
+drivers = [started(path, "FtqPlant") for path in sys.argv[2:]]
+for d in drivers:
+    rows = run(d, "FtqPlant", 0, 5)
+    state = d.fmu.getFMUState()
+    found.append({"guid": d.md.guid, "state": bytes(d.fmu.serializeFMUstate(state)).hex(), "rows": rows})
+    d.fmu.freeFMUState(state)
+refused = []
+for d, other in zip(drivers, reversed(found)):  # each build refuses the other's state
+    try:
+        d.fmu.deSerializeFMUstate(bytes.fromhex(other["state"]))
+        refused.append(False)
+    except Exception:
+        refused.append(True)
+for d in drivers:
+    d.close()
+modules = sorted(m for m in sys.modules if m.startswith("ftq_plant_slave"))
+print(json.dumps({"found": found, "refused": refused, "modules": modules}))
+"""
+
+
+def test_two_builds_of_one_fmu_in_one_process_keep_their_own_code_and_states(tmp_path):
+    """The everyday and the portable FtqPlant in one fmpy process: each runs its own modules (a
+    host's Python imports a module name once, so shared names would run the first build's code for
+    both), each state names its own FMU, so a state serialized there resumes in a fresh process of
+    its build, and each refuses the other's."""
+    paths = [built(kind)[0].with_name("FtqPlant.fmu") for kind in BUILD_KINDS]
+    proc = subprocess.run(
+        [sys.executable, "-c", CHILD_TWO_BUILDS, str(HERE), *map(str, paths)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    guids = [f["guid"] for f in got["found"]]
+    assert len(set(guids)) == 2 and len(got["modules"]) == 4, got["modules"]  # two scripts, two _impl
+    for f in got["found"]:
+        assert f["guid"].encode() in bytes.fromhex(f["state"])[:64]
+    assert got["found"][0]["rows"] == got["found"][1]["rows"]  # the same model
+    assert got["refused"] == [True, True]
+    state_file = tmp_path / "state.bin"
+    state_file.write_bytes(bytes.fromhex(got["found"][1]["state"]))  # the portable one's, in a fresh process
+    proc = subprocess.run(
+        [sys.executable, "-c", CHILD, str(HERE), str(paths[1]), "FtqPlant", str(state_file), "5", "3"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
 
 
 # -- bytes that are not a state of the FMU, through fmpy: refused, nothing run, the process lives ---

@@ -14,6 +14,7 @@ from ftq_fmu.core.pid import PIDController
 from ftq_fmu.core.plant import DISTURBANCE_NAMES, INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES, Plant
 from ftq_fmu.core.trajectory import REFERENCE_NAMES, make_reference
 from ftq_fmu.fmu.build import SPECS, build, built_hash, source_hash
+from ftq_fmu.fmu.vendoring import packaged_names
 
 H = 1e-3
 N = 400
@@ -35,7 +36,7 @@ def test_builds_are_current_and_bundle_their_core(fmus):
     for name, path in fmus.items():
         assert built_hash(path) == source_hash(SPECS[name])
         files = zipfile.ZipFile(path).namelist()
-        pkg = SPECS[name].package
+        pkg = packaged_names(SPECS[name], 2, built_hash(path))[1]
         assert f"resources/{pkg}/core/plant.py" in files and f"resources/{pkg}/fmu/slave_base.py" in files
         assert not any("ftq_fmu/" in f for f in files)  # the FMU does not need this package
         # the script and its vendored package import nothing of ftq_fmu: the build moved the import root

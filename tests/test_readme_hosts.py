@@ -10,10 +10,11 @@ import sys
 from pathlib import Path
 
 import pytest
+from builds import built
 from ecos_host import ecos_binary
 
-from ftq_fmu.fmu.build import build, c_compiler
-from ftq_fmu.systems import REPO, ensure_system
+from ftq_fmu.fmu.build import c_compiler
+from ftq_fmu.systems import REPO, archive_path, build_system, ensure_system
 
 PAGE, SECTION = REPO / "docs" / "fmus.md", "## Using the FMUs in other tools"
 README_SECTION = "## The FMUs in other tools"
@@ -33,12 +34,17 @@ def recipes() -> list[tuple[str, str]]:
 
 
 @pytest.fixture(scope="module")
-def workdir(tmp_path_factory) -> Path:
-    """A folder with what the recipes name: fmus/, system.ssp and tests/ (links into the checkout)."""
-    fmus = build()
-    work = tmp_path_factory.mktemp("readme_hosts")
+def workdir(tmp_path_factory, build_kind) -> Path:
+    """A folder with what the recipes name: fmus/, system.ssp and tests/ (links into the checkout),
+    for each build: the everyday FMUs, and the portable ones (``--portable``) with their system."""
+    fmus = built(build_kind)
+    work = tmp_path_factory.mktemp(f"readme_hosts_{build_kind}")
     (work / "fmus").symlink_to(fmus[0].parent)
-    (work / "system.ssp").symlink_to(ensure_system(REPO / "system.ssp"))
+    if build_kind == "portable":
+        system = build_system("system", dest=archive_path("system").with_name("system-portable.ssp"), portable=True)
+    else:
+        system = ensure_system(REPO / "system.ssp")
+    (work / "system.ssp").symlink_to(system)
     (work / "tests").symlink_to(REPO / "tests")
     return work
 

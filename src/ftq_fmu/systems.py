@@ -40,7 +40,7 @@ from sspmaster.ssp.writer import write_archive
 from .core.differentiator import VARIABLES as DIFFERENTIATOR
 from .core.differentiator import DifferentiatorGains
 from .fmu.build import build as build_fmus
-from .fmu.build import built_hash, default_fmu_dir
+from .fmu.build import built_hash, default_dest, default_fmu_dir
 from .fmu.catalog import SPECS, FmuBuildError
 from .paths import CHECKOUT, SSP_DIR, archive_dir, build_dir, build_lock
 
@@ -86,6 +86,12 @@ def _ssd_resources(ssd: Path) -> tuple[list[str], list[str]]:
 
 
 FMI3_SUFFIX = "-fmi3"  # <name>-fmi3.ssp: the archive of system <name> with the FMI 3.0 builds of its FMUs
+PORTABLE_SUFFIX = "-portable"  # <name>[-fmi3]-portable.ssp: ... with the portable builds (older Linux)
+
+
+def archive_suffix(fmi: int = 2, portable: bool = False) -> str:
+    """What ``python -m ftq_fmu.systems`` adds to a system's name for a build other than the everyday FMI 2.0 one."""
+    return (FMI3_SUFFIX if fmi == 3 else "") + (PORTABLE_SUFFIX if portable else "")
 
 
 def archive_path(name: str) -> Path:
@@ -123,20 +129,30 @@ def _archive_hash(ssd: Path, fmus: list[str], ssvs: list[str], fmu_dir: Path) ->
 
 
 def build_system(
-    name: str, dest: Path | None = None, fmu_dir: Path | None = None, force: bool = False, fmi: int = 2
+    name: str,
+    dest: Path | None = None,
+    fmu_dir: Path | None = None,
+    force: bool = False,
+    fmi: int = 2,
+    portable: bool = False,
 ) -> Path:
     """Package ``ssp/systems/<name>.ssd`` with its parameter sets and FMUs into an .ssp archive;
-    ``fmi=3``: with the FMI 3.0 builds of the FMUs (the same SSD: their variables have the same names)."""
+    ``fmi=3``: with the FMI 3.0 builds of the FMUs (the same SSD: their variables have the same names);
+    ``portable``: with the portable builds (``build(portable=True)``, for older Linux)."""
     ssd = SSP_DIR / "systems" / f"{name}.ssd"
     if not ssd.is_file():
         raise SspError(f"no system source {ssd.name} in {ssd.parent}")
-    fmu_dir = Path(fmu_dir or (default_fmu_dir() / "fmi3" if fmi == 3 else default_fmu_dir()))
-    if dest is None and fmi == 3:
-        raise SspError(f"an FMI 3.0 build of {name}.ssp needs a destination (the default is the FMI 2.0 archive's)")
+    if dest is None and (fmi == 3 or portable):
+        raise SspError(
+            f"the {archive_suffix(fmi, portable)[1:]} build of {name}.ssp needs a destination "
+            "(the default is the everyday FMI 2.0 archive's)"
+        )
     dest = Path(dest or archive_path(name))
     fmus, ssvs = _ssd_resources(ssd)
     by_file = {s.filename: s.name for s in SPECS.values()}
-    build_fmus([by_file[f] for f in fmus if f in by_file], fmu_dir, fmi=fmi)
+    made = build_fmus([by_file[f] for f in fmus if f in by_file], fmu_dir, fmi=fmi, portable=portable)
+    # where the FMUs are: a portable build without zig is the everyday one, in the everyday folder
+    fmu_dir = Path(fmu_dir) if fmu_dir else made[0].parent if made else default_dest(fmi, portable)
     digest = _archive_hash(ssd, fmus, ssvs, fmu_dir)
     if not force and _archive_is(dest, digest):  # a current archive is used where it is, writable or not
         return dest
@@ -265,10 +281,17 @@ def main(argv=None) -> int:
         default=2,
         help="3: the archives with the FMI 3.0 builds of the FMUs, as <name>-fmi3.ssp beside the 2.0 ones",
     )
+    ap.add_argument(
+        "--portable",
+        action="store_true",
+        help="the archives with the portable FMUs (python -m ftq_fmu.fmu.build --portable: glibc >= 2.17), "
+        "as <name>[-fmi3]-portable.ssp",
+    )
     a = ap.parse_args(argv)
     for name in a.names or system_names():
-        dest = None if a.fmi == 2 else archive_path(name).with_name(f"{name}{FMI3_SUFFIX}.ssp")
-        print(build_system(name, dest=dest, force=a.force, fmi=a.fmi))
+        suffix = archive_suffix(a.fmi, a.portable)
+        dest = archive_path(name).with_name(f"{name}{suffix}.ssp") if suffix else None
+        print(build_system(name, dest=dest, force=a.force, fmi=a.fmi, portable=a.portable))
     return 0
 
 

@@ -1,6 +1,6 @@
 """What the Python running an ftq-fmu FMU must offer; the first module every FMU's slave runs.
 
-Bundled into each FMU as ``ftqcore_<fmu>.fmu._runtime``, which the vendored package's
+Bundled into each FMU as ``ftqcore_<fmu>_<build tag>.fmu._runtime``, which the vendored package's
 ``__init__`` imports before anything else.  The FMU's code is plain Python (its standard library
 only: no numpy), so it runs in whatever CPython 3.10+ runs it: the host's own (fmpy, libcosimpy, a
 stdlib-only host), or the interpreter the FMU carries, which its native loader starts in a host

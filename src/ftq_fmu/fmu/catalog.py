@@ -2,7 +2,7 @@
 
 - **An FMU** is a slave script ``slaves/ftq_<block>_slave.py``: the one class in it that derives from
   the adapter (``BlockSlave``, ``SampledControllerSlave``) names the FMU (its model identifier, e.g.
-  ``FtqPlant``); the script's core package inside the FMU is ``ftqcore_<block>``.  The class's
+  ``FtqPlant``); the script's core package inside the FMU is ``ftqcore_<block>_<build tag>``.  The class's
   ``role`` (``plant``, ``reference``, ``differentiator``, ``controller``) is how the project layer
   (``api.ROLES``) finds the component in a system whatever the SSD calls it.
 - **Its start values** are its block table's defaults with, over them, the parameter set its

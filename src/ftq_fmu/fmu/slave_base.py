@@ -2,10 +2,10 @@
 
 Slaves import it, and the core, by their real names (``ftq_fmu.fmu.slave_base``,
 ``ftq_fmu.core.plant``); the build vendors both into the FMU under that FMU's own import root
-(``ftqcore_<fmu>``), so two FMUs never share a module name.  It holds no model equations: a slave
-names its block's variable table (``variables``, from ``ftq_fmu.core``), which this class declares
-as FMI 2.0 variables by the rules of ``declaration.py`` (types, vector entries ``L[1]``..., Real
-inputs), and implements the hooks of ``block.Block`` (what both FMI versions share: values,
+(``ftqcore_<fmu>_<build tag>``), so two FMUs, or two builds of one, never share a module name.
+It holds no model equations: a slave names its block's variable table (``variables``, from
+``ftq_fmu.core``), which this class declares as FMI 2.0 variables by the rules of
+``declaration.py`` (types, vector entries ``L[1]``..., Real inputs), and implements the hooks of ``block.Block`` (what both FMI versions share: values,
 signals, time on the grid, the error discipline, the FMU state).  The FMI 3.0 adapter is
 ``slave_base3.py``.
 

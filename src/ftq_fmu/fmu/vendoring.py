@@ -2,8 +2,9 @@
 
 An FMU carries its slave script (``slaves/``), all of ``ftq_fmu/core`` and the adapter
 (``slave_base.py``, ``block.py``, ``declaration.py``, ``_runtime.py``), bundled as the package
-``ftqcore_<block>``: the slave imports ``ftq_fmu.core...`` and ``ftq_fmu.fmu.slave_base`` by their
-real names, and ``vendor`` rewrites that one import root, so two FMUs never share a module name.
+``ftqcore_<block>_<tag>`` (``packaged_names``: the tag is the build's): the slave imports
+``ftq_fmu.core...`` and ``ftq_fmu.fmu.slave_base`` by their real names, and ``vendor`` rewrites that
+one import root, so two FMUs, or two builds of one, never share a module name.
 The code needs only Python's standard library.  ``package`` runs in a child process of the build
 (pythonfmu imports the slave script to read its variables, and that copy must not stay in the
 process that later runs the FMUs).  ``carried_files`` is what a self-contained FMU adds: the
@@ -49,13 +50,21 @@ def vendored_files(fmi: int = 2) -> dict[str, Path]:
     return out
 
 
-def packaged_names(spec: FmuSpec, fmi: int) -> tuple[str, str]:
-    """(script file, core package) inside the FMU: FMI 3.0 builds use their own module names
-    (``ftq3_plant_slave``, ``ftqcore3_plant``), so a 2.0 and a 3.0 build of one block can run in one
-    Python process."""
-    if fmi == 2:
-        return spec.script, spec.package
-    return spec.script.replace("ftq_", "ftq3_", 1), spec.package.replace("ftqcore_", "ftqcore3_", 1)
+#: hex digits of the build's source hash in its module names
+TAG_LENGTH = 10
+
+
+def packaged_names(spec: FmuSpec, fmi: int, stamp: str) -> tuple[str, str]:
+    """(script file, core package) inside the FMU, named for the build (``stamp``, its source hash):
+    ``ftq_plant_slave_<tag>.py`` and ``ftqcore_plant_<tag>`` (FMI 3.0: ``ftq3_...``, ``ftqcore3_...``).
+    A host's Python imports a module once per name, so FMUs of two builds of one block (FMI 2.0 and
+    3.0, everyday and portable, two versions) in one process must not share one: the second would run
+    the first's code, with the first's GUID in its states."""
+    script, pkg = spec.script, spec.package
+    if fmi == 3:
+        script, pkg = script.replace("ftq_", "ftq3_", 1), pkg.replace("ftqcore_", "ftqcore3_", 1)
+    tag = stamp[:TAG_LENGTH]
+    return f"{script.removesuffix('.py')}_{tag}.py", f"{pkg}_{tag}"
 
 
 def vendor(text: str, package: str, label: str) -> str:
@@ -86,7 +95,7 @@ def package(spec: FmuSpec, dest: Path, stamp: str, runtime: dict, fmi: int = 2) 
         from pythonfmu.builder import FmuBuilder
 
         options = {"canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true"}
-    script_name, package_name = packaged_names(spec, fmi)
+    script_name, package_name = packaged_names(spec, fmi, stamp)
     with tempfile.TemporaryDirectory(prefix=f"ftq_{spec.name}_") as tmp:
         stage = Path(tmp)
         pkg = stage / package_name
@@ -153,7 +162,8 @@ def carried_files(fmu: Path, spec: FmuSpec, fmi: int = 2, python=None) -> dict[s
             slave.write_text(re.sub(r"^import json$", future, text, count=1, flags=re.M))
             patched.append(slave)
         try:
-            out = interpreter.bundle(resources, Path(packaged_names(spec, fmi)[0]).stem, fmi, python)
+            module = (resources / "slavemodule.txt").read_text().strip()  # the builder's: the script's
+            out = interpreter.bundle(resources, module, fmi, python)
         except interpreter.BundleError as exc:
             raise FmuBuildError(f"{spec.filename}: {exc}") from None
         for path in [*patched, *resources.rglob("__pycache__/*.pyc")]:
