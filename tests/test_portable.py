@@ -172,3 +172,20 @@ def test_objdump_agrees_on_the_carried_library(portable_fmus, tmp_path):
     text = subprocess.run(["objdump", "-T", str(path)], capture_output=True, text=True, check=True).stdout
     versions = {tuple(int(x) for x in v.split(".")) for v in re.findall(r"GLIBC_([0-9.]+)", text)}
     assert versions and max(versions) <= FLOOR, sorted(versions)
+
+
+def test_the_systems_with_the_portable_fmus(portable_fmus, tmp_path):
+    """``python -m ftq_fmu.systems --portable [--fmi 3]``: <name>[-fmi3]-portable.ssp holding exactly
+    the portable FMUs; the everyday archive's default place is not theirs."""
+    from ftq_fmu.systems import archive_path, build_system, main
+    from sspmaster.errors import SspError
+
+    with pytest.raises(SspError, match="portable build of system.ssp needs a destination"):
+        build_system("system", portable=True)
+    for fmi, suffix in ((2, "-portable"), (3, "-fmi3-portable")):
+        assert main(["system", "--portable", "--fmi", str(fmi)]) == 0
+        archive = archive_path("system").with_name(f"system{suffix}.ssp")
+        with zipfile.ZipFile(archive) as zf:
+            inside = {n.split("/")[-1]: zf.read(n) for n in zf.namelist() if n.endswith(".fmu")}
+        ours = {n: portable_fmus[fmi][n.removesuffix(".fmu")].read_bytes() for n in inside}
+        assert inside and inside == ours
