@@ -6,8 +6,13 @@
    with the best fixed choice of all (every subset tried once, the best measured again); the four
    kinds measured round by round (one run of each per round, the best of ``--repeat`` rounds), so
    that a change of the machine's load hits all alike; and the recorded outputs of a 2 s run on
-   two threads against one, bit for bit.  Each stepping figure comes from a process of its own.
-   Target: <= 0.65 x the serial stepping, identical results.
+   two threads against one, bit for bit.  Each of those stepping figures comes from a process of
+   its own.  The target's figure is **paired**: one serial and one two-thread execution (the
+   master's choice) of the same system in one process, stepped in alternating chunks of 500 steps
+   (in A B B A order), each chunk timed; the ratio of the sums, with the median and quartiles of
+   the chunk pairs' ratios.  The two kinds of a pair run within milliseconds of each other, so the
+   machine's drift (this VM's speed moves by up to 30 % over minutes) cancels, where the best of
+   rounds compares runs seconds apart.  Target: <= 0.65 x the serial stepping, identical results.
 5. Stepping time per step for 4, 8 and 16 FMU instances (copies of the plant and the
    differentiator, each differentiator reading its plant), on one thread and on two; and the main
    job's peak memory (``python master/run.py system.ssp --stop S``, the default recording to CSV)

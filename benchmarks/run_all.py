@@ -163,7 +163,7 @@ BENCHES = [
         "peak memory for growing run lengths.",
         ["--stop", "5", "--repeat", "3", "--memory", "10,100"],
         130,
-        "two threads (master's choice) ≤ 0.65 × one thread; results bit-identical; memory flat",
+        "two threads (master's choice) ≤ 0.65 × one thread, paired in one process; results bit-identical; memory flat",
         reduced="5 s of simulated time per stepping, the best of 3 rounds; memory runs of 10 s and 100 s (not 40, "
         "400 and 4000 s: the 4000 s run alone takes longer than the whole budget)",
         notes="On a 2-core machine with the other core busy a second thread has nowhere to run: the "
@@ -388,7 +388,10 @@ def ratios(name: str, out: str) -> list[tuple[str, str, str]]:
         _row(rows, "this master / baseline master", _f(r"baseline \S+ .*ratio (\S+)", out), "≤ 1.03")
         _row(rows, "controller at 5 ms / single-rate", _f(r"\((\S+)x the single-rate", out))
     elif name == "parallel.py":
-        _row(rows, "two threads (master's choice) / one", _f(r"master's choice\s+\S+\s+x\s*(\S+)", out), "≤ 0.65")
+        paired = _f(r"paired, .* the master's choice\s+\S+\s+x\s*(\S+) \(chunk", out)
+        _row(rows, "two threads (master's choice) / one, paired in one process", paired, "≤ 0.65")
+        rounds = _f(r"two threads, the master's choice\s+\S+\s+x\s*(\S+)", out)
+        _row(rows, "two threads (master's choice) / one, best of rounds", rounds)
         _row(rows, "two threads (every FMU its own) / one", _f(r"every FMU its own\s+\S+\s+x\s*(\S+)", out))
         _row(rows, "two threads (best of all choices) / one", _f(r"best of all choices\s+\S+\s+x\s*(\S+)", out))
         for n in (4, 8, 16):

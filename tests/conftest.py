@@ -18,16 +18,14 @@ import subprocess  # noqa: E402
 import pytest  # noqa: E402
 from builds import BUILD_KINDS  # noqa: E402
 
-#: the tests that use the portable build (its CPython takes minutes to build once per user cache)
+#: the tests that use the portable build besides those that take ``build_kind`` (its CPython takes
+#: minutes to build once per user cache)
 _PORTABLE_USERS = (
     "test_portable.py",
     "test_old_glibc.py",
     "test_other_pythons.py",
     "test_fmu_contents.py",
     "test_pythonfmu066.py",
-    "test_readme_hosts.py",
-    "test_fmu_state.py",
-    "test_fmu_guard.py",
 )
 _PORTABLE_AHEAD = "from ftq_fmu.fmu.build import build\n[build(portable=True, fmi=fmi, quiet=True) for fmi in (2, 3)]"
 _ahead: list[subprocess.Popen] = []
@@ -37,7 +35,10 @@ def pytest_collection_finish(session):
     """Where the run has tests of the portable build, build it in a process of its own from the start,
     on the core the tests leave free (its fixtures then find it built, or wait on its locks; a failure
     there is theirs to report when they build it themselves)."""
-    if any(Path(str(item.fspath)).name in _PORTABLE_USERS for item in session.items):
+    if any(
+        Path(str(item.fspath)).name in _PORTABLE_USERS or "build_kind" in getattr(item, "fixturenames", ())
+        for item in session.items
+    ):
         cmd = [sys.executable, "-c", _PORTABLE_AHEAD]
         _ahead.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
 

@@ -167,7 +167,8 @@ def test_the_portable_pythonfmu_binary_needs_at_most_glibc_2_14_and_glibcxx_3_4_
         with zipfile.ZipFile(fmu) as zf:
             binary = tmp_path / f"{fmu.stem}.pythonfmu.so"
             binary.write_bytes(zf.read(f"binaries/linux64/{fmu.stem}.pythonfmu.so"))
-            assert b'"0.6.6"' in zf.read("resources/pythonfmu/_version.py"), fmu
+            version = next(n for n in zf.namelist() if re.fullmatch(r"resources/pythonfmu_[0-9a-f]+/_version\.py", n))
+            assert b'"0.6.6"' in zf.read(version), fmu
         out = subprocess.run([readelf, "-V", str(binary)], capture_output=True, text=True, check=True).stdout
         needed = _needed_versions(out)
         assert needed.keys() >= {"GLIBC", "GLIBCXX"}, (fmu, out)

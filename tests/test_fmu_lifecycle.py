@@ -11,8 +11,7 @@ import subprocess
 import sys
 
 import pytest
-
-from ftq_fmu.fmu.build import build
+from builds import built
 
 CHILD = r"""
 import sys, tempfile
@@ -42,8 +41,8 @@ print("freed")
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_instances_freed_before_initialisation(fmi):
-    fmus = {p.stem: p for p in build(["FtqPlant", "FtqDifferentiator"], fmi=fmi)}
+def test_instances_freed_before_initialisation(fmi, build_kind):
+    fmus = {p.stem: p for p in built(build_kind, fmi)}
     cmd = [sys.executable, "-c", CHILD, str(fmi), str(fmus["FtqPlant"]), str(fmus["FtqDifferentiator"])]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, f"exit {proc.returncode} (a negative code is the signal):\n{proc.stderr[-2000:]}"

@@ -15,8 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from ftq_fmu.fmu.build import build
+from builds import built
 
 HERE = Path(__file__).parent
 
@@ -73,8 +72,8 @@ def _child(paths: list[Path], mode: str, steps: int = 100) -> list:
 
 
 @pytest.fixture(scope="module")
-def fmus():
-    return build()
+def fmus(build_kind):
+    return built(build_kind)
 
 
 def test_five_fmus_instantiated_and_stepped_at_once_on_five_threads(fmus):

@@ -4,6 +4,7 @@ import re
 
 import numpy as np
 import pytest
+from builds import built
 from fmpy.validation import validate_fmu
 from fmu_driver import Driven
 
@@ -13,16 +14,16 @@ from ftq_fmu.core.params import QuadrotorParams
 from ftq_fmu.core.pid import PIDController
 from ftq_fmu.core.plant import DISTURBANCE_NAMES, INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES, Plant
 from ftq_fmu.core.trajectory import REFERENCE_NAMES, make_reference
-from ftq_fmu.fmu.build import SPECS, build, built_hash, source_hash
+from ftq_fmu.fmu.build import SPECS, built_hash, source_hash
 from ftq_fmu.fmu.vendoring import packaged_names
 
 H = 1e-3
 N = 400
 
 
-@pytest.fixture(scope="session")
-def fmus():
-    return {p.stem: p for p in build()}
+@pytest.fixture(scope="module")
+def fmus(build_kind):
+    return {p.stem: p for p in built(build_kind)}
 
 
 @pytest.mark.parametrize("name", sorted(SPECS))
@@ -30,11 +31,11 @@ def test_fmu_validates_with_zero_problems(fmus, name):
     assert validate_fmu(str(fmus[name])) == []
 
 
-def test_builds_are_current_and_bundle_their_core(fmus):
+def test_builds_are_current_and_bundle_their_core(fmus, build_kind):
     import zipfile
 
     for name, path in fmus.items():
-        assert built_hash(path) == source_hash(SPECS[name])
+        assert built_hash(path) == source_hash(SPECS[name], portable=build_kind == "portable")
         files = zipfile.ZipFile(path).namelist()
         pkg = packaged_names(SPECS[name], 2, built_hash(path))[1]
         assert f"resources/{pkg}/core/plant.py" in files and f"resources/{pkg}/fmu/slave_base.py" in files

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from builds import built
 from c_host import (
     BARE_ENV,
     H,
@@ -37,15 +38,15 @@ from c_host import (
 )
 from fmpy import read_model_description, simulate_fmu
 
-from ftq_fmu.fmu.build import SPECS, build, c_compiler
+from ftq_fmu.fmu.build import SPECS, c_compiler
 
 pytestmark = pytest.mark.skipif(c_compiler() is None, reason="no C compiler (cc) for the native loader and host")
 STOP = 1.0
 
 
 @pytest.fixture(scope="module")
-def fmus():
-    return {p.stem: p for p in build()}
+def fmus(build_kind):
+    return {p.stem: p for p in built(build_kind)}
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +141,8 @@ def test_a_python_host_without_numpy_of_every_version(unzipped, reference, versi
     proc = stdlib_host(exe, args)
     assert proc.returncode == 0, proc.stderr[-3000:]
     imported = proc.stderr.rsplit("imported: ", 1)[-1].split()
-    assert "numpy" not in imported and "pythonfmu" in imported
+    assert "numpy" not in imported and "pythonfmu" not in imported  # each FMU names its pythonfmu for its build
+    assert any(m.startswith("pythonfmu_") for m in imported)
     ours = np.column_stack([reference[order[0]][:, :1], *[reference[n][:, 1:] for n in order]])
     assert_same_bits(parse(proc.stdout, hexed=True), ours, f"Python {version}")
 

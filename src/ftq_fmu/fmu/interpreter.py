@@ -66,11 +66,11 @@ sys.meta_path.insert(0, LeftOut)
 sys.path.insert(0, resources)
 m = __import__(module)
 fmi3 = sys.argv[4] == "3"
-if fmi3:
-    from pythonfmu3 import Fmi3Slave as Slave
-else:
-    from pythonfmu import Fmi2Slave as Slave
-cls = next(c for c in vars(m).values() if inspect.isclass(c) and issubclass(c, Slave) and c.__module__ == module)
+base = "Fmi3Slave" if fmi3 else "Fmi2Slave"  # the exporter's, whatever the FMU names its package
+cls = next(
+    c for c in vars(m).values()
+    if inspect.isclass(c) and c.__module__ == module and any(b.__name__ == base for b in c.__mro__[1:])
+)
 extra = {} if fmi3 else {"logger": None}
 s = cls(instance_name="probe", resources=resources, visible=False, **extra)
 s._get_log_queue() if hasattr(s, "_get_log_queue") else None

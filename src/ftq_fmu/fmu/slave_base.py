@@ -5,9 +5,10 @@ Slaves import it, and the core, by their real names (``ftq_fmu.fmu.slave_base``,
 (``ftqcore_<fmu>_<build tag>``), so two FMUs, or two builds of one, never share a module name.
 It holds no model equations: a slave names its block's variable table (``variables``, from
 ``ftq_fmu.core``), which this class declares as FMI 2.0 variables by the rules of
-``declaration.py`` (types, vector entries ``L[1]``..., Real inputs), and implements the hooks of ``block.Block`` (what both FMI versions share: values,
-signals, time on the grid, the error discipline, the FMU state).  The FMI 3.0 adapter is
-``slave_base3.py``.
+``declaration.py`` (types, vector entries ``L[1]``..., Real inputs), and implements the hooks of
+``block.Block`` (what both FMI versions share: values, signals, time on the grid, the error
+discipline, the FMU state).  The FMI 3.0 adapter is ``slave_base3.py``; pythonfmu's package goes
+into the FMU under a name of the build's too (``vendoring.exporter_package``).
 
 FMI 2.0 specifics here:
 - values live in one list indexed by value reference (the element order of ``Block``);
@@ -29,14 +30,14 @@ from __future__ import annotations
 import weakref
 from xml.etree.ElementTree import Element, SubElement
 
-import pythonfmu.fmi2slave
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu import fmi2slave as _exporter_slave
 from pythonfmu.enums import Fmi2Status
 
 from . import _runtime  # refuses a Python too old for this code, with a clear message
 from .block import START_VALUES_FILE, Block, SampledController, _slice_or_list  # noqa: F401 - START_VALUES_FILE: API
 
-_runtime.without_programs(pythonfmu.fmi2slave)  # no `ip link` (_runtime.py)
+_runtime.without_programs(_exporter_slave)  # no `ip link` (_runtime.py)
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 

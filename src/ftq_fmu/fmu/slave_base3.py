@@ -25,7 +25,6 @@ from __future__ import annotations
 import weakref
 from xml.etree.ElementTree import Element, SubElement
 
-import pythonfmu3.fmi3slave
 from pythonfmu3 import (
     Boolean,
     Dimension,
@@ -38,11 +37,12 @@ from pythonfmu3 import (
     Int32,
     String,
 )
+from pythonfmu3 import fmi3slave as _exporter_slave
 
 from . import _runtime  # refuses a Python too old for this code, with a clear message
 from .block import Block, SampledController
 
-_runtime.without_programs(pythonfmu3.fmi3slave)  # no `ip link` (_runtime.py)
+_runtime.without_programs(_exporter_slave)  # no `ip link` (_runtime.py)
 
 _TYPES = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
 C, V = Fmi3Causality, Fmi3Variability

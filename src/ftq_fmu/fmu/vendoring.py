@@ -67,6 +67,36 @@ def packaged_names(spec: FmuSpec, fmi: int, stamp: str) -> tuple[str, str]:
     return f"{script.removesuffix('.py')}_{tag}.py", f"{pkg}_{tag}"
 
 
+def exporter_package(fmi: int, stamp: str) -> str:
+    """The exporter's Python package inside the FMU, named for the build as the slave's modules are:
+    ``pythonfmu_<tag>`` (FMI 3.0: ``pythonfmu3_<tag>``).  Left as ``pythonfmu``, the first FMU a
+    Python host loads would give its pythonfmu to every pythonfmu FMU the host loads after it, of any
+    exporter and version (0.6.6's ``Fmi2Slave`` under a 0.7.0 binary fails ``fmi2SetupExperiment``)."""
+    return f"{'pythonfmu3' if fmi == 3 else 'pythonfmu'}_{stamp[:TAG_LENGTH]}"
+
+
+def _private_exporter(fmu: Path, fmi: int, stamp: str) -> None:
+    """Move the exporter's package inside ``fmu`` to ``exporter_package`` and every absolute import
+    of it under resources/ with it (its own modules import each other relatively)."""
+    exporter = "pythonfmu3" if fmi == 3 else "pythonfmu"
+    private, old = exporter_package(fmi, stamp), f"resources/{exporter}/"
+    imports = re.compile(rf"^(\s*)(from|import) {exporter}(?=[.\s])", re.M)
+    with zipfile.ZipFile(fmu) as zf:
+        entries = [(i, zf.read(i)) for i in zf.infolist()]
+    if not any(i.filename.startswith(old) for i, _ in entries):
+        raise FmuBuildError(f"{fmu.name}: the builder bundled no {old}")
+    with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as zf:
+        for info, data in entries:
+            name = info.filename
+            if name.startswith(old):
+                name = f"resources/{private}/{name[len(old) :]}"
+            if name.startswith("resources/") and name.endswith(".py"):
+                data = imports.sub(rf"\1\2 {private}", data.decode()).encode()
+            moved = zipfile.ZipInfo(name, info.date_time)
+            moved.external_attr = info.external_attr
+            zf.writestr(moved, data, zipfile.ZIP_DEFLATED)
+
+
 def vendor(text: str, package: str, label: str) -> str:
     """``text`` with its ``ftq_fmu`` imports moved to the import root ``package``."""
     out = _IMPORT.sub(rf"\1\2 {package}", text)
@@ -125,6 +155,7 @@ def package(spec: FmuSpec, dest: Path, stamp: str, runtime: dict, fmi: int = 2) 
     out = Path(out)
     if out.name != spec.filename:
         raise FmuBuildError(f"{spec.script}: the builder wrote {out.name}, not {spec.filename}")
+    _private_exporter(out, fmi, stamp)
     return out
 
 
@@ -150,12 +181,13 @@ def carried_files(fmu: Path, spec: FmuSpec, fmi: int = 2, python=None) -> dict[s
         with zipfile.ZipFile(fmu) as zf:
             zf.extractall(tmp, [n for n in zf.namelist() if n.startswith("resources/")])
         resources = tmp / "resources"
-        init = resources / ("pythonfmu3" if fmi == 3 else "pythonfmu") / "__init__.py"
+        exporter = exporter_package(fmi, (resources / HASH_FILE).read_text().strip())
+        init = resources / exporter / "__init__.py"
         text = init.read_text()
         init.write_text(re.sub(r"^from \.builder import FmuBuilder\n", "", text, flags=re.M))
         patched = [init]
         if fmi == 3:  # pythonfmu3 needs ctypes (which needs libffi) only for UInt64 values: import it then
-            slave = resources / "pythonfmu3" / "fmi3slave.py"
+            slave = resources / exporter / "fmi3slave.py"
             text = re.sub(r"^import ctypes$", _LAZY_CTYPES, slave.read_text(), count=1, flags=re.M)
             # its annotations name ctypes.c_uint64: not evaluated at import (PEP 563)
             future = "from __future__ import annotations\n\nimport json"
