@@ -1273,3 +1273,61 @@ def test_a_sweep_into_a_pipe_shows_no_progress_bar(archive, tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "%|" not in proc.stderr and "case/s" not in proc.stderr and "it/s" not in proc.stderr, proc.stderr
     assert (tmp_path / "out" / "metrics.csv").is_file()
+
+
+# -- the experiments' worker processes (ftq-figures) -----------------------------------------
+
+
+def _jobs(folder: Path, **kinds) -> list:
+    from dying_jobs import Job
+
+    return [Job(name, str(folder), order=i, **kind) for i, (name, kind) in enumerate(kinds.items())]
+
+
+def _by_order(job) -> float:
+    return -job.order  # run_in_workers starts the dearest first
+
+
+def test_a_worker_that_dies_costs_only_its_experiment(tmp_path, private_tmp, monkeypatch):
+    """A worker killed in the middle of a run (SIGKILL, as a crash in native code would) costs only
+    that run: it runs again in a fresh worker, every other run runs once, in the workers it shared
+    with the others; the workers' temporary folder is gone at the end."""
+    import tempfile
+
+    from dying_jobs import attempt, attempts
+
+    from ftq_fmu.experiments.isolation import run_in_workers
+
+    monkeypatch.setattr(tempfile, "tempdir", str(private_tmp))
+    jobs = _jobs(tmp_path, a={}, b={}, c={"die": 1}, d={}, e={}, f={})
+    done = {j.name: j for j in run_in_workers(jobs, 2, attempt, _by_order)}
+    assert sorted(done) == list("abcdef") and all(j.status == "ok" for j in done.values())
+    tried = {name: attempts(tmp_path, name) for name in done}
+    assert len(tried["c"]) == 2 and tried["c"][0] != tried["c"][1] == done["c"].pid  # again, elsewhere
+    assert all(len(tried[n]) == 1 for n in "abdef")
+    assert len({pid for pids in tried.values() for pid in pids}) <= 3  # two workers and c's replacement
+    assert list(private_tmp.iterdir()) == []
+
+
+def test_an_experiment_whose_worker_dies_twice_is_an_error(tmp_path):
+    from dying_jobs import attempt, attempts
+
+    from ftq_fmu.experiments.isolation import run_in_workers
+
+    with pytest.raises(FtqError, match="experiment x: its worker process died 2 times"):
+        list(run_in_workers(_jobs(tmp_path, x={"die": 5}), 1, attempt, _by_order))
+    assert len(attempts(tmp_path, "x")) == 2
+
+
+def test_a_failed_experiment_takes_its_worker_with_it(tmp_path):
+    """A run that ends as failed (its FMU failed) leaves nothing of it in a worker: the next run starts
+    in a fresh process, and runs that end well share theirs."""
+    from dying_jobs import attempt
+
+    from ftq_fmu.experiments.isolation import run_in_workers
+
+    done = {
+        j.name: j for j in run_in_workers(_jobs(tmp_path, a={}, b={"fail": True}, c={}, d={}), 1, attempt, _by_order)
+    }
+    assert done["b"].status.startswith("failed")
+    assert done["a"].pid == done["b"].pid != done["c"].pid == done["d"].pid

@@ -38,8 +38,8 @@ from .. import claims
 from ..core.channels import NAMES as CH  # noqa: F401 - the channels of every figure
 from ..errors import FtqError
 from ..options import MAX_WORKERS, add_version, folder, workers
-from ..plots import draw
 from ..systems import archive_path
+from .drawing import DrawnAside
 from .figure_data import IMPULSE_NOTE, Figure, err, est_err, figures, true_derivative  # noqa: F401 - the figures' data
 from .isolation import run_isolated
 from .maps import SENSITIVITY_NOTE, controller_sampling, robustness_map, sensitivity  # noqa: F401
@@ -71,17 +71,20 @@ def _build_all(out: Path, workers: int, progress: bool, robustness: bool, outs: 
         for r in run_isolated(todo, workers):
             res[r.name] = r
             bar.update(1)
-        sens = sensitivity(out, workers)
-        bar.update(1)
-        study = sampling_study(res, out)
-        sampling = controller_sampling(out, workers)
-        bar.update(1)
-        rob = robustness_map(out, workers) if robustness else None
-        bar.update(1)
-    figs = figures(res) + claims.figures(res, Figure)
-    for f in figs:
-        draw(f, out, IMPULSE_WINDOW if f.name == "fig13" else None)
-    res = {r.name: res[r.name] for r in todo}  # in the table's order
+        res = {r.name: res[r.name] for r in todo}  # in the table's order (claim_tilt's lines too), not as they ended
+        figs = figures(res) + claims.figures(res, Figure)
+        aside = DrawnAside(figs, out, workers)  # drawn while the sweeps run
+        try:
+            sens = sensitivity(out, workers)
+            bar.update(1)
+            study = sampling_study(res, out)
+            sampling = controller_sampling(out, workers)
+            bar.update(1)
+            rob = robustness_map(out, workers) if robustness else None
+            bar.update(1)
+            aside.wait()
+        finally:
+            aside.close()
     verdicts = claims.claims(res, sens, study, IMPULSE_WINDOW)
     made = Made(res, figs, sens, sampling, rob, verdicts, alpha40_evidence(res), study)
     outs.add(out / "report.md").write_text(report_markdown(made))

@@ -1,14 +1,32 @@
-"""Running the experiments, each in a process of its own (a failing FMU cannot disturb the others)."""
+"""Running the experiments in worker processes of their own (a failing FMU cannot disturb the others).
+
+The runs go to ``workers`` long-lived spawned worker processes, longest first (``expected_cost``), so
+that start-up (a process, its imports, the FMUs' first load) is paid once per worker, not once per
+run, and the last run to end is a short one.  What isolates a run:
+
+- the FMUs run in a worker, never in the process that draws the figures;
+- each run instantiates, and frees, FMUs of its own (nothing of one run is reused by the next);
+- a run whose FMU fails (``FmuError``, caught in the worker) ends with its partial results, and its
+  worker is retired: the next run gets a fresh process;
+- a worker that dies (a crash in native code, killed, out of memory) costs only the run it was
+  running: that run is retried once in a fresh worker, and a run whose worker dies twice is an error
+  (``FtqError``); the other runs are not touched.
+"""
 
 from __future__ import annotations
 
 import os
+import threading
 import time
+from collections.abc import Callable, Iterable, Iterator
 
 from ..errors import FtqError
 from ..metrics import run_metrics
 from ..sweep.executors import worker_init
 from .registry import Run
+
+#: the communication step [s] a run without one of its own is costed at (the SSDs' 1 ms)
+DEFAULT_STEP = 1e-3
 
 
 def execute(run: Run) -> Run:
@@ -38,33 +56,103 @@ def execute(run: Run) -> Run:
     return run
 
 
-def _execute_in_fresh_process(run: Run, tries: int = 2) -> Run:
-    """One experiment in a new (spawned) process; a worker that dies is retried once, then reported."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures.process import BrokenProcessPool
+def expected_cost(run: Run) -> float:
+    """A run's relative cost, for the order only: its communication steps (Gauss-Seidel's are made
+    from Python, a third dearer) plus a fixed cost per run (loading and instantiating the FMUs)."""
+    steps = run.stop / (run.step or DEFAULT_STEP)
+    return steps * (1.3 if run.algorithm == "gauss-seidel" else 1.0) + 2000.0
 
-    for attempt in range(tries):
-        try:
-            context = multiprocessing.get_context("spawn")  # the worker dies with this process (worker_init)
-            with ProcessPoolExecutor(1, context, initializer=worker_init, initargs=(os.getpid(),)) as pool:
-                return pool.submit(execute, run).result()
-        except BrokenProcessPool as exc:
-            if attempt + 1 == tries:
-                raise FtqError(f"experiment {run.name}: its worker process died twice ({exc})") from exc
-    raise AssertionError("unreachable")
+
+class Workers:
+    """Long-lived spawned worker processes, one per thread of the caller (each runs one job at a time).
+
+    ``call(fn, item)`` runs ``fn(item)`` in the calling thread's worker; a worker that dies is replaced
+    and the job retried once in the new one (``tries``), a second death raises ``FtqError``.  ``retire()``
+    ends the calling thread's worker (the next job starts a fresh one).  The workers ignore SIGINT and
+    exit with this process (``worker_init``); their temporary folders live in one folder removed by
+    ``close``, so a killed worker leaves nothing behind."""
+
+    def __init__(self, tries: int = 2) -> None:
+        import tempfile
+
+        self.tries = tries
+        self.scratch = tempfile.mkdtemp(prefix="ftq_experiment_workers_")
+        self._local = threading.local()
+        self._lock = threading.Lock()
+        self._pools: list = []
+
+    def _pool(self):
+        pool = getattr(self._local, "pool", None)
+        if pool is None:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            context = multiprocessing.get_context("spawn")  # a clean interpreter, never a fork of this one
+            pool = ProcessPoolExecutor(1, context, initializer=worker_init, initargs=(os.getpid(), self.scratch))
+            self._local.pool = pool
+            with self._lock:
+                self._pools.append(pool)
+        return pool
+
+    def retire(self) -> None:
+        """End the calling thread's worker, if it has one."""
+        pool = getattr(self._local, "pool", None)
+        self._local.pool = None
+        if pool is not None:
+            pool.shutdown(wait=True)
+
+    def call(self, fn: Callable, item, name: str):
+        from concurrent.futures.process import BrokenProcessPool
+
+        for attempt in range(self.tries):
+            try:
+                return self._pool().submit(fn, item).result()
+            except BrokenProcessPool as exc:
+                self.retire()
+                if attempt + 1 == self.tries:
+                    raise FtqError(f"experiment {name}: its worker process died {self.tries} times ({exc})") from exc
+        raise AssertionError("unreachable")
+
+    def close(self) -> None:
+        import shutil
+
+        with self._lock:
+            pools, self._pools = self._pools, []
+        for pool in pools:
+            pool.shutdown(wait=True, cancel_futures=True)
+        shutil.rmtree(self.scratch, ignore_errors=True)
+
+
+def run_in_workers(todo: Iterable, workers: int, fn: Callable = execute, cost: Callable = expected_cost) -> Iterator:
+    """``fn(item)`` for each item of ``todo`` (each with a ``name``, and a ``status``: "ok", else the
+    worker is retired after it) in ``workers`` long-lived worker processes, the dearest by ``cost``
+    first, yielding each result as it ends."""
+    from concurrent.futures import ThreadPoolExecutor, as_completed
+
+    procs = Workers()
+
+    def one(item):
+        done = procs.call(fn, item, item.name)
+        if done.status != "ok":  # whatever a failing FMU left in its worker goes with it
+            procs.retire()
+        return done
+
+    pool = ThreadPoolExecutor(max_workers=max(1, workers))
+    try:
+        futures = [pool.submit(one, item) for item in sorted(todo, key=cost, reverse=True)]
+        for fut in as_completed(futures):
+            yield fut.result()
+    finally:  # an error or an interrupt: the runs not yet started are not started, the others end
+        pool.shutdown(wait=True, cancel_futures=True)
+        procs.close()
 
 
 def run_isolated(todo: list[Run], workers: int = 2):
-    """Run each experiment in a process of its own, ``workers`` at a time, yielding each as it ends: an FMU
-    that fails (the alpha = 40 noise run stops at a singularity) cannot disturb another run or the
-    process that draws the figures."""
-    from concurrent.futures import ThreadPoolExecutor, as_completed
-
+    """Run the experiments in ``workers`` worker processes, yielding each as it ends: an FMU that fails
+    (the alpha = 40 noise run stops at a singularity) or a worker that dies cannot disturb another run
+    or the process that draws the figures (the module docstring)."""
     from ..systems import ensure_system
 
     for r in todo:  # build once, here, before the workers open the archives
         ensure_system(r.ssp)
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        for fut in as_completed([pool.submit(_execute_in_fresh_process, r) for r in todo]):
-            yield fut.result()
+    yield from run_in_workers(todo, workers)
