@@ -15,9 +15,10 @@ The figure numbers are the paper's (Figs. 9-12: one channel each); report.md ope
 claims table (``claims.claims``).
 
 The package, one job a module: ``registry`` (the experiments, their titles and criteria),
-``isolation`` (each run in a process of its own), ``figure_data`` (the arrays of Figs. 4-13 from
-the results; ``plots.draw`` draws them), ``maps`` (the sweeps behind the maps), ``report`` (report.md and
-report.json); this module runs them in order (``build_all``) and is the command line.
+``isolation`` (the runs in worker processes of their own), ``figure_data`` (the arrays of Figs. 4-13
+from the results; ``plots.draw`` draws them, in worker processes while the sweeps run: ``drawing``),
+``maps`` (the sweeps behind the maps), ``report`` (report.md and report.json); this module runs them
+in order (``build_all``) and is the command line.
 
 ``ftq-figures --out DIR`` runs them all and writes ``DIR/figNN.png`` (and ``.pdf``) and
 ``DIR/report.md``.  ``build_all`` returns, for each figure, the arrays it plotted, so tests can

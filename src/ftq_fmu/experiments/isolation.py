@@ -5,7 +5,8 @@ that start-up (a process, its imports, the FMUs' first load) is paid once per wo
 run, and the last run to end is a short one.  What isolates a run:
 
 - the FMUs run in a worker, never in the process that draws the figures;
-- each run instantiates, and frees, FMUs of its own (nothing of one run is reused by the next);
+- each run instantiates, and frees, FMUs of its own (of one run, only the files extracted from its
+  archive are used again by the next in its worker: ``unpacked``);
 - a run whose FMU fails (``FmuError``, caught in the worker) ends with its partial results, and its
   worker is retired: the next run gets a fresh process;
 - a worker that dies (a crash in native code, killed, out of memory) costs only the run it was
@@ -19,6 +20,7 @@ import os
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
 
 from ..errors import FtqError
 from ..metrics import run_metrics
@@ -29,17 +31,50 @@ from .registry import Run
 DEFAULT_STEP = 1e-3
 
 
+#: in a worker: {archive (path, size, mtime): (its extracted folder, the FMU cache of its FMUs)}
+_UNPACKED: dict = {}
+
+
+def unpacked(archive: Path):
+    """This worker's extraction of ``archive`` (once per version of it) and the ``FmuCache`` of its FMUs,
+    both kept for the worker's lifetime, as a sweep's worker keeps its model (``sweep.runner``): a run
+    then costs its FMUs' instantiation and stepping, not their extraction."""
+    import atexit
+    import shutil
+    import tempfile
+
+    from sspmaster.fmus import FmuCache
+    from sspmaster.ssp.archive import safe_extract
+
+    st = archive.stat()
+    key = (str(archive.resolve()), st.st_size, st.st_mtime_ns)
+    if key not in _UNPACKED:
+        root = Path(tempfile.mkdtemp(prefix="ftq_experiment_"))
+        atexit.register(shutil.rmtree, root, True)
+        safe_extract(archive, root)
+        cache = FmuCache()
+        atexit.register(cache.close)
+        _UNPACKED[key] = (root, cache)
+    return _UNPACKED[key]
+
+
 def execute(run: Run) -> Run:
-    """Run one experiment through the FMUs; a failing FMU ends it with its partial results and status."""
+    """Run one experiment through the FMUs (each run instantiates FMUs of its own, from this worker's
+    extraction of its archive: ``unpacked``); a failing FMU ends it with its partial results and status."""
     from types import SimpleNamespace
 
     import ftq_fmu
     from sspmaster.errors import FmuError
 
+    from ..systems import ensure_system
+
     t0 = time.perf_counter()
     try:
+        root, cache = unpacked(ensure_system(run.ssp))
         run.result = ftq_fmu.run(
-            run.ssp,
+            root,
+            build=False,
+            fmu_cache=cache,
             parameter_set=run.parameter_set,
             stop=run.stop,
             scenario=run.scenario,
