@@ -71,10 +71,10 @@ def main() -> None:
     archive = build_system("system")
     with baseline_tree(a.baseline) if a.baseline else contextlib.nullcontext() as base:
         ours, theirs, multi = [], [], []
-        for _ in range(a.repeat):  # alternating: the machine is noisy
-            ours.append(stepping(ROOT / "src", archive, a.stop))
-            if base is not None:
-                theirs.append(stepping(base / "src", archive, a.stop))
+        for i in range(a.repeat):  # alternating, each master first in every other round: the machine is noisy
+            pair = [(ours, ROOT), (theirs, base)] if base is not None else [(ours, ROOT)]
+            for found, tree in pair if i % 2 == 0 else pair[::-1]:
+                found.append(stepping(tree / "src", archive, a.stop))
             multi.append(stepping(ROOT / "src", archive, a.stop, {"controller": 5e-3}))
     n = round(a.stop / 1e-3)
     o, m = min(ours), min(multi)

@@ -8,7 +8,8 @@
    that a change of the machine's load hits all alike; and the recorded outputs of a 2 s run on
    two threads against one, bit for bit.  Each of those stepping figures comes from a process of
    its own.  The target's figure is **paired**: one serial and one two-thread execution (the
-   master's choice) of the same system in one process, stepped in alternating chunks of 500 steps
+   master's choice) of the same system in one process, over the whole run (40 s, ``--paired-stop``),
+   stepped in alternating chunks of 500 steps
    (in A B B A order), each chunk timed; the ratio of the sums, with the median and quartiles of
    the chunk pairs' ratios.  The two kinds of a pair run within milliseconds of each other, so the
    machine's drift (this VM's speed moves by up to 30 % over minutes) cancels, where the best of
@@ -157,6 +158,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--stop", type=float, default=40.0, help="simulated time of each stepping, s (system.ssp: 40)")
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument(
+        "--paired-stop", type=float, default=40.0, help="simulated time of the paired measurement, s (the whole run)"
+    )
     ap.add_argument("--memory", default="40,400,4000", help="stop times of the memory runs, s ('' for none)")
     a = ap.parse_args()
     import numpy as np
@@ -193,11 +197,12 @@ def main() -> None:
     print(f"   two threads, the master's choice         {chosen * us:7.1f}  x{chosen / serial:4.2f}  own: {own}")
     print(f"   two threads, every FMU its own           {every * us:7.1f}  x{every / serial:4.2f}")
     print(f"   two threads, the best of all choices     {best * us:7.1f}  x{best / serial:4.2f}  own: {list(best_set)}")
-    pr = paired(ssp, a.stop)
+    pr = paired(ssp, a.paired_stop)
     ts, tt = np.array(pr["times"]["serial"]), np.array(pr["times"]["threaded"])
     ratio, (q1, med, q3) = tt.sum() / ts.sum(), np.percentile(tt / ts, [25, 50, 75])
     print(
-        f"   paired, one process ({len(ts)} chunks of 500 steps each, alternating): one thread {ts.mean() * us:6.1f}, "
+        f"   paired, one process, {a.paired_stop:g} s ({len(ts)} chunks of 500 steps each, alternating): one thread "
+        f"{ts.mean() * us:6.1f}, "
         f"the master's choice {tt.mean() * us:6.1f}  x{ratio:4.2f} (chunk pairs: median x{med:4.2f}, "
         f"quartiles x{q1:4.2f}-x{q3:4.2f}), own: {pr['own']}"
     )

@@ -63,8 +63,13 @@ def packaged_names(spec: FmuSpec, fmi: int, stamp: str) -> tuple[str, str]:
     script, pkg = spec.script, spec.package
     if fmi == 3:
         script, pkg = script.replace("ftq_", "ftq3_", 1), pkg.replace("ftqcore_", "ftqcore3_", 1)
-    tag = stamp[:TAG_LENGTH]
+    tag = build_tag(stamp)
     return f"{script.removesuffix('.py')}_{tag}.py", f"{pkg}_{tag}"
+
+
+def build_tag(stamp: str) -> str:
+    """The part of a build's stamp its module names carry (a valid identifier's part, whatever the stamp)."""
+    return re.sub(r"\W", "_", stamp[:TAG_LENGTH])
 
 
 def exporter_package(fmi: int, stamp: str) -> str:
@@ -72,7 +77,7 @@ def exporter_package(fmi: int, stamp: str) -> str:
     ``pythonfmu_<tag>`` (FMI 3.0: ``pythonfmu3_<tag>``).  Left as ``pythonfmu``, the first FMU a
     Python host loads would give its pythonfmu to every pythonfmu FMU the host loads after it, of any
     exporter and version (0.6.6's ``Fmi2Slave`` under a 0.7.0 binary fails ``fmi2SetupExperiment``)."""
-    return f"{'pythonfmu3' if fmi == 3 else 'pythonfmu'}_{stamp[:TAG_LENGTH]}"
+    return f"{'pythonfmu3' if fmi == 3 else 'pythonfmu'}_{build_tag(stamp)}"
 
 
 def _private_exporter(fmu: Path, fmi: int, stamp: str) -> None:
