@@ -307,3 +307,28 @@ print(counts)
     assert proc.returncode == 0, proc.stderr
     counts = eval(proc.stdout.strip().splitlines()[-1])  # noqa: S307 - our own output
     assert counts[0] == counts[1] == counts[2], counts
+
+
+def test_the_lanes_move_only_where_that_pays_more_than_a_noisy_window():
+    """``_place`` with ``SETTLE``: the plant and the differentiator share the host's lock (lane 0); the
+    controller and the reference have locks of their own.  A window in which the controller seems
+    slower moves nothing unless moving cuts the busiest lane's work by more than SETTLE."""
+    from types import SimpleNamespace
+
+    from sspmaster.stepper import SETTLE, NativeStepper
+
+    units = [SimpleNamespace(lane=0) for _ in range(4)]
+    names = ["plant", "differentiator", "controller", "reference"]
+    fake = SimpleNamespace(locks=[0, 0, 1, 2], lanes=2, units=units, sims=[SimpleNamespace(name=n) for n in names], n=4)
+
+    def lanes():
+        return [u.lane for u in units]
+
+    NativeStepper._place(fake, {0: 28, 1: 37, 2: 40, 3: 12})
+    assert lanes() == [0, 0, 1, 1]  # 65 on lane 0, 52 on lane 1
+    NativeStepper._place(fake, {0: 28, 1: 37, 2: 70, 3: 12}, SETTLE)  # moving: 82 -> 77, under 10 %
+    assert lanes() == [0, 0, 1, 1]
+    NativeStepper._place(fake, {0: 28, 1: 37, 2: 90, 3: 12}, SETTLE)  # moving: 102 -> 90, over 10 %
+    assert lanes() == [0, 0, 1, 0] and fake.placement["reference"] == 0
+    NativeStepper._place(fake, {0: 28, 1: 37, 2: 40, 3: 12})  # without SETTLE: the best, however small the gain
+    assert lanes() == [0, 0, 1, 1]

@@ -34,6 +34,9 @@ HERE = Path(__file__).resolve().parent
 BALANCE_STEPS = 500
 #: how long an idle lane spins before it sleeps on a futex, s (a step of system.ssp takes ~0.1 ms)
 SPIN = 50e-6
+#: the units are moved only where that cuts the busiest lane's work of the window by more than this
+#: share: one noisy window (a unit slowed for a while by the machine) does not move them back and forth
+SETTLE = 0.1
 
 
 def _busiest(n_lanes: int, weight: list[float], lanes: list[int]) -> float:
@@ -306,10 +309,11 @@ class NativeStepper:
         self._run = lib.sm_run
 
     # -- lanes ---------------------------------------------------------------------------------
-    def _place(self, cost: dict[int, float]) -> None:
+    def _place(self, cost: dict[int, float], settle: float = 0.0) -> None:
         """Each lock group onto one lane (the host's on lane 0) so that the busiest lane has the least
         work: every assignment where there are few (lanes ** groups <= 4096), else the costliest
-        group first onto the least loaded lane."""
+        group first onto the least loaded lane; the lanes stay as they are where that would cut the
+        busiest lane's work by ``settle`` (a share) or less."""
         groups: dict[int, list[int]] = {}
         for i, lock in enumerate(self.locks):
             groups.setdefault(lock, []).append(i)
@@ -330,6 +334,9 @@ class NativeStepper:
                 lane = 0 if g == 0 else min(range(self.lanes), key=lambda k: (load[k], k))
                 load[lane] += w
                 chosen.append(lane)
+        now = [self.units[groups[g][0]].lane for g in keys]
+        if settle and _busiest(self.lanes, weight, now) <= (1 + settle) * _busiest(self.lanes, weight, chosen):
+            return
         for g, lane in zip(keys, chosen):
             for i in groups[g]:
                 self.units[i].lane = lane
@@ -354,7 +361,7 @@ class NativeStepper:
     def _balance(self) -> None:
         """Place the units again by the costs of the window of steps that ends here."""
         spent = [unit.spent for unit in self.units]
-        self._place({i: s - w for i, (s, w) in enumerate(zip(spent, self._window))})
+        self._place({i: s - w for i, (s, w) in enumerate(zip(spent, self._window))}, SETTLE)
         self._window = spent
 
     def time_units(self) -> None:
