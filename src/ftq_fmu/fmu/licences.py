@@ -10,6 +10,8 @@ import sysconfig
 import warnings
 from pathlib import Path
 
+from .vendoring import EXPORTER
+
 FOLDER = "documentation/licenses"
 _PYTHON = f"{sys.version_info.major}.{sys.version_info.minor}"
 
@@ -48,7 +50,7 @@ def _cpython_licence() -> str:
 
 def licence_texts(fmi3: bool, carries_python: bool) -> dict[str, bytes]:
     """{path inside the FMU: text} of every licence the FMU must carry."""
-    exporter = "pythonfmu3" if fmi3 else "pythonfmu"
+    exporter = EXPORTER[3 if fmi3 else 2]
     texts = {
         "ftq-fmu.txt": (Path(__file__).resolve().parents[1] / "LICENSE").read_text(encoding="utf-8"),
         f"{exporter}.txt": _distribution_licence(exporter),

@@ -52,6 +52,8 @@ def vendored_files(fmi: int = 2) -> dict[str, Path]:
 
 #: hex digits of the build's source hash in its module names
 TAG_LENGTH = 10
+#: the exporter's Python package of each FMI version, as its builder bundles it
+EXPORTER = {2: "pythonfmu", 3: "pythonfmu3"}
 
 
 def packaged_names(spec: FmuSpec, fmi: int, stamp: str) -> tuple[str, str]:
@@ -77,13 +79,13 @@ def exporter_package(fmi: int, stamp: str) -> str:
     ``pythonfmu_<tag>`` (FMI 3.0: ``pythonfmu3_<tag>``).  Left as ``pythonfmu``, the first FMU a
     Python host loads would give its pythonfmu to every pythonfmu FMU the host loads after it, of any
     exporter and version (0.6.6's ``Fmi2Slave`` under a 0.7.0 binary fails ``fmi2SetupExperiment``)."""
-    return f"{'pythonfmu3' if fmi == 3 else 'pythonfmu'}_{build_tag(stamp)}"
+    return f"{EXPORTER[fmi]}_{build_tag(stamp)}"
 
 
 def _private_exporter(fmu: Path, fmi: int, stamp: str) -> None:
     """Move the exporter's package inside ``fmu`` to ``exporter_package`` and every absolute import
     of it under resources/ with it (its own modules import each other relatively)."""
-    exporter = "pythonfmu3" if fmi == 3 else "pythonfmu"
+    exporter = EXPORTER[fmi]
     private, old = exporter_package(fmi, stamp), f"resources/{exporter}/"
     imports = re.compile(rf"^(\s*)(from|import) {exporter}(?=[.\s])", re.M)
     with zipfile.ZipFile(fmu) as zf:
